@@ -1,0 +1,61 @@
+# Default parameters of ibec3_ros, in ROS 2 params-file form.
+# The node (ros2 run ibec3_ros ibec3_node --ros-args --params-file this.yaml) and the
+# command line (ibec3 calibrate --config this.yaml) read the same file; every parameter
+# is documented in README.md (Parameters) and in ibec3_ros/config.py.
+ibec3:
+  ros__parameters:
+    # --- input (node only) ---
+    event_topic: /dvs/events          # event stream to calibrate from
+    event_type: auto                  # auto | dvs_msgs/msg/EventArray | event_camera_msgs/msg/EventPacket
+    sensor_width: 0                   # pixels; 0 = from the messages
+    sensor_height: 0
+    buffer_max_events: 20000000       # callbacks drop the oldest events beyond this
+    buffer_max_s: 3.0                 # ... or beyond this much time
+    max_pending_windows: 6            # the worker drops the oldest windows beyond this
+
+    # --- output (node only) ---
+    camera_name: event_camera         # camera_info_manager name of the camera
+    output_path: ''                   # '' = $ROS_HOME/camera_info/<camera_name>.yaml
+    set_camera_info_service: ''       # e.g. /event_camera/set_camera_info; '' = do not send
+    status_period_s: 0.5              # ~/status rate
+    publish_detections: true          # ~/detections (bgr8) for every processed window
+
+    # --- board ---
+    board_cols: 8                     # inner corners per row
+    board_rows: 6                     # inner corners per column
+    square_size_m: 0.03               # side of one square, metres
+
+    # --- windows ---
+    window_s: 0.1                     # window duration (paper: fixed windows)
+    window_overlap: 0.5               # fraction shared by consecutive windows
+    min_events: 5000                  # fewer events: window rejected
+    corner_window_fraction: 0.5       # central part of the window whose IWE corners are found on
+
+    # --- motion fit (contrast maximization) ---
+    objective: r1                     # r1 (paper eq. 6) | variance
+    r1_epsilon: 0.5                   # constant of R1's second term, in (0, 1)
+    objective_sigma_px: 1.0           # Gaussian smoothing of the IWE in the objective
+    max_speed_px_s: 2500.0            # fastest image motion searched
+    max_fit_events: 20000             # events the optimizer uses (evenly subsampled)
+
+    # --- window quality ---
+    min_speed_px_s: 50.0              # paper: |v| < 50 px/s rejected
+    min_motion_gain: 1.5              # IWE variance gain over zero motion needed
+    max_edge_width_px: 4.0            # sharpness: mean IWE line width
+    max_axis_angle_deg: 10.0          # paper: +-10 degrees, here of the board's own axes
+
+    # --- corners ---
+    corner_quality_level: 0.01        # Shi-Tomasi threshold, relative (relaxed)
+    tau_spacing: 0.1                  # paper: spacing std/mean per row/column
+    tau_orthogonality: 0.2            # paper: mean |cos| between rows and columns
+    max_snap_fraction: 0.3            # snap distance, fraction of the corner spacing
+    max_homography_residual: 0.06     # fraction of the spacing
+
+    # --- views and calibration ---
+    coverage_min_distance: 0.2        # camera_calibration: L1 distance of new views
+    min_views: 10                     # fewest views to calibrate from
+    ready_views: 40                   # calibrate whatever the coverage after this many
+    max_views: 80                     # views kept at most
+    distortion_model: plumb_bob       # plumb_bob | rational_polynomial | equidistant
+    fix_k3: false                     # hold k3 at 0 (plumb_bob, rational_polynomial)
+    outlier_mads: 4.0                 # drop views whose RMS is an outlier by this much

@@ -1,0 +1,257 @@
+"""Parameters of ibec3_ros: one schema, defaults from ``config/ibec3.yaml``.
+
+The YAML file (ROS 2 params-file form) holds every default; this module holds what a
+YAML file cannot: each parameter's type, description, allowed range and whether it may
+change while the node runs. The node declares its ROS parameters from
+:data:`PARAMETERS`; the command line builds an :class:`Ibec3Config` from the same file
+and its flags. Neither repeats a default.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+from .resources import config_path
+
+__all__ = ['Parameter', 'PARAMETERS', 'Ibec3Config', 'load_config', 'load_defaults']
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """Schema of one parameter.
+
+    Attributes
+    ----------
+    name : str
+    kind : type
+        bool, int, float or str.
+    description : str
+    low, high : float or None
+        Inclusive numeric range.
+    choices : tuple of str, optional
+        Allowed values of a string parameter.
+    runtime : bool
+        May be changed while the node runs (thresholds); others need a restart.
+    """
+
+    name: str
+    kind: type
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] = ()
+    runtime: bool = False
+
+    def check(self, value: Any) -> Any:
+        """Return ``value`` converted to this parameter's type, or raise ConfigError."""
+        try:
+            if self.kind is bool:
+                if not isinstance(value, bool):
+                    raise TypeError
+                converted: Any = value
+            elif self.kind is int:
+                if isinstance(value, bool) or float(value) != int(value):
+                    raise TypeError
+                converted = int(value)
+            elif self.kind is float:
+                if isinstance(value, bool):
+                    raise TypeError
+                converted = float(value)
+            else:
+                converted = str(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f'{self.name} must be {self.kind.__name__}, got {value!r}') from None
+        if self.low is not None and converted < self.low:
+            raise ConfigError(f'{self.name} = {converted} is below its minimum {self.low}')
+        if self.high is not None and converted > self.high:
+            raise ConfigError(f'{self.name} = {converted} is above its maximum {self.high}')
+        if self.choices and converted not in self.choices:
+            raise ConfigError(f'{self.name} = {converted!r}; choose one of {list(self.choices)}')
+        return converted
+
+
+_P = Parameter
+PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
+    _P('event_topic', str, 'Event stream topic (relative names follow the namespace).'),
+    _P('event_type', str, 'Message type of event_topic; auto picks it from the publisher.',
+       choices=('auto', 'dvs_msgs/msg/EventArray', 'event_camera_msgs/msg/EventPacket')),
+    _P('sensor_width', int, 'Sensor width in pixels; 0 takes it from the messages.', 0, 65535),
+    _P('sensor_height', int, 'Sensor height in pixels; 0 takes it from the messages.', 0, 65535),
+    _P('buffer_max_events', int, 'Events buffered before the oldest are dropped.', 1e5, 5e8),
+    _P('buffer_max_s', float, 'Seconds of events buffered before the oldest are dropped.',
+       0.2, 60.0),
+    _P('max_pending_windows', int, 'Windows waiting for the worker before the oldest are '
+       'dropped.', 1, 1000),
+    _P('camera_name', str, 'Camera name written into the camera_info file.'),
+    _P('output_path', str, "camera_info YAML to write; '' means "
+       "$ROS_HOME/camera_info/<camera_name>.yaml."),
+    _P('set_camera_info_service', str, "Also send the result to this "
+       "sensor_msgs/srv/SetCameraInfo service ('' = do not)."),
+    _P('status_period_s', float, 'Period of ~/status, seconds.', 0.05, 60.0),
+    _P('publish_detections', bool, 'Publish ~/detections for every processed window.',
+       runtime=True),
+    _P('board_cols', int, 'Inner corners per board row.', 3, 100),
+    _P('board_rows', int, 'Inner corners per board column.', 3, 100),
+    _P('square_size_m', float, 'Side of one board square, metres.', 1e-4, 10.0),
+    _P('window_s', float, 'Duration of one event window, seconds.', 0.005, 2.0),
+    _P('window_overlap', float, 'Fraction of a window shared with the next.', 0.0, 0.95),
+    _P('min_events', int, 'Fewest events in a usable window.', 10, 1e8, runtime=True),
+    _P('corner_window_fraction', float, 'Central fraction of the window whose events make '
+       'the IWE corners are found on (less blur from acceleration).', 0.1, 1.0, runtime=True),
+    _P('objective', str, 'Contrast objective of the motion fit.', choices=('r1', 'variance'),
+       runtime=True),
+    _P('r1_epsilon', float, "Constant of R1's second term (eq. 6).", 1e-6, 0.999999,
+       runtime=True),
+    _P('objective_sigma_px', float, 'Gaussian smoothing of the IWE in the objective, px.',
+       0.0, 5.0, runtime=True),
+    _P('max_speed_px_s', float, 'Fastest image motion the fit searches, px/s.', 100.0, 1e5,
+       runtime=True),
+    _P('max_fit_events', int, 'Events the motion optimizer uses (subsampled above).', 1000,
+       1e7, runtime=True),
+    _P('min_speed_px_s', float, 'Slowest usable motion, px/s (paper: 50).', 0.0, 1e5,
+       runtime=True),
+    _P('min_motion_gain', float, 'IWE variance gain over zero motion a window needs.', 1.0,
+       1e3, runtime=True),
+    _P('max_edge_width_px', float, 'Widest mean IWE line of a sharp window, px.', 1.0, 50.0,
+       runtime=True),
+    _P('max_axis_angle_deg', float, "Motions closer than this to a board axis are rejected, "
+       "degrees (paper: 10).", 0.0, 45.0, runtime=True),
+    _P('corner_quality_level', float, 'Shi-Tomasi threshold relative to the strongest.',
+       1e-5, 0.5, runtime=True),
+    _P('tau_spacing', float, 'Largest spacing std/mean along a row or column (paper: 0.1).',
+       0.0, 1.0, runtime=True),
+    _P('tau_orthogonality', float, 'Largest mean |cos| of row and column directions '
+       '(paper: 0.2).', 0.0, 1.0, runtime=True),
+    _P('max_snap_fraction', float, 'Largest snap distance, fraction of the spacing.', 0.05,
+       0.5, runtime=True),
+    _P('max_homography_residual', float, 'Largest homography residual, fraction of the '
+       'spacing.', 0.0, 1.0, runtime=True),
+    _P('coverage_min_distance', float, 'L1 coverage distance a new view needs (ROS: 0.2).',
+       0.0, 4.0, runtime=True),
+    _P('min_views', int, 'Fewest views to calibrate from.', 4, 10000, runtime=True),
+    _P('ready_views', int, 'Views after which calibration runs whatever the coverage '
+       '(ROS: 40).', 4, 10000, runtime=True),
+    _P('max_views', int, 'Most views kept.', 4, 10000, runtime=True),
+    _P('distortion_model', str, 'Lens model to calibrate.',
+       choices=('plumb_bob', 'rational_polynomial', 'equidistant'), runtime=True),
+    _P('fix_k3', bool, 'Hold k3 at zero (plumb_bob, rational_polynomial).', runtime=True),
+    _P('outlier_mads', float, 'Views whose RMS exceeds the median by this many robust '
+       'standard deviations are dropped.', 1.0, 100.0, runtime=True),
+]}
+
+
+def _read_params_file(path: Path) -> dict[str, Any]:
+    """Parameters of the ibec3 node (or '/**') from a ROS 2 params file."""
+    try:
+        doc = yaml.safe_load(path.read_text(encoding='utf-8'))
+    except (OSError, yaml.YAMLError) as err:
+        raise ConfigError(f'cannot read parameters from {path}: {err}') from err
+    if not isinstance(doc, dict):
+        raise ConfigError(f'{path} is not a ROS 2 params file (a mapping)')
+    merged: dict[str, Any] = {}
+    for node_name in ('/**', 'ibec3', '/ibec3'):
+        section = doc.get(node_name)
+        if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
+            merged.update(section['ros__parameters'])
+    if not merged and 'ros__parameters' not in str(doc):
+        merged = {k: v for k, v in doc.items() if not isinstance(v, dict)}
+    return merged
+
+
+def load_defaults() -> dict[str, Any]:
+    """Defaults of every parameter, from the installed ``config/ibec3.yaml``."""
+    values = _read_params_file(config_path())
+    missing = sorted(set(PARAMETERS) - set(values))
+    if missing:
+        raise ConfigError(f'{config_path()} lacks defaults for {missing}')
+    return {name: PARAMETERS[name].check(values[name]) for name in PARAMETERS}
+
+
+_DEFAULTS = load_defaults()
+
+
+@dataclass(frozen=True)
+class Ibec3Config:
+    """Every parameter of ibec3_ros, validated. Defaults are those of config/ibec3.yaml."""
+
+    event_topic: str = _DEFAULTS['event_topic']
+    event_type: str = _DEFAULTS['event_type']
+    sensor_width: int = _DEFAULTS['sensor_width']
+    sensor_height: int = _DEFAULTS['sensor_height']
+    buffer_max_events: int = _DEFAULTS['buffer_max_events']
+    buffer_max_s: float = _DEFAULTS['buffer_max_s']
+    max_pending_windows: int = _DEFAULTS['max_pending_windows']
+    camera_name: str = _DEFAULTS['camera_name']
+    output_path: str = _DEFAULTS['output_path']
+    set_camera_info_service: str = _DEFAULTS['set_camera_info_service']
+    status_period_s: float = _DEFAULTS['status_period_s']
+    publish_detections: bool = _DEFAULTS['publish_detections']
+    board_cols: int = _DEFAULTS['board_cols']
+    board_rows: int = _DEFAULTS['board_rows']
+    square_size_m: float = _DEFAULTS['square_size_m']
+    window_s: float = _DEFAULTS['window_s']
+    window_overlap: float = _DEFAULTS['window_overlap']
+    min_events: int = _DEFAULTS['min_events']
+    corner_window_fraction: float = _DEFAULTS['corner_window_fraction']
+    objective: str = _DEFAULTS['objective']
+    r1_epsilon: float = _DEFAULTS['r1_epsilon']
+    objective_sigma_px: float = _DEFAULTS['objective_sigma_px']
+    max_speed_px_s: float = _DEFAULTS['max_speed_px_s']
+    max_fit_events: int = _DEFAULTS['max_fit_events']
+    min_speed_px_s: float = _DEFAULTS['min_speed_px_s']
+    min_motion_gain: float = _DEFAULTS['min_motion_gain']
+    max_edge_width_px: float = _DEFAULTS['max_edge_width_px']
+    max_axis_angle_deg: float = _DEFAULTS['max_axis_angle_deg']
+    corner_quality_level: float = _DEFAULTS['corner_quality_level']
+    tau_spacing: float = _DEFAULTS['tau_spacing']
+    tau_orthogonality: float = _DEFAULTS['tau_orthogonality']
+    max_snap_fraction: float = _DEFAULTS['max_snap_fraction']
+    max_homography_residual: float = _DEFAULTS['max_homography_residual']
+    coverage_min_distance: float = _DEFAULTS['coverage_min_distance']
+    min_views: int = _DEFAULTS['min_views']
+    ready_views: int = _DEFAULTS['ready_views']
+    max_views: int = _DEFAULTS['max_views']
+    distortion_model: str = _DEFAULTS['distortion_model']
+    fix_k3: bool = _DEFAULTS['fix_k3']
+    outlier_mads: float = _DEFAULTS['outlier_mads']
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            object.__setattr__(self, f.name, PARAMETERS[f.name].check(getattr(self, f.name)))
+        if self.ready_views < self.min_views:
+            raise ConfigError('ready_views must be at least min_views')
+
+    def updated(self, **changes: Any) -> 'Ibec3Config':
+        """Return a copy with some parameters changed (validated)."""
+        unknown = sorted(set(changes) - set(PARAMETERS))
+        if unknown:
+            raise ConfigError(f'unknown parameters {unknown}')
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+if set(f.name for f in fields(Ibec3Config)) != set(PARAMETERS):  # pragma: no cover
+    raise RuntimeError('Ibec3Config and PARAMETERS disagree')
+
+
+def load_config(path: str | Path | None = None, **overrides: Any) -> Ibec3Config:
+    """Configuration from a params file (default: the installed one), then overrides.
+
+    Unknown keys in the file are an error, so a misspelt parameter does not silently
+    keep its default.
+    """
+    values: dict[str, Any] = {}
+    if path is not None:
+        values = _read_params_file(Path(path))
+        unknown = sorted(set(values) - set(PARAMETERS))
+        if unknown:
+            raise ConfigError(f'{path}: unknown parameters {unknown}')
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    return Ibec3Config().updated(**values)

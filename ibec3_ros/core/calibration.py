@@ -1,0 +1,241 @@
+"""Intrinsic calibration from the kept views (IBEC3 Sec. 3.4) with OpenCV.
+
+``cv2.calibrateCameraExtended`` for ``plumb_bob`` and ``rational_polynomial`` (which
+report the standard deviation of every intrinsic), ``cv2.fisheye.calibrate`` for
+``equidistant`` (whose standard deviations are computed here from the Jacobian of the
+reprojection, with the board poses eliminated by a Schur complement). Image size is
+passed as (width, height), as OpenCV expects (the upstream research code passed
+(height, width)).
+
+Views whose own reprojection error is an outlier among all views (above the median by
+more than ``outlier_mads`` robust standard deviations) are dropped one at a time and
+the calibration is repeated, so that one bad detection cannot bend the result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..errors import CalibrationError
+from .camera import DISTORTION_MODELS, CameraModel
+
+__all__ = ['CalibrationResult', 'calibrate', 'reprojection_errors']
+
+_PINHOLE_STD_NAMES = ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'p1', 'p2', 'k3', 'k4', 'k5', 'k6')
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """Outcome of :func:`calibrate`.
+
+    Attributes
+    ----------
+    camera : CameraModel
+        Estimated intrinsics and distortion.
+    rms_px : float
+        Root-mean-square reprojection error over all points of the views used, pixels.
+    per_view_rms_px : (V,) ndarray
+        RMS reprojection error of each view used, pixels.
+    std : dict[str, float]
+        Standard deviation of each intrinsic (fx, fy, cx, cy, then the distortion
+        coefficients by name), from the calibration's covariance.
+    views_used : list[int]
+        Indices (into the input lists) of the views in the final calibration.
+    views_dropped : list[int]
+        Indices of the views dropped as outliers, in the order they were dropped.
+    rvecs, tvecs : list[ndarray]
+        Board poses of the views used.
+    residuals : list[(K, 2) ndarray]
+        Reprojection residuals (observed - projected) of each view used, pixels.
+    """
+
+    camera: CameraModel
+    rms_px: float
+    per_view_rms_px: np.ndarray
+    std: dict[str, float]
+    views_used: list[int]
+    views_dropped: list[int] = field(default_factory=list)
+    rvecs: list[np.ndarray] = field(default_factory=list)
+    tvecs: list[np.ndarray] = field(default_factory=list)
+    residuals: list[np.ndarray] = field(default_factory=list)
+
+
+def _distortion_names(model: str) -> tuple[str, ...]:
+    if model == 'equidistant':
+        return ('k1', 'k2', 'k3', 'k4')
+    if model == 'rational_polynomial':
+        return ('k1', 'k2', 'p1', 'p2', 'k3', 'k4', 'k5', 'k6')
+    return ('k1', 'k2', 'p1', 'p2', 'k3')
+
+
+def _project(camera: CameraModel, obj: np.ndarray, rvec: np.ndarray, tvec: np.ndarray):
+    """Project object points and return (points (K, 2), jacobian (2K, n))."""
+    if camera.model == 'equidistant':
+        pts, jac = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3).astype(np.float64), rvec,
+                                             tvec, camera.K, camera.D)
+        return pts.reshape(-1, 2), jac
+    pts, jac = cv2.projectPoints(obj.astype(np.float64), rvec, tvec, camera.K, camera.D)
+    return pts.reshape(-1, 2), jac
+
+
+def reprojection_errors(camera: CameraModel, object_points: np.ndarray,
+                        image_points: list[np.ndarray], rvecs, tvecs) -> list[np.ndarray]:
+    """Residuals (observed - projected) of each view, pixels."""
+    return [np.asarray(img, float).reshape(-1, 2) - _project(camera, object_points, r, t)[0]
+            for img, r, t in zip(image_points, rvecs, tvecs)]
+
+
+def _fisheye_std(camera: CameraModel, obj: np.ndarray, images: list[np.ndarray],
+                 rvecs, tvecs, rms: float) -> dict[str, float]:
+    """Standard deviations of fisheye intrinsics: Schur complement over board poses."""
+    # fisheye jacobian columns: fx fy cx cy k1..k4 rvec(3) tvec(3) alpha
+    n_int = 8
+    info = np.zeros((n_int, n_int))
+    dof = 0
+    for img, r, t in zip(images, rvecs, tvecs):
+        _, jac = _project(camera, obj, r, t)
+        j_int = jac[:, :n_int]
+        j_ext = jac[:, 8:14]
+        a = j_int.T @ j_int
+        b = j_int.T @ j_ext
+        c = j_ext.T @ j_ext
+        info += a - b @ np.linalg.pinv(c) @ b.T
+        dof += jac.shape[0] - 6
+    dof -= n_int
+    sigma2 = (rms ** 2) * 2 * sum(len(i) for i in images) / max(dof, 1)
+    try:
+        cov = np.linalg.inv(info) * sigma2
+    except np.linalg.LinAlgError:
+        return {}
+    names = ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'k3', 'k4')
+    return {n: float(np.sqrt(max(cov[k, k], 0.0))) for k, n in enumerate(names)}
+
+
+def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
+                    image_size: tuple[int, int], model: str, fix_k3: bool,
+                    initial: CameraModel | None):
+    width, height = image_size
+    obj = [object_points.astype(np.float32).reshape(-1, 3)] * len(image_points)
+    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    if model == 'equidistant':
+        flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+        K0 = np.eye(3)
+        D0 = np.zeros((4, 1))
+        if initial is not None and initial.model == 'equidistant':
+            K0, D0 = initial.K.copy(), initial.D.reshape(4, 1).copy()
+            flags |= cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
+        objs = [o.reshape(-1, 1, 3).astype(np.float64) for o in obj]
+        imgs = [np.asarray(i, np.float64).reshape(-1, 1, 2) for i in image_points]
+        rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(objs, imgs, (width, height), K0, D0,
+                                                       flags=flags, criteria=criteria)
+        camera = CameraModel(width, height, K, D.ravel(), model)
+        std = _fisheye_std(camera, object_points, image_points, rvecs, tvecs, rms)
+    else:
+        flags = 0
+        if model == 'rational_polynomial':
+            flags |= cv2.CALIB_RATIONAL_MODEL
+        if fix_k3:
+            flags |= cv2.CALIB_FIX_K3
+        K0 = None
+        D0 = None
+        if initial is not None and initial.model == model:
+            K0, D0 = initial.K.copy(), initial.D.copy()
+            flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+        imgs = [np.asarray(i, np.float32).reshape(-1, 1, 2) for i in image_points]
+        out = cv2.calibrateCameraExtended(obj, imgs, (width, height), K0, D0, flags=flags,
+                                          criteria=criteria)
+        rms, K, D, rvecs, tvecs, std_int = out[:6]
+        n_dist = DISTORTION_MODELS[model]
+        camera = CameraModel(width, height, K, np.asarray(D).ravel()[:n_dist], model)
+        std_int = np.asarray(std_int).ravel()
+        names = _PINHOLE_STD_NAMES[:4 + n_dist]
+        std = {n: float(std_int[k]) for k, n in enumerate(names) if k < std_int.size}
+    residuals = reprojection_errors(camera, object_points, image_points, rvecs, tvecs)
+    per_view = np.array([np.sqrt(np.mean(np.sum(r * r, axis=1))) for r in residuals])
+    total = float(np.sqrt(np.mean(np.concatenate([np.sum(r * r, axis=1) for r in residuals]))))
+    return camera, total, per_view, std, list(rvecs), list(tvecs), residuals
+
+
+def calibrate(
+    image_points: list[np.ndarray],
+    object_points: np.ndarray,
+    image_size: tuple[int, int],
+    *,
+    model: str = 'plumb_bob',
+    fix_k3: bool = False,
+    min_views: int = 4,
+    outlier_mads: float = 4.0,
+    max_dropped_fraction: float = 0.25,
+    initial: CameraModel | None = None,
+) -> CalibrationResult:
+    """Calibrate intrinsics from views of a planar board.
+
+    Parameters
+    ----------
+    image_points : list of (K, 2) ndarray
+        Corners of each view, pixels, in the order of ``object_points``.
+    object_points : (K, 3) ndarray
+        Board corners in the board frame, metres.
+    image_size : (int, int)
+        (width, height) in pixels.
+    model : {'plumb_bob', 'rational_polynomial', 'equidistant'}
+        Distortion model.
+    fix_k3 : bool
+        Hold k3 at zero (plumb_bob and rational_polynomial).
+    min_views : int
+        Fewest views to calibrate from; outlier removal stops there too.
+    outlier_mads : float
+        A view is an outlier when its RMS exceeds the median by this many robust
+        standard deviations (1.4826 x median absolute deviation), and by 50 %.
+    max_dropped_fraction : float
+        Never drop more than this fraction of the views.
+    initial : CameraModel, optional
+        Starting intrinsics (warm start), used when of the same model.
+
+    Returns
+    -------
+    CalibrationResult
+
+    Raises
+    ------
+    CalibrationError
+        Too few views, or OpenCV failed.
+    """
+    if model not in DISTORTION_MODELS:
+        raise CalibrationError(f'unknown distortion model {model!r}; '
+                               f'expected one of {sorted(DISTORTION_MODELS)}')
+    if len(image_points) < min_views:
+        raise CalibrationError(f'{len(image_points)} views; at least {min_views} are needed')
+    width, height = int(image_size[0]), int(image_size[1])
+    if width <= 0 or height <= 0:
+        raise CalibrationError(f'invalid image size {image_size}; expected (width, height)')
+    n_points = object_points.shape[0]
+    for k, pts in enumerate(image_points):
+        if np.asarray(pts).reshape(-1, 2).shape[0] != n_points:
+            raise CalibrationError(f'view {k} has {np.asarray(pts).size // 2} corners, '
+                                   f'the board {n_points}')
+    used = list(range(len(image_points)))
+    dropped: list[int] = []
+    max_drop = int(max_dropped_fraction * len(image_points))
+    while True:
+        try:
+            camera, rms, per_view, std, rvecs, tvecs, residuals = _calibrate_once(
+                object_points, [image_points[k] for k in used], (width, height), model, fix_k3,
+                initial)
+        except cv2.error as err:
+            raise CalibrationError(f'OpenCV could not calibrate: {err}') from err
+        if not np.all(np.isfinite(camera.K)) or not np.all(np.isfinite(camera.D)):
+            raise CalibrationError('calibration diverged (non-finite intrinsics)')
+        median = float(np.median(per_view))
+        mad = 1.4826 * float(np.median(np.abs(per_view - median)))
+        worst = int(np.argmax(per_view))
+        limit = max(median + outlier_mads * mad, 1.5 * median)
+        if per_view[worst] <= limit or len(used) <= min_views or len(dropped) >= max_drop:
+            break
+        dropped.append(used.pop(worst))
+    return CalibrationResult(camera=camera, rms_px=rms, per_view_rms_px=per_view, std=std,
+                             views_used=used, views_dropped=dropped, rvecs=rvecs, tvecs=tvecs,
+                             residuals=residuals)

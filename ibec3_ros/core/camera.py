@@ -1,0 +1,278 @@
+"""Camera models: projection, precise undistortion and the ray error between two models.
+
+The distortion models are OpenCV's (and ROS's ``distortion_model`` names):
+
+- ``plumb_bob``: (k1, k2, p1, p2, k3), radial-tangential.
+- ``rational_polynomial``: (k1, k2, p1, p2, k3, k4, k5, k6).
+- ``equidistant``: (k1, k2, k3, k4), OpenCV's fisheye model, theta_d = theta (1 + k1 theta^2
+  + ...).
+
+Distortion is evaluated here in numpy from the published formulas (OpenCV's
+documentation), so that undistortion can be solved by Newton's method to 1e-9 px,
+independently of OpenCV's fixed-iteration ``undistortPoints`` whose default stops well
+short of that on strong lenses (and whose options differ between OpenCV 4 and 5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ['CameraModel', 'DISTORTION_MODELS', 'ray_error', 'RayError']
+
+DISTORTION_MODELS: dict[str, int] = {'plumb_bob': 5, 'rational_polynomial': 8, 'equidistant': 4}
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """A pinhole camera with lens distortion.
+
+    Attributes
+    ----------
+    width, height : int
+        Image size in pixels.
+    K : (3, 3) ndarray
+        Camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], pixels.
+    D : (n,) ndarray
+        Distortion coefficients of ``model`` (n = 5, 8 or 4).
+    model : {'plumb_bob', 'rational_polynomial', 'equidistant'}
+        Distortion model.
+    """
+
+    width: int
+    height: int
+    K: np.ndarray
+    D: np.ndarray
+    model: str = 'plumb_bob'
+    _cache: dict = field(default_factory=dict, compare=False, repr=False, hash=False)
+
+    def __post_init__(self) -> None:
+        if self.model not in DISTORTION_MODELS:
+            raise ValueError(f'unknown distortion model {self.model!r}; '
+                             f'expected one of {sorted(DISTORTION_MODELS)}')
+        K = np.asarray(self.K, dtype=np.float64).reshape(3, 3)
+        D = np.zeros(DISTORTION_MODELS[self.model])
+        given = np.asarray(self.D, dtype=np.float64).ravel()
+        if given.size > D.size:
+            raise ValueError(f'{self.model} takes {D.size} distortion coefficients, got {given.size}')
+        D[:given.size] = given
+        object.__setattr__(self, 'K', K)
+        object.__setattr__(self, 'D', D)
+
+    @property
+    def fx(self) -> float:
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self) -> float:
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self) -> float:
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self) -> float:
+        return float(self.K[1, 2])
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height), the order OpenCV wants."""
+        return (self.width, self.height)
+
+    # -- distortion in normalized coordinates -------------------------------------------
+
+    def distort_normalized(self, xn: np.ndarray, yn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Apply lens distortion to ideal normalized coordinates (x/z, y/z)."""
+        d = self.D
+        if self.model == 'equidistant':
+            r = np.hypot(xn, yn)
+            theta = np.arctan(r)
+            t2 = theta * theta
+            theta_d = theta * (1 + t2 * (d[0] + t2 * (d[1] + t2 * (d[2] + t2 * d[3]))))
+            scale = np.where(r > 1e-12, theta_d / np.maximum(r, 1e-12), 1.0)
+            return xn * scale, yn * scale
+        r2 = xn * xn + yn * yn
+        radial = 1 + r2 * (d[0] + r2 * (d[1] + r2 * d[4]))
+        if self.model == 'rational_polynomial':
+            radial = radial / (1 + r2 * (d[5] + r2 * (d[6] + r2 * d[7])))
+        p1, p2 = d[2], d[3]
+        xd = xn * radial + 2 * p1 * xn * yn + p2 * (r2 + 2 * xn * xn)
+        yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xn * yn
+        return xd, yd
+
+    def project(self, points_cam: np.ndarray) -> np.ndarray:
+        """Project camera-frame points to pixels.
+
+        Parameters
+        ----------
+        points_cam : (N, 3) ndarray
+            Points in the camera frame (z forward), any unit.
+
+        Returns
+        -------
+        (N, 2) ndarray
+            Pixel coordinates (u, v).
+        """
+        pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+        z = pts[:, 2]
+        xd, yd = self.distort_normalized(pts[:, 0] / z, pts[:, 1] / z)
+        u = self.K[0, 0] * xd + self.K[0, 1] * yd + self.K[0, 2]
+        v = self.K[1, 1] * yd + self.K[1, 2]
+        return np.stack([u, v], axis=1)
+
+    def undistort_normalized(self, u: np.ndarray, v: np.ndarray, *,
+                             iterations: int = 30, tolerance: float = 1e-12
+                             ) -> tuple[np.ndarray, np.ndarray]:
+        """Invert projection: pixels to ideal normalized coordinates, by Newton's method.
+
+        Parameters
+        ----------
+        u, v : ndarray
+            Pixel coordinates, any matching shapes.
+
+        Returns
+        -------
+        xn, yn : ndarray
+            Normalized coordinates whose distortion reproduces (u, v) to ``tolerance``
+            (in normalized units, about 1e-10 px at typical focal lengths).
+        """
+        u = np.asarray(u, dtype=np.float64)
+        v = np.asarray(v, dtype=np.float64)
+        yd = (v - self.K[1, 2]) / self.K[1, 1]
+        xd = (u - self.K[0, 2] - self.K[0, 1] * yd) / self.K[0, 0]
+        if self.model == 'equidistant':
+            return self._undistort_equidistant(xd, yd, iterations, tolerance)
+        x, y = xd.copy(), yd.copy()
+        h = 1e-7
+        for _ in range(iterations):
+            fx_, fy_ = self.distort_normalized(x, y)
+            ex, ey = fx_ - xd, fy_ - yd
+            if np.max(np.abs(ex), initial=0) < tolerance and np.max(np.abs(ey), initial=0) < tolerance:
+                break
+            ax, ay = self.distort_normalized(x + h, y)
+            bx, by = self.distort_normalized(x, y + h)
+            j11, j21 = (ax - fx_) / h, (ay - fy_) / h
+            j12, j22 = (bx - fx_) / h, (by - fy_) / h
+            det = j11 * j22 - j12 * j21
+            det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+            x = x - (j22 * ex - j12 * ey) / det
+            y = y - (-j21 * ex + j11 * ey) / det
+        return x, y
+
+    def _undistort_equidistant(self, xd, yd, iterations, tolerance):
+        d = self.D
+        theta_d = np.hypot(xd, yd)
+        theta = theta_d.copy()
+        for _ in range(iterations):
+            t2 = theta * theta
+            f = theta * (1 + t2 * (d[0] + t2 * (d[1] + t2 * (d[2] + t2 * d[3])))) - theta_d
+            df = 1 + t2 * (3 * d[0] + t2 * (5 * d[1] + t2 * (7 * d[2] + t2 * 9 * d[3])))
+            step = f / np.where(np.abs(df) < 1e-12, 1e-12, df)
+            theta = theta - step
+            if np.max(np.abs(step), initial=0) < tolerance:
+                break
+        theta = np.clip(theta, 0, np.pi / 2 - 1e-9)
+        scale = np.where(theta_d > 1e-12, np.tan(theta) / np.maximum(theta_d, 1e-12), 1.0)
+        return xd * scale, yd * scale
+
+    def pixel_rays(self, u: np.ndarray | None = None, v: np.ndarray | None = None) -> np.ndarray:
+        """Unit viewing rays of pixels (default: every pixel centre of the image).
+
+        Returns
+        -------
+        (..., 3) float64 ndarray
+            Unit vectors in the camera frame; shape (height, width, 3) by default.
+        """
+        if u is None or v is None:
+            key = 'rays'
+            if key not in self._cache:
+                vv, uu = np.mgrid[0:self.height, 0:self.width].astype(np.float64)
+                self._cache[key] = self.pixel_rays(uu, vv)
+            return self._cache[key]
+        xn, yn = self.undistort_normalized(u, v)
+        rays = np.stack([xn, yn, np.ones_like(xn)], axis=-1)
+        return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+
+    def with_K(self, K: np.ndarray) -> 'CameraModel':
+        """Return a copy with another camera matrix."""
+        return CameraModel(self.width, self.height, np.array(K, dtype=float), self.D, self.model)
+
+
+@dataclass(frozen=True)
+class RayError:
+    """Difference between two camera models over the whole image.
+
+    Attributes
+    ----------
+    mean_px, max_px : float
+        Mean and maximum angle between the rays the two models assign to each pixel,
+        after the best rotation of the camera frame, in pixels at the reference focal
+        length (angle in radians times mean(fx, fy)).
+    rotation_deg : float
+        Angle of the best rotation, degrees.
+    focal_error_pct : (2,) ndarray
+        (fx, fy) relative errors in percent.
+    principal_point_error_px : float
+        Distance between the principal points, pixels.
+    """
+
+    mean_px: float
+    max_px: float
+    rotation_deg: float
+    focal_error_pct: np.ndarray
+    principal_point_error_px: float
+
+
+def _best_rotation(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Rotation R minimizing sum |R source_i - target_i|^2 (Kabsch), for (N, 3) unit vectors."""
+    h = source.T @ target
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+
+
+def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1) -> RayError:
+    """Compare an estimated camera model with the true one over every pixel.
+
+    For each pixel centre (every ``step_px``-th), the angle between the ray of the true
+    model and that of the estimate, after the rotation of the estimate's camera frame
+    that best aligns all rays (a rotation absorbs a principal-point shift that harms no
+    user of the calibration: it only re-defines the optical axis).
+
+    Returns
+    -------
+    RayError
+    """
+    if (truth.width, truth.height) != (estimate.width, estimate.height):
+        raise ValueError('camera models of different image sizes')
+    vv, uu = np.mgrid[0:truth.height:step_px, 0:truth.width:step_px].astype(np.float64)
+    rt = truth.pixel_rays(uu, vv).reshape(-1, 3)
+    re = estimate.pixel_rays(uu, vv).reshape(-1, 3)
+    rotation = _best_rotation(re, rt)
+    aligned = re @ rotation.T
+    # Kabsch minimizes squared chord length; two Weiszfeld-like reweighting passes move it
+    # towards the minimum of the mean angle, which is what is reported.
+    for _ in range(2):
+        cos = np.clip(np.sum(aligned * rt, axis=1), -1.0, 1.0)
+        angle = np.arccos(cos)
+        weight = 1.0 / np.maximum(angle, 1e-9)
+        h = (re * weight[:, None]).T @ rt
+        u, _, vt = np.linalg.svd(h)
+        d = np.sign(np.linalg.det(vt.T @ u.T))
+        candidate = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+        cand_aligned = re @ candidate.T
+        cand_angle = np.arccos(np.clip(np.sum(cand_aligned * rt, axis=1), -1.0, 1.0))
+        if cand_angle.mean() < angle.mean():
+            rotation, aligned = candidate, cand_aligned
+    angle = np.arccos(np.clip(np.sum(aligned * rt, axis=1), -1.0, 1.0))
+    f_ref = 0.5 * (truth.fx + truth.fy)
+    rot_angle = np.degrees(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)))
+    return RayError(
+        mean_px=float(angle.mean() * f_ref),
+        max_px=float(angle.max() * f_ref),
+        rotation_deg=float(rot_angle),
+        focal_error_pct=100.0 * np.array([estimate.fx / truth.fx - 1, estimate.fy / truth.fy - 1]),
+        principal_point_error_px=float(np.hypot(estimate.cx - truth.cx, estimate.cy - truth.cy)),
+    )

@@ -1,0 +1,706 @@
+"""Checkerboard corners on an IWE (IBEC3 Sec. 3.3, and what it leaves out).
+
+At the true motion, the signed IWE is a line drawing of the board: every edge that
+moves across its own direction appears as a thin line whose polarity flips where it
+crosses a corner. Inner corners are the crossings of two lines (X-junctions); the
+outer ring of square corners are ends of lines (L- and T-junctions).
+
+Pipeline:
+
+1. **Candidates**: Shi-Tomasi (``cv2.goodFeaturesToTrack``) on the normalized, lightly
+   smoothed magnitude of the IWE, with a relaxed quality threshold (the paper's).
+2. **Lattice**: the two dominant neighbour vectors of the candidates, then a
+   breadth-first walk from the candidate nearest their centroid that assigns integer
+   lattice coordinates, following the local lattice vectors so that perspective and
+   distortion are tolerated. (The paper starts from an axis-aligned uniform grid,
+   which cannot follow a rotated board.)
+3. **Board window**: the cols x rows block of the lattice with the most X-junction
+   evidence, in either orientation; the X-junction score tells the inner corners from
+   the outer ring of line ends.
+4. **Grid model** (paper): all grid points as free variables, minimizing a proximity
+   term to the nearest candidates, a spacing-uniformity term and an orthogonality term
+   (L-BFGS with analytic gradients).
+5. **Snapping** (paper): one-to-one to the nearest unused candidates through a KD-tree,
+   within a maximum distance.
+6. **Validation** (paper): spacing std/mean per row and column below ``tau_spacing``,
+   mean |cos| between row and column directions below ``tau_orthogonality``.
+7. **Sub-pixel refinement** of every corner on the smoothed signed IWE, where the two
+   lines cross (the paper's corners are whole pixels).
+8. **Homography consistency**: the whole grid must be one projective image of the
+   board (after undistortion with the current camera estimate, when there is one).
+9. **Ordering**: row-major from a well-defined corner with fixed handedness, so every
+   view maps to the same object points whatever the board's in-plane rotation.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+import warnings
+
+import cv2
+import numpy as np
+from scipy.optimize import minimize
+from scipy.spatial import cKDTree
+
+from .camera import CameraModel
+
+__all__ = [
+    'CornerParams', 'BoardDetection', 'DetectionResult', 'detect_board', 'object_points',
+    'outer_corners', 'warn_if_square', 'refine_corners',
+]
+
+
+@dataclass(frozen=True)
+class CornerParams:
+    """Options of :func:`detect_board`.
+
+    Attributes
+    ----------
+    quality_level : float
+        Shi-Tomasi quality threshold relative to the strongest response (relaxed).
+    candidates_factor : float
+        Candidates kept, as a multiple of the number of inner corners (paper: 2).
+    min_distance_px : float
+        Minimum distance between two candidates, pixels.
+    response_smoothing_px : float
+        Gaussian sigma applied to the Shi-Tomasi response before picking maxima, pixels.
+    smoothing_px : float
+        Gaussian sigma of the signed IWE used for detection and refinement, pixels.
+    max_snap_fraction : float
+        Largest snap distance, as a fraction of the grid spacing.
+    min_snapped_fraction : float
+        Fraction of grid points that must snap to a candidate.
+    tau_spacing : float
+        Largest std/mean of the spacings along any row or column (paper: 0.1).
+    tau_orthogonality : float
+        Largest mean |cos| of the angle between row and column directions (paper: 0.2).
+    detrend_spacing : bool
+        Measure spacing regularity after removing each row's (column's) linear trend,
+        which perspective and lens distortion cause; False is the paper's raw std/mean.
+    max_homography_residual : float
+        Largest distance of a corner from the best homography of the grid, as a
+        fraction of the spacing.
+    symmetry_radius_fraction : float
+        Radius of the antisymmetry disk of the sub-pixel refinement, as a fraction of
+        the spacing.
+    min_symmetry : float
+        Smallest point-antisymmetry score of an inner corner (1 is perfect).
+    min_spacing_px : float
+        Smallest grid spacing accepted, pixels.
+    """
+
+    quality_level: float = 0.01
+    candidates_factor: float = 3.0
+    min_distance_px: float = 4.0
+    response_smoothing_px: float = 2.0
+    smoothing_px: float = 1.0
+    max_snap_fraction: float = 0.3
+    min_snapped_fraction: float = 0.9
+    tau_spacing: float = 0.1
+    tau_orthogonality: float = 0.2
+    detrend_spacing: bool = True
+    max_homography_residual: float = 0.06
+    symmetry_radius_fraction: float = 0.4
+    min_symmetry: float = 0.5
+    min_spacing_px: float = 6.0
+
+
+@dataclass(frozen=True)
+class BoardDetection:
+    """Corners of one view of the board.
+
+    Attributes
+    ----------
+    corners : (rows * cols, 2) float64 ndarray
+        Sub-pixel corner positions, row-major, matching :func:`object_points`.
+    cols, rows : int
+        Inner corners per row and per column.
+    spacing_px : float
+        Mean distance between neighbouring corners, pixels.
+    spacing_cv : float
+        Largest std/mean of the spacings along a row or a column.
+    mean_abs_cos : float
+        Mean |cos| between row and column directions.
+    homography_residual_px : float
+        Largest distance of a corner from the grid's best homography, pixels.
+    snapped_fraction : float
+        Fraction of grid points snapped to a Shi-Tomasi candidate.
+    col_direction, row_direction : (2,) ndarray
+        Unit image directions of increasing column and increasing row.
+    """
+
+    corners: np.ndarray
+    cols: int
+    rows: int
+    spacing_px: float
+    spacing_cv: float
+    mean_abs_cos: float
+    homography_residual_px: float
+    snapped_fraction: float
+    col_direction: np.ndarray
+    row_direction: np.ndarray
+
+    @property
+    def grid(self) -> np.ndarray:
+        """Corners as a (rows, cols, 2) array."""
+        return self.corners.reshape(self.rows, self.cols, 2)
+
+
+@dataclass(frozen=True)
+class DetectionResult:
+    """Outcome of :func:`detect_board`: a detection, or the named reason there is none.
+
+    ``reason`` is one of ``too_few_candidates``, ``no_lattice``, ``board_not_found``,
+    ``grid_incomplete``, ``spacing_irregular``, ``not_orthogonal``,
+    ``homography_inconsistent``, ``board_too_small``.
+    """
+
+    detection: BoardDetection | None
+    reason: str | None
+    candidates: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
+
+    @property
+    def ok(self) -> bool:
+        return self.detection is not None
+
+
+def object_points(cols: int, rows: int, square_size_m: float) -> np.ndarray:
+    """Board corners in the board frame, row-major: (i * square, j * square, 0), metres.
+
+    Returns
+    -------
+    (rows * cols, 3) float32 ndarray
+    """
+    j, i = np.mgrid[0:rows, 0:cols]
+    pts = np.zeros((rows * cols, 3), np.float32)
+    pts[:, 0] = i.ravel() * square_size_m
+    pts[:, 1] = j.ravel() * square_size_m
+    return pts
+
+
+def outer_corners(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
+    """The four outer corners (up-left, up-right, down-right, down-left), (4, 2)."""
+    g = np.asarray(corners).reshape(rows, cols, 2)
+    return np.array([g[0, 0], g[0, -1], g[-1, -1], g[-1, 0]])
+
+
+def warn_if_square(cols: int, rows: int) -> bool:
+    """Warn that a board with as many rows as columns has no defined orientation."""
+    if cols == rows:
+        warnings.warn(
+            f'a {cols}x{rows} board is square: its orientation is ambiguous, so views may be '
+            'numbered from different corners (harmless for intrinsics, wrong for extrinsics). '
+            'Prefer a board with different numbers of inner corners per row and column.',
+            stacklevel=2)
+        return True
+    return False
+
+
+# ----------------------------------------------------------------------------- stages
+
+
+def _candidates(signed: np.ndarray, count: int, quality: float, min_distance: float,
+                response_smoothing: float) -> np.ndarray:
+    """Shi-Tomasi candidates on the smoothed signed IWE.
+
+    The Shi-Tomasi response (smallest eigenvalue of the structure tensor, what
+    ``cv2.goodFeaturesToTrack`` ranks by) is taken on the signed image: there a crossing
+    is a 2-D feature even when one of its two lines is faint, because the strong line
+    changes polarity at the crossing; on the magnitude it is not. The response has two
+    lobes, one on each side of the crossing along the motion, so it is smoothed before
+    picking local maxima, which gives one candidate per corner.
+    """
+    response = cv2.cornerMinEigenVal(signed.astype(np.float32), 5, 3)
+    if response_smoothing > 0:
+        response = cv2.GaussianBlur(response, (0, 0), response_smoothing)
+    top = float(response.max())
+    if top <= 0:
+        return np.empty((0, 2))
+    r = max(1, int(round(min_distance / 2)))
+    dilated = cv2.dilate(response, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+    peak = (response >= dilated) & (response > quality * top)
+    ys, xs = np.nonzero(peak)
+    order = np.argsort(-response[ys, xs], kind='stable')[:int(count)]
+    return np.stack([xs[order], ys[order]], 1).astype(np.float64)
+
+
+def _lattice_vectors(cands: np.ndarray, tree: cKDTree) -> tuple[np.ndarray, np.ndarray] | None:
+    """The two dominant neighbour displacement vectors of a lattice of points."""
+    k = min(7, cands.shape[0])
+    dist, idx = tree.query(cands, k=k)
+    vec = cands[idx[:, 1:]] - cands[:, None, :]
+    vec = vec.reshape(-1, 2)
+    length = np.hypot(vec[:, 0], vec[:, 1])
+    keep = length > 1e-6
+    vec, length = vec[keep], length[keep]
+    if vec.shape[0] < 8:
+        return None
+    # Nearest-neighbour distance sets the scale; only vectors up to 1.6x it are lattice
+    # edges (diagonals are 1.41x for a square lattice, but are weaker in the histogram).
+    nearest = np.median(dist[:, 1])
+    short = length < 1.6 * nearest
+    angle = np.mod(np.arctan2(vec[short, 1], vec[short, 0]), np.pi)
+    hist, edges = np.histogram(angle, bins=36, range=(0, np.pi))
+    smooth = hist + 0.5 * (np.roll(hist, 1) + np.roll(hist, -1))
+    first = int(np.argmax(smooth))
+    sep = np.minimum(np.abs(np.arange(36) - first), 36 - np.abs(np.arange(36) - first))
+    masked = np.where(sep >= 6, smooth, -1)  # at least 30 degrees apart
+    second = int(np.argmax(masked))
+    if masked[second] <= 0:
+        return None
+    out = []
+    for b in (first, second):
+        centre = 0.5 * (edges[b] + edges[b + 1])
+        d = np.abs(np.angle(np.exp(2j * (angle - centre)))) / 2
+        sel = d < np.radians(10)
+        if sel.sum() < 3:
+            return None
+        vs = vec[short][sel]
+        # Fold onto one half-plane, then average.
+        direction = np.array([np.cos(centre), np.sin(centre)])
+        vs = vs * np.sign(vs @ direction)[:, None]
+        out.append(np.median(vs, axis=0))
+    return out[0], out[1]
+
+
+def _grow_lattice(cands: np.ndarray, tree: cKDTree, a: np.ndarray, b: np.ndarray,
+                  tol_fraction: float = 0.3) -> dict[tuple[int, int], int]:
+    """Assign integer lattice coordinates to candidates by a breadth-first walk."""
+    centroid = cands.mean(axis=0)
+    spacing = min(np.hypot(*a), np.hypot(*b))
+    tol = tol_fraction * spacing
+    order = np.argsort(np.hypot(*(cands - centroid).T))
+    best: dict[tuple[int, int], int] = {}
+    for seed in order[:5]:
+        assigned: dict[tuple[int, int], int] = {(0, 0): int(seed)}
+        used = {int(seed)}
+        local = {(0, 0): (a.copy(), b.copy())}
+        queue = deque([(0, 0)])
+        while queue:
+            ij = queue.popleft()
+            p = cands[assigned[ij]]
+            la, lb = local[ij]
+            for di, dj, step in ((1, 0, la), (-1, 0, -la), (0, 1, lb), (0, -1, -lb)):
+                nb = (ij[0] + di, ij[1] + dj)
+                if nb in assigned:
+                    continue
+                d, k = tree.query(p + step, k=1)
+                if d > tol or int(k) in used:
+                    continue
+                assigned[nb] = int(k)
+                used.add(int(k))
+                actual = cands[k] - p
+                na, nb_vec = la.copy(), lb.copy()
+                if di:
+                    na = actual * di
+                else:
+                    nb_vec = actual * dj
+                local[nb] = (na, nb_vec)
+                queue.append(nb)
+        if len(assigned) > len(best):
+            best = assigned
+        if len(best) >= 0.6 * cands.shape[0]:
+            break
+    return best
+
+
+def _select_window(assigned: dict[tuple[int, int], int], scores: dict[tuple[int, int], float],
+                   cols: int, rows: int) -> tuple[int, int, bool] | None:
+    """Lattice block of cols x rows (or rows x cols) with the largest total X score.
+
+    Returns (i0, j0, transposed): lattice axis i runs along the board's columns unless
+    transposed.
+    """
+    keys = np.array(list(assigned.keys()))
+    i_min, j_min = keys.min(axis=0)
+    i_max, j_max = keys.max(axis=0)
+    ni, nj = i_max - i_min + 1, j_max - j_min + 1
+    table = np.zeros((ni, nj))
+    for (i, j), s in scores.items():
+        table[i - i_min, j - j_min] = s
+    integral = np.zeros((ni + 1, nj + 1))
+    integral[1:, 1:] = table.cumsum(0).cumsum(1)
+    best = None
+    for transposed, (si, sj) in ((False, (cols, rows)), (True, (rows, cols))):
+        if si > ni or sj > nj:
+            continue
+        total = (integral[si:, sj:] - integral[:-si, sj:] - integral[si:, :-sj]
+                 + integral[:-si, :-sj])
+        k = np.unravel_index(np.argmax(total), total.shape)
+        value = float(total[k])
+        if best is None or value > best[0]:
+            best = (value, int(k[0]) + int(i_min), int(k[1]) + int(j_min), transposed)
+        if cols == rows:
+            break
+    if best is None:
+        return None
+    return best[1], best[2], best[3]
+
+
+def _grid_loss(flat: np.ndarray, shape: tuple[int, int], targets: np.ndarray,
+               target_weight: np.ndarray, spacing: float, w_spacing: float, w_ortho: float
+               ) -> tuple[float, np.ndarray]:
+    """Paper's grid model loss (proximity + spacing uniformity + orthogonality) and gradient."""
+    rows, cols = shape
+    g = flat.reshape(rows, cols, 2)
+    grad = np.zeros_like(g)
+    s2 = spacing * spacing
+    # Proximity to the nearest candidate (truncated beyond the snap radius via weights).
+    diff = g - targets
+    loss = float(np.sum(target_weight[..., None] * diff * diff)) / s2
+    grad += 2 * target_weight[..., None] * diff / s2
+    # Spacing uniformity: neighbouring spacings along a row (column) should be equal.
+    for axis in (0, 1):
+        d = np.diff(g, axis=axis)
+        length = np.sqrt(np.sum(d * d, axis=-1)) + 1e-9
+        dl = np.diff(length, axis=axis)
+        loss += w_spacing * float(np.sum(dl * dl)) / s2
+        # d loss / d length
+        gl = np.zeros_like(length)
+        if axis == 0:
+            gl[1:] += 2 * dl
+            gl[:-1] -= 2 * dl
+        else:
+            gl[:, 1:] += 2 * dl
+            gl[:, :-1] -= 2 * dl
+        gl *= w_spacing / s2
+        gd = gl[..., None] * d / length[..., None]
+        if axis == 0:
+            grad[1:] += gd
+            grad[:-1] -= gd
+        else:
+            grad[:, 1:] += gd
+            grad[:, :-1] -= gd
+    # Orthogonality: cos^2 between the row and column steps at each cell.
+    dr = g[1:, :-1] - g[:-1, :-1]   # down
+    dc = g[:-1, 1:] - g[:-1, :-1]   # right
+    nr = np.sqrt(np.sum(dr * dr, -1)) + 1e-9
+    nc = np.sqrt(np.sum(dc * dc, -1)) + 1e-9
+    dot = np.sum(dr * dc, -1)
+    cos = dot / (nr * nc)
+    loss += w_ortho * float(np.sum(cos * cos))
+    # d cos / d dr = dc/(nr nc) - cos dr / nr^2 ; similarly for dc.
+    gcos = 2 * w_ortho * cos
+    g_dr = gcos[..., None] * (dc / (nr * nc)[..., None] - cos[..., None] * dr / (nr * nr)[..., None])
+    g_dc = gcos[..., None] * (dr / (nr * nc)[..., None] - cos[..., None] * dc / (nc * nc)[..., None])
+    grad[1:, :-1] += g_dr
+    grad[:-1, :-1] -= g_dr + g_dc
+    grad[:-1, 1:] += g_dc
+    return loss, grad.ravel()
+
+
+def _fit_grid_model(grid: np.ndarray, cands: np.ndarray, tree: cKDTree, spacing: float,
+                    max_snap: float, iterations: int = 3) -> np.ndarray:
+    """Optimize all grid points (paper): proximity, spacing and orthogonality terms."""
+    rows, cols = grid.shape[:2]
+    g = grid.copy()
+    for _ in range(iterations):
+        d, k = tree.query(g.reshape(-1, 2), k=1)
+        targets = cands[k].reshape(rows, cols, 2)
+        weight = (d < max_snap).astype(float).reshape(rows, cols)
+        res = minimize(_grid_loss, g.ravel(), jac=True, method='L-BFGS-B',
+                       args=((rows, cols), targets, weight, spacing, 0.05, 0.02),
+                       options={'maxiter': 60})
+        g = res.x.reshape(rows, cols, 2)
+    return g
+
+
+def _snap(grid: np.ndarray, cands: np.ndarray, tree: cKDTree, max_dist: float
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Snap grid points one-to-one to the nearest unused candidates (greedy by distance)."""
+    pts = grid.reshape(-1, 2)
+    k = min(4, cands.shape[0])
+    dist, idx = tree.query(pts, k=k)
+    dist = dist.reshape(pts.shape[0], k)
+    idx = idx.reshape(pts.shape[0], k)
+    out = pts.copy()
+    snapped = np.zeros(pts.shape[0], bool)
+    used: set[int] = set()
+    pairs = sorted((float(dist[p, r]), p, int(idx[p, r])) for p in range(pts.shape[0])
+                   for r in range(k) if dist[p, r] <= max_dist)
+    for _, p, c in pairs:
+        if snapped[p] or c in used:
+            continue
+        out[p] = cands[c]
+        snapped[p] = True
+        used.add(c)
+    return out.reshape(grid.shape), snapped.reshape(grid.shape[:2])
+
+
+def _detrended_cv(lengths: np.ndarray) -> np.ndarray:
+    """std/mean of spacings along the last axis after removing a linear trend.
+
+    Perspective makes spacings shrink steadily along a row and lens distortion bends
+    them smoothly; what a bad grid adds is irregular. The trend is fitted per row.
+    """
+    n = lengths.shape[-1]
+    if n < 3:
+        return lengths.std(axis=-1) / lengths.mean(axis=-1)
+    k = np.arange(n) - (n - 1) / 2
+    slope = (lengths * k).sum(-1) / (k * k).sum()
+    resid = lengths - lengths.mean(-1, keepdims=True) - slope[..., None] * k
+    return np.sqrt((resid * resid).sum(-1) / (n - 2)) / lengths.mean(-1)
+
+
+def _spacing_stats(grid: np.ndarray, detrend: bool = True) -> tuple[float, float, float]:
+    """(mean spacing, largest std/mean over rows and columns, mean |cos|) of a grid."""
+    d_row = np.hypot(*np.moveaxis(np.diff(grid, axis=1), -1, 0))   # (rows, cols-1)
+    d_col = np.hypot(*np.moveaxis(np.diff(grid, axis=0), -1, 0))   # (rows-1, cols)
+    if detrend:
+        cv_rows = _detrended_cv(d_row)
+        cv_cols = _detrended_cv(d_col.T)
+    else:
+        cv_rows = d_row.std(axis=1) / d_row.mean(axis=1)
+        cv_cols = d_col.std(axis=0) / d_col.mean(axis=0)
+    dr = grid[1:, :-1] - grid[:-1, :-1]
+    dc = grid[:-1, 1:] - grid[:-1, :-1]
+    cos = np.sum(dr * dc, -1) / (np.hypot(*np.moveaxis(dr, -1, 0)) * np.hypot(*np.moveaxis(dc, -1, 0)))
+    spacing = 0.5 * (d_row.mean() + d_col.mean())
+    return float(spacing), float(max(cv_rows.max(), cv_cols.max())), float(np.mean(np.abs(cos)))
+
+
+def _disk_offsets(radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets d of one half-disk (d and -d counted once) and their Gaussian weights."""
+    r = int(np.ceil(radius))
+    dy, dx = np.mgrid[-r:r + 1, -r:r + 1].astype(np.float64)
+    rr = dx * dx + dy * dy
+    half = (dy > 0) | ((dy == 0) & (dx > 0))
+    keep = half & (rr <= radius * radius) & (rr >= 1.0)
+    d = np.stack([dx[keep], dy[keep]], 1)
+    weight = np.exp(-rr[keep] / (2 * (0.6 * radius) ** 2))
+    return d, weight
+
+
+def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
+                   iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel X-junctions of a signed IWE by point antisymmetry.
+
+    At the true motion the signed IWE approximates the derivative of the board's
+    brightness along the motion. Around an X-junction c that derivative is odd:
+    I(c + d) = -I(c - d), because each of the two edge lines changes polarity where it
+    crosses the other. The corner is found by Gauss-Newton on
+    sum_d w(d) (I(c + d) + I(c - d))^2 over a disk of the given radius. The same holds
+    when ON events lag or lead OFF events (the log response of the pixels), so that
+    systematic shift cancels; an outer-ring corner, the end of a line, has no such
+    symmetry.
+
+    Parameters
+    ----------
+    image : (H, W) float ndarray
+        Smoothed signed IWE.
+    corners : (K, 2) ndarray
+        Initial positions, pixels.
+    radius : float
+        Radius of the symmetry disk, pixels (about 0.4 x the corner spacing).
+    iterations : int
+        Gauss-Newton iterations.
+
+    Returns
+    -------
+    corners : (K, 2) float64 ndarray
+        Refined positions.
+    symmetry : (K,) float64 ndarray
+        1 - sum w (I(c+d) + I(c-d))^2 / sum w (I(c+d)^2 + I(c-d)^2): near 1 for an
+        X-junction, near 0 for a line end or noise.
+    """
+    img = image.astype(np.float32)
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=1, scale=0.5)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=1, scale=0.5)
+    d, w = _disk_offsets(radius)
+    c = np.asarray(corners, dtype=np.float64).reshape(-1, 2).copy()
+    start = c.copy()
+    h, wd = img.shape
+
+    def sample(src, pts):
+        xs = np.clip(pts[..., 0], 0, wd - 1.001).astype(np.float32)
+        ys = np.clip(pts[..., 1], 0, h - 1.001).astype(np.float32)
+        return cv2.remap(src, xs, ys, cv2.INTER_LINEAR).astype(np.float64)
+
+    for _ in range(iterations):
+        plus = c[:, None, :] + d[None]
+        minus = c[:, None, :] - d[None]
+        res = sample(img, plus) + sample(img, minus)
+        jx = sample(gx, plus) + sample(gx, minus)
+        jy = sample(gy, plus) + sample(gy, minus)
+        a11 = np.sum(w * jx * jx, 1)
+        a12 = np.sum(w * jx * jy, 1)
+        a22 = np.sum(w * jy * jy, 1)
+        b1 = np.sum(w * jx * res, 1)
+        b2 = np.sum(w * jy * res, 1)
+        det = a11 * a22 - a12 * a12
+        ok = det > 1e-12 * (a11 + a22) ** 2 + 1e-30
+        det = np.where(ok, det, 1.0)
+        step = -np.stack([(a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det], 1)
+        step[~ok] = 0
+        norm = np.hypot(step[:, 0], step[:, 1])
+        step *= np.minimum(1.0, 1.0 / np.maximum(norm, 1e-12))[:, None]
+        c += step
+        # Keep within the disk's reach of the start.
+        off = c - start
+        dist = np.hypot(off[:, 0], off[:, 1])
+        far = dist > radius
+        c[far] = start[far] + off[far] * (radius / dist[far])[:, None]
+        if np.max(norm) < 1e-3:
+            break
+    plus = c[:, None, :] + d[None]
+    minus = c[:, None, :] - d[None]
+    vp, vm = sample(img, plus), sample(img, minus)
+    energy = np.sum(w * (vp * vp + vm * vm), 1)
+    symmetry = 1.0 - np.sum(w * (vp + vm) ** 2, 1) / np.maximum(energy, 1e-30)
+    return c, symmetry
+
+
+def _homography_residual(grid: np.ndarray, camera: CameraModel | None) -> float:
+    """Largest distance of a corner from the grid's least-squares homography, pixels."""
+    rows, cols = grid.shape[:2]
+    pts = grid.reshape(-1, 2)
+    if camera is not None:
+        xn, yn = camera.undistort_normalized(pts[:, 0], pts[:, 1])
+        pts = np.stack([camera.fx * xn + camera.cx, camera.fy * yn + camera.cy], 1)
+    j, i = np.mgrid[0:rows, 0:cols]
+    src = np.stack([i.ravel(), j.ravel()], 1).astype(np.float64)
+    H, _ = cv2.findHomography(src, pts, 0)
+    if H is None:
+        return float('inf')
+    proj = cv2.perspectiveTransform(src.reshape(-1, 1, 2), H).reshape(-1, 2)
+    return float(np.max(np.hypot(*(proj - pts).T)))
+
+
+def _order(grid: np.ndarray) -> np.ndarray:
+    """Re-index a (rows, cols, 2) grid: fixed handedness, first corner well defined.
+
+    Handedness: det[col direction, row direction] > 0 in image coordinates (x right,
+    y down), which is how the board's own axes appear from its front. That leaves a
+    180-degree turn, resolved by pointing the column direction into x >= 0 (ties:
+    y > 0), so the first corner is the board's top-left in any in-plane rotation of less
+    than 90 degrees and a fixed corner otherwise.
+    """
+    col_dir = np.mean(grid[:, 1:] - grid[:, :-1], axis=(0, 1))
+    row_dir = np.mean(grid[1:] - grid[:-1], axis=(0, 1))
+    if col_dir[0] * row_dir[1] - col_dir[1] * row_dir[0] < 0:
+        grid = grid[:, ::-1]
+        col_dir = -col_dir
+    if col_dir[0] < 0 or (abs(col_dir[0]) < 1e-9 and col_dir[1] < 0):
+        grid = grid[::-1, ::-1]
+    return np.ascontiguousarray(grid)
+
+
+def detect_board(
+    iwe: np.ndarray,
+    *,
+    cols: int,
+    rows: int,
+    params: CornerParams = CornerParams(),
+    camera: CameraModel | None = None,
+) -> DetectionResult:
+    """Find the inner corners of a cols x rows checkerboard on a signed IWE.
+
+    Parameters
+    ----------
+    iwe : (H, W) ndarray
+        Signed (polarity-weighted) IWE of one window.
+    cols, rows : int
+        Inner corners per row and per column.
+    params : CornerParams
+    camera : CameraModel, optional
+        Current camera estimate; with it, the homography check runs on undistorted
+        corners and can be strict even for strong lenses.
+
+    Returns
+    -------
+    DetectionResult
+        The detection, or the named reason for failing.
+    """
+    n_corners = cols * rows
+    image = iwe.astype(np.float32)
+    smooth = cv2.GaussianBlur(image, (0, 0), params.smoothing_px)
+    cands = _candidates(smooth, params.candidates_factor * n_corners, params.quality_level,
+                        params.min_distance_px, params.response_smoothing_px)
+    if cands.shape[0] < 0.8 * n_corners:
+        return DetectionResult(None, 'too_few_candidates', cands)
+    tree = cKDTree(cands)
+    vectors = _lattice_vectors(cands, tree)
+    if vectors is None:
+        return DetectionResult(None, 'no_lattice', cands)
+    a, b = vectors
+    assigned = _grow_lattice(cands, tree, a, b)
+    if len(assigned) < 0.7 * n_corners:
+        return DetectionResult(None, 'no_lattice', cands)
+    lattice_spacing = float(min(np.hypot(*a), np.hypot(*b)))
+    if lattice_spacing < params.min_spacing_px:
+        return DetectionResult(None, 'board_too_small', cands)
+    radius = params.symmetry_radius_fraction * lattice_spacing
+    keys = list(assigned.keys())
+    refined_cands, symmetry = refine_corners(smooth, cands[[assigned[k] for k in keys]], radius,
+                                             iterations=4)
+    # Outer-ring line ends get no credit: only X-junctions make the board window.
+    scores = {k: float(s) if s > params.min_symmetry else 0.0 for k, s in zip(keys, symmetry)}
+    window = _select_window(assigned, scores, cols, rows)
+    if window is None:
+        return DetectionResult(None, 'board_not_found', cands)
+    i0, j0, transposed = window
+    ni, nj = (rows, cols) if transposed else (cols, rows)
+    # Initial grid: homography from lattice coordinates of the X-junctions in the window
+    # to their image positions, evaluated at every grid point.
+    src, dst = [], []
+    for key, p, s in zip(keys, refined_cands, symmetry):
+        if i0 <= key[0] < i0 + ni and j0 <= key[1] < j0 + nj and s > params.min_symmetry:
+            src.append(key)
+            dst.append(p)
+    if len(src) < max(4, 0.5 * n_corners):
+        return DetectionResult(None, 'board_not_found', cands)
+    H, _ = cv2.findHomography(np.array(src, float), np.array(dst, float), 0)
+    if H is None:
+        return DetectionResult(None, 'board_not_found', cands)
+    r_idx, c_idx = np.mgrid[0:rows, 0:cols]
+    if transposed:
+        lattice = np.stack([i0 + r_idx, j0 + c_idx], -1)
+    else:
+        lattice = np.stack([i0 + c_idx, j0 + r_idx], -1)
+    grid = cv2.perspectiveTransform(lattice.reshape(-1, 1, 2).astype(np.float64), H
+                                    ).reshape(rows, cols, 2)
+    spacing, _, _ = _spacing_stats(grid)
+    if not np.isfinite(spacing) or spacing < params.min_spacing_px:
+        return DetectionResult(None, 'board_too_small', cands)
+    # Grid model and snapping (paper), against the refined X-junction candidates.
+    good = symmetry > params.min_symmetry
+    if good.sum() < 4:
+        return DetectionResult(None, 'board_not_found', cands)
+    snap_cands = refined_cands[good]
+    snap_tree = cKDTree(snap_cands)
+    max_snap = params.max_snap_fraction * spacing
+    grid = _fit_grid_model(grid, snap_cands, snap_tree, spacing, max_snap)
+    grid, snapped = _snap(grid, snap_cands, snap_tree, max_snap)
+    snapped_fraction = float(snapped.mean())
+    if snapped_fraction < params.min_snapped_fraction:
+        return DetectionResult(None, 'grid_incomplete', cands)
+    h, w = iwe.shape
+    margin = 1 + radius
+    inside = ((grid[..., 0] >= margin) & (grid[..., 0] <= w - 1 - margin)
+              & (grid[..., 1] >= margin) & (grid[..., 1] <= h - 1 - margin))
+    if not inside.all():
+        return DetectionResult(None, 'grid_incomplete', cands)
+    spacing, spacing_cv, mean_cos = _spacing_stats(grid, params.detrend_spacing)
+    if spacing_cv > params.tau_spacing:
+        return DetectionResult(None, 'spacing_irregular', cands)
+    if mean_cos > params.tau_orthogonality:
+        return DetectionResult(None, 'not_orthogonal', cands)
+    radius = params.symmetry_radius_fraction * spacing
+    refined, symmetry = refine_corners(smooth, grid.reshape(-1, 2), radius)
+    refined = refined.reshape(rows, cols, 2)
+    if np.any(symmetry < params.min_symmetry):
+        return DetectionResult(None, 'grid_incomplete', cands)
+    residual = _homography_residual(refined, camera)
+    if residual > params.max_homography_residual * spacing and (
+            camera is not None or residual > 2 * params.max_homography_residual * spacing):
+        return DetectionResult(None, 'homography_inconsistent', cands)
+    ordered = _order(refined)
+    col_dir = np.mean(ordered[:, 1:] - ordered[:, :-1], axis=(0, 1))
+    row_dir = np.mean(ordered[1:] - ordered[:-1], axis=(0, 1))
+    detection = BoardDetection(
+        corners=ordered.reshape(-1, 2), cols=cols, rows=rows, spacing_px=spacing,
+        spacing_cv=spacing_cv, mean_abs_cos=mean_cos, homography_residual_px=residual,
+        snapped_fraction=snapped_fraction,
+        col_direction=col_dir / np.hypot(*col_dir), row_direction=row_dir / np.hypot(*row_dir))
+    return DetectionResult(detection, None, cands)

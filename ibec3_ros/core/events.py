@@ -1,0 +1,345 @@
+"""Event batches and their time windows (stage 1 of IBEC3).
+
+An :class:`EventBatch` holds events as four parallel numpy arrays. Timestamps are
+seconds (float64) relative to an integer base time in nanoseconds, so a batch keeps
+sub-nanosecond resolution however long the recording is (float32 seconds would lose
+microseconds after a few minutes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from ..errors import EventDataError
+
+__all__ = ['EventBatch', 'EventWindow', 'WindowCutter', 'iter_windows', 'concatenate']
+
+
+@dataclass(frozen=True)
+class EventBatch:
+    """Events of one sensor, sorted by time.
+
+    Attributes
+    ----------
+    x, y : (N,) uint16 ndarray
+        Pixel column and row.
+    t : (N,) float64 ndarray
+        Time in seconds relative to ``t0_ns``; non-decreasing.
+    p : (N,) int8 ndarray
+        Polarity, +1 (ON, brighter) or -1 (OFF, darker).
+    t0_ns : int
+        Base time in nanoseconds (ROS time or sensor time) that ``t`` is relative to.
+    width, height : int
+        Sensor size in pixels.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    t: np.ndarray
+    p: np.ndarray
+    t0_ns: int
+    width: int
+    height: int
+
+    @classmethod
+    def from_arrays(
+        cls,
+        x: np.ndarray,
+        y: np.ndarray,
+        t_ns: np.ndarray,
+        polarity: np.ndarray,
+        *,
+        width: int,
+        height: int,
+        t0_ns: int | None = None,
+        check: bool = True,
+    ) -> 'EventBatch':
+        """Build a batch from raw arrays with absolute integer-nanosecond times.
+
+        Parameters
+        ----------
+        x, y : (N,) array_like of int
+            Pixel coordinates.
+        t_ns : (N,) array_like of int
+            Absolute times in nanoseconds.
+        polarity : (N,) array_like of bool or int
+            ON (true, 1, +1) or OFF (false, 0, -1).
+        width, height : int
+            Sensor size in pixels.
+        t0_ns : int, optional
+            Base time; defaults to the first event's time.
+        check : bool
+            Validate coordinates and time order (raises :class:`EventDataError`).
+        """
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        x = np.asarray(x)
+        y = np.asarray(y)
+        polarity = np.asarray(polarity)
+        n = t_ns.shape[0]
+        if not (x.shape == y.shape == polarity.shape == (n,)):
+            raise EventDataError(
+                f'x, y, t and polarity must be 1-D arrays of one length, got shapes '
+                f'{x.shape}, {y.shape}, {t_ns.shape}, {polarity.shape}')
+        if width <= 0 or height <= 0:
+            raise EventDataError(f'sensor size must be positive, got {width}x{height}')
+        if t0_ns is None:
+            t0_ns = int(t_ns[0]) if n else 0
+        p = np.where(polarity.astype(np.int8) > 0, 1, -1).astype(np.int8)
+        batch = cls(
+            x=x.astype(np.uint16, copy=False),
+            y=y.astype(np.uint16, copy=False),
+            t=(t_ns - np.int64(t0_ns)).astype(np.float64) * 1e-9,
+            p=p,
+            t0_ns=int(t0_ns),
+            width=int(width),
+            height=int(height),
+        )
+        if check:
+            batch.validate()
+        return batch
+
+    @classmethod
+    def empty(cls, width: int, height: int, t0_ns: int = 0) -> 'EventBatch':
+        """Return a batch without events."""
+        return cls(
+            x=np.zeros(0, np.uint16), y=np.zeros(0, np.uint16), t=np.zeros(0, np.float64),
+            p=np.zeros(0, np.int8), t0_ns=int(t0_ns), width=int(width), height=int(height))
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last event in seconds (0 for fewer than 2 events)."""
+        return float(self.t[-1] - self.t[0]) if len(self) > 1 else 0.0
+
+    def validate(self) -> None:
+        """Raise :class:`EventDataError` for out-of-sensor pixels or decreasing time."""
+        if len(self) == 0:
+            return
+        if int(self.x.max()) >= self.width or int(self.y.max()) >= self.height:
+            raise EventDataError(
+                f'events outside the {self.width}x{self.height} sensor '
+                f'(max x {int(self.x.max())}, max y {int(self.y.max())})')
+        if np.any(np.diff(self.t) < 0):
+            raise EventDataError('event timestamps decrease; sort the events or split the stream')
+        if not np.all(np.isfinite(self.t)):
+            raise EventDataError('event timestamps are not finite')
+
+    def slice(self, start: int, stop: int) -> 'EventBatch':
+        """Return events ``start:stop`` as a batch sharing memory with this one."""
+        return EventBatch(self.x[start:stop], self.y[start:stop], self.t[start:stop],
+                          self.p[start:stop], self.t0_ns, self.width, self.height)
+
+    def rebased(self, t0_ns: int) -> 'EventBatch':
+        """Return the same events with times relative to another base ``t0_ns``."""
+        shift_s = (self.t0_ns - int(t0_ns)) * 1e-9
+        return EventBatch(self.x, self.y, self.t + shift_s, self.p, int(t0_ns),
+                          self.width, self.height)
+
+
+@dataclass(frozen=True)
+class EventWindow:
+    """The events of one time window.
+
+    Attributes
+    ----------
+    index : int
+        Running number of the window in its stream.
+    t_start, t_end : float
+        Window bounds in seconds relative to ``events.t0_ns``.
+    events : EventBatch
+        Events with ``t_start <= t < t_end``.
+    """
+
+    index: int
+    t_start: float
+    t_end: float
+    events: EventBatch
+
+    @property
+    def t_ref(self) -> float:
+        """Reference time of the window (its middle), seconds relative to ``events.t0_ns``."""
+        return 0.5 * (self.t_start + self.t_end)
+
+    @property
+    def t_ref_ns(self) -> int:
+        """Reference time of the window as absolute integer nanoseconds."""
+        return self.events.t0_ns + int(round(self.t_ref * 1e9))
+
+
+def iter_windows(
+    batch: EventBatch,
+    *,
+    window_s: float,
+    overlap: float = 0.0,
+    start_s: float | None = None,
+    first_index: int = 0,
+) -> Iterator[EventWindow]:
+    """Cut a batch into fixed windows, optionally overlapping (sliding windows).
+
+    Parameters
+    ----------
+    batch : EventBatch
+        Time-sorted events.
+    window_s : float
+        Window duration in seconds (> 0).
+    overlap : float
+        Fraction of a window shared with the next one, in [0, 1). 0.5 starts a new
+        window every half window.
+    start_s : float, optional
+        Start of the first window (seconds relative to ``batch.t0_ns``); defaults to
+        the first event's time.
+    first_index : int
+        Index given to the first window.
+
+    Yields
+    ------
+    EventWindow
+        Every window that ends at or before the last event; the last partial window is
+        not yielded (a live stream completes it later).
+    """
+    if window_s <= 0:
+        raise ValueError(f'window_s must be positive, got {window_s}')
+    if not 0.0 <= overlap < 1.0:
+        raise ValueError(f'overlap must be in [0, 1), got {overlap}')
+    if len(batch) == 0:
+        return
+    step_s = window_s * (1.0 - overlap)
+    t_first = float(batch.t[0]) if start_s is None else float(start_s)
+    t_last = float(batch.t[-1])
+    n_windows = int(np.floor((t_last - t_first - window_s) / step_s + 1e-9)) + 1
+    if n_windows <= 0:
+        return
+    starts = t_first + step_s * np.arange(n_windows)
+    lo = np.searchsorted(batch.t, starts, side='left')
+    hi = np.searchsorted(batch.t, starts + window_s, side='left')
+    for k in range(n_windows):
+        yield EventWindow(first_index + k, float(starts[k]), float(starts[k] + window_s),
+                          batch.slice(int(lo[k]), int(hi[k])))
+
+
+def concatenate(batches: list[EventBatch]) -> EventBatch:
+    """Join time-ordered batches of one sensor into one batch (times rebased to the first)."""
+    if not batches:
+        raise EventDataError('nothing to concatenate')
+    first = batches[0]
+    for other in batches[1:]:
+        if (other.width, other.height) != (first.width, first.height):
+            raise EventDataError('cannot join batches of different sensor sizes')
+    t0 = first.t0_ns
+    return EventBatch(
+        x=np.concatenate([b.x for b in batches]),
+        y=np.concatenate([b.y for b in batches]),
+        t=np.concatenate([b.t + (b.t0_ns - t0) * 1e-9 for b in batches]),
+        p=np.concatenate([b.p for b in batches]),
+        t0_ns=t0, width=first.width, height=first.height)
+
+
+class WindowCutter:
+    """Cut a live stream of event batches into (sliding) windows.
+
+    Batches arrive in time order; each :meth:`push` returns the windows that became
+    complete. Bad timing is handled, never fatal:
+
+    - events out of order inside a batch are sorted (counted in ``unsorted_batches``);
+    - a batch that starts before the previous one ended (the driver restarted, or a
+      bag looped) resets the cutter (counted in ``time_resets``);
+    - a gap longer than ``max_gap_s`` skips the empty windows it would make (counted in
+      ``time_jumps``).
+
+    Parameters
+    ----------
+    window_s : float
+        Window duration, seconds.
+    overlap : float
+        Fraction of a window shared with the next one, in [0, 1).
+    max_gap_s : float
+        Gaps longer than this restart the windows at the next event.
+    backwards_tolerance_s : float
+        Jitter tolerated between batches before time counts as going backwards.
+    """
+
+    def __init__(self, window_s: float, overlap: float = 0.0, *, max_gap_s: float = 1.0,
+                 backwards_tolerance_s: float = 1e-3) -> None:
+        if window_s <= 0 or not 0.0 <= overlap < 1.0:
+            raise ValueError('window_s must be positive and overlap in [0, 1)')
+        self.window_ns = int(round(window_s * 1e9))
+        self.step_ns = max(1, int(round(window_s * (1.0 - overlap) * 1e9)))
+        self.max_gap_ns = int(max_gap_s * 1e9)
+        self.tolerance_ns = int(backwards_tolerance_s * 1e9)
+        self.next_index = 0
+        self.unsorted_batches = 0
+        self.time_resets = 0
+        self.time_jumps = 0
+        self._pending: list[EventBatch] = []
+        self._start_ns: int | None = None
+        self._last_ns: int | None = None
+
+    def reset(self) -> None:
+        """Forget pending events; the next batch starts new windows."""
+        self._pending.clear()
+        self._start_ns = None
+        self._last_ns = None
+
+    @property
+    def pending_events(self) -> int:
+        return sum(len(b) for b in self._pending)
+
+    def push(self, batch: EventBatch) -> list[EventWindow]:
+        """Add a batch; return the windows it completed."""
+        if len(batch) == 0:
+            return []
+        if np.any(np.diff(batch.t) < 0):
+            order = np.argsort(batch.t, kind='stable')
+            batch = EventBatch(batch.x[order], batch.y[order], batch.t[order], batch.p[order],
+                               batch.t0_ns, batch.width, batch.height)
+            self.unsorted_batches += 1
+        first_ns = batch.t0_ns + int(round(float(batch.t[0]) * 1e9))
+        last_ns = batch.t0_ns + int(round(float(batch.t[-1]) * 1e9))
+        if self._last_ns is not None and first_ns < self._last_ns - self.tolerance_ns:
+            self.time_resets += 1
+            self.reset()
+        elif self._last_ns is not None and first_ns - self._last_ns > self.max_gap_ns:
+            self.time_jumps += 1
+            self._pending.clear()
+            self._start_ns = None
+        if self._start_ns is None:
+            self._start_ns = first_ns
+        if self._pending and (batch.width, batch.height) != (self._pending[0].width,
+                                                             self._pending[0].height):
+            self.reset()
+            self._start_ns = first_ns
+        self._pending.append(batch)
+        self._last_ns = max(last_ns, self._last_ns or last_ns)
+        windows: list[EventWindow] = []
+        if self._last_ns < self._start_ns + self.window_ns:
+            return windows
+        joined = concatenate(self._pending).rebased(self._start_ns)
+        while self._start_ns + self.window_ns <= self._last_ns:
+            end_s = self.window_ns * 1e-9
+            lo = 0
+            hi = int(np.searchsorted(joined.t, end_s, side='left'))
+            windows.append(EventWindow(self.next_index, 0.0, end_s, joined.slice(lo, hi)))
+            self.next_index += 1
+            self._start_ns += self.step_ns
+            cut = int(np.searchsorted(joined.t, self.step_ns * 1e-9, side='left'))
+            joined = joined.slice(cut, len(joined)).rebased(self._start_ns)
+        self._pending = [joined] if len(joined) else []
+        return windows
+
+    def drop_before(self, t_ns: int) -> int:
+        """Drop pending events older than ``t_ns`` (bounded memory); return how many."""
+        if not self._pending:
+            return 0
+        joined = concatenate(self._pending)
+        cut = int(np.searchsorted(joined.t, (t_ns - joined.t0_ns) * 1e-9, side='left'))
+        if cut:
+            self._pending = [joined.slice(cut, len(joined))]
+            if self._start_ns is not None and self._start_ns < t_ns:
+                steps = -(-(t_ns - self._start_ns) // self.step_ns)
+                self._start_ns += steps * self.step_ns
+        return cut

@@ -1,0 +1,468 @@
+"""Motion fit by contrast maximization: one image-plane velocity per window (IBEC3 Sec. 3.2).
+
+The velocity v (px/s) maximizes the contrast of the IWE of the window's events warped
+to the window's middle (eq. 4). The objective is the paper's R1 (eq. 6, after
+Stoffregen and Kleeman) or the IWE's variance.
+
+Search, coarse to fine, so that the fit cannot lock onto a wrong local optimum:
+
+1. a grid of velocities on a 16x downsampled count image, all grid points voted in one
+   ``np.bincount`` (velocities x events), over the whole allowed speed range;
+2. a finer local grid at 4x downsampling around the best point;
+3. L-BFGS on the full-resolution objective with its analytic gradient (the chain rule
+   through bilinear voting, :class:`~ibec3_ros.core.iwe.BilinearVotes`), started from
+   the better of the grid's best and the previous window's velocity (warm start).
+
+Events are subsampled (evenly, which keeps the time distribution) where it does not
+cost accuracy: to a few thousand for the grids and to ``max_events`` for L-BFGS.
+
+References
+----------
+.. [1] G. Gallego, H. Rebecq, D. Scaramuzza, "A Unifying Contrast Maximization
+   Framework for Event Cameras", CVPR 2018. :DOI:`10.1109/CVPR.2018.00407`
+.. [2] T. Stoffregen, L. Kleeman, "Event Cameras, Contrast Maximization and Reward
+   Functions: An Analysis", CVPR 2019. :DOI:`10.1109/CVPR.2019.01258`
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.optimize import minimize
+
+from .iwe import BilinearVotes, warp_events
+
+__all__ = ['MotionFit', 'AffineFlow', 'fit_velocity', 'refine_affine_flow', 'contrast', 'OBJECTIVES']
+
+OBJECTIVES = ('r1', 'variance')
+
+
+@dataclass(frozen=True)
+class MotionFit:
+    """Result of :func:`fit_velocity`.
+
+    Attributes
+    ----------
+    velocity_px_s : (2,) ndarray
+        Fitted image-plane velocity (vx, vy), pixels per second.
+    contrast : float
+        Variance of the IWE at the fitted velocity (the optimizer's events, smoothed as in
+        the objective).
+    contrast_zero_motion : float
+        The same at v = 0: the fit must beat it to be worth anything.
+    evaluations : int
+        Objective evaluations spent by the local optimizer.
+    events_used : int
+        Events used by the local optimizer.
+    """
+
+    velocity_px_s: np.ndarray
+    contrast: float
+    contrast_zero_motion: float
+    evaluations: int
+    events_used: int
+
+    @property
+    def speed_px_s(self) -> float:
+        return float(np.hypot(*self.velocity_px_s))
+
+    @property
+    def gain(self) -> float:
+        """Contrast relative to zero motion (1 means no better than not warping)."""
+        if self.contrast_zero_motion <= 0:
+            return float('inf') if self.contrast > 0 else 1.0
+        return float(self.contrast / self.contrast_zero_motion)
+
+
+def _objective(image: np.ndarray, kind: str, epsilon: float) -> tuple[float, np.ndarray]:
+    """Contrast of an IWE and its gradient with respect to every pixel."""
+    if kind == 'r1':
+        # Eq. 6: sum I^2 + sum eps^I. For a polarity-weighted IWE, I < 0 would make eps^I
+        # unbounded, so the exponent is |I|: unchanged for count images, and for signed
+        # ones it still rewards empty pixels, the term's purpose.
+        log_eps = np.float32(np.log(epsilon))
+        expo = np.exp(np.abs(image) * log_eps)
+        value = float(np.dot(image.ravel(), image.ravel()) + expo.sum(dtype=np.float64))
+        grad = 2.0 * image + (log_eps * expo) * np.sign(image)
+        return value, grad
+    if kind == 'variance':
+        mean = image.mean()
+        centred = image - mean
+        value = float(np.mean(centred * centred))
+        return value, (2.0 / image.size) * centred
+    raise ValueError(f'unknown objective {kind!r}; expected one of {OBJECTIVES}')
+
+
+def contrast(
+    x: np.ndarray, y: np.ndarray, dt_s: np.ndarray, weights: np.ndarray | None,
+    velocity_px_s: np.ndarray, shape: tuple[int, int], *,
+    objective: str = 'r1', epsilon: float = 0.5, sigma_px: float = 1.0,
+    with_gradient: bool = False,
+) -> float | tuple[float, np.ndarray]:
+    """Contrast of the IWE for one velocity, optionally with d(contrast)/dv.
+
+    Parameters
+    ----------
+    x, y : (N,) ndarray
+        Event pixel coordinates.
+    dt_s : (N,) ndarray
+        ``t_ref - t`` per event, seconds.
+    weights : (N,) ndarray or None
+        Polarity (+1/-1) for the signed IWE of eq. 5, or None for counts.
+    velocity_px_s : (2,) array_like
+        Velocity, pixels per second.
+    shape : (int, int)
+        (height, width).
+    objective : {'r1', 'variance'}
+    epsilon : float
+        The constant of R1's second term, in (0, 1).
+    sigma_px : float
+        Gaussian smoothing of the IWE before the objective (0 for none), pixels.
+    with_gradient : bool
+        Also return the gradient with respect to the velocity, (2,) ndarray.
+    """
+    v = np.asarray(velocity_px_s, dtype=float)
+    xw, yw = warp_events(x, y, dt_s, v)
+    votes = BilinearVotes(xw, yw, weights, shape)
+    image = votes.image().astype(np.float32)
+    if sigma_px > 0:
+        image = cv2.GaussianBlur(image, (0, 0), sigma_px, borderType=cv2.BORDER_CONSTANT)
+    value, grad_image = _objective(image, objective, epsilon)
+    if not with_gradient:
+        return value
+    grad_image = grad_image.astype(np.float32)
+    if sigma_px > 0:
+        # The Gaussian kernel is symmetric, so blurring is its own adjoint.
+        grad_image = cv2.GaussianBlur(grad_image, (0, 0), sigma_px,
+                                      borderType=cv2.BORDER_CONSTANT)
+    gx, gy = votes.pullback(grad_image)
+    dt = dt_s.astype(np.float32, copy=False)
+    return value, np.array([float(np.dot(gx, dt)), float(np.dot(gy, dt))])
+
+
+def _grid_best(x, y, dt, velocities, shape, scale):
+    """Velocity of a grid whose downsampled count IWE has the highest sum of squares.
+
+    All grid velocities are voted at once: one bincount over (velocity, pixel), with
+    events warped out of the image sent to one extra bin.
+    """
+    height, width = shape
+    hs, ws = height // scale + 1, width // scale + 1
+    inv = np.float32(1.0 / scale)
+    # An offset keeps coordinates positive so that truncation is floor.
+    offset = np.float32(4 * max(hs, ws))
+    xs = (x.astype(np.float32) * inv + offset)[None, :]
+    ys = (y.astype(np.float32) * inv + offset)[None, :]
+    dts = dt.astype(np.float32)[None, :]
+    vx = (velocities[:, 0].astype(np.float32) * inv)[:, None]
+    vy = (velocities[:, 1].astype(np.float32) * inv)[:, None]
+    cx = (xs + vx * dts).astype(np.intp) - int(offset)
+    cy = (ys + vy * dts).astype(np.intp) - int(offset)
+    inside = (cx.view(np.uintp) < ws) & (cy.view(np.uintp) < hs)
+    n_bins = velocities.shape[0] * hs * ws
+    g = np.arange(velocities.shape[0], dtype=np.intp)[:, None] * (hs * ws)
+    flat = np.where(inside, g + cy * ws + cx, n_bins)
+    counts = np.bincount(flat.ravel(), minlength=n_bins + 1)[:n_bins].reshape(
+        velocities.shape[0], hs * ws)
+    scores = np.einsum('ij,ij->i', counts, counts)
+    return velocities[int(np.argmax(scores))], scores
+
+
+# (downsampling factor, half width of the local grid in steps) of the coarse levels; the
+# first level searches the whole speed range.
+_PYRAMID = ((32, 0), (8, 4), (4, 2))
+
+
+def _even_subsample(n: int, limit: int) -> np.ndarray | slice:
+    if n <= limit:
+        return slice(None)
+    return np.linspace(0, n - 1, limit).astype(np.int64)
+
+
+def fit_velocity(
+    x: np.ndarray,
+    y: np.ndarray,
+    t: np.ndarray,
+    p: np.ndarray,
+    *,
+    t_ref: float,
+    shape: tuple[int, int],
+    objective: str = 'r1',
+    epsilon: float = 0.5,
+    sigma_px: float = 1.0,
+    max_speed_px_s: float = 2500.0,
+    max_events: int = 20000,
+    grid_events: int = 2000,
+    initial_velocity_px_s: np.ndarray | None = None,
+    signed: bool = True,
+    ftol: float = 1e-6,
+) -> MotionFit:
+    """Fit one image-plane velocity to a window of events by contrast maximization.
+
+    Parameters
+    ----------
+    x, y, t, p : (N,) ndarray
+        Event columns, rows, times in seconds and polarities (+1/-1), time-sorted.
+    t_ref : float
+        Reference time (seconds, same base as ``t``), normally the window's middle.
+    shape : (int, int)
+        Sensor (height, width).
+    objective : {'r1', 'variance'}
+        Contrast measure: R1 of eq. 6 or the IWE's variance.
+    epsilon : float
+        R1's constant.
+    sigma_px : float
+        Gaussian smoothing of the IWE inside the objective, pixels.
+    max_speed_px_s : float
+        Largest speed the coarse grid searches, pixels per second.
+    max_events : int
+        Events used by the local optimizer (evenly subsampled above it).
+    grid_events : int
+        Events used by each coarse grid.
+    initial_velocity_px_s : (2,) array_like, optional
+        Warm start (e.g. the previous window's velocity); used if it beats the grid.
+    signed : bool
+        Polarity-weighted IWE (eq. 5) in the objective.
+
+    Returns
+    -------
+    MotionFit
+    """
+    if objective not in OBJECTIVES:
+        raise ValueError(f'unknown objective {objective!r}; expected one of {OBJECTIVES}')
+    if not 0 < epsilon < 1:
+        raise ValueError(f'epsilon must be in (0, 1), got {epsilon}')
+    n = x.shape[0]
+    dt = (t_ref - t)
+    weights_all = p.astype(np.float32) if signed else None
+    kwargs = dict(objective=objective, epsilon=epsilon, sigma_px=sigma_px)
+    zero = np.zeros(2)
+    if n < 10:
+        return MotionFit(zero, 0.0, 0.0, 0, n)
+    half_span = max(float(np.max(np.abs(dt))), 1e-6)
+    window_s = 2 * half_span
+
+    # Coarse grids on downsampled count images. A velocity step of scale/window_s moves
+    # the window's first and last events one downsampled pixel apart, so a grid of that
+    # step cannot step over the optimum at that scale.
+    sub = _even_subsample(n, grid_events)
+    xg, yg, dtg = x[sub], y[sub], dt[sub]
+    step = _PYRAMID[0][0] / window_s
+    k = int(np.ceil(max_speed_px_s / step))
+    axis = step * np.arange(-k, k + 1)
+    grid = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
+    grid = grid[np.hypot(grid[:, 0], grid[:, 1]) <= max_speed_px_s + step]
+    best, _ = _grid_best(xg, yg, dtg, grid, shape, _PYRAMID[0][0])
+    warm = None if initial_velocity_px_s is None else np.asarray(initial_velocity_px_s, float)
+    for scale, half_steps in _PYRAMID[1:]:
+        step = scale / window_s
+        axis = step * np.arange(-half_steps, half_steps + 1)
+        local = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
+        near = warm is None or np.max(np.abs(warm - best)) <= half_steps * step
+        centres = [best] if near else [best, warm]
+        grid = np.concatenate([c + local for c in centres])
+        best, _ = _grid_best(xg, yg, dtg, grid, shape, scale)
+
+    # 3: L-BFGS at full resolution on a subsample, velocity scaled to pixels of
+    # displacement at the window's ends so that the problem is well conditioned.
+    sub = _even_subsample(n, max_events)
+    xs, ys, dts = x[sub], y[sub], dt[sub]
+    ws = None if weights_all is None else weights_all[sub]
+    # Sub-pixel dither (fixed seed): without it every event sits on a pixel centre at
+    # v = 0, which makes each zero velocity component a spurious local optimum.
+    dither = np.random.default_rng(12345).uniform(-0.5, 0.5, (2, xs.shape[0])).astype(np.float32)
+    xs = xs.astype(np.float32) + dither[0]
+    ys = ys.astype(np.float32) + dither[1]
+    start = best
+    scale = half_span
+    ref_value = max(contrast(xs, ys, dts, ws, start, shape, **kwargs), 1e-12)
+    evaluations = 0
+
+    def fun(u):
+        nonlocal evaluations
+        evaluations += 1
+        value, grad = contrast(xs, ys, dts, ws, u / scale, shape, with_gradient=True, **kwargs)
+        return -value / ref_value, -grad / (ref_value * scale)
+
+    result = minimize(fun, start * scale, jac=True, method='L-BFGS-B',
+                      options={'maxiter': 40, 'gtol': 1e-5, 'ftol': ftol})
+    velocity = result.x / scale
+    if not np.all(np.isfinite(velocity)):
+        velocity = start
+    # Sharpness against zero motion by the IWE's variance, whatever the objective: R1's
+    # empty-pixel term would make the ratio depend on the event count.
+    variance = dict(objective='variance', epsilon=epsilon, sigma_px=sigma_px)
+    full = contrast(xs, ys, dts, ws, velocity, shape, **variance)
+    zero_value = contrast(xs, ys, dts, ws, zero, shape, **variance)
+    return MotionFit(velocity_px_s=np.asarray(velocity, dtype=float), contrast=float(full),
+                     contrast_zero_motion=float(zero_value), evaluations=evaluations,
+                     events_used=int(xs.shape[0]))
+
+
+@dataclass(frozen=True)
+class PolynomialFlow:
+    """A smooth image-plane flow: a polynomial of the position about a centre.
+
+    v(x) = sum_k c_k m_k(r), r = (x - centre) / radius, with monomials m_k up to
+    ``degree`` (1: affine, 6 parameters; 2: quadratic, 12 parameters).
+
+    Attributes
+    ----------
+    coefficients_px_s : (M, 2) ndarray
+        Flow coefficient of each monomial, pixels per second (row 0: the flow at the
+        centre).
+    centre_px : (2,) ndarray
+    radius_px : float
+    degree : int
+    """
+
+    coefficients_px_s: np.ndarray
+    centre_px: np.ndarray
+    radius_px: float
+    degree: int
+
+    @property
+    def velocity_px_s(self) -> np.ndarray:
+        """Flow at the centre, pixels per second."""
+        return self.coefficients_px_s[0]
+
+    def basis(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Monomials of the normalized position, (M, N) float32."""
+        return _monomials(x, y, self.centre_px, self.radius_px, self.degree)
+
+    def velocity_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flow at positions, (N, 2) pixels per second."""
+        return (self.basis(x, y).T @ self.coefficients_px_s.astype(np.float32))
+
+    def warp(self, x: np.ndarray, y: np.ndarray, dt_s: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Move events by ``dt_s`` along the flow at their position (float32)."""
+        v = self.velocity_at(x, y)
+        dt = dt_s.astype(np.float32, copy=False)
+        return x.astype(np.float32) + dt * v[:, 0], y.astype(np.float32) + dt * v[:, 1]
+
+
+def _monomials(x, y, centre, radius, degree) -> np.ndarray:
+    rx = (x.astype(np.float32) - np.float32(centre[0])) / np.float32(radius)
+    ry = (y.astype(np.float32) - np.float32(centre[1])) / np.float32(radius)
+    terms = [np.ones_like(rx)]
+    if degree >= 1:
+        terms += [rx, ry]
+    if degree >= 2:
+        terms += [rx * rx, rx * ry, ry * ry]
+    return np.stack(terms)
+
+
+def _planar_basis(x, y, centre, radius):
+    """Bases (8, N) of the x and y flow of a moving plane seen by a pinhole camera.
+
+    u = a0 + a1 x + a2 y + a6 x^2 + a7 x y, v = a3 + a4 x + a5 y + a6 x y + a7 y^2
+    (the instantaneous motion field of a plane, Longuet-Higgins 1984), in normalized
+    coordinates about ``centre``.
+    """
+    rx = (x.astype(np.float32) - np.float32(centre[0])) / np.float32(radius)
+    ry = (y.astype(np.float32) - np.float32(centre[1])) / np.float32(radius)
+    one = np.ones_like(rx)
+    zero = np.zeros_like(rx)
+    bx = np.stack([one, rx, ry, zero, zero, zero, rx * rx, rx * ry])
+    by = np.stack([zero, zero, zero, one, rx, ry, rx * ry, ry * ry])
+    return bx, by
+
+
+def refine_flow(
+    x: np.ndarray,
+    y: np.ndarray,
+    t: np.ndarray,
+    p: np.ndarray,
+    *,
+    t_ref: float,
+    shape: tuple[int, int],
+    velocity_px_s: np.ndarray,
+    centre_px: np.ndarray,
+    radius_px: float,
+    degree: int = 2,
+    objective: str = 'r1',
+    epsilon: float = 0.5,
+    sigma_px: float = 1.0,
+    max_events: int = 20000,
+    signed: bool = True,
+    ftol: float = 1e-7,
+) -> PolynomialFlow:
+    """Refine one velocity into a smooth flow field by contrast maximization.
+
+    A hand-held board turns, approaches and tilts, and a lens compresses motion towards
+    the image border, so the image motion varies across the board; one velocity blurs
+    the far corners and shifts them. Starting from the fitted velocity (all other
+    coefficients zero), L-BFGS maximizes the same contrast over the coefficients of a
+    polynomial flow: degree 1 is affine (rotation, zoom, shear), degree 2 adds the
+    curvature that perspective and lens distortion give the flow of a plane.
+
+    Parameters
+    ----------
+    x, y, t, p : (N,) ndarray
+        The window's events.
+    t_ref : float
+        Reference time, seconds.
+    shape : (int, int)
+        Sensor (height, width).
+    velocity_px_s : (2,) ndarray
+        Starting velocity (from :func:`fit_velocity`).
+    centre_px : (2,) ndarray
+        Centre of the expansion (the board's centre), pixels.
+    radius_px : float
+        Typical distance of the board's corners from the centre, pixels.
+    degree : {1, 2}
+
+    Returns
+    -------
+    PolynomialFlow
+    """
+    n = x.shape[0]
+    sub = _even_subsample(n, max_events)
+    dither = np.random.default_rng(12345).uniform(-0.5, 0.5, (2, x[sub].shape[0])).astype(
+        np.float32)
+    xs = x[sub].astype(np.float32) + dither[0]
+    ys = y[sub].astype(np.float32) + dither[1]
+    dt = (t_ref - t[sub]).astype(np.float32)
+    ws = p[sub].astype(np.float32) if signed else None
+    radius = max(float(radius_px), 1.0)
+    basis = _monomials(xs, ys, centre_px, radius, degree)        # (M, N)
+    n_terms = basis.shape[0]
+    basis_dt = basis * dt[None, :]
+    # Coefficients scaled to pixels of displacement at the window's ends.
+    half_span = max(float(np.max(np.abs(dt))), 1e-6)
+
+    def evaluate(u, with_gradient):
+        coef = (u.reshape(n_terms, 2) / half_span).astype(np.float32)
+        xw = xs + coef[:, 0] @ basis_dt
+        yw = ys + coef[:, 1] @ basis_dt
+        votes = BilinearVotes(xw, yw, ws, shape)
+        image = votes.image().astype(np.float32)
+        if sigma_px > 0:
+            image = cv2.GaussianBlur(image, (0, 0), sigma_px, borderType=cv2.BORDER_CONSTANT)
+        value, grad_image = _objective(image, objective, epsilon)
+        if not with_gradient:
+            return value
+        grad_image = grad_image.astype(np.float32)
+        if sigma_px > 0:
+            grad_image = cv2.GaussianBlur(grad_image, (0, 0), sigma_px,
+                                          borderType=cv2.BORDER_CONSTANT)
+        gx, gy = votes.pullback(grad_image)
+        grad = np.stack([basis_dt @ gx, basis_dt @ gy], 1).astype(np.float64)
+        return value, grad.ravel() / half_span
+
+    u0 = np.zeros(2 * n_terms)
+    u0[:2] = np.asarray(velocity_px_s, dtype=float) * half_span
+    ref = max(evaluate(u0, False), 1e-12)
+
+    def fun(u):
+        value, grad = evaluate(u, True)
+        return -value / ref, -grad / ref
+
+    result = minimize(fun, u0, jac=True, method='L-BFGS-B',
+                      options={'maxiter': 80, 'gtol': 1e-6, 'ftol': ftol})
+    u = result.x if np.all(np.isfinite(result.x)) and -result.fun >= 1.0 else u0
+    return PolynomialFlow(u.reshape(n_terms, 2) / half_span, np.asarray(centre_px, float),
+                          radius, degree)

@@ -1,0 +1,286 @@
+"""The IBEC3 pipeline of Fig. 2, window by window, and a calibration session around it.
+
+:func:`process_window` takes one window of events through motion fit, IWE, quality
+checks and corner detection and says what happened (accepted, or the named reason it
+was rejected). :class:`CalibrationSession` keeps the views that add coverage, counts
+every outcome, and calibrates on request. The node and the command line both drive a
+session; neither contains pipeline logic of its own.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+import threading
+import time
+
+import numpy as np
+
+from ..config import Ibec3Config
+from ..errors import CalibrationError
+from .calibration import CalibrationResult, calibrate
+from .camera import CameraModel
+from .corners import BoardDetection, CornerParams, detect_board, object_points, warn_if_square
+from .events import EventWindow
+from .iwe import compute_iwe
+from .motion import MotionFit, fit_velocity
+from .quality import REJECTION_REASONS, WindowQuality, measure_quality, motion_axis_angle_deg
+from .views import Coverage, ViewDatabase
+
+__all__ = ['WindowResult', 'process_window', 'CalibrationSession', 'corner_params']
+
+
+@dataclass(frozen=True)
+class WindowResult:
+    """What happened to one window.
+
+    Attributes
+    ----------
+    index : int
+        Window number in its stream.
+    t_ref_ns : int
+        Reference time (middle) of the window, nanoseconds.
+    n_events : int
+    motion : MotionFit or None
+    quality : WindowQuality or None
+    detection : BoardDetection or None
+        Present when the board was found (even if a later check rejected the window).
+    reason : str or None
+        Rejection reason (a key of :data:`~ibec3_ros.core.quality.REJECTION_REASONS`), or
+        None when accepted.
+    iwe : (H, W) float32 ndarray or None
+        Signed IWE at the fitted motion.
+    axis_angle_deg : float or None
+        Angle between the motion and the nearest board axis, degrees.
+    timings_ms : dict[str, float]
+        Time spent per stage, milliseconds.
+    """
+
+    index: int
+    t_ref_ns: int
+    n_events: int
+    motion: MotionFit | None
+    quality: WindowQuality | None
+    detection: BoardDetection | None
+    reason: str | None
+    iwe: np.ndarray | None
+    axis_angle_deg: float | None
+    timings_ms: dict[str, float]
+
+    @property
+    def accepted(self) -> bool:
+        return self.reason is None
+
+
+def corner_params(config: Ibec3Config) -> CornerParams:
+    """Corner detector options from the configuration."""
+    return CornerParams(quality_level=config.corner_quality_level,
+                        max_snap_fraction=config.max_snap_fraction,
+                        tau_spacing=config.tau_spacing,
+                        tau_orthogonality=config.tau_orthogonality,
+                        max_homography_residual=config.max_homography_residual)
+
+
+def process_window(window: EventWindow, config: Ibec3Config, *,
+                   previous_velocity_px_s: np.ndarray | None = None,
+                   camera: CameraModel | None = None) -> WindowResult:
+    """Run one window through the IBEC3 stages.
+
+    Parameters
+    ----------
+    window : EventWindow
+    config : Ibec3Config
+    previous_velocity_px_s : (2,) ndarray, optional
+        Velocity of the previous window, a warm start for the motion fit.
+    camera : CameraModel, optional
+        Current camera estimate (stricter homography check on undistorted corners).
+
+    Returns
+    -------
+    WindowResult
+    """
+    ev = window.events
+    n = len(ev)
+    shape = (ev.height, ev.width)
+    timings: dict[str, float] = {}
+
+    def done(reason, motion=None, quality=None, detection=None, iwe=None, angle=None):
+        return WindowResult(window.index, window.t_ref_ns, n, motion, quality, detection,
+                            reason, iwe, angle, timings)
+
+    if n < config.min_events:
+        return done('too_few_events')
+    t0 = time.perf_counter()
+    motion = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=window.t_ref, shape=shape,
+                          objective=config.objective, epsilon=config.r1_epsilon,
+                          sigma_px=config.objective_sigma_px,
+                          max_speed_px_s=config.max_speed_px_s,
+                          max_events=config.max_fit_events,
+                          initial_velocity_px_s=previous_velocity_px_s)
+    t1 = time.perf_counter()
+    timings['motion'] = 1e3 * (t1 - t0)
+    # Corners come from the window's central part: the fit needs the whole window to be
+    # robust, but over a shorter span the hand's acceleration and the motion's variation
+    # across the board blur and shift the corners less (errors grow with the span).
+    half = 0.5 * config.corner_window_fraction * (window.t_end - window.t_start)
+    lo, hi = np.searchsorted(ev.t, [window.t_ref - half, window.t_ref + half])
+    iwe = compute_iwe(ev.x[lo:hi], ev.y[lo:hi], ev.t[lo:hi], ev.p[lo:hi],
+                      velocity_px_s=motion.velocity_px_s, t_ref=window.t_ref, shape=shape)
+    t2 = time.perf_counter()
+    timings['iwe'] = 1e3 * (t2 - t1)
+    if motion.speed_px_s < config.min_speed_px_s:
+        return done('slow_motion', motion, iwe=iwe)
+    if motion.gain < config.min_motion_gain:
+        return done('no_motion_gain', motion, iwe=iwe)
+    quality = measure_quality(iwe)
+    t3 = time.perf_counter()
+    timings['quality'] = 1e3 * (t3 - t2)
+    if quality.edge_width_px > config.max_edge_width_px:
+        return done('blurry', motion, quality, iwe=iwe)
+    result = detect_board(iwe, cols=config.board_cols, rows=config.board_rows,
+                          params=corner_params(config), camera=camera)
+    timings['corners'] = 1e3 * (time.perf_counter() - t3)
+    if not result.ok:
+        return done(result.reason, motion, quality, iwe=iwe)
+    det = result.detection
+    angle = motion_axis_angle_deg(motion.velocity_px_s, det.col_direction, det.row_direction)
+    if angle < config.max_axis_angle_deg:
+        return done('motion_along_board_axis', motion, quality, det, iwe, angle)
+    return done(None, motion, quality, det, iwe, angle)
+
+
+@dataclass
+class SessionStats:
+    """Counters of a calibration session."""
+
+    windows_processed: int = 0
+    windows_accepted: int = 0
+    rejections: Counter = field(default_factory=Counter)
+    views_added: int = 0
+    views_replaced: int = 0
+    views_redundant: int = 0
+
+
+class CalibrationSession:
+    """Views, counters and calibration of one run; safe to use from several threads.
+
+    Parameters
+    ----------
+    config : Ibec3Config
+    width, height : int
+        Sensor size, pixels.
+    """
+
+    def __init__(self, config: Ibec3Config, width: int, height: int) -> None:
+        self._lock = threading.RLock()
+        self.config = config
+        self.width = int(width)
+        self.height = int(height)
+        warn_if_square(config.board_cols, config.board_rows)
+        self.views = ViewDatabase(config.board_cols, config.board_rows, self.width, self.height,
+                                  min_distance=config.coverage_min_distance,
+                                  min_views=config.min_views, ready_views=config.ready_views,
+                                  max_views=config.max_views)
+        self.stats = SessionStats()
+        self.estimate: CameraModel | None = None
+        self._estimate_views = 0
+        self._previous_velocity: np.ndarray | None = None
+        self.last_result: CalibrationResult | None = None
+
+    def reconfigure(self, config: Ibec3Config) -> None:
+        """Apply changed thresholds; a different board or sensor starts the views over."""
+        with self._lock:
+            board_changed = (config.board_cols, config.board_rows) != (
+                self.config.board_cols, self.config.board_rows)
+            self.config = config
+            self.views.min_distance = config.coverage_min_distance
+            self.views.min_views = config.min_views
+            self.views.ready_views = config.ready_views
+            self.views.max_views = config.max_views
+            if board_changed:
+                self.views = ViewDatabase(config.board_cols, config.board_rows, self.width,
+                                          self.height, config.coverage_min_distance,
+                                          config.min_views, config.ready_views, config.max_views)
+                self.estimate = None
+
+    def process(self, window: EventWindow) -> WindowResult:
+        """Process one window and update views and counters."""
+        if (window.events.width, window.events.height) != (self.width, self.height):
+            raise ValueError(f'window from a {window.events.width}x{window.events.height} '
+                             f'sensor in a {self.width}x{self.height} session')
+        with self._lock:
+            config = self.config
+            previous = self._previous_velocity
+            estimate = self.estimate
+        result = process_window(window, config, previous_velocity_px_s=previous,
+                                camera=estimate)
+        with self._lock:
+            self.stats.windows_processed += 1
+            if result.motion is not None and result.reason not in ('no_motion_gain',):
+                self._previous_velocity = result.motion.velocity_px_s
+            if result.reason is not None:
+                self.stats.rejections[result.reason] += 1
+                return result
+            self.stats.windows_accepted += 1
+            outcome = self.views.offer(result.detection, sharpness_px=result.quality.edge_width_px,
+                                       t_ref_ns=result.t_ref_ns, window_index=result.index)
+            if outcome == 'added':
+                self.stats.views_added += 1
+            elif outcome == 'replaced':
+                self.stats.views_replaced += 1
+            else:
+                self.stats.views_redundant += 1
+            self._maybe_update_estimate()
+        return result
+
+    def _maybe_update_estimate(self) -> None:
+        """Refresh the interim camera estimate every 10 new views (enables strict checks)."""
+        n = len(self.views)
+        if n < max(self.config.min_views, 10) or n < self._estimate_views + 10:
+            return
+        try:
+            self.estimate = self._calibrate().camera
+            self._estimate_views = n
+        except CalibrationError:
+            pass
+
+    def coverage(self) -> Coverage:
+        with self._lock:
+            return self.views.coverage()
+
+    def reset(self) -> None:
+        """Forget all views (counters are kept)."""
+        with self._lock:
+            self.views.clear()
+            self.estimate = None
+            self._estimate_views = 0
+            self.last_result = None
+
+    def _calibrate(self) -> CalibrationResult:
+        cfg = self.config
+        obj = object_points(cfg.board_cols, cfg.board_rows, cfg.square_size_m)
+        return calibrate([v.corners for v in self.views.views], obj, (self.width, self.height),
+                         model=cfg.distortion_model, fix_k3=cfg.fix_k3,
+                         min_views=min(cfg.min_views, len(self.views.views)) or 1,
+                         outlier_mads=cfg.outlier_mads)
+
+    def calibrate(self, *, require_ready: bool = True) -> CalibrationResult:
+        """Calibrate from the kept views.
+
+        Raises
+        ------
+        CalibrationError
+            Not ready (``require_ready``: too few views or too little coverage, with what
+            is missing), or the calibration failed.
+        """
+        with self._lock:
+            coverage = self.views.coverage()
+            if len(self.views) < self.config.min_views or (require_ready and not coverage.ready):
+                raise CalibrationError(f'not ready to calibrate: {coverage.missing}')
+            result = self._calibrate()
+            self.last_result = result
+            return result
+
+    @staticmethod
+    def rejection_names() -> list[str]:
+        return list(REJECTION_REASONS)

@@ -1,0 +1,119 @@
+"""Window quality: is an IWE sharp enough to look for corners in (IBEC3 eqs. 7-8)?
+
+The paper's gradient energy GE = sum |grad(G_sigma * I)| (eq. 8) grows with the number
+of events and with the image size, so its absolute threshold (1e6 upstream) means
+nothing on another sensor or another scene. Dividing by the L1 norm of the same
+smoothed IWE makes it a property of the image's shape alone:
+
+    GE_norm = sum |grad G| / sum |G|      (1/px)
+
+For an IWE made of lines of width w, GE_norm is about 2 / w, so its reciprocal
+
+    edge_width_px = 2 / GE_norm
+
+is the mean width of the IWE's lines in pixels: independent of event count, of
+contrast threshold and of sensor size, and directly interpretable (a perfectly
+compensated DAVIS346 window gives about 2.5-3.5 px at sigma = 1).
+
+Every way a window can fail is named in :data:`REJECTION_REASONS`; the pipeline counts
+them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ['WindowQuality', 'measure_quality', 'gradient_energy', 'REJECTION_REASONS',
+           'motion_axis_angle_deg']
+
+# Name -> what it means; the order is the order of the checks.
+REJECTION_REASONS: dict[str, str] = {
+    'too_few_events': 'fewer events in the window than min_events',
+    'slow_motion': 'fitted speed below min_speed_px_s (paper: 50 px/s)',
+    'no_motion_gain': 'the fitted motion is no sharper than zero motion',
+    'blurry': 'IWE lines wider than max_edge_width_px (motion not one velocity)',
+    'too_few_candidates': 'too few Shi-Tomasi corner candidates',
+    'no_lattice': 'candidates do not form a lattice',
+    'board_not_found': 'no cols x rows block of X-junctions in the lattice',
+    'board_too_small': 'corner spacing below min_spacing_px',
+    'grid_incomplete': 'grid points without candidates, outside the image, or not X-junctions',
+    'spacing_irregular': 'corner spacing irregular (paper: std/mean > 0.1)',
+    'not_orthogonal': 'rows and columns not orthogonal enough (paper: mean |cos| > 0.2)',
+    'homography_inconsistent': 'corners are not one projective view of a plane',
+    'motion_along_board_axis': "motion within max_axis_angle_deg of a board axis: one set "
+                               "of edges fires no events",
+}
+
+
+@dataclass(frozen=True)
+class WindowQuality:
+    """Sharpness of one IWE.
+
+    Attributes
+    ----------
+    gradient_energy : float
+        The paper's GE (eq. 8) on the smoothed IWE, in IWE units per pixel.
+    normalized_gradient_energy : float
+        GE divided by the L1 norm of the smoothed IWE, 1/px.
+    edge_width_px : float
+        2 / normalized_gradient_energy: mean width of the IWE's lines, pixels.
+    """
+
+    gradient_energy: float
+    normalized_gradient_energy: float
+    edge_width_px: float
+
+
+def gradient_energy(iwe: np.ndarray, *, sigma_px: float = 1.0) -> tuple[float, float]:
+    """Gradient energy of eq. 8 and the L1 norm of the smoothed IWE.
+
+    Parameters
+    ----------
+    iwe : (H, W) ndarray
+        Image of warped events (signed or counts).
+    sigma_px : float
+        Standard deviation of the Gaussian of eq. 7, pixels.
+
+    Returns
+    -------
+    ge : float
+        sum over pixels of |grad (G_sigma * I)|.
+    l1 : float
+        sum over pixels of |G_sigma * I|.
+    """
+    g = cv2.GaussianBlur(iwe.astype(np.float32), (0, 0), sigma_px)
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=1, scale=0.5)
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=1, scale=0.5)
+    ge = float(np.sqrt(gx * gx + gy * gy).sum(dtype=np.float64))
+    return ge, float(np.abs(g).sum(dtype=np.float64))
+
+
+def measure_quality(iwe: np.ndarray, *, sigma_px: float = 1.0) -> WindowQuality:
+    """Sharpness of an IWE, independent of event count and sensor size."""
+    ge, l1 = gradient_energy(iwe, sigma_px=sigma_px)
+    norm = ge / l1 if l1 > 0 else 0.0
+    width = 2.0 / norm if norm > 0 else float('inf')
+    return WindowQuality(ge, norm, width)
+
+
+def motion_axis_angle_deg(velocity_px_s: np.ndarray, col_direction: np.ndarray,
+                          row_direction: np.ndarray) -> float:
+    """Smallest angle between the motion and the board's two axes in the image, degrees.
+
+    The paper rejects motions within 10 degrees of the image axes, which assumes an
+    axis-aligned board; what matters is the board's own axes: edges parallel to the
+    motion fire no events, so their corners are line ends, not crossings.
+    """
+    v = np.asarray(velocity_px_s, dtype=float)
+    speed = float(np.hypot(*v))
+    if speed == 0:
+        return 0.0
+    angles = []
+    for axis in (col_direction, row_direction):
+        u = np.asarray(axis, dtype=float)
+        cos = abs(float(v @ u)) / (speed * float(np.hypot(*u)))
+        angles.append(np.degrees(np.arccos(min(1.0, cos))))
+    return float(min(angles))

@@ -1,0 +1,620 @@
+"""Event camera simulator: a printed checkerboard waved by hand in front of a known camera.
+
+The scene is a planar checkerboard on a white card in front of a uniform background.
+The board's pose follows a smooth, hand-like trajectory (sums of sinusoids at a few
+random frequencies per degree of freedom, plus tremor) that sweeps the board over the
+whole field of view, tilts it and turns it in its plane.
+
+Rendering casts every pixel's exact ray (the camera model's inverse, see
+:mod:`ibec3_ros.core.camera`) onto the board plane and box-filters the pattern over the
+pixel's footprint, so edges move continuously at sub-pixel steps. Renders are taken
+often enough that the board moves at most ``max_step_px`` between two of them.
+
+Events follow the usual DVS model: each pixel fires an ON (OFF) event whenever its log
+intensity rose (fell) by its contrast threshold since its last event. Thresholds differ
+per pixel (mismatch); crossing times are interpolated between renders (linearly in
+intensity, which is exact for a box-filtered edge moving at constant speed); a pixel
+cannot fire twice within its refractory period; background-activity noise and hot
+pixels are added; timestamps are quantized to the sensor's clock (1 us for a DAVIS).
+
+Everything is seeded: one seed gives the same events on every machine.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from .camera import CameraModel
+from .events import EventBatch
+
+__all__ = [
+    'BoardSpec', 'SensorSpec', 'MotionSpec', 'SimulationSpec', 'Trajectory', 'LinearTrajectory',
+    'SimulationResult',
+    'PRESETS', 'preset', 'simulate', 'render_intensity', 'board_object_points',
+]
+
+
+@dataclass(frozen=True)
+class BoardSpec:
+    """A printed checkerboard.
+
+    Attributes
+    ----------
+    cols, rows : int
+        Inner corners per row and per column (OpenCV's pattern size is (cols, rows)).
+    square_size_m : float
+        Side of one square in metres.
+    margin_m : float
+        White border around the squares, metres.
+    black, white : float
+        Reflectances of the black squares and of the paper, in (0, 1].
+    """
+
+    cols: int = 8
+    rows: int = 6
+    square_size_m: float = 0.03
+    margin_m: float = 0.025
+    black: float = 0.12
+    white: float = 0.80
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Event sensor behaviour.
+
+    Attributes
+    ----------
+    contrast_on, contrast_off : float
+        Mean log-intensity thresholds of ON and OFF events.
+    contrast_mismatch : float
+        Standard deviation of the per-pixel thresholds around their means.
+    refractory_s : float
+        Minimum time between two events of one pixel, seconds.
+    noise_rate_hz : float
+        Background activity per pixel, events per second (random polarity and time).
+    hot_pixels : int
+        Number of pixels that fire regardless of the scene.
+    hot_pixel_rate_hz : float
+        Event rate of each hot pixel.
+    clock_s : float
+        Timestamp resolution, seconds.
+    background : float
+        Reflectance of the uniform scene behind the board.
+    """
+
+    contrast_on: float = 0.40
+    contrast_off: float = 0.40
+    contrast_mismatch: float = 0.03
+    refractory_s: float = 50e-6
+    noise_rate_hz: float = 0.2
+    hot_pixels: int = 8
+    hot_pixel_rate_hz: float = 300.0
+    clock_s: float = 1e-6
+    background: float = 0.30
+
+
+@dataclass(frozen=True)
+class MotionSpec:
+    """Hand-like waving of the board.
+
+    Attributes
+    ----------
+    distance_m : (float, float)
+        Range of the board's distance from the camera, metres.
+    sweep : float
+        Fraction of the half field of view the board centre sweeps (1 reaches the
+        image border).
+    sweep_hz : (float, float)
+        Range of the main waving frequencies, Hz.
+    tilt_deg : float
+        Peak tilt of the board out of the image plane, degrees.
+    roll_deg : float
+        Peak in-plane rotation of the board, degrees (on top of ``roll_offset_deg``).
+    roll_offset_deg : float
+        Mean in-plane rotation, degrees.
+    tremor_m : float
+        Amplitude of the hand's tremor (about 8 Hz), metres.
+    """
+
+    distance_m: tuple[float, float] = (0.45, 0.75)
+    sweep: float = 0.85
+    sweep_hz: tuple[float, float] = (0.5, 1.3)
+    tilt_deg: float = 30.0
+    roll_deg: float = 25.0
+    roll_offset_deg: float = 10.0
+    tremor_m: float = 0.0006
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """Everything a simulation needs; with the seed, it defines the output exactly."""
+
+    camera: CameraModel
+    board: BoardSpec = field(default_factory=BoardSpec)
+    sensor: SensorSpec = field(default_factory=SensorSpec)
+    motion: MotionSpec = field(default_factory=MotionSpec)
+    duration_s: float = 10.0
+    seed: int = 0
+    max_step_px: float = 0.5
+    t0_ns: int = 1_700_000_000_000_000_000
+    name: str = 'custom'
+
+
+def _davis346(K: list[list[float]], D: list[float], model: str) -> CameraModel:
+    return CameraModel(346, 260, np.array(K, dtype=float), np.array(D, dtype=float), model)
+
+
+PRESETS: dict[str, SimulationSpec] = {
+    # The paper's DAVIS346 lens (its frame-based ground truth, Table 1).
+    'davis346_paper': SimulationSpec(
+        camera=_davis346([[292.0, 0, 163.0], [0, 293.0, 130.0], [0, 0, 1]],
+                         [-0.43, 0.21, 0.0012, -0.0008, -0.04], 'plumb_bob'),
+        name='davis346_paper'),
+    # A wide lens with fisheye-like distortion (OpenCV's equidistant model).
+    'davis346_fisheye': SimulationSpec(
+        camera=_davis346([[168.0, 0, 170.5], [0, 168.5, 127.0], [0, 0, 1]],
+                         [0.035, -0.012, 0.006, -0.002], 'equidistant'),
+        motion=MotionSpec(distance_m=(0.28, 0.48), tilt_deg=30.0),
+        name='davis346_fisheye'),
+    # A longer lens with mild distortion and a decentred principal point.
+    'davis346_narrow': SimulationSpec(
+        camera=_davis346([[415.0, 0, 178.0], [0, 414.0, 124.0], [0, 0, 1]],
+                         [-0.12, 0.06, -0.0015, 0.0010, 0.0], 'plumb_bob'),
+        motion=MotionSpec(distance_m=(0.65, 1.05)),
+        name='davis346_narrow'),
+}
+
+
+def preset(name: str, **overrides) -> SimulationSpec:
+    """Return a named preset, with fields replaced by ``overrides`` (e.g. duration_s, seed)."""
+    try:
+        spec = PRESETS[name]
+    except KeyError:
+        raise ValueError(f'unknown simulation preset {name!r}; choose one of {sorted(PRESETS)}')
+    return replace(spec, **overrides)
+
+
+def board_object_points(board: BoardSpec) -> np.ndarray:
+    """Inner corners of the board in its own frame, row-major, metres.
+
+    Returns
+    -------
+    (rows * cols, 3) float64 ndarray
+        (i * square, j * square, 0) for row j, column i.
+    """
+    j, i = np.mgrid[0:board.rows, 0:board.cols]
+    pts = np.zeros((board.rows * board.cols, 3))
+    pts[:, 0] = i.ravel() * board.square_size_m
+    pts[:, 1] = j.ravel() * board.square_size_m
+    return pts
+
+
+def _rotation(rx: float, ry: float, rz: float) -> np.ndarray:
+    """Rotation matrix Rz @ Ry @ Rx for angles in radians."""
+    cx, sx = np.cos(rx), np.sin(rx)
+    cy, sy = np.cos(ry), np.sin(ry)
+    cz, sz = np.cos(rz), np.sin(rz)
+    r_x = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    r_y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    r_z = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return r_z @ r_y @ r_x
+
+
+class _TrajectoryBase:
+    """Shared geometry of trajectories: subclasses define :meth:`pose`."""
+
+    spec: SimulationSpec
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def project_corners(self, t: float) -> np.ndarray:
+        """True image positions of the board's inner corners at time ``t``, (K, 2) pixels."""
+        R, T = self.pose(t)
+        pts = board_object_points(self.spec.board) @ R.T + T
+        return self.spec.camera.project(pts)
+
+    def outline_points(self, t: float) -> np.ndarray:
+        """Image points along the outline of the whole card (for render bounds), (M, 2)."""
+        b = self.spec.board
+        s = b.square_size_m
+        u0, u1 = -s - b.margin_m, b.cols * s + b.margin_m
+        v0, v1 = -s - b.margin_m, b.rows * s + b.margin_m
+        k = np.linspace(0, 1, 9)
+        border = np.concatenate([
+            np.stack([u0 + (u1 - u0) * k, np.full_like(k, v0)], 1),
+            np.stack([u0 + (u1 - u0) * k, np.full_like(k, v1)], 1),
+            np.stack([np.full_like(k, u0), v0 + (v1 - v0) * k], 1),
+            np.stack([np.full_like(k, u1), v0 + (v1 - v0) * k], 1)])
+        R, T = self.pose(t)
+        pts = np.concatenate([border, np.zeros((border.shape[0], 1))], 1) @ R.T + T
+        if np.any(pts[:, 2] <= 1e-3):
+            return np.empty((0, 2))
+        return self.spec.camera.project(pts)
+
+
+class LinearTrajectory(_TrajectoryBase):
+    """A board gliding at constant velocity, for tests with a known image-plane motion.
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+    R : (3, 3) ndarray
+        Fixed orientation (board to camera).
+    T0 : (3,) ndarray
+        Position of the board origin at t = 0, metres.
+    velocity_m_s : (3,) ndarray
+        Constant velocity, metres per second.
+    """
+
+    def __init__(self, spec: SimulationSpec, R: np.ndarray, T0: np.ndarray,
+                 velocity_m_s: np.ndarray) -> None:
+        self.spec = spec
+        self.R = np.asarray(R, dtype=float)
+        self.T0 = np.asarray(T0, dtype=float)
+        self.velocity_m_s = np.asarray(velocity_m_s, dtype=float)
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return self.R, self.T0 + t * self.velocity_m_s
+
+
+class Trajectory(_TrajectoryBase):
+    """Board pose as a smooth function of time: board frame to camera frame.
+
+    The board's centre moves in angle (so it sweeps the field of view at any distance)
+    and in distance; the board turns about its centre.
+    """
+
+    def __init__(self, spec: SimulationSpec, rng: np.random.Generator) -> None:
+        self.spec = spec
+        m = spec.motion
+        cam = spec.camera
+        b = spec.board
+        self.center_board = np.array([(b.cols - 1) * b.square_size_m / 2,
+                                      (b.rows - 1) * b.square_size_m / 2, 0.0])
+        # Half field of view in normalized coordinates along x and y (through the edges).
+        xs, _ = cam.undistort_normalized(np.array([0.0, cam.width - 1.0]),
+                                         np.array([cam.cy, cam.cy]))
+        _, ys = cam.undistort_normalized(np.array([cam.cx, cam.cx]),
+                                         np.array([0.0, cam.height - 1.0]))
+        self.half_fov = np.array([np.abs(xs).min(), np.abs(ys).min()])
+        self.cam_center = np.array([
+            0.5 * (xs[0] + xs[1]), 0.5 * (ys[0] + ys[1])])
+
+        def waves(count: int, lo: float, hi: float) -> list[tuple[float, float, float]]:
+            freqs = rng.uniform(lo, hi, count)
+            phases = rng.uniform(0, 2 * np.pi, count)
+            weights = rng.uniform(0.5, 1.0, count)
+            weights = weights / weights.sum()
+            return list(zip(freqs, phases, weights))
+
+        lo, hi = m.sweep_hz
+        self._waves = {
+            'x': waves(3, lo, hi), 'y': waves(3, lo, hi),
+            'z': waves(2, 0.1, 0.35),
+            'rx': waves(2, 0.15, 0.5), 'ry': waves(2, 0.15, 0.5), 'rz': waves(2, 0.1, 0.4),
+        }
+        self._tremor = [waves(2, 6.0, 10.0) for _ in range(3)]
+
+    @staticmethod
+    def _eval(waves: list[tuple[float, float, float]], t: float) -> float:
+        return float(sum(w * np.sin(2 * np.pi * f * t + ph) for f, ph, w in waves))
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Board pose at time ``t`` (seconds from the start).
+
+        Returns
+        -------
+        R : (3, 3) ndarray
+            Rotation from board frame to camera frame.
+        T : (3,) ndarray
+            Position of the board frame's origin in the camera frame, metres.
+        """
+        m = self.spec.motion
+        d_lo, d_hi = m.distance_m
+        z = d_lo + (d_hi - d_lo) * 0.5 * (1 + self._eval(self._waves['z'], t))
+        # Normalized sweep (shrinks with the board's apparent size so it stays mostly
+        # in view), then back to metres at distance z.
+        ax = self.cam_center[0] + m.sweep * self.half_fov[0] * self._eval(self._waves['x'], t)
+        ay = self.cam_center[1] + m.sweep * self.half_fov[1] * self._eval(self._waves['y'], t)
+        tremor = np.array([m.tremor_m * self._eval(w, t) for w in self._tremor])
+        center_cam = np.array([ax * z, ay * z, z]) + tremor
+        tilt = np.radians(m.tilt_deg)
+        rx = tilt * self._eval(self._waves['rx'], t)
+        ry = tilt * self._eval(self._waves['ry'], t)
+        rz = np.radians(m.roll_offset_deg) + np.radians(m.roll_deg) * self._eval(
+            self._waves['rz'], t)
+        R = _rotation(rx, ry, rz)
+        T = center_cam - R @ self.center_board
+        return R, T
+
+
+def _box_filtered_square_wave(u: np.ndarray, width: np.ndarray, period: float) -> np.ndarray:
+    """Box filter of the +-1 square wave sign(sin(pi u / half_period)) over ``width``.
+
+    Uses the wave's integral, a triangle wave, so the filter is exact and cheap.
+    """
+    inv = np.float32(1.0 / period)
+    period = np.float32(period)
+
+    def tri(x):  # distance to the nearest multiple of the period
+        return np.abs(x - period * np.rint(x * inv))
+
+    w = np.maximum(width, np.float32(1e-9))
+    return (tri(u + w / 2) - tri(u - w / 2)) / w
+
+
+def _box_filtered_interval(u: np.ndarray, width: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Fraction of [u - width/2, u + width/2] inside [lo, hi]."""
+    w = np.maximum(width, np.float32(1e-9))
+    half = w / 2
+    return np.clip((np.minimum(u + half, np.float32(hi)) - np.maximum(u - half, np.float32(lo))) / w,
+                   0.0, 1.0)
+
+
+def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndarray,
+                       board: BoardSpec, background: float) -> np.ndarray:
+    """Box-filtered reflectance at board coordinates (u, v) with footprint (wu, wv), metres."""
+    s = board.square_size_m
+    # Squares span [-s, cols*s] x [-s, rows*s]; corner (0, 0) is the first inner corner.
+    checker = _box_filtered_square_wave(u, wu, 2 * s) * _box_filtered_square_wave(v, wv, 2 * s)
+    inside_pattern = (_box_filtered_interval(u, wu, -s, board.cols * s)
+                      * _box_filtered_interval(v, wv, -s, board.rows * s))
+    inside_card = (_box_filtered_interval(u, wu, -s - board.margin_m, board.cols * s + board.margin_m)
+                   * _box_filtered_interval(v, wv, -s - board.margin_m,
+                                            board.rows * s + board.margin_m))
+    mid = 0.5 * (board.white + board.black)
+    amp = 0.5 * (board.white - board.black)
+    # The (0, 0) corner has a black square at its top left: sign flips with the wave.
+    paper = inside_pattern * (mid - amp * checker) + (1 - inside_pattern) * board.white
+    return inside_card * paper + (1 - inside_card) * background
+
+
+def render_intensity(spec: SimulationSpec, R: np.ndarray, T: np.ndarray,
+                     rays: np.ndarray | None = None,
+                     roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """Render the scene's reflectance for one board pose.
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+    R, T : ndarray
+        Board pose (board to camera), see :meth:`Trajectory.pose`.
+    rays : (H, W, 3) ndarray, optional
+        Pixel rays of ``spec.camera`` (computed if not given).
+    roi : (x0, y0, x1, y1), optional
+        Render only this pixel rectangle (exclusive ends).
+
+    Returns
+    -------
+    (y1 - y0, x1 - x0) float32 ndarray
+        Reflectance in (0, 1].
+    """
+    cam = spec.camera
+    if rays is None:
+        rays = cam.pixel_rays()
+    x0, y0, x1, y1 = roi if roi is not None else (0, 0, cam.width, cam.height)
+    r = rays[y0:y1, x0:x1].astype(np.float32, copy=False)
+    # Ray-plane intersection in board coordinates: q = R^T r, c = R^T T.
+    q = r @ R.astype(np.float32)
+    c = (R.T @ T).astype(np.float32)
+    qz = q[..., 2]
+    valid = qz * c[2] > 1e-9
+    if not valid.all():
+        qz = np.where(valid, qz, np.float32(1.0))
+    lam = c[2] / qz
+    u = lam * q[..., 0] - c[0]
+    v = lam * q[..., 1] - c[1]
+    wu, wv = _footprint(u, v)
+    refl = _board_reflectance(u, v, wu, wv, spec.board, spec.sensor.background)
+    if not valid.all():
+        refl = np.where(valid, refl, np.float32(spec.sensor.background))
+    return refl.astype(np.float32, copy=False)
+
+
+def _footprint(u: np.ndarray, v: np.ndarray) -> tuple[np.float32, np.float32]:
+    """Typical extent of one pixel in board coordinates u and v (|d/dx| + |d/dy|).
+
+    One value per image (the median over a sparse grid) is enough: the footprint only
+    sets how soft the rendered edges are, not where they are.
+    """
+    if u.shape[0] < 3 or u.shape[1] < 3:
+        return np.float32(1e-3), np.float32(1e-3)
+    su = u[::4, ::4]
+    sv = v[::4, ::4]
+    h = 1.0 / 4.0
+    du = np.abs(np.diff(su, axis=1))[:-1, :] + np.abs(np.diff(su, axis=0))[:, :-1]
+    dv = np.abs(np.diff(sv, axis=1))[:-1, :] + np.abs(np.diff(sv, axis=0))[:, :-1]
+    if du.size == 0:
+        return np.float32(1e-3), np.float32(1e-3)
+    return np.float32(np.median(du) * h), np.float32(np.median(dv) * h)
+
+
+@dataclass
+class SimulationResult:
+    """Output of :func:`simulate`.
+
+    Attributes
+    ----------
+    events : EventBatch
+        All events, time-sorted, times relative to ``spec.t0_ns``.
+    spec : SimulationSpec
+    trajectory : Trajectory or LinearTrajectory
+        The board's motion (ground truth poses and corners at any time).
+    renders : int
+        Number of rendered images.
+    """
+
+    events: EventBatch
+    spec: SimulationSpec
+    trajectory: _TrajectoryBase
+    renders: int
+
+    @property
+    def camera(self) -> CameraModel:
+        return self.spec.camera
+
+
+def _render_times(traj: Trajectory, duration_s: float, max_step_px: float) -> np.ndarray:
+    """Render times such that the board moves at most ``max_step_px`` between renders."""
+    probe_dt = 1e-3
+    times = np.arange(0.0, duration_s + probe_dt, probe_dt)
+    pts = [traj.outline_points(t) for t in times]
+    speeds = np.zeros(times.size)
+    for k in range(times.size - 1):
+        a, b = pts[k], pts[k + 1]
+        if a.size and b.size:
+            speeds[k] = np.max(np.hypot(*(b - a).T)) / probe_dt
+    speeds[-1] = speeds[-2] if speeds.size > 1 else 0.0
+    # Steps per probe interval; at least one render per millisecond.
+    steps = np.maximum(1, np.ceil(speeds * probe_dt / max_step_px)).astype(int)
+    out = [times[k] + probe_dt * np.arange(steps[k]) / steps[k] for k in range(times.size - 1)]
+    out.append(np.array([times[-1]]))
+    t = np.concatenate(out)
+    return t[t <= duration_s]
+
+
+def _event_roi(a: np.ndarray, b: np.ndarray, width: int, height: int, pad: int = 3):
+    pts = np.concatenate([a, b]) if a.size and b.size else (a if a.size else b)
+    if pts.size == 0:
+        return None
+    x0 = int(np.clip(np.floor(pts[:, 0].min()) - pad, 0, width))
+    x1 = int(np.clip(np.ceil(pts[:, 0].max()) + pad + 1, 0, width))
+    y0 = int(np.clip(np.floor(pts[:, 1].min()) - pad, 0, height))
+    y1 = int(np.clip(np.ceil(pts[:, 1].max()) + pad + 1, 0, height))
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return x0, y0, x1, y1
+
+
+def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None = None,
+             trajectory: _TrajectoryBase | None = None) -> SimulationResult:
+    """Simulate the events of a hand-waved checkerboard.
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+    progress : callable, optional
+        Called with the fraction done (0..1) now and then.
+    trajectory : optional
+        Board motion; defaults to the hand-like :class:`Trajectory` drawn from the seed.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    rng = np.random.default_rng(spec.seed)
+    cam = spec.camera
+    sensor = spec.sensor
+    traj = Trajectory(spec, rng) if trajectory is None else trajectory
+    rays = cam.pixel_rays().astype(np.float32)
+    H, W = cam.height, cam.width
+    c_on = np.maximum(0.05, rng.normal(sensor.contrast_on, sensor.contrast_mismatch, (H, W)))
+    c_off = np.maximum(0.05, rng.normal(sensor.contrast_off, sensor.contrast_mismatch, (H, W)))
+    c_on = c_on.astype(np.float32)
+    c_off = c_off.astype(np.float32)
+
+    times = _render_times(traj, spec.duration_s, spec.max_step_px)
+    intensity = np.full((H, W), sensor.background, np.float32)
+    R, T = traj.pose(times[0])
+    intensity[:] = render_intensity(spec, R, T, rays)
+    log_ref = np.log(intensity)
+    # Random reference levels within one threshold, as after a long history of events.
+    log_ref -= rng.uniform(0, 1, (H, W)).astype(np.float32) * c_off
+    last_event = np.full((H, W), -1.0)
+    outline_prev = traj.outline_points(times[0])
+
+    chunks_x, chunks_y, chunks_t, chunks_p = [], [], [], []
+    for k in range(1, times.size):
+        t_prev, t_now = times[k - 1], times[k]
+        outline = traj.outline_points(t_now)
+        roi = _event_roi(outline_prev, outline, W, H)
+        outline_prev = outline
+        if roi is None:
+            continue
+        x0, y0, x1, y1 = roi
+        R, T = traj.pose(t_now)
+        new = render_intensity(spec, R, T, rays, roi)
+        old = intensity[y0:y1, x0:x1]
+        # Only pixels whose intensity changed can fire; work on their flat indices.
+        rr, cc = np.nonzero(new != old)
+        if rr.size:
+            rr = rr + y0
+            cc = cc + x0
+            i_new = new[rr - y0, cc - x0]
+            i_old = old[rr - y0, cc - x0]
+            ref = log_ref[rr, cc]
+            d_on = c_on[rr, cc]
+            d_off = c_off[rr, cc]
+            delta = np.log(i_new) - ref
+            n_on = np.floor(delta / d_on).astype(np.int32)
+            n_off = np.floor(-delta / d_off).astype(np.int32)
+            fire = (n_on > 0) | (n_off > 0)
+            if fire.any():
+                rr, cc = rr[fire], cc[fire]
+                n_on, n_off = n_on[fire], n_off[fire]
+                ref, i_new, i_old = ref[fire], i_new[fire], i_old[fire]
+                counts = np.maximum(n_on, n_off)
+                sign = np.where(n_on > 0, 1, -1).astype(np.int8)
+                step = np.where(sign > 0, d_on[fire], -d_off[fire])
+                idx = np.repeat(np.arange(rr.size), counts)
+                m = np.arange(idx.size) - np.repeat(np.cumsum(counts) - counts, counts) + 1
+                level = ref[idx] + m * step[idx]
+                denom = (i_new - i_old)[idx]
+                safe = np.where(np.abs(denom) > 1e-12, denom, np.float32(1.0))
+                frac = np.where(np.abs(denom) > 1e-12, (np.exp(level) - i_old[idx]) / safe, 1.0)
+                t_ev = t_prev + np.clip(frac, 0.0, 1.0) * (t_now - t_prev)
+                ev_r, ev_c = rr[idx], cc[idx]
+                # Refractory period: keep an event only if the pixel's previous kept event
+                # is old enough. Events of one pixel within a step are equally spaced, so
+                # keeping every k-th one from the first allowed one is exact for them.
+                if sensor.refractory_s > 0:
+                    spacing = (t_now - t_prev) / counts
+                    stride = np.maximum(1, np.ceil(sensor.refractory_s / spacing)).astype(np.int64)
+                    first_ok = t_ev >= last_event[ev_r, ev_c] + sensor.refractory_s
+                    keep = first_ok & (((m - 1) % stride[idx]) == 0)
+                    ev_r, ev_c, t_ev, ev_p = ev_r[keep], ev_c[keep], t_ev[keep], sign[idx][keep]
+                else:
+                    ev_p = sign[idx]
+                chunks_x.append(ev_c.astype(np.uint16))
+                chunks_y.append(ev_r.astype(np.uint16))
+                chunks_t.append(t_ev)
+                chunks_p.append(ev_p)
+                if t_ev.size:
+                    last_event[ev_r, ev_c] = t_ev
+                log_ref[rr, cc] = ref + counts * step
+        intensity[y0:y1, x0:x1] = new
+        if progress is not None and k % 2000 == 0:
+            progress(k / times.size)
+
+    # Background activity and hot pixels.
+    n_noise = rng.poisson(sensor.noise_rate_hz * H * W * spec.duration_s)
+    noise_x = rng.integers(0, W, n_noise)
+    noise_y = rng.integers(0, H, n_noise)
+    noise_t = rng.uniform(0, spec.duration_s, n_noise)
+    noise_p = rng.choice(np.array([-1, 1], np.int8), n_noise)
+    hot_idx = rng.choice(H * W, size=min(sensor.hot_pixels, H * W), replace=False)
+    hot_x, hot_y, hot_t, hot_p = [], [], [], []
+    for h in hot_idx:
+        n = rng.poisson(sensor.hot_pixel_rate_hz * spec.duration_s)
+        hot_x.append(np.full(n, h % W))
+        hot_y.append(np.full(n, h // W))
+        hot_t.append(rng.uniform(0, spec.duration_s, n))
+        hot_p.append(np.full(n, 1 if rng.uniform() < 0.5 else -1, np.int8))
+
+    x = np.concatenate(chunks_x + [noise_x.astype(np.uint16)] + [a.astype(np.uint16) for a in hot_x])
+    y = np.concatenate(chunks_y + [noise_y.astype(np.uint16)] + [a.astype(np.uint16) for a in hot_y])
+    t = np.concatenate(chunks_t + [noise_t] + hot_t)
+    p = np.concatenate(chunks_p + [noise_p] + hot_p).astype(np.int8)
+    # Sensor clock.
+    ticks = np.floor(t / sensor.clock_s).astype(np.int64)
+    order = np.argsort(ticks, kind='stable')
+    t_ns = spec.t0_ns + (ticks[order] * int(round(sensor.clock_s * 1e9)))
+    events = EventBatch.from_arrays(x[order], y[order], t_ns, p[order], width=W, height=H,
+                                    t0_ns=spec.t0_ns)
+    if progress is not None:
+        progress(1.0)
+    return SimulationResult(events=events, spec=spec, trajectory=traj, renders=int(times.size))

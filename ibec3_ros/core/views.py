@@ -1,0 +1,202 @@
+"""Which views to keep: coverage of the image, scored as ROS's camera_calibration does.
+
+Each detected view gets four numbers from its outer corners (image W x H):
+
+- X = clip((mean x - sqrt(area)/2) / (W - sqrt(area))), Y likewise: where the board is;
+- Size = sqrt(area / (W * H)): how much of the image it fills;
+- Skew = min(1, 2 |pi/2 - angle(up_left, up_right, down_right)|): how tilted it is.
+
+A view is kept when its (X, Y, Size, Skew) differs from every kept view by more than
+``min_distance`` in L1 (0.2, as in camera_calibration). Unlike camera_calibration, a
+view that is near a kept one but sharper replaces it, so the database ends up with the
+best view of each region rather than the first. The paper's main failure is views
+clustered in the image centre; these bars show the person what is missing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .corners import BoardDetection, outer_corners
+
+__all__ = ['View', 'ViewDatabase', 'coverage_params', 'Coverage', 'COVERAGE_RANGES']
+
+# Range of each parameter that counts as full coverage (camera_calibration's values).
+COVERAGE_RANGES = {'x': 0.7, 'y': 0.7, 'size': 0.4, 'skew': 0.5}
+
+
+def _quad_area(quad: np.ndarray) -> float:
+    a = quad[1] - quad[0]
+    b = quad[2] - quad[1]
+    c = quad[3] - quad[2]
+    p = b + c
+    q = a + b
+    return abs(float(p[0] * q[1] - p[1] * q[0])) / 2.0
+
+
+def _angle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+    """Angle at b of the triangle a, b, c, radians."""
+    ab = a - b
+    cb = c - b
+    cos = float(ab @ cb) / (np.linalg.norm(ab) * np.linalg.norm(cb))
+    return float(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def coverage_params(corners: np.ndarray, cols: int, rows: int, width: int, height: int
+                    ) -> np.ndarray:
+    """(X, Y, Size, Skew) of one view, each in [0, 1].
+
+    Parameters
+    ----------
+    corners : (rows * cols, 2) ndarray
+        Row-major corners, pixels.
+    cols, rows : int
+        Board inner corners per row and per column.
+    width, height : int
+        Image size, pixels.
+    """
+    quad = outer_corners(corners, cols, rows)
+    area = _quad_area(quad)
+    border = np.sqrt(area)
+    mean = np.asarray(corners).reshape(-1, 2).mean(axis=0)
+    px = min(1.0, max(0.0, (mean[0] - border / 2) / max(width - border, 1e-9)))
+    py = min(1.0, max(0.0, (mean[1] - border / 2) / max(height - border, 1e-9)))
+    size = np.sqrt(area / (width * height))
+    skew = min(1.0, 2.0 * abs(np.pi / 2 - _angle(quad[0], quad[1], quad[2])))
+    return np.array([px, py, size, skew])
+
+
+@dataclass(frozen=True)
+class View:
+    """One kept view of the board.
+
+    Attributes
+    ----------
+    corners : (rows * cols, 2) ndarray
+        Row-major corners, pixels.
+    params : (4,) ndarray
+        (X, Y, Size, Skew).
+    sharpness_px : float
+        Edge width of the view's IWE (smaller is sharper).
+    t_ref_ns : int
+        Reference time of the window, nanoseconds.
+    window_index : int
+        Index of the window it came from.
+    """
+
+    corners: np.ndarray
+    params: np.ndarray
+    sharpness_px: float
+    t_ref_ns: int
+    window_index: int
+
+
+@dataclass(frozen=True)
+class Coverage:
+    """Progress of each coverage bar (0..1) and whether calibration can run."""
+
+    x: float
+    y: float
+    size: float
+    skew: float
+    views: int
+    ready: bool
+    missing: str
+
+    def as_dict(self) -> dict[str, float]:
+        return {'x': self.x, 'y': self.y, 'size': self.size, 'skew': self.skew}
+
+
+@dataclass
+class ViewDatabase:
+    """The views kept for calibration.
+
+    Parameters
+    ----------
+    cols, rows : int
+        Board inner corners.
+    width, height : int
+        Image size.
+    min_distance : float
+        L1 distance in (X, Y, Size, Skew) a new view needs from all kept views.
+    min_views : int
+        Fewest views calibration runs on.
+    ready_views : int
+        Views after which calibration is offered whatever the coverage (ROS: 40).
+    max_views : int
+        Largest number of views kept.
+    """
+
+    cols: int
+    rows: int
+    width: int
+    height: int
+    min_distance: float = 0.2
+    min_views: int = 10
+    ready_views: int = 40
+    max_views: int = 80
+    views: list[View] = field(default_factory=list)
+
+    def offer(self, detection: BoardDetection, *, sharpness_px: float, t_ref_ns: int,
+              window_index: int) -> str:
+        """Consider a detected view; return 'added', 'replaced' or 'redundant'."""
+        params = coverage_params(detection.corners, self.cols, self.rows, self.width,
+                                 self.height)
+        view = View(detection.corners.copy(), params, float(sharpness_px), int(t_ref_ns),
+                    int(window_index))
+        if not self.views:
+            self.views.append(view)
+            return 'added'
+        dist = np.array([np.abs(params - v.params).sum() for v in self.views])
+        nearest = int(np.argmin(dist))
+        if dist[nearest] > self.min_distance and len(self.views) < self.max_views:
+            self.views.append(view)
+            return 'added'
+        if view.sharpness_px < 0.9 * self.views[nearest].sharpness_px:
+            self.views[nearest] = view
+            return 'replaced'
+        return 'redundant'
+
+    def clear(self) -> None:
+        self.views.clear()
+
+    def __len__(self) -> int:
+        return len(self.views)
+
+    def coverage(self) -> Coverage:
+        """Progress bars as in camera_calibration, and readiness."""
+        if not self.views:
+            return Coverage(0.0, 0.0, 0.0, 0.0, 0, False,
+                            f'no views yet (need at least {self.min_views})')
+        p = np.array([v.params for v in self.views])
+        lo = p.min(axis=0)
+        hi = p.max(axis=0)
+        lo[2] = 0.0
+        lo[3] = 0.0
+        ranges = np.array([COVERAGE_RANGES[k] for k in ('x', 'y', 'size', 'skew')])
+        progress = np.minimum(1.0, (hi - lo) / ranges)
+        n = len(self.views)
+        full = bool(np.all(progress >= 1.0))
+        ready = n >= self.min_views and (full or n >= self.ready_views)
+        missing = []
+        if n < self.min_views:
+            missing.append(f'{self.min_views - n} more views (have {n}, need {self.min_views})')
+        if not ready and n >= self.min_views:
+            names = ('X', 'Y', 'Size', 'Skew')
+            short = [f'{names[k]} {progress[k]:.0%}' for k in range(4) if progress[k] < 1.0]
+            missing.append('coverage ' + ', '.join(short) + f' (or {self.ready_views} views)')
+            hint = []
+            if progress[0] < 1.0:
+                hint.append('move the board to the left and right edges')
+            if progress[1] < 1.0:
+                hint.append('to the top and bottom edges')
+            if progress[2] < 1.0:
+                hint.append('closer to the camera')
+            if progress[3] < 1.0:
+                hint.append('tilt it more')
+            if hint:
+                missing.append('; '.join(hint))
+        return Coverage(float(progress[0]), float(progress[1]), float(progress[2]),
+                        float(progress[3]), n, ready, '; '.join(missing))

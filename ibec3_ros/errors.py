@@ -1,0 +1,31 @@
+"""Exceptions of ibec3_ros, one small hierarchy for the whole package."""
+
+from __future__ import annotations
+
+
+class Ibec3Error(Exception):
+    """Base class of every error ibec3_ros raises on purpose."""
+
+
+class EventDataError(Ibec3Error, ValueError):
+    """Event data that cannot be used: wrong shapes, bad timestamps, out-of-sensor pixels."""
+
+
+class DecodeError(Ibec3Error, ValueError):
+    """A message payload that cannot be decoded (truncated, garbage, unknown encoding)."""
+
+
+class BagError(Ibec3Error):
+    """A bag that cannot be read, or holds no usable event topic."""
+
+
+class CalibrationError(Ibec3Error):
+    """A calibration that cannot be computed: too few views, too little coverage, divergence."""
+
+
+class CameraInfoError(Ibec3Error, ValueError):
+    """A camera_info YAML file that cannot be read or written."""
+
+
+class ConfigError(Ibec3Error, ValueError):
+    """A parameter value outside its documented range, or an unknown parameter."""

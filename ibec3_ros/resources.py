@@ -1,0 +1,45 @@
+"""Where the package's data files are: config/ and msg/.
+
+From a source checkout (or an editable install) they sit next to the Python package;
+from a colcon or pip install they are in ``share/ibec3_ros``, found through the ament
+index when it is there and through the install prefix otherwise.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+import sys
+
+__all__ = ['share_dir', 'config_path', 'msg_dir']
+
+_PACKAGE = 'ibec3_ros'
+
+
+@lru_cache(maxsize=1)
+def share_dir() -> Path:
+    """Folder holding ``config/`` and ``msg/`` (source tree or share/ibec3_ros)."""
+    source = Path(__file__).resolve().parent.parent
+    if (source / 'config' / 'ibec3.yaml').is_file() and (source / 'msg').is_dir():
+        return source
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory(_PACKAGE))
+    except Exception:  # not on an ament index: fall back to the install prefix
+        pass
+    candidate = Path(sys.prefix) / 'share' / _PACKAGE
+    if (candidate / 'config' / 'ibec3.yaml').is_file():
+        return candidate
+    raise FileNotFoundError(
+        f'cannot find the data files of {_PACKAGE} (config/ibec3.yaml, msg/); '
+        'is the package installed?')
+
+
+def config_path() -> Path:
+    """The default parameters file, ``config/ibec3.yaml``."""
+    return share_dir() / 'config' / 'ibec3.yaml'
+
+
+def msg_dir() -> Path:
+    """Folder with one sub-folder per interface package (dvs_msgs, event_camera_msgs)."""
+    return share_dir() / 'msg'

@@ -1,0 +1,45 @@
+"""Setup for the ibec3_ros ament_python package."""
+
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+package_name = 'ibec3_ros'
+
+
+def _msg_files(package: str) -> list[tuple[str, list[str]]]:
+    """Install an interface package's sources under share/ibec3_ros/msg/<package>/."""
+    base = os.path.join('msg', package)
+    return [
+        (os.path.join('share', package_name, base), [
+            os.path.join(base, 'CMakeLists.txt'), os.path.join(base, 'package.xml')]),
+        (os.path.join('share', package_name, base, 'msg'), glob(os.path.join(base, 'msg', '*.msg'))),
+    ]
+
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*', 'benchmarks']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        *_msg_files('dvs_msgs'),
+        *_msg_files('event_camera_msgs'),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='ibec3_ros maintainers',
+    maintainer_email='ibec3@example.com',
+    description='Event camera calibration from raw events and a waved checkerboard (IBEC3).',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'ibec3_node = ibec3_ros.node:main',
+            'ibec3 = ibec3_ros.cli:main',
+        ],
+    },
+)
