@@ -1,0 +1,236 @@
+"""Reading and writing ROS 2 bags of event messages with rosbags.
+
+A bag is a folder with ``metadata.yaml`` or a single ``.db3`` / ``.mcap`` file. Old
+rosbag2 metadata with an empty ``storage_identifier`` (rosbags refuses it) is read
+through its storage file directly. Messages are handled as raw CDR bytes and parsed
+by :mod:`ibec3_ros.io.cdr`; no per-event Python objects are made.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+import shutil
+from typing import Iterator
+
+import numpy as np
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.errors import ReaderError, WriterError
+
+from ..core.events import EventBatch
+from ..errors import BagError
+from .cdr import DVS_EVENT_ARRAY, EVENT_PACKET, serialize_dvs_event_array, serialize_event_packet
+from .codecs import encode_evt3, encode_libcaer, encode_libcaer_cmp, encode_mono
+from .decode import EVENT_MESSAGE_TYPES, EventStreamDecoder, StreamCounters
+from .msgdefs import typestore
+
+__all__ = ['TopicInfo', 'open_bag', 'bag_topics', 'find_event_topic', 'iter_raw_messages',
+           'iter_event_batches', 'summarize_topic', 'write_event_bag', 'TopicSummary']
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    name: str
+    msgtype: str
+    count: int
+
+
+def _storage_files(folder: Path) -> list[Path]:
+    return sorted([*folder.glob('*.mcap'), *folder.glob('*.db3')])
+
+
+def open_bag(path: str | Path) -> Reader:
+    """Open a bag folder or storage file; raises BagError with the reason otherwise."""
+    p = Path(path).expanduser()
+    if not p.exists():
+        raise BagError(f'no bag at {p}')
+    if p.is_file() and p.suffix not in ('.db3', '.mcap'):
+        raise BagError(f'{p} is not a bag (expected a folder, a .db3 or an .mcap file)')
+    candidates = [p]
+    if p.is_dir():
+        if not (p / 'metadata.yaml').exists():
+            candidates = _storage_files(p)[:1]
+        else:
+            candidates = [p] + _storage_files(p)[:1]
+    last_error: Exception | None = None
+    for candidate in candidates:
+        try:
+            reader = Reader(candidate)
+            reader.open()
+            return reader
+        except (ReaderError, FileNotFoundError, KeyError, ValueError) as err:
+            last_error = err
+    raise BagError(f'cannot read bag {p}: {last_error}')
+
+
+def bag_topics(reader: Reader) -> list[TopicInfo]:
+    """Topics of an open bag."""
+    return [TopicInfo(name, info.msgtype or '?', info.msgcount)
+            for name, info in sorted(reader.topics.items())]
+
+
+def find_event_topic(reader: Reader, topic: str | None = None) -> TopicInfo:
+    """The event topic to use: ``topic`` if given, else the only event topic in the bag.
+
+    Raises
+    ------
+    BagError
+        Listing the topics and types found when there is no (or more than one) choice.
+    """
+    topics = bag_topics(reader)
+    listing = ', '.join(f'{t.name} [{t.msgtype}]' for t in topics) or 'none'
+    if topic is not None:
+        for t in topics:
+            if t.name == topic:
+                if t.msgtype not in EVENT_MESSAGE_TYPES:
+                    raise BagError(f'topic {topic} has type {t.msgtype}, not an event type '
+                                   f'({", ".join(EVENT_MESSAGE_TYPES)})')
+                return t
+        raise BagError(f'no topic {topic} in the bag; topics: {listing}')
+    events = [t for t in topics if t.msgtype in EVENT_MESSAGE_TYPES]
+    if not events:
+        raise BagError(f'no event topic ({", ".join(EVENT_MESSAGE_TYPES)}) in the bag; '
+                       f'topics: {listing}')
+    if len(events) > 1:
+        raise BagError(f'several event topics; choose one with --topic: '
+                       f'{", ".join(t.name for t in events)}')
+    return events[0]
+
+
+def iter_raw_messages(reader: Reader, topic: str) -> Iterator[tuple[int, bytes]]:
+    """(receive time ns, CDR bytes) of a topic, in bag order."""
+    conns = [c for c in reader.connections if c.topic == topic]
+    for _, timestamp, raw in reader.messages(connections=conns):
+        yield int(timestamp), raw
+
+
+def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, height: int = 0,
+                       decoder: EventStreamDecoder | None = None
+                       ) -> Iterator[EventBatch]:
+    """Decoded event batches of an event topic (bad messages are counted, skipped)."""
+    dec = decoder or EventStreamDecoder(topic.msgtype, width=width, height=height)
+    for _, raw in iter_raw_messages(reader, topic.name):
+        batch = dec.decode(raw)
+        if batch is not None:
+            yield batch
+
+
+@dataclass
+class TopicSummary:
+    """What ``ibec3 info`` reports for one event topic."""
+
+    topic: str
+    msgtype: str
+    encodings: list[str]
+    packets: int
+    events: int
+    on_events: int
+    off_events: int
+    triggers: dict[int, int]
+    width: int
+    height: int
+    duration_s: float
+    event_rate_hz: float
+    lost_packets: int
+    bad_messages: int
+    outside_sensor: int
+    unknown_words: int
+    counters: StreamCounters = field(repr=False, default_factory=StreamCounters)
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != 'counters'}
+
+
+def summarize_topic(reader: Reader, topic: TopicInfo) -> TopicSummary:
+    """Decode a whole event topic and count everything."""
+    dec = EventStreamDecoder(topic.msgtype)
+    for _ in iter_event_batches(reader, topic, decoder=dec):
+        pass
+    c = dec.counters
+    duration = 0.0 if c.first_t_ns is None else (c.last_t_ns - c.first_t_ns) * 1e-9
+    return TopicSummary(
+        topic=topic.name, msgtype=topic.msgtype, encodings=sorted(c.encodings),
+        packets=c.messages, events=c.events, on_events=c.on_events, off_events=c.off_events,
+        triggers={int(k): int(v) for k, v in sorted(c.triggers.items())},
+        width=dec.width, height=dec.height, duration_s=duration,
+        event_rate_hz=c.events / duration if duration > 0 else 0.0,
+        lost_packets=c.lost_packets, bad_messages=c.bad_messages,
+        outside_sensor=c.outside_sensor, unknown_words=dec.unknown_words, counters=c)
+
+
+_ENCODERS = {'libcaer_cmp': encode_libcaer_cmp, 'libcaer': encode_libcaer, 'mono': encode_mono}
+
+
+def _packets(events: EventBatch, rate_hz: float) -> Iterator[tuple[int, int, int]]:
+    """(start, stop, end time ns) of consecutive packets of 1 / rate_hz seconds."""
+    period = 1.0 / rate_hz
+    if len(events) == 0:
+        return
+    edges = np.arange(0.0, events.t[-1] + period, period)
+    idx = np.searchsorted(events.t, edges[1:], side='left')
+    start = 0
+    for k, stop in enumerate(idx):
+        stop = int(stop) if k < len(idx) - 1 else len(events)
+        if stop > start:
+            yield start, stop, events.t0_ns + int(round(edges[k + 1] * 1e9))
+        start = stop
+
+
+def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/events',
+                    msgtype: str = DVS_EVENT_ARRAY, encoding: str = 'libcaer_cmp',
+                    rate_hz: float = 30.0, frame_id: str = 'camera', storage: str = 'sqlite3',
+                    overwrite: bool = False) -> Path:
+    """Write events as a ROS 2 bag of event messages, one message every 1 / rate_hz s.
+
+    Parameters
+    ----------
+    path : path
+        Bag folder to create.
+    events : EventBatch
+    topic : str
+    msgtype : {'dvs_msgs/msg/EventArray', 'event_camera_msgs/msg/EventPacket'}
+    encoding : {'libcaer_cmp', 'libcaer', 'mono', 'evt3'}
+        Payload encoding of EventPacket messages.
+    rate_hz : float
+        Messages per second (receive time stamps = end of each packet).
+    storage : {'sqlite3', 'mcap'}
+    """
+    out = Path(path)
+    if out.exists():
+        if not overwrite:
+            raise BagError(f'{out} exists')
+        shutil.rmtree(out)
+    if msgtype not in EVENT_MESSAGE_TYPES:
+        raise BagError(f'unsupported message type {msgtype}')
+    store = typestore()
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    try:
+        writer = Writer(out, version=8, storage_plugin=plugin)
+    except WriterError as err:
+        raise BagError(f'cannot create bag {out}: {err}') from err
+    with writer:
+        conn = writer.add_connection(topic, msgtype, typestore=store)
+        t_abs = events.t0_ns + np.round(events.t * 1e9).astype(np.int64)
+        seq = 0
+        evt3_first = True
+        for start, stop, stamp in _packets(events, rate_hz):
+            x, y = events.x[start:stop], events.y[start:stop]
+            t, p = t_abs[start:stop], events.p[start:stop] > 0
+            if msgtype == DVS_EVENT_ARRAY:
+                raw = serialize_dvs_event_array(stamp, frame_id, events.width, events.height,
+                                                x, y, t, p)
+            else:
+                if encoding == 'evt3':
+                    time_base = 0
+                    payload = encode_evt3(x, y, t - events.t0_ns, p, first_packet=evt3_first)
+                    evt3_first = False
+                else:
+                    time_base = int(t[0]) // 1000 * 1000
+                    payload = _ENCODERS[encoding](x, y, t, p, time_base=time_base)
+                raw = serialize_event_packet(stamp, frame_id, events.width, events.height,
+                                             seq, time_base, encoding, payload)
+                seq += 1
+            writer.write(conn, stamp, raw)
+    return out
+
+
