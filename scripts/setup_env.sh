@@ -32,13 +32,14 @@ find_python() {
     python_version_ok "$IBEC3_PYTHON" || die "IBEC3_PYTHON=$IBEC3_PYTHON is not Python 3.12 or 3.11"
     echo "$IBEC3_PYTHON"; return
   fi
-  local candidates=()
-  for name in python3.12 python3.11; do
-    command -v "$name" >/dev/null 2>&1 && candidates+=("$(command -v "$name")")
-  done
-  local pyenv_root="${PYENV_ROOT:-$HOME/.pyenv}"
-  for dir in "$pyenv_root"/versions/3.12* "$pyenv_root"/versions/3.11*; do
-    [ -x "$dir/bin/python" ] && candidates+=("$dir/bin/python")
+  # 3.12 (Jazzy's) anywhere before 3.11 anywhere; pyenv shims may exist for versions
+  # that are not active, so every candidate is tried, not just found.
+  local candidates=() pyenv_root="${PYENV_ROOT:-$HOME/.pyenv}"
+  for minor in 3.12 3.11; do
+    command -v "python$minor" >/dev/null 2>&1 && candidates+=("$(command -v "python$minor")")
+    for dir in "$pyenv_root"/versions/$minor*; do
+      [ -x "$dir/bin/python" ] && candidates+=("$dir/bin/python")
+    done
   done
   command -v python3 >/dev/null 2>&1 && candidates+=("$(command -v python3)")
   for exe in "${candidates[@]}"; do

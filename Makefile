@@ -1,0 +1,27 @@
+# The two commands of the README:
+#   make demo   simulate a DAVIS346 recording, calibrate it live through the node, print the result
+#   make test   run the test suite
+# Both set up .venv/ first when needed (scripts/setup_env.sh, idempotent).
+# DDS stays on loopback for everything started from here.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+PY := .venv/bin/python
+
+.PHONY: setup demo test bench lint clean
+
+setup:
+	@scripts/setup_env.sh
+
+demo: setup
+	$(PY) -m ibec3_ros.demo
+
+test: setup
+	$(PY) -m pytest test
+
+bench: setup
+	$(PY) -m benchmarks.run
+
+lint: setup
+	$(PY) -m flake8 ibec3_ros test benchmarks
+
+clean:
+	rm -rf build .pytest_cache

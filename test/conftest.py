@@ -1,0 +1,143 @@
+"""Test harness: DDS on loopback, one domain per session, and processes that always stop.
+
+Every test process inherits ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, a random
+``ROS_DOMAIN_ID`` for this session and a temporary ``ROS_HOME``, set before any test
+runs. ROS tests start nodes and helpers as separate processes through the
+:func:`processes` fixture, which stops each one by its PID (SIGINT, then SIGTERM, then
+SIGKILL) when the test ends, whether it passed or failed.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import random
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+HELPERS = Path(__file__).resolve().parent / 'helpers'
+SHARED_DATA = ROOT.parent / 'shared' / 'data'
+
+_SESSION_HOME = tempfile.mkdtemp(prefix='ibec3-test-ros-home-')
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('IBEC3_TEST_DOMAIN', str(random.SystemRandom().randint(1, 100)))
+os.environ['ROS_DOMAIN_ID'] = os.environ['IBEC3_TEST_DOMAIN']
+os.environ['ROS_HOME'] = _SESSION_HOME
+os.environ['ROS_LOG_DIR'] = os.path.join(_SESSION_HOME, 'log')
+os.environ.setdefault('PYTHONUNBUFFERED', '1')
+# As a sourced ROS environment would: the venv is the install prefix of the interfaces.
+os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+
+
+class Proc:
+    """A child process whose output is collected line by line."""
+
+    def __init__(self, args: list[str], env: dict[str, str] | None = None) -> None:
+        self.args = args
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        self.popen = subprocess.Popen(
+            args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            env={**os.environ, **(env or {})}, cwd=str(ROOT), start_new_session=True)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def _read(self) -> None:
+        for line in self.popen.stdout:
+            with self._cond:
+                self.lines.append(line.rstrip('\n'))
+                self._cond.notify_all()
+
+    @property
+    def output(self) -> str:
+        with self._cond:
+            return '\n'.join(self.lines)
+
+    def wait_for(self, pattern: str, timeout: float = 30.0) -> re.Match:
+        """Wait until a line matches ``pattern``; fail with the output otherwise."""
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        seen = 0
+        with self._cond:
+            while True:
+                for line in self.lines[seen:]:
+                    m = regex.search(line)
+                    if m:
+                        return m
+                seen = len(self.lines)
+                left = deadline - time.monotonic()
+                if left <= 0 or (self.popen.poll() is not None and seen == len(self.lines)):
+                    break
+                self._cond.wait(min(left, 0.2))
+        raise AssertionError(f'{pattern!r} not seen from {self.args[-1]} within {timeout} s '
+                             f'(exit {self.popen.poll()}):\n{self.output[-4000:]}')
+
+    def wait(self, timeout: float = 60.0) -> int:
+        code = self.popen.wait(timeout)
+        self._reader.join(2)
+        return code
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 5.0) -> int | None:
+        """Stop this process (by PID), escalating to SIGKILL; return its exit code."""
+        if self.popen.poll() is None:
+            for s, wait in ((sig, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+                try:
+                    os.kill(self.pid, s)
+                except ProcessLookupError:
+                    break
+                try:
+                    self.popen.wait(wait)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        self._reader.join(2)
+        return self.popen.poll()
+
+
+@pytest.fixture
+def processes():
+    """Start processes with ``processes(args)``; all are stopped when the test ends."""
+    started: list[Proc] = []
+
+    def start(args: list[str], env: dict[str, str] | None = None) -> Proc:
+        proc = Proc([str(a) for a in args], env)
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in reversed(started):
+        proc.stop()
+
+
+def python(*args: str | Path) -> list[str]:
+    """Command line running this interpreter (the venv's) with arguments."""
+    return [sys.executable, *[str(a) for a in args]]
+
+
+def helper(name: str, *args) -> list[str]:
+    return python(HELPERS / name, *args)
+
+
+@pytest.fixture(scope='session')
+def shared_data() -> Path:
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f'{SHARED_DATA} is absent: the real recordings are not available here')
+    return SHARED_DATA
+
+
+@pytest.fixture(scope='session')
+def sim_cache(tmp_path_factory) -> Path:
+    """A folder shared by the whole session for simulated recordings."""
+    return tmp_path_factory.mktemp('sim')
