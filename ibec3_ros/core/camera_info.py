@@ -31,7 +31,7 @@ from ..errors import CameraInfoError
 from .camera import DISTORTION_MODELS, CameraModel
 
 __all__ = ['CameraInfo', 'projection_matrix', 'to_yaml', 'from_yaml', 'write_camera_info',
-           'read_camera_info', 'atomic_write_text']
+           'read_camera_info', 'atomic_write_text', 'atomic_write_bytes']
 
 
 @dataclass(frozen=True)
@@ -155,12 +155,18 @@ def atomic_write_text(path: str | os.PathLike, text: str, *, keep_backup: bool =
     to disk, and is renamed over ``path`` (atomic on POSIX), so a reader sees either the
     old file or the new one, never a partial one.
     """
+    return atomic_write_bytes(path, text.encode('utf-8'), keep_backup=keep_backup)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, keep_backup: bool = True
+                       ) -> Path:
+    """Write a file atomically (see :func:`atomic_write_text`)."""
     target = Path(path).expanduser()
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f'.{target.name}.', suffix='.tmp', dir=target.parent)
     try:
-        with os.fdopen(fd, 'w', encoding='utf-8') as handle:
-            handle.write(text)
+        with os.fdopen(fd, 'wb') as handle:
+            handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
         if keep_backup and target.exists():

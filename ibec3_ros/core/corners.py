@@ -265,14 +265,18 @@ def _lattice_vectors(cands: np.ndarray, tree: cKDTree) -> tuple[np.ndarray, np.n
 
 
 def _grow_lattice(cands: np.ndarray, tree: cKDTree, a: np.ndarray, b: np.ndarray,
-                  tol_fraction: float = 0.3) -> dict[tuple[int, int], int]:
-    """Assign integer lattice coordinates to candidates by a breadth-first walk."""
+                  enough: int, tol_fraction: float = 0.3) -> dict[tuple[int, int], int]:
+    """Assign integer lattice coordinates to candidates by a breadth-first walk.
+
+    Up to three seeds near the centroid are tried; a walk that reaches ``enough``
+    candidates is kept at once.
+    """
     centroid = cands.mean(axis=0)
     spacing = min(np.hypot(*a), np.hypot(*b))
     tol = tol_fraction * spacing
     order = np.argsort(np.hypot(*(cands - centroid).T))
     best: dict[tuple[int, int], int] = {}
-    for seed in order[:5]:
+    for seed in order[:3]:
         assigned: dict[tuple[int, int], int] = {(0, 0): int(seed)}
         used = {int(seed)}
         local = {(0, 0): (a.copy(), b.copy())}
@@ -300,7 +304,7 @@ def _grow_lattice(cands: np.ndarray, tree: cKDTree, a: np.ndarray, b: np.ndarray
                 queue.append(nb)
         if len(assigned) > len(best):
             best = assigned
-        if len(best) >= 0.6 * cands.shape[0]:
+        if len(best) >= enough:
             break
     return best
 
@@ -391,7 +395,7 @@ def _grid_loss(flat: np.ndarray, shape: tuple[int, int], targets: np.ndarray,
 
 
 def _fit_grid_model(grid: np.ndarray, cands: np.ndarray, tree: cKDTree, spacing: float,
-                    max_snap: float, iterations: int = 3) -> np.ndarray:
+                    max_snap: float, iterations: int = 2) -> np.ndarray:
     """Optimize all grid points (paper): proximity, spacing and orthogonality terms."""
     rows, cols = grid.shape[:2]
     g = grid.copy()
@@ -507,22 +511,21 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
     img = image.astype(np.float32)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=1, scale=0.5)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=1, scale=0.5)
+    # Image and gradient as one 3-channel image: one remap samples all three.
+    stack = cv2.merge([img, gx, gy])
     d, w = _disk_offsets(radius)
     c = np.asarray(corners, dtype=np.float64).reshape(-1, 2).copy()
     start = c.copy()
     h, wd = img.shape
 
-    def sample(src, pts):
-        xs = np.clip(pts[..., 0], 0, wd - 1.001).astype(np.float32)
-        ys = np.clip(pts[..., 1], 0, h - 1.001).astype(np.float32)
-        return cv2.remap(src, xs, ys, cv2.INTER_LINEAR).astype(np.float64)
+    def sample(pts):
+        """Bilinear samples (..., 3): value, d/dx, d/dy. Outside the image reads 0."""
+        return cv2.remap(stack, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT).astype(np.float64)
 
     for _ in range(iterations):
-        plus = c[:, None, :] + d[None]
-        minus = c[:, None, :] - d[None]
-        res = sample(img, plus) + sample(img, minus)
-        jx = sample(gx, plus) + sample(gx, minus)
-        jy = sample(gy, plus) + sample(gy, minus)
+        both = sample(c[:, None, :] + d[None]) + sample(c[:, None, :] - d[None])
+        res, jx, jy = both[..., 0], both[..., 1], both[..., 2]
         a11 = np.sum(w * jx * jx, 1)
         a12 = np.sum(w * jx * jy, 1)
         a22 = np.sum(w * jy * jy, 1)
@@ -543,9 +546,8 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
         c[far] = start[far] + off[far] * (radius / dist[far])[:, None]
         if np.max(norm) < 1e-3:
             break
-    plus = c[:, None, :] + d[None]
-    minus = c[:, None, :] - d[None]
-    vp, vm = sample(img, plus), sample(img, minus)
+    vp = sample(c[:, None, :] + d[None])[..., 0]
+    vm = sample(c[:, None, :] - d[None])[..., 0]
     energy = np.sum(w * (vp * vp + vm * vm), 1)
     symmetry = 1.0 - np.sum(w * (vp + vm) ** 2, 1) / np.maximum(energy, 1e-30)
     return c, symmetry
@@ -624,7 +626,7 @@ def detect_board(
     if vectors is None:
         return DetectionResult(None, 'no_lattice', cands)
     a, b = vectors
-    assigned = _grow_lattice(cands, tree, a, b)
+    assigned = _grow_lattice(cands, tree, a, b, enough=n_corners)
     if len(assigned) < 0.7 * n_corners:
         return DetectionResult(None, 'no_lattice', cands)
     lattice_spacing = float(min(np.hypot(*a), np.hypot(*b)))

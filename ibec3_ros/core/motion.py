@@ -142,24 +142,22 @@ def contrast(
     return value, np.array([float(np.dot(gx, dt)), float(np.dot(gy, dt))])
 
 
-def _grid_best(x, y, dt, velocities, shape, scale):
+def _grid_best(xs, ys, dts, velocities, shape, scale):
     """Velocity of a grid whose downsampled count IWE has the highest sum of squares.
 
-    All grid velocities are voted at once: one bincount over (velocity, pixel), with
-    events warped out of the image sent to one extra bin.
+    ``xs``, ``ys`` (float32, offset so that warped coordinates stay positive) and ``dts``
+    (float32) are shared by all levels. All grid velocities are voted at once: one
+    bincount over (velocity, pixel), events warped out of the image go to an extra bin.
     """
     height, width = shape
     hs, ws = height // scale + 1, width // scale + 1
     inv = np.float32(1.0 / scale)
-    # An offset keeps coordinates positive so that truncation is floor.
-    offset = np.float32(4 * max(hs, ws))
-    xs = (x.astype(np.float32) * inv + offset)[None, :]
-    ys = (y.astype(np.float32) * inv + offset)[None, :]
-    dts = dt.astype(np.float32)[None, :]
-    vx = (velocities[:, 0].astype(np.float32) * inv)[:, None]
-    vy = (velocities[:, 1].astype(np.float32) * inv)[:, None]
-    cx = (xs + vx * dts).astype(np.intp) - int(offset)
-    cy = (ys + vy * dts).astype(np.intp) - int(offset)
+    vx = velocities[:, 0].astype(np.float32)[:, None]
+    vy = velocities[:, 1].astype(np.float32)[:, None]
+    cx = ((xs[None, :] + vx * dts[None, :]) * inv).astype(np.intp)
+    cy = ((ys[None, :] + vy * dts[None, :]) * inv).astype(np.intp)
+    cx -= _GRID_OFFSET // scale
+    cy -= _GRID_OFFSET // scale
     inside = (cx.view(np.uintp) < ws) & (cy.view(np.uintp) < hs)
     n_bins = velocities.shape[0] * hs * ws
     g = np.arange(velocities.shape[0], dtype=np.intp)[:, None] * (hs * ws)
@@ -170,9 +168,15 @@ def _grid_best(x, y, dt, velocities, shape, scale):
     return velocities[int(np.argmax(scores))], scores
 
 
+# Pixels added to grid coordinates (a multiple of every level's scale) so that events
+# warped up to this far outside the image truncate like floor.
+_GRID_OFFSET = 4096
+
+
 # (downsampling factor, half width of the local grid in steps) of the coarse levels; the
 # first level searches the whole speed range.
-_PYRAMID = ((32, 0), (8, 4), (4, 2))
+_PYRAMID = ((32, 0), (8, 4), (2, 2))
+_PYRAMID_EVENTS = (0.4, 0.7, 1.0)
 
 
 def _even_subsample(n: int, limit: int) -> np.ndarray | slice:
@@ -194,7 +198,7 @@ def fit_velocity(
     sigma_px: float = 1.0,
     max_speed_px_s: float = 2500.0,
     max_events: int = 20000,
-    grid_events: int = 2000,
+    grid_events: int = 1500,
     initial_velocity_px_s: np.ndarray | None = None,
     signed: bool = True,
     ftol: float = 1e-6,
@@ -247,23 +251,29 @@ def fit_velocity(
     # Coarse grids on downsampled count images. A velocity step of scale/window_s moves
     # the window's first and last events one downsampled pixel apart, so a grid of that
     # step cannot step over the optimum at that scale.
-    sub = _even_subsample(n, grid_events)
-    xg, yg, dtg = x[sub], y[sub], dt[sub]
+    # Coarse levels need few events: their pixels are large. Level k uses an even
+    # subsample of _PYRAMID_EVENTS[k] of grid_events.
+    def level_events(level):
+        sub = _even_subsample(n, max(200, int(grid_events * _PYRAMID_EVENTS[level])))
+        return (x[sub].astype(np.float32) + np.float32(_GRID_OFFSET),
+                y[sub].astype(np.float32) + np.float32(_GRID_OFFSET),
+                dt[sub].astype(np.float32))
+
     step = _PYRAMID[0][0] / window_s
     k = int(np.ceil(max_speed_px_s / step))
     axis = step * np.arange(-k, k + 1)
     grid = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
     grid = grid[np.hypot(grid[:, 0], grid[:, 1]) <= max_speed_px_s + step]
-    best, _ = _grid_best(xg, yg, dtg, grid, shape, _PYRAMID[0][0])
+    best, _ = _grid_best(*level_events(0), grid, shape, _PYRAMID[0][0])
     warm = None if initial_velocity_px_s is None else np.asarray(initial_velocity_px_s, float)
-    for scale, half_steps in _PYRAMID[1:]:
+    for level, (scale, half_steps) in enumerate(_PYRAMID[1:], start=1):
         step = scale / window_s
         axis = step * np.arange(-half_steps, half_steps + 1)
         local = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
         near = warm is None or np.max(np.abs(warm - best)) <= half_steps * step
         centres = [best] if near else [best, warm]
         grid = np.concatenate([c + local for c in centres])
-        best, _ = _grid_best(xg, yg, dtg, grid, shape, scale)
+        best, _ = _grid_best(*level_events(level), grid, shape, scale)
 
     # 3: L-BFGS at full resolution on a subsample, velocity scaled to pixels of
     # displacement at the window's ends so that the problem is well conditioned.
@@ -277,13 +287,15 @@ def fit_velocity(
     ys = ys.astype(np.float32) + dither[1]
     start = best
     scale = half_span
-    ref_value = max(contrast(xs, ys, dts, ws, start, shape, **kwargs), 1e-12)
     evaluations = 0
+    ref_value = 0.0
 
     def fun(u):
-        nonlocal evaluations
+        nonlocal evaluations, ref_value
         evaluations += 1
         value, grad = contrast(xs, ys, dts, ws, u / scale, shape, with_gradient=True, **kwargs)
+        if ref_value == 0.0:  # normalize by the starting contrast, fixed from then on
+            ref_value = max(abs(value), 1e-12)
         return -value / ref_value, -grad / (ref_value * scale)
 
     result = minimize(fun, start * scale, jac=True, method='L-BFGS-B',

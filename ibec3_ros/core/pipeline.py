@@ -22,7 +22,7 @@ from .calibration import CalibrationResult, calibrate
 from .camera import CameraModel
 from .corners import BoardDetection, CornerParams, detect_board, object_points, warn_if_square
 from .events import EventWindow
-from .iwe import compute_iwe
+from .iwe import compute_iwe, normalize_to_uint8
 from .motion import MotionFit, fit_velocity
 from .quality import REJECTION_REASONS, WindowQuality, measure_quality, motion_axis_angle_deg
 from .views import Coverage, ViewDatabase
@@ -223,7 +223,8 @@ class CalibrationSession:
                 return result
             self.stats.windows_accepted += 1
             outcome = self.views.offer(result.detection, sharpness_px=result.quality.edge_width_px,
-                                       t_ref_ns=result.t_ref_ns, window_index=result.index)
+                                       t_ref_ns=result.t_ref_ns, window_index=result.index,
+                                       image=normalize_to_uint8(result.iwe))
             if outcome == 'added':
                 self.stats.views_added += 1
             elif outcome == 'replaced':

@@ -85,8 +85,8 @@ class SensorSpec:
         Reflectance of the uniform scene behind the board.
     """
 
-    contrast_on: float = 0.40
-    contrast_off: float = 0.40
+    contrast_on: float = 0.50
+    contrast_off: float = 0.50
     contrast_mismatch: float = 0.03
     refractory_s: float = 50e-6
     noise_rate_hz: float = 0.2
@@ -119,7 +119,7 @@ class MotionSpec:
         Amplitude of the hand's tremor (about 8 Hz), metres.
     """
 
-    distance_m: tuple[float, float] = (0.45, 0.75)
+    distance_m: tuple[float, float] = (0.38, 0.72)
     sweep: float = 0.85
     sweep_hz: tuple[float, float] = (0.5, 1.3)
     tilt_deg: float = 30.0

@@ -84,6 +84,8 @@ class View:
         Reference time of the window, nanoseconds.
     window_index : int
         Index of the window it came from.
+    image : (H, W) uint8 ndarray or None
+        The IWE the corners were found on, for display and reports.
     """
 
     corners: np.ndarray
@@ -91,6 +93,7 @@ class View:
     sharpness_px: float
     t_ref_ns: int
     window_index: int
+    image: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -140,12 +143,12 @@ class ViewDatabase:
     views: list[View] = field(default_factory=list)
 
     def offer(self, detection: BoardDetection, *, sharpness_px: float, t_ref_ns: int,
-              window_index: int) -> str:
+              window_index: int, image: np.ndarray | None = None) -> str:
         """Consider a detected view; return 'added', 'replaced' or 'redundant'."""
         params = coverage_params(detection.corners, self.cols, self.rows, self.width,
                                  self.height)
         view = View(detection.corners.copy(), params, float(sharpness_px), int(t_ref_ns),
-                    int(window_index))
+                    int(window_index), image)
         if not self.views:
             self.views.append(view)
             return 'added'

@@ -1,0 +1,301 @@
+"""``ibec3``: calibrate from a bag, inspect a bag, simulate one, or play one over ROS 2.
+
+Subcommands (each has ``--help``):
+
+- ``ibec3 calibrate BAG --board 8x6 --square 0.03``: camera_info YAML and a summary;
+- ``ibec3 info BAG``: counts per event topic;
+- ``ibec3 simulate -o BAG``: a simulated DAVIS346 recording with its ground truth;
+- ``ibec3 play BAG``: publish a bag's event messages with their recorded timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+from pathlib import Path
+import sys
+import time
+
+from . import __version__
+from .errors import Ibec3Error
+
+__all__ = ['main', 'build_parser']
+
+log = logging.getLogger('ibec3')
+
+
+def _board(text: str) -> tuple[int, int]:
+    try:
+        cols, rows = (int(v) for v in text.lower().split('x'))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'--board wants COLSxROWS of inner corners, got {text!r}')
+    if cols < 3 or rows < 3:
+        raise argparse.ArgumentTypeError('a board needs at least 3x3 inner corners')
+    return cols, rows
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='ibec3', description='Event camera calibration from raw events and a waved '
+        'checkerboard (IBEC3).')
+    parser.add_argument('--version', action='version', version=f'ibec3_ros {__version__}')
+    parser.add_argument('-v', '--verbose', action='store_true', help='debug logging')
+    sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+
+    p = sub.add_parser('calibrate', help='calibrate from a recorded bag',
+                       description='Calibrate intrinsics from the event topic of a ROS 2 bag '
+                       '(folder, .db3 or .mcap) and write a camera_info YAML.')
+    p.add_argument('bag', type=Path, help='bag folder or storage file')
+    p.add_argument('--board', type=_board, help='inner corners as COLSxROWS (e.g. 8x6)')
+    p.add_argument('--square', type=float, metavar='METRES', help='square size in metres')
+    p.add_argument('--topic', help='event topic (default: the only event topic)')
+    p.add_argument('--model', choices=('plumb_bob', 'rational_polynomial', 'equidistant'),
+                   help='distortion model (default: plumb_bob)')
+    p.add_argument('-o', '--output', type=Path, default=Path('camera.yaml'),
+                   help='camera_info YAML to write (default: camera.yaml)')
+    p.add_argument('--camera-name', default=None, help='camera_name in the YAML')
+    p.add_argument('--report', type=Path, help='also write a PNG report here')
+    p.add_argument('--config', type=Path, help='ROS 2 params file (default: the installed '
+                   'config/ibec3.yaml)')
+    p.add_argument('--json', action='store_true', help='print a machine-readable summary')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+
+    p = sub.add_parser('info', help='count the events of a bag',
+                       description='Per event topic: type, encoding, packets, events, ON/OFF, '
+                       'triggers, sensor size, duration, rate, lost packets.')
+    p.add_argument('bag', type=Path)
+    p.add_argument('--json', action='store_true')
+
+    p = sub.add_parser('simulate', help='simulate a recording with ground truth',
+                       description='Simulate a hand-waved checkerboard in front of a DAVIS346 '
+                       'and write a ROS 2 bag plus ground_truth.yaml (camera_info format) in it.')
+    p.add_argument('-o', '--output', type=Path, required=True, help='bag folder to create')
+    from .core.simulator import PRESETS
+    p.add_argument('--preset', default='davis346_paper', choices=sorted(PRESETS))
+    p.add_argument('--seconds', type=float, default=12.0)
+    p.add_argument('--seed', type=int, default=1)
+    p.add_argument('--type', choices=('dvs', 'packet'), default='dvs',
+                   help='dvs_msgs/EventArray or event_camera_msgs/EventPacket')
+    p.add_argument('--encoding', default='libcaer_cmp',
+                   choices=('libcaer_cmp', 'libcaer', 'mono', 'evt3'),
+                   help='payload encoding of EventPacket messages')
+    p.add_argument('--topic', default='/dvs/events')
+    p.add_argument('--storage', choices=('sqlite3', 'mcap'), default='sqlite3')
+    p.add_argument('--rate', type=float, default=30.0, help='messages per second')
+    p.add_argument('--force', action='store_true', help='overwrite an existing bag')
+
+    p = sub.add_parser('play', help='publish a bag over ROS 2 in real time',
+                       description='Publish the event messages of a bag with their recorded '
+                       'timing (what ros2 bag play would do), re-stamped to the current time.')
+    p.add_argument('bag', type=Path)
+    p.add_argument('--topic', help='event topic of the bag (default: the only one)')
+    p.add_argument('--remap', metavar='TOPIC', help='publish on this topic instead')
+    p.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1.0)')
+    p.add_argument('--keep-stamps', action='store_true',
+                   help='publish the recorded times instead of shifting them to now')
+    p.add_argument('--wait-subscriber', type=float, default=10.0, metavar='S',
+                   help='wait up to S seconds for a subscriber before starting')
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format='%(levelname)s %(name)s: %(message)s')
+    from .core._allocator import keep_freed_memory
+    keep_freed_memory()
+    try:
+        return {'calibrate': _calibrate, 'info': _info, 'simulate': _simulate,
+                'play': _play}[args.command](args)
+    except Ibec3Error as err:
+        print(f'ibec3 {args.command}: error: {err}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+# ----------------------------------------------------------------------------- calibrate
+
+
+def _calibrate(args) -> int:
+    from .config import load_config
+    from .core.camera_info import CameraInfo, write_camera_info
+    from .offline import calibrate_bag
+
+    overrides = {}
+    if args.board:
+        overrides['board_cols'], overrides['board_rows'] = args.board
+    if args.square:
+        overrides['square_size_m'] = args.square
+    if args.model:
+        overrides['distortion_model'] = args.model
+    if args.camera_name:
+        overrides['camera_name'] = args.camera_name
+    config = load_config(args.config, **overrides)
+    if not args.board or not args.square:
+        log.warning('using the board from the configuration: %dx%d inner corners, %.4f m '
+                    'squares (set --board and --square)', config.board_cols, config.board_rows,
+                    config.square_size_m)
+    bar = None
+    progress = None
+    if not args.no_progress and not args.json:
+        from tqdm import tqdm
+        bar = tqdm(unit='msg', file=sys.stderr, dynamic_ncols=True, desc='windows')
+
+        def progress(done, total, session):
+            if bar.total != total:
+                bar.total = total
+            bar.n = done
+            if session is not None:
+                bar.set_postfix(accepted=session.stats.windows_accepted,
+                                views=len(session.views), refresh=False)
+            bar.refresh()
+    try:
+        run = calibrate_bag(args.bag, config, topic=args.topic, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    result = run.result
+    session = run.session
+    info = CameraInfo.from_camera(result.camera, config.camera_name)
+    path = write_camera_info(args.output, info)
+    coverage = session.coverage()
+    report_path = None
+    if args.report:
+        from .report import write_report
+        report_path = write_report(args.report, session.views.views, result,
+                                   title=f'{args.bag.name}: {config.distortion_model}')
+    cam = result.camera
+    summary = {
+        'bag': str(args.bag), 'topic': run.topic, 'type': run.msgtype,
+        'windows': session.stats.windows_processed, 'accepted': session.stats.windows_accepted,
+        'rejections': dict(session.stats.rejections), 'views': len(session.views),
+        'views_used': len(result.views_used), 'views_dropped': len(result.views_dropped),
+        'coverage': coverage.as_dict(), 'coverage_complete': coverage.ready,
+        'rms_px': result.rms_px, 'model': cam.model,
+        'fx': cam.fx, 'fy': cam.fy, 'cx': cam.cx, 'cy': cam.cy,
+        'distortion': [float(v) for v in cam.D], 'std': result.std,
+        'per_view_rms_px': [float(v) for v in result.per_view_rms_px],
+        'output': str(path), 'report': str(report_path) if report_path else None,
+        'seconds': run.seconds,
+    }
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        s = result.std
+        print(f'{summary["windows"]} windows, {summary["accepted"]} accepted, '
+              f'{summary["views"]} views kept, {summary["views_used"]} used '
+              f'({summary["views_dropped"]} outliers dropped) in {run.seconds:.1f} s')
+        if not coverage.ready:
+            print(f'warning: coverage incomplete: {coverage.missing}')
+        print(f'RMS reprojection error {result.rms_px:.3f} px')
+        print(f'fx {cam.fx:.2f} ± {s.get("fx", 0):.2f}   fy {cam.fy:.2f} ± {s.get("fy", 0):.2f}')
+        print(f'cx {cam.cx:.2f} ± {s.get("cx", 0):.2f}   cy {cam.cy:.2f} ± {s.get("cy", 0):.2f}')
+        print(f'{cam.model} ' + ' '.join(f'{d:.5f}' for d in cam.D))
+        print(f'wrote {path}' + (f' and {report_path}' if report_path else ''))
+    return 0
+
+
+# ----------------------------------------------------------------------------- info
+
+
+def _info(args) -> int:
+    from .io.bag import bag_topics, open_bag, summarize_topic
+    from .io.decode import EVENT_MESSAGE_TYPES
+    reader = open_bag(args.bag)
+    try:
+        topics = bag_topics(reader)
+        events = [t for t in topics if t.msgtype in EVENT_MESSAGE_TYPES]
+        summaries = [summarize_topic(reader, t) for t in events]
+    finally:
+        reader.close()
+    if args.json:
+        print(json.dumps({'bag': str(args.bag),
+                          'topics': [{'name': t.name, 'type': t.msgtype, 'count': t.count}
+                                     for t in topics],
+                          'event_topics': [s.as_dict() for s in summaries]}, indent=2))
+        return 0 if events else 1
+    if not events:
+        listing = ', '.join(f'{t.name} [{t.msgtype}]' for t in topics) or 'none'
+        print(f'no event topic in {args.bag}; topics: {listing}', file=sys.stderr)
+        return 1
+    for s in summaries:
+        trig = ', '.join(f'edge {k}: {v}' for k, v in s.triggers.items()) or 'none'
+        print(f'{s.topic}  [{s.msgtype}]')
+        print(f'  encoding        {", ".join(s.encodings) or "-"}')
+        print(f'  packets         {s.packets}')
+        print(f'  events          {s.events}  (ON {s.on_events}, OFF {s.off_events})')
+        print(f'  triggers        {trig}')
+        print(f'  sensor          {s.width}x{s.height}')
+        print(f'  duration        {s.duration_s:.3f} s')
+        print(f'  event rate      {s.event_rate_hz / 1e6:.3f} Mev/s')
+        print(f'  lost packets    {s.lost_packets}')
+        if s.bad_messages or s.outside_sensor or s.unknown_words:
+            print(f'  problems        {s.bad_messages} bad messages, {s.outside_sensor} '
+                  f'events outside the sensor, {s.unknown_words} unknown words')
+    return 0
+
+
+# ----------------------------------------------------------------------------- simulate
+
+
+def simulate_to_bag(output: Path, *, preset: str = 'davis346_paper', seconds: float = 12.0,
+                    seed: int = 1, msgtype: str = 'dvs', encoding: str = 'libcaer_cmp',
+                    topic: str = '/dvs/events', storage: str = 'sqlite3', rate_hz: float = 30.0,
+                    overwrite: bool = False, progress=None) -> tuple[Path, object]:
+    """Simulate a recording into a bag with ``ground_truth.yaml``; return (bag, result)."""
+    from .core.camera_info import CameraInfo, atomic_write_text, to_yaml
+    from .core.simulator import preset as make_preset, simulate
+    from .io.bag import write_event_bag
+    from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
+    spec = make_preset(preset, duration_s=seconds, seed=seed)
+    result = simulate(spec, progress=progress)
+    out = write_event_bag(output, result.events, topic=topic,
+                          msgtype=DVS_EVENT_ARRAY if msgtype == 'dvs' else EVENT_PACKET,
+                          encoding=encoding, rate_hz=rate_hz, storage=storage,
+                          overwrite=overwrite)
+    b = spec.board
+    truth = to_yaml(CameraInfo.from_camera(spec.camera, preset)) + (
+        f'# simulation\nsimulation:\n  preset: {preset}\n  seconds: {seconds}\n  seed: {seed}\n'
+        f'  board_cols: {b.cols}\n  board_rows: {b.rows}\n  square_size_m: {b.square_size_m}\n'
+        f'  events: {len(result.events)}\n')
+    atomic_write_text(out / 'ground_truth.yaml', truth, keep_backup=False)
+    return out, result
+
+
+def _simulate(args) -> int:
+    from tqdm import tqdm
+    bar = tqdm(total=100, unit='%', file=sys.stderr, desc='simulating', dynamic_ncols=True)
+
+    def progress(fraction):
+        bar.n = int(100 * fraction)
+        bar.refresh()
+    try:
+        out, result = simulate_to_bag(args.output, preset=args.preset, seconds=args.seconds,
+                                      seed=args.seed, msgtype=args.type, encoding=args.encoding,
+                                      topic=args.topic, storage=args.storage,
+                                      rate_hz=args.rate, overwrite=args.force,
+                                      progress=progress)
+    finally:
+        bar.close()
+    ev = result.events
+    print(f'wrote {out}: {len(ev)} events over {args.seconds:.1f} s '
+          f'({len(ev) / args.seconds / 1e6:.2f} Mev/s), ground truth in '
+          f'{out / "ground_truth.yaml"}')
+    return 0
+
+
+# ----------------------------------------------------------------------------- play
+
+
+def _play(args) -> int:
+    from .player import play_bag
+    return play_bag(args.bag, topic=args.topic, remap=args.remap, rate=args.rate,
+                    keep_stamps=args.keep_stamps, wait_subscriber_s=args.wait_subscriber)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
