@@ -141,3 +141,29 @@ def shared_data() -> Path:
 def sim_cache(tmp_path_factory) -> Path:
     """A folder shared by the whole session for simulated recordings."""
     return tmp_path_factory.mktemp('sim')
+
+
+SIM_SECONDS = 8.0
+
+
+@pytest.fixture(scope='session')
+def sim_recording():
+    """An 8 s simulated DAVIS346 recording of the paper's lens (one per test session)."""
+    from ibec3_ros.core.simulator import preset, simulate
+    return simulate(preset('davis346_paper', duration_s=SIM_SECONDS, seed=3))
+
+
+@pytest.fixture(scope='session')
+def sim_bags(sim_recording, sim_cache) -> dict[str, Path]:
+    """The simulated recording as bags: 'dvs' (EventArray, sqlite3), 'packet' (EventPacket
+    libcaer_cmp, mcap)."""
+    from ibec3_ros.io.bag import write_event_bag
+    from ibec3_ros.io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
+    ev = sim_recording.events
+    return {
+        'dvs': write_event_bag(sim_cache / 'sim_dvs', ev, msgtype=DVS_EVENT_ARRAY,
+                               topic='/dvs/events', overwrite=True),
+        'packet': write_event_bag(sim_cache / 'sim_packet', ev, msgtype=EVENT_PACKET,
+                                  encoding='libcaer_cmp', topic='/event_camera/events',
+                                  storage='mcap', overwrite=True),
+    }

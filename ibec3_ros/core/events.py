@@ -208,18 +208,26 @@ def iter_windows(
         raise ValueError(f'overlap must be in [0, 1), got {overlap}')
     if len(batch) == 0:
         return
-    step_s = window_s * (1.0 - overlap)
-    t_first = float(batch.t[0]) if start_s is None else float(start_s)
-    t_last = float(batch.t[-1])
-    n_windows = int(np.floor((t_last - t_first - window_s) / step_s + 1e-9)) + 1
+    # Bounds in integer nanoseconds, so that an event on a boundary falls in the same
+    # window here and in WindowCutter, whatever the float rounding.
+    window_ns = int(round(window_s * 1e9))
+    step_ns = max(1, int(round(window_s * (1.0 - overlap) * 1e9)))
+    t_ns = _relative_ns(batch.t)
+    first = int(t_ns[0]) if start_s is None else int(round(start_s * 1e9))
+    n_windows = (int(t_ns[-1]) - first - window_ns) // step_ns + 1
     if n_windows <= 0:
         return
-    starts = t_first + step_s * np.arange(n_windows)
-    lo = np.searchsorted(batch.t, starts, side='left')
-    hi = np.searchsorted(batch.t, starts + window_s, side='left')
+    starts = first + step_ns * np.arange(n_windows, dtype=np.int64)
+    lo = np.searchsorted(t_ns, starts, side='left')
+    hi = np.searchsorted(t_ns, starts + window_ns, side='left')
     for k in range(n_windows):
-        yield EventWindow(first_index + k, float(starts[k]), float(starts[k] + window_s),
+        yield EventWindow(first_index + k, starts[k] * 1e-9, (starts[k] + window_ns) * 1e-9,
                           batch.slice(int(lo[k]), int(hi[k])))
+
+
+def _relative_ns(t: np.ndarray) -> np.ndarray:
+    """Relative times in seconds back to integer nanoseconds (exact below 52 days)."""
+    return np.round(t * 1e9).astype(np.int64)
 
 
 def concatenate(batches: list[EventBatch]) -> EventBatch:
@@ -318,17 +326,22 @@ class WindowCutter:
         windows: list[EventWindow] = []
         if self._last_ns < self._start_ns + self.window_ns:
             return windows
-        joined = concatenate(self._pending).rebased(self._start_ns)
+        joined = concatenate(self._pending)
+        t_ns = _relative_ns(joined.t) + (joined.t0_ns - self._start_ns)
+        base = self._start_ns
+        first = 0
         while self._start_ns + self.window_ns <= self._last_ns:
-            end_s = self.window_ns * 1e-9
-            lo = 0
-            hi = int(np.searchsorted(joined.t, end_s, side='left'))
-            windows.append(EventWindow(self.next_index, 0.0, end_s, joined.slice(lo, hi)))
+            offset = self._start_ns - base
+            lo = first + int(np.searchsorted(t_ns[first:], offset, side='left'))
+            hi = lo + int(np.searchsorted(t_ns[lo:], offset + self.window_ns, side='left'))
+            events = joined.slice(lo, hi).rebased(self._start_ns)
+            windows.append(EventWindow(self.next_index, 0.0, self.window_ns * 1e-9, events))
             self.next_index += 1
             self._start_ns += self.step_ns
-            cut = int(np.searchsorted(joined.t, self.step_ns * 1e-9, side='left'))
-            joined = joined.slice(cut, len(joined)).rebased(self._start_ns)
-        self._pending = [joined] if len(joined) else []
+            first = lo
+        cut = first + int(np.searchsorted(t_ns[first:], self._start_ns - base, side='left'))
+        rest = joined.slice(cut, len(joined))
+        self._pending = [rest] if len(rest) else []
         return windows
 
     def drop_before(self, t_ns: int) -> int:

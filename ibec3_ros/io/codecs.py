@@ -256,10 +256,13 @@ class Evt3Decoder:
         prev = np.concatenate([[self.time_high], highs[:-1]])
         roll = np.cumsum((highs < prev) & (prev - highs > 10)) + self.rollovers
         high_full = (roll << 24) | (highs << 12)
-        i_high = _ffill_index(is_high)
-        high_rank = np.cumsum(is_high) - 1
-        t_high = np.where(i_high >= 0, high_full[np.maximum(high_rank, 0)],
-                          (self.rollovers << 24) | (self.time_high << 12))
+        carried_high = (self.rollovers << 24) | (self.time_high << 12)
+        if highs.size:
+            high_rank = np.cumsum(is_high) - 1
+            t_high = np.where(high_rank >= 0, high_full[np.maximum(high_rank, 0)],
+                              carried_high)
+        else:
+            t_high = np.full(code.shape[0], carried_high, dtype=np.int64)
         i_low = _ffill_index(code == 6)
         t_low = np.where(i_low >= 0, rest[np.maximum(i_low, 0)], self.time_low)
         t_us = t_high | t_low

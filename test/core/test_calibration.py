@@ -1,0 +1,122 @@
+"""Calibration on synthetic corners with a known answer, outlier views, camera_info YAML."""
+
+import numpy as np
+import pytest
+
+from ibec3_ros.core.calibration import calibrate
+from ibec3_ros.core.camera import CameraModel, ray_error
+from ibec3_ros.core.camera_info import (CameraInfo, from_yaml, read_camera_info, to_yaml,
+                                        write_camera_info)
+from ibec3_ros.core.corners import object_points
+from ibec3_ros.core.simulator import _rotation
+from ibec3_ros.errors import CalibrationError, CameraInfoError
+
+CAMERAS = {
+    'plumb_bob': CameraModel(346, 260, np.array([[292., 0, 163], [0, 293, 130], [0, 0, 1]]),
+                             np.array([-0.43, 0.21, 0.0012, -0.0008, -0.04]), 'plumb_bob'),
+    'rational_polynomial': CameraModel(
+        346, 260, np.array([[300., 0, 170], [0, 301, 128], [0, 0, 1]]),
+        np.array([-0.3, 0.08, 0.001, -0.001, 0.01, 0.05, 0.01, 0.002]), 'rational_polynomial'),
+    'equidistant': CameraModel(346, 260, np.array([[168., 0, 170.5], [0, 168.5, 127], [0, 0, 1]]),
+                               np.array([0.035, -0.012, 0.006, -0.002]), 'equidistant'),
+}
+
+
+def synthetic_views(camera, n=30, noise=0.05, seed=0):
+    rng = np.random.default_rng(seed)
+    obj = object_points(8, 6, 0.03).astype(float)
+    centre = np.array([0.105, 0.075, 0])
+    views = []
+    while len(views) < n:
+        R = _rotation(*np.radians(rng.uniform([-35, -35, -40], [35, 35, 40])))
+        z = rng.uniform(0.3, 0.7) if camera.model != 'equidistant' else rng.uniform(0.2, 0.4)
+        xy = rng.uniform(-0.6, 0.6, 2) * z
+        pts = (obj - centre) @ R.T + [xy[0], xy[1], z]
+        uv = camera.project(pts)
+        if np.all((uv > 2) & (uv < [camera.width - 3, camera.height - 3])):
+            views.append(uv + rng.normal(0, noise, uv.shape))
+    return views, obj
+
+
+@pytest.mark.parametrize('model', sorted(CAMERAS))
+def test_recovers_the_camera(model):
+    cam = CAMERAS[model]
+    views, obj = synthetic_views(cam)
+    res = calibrate(views, obj, (346, 260), model=model)
+    err = ray_error(cam, res.camera)
+    assert res.rms_px < 0.1
+    assert np.all(np.abs(err.focal_error_pct) < 0.3)
+    assert err.mean_px < 0.2
+    assert {'fx', 'fy', 'cx', 'cy', 'k1'} <= set(res.std)
+    assert all(np.isfinite(v) and v > 0 for v in res.std.values())
+
+
+def test_outlier_view_is_dropped():
+    cam = CAMERAS['plumb_bob']
+    views, obj = synthetic_views(cam, n=20)
+    views[7] = views[7] + np.random.default_rng(1).normal(0, 2.0, views[7].shape)
+    res = calibrate(views, obj, (346, 260))
+    assert 7 in res.views_dropped
+    assert 7 not in res.views_used
+    assert res.rms_px < 0.1
+
+
+def test_too_few_views_and_bad_input_raise():
+    cam = CAMERAS['plumb_bob']
+    views, obj = synthetic_views(cam, n=3)
+    with pytest.raises(CalibrationError, match='at least'):
+        calibrate(views, obj, (346, 260), min_views=4)
+    with pytest.raises(CalibrationError, match='corners'):
+        calibrate([v[:10] for v in views] * 2, obj, (346, 260))
+    with pytest.raises(CalibrationError, match='model'):
+        calibrate(views, obj, (346, 260), model='pinhole')
+
+
+def test_degenerate_views_raise_or_are_flagged():
+    """The same view repeated gives no focal length: an error, not a silent answer."""
+    cam = CAMERAS['plumb_bob']
+    views, obj = synthetic_views(cam, n=1)
+    try:
+        res = calibrate(views * 8, obj, (346, 260), min_views=4)
+    except CalibrationError:
+        return
+    assert not all(np.isfinite(v) and v < 1.0 for v in res.std.values())
+
+
+@pytest.mark.parametrize('model', sorted(CAMERAS))
+def test_camera_info_round_trip_and_layout(model, tmp_path):
+    info = CameraInfo.from_camera(CAMERAS[model], 'davis346')
+    text = to_yaml(info)
+    keys = [line.split(':')[0] for line in text.splitlines() if not line.startswith(' ')]
+    assert keys == ['image_width', 'image_height', 'camera_name', 'camera_matrix',
+                    'distortion_model', 'distortion_coefficients', 'rectification_matrix',
+                    'projection_matrix']
+    back = from_yaml(text)
+    np.testing.assert_array_equal(back.camera.K, info.camera.K)
+    np.testing.assert_array_equal(back.camera.D, info.camera.D)
+    np.testing.assert_array_equal(back.P, info.P)
+    assert back.camera.model == model and back.camera_name == 'davis346'
+    assert np.allclose(info.R, np.eye(3)) and info.P[2, 2] == 1 and info.P[0, 3] == 0
+
+
+def test_camera_info_written_atomically_with_backup(tmp_path):
+    path = tmp_path / 'camera_info' / 'cam.yaml'
+    first = CameraInfo.from_camera(CAMERAS['plumb_bob'], 'cam')
+    write_camera_info(path, first)
+    second = CameraInfo.from_camera(CAMERAS['plumb_bob'].with_K(
+        CAMERAS['plumb_bob'].K * [[1.01], [1.01], [1]]), 'cam')
+    write_camera_info(path, second)
+    assert read_camera_info(path).camera.fx == pytest.approx(second.camera.fx)
+    assert read_camera_info(path.with_name('cam.yaml.bak')).camera.fx == pytest.approx(
+        first.camera.fx)
+    assert sorted(p.name for p in path.parent.iterdir()) == ['cam.yaml', 'cam.yaml.bak']
+
+
+@pytest.mark.parametrize('text, match', [
+    ('[1, 2]', 'mapping'), ('image_width: 3', 'image_height'),
+    ('image_width: 3\nimage_height: 2\ndistortion_model: nope\n', 'distortion_model'),
+    ('image_width: 3\nimage_height: 2\ncamera_matrix: {rows: 3, cols: 3, data: [1, 2]}\n',
+     'camera_matrix')])
+def test_bad_camera_info_is_a_clear_error(text, match):
+    with pytest.raises(CameraInfoError, match=match):
+        from_yaml(text)
