@@ -13,10 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 from pathlib import Path
 import sys
-import time
 
 from . import __version__
 from .errors import Ibec3Error
@@ -140,19 +138,20 @@ def _calibrate(args) -> int:
                     'squares (set --board and --square)', config.board_cols, config.board_rows,
                     config.square_size_m)
     bar = None
-    progress = None
     if not args.no_progress and not args.json:
         from tqdm import tqdm
         bar = tqdm(unit='msg', file=sys.stderr, dynamic_ncols=True, desc='windows')
 
-        def progress(done, total, session):
-            if bar.total != total:
-                bar.total = total
-            bar.n = done
-            if session is not None:
-                bar.set_postfix(accepted=session.stats.windows_accepted,
-                                views=len(session.views), refresh=False)
-            bar.refresh()
+    def progress(done, total, session):
+        if bar is None:
+            return
+        if bar.total != total:
+            bar.total = total
+        bar.n = done
+        if session is not None:
+            bar.set_postfix(accepted=session.stats.windows_accepted, views=len(session.views),
+                            refresh=False)
+        bar.refresh()
     try:
         run = calibrate_bag(args.bag, config, topic=args.topic, progress=progress)
     finally:

@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         if not status:
             print('the node did not start:\n' + '\n'.join(node_lines[-30:]), file=sys.stderr)
             return 1
-        print(f'[3/4] playing the recording into the node in real time', flush=True)
+        print('[3/4] playing the recording into the node in real time', flush=True)
         player = subprocess.Popen([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag)],
                                   env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   text=True, start_new_session=True)
@@ -145,7 +145,8 @@ def main(argv: list[str] | None = None) -> int:
         settle = time.monotonic() + 3.0
         while time.monotonic() < settle:
             rclpy.spin_once(client_node, timeout_sec=0.1)
-        rejected = {k[len('rejected.'):]: v for k, v in status.items() if k.startswith('rejected.')}
+        rejected = {k[len('rejected.'):]: v for k, v in status.items()
+                    if k.startswith('rejected.')}
         print(f'      node: {status.get("windows_received", 0)} windows received, '
               f'{status.get("windows_dropped", 0)} dropped, '
               f'{status.get("windows_accepted", 0)} accepted, {status.get("views_kept", 0)} '

@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections import deque
 import os
 from pathlib import Path
+import signal
 import threading
 import time
 
@@ -25,7 +26,8 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter as RosParameter
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -473,15 +475,25 @@ class Ibec3Node(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Entry point of ``ros2 run ibec3_ros ibec3_node``."""
+    """Entry point of ``ros2 run ibec3_ros ibec3_node``.
+
+    SIGINT and SIGTERM only set a flag: the executor is spun in short slices and
+    stopped from this thread, then the worker is joined and the node destroyed, so
+    shutdown never races the executor (rclpy's own handlers would invalidate the
+    context under a spinning executor).
+    """
     keep_freed_memory()
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = None
     executor = MultiThreadedExecutor(num_threads=2)
     try:
         node = Ibec3Node()
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -77,8 +77,8 @@ def play_bag(path: str | Path, *, topic: str | None = None, remap: str | None = 
             sent += 1
             if sent % 100 == 0:
                 print(f'played {sent}/{info.count}', flush=True)
-        print(f'done: {sent} messages in {time.monotonic() - (start_wall or time.monotonic()):.1f} s',
-              flush=True)
+        elapsed = time.monotonic() - start_wall if start_wall is not None else 0.0
+        print(f'done: {sent} messages in {elapsed:.1f} s', flush=True)
         time.sleep(0.3)  # let the last messages leave before the node goes away
     except KeyboardInterrupt:
         print('interrupted', file=sys.stderr)

@@ -129,8 +129,8 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
             flags |= cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
         objs = [o.reshape(-1, 1, 3).astype(np.float64) for o in obj]
         imgs = [np.asarray(i, np.float64).reshape(-1, 1, 2) for i in image_points]
-        rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(objs, imgs, (width, height), K0, D0,
-                                                       flags=flags, criteria=criteria)
+        rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
+            objs, imgs, (width, height), K0, D0, flags=flags, criteria=criteria)
         camera = CameraModel(width, height, K, D.ravel(), model)
         std = _fisheye_std(camera, object_points, image_points, rvecs, tvecs, rms)
     else:

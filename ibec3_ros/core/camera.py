@@ -55,7 +55,8 @@ class CameraModel:
         D = np.zeros(DISTORTION_MODELS[self.model])
         given = np.asarray(self.D, dtype=np.float64).ravel()
         if given.size > D.size:
-            raise ValueError(f'{self.model} takes {D.size} distortion coefficients, got {given.size}')
+            raise ValueError(f'{self.model} takes {D.size} distortion coefficients, '
+                             f'got {given.size}')
         D[:given.size] = given
         object.__setattr__(self, 'K', K)
         object.__setattr__(self, 'D', D)
@@ -149,7 +150,7 @@ class CameraModel:
         for _ in range(iterations):
             fx_, fy_ = self.distort_normalized(x, y)
             ex, ey = fx_ - xd, fy_ - yd
-            if np.max(np.abs(ex), initial=0) < tolerance and np.max(np.abs(ey), initial=0) < tolerance:
+            if max(np.max(np.abs(ex), initial=0), np.max(np.abs(ey), initial=0)) < tolerance:
                 break
             ax, ay = self.distort_normalized(x + h, y)
             bx, by = self.distort_normalized(x, y + h)

@@ -386,8 +386,9 @@ def _grid_loss(flat: np.ndarray, shape: tuple[int, int], targets: np.ndarray,
     loss += w_ortho * float(np.sum(cos * cos))
     # d cos / d dr = dc/(nr nc) - cos dr / nr^2 ; similarly for dc.
     gcos = 2 * w_ortho * cos
-    g_dr = gcos[..., None] * (dc / (nr * nc)[..., None] - cos[..., None] * dr / (nr * nr)[..., None])
-    g_dc = gcos[..., None] * (dr / (nr * nc)[..., None] - cos[..., None] * dc / (nc * nc)[..., None])
+    inv_rc = (1.0 / (nr * nc))[..., None]
+    g_dr = gcos[..., None] * (dc * inv_rc - cos[..., None] * dr / (nr * nr)[..., None])
+    g_dc = gcos[..., None] * (dr * inv_rc - cos[..., None] * dc / (nc * nc)[..., None])
     grad[1:, :-1] += g_dr
     grad[:-1, :-1] -= g_dr + g_dc
     grad[:-1, 1:] += g_dc
@@ -459,7 +460,8 @@ def _spacing_stats(grid: np.ndarray, detrend: bool = True) -> tuple[float, float
         cv_cols = d_col.std(axis=0) / d_col.mean(axis=0)
     dr = grid[1:, :-1] - grid[:-1, :-1]
     dc = grid[:-1, 1:] - grid[:-1, :-1]
-    cos = np.sum(dr * dc, -1) / (np.hypot(*np.moveaxis(dr, -1, 0)) * np.hypot(*np.moveaxis(dc, -1, 0)))
+    norms = np.hypot(*np.moveaxis(dr, -1, 0)) * np.hypot(*np.moveaxis(dc, -1, 0))
+    cos = np.sum(dr * dc, -1) / norms
     spacing = 0.5 * (d_row.mean() + d_col.mean())
     return float(spacing), float(max(cv_rows.max(), cv_cols.max())), float(np.mean(np.abs(cos)))
 

@@ -34,7 +34,8 @@ from scipy.optimize import minimize
 
 from .iwe import BilinearVotes, warp_events
 
-__all__ = ['MotionFit', 'AffineFlow', 'fit_velocity', 'refine_affine_flow', 'contrast', 'OBJECTIVES']
+__all__ = ['MotionFit', 'PolynomialFlow', 'fit_velocity', 'refine_flow', 'contrast',
+           'OBJECTIVES']
 
 OBJECTIVES = ('r1', 'variance')
 

@@ -351,8 +351,8 @@ def _box_filtered_interval(u: np.ndarray, width: np.ndarray, lo: float, hi: floa
     """Fraction of [u - width/2, u + width/2] inside [lo, hi]."""
     w = np.maximum(width, np.float32(1e-9))
     half = w / 2
-    return np.clip((np.minimum(u + half, np.float32(hi)) - np.maximum(u - half, np.float32(lo))) / w,
-                   0.0, 1.0)
+    overlap = np.minimum(u + half, np.float32(hi)) - np.maximum(u - half, np.float32(lo))
+    return np.clip(overlap / w, 0.0, 1.0)
 
 
 def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndarray,
@@ -363,9 +363,9 @@ def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndar
     checker = _box_filtered_square_wave(u, wu, 2 * s) * _box_filtered_square_wave(v, wv, 2 * s)
     inside_pattern = (_box_filtered_interval(u, wu, -s, board.cols * s)
                       * _box_filtered_interval(v, wv, -s, board.rows * s))
-    inside_card = (_box_filtered_interval(u, wu, -s - board.margin_m, board.cols * s + board.margin_m)
-                   * _box_filtered_interval(v, wv, -s - board.margin_m,
-                                            board.rows * s + board.margin_m))
+    m = board.margin_m
+    inside_card = (_box_filtered_interval(u, wu, -s - m, board.cols * s + m)
+                   * _box_filtered_interval(v, wv, -s - m, board.rows * s + m))
     mid = 0.5 * (board.white + board.black)
     amp = 0.5 * (board.white - board.black)
     # The (0, 0) corner has a black square at its top left: sign flips with the wave.
@@ -605,8 +605,8 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
         hot_t.append(rng.uniform(0, spec.duration_s, n))
         hot_p.append(np.full(n, 1 if rng.uniform() < 0.5 else -1, np.int8))
 
-    x = np.concatenate(chunks_x + [noise_x.astype(np.uint16)] + [a.astype(np.uint16) for a in hot_x])
-    y = np.concatenate(chunks_y + [noise_y.astype(np.uint16)] + [a.astype(np.uint16) for a in hot_y])
+    x = np.concatenate(chunks_x + [noise_x] + hot_x).astype(np.uint16)
+    y = np.concatenate(chunks_y + [noise_y] + hot_y).astype(np.uint16)
     t = np.concatenate(chunks_t + [noise_t] + hot_t)
     p = np.concatenate(chunks_p + [noise_p] + hot_p).astype(np.int8)
     # Sensor clock.

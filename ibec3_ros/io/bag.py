@@ -19,7 +19,7 @@ from rosbags.rosbag2.errors import ReaderError, WriterError
 
 from ..core.events import EventBatch
 from ..errors import BagError
-from .cdr import DVS_EVENT_ARRAY, EVENT_PACKET, serialize_dvs_event_array, serialize_event_packet
+from .cdr import DVS_EVENT_ARRAY, serialize_dvs_event_array, serialize_event_packet
 from .codecs import encode_evt3, encode_libcaer, encode_libcaer_cmp, encode_mono
 from .decode import EVENT_MESSAGE_TYPES, EventStreamDecoder, StreamCounters
 from .msgdefs import typestore
@@ -232,5 +232,3 @@ def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/
                 seq += 1
             writer.write(conn, stamp, raw)
     return out
-
-

@@ -366,7 +366,8 @@ def encode_libcaer_cmp(x: np.ndarray, y: np.ndarray, t_ns: np.ndarray, polarity:
     pos = pos + new_low
     out[pos[new_x]] = (2 << 12) | (xs[new_x] & 0x7FF)
     pos = pos + new_x
-    out[pos] = (3 << 12) | (np.asarray(polarity, np.int64) << 11) | (np.asarray(y, np.int64) & 0x7FF)
+    pol = np.asarray(polarity, np.int64)
+    out[pos] = (3 << 12) | (pol << 11) | (np.asarray(y, np.int64) & 0x7FF)
     return out.astype('<u2').tobytes()
 
 
@@ -383,8 +384,9 @@ def encode_libcaer(x, y, t_ns, polarity, *, time_base: int) -> bytes:
 def encode_mono(x, y, t_ns, polarity, *, time_base: int) -> bytes:
     """Encode one packet as mono 64-bit words (dt in ns from time_base)."""
     dt = (np.asarray(t_ns, np.int64) - int(time_base)).astype(np.uint64)
-    w = (dt & np.uint64(0xFFFFFFFF)) | (np.asarray(x, np.uint64) << np.uint64(32)) | (
-        np.asarray(y, np.uint64) << np.uint64(48)) | (np.asarray(polarity, np.uint64) << np.uint64(63))
+    w = ((dt & np.uint64(0xFFFFFFFF)) | (np.asarray(x, np.uint64) << np.uint64(32))
+         | (np.asarray(y, np.uint64) << np.uint64(48))
+         | (np.asarray(polarity, np.uint64) << np.uint64(63)))
     return w.astype('<u8').tobytes()
 
 
@@ -415,5 +417,6 @@ def encode_evt3(x, y, t_ns, polarity, *, first_packet: bool = True) -> bytes:
     pos = pos + new_low
     out[pos[new_y]] = (0 << 12) | (ys[new_y] & 0x7FF)
     pos = pos + new_y
-    out[pos] = (2 << 12) | (np.asarray(polarity, np.int64) << 11) | (np.asarray(x, np.int64) & 0x7FF)
+    pol = np.asarray(polarity, np.int64)
+    out[pos] = (2 << 12) | (pol << 11) | (np.asarray(x, np.int64) & 0x7FF)
     return out.astype('<u2').tobytes()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ibec3_ros.core import simulator as S
-from ibec3_ros.core.camera import CameraModel, ray_error
+from ibec3_ros.core.camera import ray_error
 from ibec3_ros.core.quality import measure_quality
 
 CAMERAS = [S.PRESETS[name].camera for name in sorted(S.PRESETS)]

@@ -5,7 +5,7 @@ import pytest
 
 from ibec3_ros.core import simulator as S
 from ibec3_ros.core.camera import CameraModel
-from ibec3_ros.core.iwe import BilinearVotes, accumulate, compute_iwe
+from ibec3_ros.core.iwe import accumulate, compute_iwe
 from ibec3_ros.core.motion import contrast, fit_velocity
 
 

@@ -106,9 +106,8 @@ def test_evt3_skips_until_time_is_valid_and_counts_triggers():
 def test_unknown_encoding_and_garbage_are_counted_not_raised(events):
     x, y, t, p = events
     dec = EventStreamDecoder('event_camera_msgs/msg/EventPacket')
-    good = serialize_event_packet(0, 'f', 346, 260, 1, int(t[0]), 'libcaer_cmp',
-                                  np.frombuffer(encode_libcaer_cmp(x, y, t, p, time_base=int(t[0])),
-                                                np.uint8))
+    payload = encode_libcaer_cmp(x, y, t, p, time_base=int(t[0]))
+    good = serialize_event_packet(0, 'f', 346, 260, 1, int(t[0]), 'libcaer_cmp', payload)
     assert dec.decode(good) is not None
     assert dec.decode(good[:len(good) // 2]) is None                     # truncated
     assert dec.decode(b'\x00\x01\x00\x00' + bytes(range(7))) is None     # garbage

@@ -1,0 +1,89 @@
+"""The ibec3 command line: info, calibrate, simulate, errors."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ibec3_ros.core.camera import ray_error
+from ibec3_ros.core.camera_info import read_camera_info
+
+IBEC3 = [str(Path(sys.prefix) / 'bin' / 'ibec3')]
+
+
+def run(*args, timeout=300):
+    return subprocess.run(IBEC3 + [str(a) for a in args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_help_lists_every_subcommand():
+    out = run('--help')
+    assert out.returncode == 0
+    for cmd in ('calibrate', 'info', 'simulate', 'play'):
+        assert cmd in out.stdout
+        assert run(cmd, '--help').returncode == 0
+
+
+def test_info_reproduces_reference_counts(shared_data):
+    out = run('info', shared_data / 'real_davis346_libcaer_cmp', '--json')
+    assert out.returncode == 0, out.stderr
+    topic = json.loads(out.stdout)['event_topics'][0]
+    assert (topic['off_events'], topic['on_events']) == (360223, 211043)
+    assert (topic['width'], topic['height'], topic['encodings']) == (346, 260, ['libcaer_cmp'])
+    text = run('info', shared_data / 'real_prophesee_evt3')
+    assert text.returncode == 0 and 'ON 125183, OFF 218291' in text.stdout
+    assert 'edge 0: 2078' in text.stdout and '640x480' in text.stdout
+
+
+@pytest.mark.parametrize('kind', ['dvs', 'packet'])
+def test_calibrate_a_simulated_bag(sim_bags, sim_recording, tmp_path, kind):
+    yaml_path = tmp_path / 'cam.yaml'
+    report = tmp_path / 'report.png'
+    out = run('calibrate', sim_bags[kind], '--board', '8x6', '--square', '0.03', '-o',
+              yaml_path, '--report', report, '--json')
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary['views'] >= 10 and summary['rms_px'] < 0.3
+    assert set(summary['std']) >= {'fx', 'fy', 'cx', 'cy'}
+    err = ray_error(sim_recording.camera, read_camera_info(yaml_path).camera, step_px=4)
+    assert np.all(np.abs(err.focal_error_pct) < 2.0), err
+    assert err.principal_point_error_px < 5.0, err
+    assert report.stat().st_size > 20000 and report.read_bytes()[:4] == b'\x89PNG'
+
+
+def test_calibrate_errors_are_clear(tmp_path, sim_recording):
+    missing = run('calibrate', tmp_path / 'nope', '--board', '8x6', '--square', '0.03')
+    assert missing.returncode == 2 and 'no bag' in missing.stderr
+    # A bag without an event topic lists what it has.
+    from rosbags.rosbag2 import Writer
+    from ibec3_ros.io.msgdefs import typestore
+    store = typestore()
+    bag = tmp_path / 'strings'
+    with Writer(bag, version=8) as writer:
+        conn = writer.add_connection('/chatter', 'std_msgs/msg/String', typestore=store)
+        msg = store.types['std_msgs/msg/String'](data='hi')
+        writer.write(conn, 1, store.serialize_cdr(msg, 'std_msgs/msg/String'))
+    none = run('calibrate', bag, '--board', '8x6', '--square', '0.03')
+    assert none.returncode == 2 and '/chatter [std_msgs/msg/String]' in none.stderr
+    # Too few views: a quarter of a second of data.
+    from ibec3_ros.io.bag import write_event_bag
+    short = write_event_bag(tmp_path / 'short', sim_recording.events.slice(0, 200000))
+    few = run('calibrate', short, '--board', '8x6', '--square', '0.03', '-o', tmp_path / 'x.yaml')
+    assert few.returncode == 2 and 'views' in few.stderr
+    assert not (tmp_path / 'x.yaml').exists()
+
+
+def test_simulate_writes_bag_and_ground_truth(tmp_path):
+    out = run('simulate', '-o', tmp_path / 'sim', '--seconds', '0.3', '--type', 'packet',
+              '--encoding', 'evt3', '--seed', '5')
+    assert out.returncode == 0, out.stderr
+    truth = read_camera_info(tmp_path / 'sim' / 'ground_truth.yaml')
+    assert truth.camera.fx == pytest.approx(292.0)
+    info = run('info', tmp_path / 'sim', '--json')
+    topic = json.loads(info.stdout)['event_topics'][0]
+    assert topic['encodings'] == ['evt3'] and topic['events'] > 10000
+    again = run('simulate', '-o', tmp_path / 'sim', '--seconds', '0.3')
+    assert again.returncode == 2 and 'exists' in again.stderr

@@ -1,0 +1,88 @@
+"""The live node, several processes, DDS on loopback: a simulated bag played into it in
+real time, calibrated by a Trigger client, with both message types and with bad input."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import helper, python
+from ibec3_ros.core.camera import ray_error
+from ibec3_ros.core.camera_info import read_camera_info
+
+NODE = [str(Path(sys.prefix) / 'bin' / 'ibec3_node')]
+# 8 s of simulation give a few dozen views; ask for fewer before calibrating.
+VIEW_PARAMS = ['-p', 'min_views:=10', '-p', 'ready_views:=14']
+
+
+def start_node(processes, ns, topic, output, extra=()):
+    node = processes(NODE + ['--ros-args', '-r', f'__ns:=/{ns}', '-p', f'event_topic:={topic}',
+                             '-p', f'output_path:={output}', *VIEW_PARAMS, *extra])
+    node.wait_for('waiting for events', 30)
+    return node
+
+
+def call(processes, service):
+    proc = processes(helper('call_trigger.py', service, 120))
+    line = proc.wait_for('^RESULT ', 150)
+    return json.loads(line.string[len('RESULT '):])
+
+
+def last_status(processes, topic):
+    proc = processes(helper('echo_status.py', topic, 1))
+    proc.wait_for('^STATUS ', 20)
+    return json.loads(proc.lines[-1][len('STATUS '):])
+
+
+@pytest.mark.parametrize('kind', ['dvs', 'packet'])
+def test_play_bag_into_node_and_calibrate(processes, sim_bags, sim_recording, tmp_path, kind):
+    output = tmp_path / 'camera_info' / 'cam.yaml'
+    topic = '/dvs/events' if kind == 'dvs' else '/event_camera/events'
+    ns = f'live_{kind}'
+    start_node(processes, ns, topic, output)
+    early = call(processes, f'/{ns}/ibec3/calibrate')
+    assert early['success'] is False and early['message']
+    assert not output.exists()
+    player = processes(python('-m', 'ibec3_ros.cli', 'play', sim_bags[kind]))
+    player.wait_for('^done', 60)
+    status = last_status(processes, f'/{ns}/ibec3/status')
+    values = status['values']
+    assert int(values['windows_processed']) > 50
+    assert int(values['views_kept']) >= 10
+    assert values['event_type'] == ('dvs_msgs/msg/EventArray' if kind == 'dvs'
+                                    else 'event_camera_msgs/msg/EventPacket')
+    first = call(processes, f'/{ns}/ibec3/calibrate')
+    assert first['success'], first['message']
+    assert str(output) in first['message'] and 'RMS' in first['message']
+    est = read_camera_info(output).camera
+    err = ray_error(sim_recording.camera, est, step_px=4)
+    assert np.all(np.abs(err.focal_error_pct) < 3.0), err
+    assert err.principal_point_error_px < 8.0, err
+    second = call(processes, f'/{ns}/ibec3/calibrate')
+    assert second['success']
+    backup = output.with_name(output.name + '.bak')
+    assert backup.exists() and read_camera_info(backup).camera.fx == pytest.approx(est.fx)
+    assert sorted(p.name for p in output.parent.iterdir()) == ['cam.yaml', 'cam.yaml.bak']
+
+
+def test_bad_input_is_counted_and_good_data_still_calibrates(processes, sim_bags, tmp_path):
+    output = tmp_path / 'bad' / 'cam.yaml'
+    ns = 'bad_input'
+    node = start_node(processes, ns, '/event_camera/events', output,
+                      ['-p', 'event_type:=event_camera_msgs/msg/EventPacket'])
+    bad = processes(helper('publish_bad.py', '/event_camera/events'))
+    bad.wait_for('^done', 40)
+    status = last_status(processes, f'/{ns}/ibec3/status')['values']
+    assert int(status['bad_messages']) >= 2
+    assert int(status['unknown_encoding']) >= 1
+    assert int(status['events_outside_sensor']) >= 500
+    assert int(status['time_resets']) + int(status['time_jumps']) >= 1
+    player = processes(python('-m', 'ibec3_ros.cli', 'play', sim_bags['packet']))
+    player.wait_for('^done', 60)
+    result = call(processes, f'/{ns}/ibec3/calibrate')
+    assert result['success'], result['message']
+    assert output.exists()
+    assert node.popen.poll() is None
+    assert 'Traceback' not in node.output
