@@ -59,3 +59,4 @@ ibec3:
     distortion_model: plumb_bob       # plumb_bob | rational_polynomial | equidistant
     fix_k3: false                     # hold k3 at 0 (plumb_bob, rational_polynomial)
     outlier_mads: 4.0                 # drop views whose RMS is an outlier by this much
+    refine_passes: 1                  # re-locate corners in undistorted space (0 = paper only)

@@ -142,6 +142,9 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
     _P('fix_k3', bool, 'Hold k3 at zero (plumb_bob, rational_polynomial).', runtime=True),
     _P('outlier_mads', float, 'Views whose RMS exceeds the median by this many robust '
        'standard deviations are dropped.', 1.0, 100.0, runtime=True),
+    _P('refine_passes', int, 'Passes that re-locate every view\'s corners on an IWE '
+       'compensated by planar flow in undistorted coordinates, then calibrate again '
+       '(0 = the paper\'s single-velocity corners only).', 0, 5, runtime=True),
 ]}
 
 
@@ -219,6 +222,7 @@ class Ibec3Config:
     distortion_model: str = _DEFAULTS['distortion_model']
     fix_k3: bool = _DEFAULTS['fix_k3']
     outlier_mads: float = _DEFAULTS['outlier_mads']
+    refine_passes: int = _DEFAULTS['refine_passes']
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -53,7 +53,7 @@ def _pump(proc: subprocess.Popen, prefix: str, lines: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='python -m ibec3_ros.demo', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--seconds', type=float, default=12.0, help='length of the recording')
+    parser.add_argument('--seconds', type=float, default=14.0, help='length of the recording')
     parser.add_argument('--preset', default='davis346_paper')
     parser.add_argument('--seed', type=int, default=1)
     parser.add_argument('--cache', type=Path, default=ROOT / '.cache' / 'demo')

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ['CameraModel', 'DISTORTION_MODELS', 'ray_error', 'RayError']
+__all__ = ['CameraModel', 'DISTORTION_MODELS', 'Rectifier', 'ray_error', 'RayError']
 
 DISTORTION_MODELS: dict[str, int] = {'plumb_bob': 5, 'rational_polynomial': 8, 'equidistant': 4}
 
@@ -277,3 +277,75 @@ def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1) ->
         focal_error_pct=100.0 * np.array([estimate.fx / truth.fx - 1, estimate.fy / truth.fy - 1]),
         principal_point_error_px=float(np.hypot(estimate.cx - truth.cx, estimate.cy - truth.cy)),
     )
+
+
+@dataclass(frozen=True)
+class Rectifier:
+    """Maps sensor pixels to an undistorted (pinhole) image of the same camera, and back.
+
+    In the undistorted image a plane's motion is the simple field of
+    :class:`~ibec3_ros.core.motion.PlanarFlow` and the board is one homography, which is
+    what makes motion compensation and corner checks exact there. The canvas is large
+    enough to hold every sensor pixel (a barrel lens's corners spread outwards); for
+    very wide lenses its focal length is scaled down so the canvas stays at most
+    ``max_size`` times the sensor.
+
+    Attributes
+    ----------
+    camera : CameraModel
+        The (estimated) camera whose distortion is removed.
+    K : (3, 3) ndarray
+        Pinhole camera matrix of the canvas.
+    width, height : int
+        Canvas size, pixels.
+    map_x, map_y : (H, W) float32 ndarray
+        Canvas coordinates of every sensor pixel centre.
+    """
+
+    camera: CameraModel
+    K: np.ndarray
+    width: int
+    height: int
+    map_x: np.ndarray
+    map_y: np.ndarray
+
+    @classmethod
+    def from_camera(cls, camera: CameraModel, *, max_size: float = 1.6, pad_px: int = 6
+                    ) -> 'Rectifier':
+        rays = camera.pixel_rays()
+        xn = rays[..., 0] / rays[..., 2]
+        yn = rays[..., 1] / rays[..., 2]
+        f = 0.5 * (camera.fx + camera.fy)
+        span_x = float(xn.max() - xn.min())
+        span_y = float(yn.max() - yn.min())
+        s = min(1.0, max_size * camera.width / (f * span_x),
+                max_size * camera.height / (f * span_y))
+        fv = f * s
+        cx = pad_px - fv * float(xn.min())
+        cy = pad_px - fv * float(yn.min())
+        width = int(np.ceil(fv * span_x)) + 2 * pad_px + 1
+        height = int(np.ceil(fv * span_y)) + 2 * pad_px + 1
+        K = np.array([[fv, 0.0, cx], [0.0, fv, cy], [0.0, 0.0, 1.0]])
+        return cls(camera, K, width, height, (fv * xn + cx).astype(np.float32),
+                   (fv * yn + cy).astype(np.float32))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.height, self.width)
+
+    def events(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Canvas coordinates (float32) of events at sensor pixels (x, y)."""
+        return self.map_x[y, x], self.map_y[y, x]
+
+    def to_canvas(self, points: np.ndarray) -> np.ndarray:
+        """Sensor pixel coordinates (N, 2) to canvas coordinates (N, 2)."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        xn, yn = self.camera.undistort_normalized(pts[:, 0], pts[:, 1])
+        return np.stack([self.K[0, 0] * xn + self.K[0, 2], self.K[1, 1] * yn + self.K[1, 2]], 1)
+
+    def to_sensor(self, points: np.ndarray) -> np.ndarray:
+        """Canvas coordinates (N, 2) back to sensor pixel coordinates (N, 2)."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        xn = (pts[:, 0] - self.K[0, 2]) / self.K[0, 0]
+        yn = (pts[:, 1] - self.K[1, 2]) / self.K[1, 1]
+        return self.camera.project(np.stack([xn, yn, np.ones_like(xn)], 1))

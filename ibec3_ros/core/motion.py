@@ -34,7 +34,7 @@ from scipy.optimize import minimize
 
 from .iwe import BilinearVotes, warp_events
 
-__all__ = ['MotionFit', 'PolynomialFlow', 'fit_velocity', 'refine_flow', 'contrast',
+__all__ = ['MotionFit', 'PlanarFlow', 'fit_velocity', 'refine_planar_flow', 'contrast',
            'OBJECTIVES']
 
 OBJECTIVES = ('r1', 'variance')
@@ -315,66 +315,50 @@ def fit_velocity(
 
 
 @dataclass(frozen=True)
-class PolynomialFlow:
-    """A smooth image-plane flow: a polynomial of the position about a centre.
+class PlanarFlow:
+    """The image motion of a moving plane seen through a pinhole camera, plus acceleration.
 
-    v(x) = sum_k c_k m_k(r), r = (x - centre) / radius, with monomials m_k up to
-    ``degree`` (1: affine, 6 parameters; 2: quadratic, 12 parameters).
+    In undistorted (pinhole) coordinates the instantaneous motion field of a plane is a
+    quadratic polynomial with eight coefficients (Longuet-Higgins, 1984):
+
+        u = a0 + a1 x + a2 y + a6 x^2 + a7 x y
+        v = a3 + a4 x + a5 y + a6 x y + a7 y^2
+
+    with (x, y) the position relative to ``centre_px`` divided by ``radius_px``. A
+    hand-held board also accelerates; a uniform acceleration ``(a8, a9)`` (px/s^2)
+    adds 1/2 a t^2 to the warp.
 
     Attributes
     ----------
-    coefficients_px_s : (M, 2) ndarray
-        Flow coefficient of each monomial, pixels per second (row 0: the flow at the
-        centre).
+    coefficients : (10,) ndarray
+        a0..a7 in pixels per second, a8, a9 in pixels per second squared.
     centre_px : (2,) ndarray
     radius_px : float
-    degree : int
     """
 
-    coefficients_px_s: np.ndarray
+    coefficients: np.ndarray
     centre_px: np.ndarray
     radius_px: float
-    degree: int
 
     @property
     def velocity_px_s(self) -> np.ndarray:
         """Flow at the centre, pixels per second."""
-        return self.coefficients_px_s[0]
-
-    def basis(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Monomials of the normalized position, (M, N) float32."""
-        return _monomials(x, y, self.centre_px, self.radius_px, self.degree)
-
-    def velocity_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Flow at positions, (N, 2) pixels per second."""
-        return (self.basis(x, y).T @ self.coefficients_px_s.astype(np.float32))
+        return self.coefficients[[0, 3]]
 
     def warp(self, x: np.ndarray, y: np.ndarray, dt_s: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
-        """Move events by ``dt_s`` along the flow at their position (float32)."""
-        v = self.velocity_at(x, y)
+        """Move events by ``dt_s`` (t_ref - t) along the flow at their position (float32)."""
+        bx, by = _planar_basis(x, y, self.centre_px, self.radius_px)
+        a = self.coefficients.astype(np.float32)
         dt = dt_s.astype(np.float32, copy=False)
-        return x.astype(np.float32) + dt * v[:, 0], y.astype(np.float32) + dt * v[:, 1]
-
-
-def _monomials(x, y, centre, radius, degree) -> np.ndarray:
-    rx = (x.astype(np.float32) - np.float32(centre[0])) / np.float32(radius)
-    ry = (y.astype(np.float32) - np.float32(centre[1])) / np.float32(radius)
-    terms = [np.ones_like(rx)]
-    if degree >= 1:
-        terms += [rx, ry]
-    if degree >= 2:
-        terms += [rx * rx, rx * ry, ry * ry]
-    return np.stack(terms)
+        accel = np.float32(0.5) * dt * dt
+        xw = x.astype(np.float32) + dt * (a[:8] @ bx) + accel * a[8]
+        yw = y.astype(np.float32) + dt * (a[:8] @ by) + accel * a[9]
+        return xw, yw
 
 
 def _planar_basis(x, y, centre, radius):
-    """Bases (8, N) of the x and y flow of a moving plane seen by a pinhole camera.
-
-    u = a0 + a1 x + a2 y + a6 x^2 + a7 x y, v = a3 + a4 x + a5 y + a6 x y + a7 y^2
-    (the instantaneous motion field of a plane, Longuet-Higgins 1984), in normalized
-    coordinates about ``centre``.
-    """
+    """Bases (8, N) of the x and y flow of a plane (see :class:`PlanarFlow`)."""
     rx = (x.astype(np.float32) - np.float32(centre[0])) / np.float32(radius)
     ry = (y.astype(np.float32) - np.float32(centre[1])) / np.float32(radius)
     one = np.ones_like(rx)
@@ -384,7 +368,7 @@ def _planar_basis(x, y, centre, radius):
     return bx, by
 
 
-def refine_flow(
+def refine_planar_flow(
     x: np.ndarray,
     y: np.ndarray,
     t: np.ndarray,
@@ -395,87 +379,89 @@ def refine_flow(
     velocity_px_s: np.ndarray,
     centre_px: np.ndarray,
     radius_px: float,
-    degree: int = 2,
     objective: str = 'r1',
     epsilon: float = 0.5,
     sigma_px: float = 1.0,
     max_events: int = 20000,
-    signed: bool = True,
-    ftol: float = 1e-7,
-) -> PolynomialFlow:
-    """Refine one velocity into a smooth flow field by contrast maximization.
+    max_iterations: int = 60,
+    ftol: float = 1e-6,
+) -> PlanarFlow:
+    """Refine one velocity into the flow of a moving plane by contrast maximization.
 
-    A hand-held board turns, approaches and tilts, and a lens compresses motion towards
-    the image border, so the image motion varies across the board; one velocity blurs
-    the far corners and shifts them. Starting from the fitted velocity (all other
-    coefficients zero), L-BFGS maximizes the same contrast over the coefficients of a
-    polynomial flow: degree 1 is affine (rotation, zoom, shear), degree 2 adds the
-    curvature that perspective and lens distortion give the flow of a plane.
+    Meant for undistorted coordinates, where a plane's motion field is exactly
+    :class:`PlanarFlow`: a hand-held board turns, approaches and tilts, so one
+    velocity blurs the corners far from the board's centre and shifts them. Starting
+    from the fitted velocity (all other coefficients zero), L-BFGS maximizes the same
+    contrast over the ten coefficients.
 
     Parameters
     ----------
-    x, y, t, p : (N,) ndarray
-        The window's events.
+    x, y : (N,) ndarray
+        Event coordinates (undistorted, pixels).
+    t, p : (N,) ndarray
+        Times (s) and polarities.
     t_ref : float
         Reference time, seconds.
     shape : (int, int)
-        Sensor (height, width).
+        (height, width) of the image the coordinates live in.
     velocity_px_s : (2,) ndarray
-        Starting velocity (from :func:`fit_velocity`).
+        Starting velocity.
     centre_px : (2,) ndarray
         Centre of the expansion (the board's centre), pixels.
     radius_px : float
         Typical distance of the board's corners from the centre, pixels.
-    degree : {1, 2}
 
     Returns
     -------
-    PolynomialFlow
+    PlanarFlow
     """
     n = x.shape[0]
     sub = _even_subsample(n, max_events)
-    dither = np.random.default_rng(12345).uniform(-0.5, 0.5, (2, x[sub].shape[0])).astype(
+    xs0 = x[sub].astype(np.float32)
+    dither = np.random.default_rng(12345).uniform(-0.5, 0.5, (2, xs0.shape[0])).astype(
         np.float32)
-    xs = x[sub].astype(np.float32) + dither[0]
+    xs = xs0 + dither[0]
     ys = y[sub].astype(np.float32) + dither[1]
     dt = (t_ref - t[sub]).astype(np.float32)
-    ws = p[sub].astype(np.float32) if signed else None
+    ws = p[sub].astype(np.float32)
     radius = max(float(radius_px), 1.0)
-    basis = _monomials(xs, ys, centre_px, radius, degree)        # (M, N)
-    n_terms = basis.shape[0]
-    basis_dt = basis * dt[None, :]
-    # Coefficients scaled to pixels of displacement at the window's ends.
     half_span = max(float(np.max(np.abs(dt))), 1e-6)
+    bx, by = _planar_basis(xs, ys, centre_px, radius)
+    # Columns of displacement per unit coefficient, scaled so that one unit moves the
+    # window's end by about one pixel: flow terms by dt, acceleration terms by dt^2 / 2.
+    accel = (0.5 * dt * dt / half_span).astype(np.float32)
+    zero = np.zeros_like(dt)
+    dx = np.concatenate([bx * dt, accel[None], zero[None]])
+    dy = np.concatenate([by * dt, zero[None], accel[None]])
+    scale = np.array([half_span] * 8 + [half_span] * 2)
+    ref_value = 0.0
 
-    def evaluate(u, with_gradient):
-        coef = (u.reshape(n_terms, 2) / half_span).astype(np.float32)
-        xw = xs + coef[:, 0] @ basis_dt
-        yw = ys + coef[:, 1] @ basis_dt
+    def fun(u):
+        nonlocal ref_value
+        c = (u / scale).astype(np.float32)
+        xw = xs + c @ dx
+        yw = ys + c @ dy
         votes = BilinearVotes(xw, yw, ws, shape)
         image = votes.image().astype(np.float32)
         if sigma_px > 0:
             image = cv2.GaussianBlur(image, (0, 0), sigma_px, borderType=cv2.BORDER_CONSTANT)
         value, grad_image = _objective(image, objective, epsilon)
-        if not with_gradient:
-            return value
         grad_image = grad_image.astype(np.float32)
         if sigma_px > 0:
             grad_image = cv2.GaussianBlur(grad_image, (0, 0), sigma_px,
                                           borderType=cv2.BORDER_CONSTANT)
         gx, gy = votes.pullback(grad_image)
-        grad = np.stack([basis_dt @ gx, basis_dt @ gy], 1).astype(np.float64)
-        return value, grad.ravel() / half_span
+        grad = (dx @ gx + dy @ gy).astype(np.float64) / scale
+        if ref_value == 0.0:
+            ref_value = max(abs(value), 1e-12)
+        return -value / ref_value, -grad / ref_value
 
-    u0 = np.zeros(2 * n_terms)
-    u0[:2] = np.asarray(velocity_px_s, dtype=float) * half_span
-    ref = max(evaluate(u0, False), 1e-12)
-
-    def fun(u):
-        value, grad = evaluate(u, True)
-        return -value / ref, -grad / ref
-
+    u0 = np.zeros(10)
+    u0[0], u0[3] = np.asarray(velocity_px_s, dtype=float) * half_span
     result = minimize(fun, u0, jac=True, method='L-BFGS-B',
-                      options={'maxiter': 80, 'gtol': 1e-6, 'ftol': ftol})
-    u = result.x if np.all(np.isfinite(result.x)) and -result.fun >= 1.0 else u0
-    return PolynomialFlow(u.reshape(n_terms, 2) / half_span, np.asarray(centre_px, float),
-                          radius, degree)
+                      options={'maxiter': max_iterations, 'gtol': 1e-6, 'ftol': ftol})
+    u = result.x if np.all(np.isfinite(result.x)) and result.fun <= fun(u0)[0] else u0
+    # The acceleration columns were scaled by 1 / half_span: undo it.
+    coef = u / scale
+    coef[8:] = coef[8:] / half_span
+    return PlanarFlow(coef, np.asarray(centre_px, dtype=float), radius)

@@ -19,12 +19,13 @@ import numpy as np
 from ..config import Ibec3Config
 from ..errors import CalibrationError
 from .calibration import CalibrationResult, calibrate
-from .camera import CameraModel
+from .camera import CameraModel, Rectifier
 from .corners import BoardDetection, CornerParams, detect_board, object_points, warn_if_square
-from .events import EventWindow
+from .events import EventBatch, EventWindow
 from .iwe import compute_iwe, normalize_to_uint8
 from .motion import MotionFit, fit_velocity
 from .quality import REJECTION_REASONS, WindowQuality, measure_quality, motion_axis_angle_deg
+from .refine import refine_view
 from .views import Coverage, ViewDatabase
 
 __all__ = ['WindowResult', 'process_window', 'CalibrationSession', 'corner_params']
@@ -50,6 +51,10 @@ class WindowResult:
         None when accepted.
     iwe : (H, W) float32 ndarray or None
         Signed IWE at the fitted motion.
+    corner_events : EventBatch or None
+        The events the IWE was made of (the window's central part).
+    t_ref : float
+        Reference time in seconds relative to ``corner_events.t0_ns``.
     axis_angle_deg : float or None
         Angle between the motion and the nearest board axis, degrees.
     timings_ms : dict[str, float]
@@ -66,6 +71,8 @@ class WindowResult:
     iwe: np.ndarray | None
     axis_angle_deg: float | None
     timings_ms: dict[str, float]
+    corner_events: EventBatch | None = None
+    t_ref: float = 0.0
 
     @property
     def accepted(self) -> bool:
@@ -104,9 +111,11 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     shape = (ev.height, ev.width)
     timings: dict[str, float] = {}
 
+    corner_events = None
+
     def done(reason, motion=None, quality=None, detection=None, iwe=None, angle=None):
         return WindowResult(window.index, window.t_ref_ns, n, motion, quality, detection,
-                            reason, iwe, angle, timings)
+                            reason, iwe, angle, timings, corner_events, window.t_ref)
 
     if n < config.min_events:
         return done('too_few_events')
@@ -124,6 +133,7 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     # across the board blur and shift the corners less (errors grow with the span).
     half = 0.5 * config.corner_window_fraction * (window.t_end - window.t_start)
     lo, hi = np.searchsorted(ev.t, [window.t_ref - half, window.t_ref + half])
+    corner_events = ev.slice(int(lo), int(hi))
     iwe = compute_iwe(ev.x[lo:hi], ev.y[lo:hi], ev.t[lo:hi], ev.p[lo:hi],
                       velocity_px_s=motion.velocity_px_s, t_ref=window.t_ref, shape=shape)
     t2 = time.perf_counter()
@@ -186,6 +196,7 @@ class CalibrationSession:
         self._estimate_views = 0
         self._previous_velocity: np.ndarray | None = None
         self.last_result: CalibrationResult | None = None
+        self.refined_views = 0
 
     def reconfigure(self, config: Ibec3Config) -> None:
         """Apply changed thresholds; a different board or sensor starts the views over."""
@@ -224,7 +235,10 @@ class CalibrationSession:
             self.stats.windows_accepted += 1
             outcome = self.views.offer(result.detection, sharpness_px=result.quality.edge_width_px,
                                        t_ref_ns=result.t_ref_ns, window_index=result.index,
-                                       image=normalize_to_uint8(result.iwe))
+                                       image=normalize_to_uint8(result.iwe),
+                                       events=result.corner_events,
+                                       velocity_px_s=result.motion.velocity_px_s,
+                                       t_ref=result.t_ref)
             if outcome == 'added':
                 self.stats.views_added += 1
             elif outcome == 'replaced':
@@ -257,13 +271,37 @@ class CalibrationSession:
             self._estimate_views = 0
             self.last_result = None
 
-    def _calibrate(self) -> CalibrationResult:
+    def _calibrate(self, corners: list[np.ndarray] | None = None) -> CalibrationResult:
         cfg = self.config
         obj = object_points(cfg.board_cols, cfg.board_rows, cfg.square_size_m)
-        return calibrate([v.corners for v in self.views.views], obj, (self.width, self.height),
+        if corners is None:
+            corners = [v.corners for v in self.views.views]
+        return calibrate(corners, obj, (self.width, self.height),
                          model=cfg.distortion_model, fix_k3=cfg.fix_k3,
-                         min_views=min(cfg.min_views, len(self.views.views)) or 1,
+                         min_views=min(cfg.min_views, len(corners)) or 1,
                          outlier_mads=cfg.outlier_mads)
+
+    def _refine(self, result: CalibrationResult) -> tuple[CalibrationResult, int]:
+        """Refinement passes (see :mod:`.refine`); return the result and views refined."""
+        cfg = self.config
+        refined_count = 0
+        for _ in range(cfg.refine_passes):
+            rectifier = Rectifier.from_camera(result.camera)
+            corners = []
+            refined_count = 0
+            for view in self.views.views:
+                if view.events is None or view.velocity_px_s is None:
+                    corners.append(view.corners)
+                    continue
+                r = refine_view(view.events, view.t_ref, view.corners, cfg.board_cols,
+                                cfg.board_rows, view.velocity_px_s, rectifier)
+                if r.corners is None:
+                    corners.append(view.corners)
+                else:
+                    corners.append(r.corners)
+                    refined_count += 1
+            result = self._calibrate(corners)
+        return result, refined_count
 
     def calibrate(self, *, require_ready: bool = True) -> CalibrationResult:
         """Calibrate from the kept views.
@@ -279,6 +317,8 @@ class CalibrationSession:
             if len(self.views) < self.config.min_views or (require_ready and not coverage.ready):
                 raise CalibrationError(f'not ready to calibrate: {coverage.missing}')
             result = self._calibrate()
+            if self.config.refine_passes > 0:
+                result, self.refined_views = self._refine(result)
             self.last_result = result
             return result
 

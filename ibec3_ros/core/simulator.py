@@ -119,7 +119,7 @@ class MotionSpec:
         Amplitude of the hand's tremor (about 8 Hz), metres.
     """
 
-    distance_m: tuple[float, float] = (0.38, 0.72)
+    distance_m: tuple[float, float] = (0.33, 0.7)
     sweep: float = 0.85
     sweep_hz: tuple[float, float] = (0.5, 1.3)
     tilt_deg: float = 30.0

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .corners import BoardDetection, outer_corners
+from .events import EventBatch
 
 __all__ = ['View', 'ViewDatabase', 'coverage_params', 'Coverage', 'COVERAGE_RANGES']
 
@@ -86,6 +87,12 @@ class View:
         Index of the window it came from.
     image : (H, W) uint8 ndarray or None
         The IWE the corners were found on, for display and reports.
+    events : EventBatch or None
+        The events of that IWE (a compact copy), for refinement.
+    velocity_px_s : (2,) ndarray or None
+        The window's fitted velocity.
+    t_ref : float
+        Reference time in seconds, relative to ``events.t0_ns``.
     """
 
     corners: np.ndarray
@@ -94,6 +101,9 @@ class View:
     t_ref_ns: int
     window_index: int
     image: np.ndarray | None = None
+    events: EventBatch | None = None
+    velocity_px_s: np.ndarray | None = None
+    t_ref: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -143,12 +153,17 @@ class ViewDatabase:
     views: list[View] = field(default_factory=list)
 
     def offer(self, detection: BoardDetection, *, sharpness_px: float, t_ref_ns: int,
-              window_index: int, image: np.ndarray | None = None) -> str:
+              window_index: int, image: np.ndarray | None = None,
+              events: EventBatch | None = None, velocity_px_s: np.ndarray | None = None,
+              t_ref: float = 0.0) -> str:
         """Consider a detected view; return 'added', 'replaced' or 'redundant'."""
         params = coverage_params(detection.corners, self.cols, self.rows, self.width,
                                  self.height)
+        if events is not None:  # compact copy: a slice would keep the whole stream alive
+            events = EventBatch(events.x.copy(), events.y.copy(), events.t.copy(),
+                                events.p.copy(), events.t0_ns, events.width, events.height)
         view = View(detection.corners.copy(), params, float(sharpness_px), int(t_ref_ns),
-                    int(window_index), image)
+                    int(window_index), image, events, velocity_px_s, float(t_ref))
         if not self.views:
             self.views.append(view)
             return 'added'
