@@ -1,0 +1,394 @@
+"""Benchmarks of ibec3_ros: ``make bench`` (or ``python -m benchmarks.run [SECTION ...]``).
+
+Sections (all by default):
+
+- ``accuracy``: three simulated 14 s DAVIS346 sequences of hand-like waving (the paper's
+  lens, a fisheye, a narrow lens), calibrated fully automatically from events, against
+  the simulator's truth, beside frame-based calibration of rendered intensity frames of
+  the same motion and the paper's Table 1 errors.
+- ``speed``: time per 0.1 s window of 100k events (1 M events/s) through motion fit,
+  IWE, quality and corner detection on one core, beside a straightforward
+  implementation of the paper (``np.add.at`` IWE, BFGS with numeric gradients).
+- ``decoders``: ingest throughput of every message type and payload encoding.
+- ``offline``: ``ibec3 calibrate`` wall time on a 14 s, 1 M events/s bag.
+- ``node``: the live node fed in real time at 1 M events/s: dropped windows, latency.
+
+Every figure printed is measured in this run on this machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+CACHE = ROOT / '.cache' / 'bench'
+SECONDS = 14.0
+PRESETS = (('davis346_paper', 'plumb_bob'), ('davis346_fisheye', 'equidistant'),
+           ('davis346_narrow', 'plumb_bob'))
+
+# Paper (IBEC3, Table 1) errors against its frame-based ground truth.
+PAPER_ERRORS = {'IBEC3 automatic': (-7.4, 19.0, 11.0), 'E-Calib': (-2.7, 3.6, 2.6)}
+
+
+def simulation(name: str, seconds: float = SECONDS, seed: int = 1):
+    """A simulated recording (cached): SimulationResult with its trajectory."""
+    from ibec3_ros.core.events import EventBatch
+    from ibec3_ros.core.simulator import SimulationResult, Trajectory, preset, simulate
+    spec = preset(name, duration_s=seconds, seed=seed)
+    key = hashlib.sha1(repr(spec).encode()).hexdigest()[:10]
+    path = CACHE / f'{name}_{seed}_{seconds:g}s_{key}.npz'
+    if path.exists():
+        d = np.load(path)
+        ev = EventBatch(d['x'], d['y'], d['t'], d['p'], spec.t0_ns, spec.camera.width,
+                        spec.camera.height)
+        return SimulationResult(ev, spec, Trajectory(spec, np.random.default_rng(seed)),
+                                int(d['renders']))
+    print(f'  simulating {name} ({seconds:g} s, cached in {CACHE}) ...', flush=True)
+    res = simulate(spec)
+    CACHE.mkdir(parents=True, exist_ok=True)
+    ev = res.events
+    np.savez(path, x=ev.x, y=ev.y, t=ev.t, p=ev.p, renders=res.renders)
+    return res
+
+
+def thin_to_rate(events, rate_hz: float, seed: int = 0):
+    """Keep a random subset of events so that the stream has ``rate_hz`` events/s."""
+    from ibec3_ros.core.events import EventBatch
+    keep_fraction = min(1.0, rate_hz * events.duration_s / len(events))
+    keep = np.random.default_rng(seed).random(len(events)) < keep_fraction
+    return EventBatch(events.x[keep], events.y[keep], events.t[keep], events.p[keep],
+                      events.t0_ns, events.width, events.height)
+
+
+def errors(truth, estimate):
+    from ibec3_ros.core.camera import ray_error
+    e = ray_error(truth, estimate)
+    return float(np.max(np.abs(e.focal_error_pct))), e.principal_point_error_px, e.mean_px
+
+
+# ----------------------------------------------------------------------------- accuracy
+
+
+def bench_accuracy() -> dict:
+    from benchmarks.frames import frame_calibration
+    from ibec3_ros.config import Ibec3Config
+    from ibec3_ros.core import CalibrationSession, iter_windows
+    print('\n== accuracy: fully automatic, event-only, against the simulator\'s truth ==')
+    rows = []
+    for name, model in PRESETS:
+        sim = simulation(name)
+        cfg = Ibec3Config(distortion_model=model)
+        start = time.perf_counter()
+        session = CalibrationSession(cfg, sim.camera.width, sim.camera.height)
+        for window in iter_windows(sim.events, window_s=cfg.window_s,
+                                   overlap=cfg.window_overlap):
+            session.process(window)
+        paper_like = session._calibrate()
+        result = session.calibrate(require_ready=False)
+        seconds = time.perf_counter() - start
+        ev_err = errors(sim.camera, result.camera)
+        a_err = errors(sim.camera, paper_like.camera)
+        frames = {}
+        for label, exposure in (('frames 5 ms exposure', 0.005), ('frames ideal', 0.0)):
+            fr, detected, used = frame_calibration(sim, exposure_s=exposure,
+                                                   noise=0.01 if exposure else 0.0,
+                                                   model=model)
+            frames[label] = (errors(sim.camera, fr.camera), fr, detected, used)
+        rows.append(dict(name=name, model=model, events=len(sim.events), views=len(session.views),
+                         windows=session.stats.windows_processed, result=result,
+                         errors=ev_err, stage_a=a_err, frames=frames, seconds=seconds,
+                         truth=sim.camera))
+    print(f'{"sequence":18s} {"method":28s} {"views":>6s} {"focal %":>8s} {"pp px":>7s} '
+          f'{"ray px":>7s}  std fx / cx (px)')
+    for r in rows:
+        cam = r['truth']
+        print(f'{r["name"]:18s} {"truth":28s} {"":>6s}  fx {cam.fx:.1f} fy {cam.fy:.1f} '
+              f'cx {cam.cx:.1f} cy {cam.cy:.1f} ({r["model"]})')
+        s = r['result'].std
+        print(f'{"":18s} {"events, ibec3_ros":28s} {len(r["result"].views_used):6d} '
+              f'{r["errors"][0]:8.3f} {r["errors"][1]:7.2f} {r["errors"][2]:7.3f}  '
+              f'{s.get("fx", float("nan")):.2f} / {s.get("cx", float("nan")):.2f}')
+        print(f'{"":18s} {"events, one velocity only":28s} {r["views"]:6d} '
+              f'{r["stage_a"][0]:8.3f} {r["stage_a"][1]:7.2f} {r["stage_a"][2]:7.3f}')
+        for label, (err, fr, detected, used) in r['frames'].items():
+            s = fr.std
+            print(f'{"":18s} {label:28s} {used:6d} {err[0]:8.3f} {err[1]:7.2f} {err[2]:7.3f}  '
+                  f'{s.get("fx", float("nan")):.2f} / {s.get("cx", float("nan")):.2f}'
+                  f'   ({detected} frames detected)')
+        ratio = [e / max(f, 1e-9) for e, f in zip(r['errors'],
+                                                     r['frames']['frames 5 ms exposure'][0])]
+        ideal = [e / max(f, 1e-9) for e, f in zip(r['errors'], r['frames']['frames ideal'][0])]
+        print(f'{"":18s} {"events / frames (5 ms)":28s} {"":6s} {ratio[0]:8.2f} {ratio[1]:7.2f} '
+              f'{ratio[2]:7.2f}')
+        print(f'{"":18s} {"events / frames (ideal)":28s} {"":6s} {ideal[0]:8.2f} {ideal[1]:7.2f} '
+              f'{ideal[2]:7.2f}')
+        print(f'{"":18s} ({r["windows"]} windows, {r["events"] / SECONDS / 1e6:.2f} Mev/s, '
+              f'{r["seconds"]:.1f} s to process and calibrate)')
+    for label, (f, c, ray) in PAPER_ERRORS.items():
+        print(f'{"paper (Table 1)":18s} {label:28s} {"":6s} {abs(f):8.1f} {c:7.1f} '
+              f'{ray:7.1f}   (ray error moved onto the paper\'s lens)')
+    print('targets: focal <= 0.5 %, principal point <= 1.5 px, ray error <= 0.3 px; '
+          'events within 1.5x of frames on every error')
+    return {r['name']: {'focal_pct': r['errors'][0], 'pp_px': r['errors'][1],
+                        'ray_px': r['errors'][2]} for r in rows}
+
+
+# ----------------------------------------------------------------------------- speed
+
+
+def _baseline_fit(x, y, t, p, t_ref, shape, epsilon=0.5):
+    """The paper's description done plainly: np.add.at bilinear IWE, R1, BFGS numeric."""
+    from scipy.optimize import minimize
+    h, w = shape
+
+    def iwe(v):
+        xw = x + (t_ref - t) * v[0]
+        yw = y + (t_ref - t) * v[1]
+        img = np.zeros((h + 1, w + 1))
+        ok = (xw >= 0) & (xw < w - 1) & (yw >= 0) & (yw < h - 1)
+        xw, yw, pw = xw[ok], yw[ok], p[ok]
+        ix, iy = xw.astype(int), yw.astype(int)
+        a, b = xw - ix, yw - iy
+        np.add.at(img, (iy, ix), pw * (1 - a) * (1 - b))
+        np.add.at(img, (iy, ix + 1), pw * a * (1 - b))
+        np.add.at(img, (iy + 1, ix), pw * (1 - a) * b)
+        np.add.at(img, (iy + 1, ix + 1), pw * a * b)
+        return img
+
+    def loss(v):
+        img = iwe(v)
+        return -(np.sum(img ** 2) + np.sum(epsilon ** np.abs(img)))
+
+    res = minimize(loss, np.zeros(2), method='BFGS', options={'maxiter': 50})
+    img = iwe(res.x)
+    g = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 1.0)
+    gx, gy = np.gradient(g)
+    _ = np.sum(np.sqrt(gx ** 2 + gy ** 2))
+    return res.x
+
+
+def bench_speed() -> dict:
+    from ibec3_ros.config import Ibec3Config
+    from ibec3_ros.core import iter_windows, process_window
+    print('\n== speed: one 0.1 s window of 100k events (1 M events/s), one core ==')
+    cv2.setNumThreads(1)
+    sim = simulation('davis346_paper')
+    events = thin_to_rate(sim.events, 1.0e6)
+    cfg = Ibec3Config(window_overlap=0.0)
+    windows = [w for w in iter_windows(events, window_s=0.1) if len(w.events) > 20000]
+    times = {'motion': [], 'iwe': [], 'quality': [], 'corners': [], 'total': []}
+    prev = None
+    for w in windows:
+        start = time.perf_counter()
+        r = process_window(w, cfg, previous_velocity_px_s=prev)
+        times['total'].append(1e3 * (time.perf_counter() - start))
+        prev = r.motion.velocity_px_s if r.motion is not None else prev
+        for k in ('motion', 'iwe', 'quality', 'corners'):
+            if k in r.timings_ms:
+                times[k].append(r.timings_ms[k])
+    median = {k: float(np.median(v)) for k, v in times.items() if v}
+    n_events = float(np.median([len(w.events) for w in windows]))
+    base = []
+    for w in windows[::max(1, len(windows) // 6)][:6]:
+        e = w.events
+        start = time.perf_counter()
+        _baseline_fit(e.x.astype(float), e.y.astype(float), e.t, e.p.astype(float), w.t_ref,
+                      (e.height, e.width))
+        base.append(1e3 * (time.perf_counter() - start))
+    base_ms = float(np.median(base))
+    ours_motion_iwe = median['motion'] + median['iwe']
+    print(f'{len(windows)} windows, median {n_events:.0f} events')
+    print(f'ibec3_ros: total {median["total"]:.1f} ms median per window (motion '
+          f'{median["motion"]:.1f}, IWE {median["iwe"]:.1f}, quality '
+          f'{median.get("quality", 0):.1f}, corners {median.get("corners", 0):.1f}); target '
+          f'<= 50 ms')
+    print(f'straightforward paper implementation (np.add.at IWE, BFGS numeric gradients): '
+          f'motion fit + IWE {base_ms:.0f} ms median over {len(base)} windows')
+    print(f'speed-up on motion fit + IWE: {base_ms / ours_motion_iwe:.0f}x')
+    return {'total_ms': median['total'], 'baseline_ms': base_ms}
+
+
+# ----------------------------------------------------------------------------- decoders
+
+
+def bench_decoders() -> dict:
+    from ibec3_ros.io.cdr import serialize_dvs_event_array, serialize_event_packet
+    from ibec3_ros.io.codecs import (encode_evt3, encode_libcaer, encode_libcaer_cmp,
+                                     encode_mono)
+    from ibec3_ros.io.decode import EventStreamDecoder
+    print('\n== decoders: events per second on one core (messages of 33 ms at 1.4 Mev/s) ==')
+    sim = simulation('davis346_paper')
+    ev = sim.events.slice(0, min(len(sim.events), 3_000_000))
+    t_ns = ev.t0_ns + np.round(ev.t * 1e9).astype(np.int64)
+    edges = np.searchsorted(ev.t, np.arange(0, ev.t[-1], 1 / 30.0))
+    chunks = list(zip(edges[:-1], edges[1:]))
+    out = {}
+    cases = [('dvs_msgs/EventArray', 'dvs_msgs/msg/EventArray', None)]
+    cases += [(f'EventPacket {e}', 'event_camera_msgs/msg/EventPacket', e)
+              for e in ('libcaer_cmp', 'libcaer', 'evt3', 'mono')]
+    for label, msgtype, encoding in cases:
+        raws = []
+        for k, (a, b) in enumerate(chunks):
+            x, y, t, p = ev.x[a:b], ev.y[a:b], t_ns[a:b], ev.p[a:b] > 0
+            if encoding is None:
+                raws.append(serialize_dvs_event_array(int(t[-1]), 'c', 346, 260, x, y, t, p))
+                continue
+            if encoding == 'evt3':
+                payload, base = encode_evt3(x, y, t - ev.t0_ns, p), 0
+            else:
+                base = int(t[0])
+                payload = {'libcaer_cmp': encode_libcaer_cmp, 'libcaer': encode_libcaer,
+                           'mono': encode_mono}[encoding](x, y, t, p, time_base=base)
+            raws.append(serialize_event_packet(int(t[-1]), 'c', 346, 260, k, base, encoding,
+                                               payload))
+        best = float('inf')
+        for _ in range(3):
+            dec = EventStreamDecoder(msgtype)
+            start = time.perf_counter()
+            n = 0
+            for raw in raws:
+                batch = dec.decode(raw)
+                n += 0 if batch is None else len(batch)
+            best = min(best, time.perf_counter() - start)
+        out[label] = n / best
+        print(f'{label:28s} {n / best / 1e6:6.1f} M events/s ({len(raws)} messages of '
+              f'{n / len(raws) / 1e3:.0f}k events; target >= 20)')
+    return out
+
+
+# ----------------------------------------------------------------------------- offline
+
+
+def bench_offline() -> dict:
+    from ibec3_ros.io.bag import write_event_bag
+    from ibec3_ros.io.cdr import EVENT_PACKET
+    print('\n== offline: ibec3 calibrate on a 14 s bag of 1 M events/s ==')
+    sim = simulation('davis346_paper')
+    events = thin_to_rate(sim.events, 1.0e6)
+    bag = CACHE / 'offline_1Mevs_packet'
+    if not bag.exists():
+        write_event_bag(bag, events, msgtype=EVENT_PACKET, encoding='libcaer_cmp',
+                        topic='/event_camera/events')
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        out = subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'calibrate', str(bag),
+                              '--board', '8x6', '--square', '0.03', '-o', f'{tmp}/c.yaml',
+                              '--json'], capture_output=True, text=True)
+        wall = time.perf_counter() - start
+    if out.returncode:
+        print(out.stderr)
+        return {}
+    summary = json.loads(out.stdout)
+    windows = summary['windows']
+    err = errors(sim.camera, _camera_from_summary(summary, sim.camera))
+    print(f'{len(events) / 1e6:.1f} M events, {windows} windows, {summary["views"]} views: '
+          f'{wall:.1f} s wall (target <= 30 s); focal {err[0]:.3f} %, pp {err[1]:.2f} px, '
+          f'ray {err[2]:.3f} px')
+    speed = bench_baseline_per_window(events)
+    print(f'straightforward paper implementation on the same windows: {speed:.0f} ms per '
+          f'window -> about {speed * windows / 1e3:.0f} s for the motion fits alone '
+          f'(extrapolated from a sample of windows)')
+    return {'wall_s': wall}
+
+
+def _camera_from_summary(summary, truth):
+    from ibec3_ros.core.camera import CameraModel
+    K = np.array([[summary['fx'], 0, summary['cx']], [0, summary['fy'], summary['cy']],
+                  [0, 0, 1]])
+    return CameraModel(truth.width, truth.height, K, np.array(summary['distortion']),
+                       summary['model'])
+
+
+def bench_baseline_per_window(events) -> float:
+    from ibec3_ros.core import iter_windows
+    windows = list(iter_windows(events, window_s=0.1, overlap=0.5))
+    sample = windows[::max(1, len(windows) // 5)][:5]
+    times = []
+    for w in sample:
+        e = w.events
+        start = time.perf_counter()
+        _baseline_fit(e.x.astype(float), e.y.astype(float), e.t, e.p.astype(float), w.t_ref,
+                      (e.height, e.width))
+        times.append(1e3 * (time.perf_counter() - start))
+    return float(np.median(times))
+
+
+# ----------------------------------------------------------------------------- node
+
+
+def bench_node() -> dict:
+    from ibec3_ros.io.bag import write_event_bag
+    from ibec3_ros.io.cdr import EVENT_PACKET
+    print('\n== node: live at 1 M events/s in real time (EventPacket libcaer_cmp) ==')
+    sim = simulation('davis346_paper')
+    bag = CACHE / 'offline_1Mevs_packet'
+    if not bag.exists():
+        write_event_bag(bag, thin_to_rate(sim.events, 1.0e6), msgtype=EVENT_PACKET,
+                        encoding='libcaer_cmp', topic='/event_camera/events')
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
+               ROS_HOME=tempfile.mkdtemp(prefix='ibec3-bench-'))
+    node = subprocess.Popen([str(Path(sys.prefix) / 'bin' / 'ibec3_node'), '--ros-args',
+                             '-p', 'event_topic:=/event_camera/events', '-p',
+                             f'output_path:={env["ROS_HOME"]}/c.yaml'],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        status = subprocess.Popen([sys.executable, str(ROOT / 'test' / 'helpers' /
+                                                       'echo_status.py'), '/ibec3/status'],
+                                  env=env, stdout=subprocess.PIPE, text=True)
+        time.sleep(3)
+        play = subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag)],
+                              env=env, capture_output=True, text=True)
+        time.sleep(2.5)
+        status.send_signal(signal.SIGINT)
+        lines = [ln for ln in status.communicate(timeout=10)[0].splitlines()
+                 if ln.startswith('STATUS ')]
+        values = json.loads(lines[-1][len('STATUS '):])['values'] if lines else {}
+    finally:
+        node.send_signal(signal.SIGINT)
+        node.wait(10)
+    if play.returncode:
+        print(play.stdout, play.stderr)
+    print(f'windows received {values.get("windows_received")}, processed '
+          f'{values.get("windows_processed")}, dropped {values.get("windows_dropped")} '
+          f'(target 0); median latency window end -> IWE {values.get("latency_ms_median")} ms '
+          f'(target <= 200); views {values.get("views_kept")}')
+    return values
+
+
+SECTIONS = {'accuracy': bench_accuracy, 'speed': bench_speed, 'decoders': bench_decoders,
+            'offline': bench_offline, 'node': bench_node}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='python -m benchmarks.run', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('sections', nargs='*', metavar='SECTION',
+                        help=f'any of {", ".join(SECTIONS)} (default: all)')
+    args = parser.parse_args(argv)
+    unknown = sorted(set(args.sections) - set(SECTIONS))
+    if unknown:
+        parser.error(f'unknown sections {unknown}')
+    from ibec3_ros.core._allocator import keep_freed_memory
+    keep_freed_memory()
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    for name in args.sections or list(SECTIONS):
+        SECTIONS[name]()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
