@@ -77,6 +77,66 @@ def _ffill_index(mask: np.ndarray) -> np.ndarray:
     return np.maximum.accumulate(idx) if idx.size else idx
 
 
+def _last_value(mask: np.ndarray, values: np.ndarray, positions: np.ndarray, default, *,
+                compressed: bool = False) -> np.ndarray:
+    """For each of the sorted ``positions``, ``values`` at the last True of ``mask`` before it.
+
+    ``values`` is aligned with ``mask`` (one per word), or holds only the values at the
+    True words when ``compressed``. Positions before the first True get ``default``.
+    Dense masks use one cumulative count over all words; sparse ones (a few state
+    changes) search the change points among the positions and repeat values, which is
+    much cheaper than a full scan.
+    """
+    n_true = int(np.count_nonzero(mask))
+    if n_true == 0:
+        return np.full(positions.shape[0], default, dtype=values.dtype)
+    if n_true * 32 < positions.shape[0]:
+        where = np.flatnonzero(mask)
+        starts = np.searchsorted(positions, where, side='right')
+        at = values if compressed else values[where]
+        seq = np.concatenate([[default], at]).astype(values.dtype)
+        counts = np.diff(np.concatenate([[0], starts, [positions.shape[0]]]))
+        return np.repeat(seq, counts)
+    count = np.cumsum(mask, dtype=np.int32)[positions] - 1
+    at = values if compressed else np.compress(mask, values)
+    out = at[np.maximum(count, 0)]
+    before = int(np.searchsorted(count, 0))   # counts only grow: a prefix is negative
+    if before:
+        out[:before] = default
+    return out
+
+
+def _count_before(mask: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Number of True words of ``mask`` before each of the sorted ``positions`` (int64)."""
+    n_true = int(np.count_nonzero(mask))
+    if n_true == 0:
+        return np.zeros(positions.shape[0], np.int64)
+    if n_true * 32 < positions.shape[0]:
+        return np.searchsorted(np.flatnonzero(mask), positions).astype(np.int64)
+    return np.cumsum(mask, dtype=np.int32)[positions].astype(np.int64) - mask[positions]
+
+
+def _value_at_count(mask: np.ndarray, values: np.ndarray, count: np.ndarray, default
+                    ) -> np.ndarray:
+    """Value of the ``count``-th True word of ``mask`` (1-based; 0 gives ``default``)."""
+    at = np.compress(mask, values)
+    if at.size == 0:
+        return np.full(count.shape[0], default, dtype=values.dtype)
+    out = at[np.maximum(count - 1, 0)]
+    before = int(np.searchsorted(count, 1))  # counts only grow: a prefix is zero
+    if before:
+        out[:before] = default
+    return out
+
+
+def _last_index(mask: np.ndarray) -> int:
+    """Index of the last True of ``mask``, or -1 (one vectorized pass, no allocation)."""
+    if mask.shape[0] == 0:
+        return -1
+    k = int(np.argmax(mask[::-1]))
+    return -1 if not mask[mask.shape[0] - 1 - k] else mask.shape[0] - 1 - k
+
+
 def _words16(payload: np.ndarray, what: str) -> np.ndarray:
     if payload.size % 2:
         raise DecodeError(f'{what} payload of {payload.size} bytes is not whole 16-bit words')
@@ -105,59 +165,82 @@ class LibcaerCmpDecoder:
         self.x = 0
         self.base_y = 0
         self.vector_polarity = 0
+        self._v8_since_base = 0
         self.unknown_words = 0
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
         w = _words16(payload, self.encoding)
-        n = w.shape[0]
-        if n == 0:
+        if w.shape[0] == 0:
             return DecodedEvents.empty()
-        code = (w >> 12).astype(np.uint8)
-        rest = (w & 0x0FFF).astype(np.int64)
+        code = w >> 12
+        rest = w & np.uint16(0x0FFF)
         self.unknown_words += int(np.count_nonzero(code > 6))
-        # Time restarts at zero in every packet (high and low both).
-        i_th = _ffill_index(code == 0)
-        i_tl = _ffill_index(code == 1)
-        t_high = np.where(i_th >= 0, rest[np.maximum(i_th, 0)] << 12, 0)
-        t_low = np.where(i_tl >= 0, rest[np.maximum(i_tl, 0)], 0)
-        t_us = t_high | t_low
-        # x carries over from the previous packet until an ADDR_X arrives.
-        i_x = _ffill_index(code == 2)
-        xs = np.where(i_x >= 0, rest[np.maximum(i_x, 0)] & 0x7FF, self.x)
-        # Vector base: last VECT_BASE_Y, advanced by 8 for every VECT_8 since.
-        is_base = code == 4
         is_v8 = code == 5
-        i_base = _ffill_index(is_base)
-        v8_count = np.cumsum(is_v8)
-        base_y = np.where(i_base >= 0, rest[np.maximum(i_base, 0)] & 0x7FF, self.base_y)
-        v8_before = v8_count - is_v8 - np.where(i_base >= 0, v8_count[np.maximum(i_base, 0)], 0)
-        vec_base = base_y + 8 * v8_before
-        vec_pol = np.where(i_base >= 0, (rest[np.maximum(i_base, 0)] >> 11) & 1,
-                           self.vector_polarity)
-        # Single events.
-        addr = np.nonzero(code == 3)[0]
-        a_y = rest[addr] & 0x7FF
-        a_p = (rest[addr] >> 11) & 1
-        # Vector events.
-        vec = np.nonzero(is_v8)[0]
-        rows, v_y = _expand_vectors(rest[vec] & 0xFF, vec_base[vec], 8)
-        v_word = vec[rows]
-        word = np.concatenate([addr, v_word])
-        order = np.argsort(word, kind='stable')
-        ex = np.concatenate([xs[addr], xs[v_word]])[order]
-        ey = np.concatenate([a_y, v_y])[order]
-        ep = np.concatenate([a_p, vec_pol[v_word]])[order]
-        et = (np.concatenate([t_us[addr], t_us[v_word]])[order] * 1000 + int(time_base))
-        keep = (ex < width) & (ey < height)
-        # State for the next packet.
-        self.x = int(xs[-1])
-        if i_base[-1] >= 0:
-            self.vector_polarity = int(vec_pol[-1])
-        self.base_y = int(vec_base[-1] + (8 if is_v8[-1] else 0))
-        return DecodedEvents(ex[keep].astype(np.uint16), ey[keep].astype(np.uint16),
-                             et[keep].astype(np.int64), ep[keep].astype(bool),
-                             np.zeros(0, np.int64), np.zeros(0, np.uint8))
+        vectors = bool(is_v8.any())
+        # Words that emit events, in order: ADDR_Y (one event) and VECT_8 (up to eight).
+        pos = np.flatnonzero((code == 3) | is_v8) if vectors else np.flatnonzero(code == 3)
+        if pos.size == 0:
+            self._carry(code, rest, is_v8)
+            return DecodedEvents.empty()
+        # Time restarts at zero in every packet.
+        is_low, is_high, is_x = code == 1, code == 0, code == 2
+        n_low = _count_before(is_low, pos)
+        n_high = _count_before(is_high, pos)
+        if vectors or np.count_nonzero(code > 3):
+            n_x = _count_before(is_x, pos)
+        else:
+            # Only the four basic codes: every word before an event that is not an event,
+            # a time word or (so) an ADDR_X is accounted for without another scan.
+            n_x = pos - np.arange(pos.shape[0]) - n_low - n_high
+        x = _value_at_count(is_x, rest & np.uint16(0x7FF), n_x, np.uint16(self.x))
+        t_low = _value_at_count(is_low, rest, n_low, np.uint16(0))
+        t_high = _value_at_count(is_high, rest, n_high, np.uint16(0))
+        t_ns = ((t_high.astype(np.int64) << 12) | t_low) * 1000 + int(time_base)
+        r = rest[pos]
+        if not vectors:
+            y = r & np.uint16(0x7FF)
+            pol = (r >> 11) & 1
+        else:
+            is_single = code[pos] == 3
+            base_mask = code == 4
+            base = _last_value(base_mask, rest, pos, np.uint16(
+                self.base_y | (self.vector_polarity << 11)))
+            # Each VECT_8 after a VECT_BASE_Y moves the base by 8 rows.
+            v8_rank = np.cumsum(~is_single) - 1
+            base_rank = _last_value(base_mask, np.cumsum(is_v8, dtype=np.int64), pos,
+                                    np.int64(0))
+            has_base = _last_value(base_mask, np.ones(w.shape[0], bool), pos, False)
+            first_v8 = np.where(has_base, base_rank, -self._v8_since_base)
+            offset = 8 * (v8_rank - first_v8)
+            valid = r & np.uint16(0xFF)
+            bits = ((valid[:, None] >> np.arange(8, dtype=np.uint16)) & 1).astype(bool)
+            bits[is_single] = False
+            bits[is_single, 0] = True
+            rows, cols_ = np.nonzero(bits)
+            single = is_single[rows]
+            y = np.where(single, r[rows] & 0x7FF, (base[rows] & 0x7FF) + offset[rows] + cols_)
+            pol = np.where(single, (r[rows] >> 11) & 1, (base[rows] >> 11) & 1)
+            x, t_ns = x[rows], t_ns[rows]
+        self._carry(code, rest, is_v8)
+        keep = (x < width) & (y < height)
+        if not keep.all():
+            x, y, t_ns, pol = x[keep], y[keep], t_ns[keep], pol[keep]
+        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t_ns,
+                             pol.astype(bool), np.zeros(0, np.int64), np.zeros(0, np.uint8))
+
+    def _carry(self, code: np.ndarray, rest: np.ndarray, is_v8: np.ndarray) -> None:
+        """State for the next packet: last x, vector base and polarity."""
+        last = _last_index(code == 2)
+        if last >= 0:
+            self.x = int(rest[last] & 0x7FF)
+        last = _last_index(code == 4)
+        if last >= 0:
+            self.base_y = int(rest[last] & 0x7FF)
+            self.vector_polarity = int((rest[last] >> 11) & 1)
+            self._v8_since_base = int(np.count_nonzero(is_v8[last:]))
+        else:
+            self._v8_since_base += int(np.count_nonzero(is_v8))
 
 
 class LibcaerDecoder:
@@ -212,12 +295,12 @@ class Evt3Decoder:
 
     def __init__(self) -> None:
         self.y = 0
-        self.base_x = 0
+        self.base_x = 0           # vector base, already advanced by the vectors since
         self.vector_polarity = 0
-        self.time_high = 0       # last TIME_HIGH value (12 bits)
-        self.rollovers = 0       # 24-bit rollovers of the high time
+        self.time_high = 0        # last TIME_HIGH value (12 bits)
+        self.rollovers = 0        # 24-bit rollovers of the high time
         self.time_low = 0
-        self.valid_time = False  # a TIME_HIGH then a TIME_LOW have been seen
+        self.valid_time = False   # a TIME_HIGH then a TIME_LOW have been seen
         self.unknown_words = 0
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
@@ -225,92 +308,127 @@ class Evt3Decoder:
         w = _words16(payload, self.encoding)
         if w.shape[0] == 0:
             return DecodedEvents.empty()
-        code = (w >> 12).astype(np.uint8)
-        rest = (w & 0x0FFF).astype(np.int64)
-        start = 0
+        code = w >> 12
+        rest = w & np.uint16(0x0FFF)
         if not self.valid_time:
-            # Skip everything up to the first TIME_LOW after a TIME_HIGH.
-            is_high = code == 8
-            is_low = code == 6
-            # As the reference decoder: a TIME_HIGH must precede the TIME_LOW within the
-            # same packet.
-            seen = np.maximum.accumulate(is_high)
-            candidates = np.nonzero(is_low & seen)[0]
-            if candidates.size == 0:
-                self._update_high(rest[np.nonzero(is_high)[0]])
+            # As the reference decoder: nothing counts before a TIME_LOW that follows a
+            # TIME_HIGH within the same packet.
+            highs = np.flatnonzero(code == 8)
+            lows = np.flatnonzero(code == 6)
+            after = lows[lows > highs[0]] if highs.size else lows[:0]
+            if after.size == 0:
+                self._update_high(rest[highs])
                 return DecodedEvents.empty()
-            start = int(candidates[0]) + 1
-            highs = np.nonzero(is_high[:start])[0]
-            self._update_high(rest[highs])
+            start = int(after[0]) + 1
+            self._update_high(rest[highs[highs < start]])
             self.time_low = int(rest[start - 1])
             self.valid_time = True
-            code = code[start:]
-            rest = rest[start:]
+            code, rest = code[start:], rest[start:]
             if code.size == 0:
                 return DecodedEvents.empty()
-        known = np.isin(code, (0, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14, 15))
-        self.unknown_words += int(np.count_nonzero(~known))
-        # Time: high bits with rollover counting, low bits forward-filled.
+        # Unknown codes: 1 and 11..13 (uint16 arithmetic wraps below 11).
+        self.unknown_words += int(np.count_nonzero(code == 1)) + int(
+            np.count_nonzero((code - np.uint16(11)) <= 2))
+        # High time with rollovers: a drop of more than 10 (of 4096) is a rollover.
         is_high = code == 8
-        highs = rest[is_high]
-        prev = np.concatenate([[self.time_high], highs[:-1]])
-        roll = np.cumsum((highs < prev) & (prev - highs > 10)) + self.rollovers
-        high_full = (roll << 24) | (highs << 12)
-        carried_high = (self.rollovers << 24) | (self.time_high << 12)
+        highs = np.compress(is_high, rest).astype(np.int64)
         if highs.size:
-            high_rank = np.cumsum(is_high) - 1
-            t_high = np.where(high_rank >= 0, high_full[np.maximum(high_rank, 0)],
-                              carried_high)
+            prev = np.empty_like(highs)
+            prev[0] = self.time_high
+            prev[1:] = highs[:-1]
+            roll = np.cumsum((highs < prev) & (prev - highs > 10)) + self.rollovers
+            high_full = (roll << 24) | (highs << 12)
         else:
-            t_high = np.full(code.shape[0], carried_high, dtype=np.int64)
-        i_low = _ffill_index(code == 6)
-        t_low = np.where(i_low >= 0, rest[np.maximum(i_low, 0)], self.time_low)
-        t_us = t_high | t_low
-        # Row (ADDR_Y) and vector base (VECT_BASE_X, advanced by each vector word).
-        i_y = _ffill_index(code == 0)
-        ys = np.where(i_y >= 0, rest[np.maximum(i_y, 0)] & 0x7FF, self.y)
-        is_base = code == 3
+            roll = high_full = highs
         is_v12 = code == 4
         is_v8 = code == 5
-        step = np.where(is_v12, 12, np.where(is_v8, 8, 0))
-        cum = np.cumsum(step)
-        i_base = _ffill_index(is_base)
-        advanced = cum - step - np.where(i_base >= 0, cum[np.maximum(i_base, 0)], 0)
-        base_x = np.where(i_base >= 0, rest[np.maximum(i_base, 0)] & 0x7FF, self.base_x)
-        vec_base = base_x + advanced
-        vec_pol = np.where(i_base >= 0, (rest[np.maximum(i_base, 0)] >> 11) & 1,
-                           self.vector_polarity)
-        addr = np.nonzero(code == 2)[0]
-        a_x = rest[addr] & 0x7FF
-        a_p = (rest[addr] >> 11) & 1
-        v12 = np.nonzero(is_v12)[0]
-        r12, x12 = _expand_vectors(rest[v12] & 0xFFF, vec_base[v12], 12)
-        v8 = np.nonzero(is_v8)[0]
-        r8, x8 = _expand_vectors(rest[v8] & 0xFF, vec_base[v8], 8)
-        w12, w8 = v12[r12], v8[r8]
-        word = np.concatenate([addr, w12, w8])
-        order = np.argsort(word, kind='stable')
-        ex = np.concatenate([a_x, x12, x8])[order]
-        src = word[order]
-        ey = ys[src]
-        ep = np.concatenate([a_p, vec_pol[w12], vec_pol[w8]])[order]
-        et = t_us[src] * 1000
-        keep = (ex < width) & (ey < height)
-        trig = np.nonzero(code == 10)[0]
-        trig_t = t_us[trig] * 1000
-        trig_edge = (rest[trig] & 1).astype(np.uint8)
-        # State for the next packet.
+        vectors = bool(is_v12.any() or is_v8.any())
+        is_x = code == 2
+        pos = np.flatnonzero(is_x | is_v12 | is_v8) if vectors else np.flatnonzero(is_x)
+        trig = np.flatnonzero(code == 10)
+        carried_high = (self.rollovers << 24) | (self.time_high << 12)
+        if pos.size:
+            is_low, is_y = code == 6, code == 0
+            n_low = _count_before(is_low, pos)
+            n_high = _count_before(is_high, pos)
+            if vectors:
+                n_y = _count_before(is_y, pos)
+            else:
+                # Words before an ADDR_X that are not events, times or others are ADDR_Y.
+                other = ~(is_x | is_low | is_high | is_y)
+                n_y = (pos - np.arange(pos.shape[0]) - n_low - n_high
+                       - _count_before(other, pos))
+            y = _value_at_count(is_y, rest & np.uint16(0x7FF), n_y, np.uint16(self.y))
+            t_low = _value_at_count(is_low, rest, n_low, np.uint16(self.time_low))
+            t_high = _last_value(is_high, high_full, pos, np.int64(carried_high),
+                                 compressed=True)
+            t_ns = (t_high | t_low) * 1000
+            r = rest[pos]
+            if not vectors:
+                x = r & np.uint16(0x7FF)
+                pol = (r >> 11) & 1
+            else:
+                x, y, t_ns, pol = self._expand(code, rest, pos, r, y, t_ns, is_v12, is_v8)
+            keep = (x < width) & (y < height)
+            if not keep.all():
+                x, y, t_ns, pol = x[keep], y[keep], t_ns[keep], pol[keep]
+        else:
+            x = y = np.zeros(0, np.uint16)
+            t_ns = np.zeros(0, np.int64)
+            pol = np.zeros(0, bool)
+        if trig.size:
+            tl = _last_value(code == 6, rest, trig, np.uint16(self.time_low))
+            th = _last_value(is_high, high_full, trig, np.int64(carried_high), compressed=True)
+            trig_t = (th | tl) * 1000
+            trig_edge = (rest[trig] & 1).astype(np.uint8)
+        else:
+            trig_t = np.zeros(0, np.int64)
+            trig_edge = np.zeros(0, np.uint8)
+        self._carry(code, rest, highs, roll, is_v12, is_v8)
+        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t_ns.astype(np.int64),
+                             pol.astype(bool), trig_t.astype(np.int64), trig_edge)
+
+    def _expand(self, code, rest, pos, r, y, t_ns, is_v12, is_v8):
+        """Events of ADDR_X, VECT_12 and VECT_8 words at ``pos``, in word and bit order."""
+        kind = code[pos]
+        is_single = kind == 2
+        step = np.where(kind == 4, 12, np.where(kind == 5, 8, 0))
+        base_mask = code == 3
+        base = _last_value(base_mask, rest, pos,
+                           np.uint16(self.base_x | (self.vector_polarity << 11)))
+        # Vector base: the last VECT_BASE_X advanced by every vector word since.
+        advance = np.cumsum(step) - step
+        at_base = _last_value(base_mask, np.cumsum(np.where(is_v12, 12, np.where(is_v8, 8, 0)
+                                                            )), pos, np.int64(0))
+        has_base = _last_value(base_mask, np.ones(code.shape[0], bool), pos, False)
+        offset = np.where(has_base, advance - at_base, advance)
+        valid = np.where(is_single, 1, r & np.uint16(0x0FFF))
+        valid = np.where(kind == 5, valid & 0xFF, valid)
+        bits = ((valid[:, None] >> np.arange(12, dtype=np.uint16)) & 1).astype(bool)
+        rows, cols = np.nonzero(bits)
+        single = is_single[rows]
+        x = np.where(single, r[rows] & 0x7FF, (base[rows] & 0x7FF) + offset[rows] + cols)
+        pol = np.where(single, (r[rows] >> 11) & 1, (base[rows] >> 11) & 1)
+        return x, y[rows], t_ns[rows], pol
+
+    def _carry(self, code, rest, highs, roll, is_v12, is_v8) -> None:
+        """State for the next packet."""
         if highs.size:
             self.time_high = int(highs[-1])
             self.rollovers = int(roll[-1])
-        self.time_low = int(t_low[-1])
-        self.y = int(ys[-1])
-        if i_base[-1] >= 0:
-            self.vector_polarity = int(vec_pol[-1])
-        self.base_x = int(vec_base[-1] + step[-1])
-        return DecodedEvents(ex[keep].astype(np.uint16), ey[keep].astype(np.uint16),
-                             et[keep].astype(np.int64), ep[keep].astype(bool),
-                             trig_t.astype(np.int64), trig_edge)
+        last = _last_index(code == 6)
+        if last >= 0:
+            self.time_low = int(rest[last])
+        last = _last_index(code == 0)
+        if last >= 0:
+            self.y = int(rest[last] & 0x7FF)
+        last = _last_index(code == 3)
+        if last >= 0:
+            self.vector_polarity = int((rest[last] >> 11) & 1)
+            self.base_x = int(rest[last] & 0x7FF)
+        start = max(last, 0)
+        self.base_x += 12 * int(np.count_nonzero(is_v12[start:])) + 8 * int(
+            np.count_nonzero(is_v8[start:]))
 
     def _update_high(self, highs: np.ndarray) -> None:
         for h in highs.tolist():
