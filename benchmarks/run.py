@@ -128,8 +128,8 @@ def bench_accuracy() -> dict:
             print(f'{"":18s} {label:28s} {used:6d} {err[0]:8.3f} {err[1]:7.2f} {err[2]:7.3f}  '
                   f'{s.get("fx", float("nan")):.2f} / {s.get("cx", float("nan")):.2f}'
                   f'   ({detected} frames detected)')
-        ratio = [e / max(f, 1e-9) for e, f in zip(r['errors'],
-                                                     r['frames']['frames 5 ms exposure'][0])]
+        blurred = r['frames']['frames 5 ms exposure'][0]
+        ratio = [e / max(f, 1e-9) for e, f in zip(r['errors'], blurred)]
         ideal = [e / max(f, 1e-9) for e, f in zip(r['errors'], r['frames']['frames ideal'][0])]
         print(f'{"":18s} {"events / frames (5 ms)":28s} {"":6s} {ratio[0]:8.2f} {ratio[1]:7.2f} '
               f'{ratio[2]:7.2f}')
@@ -365,7 +365,8 @@ def bench_node() -> dict:
     print(f'windows received {values.get("windows_received")}, processed '
           f'{values.get("windows_processed")}, dropped {values.get("windows_dropped")} '
           f'(target 0); median latency window end -> IWE {values.get("latency_ms_median")} ms '
-          f'(target <= 200); views {values.get("views_kept")}')
+          f'(target <= 200); views {values.get("views_kept")}; processing '
+          f'{values.get("process_ms_median")} ms median per window')
     return values
 
 

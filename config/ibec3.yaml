@@ -11,7 +11,8 @@ ibec3:
     sensor_height: 0
     buffer_max_events: 20000000       # callbacks drop the oldest events beyond this
     buffer_max_s: 3.0                 # ... or beyond this much time
-    max_pending_windows: 6            # the worker drops the oldest windows beyond this
+    max_pending_windows: 20           # the workers drop the oldest windows beyond this
+    worker_threads: 1                 # threads processing windows (this machine: 1 is fastest)
 
     # --- output (node only) ---
     camera_name: event_camera         # camera_info_manager name of the camera
@@ -27,7 +28,7 @@ ibec3:
 
     # --- windows ---
     window_s: 0.1                     # window duration (paper: fixed windows)
-    window_overlap: 0.5               # fraction shared by consecutive windows
+    window_overlap: 0.25              # fraction shared by consecutive windows
     min_events: 5000                  # fewer events: window rejected
     corner_window_fraction: 0.5       # central part of the window whose IWE corners are found on
 
@@ -36,7 +37,7 @@ ibec3:
     r1_epsilon: 0.5                   # constant of R1's second term, in (0, 1)
     objective_sigma_px: 1.0           # Gaussian smoothing of the IWE in the objective
     max_speed_px_s: 2500.0            # fastest image motion searched
-    max_fit_events: 20000             # events the optimizer uses (evenly subsampled)
+    max_fit_events: 12000             # events the optimizer uses (evenly subsampled)
 
     # --- window quality ---
     min_speed_px_s: 50.0              # paper: |v| < 50 px/s rejected

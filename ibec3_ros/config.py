@@ -87,6 +87,7 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
        0.2, 60.0),
     _P('max_pending_windows', int, 'Windows waiting for the worker before the oldest are '
        'dropped.', 1, 1000),
+    _P('worker_threads', int, 'Threads processing windows in parallel.', 1, 16),
     _P('camera_name', str, 'Camera name written into the camera_info file.'),
     _P('output_path', str, "camera_info YAML to write; '' means "
        "$ROS_HOME/camera_info/<camera_name>.yaml."),
@@ -189,6 +190,7 @@ class Ibec3Config:
     buffer_max_events: int = _DEFAULTS['buffer_max_events']
     buffer_max_s: float = _DEFAULTS['buffer_max_s']
     max_pending_windows: int = _DEFAULTS['max_pending_windows']
+    worker_threads: int = _DEFAULTS['worker_threads']
     camera_name: str = _DEFAULTS['camera_name']
     output_path: str = _DEFAULTS['output_path']
     set_camera_info_service: str = _DEFAULTS['set_camera_info_service']

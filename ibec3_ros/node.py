@@ -20,6 +20,7 @@ import signal
 import threading
 import time
 
+import cv2
 import numpy as np
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -157,6 +158,7 @@ class Ibec3Node(Node):
         self._counters = {'messages_received': 0, 'messages_dropped': 0, 'windows_received': 0,
                           'windows_dropped': 0, 'events_dropped': 0, 'worker_errors': 0}
         self._latencies_ms: deque[float] = deque(maxlen=200)
+        self._process_ms: deque[float] = deque(maxlen=200)
         self._event_rate = _RateCounter()
         self._subscription = None
         self._event_type: str | None = None
@@ -183,8 +185,14 @@ class Ibec3Node(Node):
                           callback_group=self._timer_group)
         self._resolve_timer = None
         self._setup_subscription()
-        self._worker = threading.Thread(target=self._work, name='ibec3_worker', daemon=True)
-        self._worker.start()
+        # Workers: each drains the buffer (one at a time) and processes windows. numpy and
+        # OpenCV release the GIL in their loops, so two workers use two cores.
+        self._drain_lock = threading.Lock()
+        self._workers = [threading.Thread(target=self._work, name=f'ibec3_worker{k}',
+                                          daemon=True)
+                         for k in range(self.config.worker_threads)]
+        for worker in self._workers:
+            worker.start()
         self.get_logger().info(
             f'waiting for events on {self.resolve_topic_name(self.config.event_topic)} '
             f'({self.config.event_type}); board {self.config.board_cols}x'
@@ -261,6 +269,9 @@ class Ibec3Node(Node):
                         if not self._pending_windows:
                             break
                         window = self._pending_windows.popleft()
+                        more = bool(self._pending_windows)
+                    if more:
+                        self._wake.set()  # let another worker take the next one
                     self._process(window)
                     self._drain_raw()
             except Exception as err:  # never let the worker die: count and keep going
@@ -268,6 +279,14 @@ class Ibec3Node(Node):
                 self._warn('worker', f'worker error (counted, continuing): {err!r}')
 
     def _drain_raw(self) -> None:
+        if not self._drain_lock.acquire(blocking=False):
+            return  # another worker is draining: it will queue the windows
+        try:
+            self._drain_raw_locked()
+        finally:
+            self._drain_lock.release()
+
+    def _drain_raw_locked(self) -> None:
         with self._lock:
             raw = list(self._raw)
             self._raw.clear()
@@ -302,7 +321,9 @@ class Ibec3Node(Node):
         session = self._session
         if session is None:
             return
+        start = time.perf_counter()
         result = session.process(window)
+        self._process_ms.append(1e3 * (time.perf_counter() - start))
         end_ns = window.events.t0_ns + int(round(window.t_end * 1e9))
         stamp = rclpy.time.Time(nanoseconds=window.t_ref_ns).to_msg()
         if result.accepted and result.iwe is not None:
@@ -353,6 +374,8 @@ class Ibec3Node(Node):
                    ('time_jumps', str(self._cutter.time_jumps))]
         if self._latencies_ms:
             values.append(('latency_ms_median', f'{np.median(self._latencies_ms):.0f}'))
+        if self._process_ms:
+            values.append(('process_ms_median', f'{np.median(self._process_ms):.1f}'))
         ready = False
         if session is not None:
             st = session.stats
@@ -471,35 +494,45 @@ class Ibec3Node(Node):
     def stop_worker(self, timeout_s: float = 1.5) -> None:
         self._stop.set()
         self._wake.set()
-        self._worker.join(timeout_s)
+        deadline = time.monotonic() + timeout_s
+        for worker in self._workers:
+            worker.join(max(0.0, deadline - time.monotonic()))
 
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run ibec3_ros ibec3_node``.
 
-    SIGINT and SIGTERM only set a flag: the executor is spun in short slices and
-    stopped from this thread, then the worker is joined and the node destroyed, so
-    shutdown never races the executor (rclpy's own handlers would invalidate the
-    context under a spinning executor).
+    SIGINT and SIGTERM only set a flag. The executor spins in its own thread; on the
+    flag this thread shuts the executor down, joins it and the worker, and destroys the
+    node, so shutdown never races the executor (rclpy's own handlers would invalidate
+    the context under a spinning executor).
     """
     keep_freed_memory()
+    # One OpenCV thread: the worker is one thread by design and the other core belongs to
+    # DDS and the camera driver; OpenCV's pool would only contend with them.
+    cv2.setNumThreads(1)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node = None
     executor = MultiThreadedExecutor(num_threads=2)
+    spinner = None
     try:
         node = Ibec3Node()
         executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        spinner = threading.Thread(target=executor.spin, name='ibec3_executor', daemon=True)
+        spinner.start()
+        while not stop.wait(0.2) and spinner.is_alive():
+            pass
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
             node.stop_worker()
-        executor.shutdown()
+        executor.shutdown(timeout_sec=1.0)
+        if spinner is not None:
+            spinner.join(1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

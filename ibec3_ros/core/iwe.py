@@ -196,10 +196,12 @@ def normalize_to_uint8(image: np.ndarray, *, percentile: float = 99.5) -> np.nda
     percentile : float
         Percentile of ``|image|`` mapped to full scale.
     """
-    magnitude = np.abs(image)
+    # The percentile of every 4th pixel in each direction: a display scale does not need
+    # more, and a full-image percentile costs more than the rest of the window's display.
+    magnitude = np.abs(image[::4, ::4])
     scale = float(np.percentile(magnitude, percentile)) if magnitude.size else 0.0
     if scale <= 0:
-        scale = float(magnitude.max()) or 1.0
+        scale = float(np.abs(image).max()) or 1.0
     if image.min() < 0:
         out = 127.5 + 127.5 * np.clip(image / scale, -1.0, 1.0)
     else:

@@ -197,6 +197,7 @@ class CalibrationSession:
         self._previous_velocity: np.ndarray | None = None
         self.last_result: CalibrationResult | None = None
         self.refined_views = 0
+        self._estimating: threading.Thread | None = None
 
     def reconfigure(self, config: Ibec3Config) -> None:
         """Apply changed thresholds; a different board or sensor starts the views over."""
@@ -249,15 +250,29 @@ class CalibrationSession:
         return result
 
     def _maybe_update_estimate(self) -> None:
-        """Refresh the interim camera estimate every 10 new views (enables strict checks)."""
+        """Refresh the interim camera estimate every 20 new views (enables strict checks).
+
+        Runs in a background thread so that a live stream is not held up; windows use
+        whichever estimate is current when they start.
+        """
         n = len(self.views)
-        if n < max(self.config.min_views, 10) or n < self._estimate_views + 10:
+        if n < max(self.config.min_views, 20) or n < self._estimate_views + 20:
             return
-        try:
-            self.estimate = self._calibrate().camera
-            self._estimate_views = n
-        except CalibrationError:
-            pass
+        if self._estimating is not None and self._estimating.is_alive():
+            return
+        self._estimate_views = n
+        corners = [v.corners for v in self.views.views]
+
+        def estimate():
+            try:
+                camera = self._calibrate(corners).camera
+            except CalibrationError:
+                return
+            with self._lock:
+                self.estimate = camera
+
+        self._estimating = threading.Thread(target=estimate, name='ibec3_estimate', daemon=True)
+        self._estimating.start()
 
     def coverage(self) -> Coverage:
         with self._lock:
