@@ -7,6 +7,7 @@ ibec3:
     # --- input (node only) ---
     event_topic: /dvs/events          # event stream to calibrate from
     event_type: auto                  # auto | dvs_msgs/msg/EventArray | event_camera_msgs/msg/EventPacket
+    event_qos: auto                   # auto (follow the publishers) | best_effort | reliable
     sensor_width: 0                   # pixels; 0 = from the messages
     sensor_height: 0
     buffer_max_events: 20000000       # callbacks drop the oldest events beyond this

@@ -80,6 +80,8 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
     _P('event_topic', str, 'Event stream topic (relative names follow the namespace).'),
     _P('event_type', str, 'Message type of event_topic; auto picks it from the publisher.',
        choices=('auto', 'dvs_msgs/msg/EventArray', 'event_camera_msgs/msg/EventPacket')),
+    _P('event_qos', str, 'Reliability of the event subscription; auto is best effort unless '
+       'every publisher is reliable.', choices=('auto', 'best_effort', 'reliable')),
     _P('sensor_width', int, 'Sensor width in pixels; 0 takes it from the messages.', 0, 65535),
     _P('sensor_height', int, 'Sensor height in pixels; 0 takes it from the messages.', 0, 65535),
     _P('buffer_max_events', int, 'Events buffered before the oldest are dropped.', 1e5, 5e8),
@@ -185,6 +187,7 @@ class Ibec3Config:
 
     event_topic: str = _DEFAULTS['event_topic']
     event_type: str = _DEFAULTS['event_type']
+    event_qos: str = _DEFAULTS['event_qos']
     sensor_width: int = _DEFAULTS['sensor_width']
     sensor_height: int = _DEFAULTS['sensor_height']
     buffer_max_events: int = _DEFAULTS['buffer_max_events']

@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     import hashlib
     spec_key = hashlib.sha1(repr(preset(args.preset, duration_s=args.seconds, seed=args.seed))
                             .encode()).hexdigest()[:10]
-    bag = args.cache / f'{args.preset}_seed{args.seed}_{args.seconds:g}s_{spec_key}'
+    bag = args.cache / f'{args.preset}_seed{args.seed}_{args.seconds:g}s_{spec_key}_packet'
     if not (bag / 'ground_truth.yaml').exists():
         print(f'[1/4] simulating {args.seconds:g} s of a hand-waved 8x6 checkerboard in front of '
               f'a DAVIS346 (first run only, about a minute) ...', flush=True)
@@ -86,7 +86,9 @@ def main(argv: list[str] | None = None) -> int:
             if pct >= last[0] + 10:
                 last[0] = pct
                 print(f'      {pct}%', flush=True)
+        # As a DAVIS346 through libcaer_driver: event_camera_msgs/EventPacket, libcaer_cmp.
         simulate_to_bag(bag, preset=args.preset, seconds=args.seconds, seed=args.seed,
+                        msgtype='packet', encoding='libcaer_cmp', topic='/event_camera/events',
                         overwrite=True, progress=progress)
     else:
         print(f'[1/4] using the cached recording {bag}', flush=True)
@@ -96,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f'[2/4] starting ibec3_node (ROS_DOMAIN_ID={domain}, DDS on loopback)', flush=True)
     node_cmd = [str(Path(sys.prefix) / 'bin' / 'ibec3_node'), '--ros-args',
-                '-p', 'event_topic:=/dvs/events', '-p', 'board_cols:=8', '-p', 'board_rows:=6',
+                '-p', 'event_topic:=/event_camera/events', '-p', 'board_cols:=8',
+                '-p', 'board_rows:=6',
                 '-p', 'square_size_m:=0.03', '-p', 'camera_name:=davis346',
                 '-p', f'output_path:={yaml_path}']
     node = subprocess.Popen(node_cmd, env=env, stdout=subprocess.PIPE,

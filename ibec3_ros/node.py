@@ -202,42 +202,58 @@ class Ibec3Node(Node):
 
     def _setup_subscription(self) -> None:
         wanted = self.config.event_type
-        if wanted != 'auto':
-            self._subscribe(wanted)
+        if wanted != 'auto' and self.config.event_qos != 'auto':
+            self._subscribe(wanted, self.config.event_qos == 'reliable')
             return
-        self._resolve_timer = self.create_timer(0.5, self._resolve_type,
+        self._resolve_timer = self.create_timer(0.5, self._resolve_publisher,
                                                 callback_group=self._timer_group)
-        self._resolve_type()
+        self._resolve_publisher()
 
-    def _resolve_type(self) -> None:
+    def _resolve_publisher(self) -> None:
+        """Subscribe once a publisher appears: its type (``auto``) and its reliability.
+
+        Like ROS's camera_calibration, the QoS follows the publishers: best effort (which
+        matches everyone) unless every publisher is reliable, so that a reliable source
+        such as a bag replay loses nothing.
+        """
         if self._subscription is not None:
             return
         topic = self.resolve_topic_name(self.config.event_topic)
-        types = {info.topic_type for info in self.get_publishers_info_by_topic(topic)}
-        supported = [t for t in (DVS_EVENT_ARRAY, EVENT_PACKET) if t in types]
+        infos = self.get_publishers_info_by_topic(topic)
+        types = {info.topic_type for info in infos}
+        wanted = self.config.event_type
+        supported = [t for t in (DVS_EVENT_ARRAY, EVENT_PACKET)
+                     if t in types and wanted in ('auto', t)]
         if not supported:
             if types:
-                self._warn('type', f'{topic} has type {sorted(types)}; expected one of '
-                           f'{[DVS_EVENT_ARRAY, EVENT_PACKET]}')
+                self._warn('type', f'{topic} has type {sorted(types)}; expected '
+                           f'{wanted if wanted != "auto" else [DVS_EVENT_ARRAY, EVENT_PACKET]}')
             return
-        if self._subscribe(supported[0]) and self._resolve_timer is not None:
+        if self.config.event_qos == 'auto':
+            reliable = all(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                           for info in infos if info.topic_type == supported[0])
+        else:
+            reliable = self.config.event_qos == 'reliable'
+        if self._subscribe(supported[0], reliable) and self._resolve_timer is not None:
             self._resolve_timer.cancel()
 
-    def _subscribe(self, type_name: str) -> bool:
+    def _subscribe(self, type_name: str, reliable: bool) -> bool:
         try:
             cls = _message_class(type_name)
         except ImportError:
             self._warn('import', f'{type_name} is not installed (see README: interface '
                        'packages); cannot subscribe')
             return False
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
-                         history=HistoryPolicy.KEEP_LAST)
+        qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE if reliable else
+                         ReliabilityPolicy.BEST_EFFORT)
         self._event_type = type_name
         self._decoder = EventStreamDecoder(type_name, width=self.config.sensor_width,
                                            height=self.config.sensor_height)
         self._subscription = self.create_subscription(cls, self.config.event_topic,
                                                       self._on_events, qos, raw=True)
-        self.get_logger().info(f'subscribed to {self._subscription.topic_name} as {type_name}')
+        self.get_logger().info(f'subscribed to {self._subscription.topic_name} as {type_name} '
+                               f'({"reliable" if reliable else "best effort"})')
         return True
 
     def _on_events(self, data: bytes) -> None:
