@@ -166,6 +166,7 @@ def _calibrate(args) -> int:
     if args.report:
         from .report import write_report
         report_path = write_report(args.report, session.views.views, result,
+                                   cols=config.board_cols,
                                    title=f'{args.bag.name}: {config.distortion_model}')
     cam = result.camera
     summary = {

@@ -16,7 +16,15 @@ from .core.calibration import CalibrationResult
 from .core.camera_info import atomic_write_bytes, projection_matrix
 from .core.views import View
 
-__all__ = ['write_report', 'undistort_image']
+__all__ = ['write_report', 'undistort_image', 'undistort_points']
+
+
+def undistort_points(points: np.ndarray, result: CalibrationResult) -> np.ndarray:
+    """Undistorted positions of sensor points in the camera_info P image, (N, 2)."""
+    cam = result.camera
+    P = projection_matrix(cam)[:, :3]
+    xn, yn = cam.undistort_normalized(points[:, 0], points[:, 1])
+    return np.stack([P[0, 0] * xn + P[0, 2], P[1, 1] * yn + P[1, 2]], 1)
 
 
 def undistort_image(image: np.ndarray, result: CalibrationResult) -> np.ndarray:
@@ -29,8 +37,17 @@ def undistort_image(image: np.ndarray, result: CalibrationResult) -> np.ndarray:
 
 
 def write_report(path: str | Path, views: list[View], result: CalibrationResult, *,
-                 title: str = '', magnify: float | None = None) -> Path:
-    """Write the report PNG atomically; return its path."""
+                 cols: int, title: str = '', magnify: float | None = None) -> Path:
+    """Write the report PNG atomically; return its path.
+
+    Parameters
+    ----------
+    views : list of View
+        The views the calibration was computed from (``result.views_used`` index it).
+    result : CalibrationResult
+    cols : int
+        Inner corners per board row.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -57,15 +74,30 @@ def write_report(path: str | Path, views: list[View], result: CalibrationResult,
     ax = axes[0, 1]
     res = np.concatenate(result.residuals) if result.residuals else np.zeros((0, 2))
     pts = np.concatenate([v.corners for v in used]) if used else np.zeros((0, 2))
-    scale = magnify or (0.08 * cam.width / max(np.percentile(np.hypot(*res.T), 95), 1e-6)
-                        if res.size else 1.0)
-    ax.quiver(pts[:, 0], pts[:, 1], res[:, 0] * scale, res[:, 1] * scale, angles='xy',
-              scale_units='xy', scale=1, width=0.002, color='tab:red')
+    # Mean residual per image cell: systematic patterns stand out from the noise.
+    cell = 24
+    gx = np.clip((pts[:, 0] // cell).astype(int), 0, cam.width // cell)
+    gy = np.clip((pts[:, 1] // cell).astype(int), 0, cam.height // cell)
+    key = gy * (cam.width // cell + 1) + gx
+    count = np.bincount(key, minlength=key.max() + 1 if key.size else 1)
+    mean = np.stack([np.bincount(key, weights=res[:, k], minlength=count.size) for k in (0, 1)],
+                    1) / np.maximum(count, 1)[:, None]
+    filled = np.flatnonzero(count >= 3)
+    cx = (filled % (cam.width // cell + 1) + 0.5) * cell
+    cy = (filled // (cam.width // cell + 1) + 0.5) * cell
+    length = np.hypot(*mean[filled].T) if filled.size else np.zeros(1)
+    scale = magnify or 0.6 * cell / max(float(np.percentile(length, 95)), 1e-6)
+    ax.quiver(cx, cy, mean[filled, 0] * scale, mean[filled, 1] * scale, angles='xy',
+              scale_units='xy', scale=1, width=0.004, color='tab:red')
+    bar = 0.05
+    ax.plot([10, 10 + bar * scale], [cam.height - 10] * 2, 'k-', lw=3)
+    ax.text(10, cam.height - 16, f'{bar} px', fontsize=8)
     ax.add_patch(plt.Rectangle((-0.5, -0.5), cam.width, cam.height, fill=False, lw=1.5))
     ax.set_xlim(-5, cam.width + 5)
     ax.set_ylim(cam.height + 5, -5)
     ax.set_aspect('equal')
-    ax.set_title(f'reprojection residuals x{scale:.0f} (RMS {result.rms_px:.3f} px)')
+    ax.set_title(f'mean reprojection residual per {cell} px cell, x{scale:.0f} '
+                 f'(RMS {result.rms_px:.3f} px)')
 
     ax = axes[1, 0]
     ax.bar(np.arange(len(result.per_view_rms_px)), result.per_view_rms_px, color='tab:blue')
@@ -76,22 +108,34 @@ def write_report(path: str | Path, views: list[View], result: CalibrationResult,
     ax.legend(loc='upper right')
 
     ax = axes[1, 1]
-    # The view farthest from the image centre shows the lens distortion best.
+    # The view farthest from the image centre shows the lens distortion best: its rows of
+    # corners bend before undistortion and are straight after.
     centre = np.array([cam.cx, cam.cy])
     sample = max(used, key=lambda v: float(np.hypot(*(v.corners.mean(0) - centre))),
                  default=None)
     if sample is not None and sample.image is not None:
-        before = sample.image
-        after = undistort_image(before, result)
-        ax.imshow(np.hstack([before, np.full((before.shape[0], 4), 255, np.uint8), after]),
+        straight = undistort_points(sample.corners, result)
+        after_full = undistort_image(sample.image, result)
+        both = np.concatenate([sample.corners, straight])
+        x0, y0 = np.maximum(np.floor(both.min(0) - 20), 0).astype(int)
+        x1 = int(min(np.ceil(both[:, 0].max() + 20), cam.width))
+        y1 = int(min(np.ceil(both[:, 1].max() + 20), cam.height))
+        gap = 4
+        crops = [sample.image[y0:y1, x0:x1], after_full[y0:y1, x0:x1]]
+        ax.imshow(np.hstack([crops[0], np.full((y1 - y0, gap), 255, np.uint8), crops[1]]),
                   cmap='gray', vmin=0, vmax=255)
+        for pts_, dx in ((sample.corners, 0.0), (straight, x1 - x0 + gap)):
+            for row in pts_.reshape(-1, cols, 2) - [x0, y0]:
+                ax.plot([row[0, 0] + dx, row[-1, 0] + dx], [row[0, 1], row[-1, 1]], '-',
+                        color='tab:orange', lw=0.8)
+                ax.plot(row[:, 0] + dx, row[:, 1], '.', color='tab:green', ms=3)
     std = result.std
     text = (f'{cam.model}: fx {cam.fx:.2f}±{std.get("fx", float("nan")):.2f}  '
             f'fy {cam.fy:.2f}±{std.get("fy", float("nan")):.2f}\n'
             f'cx {cam.cx:.2f}±{std.get("cx", float("nan")):.2f}  '
             f'cy {cam.cy:.2f}±{std.get("cy", float("nan")):.2f}\n'
             'D ' + ' '.join(f'{d:.4f}' for d in cam.D))
-    ax.set_title('one IWE before | after undistortion')
+    ax.set_title('an IWE before | after undistortion; lines join row ends')
     ax.set_xlabel(text, fontsize=9)
     ax.set_xticks([])
     ax.set_yticks([])
