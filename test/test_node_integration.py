@@ -41,7 +41,13 @@ def test_play_bag_into_node_and_calibrate(processes, sim_bags, sim_recording, tm
     output = tmp_path / 'camera_info' / 'cam.yaml'
     topic = '/dvs/events' if kind == 'dvs' else '/event_camera/events'
     ns = f'live_{kind}'
-    start_node(processes, ns, topic, output)
+    extra = []
+    driver = None
+    if kind == 'packet':  # also send the result to the driver, as camera_calibration does
+        driver = processes(helper('set_camera_info_server.py', '/event_camera/set_camera_info'))
+        driver.wait_for('^ready', 30)
+        extra = ['-p', 'set_camera_info_service:=/event_camera/set_camera_info']
+    start_node(processes, ns, topic, output, extra)
     early = call(processes, f'/{ns}/ibec3/calibrate')
     assert early['success'] is False and early['message']
     assert not output.exists()
@@ -60,6 +66,10 @@ def test_play_bag_into_node_and_calibrate(processes, sim_bags, sim_recording, tm
     err = ray_error(sim_recording.camera, est, step_px=4)
     assert np.all(np.abs(err.focal_error_pct) < 3.0), err
     assert err.principal_point_error_px < 8.0, err
+    if driver is not None:
+        assert 'set_camera_info: accepted' in first['message']
+        sent = json.loads(driver.wait_for('^CAMERA_INFO ', 10).string[len('CAMERA_INFO '):])
+        assert sent['k'][0] == pytest.approx(est.fx) and sent['width'] == 346
     second = call(processes, f'/{ns}/ibec3/calibrate')
     assert second['success']
     backup = output.with_name(output.name + '.bak')
@@ -86,3 +96,19 @@ def test_bad_input_is_counted_and_good_data_still_calibrates(processes, sim_bags
     assert output.exists()
     assert node.popen.poll() is None
     assert 'Traceback' not in node.output
+
+
+def test_parameters_change_at_run_time_within_their_ranges(processes, tmp_path):
+    ns = 'params'
+    start_node(processes, ns, '/nothing', tmp_path / 'c.yaml')
+    proc = processes(helper('set_parameters.py', f'/{ns}/ibec3', 'min_views:=12',
+                            'board_cols:=9', 'tau_spacing:=2.0', 'distortion_model:=equidistant'))
+    line = proc.wait_for('^PARAMS ', 40)
+    out = json.loads(line.string[len('PARAMS '):])
+    verdict = {r['name']: r for r in out['results']}
+    assert verdict['min_views']['successful']
+    assert not verdict['board_cols']['successful']
+    assert 'start-up' in verdict['board_cols']['reason']
+    assert not verdict['tau_spacing']['successful']
+    assert verdict['distortion_model']['successful']
+    assert out['values'] == [12, 8, 0.1, 'equidistant']

@@ -285,10 +285,9 @@ class Rectifier:
 
     In the undistorted image a plane's motion is the simple field of
     :class:`~ibec3_ros.core.motion.PlanarFlow` and the board is one homography, which is
-    what makes motion compensation and corner checks exact there. The canvas is large
-    enough to hold every sensor pixel (a barrel lens's corners spread outwards); for
-    very wide lenses its focal length is scaled down so the canvas stays at most
-    ``max_size`` times the sensor.
+    what makes motion compensation and corner checks exact there. The canvas keeps the
+    sensor's focal length and holds every pixel up to ``max_angle_deg`` off the axis
+    (a wide lens's canvas is large, but it is only ever used cropped to one board).
 
     Attributes
     ----------
@@ -310,24 +309,34 @@ class Rectifier:
     map_y: np.ndarray
 
     @classmethod
-    def from_camera(cls, camera: CameraModel, *, max_size: float = 1.6, pad_px: int = 6
-                    ) -> 'Rectifier':
+    def from_camera(cls, camera: CameraModel, *, pad_px: int = 6,
+                    max_angle_deg: float = 80.0) -> 'Rectifier':
+        """Build the canvas and the per-pixel map of ``camera``.
+
+        Pixels whose rays are more than ``max_angle_deg`` off the optical axis (or where
+        the model does not invert) cannot be shown in a pinhole image; they map outside
+        the canvas and their events are left out.
+        """
         rays = camera.pixel_rays()
-        xn = rays[..., 0] / rays[..., 2]
-        yn = rays[..., 1] / rays[..., 2]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            xn = rays[..., 0] / rays[..., 2]
+            yn = rays[..., 1] / rays[..., 2]
+        limit = np.tan(np.radians(max_angle_deg))
+        ok = np.isfinite(xn) & np.isfinite(yn) & (np.hypot(xn, yn) < limit) & (rays[..., 2] > 0)
+        if not ok.any():
+            raise ValueError('the camera model maps no pixel to a ray in front of it')
         f = 0.5 * (camera.fx + camera.fy)
-        span_x = float(xn.max() - xn.min())
-        span_y = float(yn.max() - yn.min())
-        s = min(1.0, max_size * camera.width / (f * span_x),
-                max_size * camera.height / (f * span_y))
-        fv = f * s
-        cx = pad_px - fv * float(xn.min())
-        cy = pad_px - fv * float(yn.min())
-        width = int(np.ceil(fv * span_x)) + 2 * pad_px + 1
-        height = int(np.ceil(fv * span_y)) + 2 * pad_px + 1
+        x_lo, x_hi = float(xn[ok].min()), float(xn[ok].max())
+        y_lo, y_hi = float(yn[ok].min()), float(yn[ok].max())
+        fv = f  # the sensor's resolution at the centre; views are cropped to their board
+        cx = pad_px - fv * x_lo
+        cy = pad_px - fv * y_lo
+        width = int(np.ceil(fv * (x_hi - x_lo))) + 2 * pad_px + 1
+        height = int(np.ceil(fv * (y_hi - y_lo))) + 2 * pad_px + 1
         K = np.array([[fv, 0.0, cx], [0.0, fv, cy], [0.0, 0.0, 1.0]])
-        return cls(camera, K, width, height, (fv * xn + cx).astype(np.float32),
-                   (fv * yn + cy).astype(np.float32))
+        map_x = np.where(ok, fv * xn + cx, -1e4).astype(np.float32)
+        map_y = np.where(ok, fv * yn + cy, -1e4).astype(np.float32)
+        return cls(camera, K, width, height, map_x, map_y)
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -510,13 +510,15 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
         1 - sum w (I(c+d) + I(c-d))^2 / sum w (I(c+d)^2 + I(c-d)^2): near 1 for an
         X-junction, near 0 for a line end or noise.
     """
+    c = np.asarray(corners, dtype=np.float64).reshape(-1, 2).copy()
+    if not np.isfinite(radius) or radius < 1.5 or not np.all(np.isfinite(c)):
+        return c, np.zeros(c.shape[0])  # nothing to refine on: report no symmetry
     img = image.astype(np.float32)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=1, scale=0.5)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=1, scale=0.5)
     # Image and gradient as one 3-channel image: one remap samples all three.
     stack = cv2.merge([img, gx, gy])
     d, w = _disk_offsets(radius)
-    c = np.asarray(corners, dtype=np.float64).reshape(-1, 2).copy()
     start = c.copy()
     h, wd = img.shape
 

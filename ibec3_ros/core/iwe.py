@@ -5,17 +5,19 @@ voted into a 2-D histogram with bilinear weights (eq. 5). Voting is one
 ``np.bincount`` over the four neighbour pixels of every event; there is no Python
 loop over events and no ``np.add.at`` (about 10x slower).
 
-Which IWE is used where:
+Which IWE is used where, and why the signed one:
 
-- Motion fit: the polarity-weighted (signed) IWE of eq. 5. Leading and trailing
-  edges of a moving square carry opposite polarity, so both sharpen at the true
-  velocity, and uncorrelated noise partly cancels.
-- Corners: the signed IWE too, lightly smoothed. At the true motion the signed IWE
-  approximates the directional derivative of the board's brightness along the
-  motion, which keeps an X-junction symmetric about its centre (the two edge lines
-  change sign at the corner). The absolute IWE loses that sign change, and its blob
-  at the junction is pulled towards whichever edge fired more, which biases
-  sub-pixel corners; see :mod:`ibec3_ros.core.corners`.
+- Motion fit: the polarity-weighted (signed) IWE of eq. 5, lightly smoothed (sigma 1 px)
+  inside the objective. Leading and trailing edges of a moving square carry opposite
+  polarity, so both sharpen at the true velocity, and uncorrelated noise partly cancels.
+- Corners: the signed IWE too, smoothed with sigma 1 px. At the true motion it
+  approximates the derivative of the board's brightness along the motion, so around an
+  inner corner it is point-antisymmetric: each edge line changes polarity where it
+  crosses the other. That makes the crossing a strong Shi-Tomasi feature even when the
+  edge nearly parallel to the motion is faint, and it is what the sub-pixel refinement
+  of :mod:`ibec3_ros.core.corners` solves for (the systematic lag of OFF against ON
+  events cancels in it). The absolute IWE has neither property: its crossings are weak
+  "+" shapes, and its blob at the junction is pulled towards the stronger edge.
 """
 
 from __future__ import annotations

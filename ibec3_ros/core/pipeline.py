@@ -11,9 +11,11 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+import logging
 import threading
 import time
 
+import cv2
 import numpy as np
 
 from ..config import Ibec3Config
@@ -29,6 +31,8 @@ from .refine import refine_view
 from .views import Coverage, ViewDatabase
 
 __all__ = ['WindowResult', 'process_window', 'CalibrationSession', 'corner_params']
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -308,9 +312,14 @@ class CalibrationSession:
                 if view.events is None or view.velocity_px_s is None:
                     corners.append(view.corners)
                     continue
-                r = refine_view(view.events, view.t_ref, view.corners, cfg.board_cols,
-                                cfg.board_rows, view.velocity_px_s, rectifier)
-                if r.corners is None:
+                try:
+                    r = refine_view(view.events, view.t_ref, view.corners, cfg.board_cols,
+                                    cfg.board_rows, view.velocity_px_s, rectifier)
+                except (ValueError, cv2.error, np.linalg.LinAlgError) as err:
+                    # A view refinement cannot handle keeps its first corners.
+                    log.warning('refinement of view %d failed: %s', view.window_index, err)
+                    r = None
+                if r is None or r.corners is None:
                     corners.append(view.corners)
                 else:
                     corners.append(r.corners)

@@ -79,6 +79,8 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
         return RefinedView(None, 'too_few_events')
     ux, uy = rectifier.events(events.x, events.y)
     start = rectifier.to_canvas(corners)
+    if not np.all(np.isfinite(start)):
+        return RefinedView(None, 'outside_model')
     # Work in a crop around the board (its events, without the scattered noise): the
     # canvas of a strong lens is much larger than the board.
     margin = 12.0
