@@ -63,14 +63,6 @@ class CalibrationResult:
     residuals: list[np.ndarray] = field(default_factory=list)
 
 
-def _distortion_names(model: str) -> tuple[str, ...]:
-    if model == 'equidistant':
-        return ('k1', 'k2', 'k3', 'k4')
-    if model == 'rational_polynomial':
-        return ('k1', 'k2', 'p1', 'p2', 'k3', 'k4', 'k5', 'k6')
-    return ('k1', 'k2', 'p1', 'p2', 'k3')
-
-
 def _project(camera: CameraModel, obj: np.ndarray, rvec: np.ndarray, tvec: np.ndarray):
     """Project object points and return (points (K, 2), jacobian (2K, n))."""
     if camera.model == 'equidistant':

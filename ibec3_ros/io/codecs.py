@@ -71,12 +71,6 @@ class DecodedEvents:
         return int(self.x.shape[0])
 
 
-def _ffill_index(mask: np.ndarray) -> np.ndarray:
-    """For each position, the index of the last True at or before it (-1 if none)."""
-    idx = np.where(mask, np.arange(mask.shape[0]), -1)
-    return np.maximum.accumulate(idx) if idx.size else idx
-
-
 def _last_value(mask: np.ndarray, values: np.ndarray, positions: np.ndarray, default, *,
                 compressed: bool = False) -> np.ndarray:
     """For each of the sorted ``positions``, ``values`` at the last True of ``mask`` before it.
@@ -142,18 +136,6 @@ def _words16(payload: np.ndarray, what: str) -> np.ndarray:
         raise DecodeError(f'{what} payload of {payload.size} bytes is not whole 16-bit words')
     return np.frombuffer(payload.tobytes() if not payload.flags.c_contiguous else payload,
                          dtype='<u2')
-
-
-def _bit_table(n_bits: int) -> np.ndarray:
-    return np.arange(n_bits, dtype=np.uint16)
-
-
-def _expand_vectors(valid: np.ndarray, base: np.ndarray, n_bits: int
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Rows (word index within the given arrays) and coordinates of set bits, in order."""
-    bits = ((valid[:, None] >> _bit_table(n_bits)[None, :]) & 1).astype(bool)
-    rows, cols = np.nonzero(bits)
-    return rows, base[rows] + cols.astype(np.int64)
 
 
 class LibcaerCmpDecoder:
