@@ -180,6 +180,20 @@ _PYRAMID = ((32, 0), (8, 4), (2, 2))
 _PYRAMID_EVENTS = (0.4, 0.7, 1.0)
 
 
+def _dithered_subsample(x, y, limit: int):
+    """Indices of an even subsample, and its coordinates with a fixed sub-pixel dither.
+
+    Without the dither every event sits on a pixel centre at v = 0, which makes each
+    zero velocity component a spurious local optimum of the bilinear IWE's contrast.
+    The seed is fixed, so fits are repeatable.
+    """
+    sub = _even_subsample(x.shape[0], limit)
+    xs = x[sub].astype(np.float32)
+    dither = np.random.default_rng(12345).uniform(-0.5, 0.5, (2, xs.shape[0])).astype(
+        np.float32)
+    return sub, xs + dither[0], y[sub].astype(np.float32) + dither[1]
+
+
 def _even_subsample(n: int, limit: int) -> np.ndarray | slice:
     if n <= limit:
         return slice(None)
@@ -278,14 +292,9 @@ def fit_velocity(
 
     # 3: L-BFGS at full resolution on a subsample, velocity scaled to pixels of
     # displacement at the window's ends so that the problem is well conditioned.
-    sub = _even_subsample(n, max_events)
-    xs, ys, dts = x[sub], y[sub], dt[sub]
+    sub, xs, ys = _dithered_subsample(x, y, max_events)
+    dts = dt[sub]
     ws = None if weights_all is None else weights_all[sub]
-    # Sub-pixel dither (fixed seed): without it every event sits on a pixel centre at
-    # v = 0, which makes each zero velocity component a spurious local optimum.
-    dither = np.random.default_rng(12345).uniform(-0.5, 0.5, (2, xs.shape[0])).astype(np.float32)
-    xs = xs.astype(np.float32) + dither[0]
-    ys = ys.astype(np.float32) + dither[1]
     start = best
     scale = half_span
     evaluations = 0
@@ -415,13 +424,7 @@ def refine_planar_flow(
     -------
     PlanarFlow
     """
-    n = x.shape[0]
-    sub = _even_subsample(n, max_events)
-    xs0 = x[sub].astype(np.float32)
-    dither = np.random.default_rng(12345).uniform(-0.5, 0.5, (2, xs0.shape[0])).astype(
-        np.float32)
-    xs = xs0 + dither[0]
-    ys = y[sub].astype(np.float32) + dither[1]
+    sub, xs, ys = _dithered_subsample(x, y, max_events)
     dt = (t_ref - t[sub]).astype(np.float32)
     ws = p[sub].astype(np.float32)
     radius = max(float(radius_px), 1.0)
