@@ -87,7 +87,10 @@ class EventBatch:
             raise EventDataError(f'sensor size must be positive, got {width}x{height}')
         if t0_ns is None:
             t0_ns = int(t_ns[0]) if n else 0
-        p = np.where(polarity.astype(np.int8) > 0, 1, -1).astype(np.int8)
+        if polarity.dtype == np.bool_:  # the decoders' output: 0/1 -> -1/+1 in two passes
+            p = polarity.view(np.int8) * np.int8(2) - np.int8(1)
+        else:
+            p = np.where(polarity > 0, 1, -1).astype(np.int8)
         batch = cls(
             x=x.astype(np.uint16, copy=False),
             y=y.astype(np.uint16, copy=False),

@@ -142,6 +142,7 @@ class LibcaerCmpDecoder:
     """Decoder of the ``libcaer_cmp`` encoding (state carried from packet to packet)."""
 
     encoding = 'libcaer_cmp'
+    filters_geometry = True
 
     def __init__(self) -> None:
         self.x = 0
@@ -157,9 +158,10 @@ class LibcaerCmpDecoder:
             return DecodedEvents.empty()
         code = w >> 12
         rest = w & np.uint16(0x0FFF)
-        self.unknown_words += int(np.count_nonzero(code > 6))
+        counts = np.bincount(code, minlength=16)  # one pass tells which paths are needed
+        self.unknown_words += int(counts[7:].sum())
         is_v8 = code == 5
-        vectors = bool(is_v8.any())
+        vectors = bool(counts[5])
         # Words that emit events, in order: ADDR_Y (one event) and VECT_8 (up to eight).
         pos = np.flatnonzero((code == 3) | is_v8) if vectors else np.flatnonzero(code == 3)
         if pos.size == 0:
@@ -169,7 +171,7 @@ class LibcaerCmpDecoder:
         is_low, is_high, is_x = code == 1, code == 0, code == 2
         n_low = _count_before(is_low, pos)
         n_high = _count_before(is_high, pos)
-        if vectors or np.count_nonzero(code > 3):
+        if counts[4:].any():
             n_x = _count_before(is_x, pos)
         else:
             # Only the four basic codes: every word before an event that is not an event,
@@ -274,6 +276,7 @@ class Evt3Decoder:
     """Decoder of Prophesee's ``evt3`` (state carried from packet to packet)."""
 
     encoding = 'evt3'
+    filters_geometry = True
 
     def __init__(self) -> None:
         self.y = 0
@@ -308,9 +311,8 @@ class Evt3Decoder:
             code, rest = code[start:], rest[start:]
             if code.size == 0:
                 return DecodedEvents.empty()
-        # Unknown codes: 1 and 11..13 (uint16 arithmetic wraps below 11).
-        self.unknown_words += int(np.count_nonzero(code == 1)) + int(
-            np.count_nonzero((code - np.uint16(11)) <= 2))
+        counts = np.bincount(code, minlength=16)  # one pass tells which paths are needed
+        self.unknown_words += int(counts[1] + counts[11:14].sum())
         # High time with rollovers: a drop of more than 10 (of 4096) is a rollover.
         is_high = code == 8
         highs = np.compress(is_high, rest).astype(np.int64)
@@ -324,10 +326,10 @@ class Evt3Decoder:
             roll = high_full = highs
         is_v12 = code == 4
         is_v8 = code == 5
-        vectors = bool(is_v12.any() or is_v8.any())
+        vectors = bool(counts[4] or counts[5])
         is_x = code == 2
         pos = np.flatnonzero(is_x | is_v12 | is_v8) if vectors else np.flatnonzero(is_x)
-        trig = np.flatnonzero(code == 10)
+        trig = np.flatnonzero(code == 10) if counts[10] else np.zeros(0, np.intp)
         carried_high = (self.rollovers << 24) | (self.time_high << 12)
         if pos.size:
             is_low, is_y = code == 6, code == 0
@@ -337,9 +339,9 @@ class Evt3Decoder:
                 n_y = _count_before(is_y, pos)
             else:
                 # Words before an ADDR_X that are not events, times or others are ADDR_Y.
-                other = ~(is_x | is_low | is_high | is_y)
-                n_y = (pos - np.arange(pos.shape[0]) - n_low - n_high
-                       - _count_before(other, pos))
+                n_y = pos - np.arange(pos.shape[0]) - n_low - n_high
+                if counts[[1, 7, 9, 10, 11, 12, 13, 14, 15]].any():
+                    n_y -= _count_before(~(is_x | is_low | is_high | is_y), pos)
             y = _value_at_count(is_y, rest & np.uint16(0x7FF), n_y, np.uint16(self.y))
             t_low = _value_at_count(is_low, rest, n_low, np.uint16(self.time_low))
             t_high = _last_value(is_high, high_full, pos, np.int64(carried_high),

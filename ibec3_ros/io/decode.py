@@ -112,8 +112,10 @@ class EventStreamDecoder:
             c.bad_messages += 1
             c.errors[type(err).__name__] += 1
             return None
-        for edge in np.unique(decoded.trigger_edge):
-            c.triggers[int(edge)] += int(np.count_nonzero(decoded.trigger_edge == edge))
+        if decoded.trigger_edge.size:
+            for edge, count in enumerate(np.bincount(decoded.trigger_edge)):
+                if count:
+                    c.triggers[edge] += int(count)
         width = self.width or width
         height = self.height or height
         if width <= 0 or height <= 0:
@@ -124,8 +126,12 @@ class EventStreamDecoder:
         if self.width == 0:
             self.width, self.height = int(width), int(height)
         x, y, t, p = decoded.x, decoded.y, decoded.t_ns, decoded.polarity
-        inside = (x < self.width) & (y < self.height)
-        if not inside.all():
+        # libcaer_cmp and evt3 decoders drop out-of-sensor events themselves (as the
+        # reference decoders do); check the others.
+        filtered = getattr(self._codec, 'filters_geometry', False) and (
+            (width, height) == (self.width, self.height))
+        inside = None if filtered else (x < self.width) & (y < self.height)
+        if inside is not None and not inside.all():
             c.outside_sensor += int(np.count_nonzero(~inside))
             x, y, t, p = x[inside], y[inside], t[inside], p[inside]
         if t.size == 0:
