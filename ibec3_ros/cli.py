@@ -165,7 +165,7 @@ def _calibrate(args) -> int:
     report_path = None
     if args.report:
         from .report import write_report
-        report_path = write_report(args.report, session.views.views, result,
+        report_path = write_report(args.report, session.last_views, result,
                                    cols=config.board_cols,
                                    title=f'{args.bag.name}: {config.distortion_model}')
     cam = result.camera

@@ -200,6 +200,7 @@ class CalibrationSession:
         self._estimate_views = 0
         self._previous_velocity: np.ndarray | None = None
         self.last_result: CalibrationResult | None = None
+        self.last_views: list = []
         self.refined_views = 0
         self._estimating: threading.Thread | None = None
 
@@ -290,8 +291,9 @@ class CalibrationSession:
             self._estimate_views = 0
             self.last_result = None
 
-    def _calibrate(self, corners: list[np.ndarray] | None = None) -> CalibrationResult:
-        cfg = self.config
+    def _calibrate(self, corners: list[np.ndarray] | None = None,
+                   config: Ibec3Config | None = None) -> CalibrationResult:
+        cfg = config or self.config
         obj = object_points(cfg.board_cols, cfg.board_rows, cfg.square_size_m)
         if corners is None:
             corners = [v.corners for v in self.views.views]
@@ -300,15 +302,15 @@ class CalibrationSession:
                          min_views=min(cfg.min_views, len(corners)) or 1,
                          outlier_mads=cfg.outlier_mads)
 
-    def _refine(self, result: CalibrationResult) -> tuple[CalibrationResult, int]:
+    def _refine(self, result: CalibrationResult, views: list, cfg: Ibec3Config
+                ) -> tuple[CalibrationResult, int]:
         """Refinement passes (see :mod:`.refine`); return the result and views refined."""
-        cfg = self.config
         refined_count = 0
         for _ in range(cfg.refine_passes):
             rectifier = Rectifier.from_camera(result.camera)
             corners = []
             refined_count = 0
-            for view in self.views.views:
+            for view in views:
                 if view.events is None or view.velocity_px_s is None:
                     corners.append(view.corners)
                     continue
@@ -324,7 +326,7 @@ class CalibrationSession:
                 else:
                     corners.append(r.corners)
                     refined_count += 1
-            result = self._calibrate(corners)
+            result = self._calibrate(corners, cfg)
         return result, refined_count
 
     def calibrate(self, *, require_ready: bool = True) -> CalibrationResult:
@@ -340,11 +342,19 @@ class CalibrationSession:
             coverage = self.views.coverage()
             if len(self.views) < self.config.min_views or (require_ready and not coverage.ready):
                 raise CalibrationError(f'not ready to calibrate: {coverage.missing}')
-            result = self._calibrate()
-            if self.config.refine_passes > 0:
-                result, self.refined_views = self._refine(result)
+            # A snapshot: views are immutable, so the heavy work below runs unlocked and a
+            # live stream keeps being processed meanwhile.
+            views = list(self.views.views)
+            cfg = self.config
+        result = self._calibrate([v.corners for v in views], cfg)
+        refined = 0
+        if cfg.refine_passes > 0:
+            result, refined = self._refine(result, views, cfg)
+        with self._lock:
+            self.refined_views = refined
             self.last_result = result
-            return result
+            self.last_views = views
+        return result
 
     @staticmethod
     def rejection_names() -> list[str]:
