@@ -131,11 +131,17 @@ def _last_index(mask: np.ndarray) -> int:
     return -1 if not mask[mask.shape[0] - 1 - k] else mask.shape[0] - 1 - k
 
 
+def _records(payload: np.ndarray, dtype, what: str) -> np.ndarray:
+    """The payload as an array of fixed-size records (a view where possible)."""
+    dtype = np.dtype(dtype)
+    if payload.size % dtype.itemsize:
+        raise DecodeError(f'{what} payload of {payload.size} bytes is not whole '
+                          f'{dtype.itemsize}-byte words')
+    return np.frombuffer(payload if payload.flags.c_contiguous else payload.tobytes(), dtype)
+
+
 def _words16(payload: np.ndarray, what: str) -> np.ndarray:
-    if payload.size % 2:
-        raise DecodeError(f'{what} payload of {payload.size} bytes is not whole 16-bit words')
-    return np.frombuffer(payload.tobytes() if not payload.flags.c_contiguous else payload,
-                         dtype='<u2')
+    return _records(payload, '<u2', what)
 
 
 class LibcaerCmpDecoder:
@@ -235,9 +241,7 @@ class LibcaerDecoder:
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
-        if payload.size % 8:
-            raise DecodeError(f'libcaer payload of {payload.size} bytes is not whole events')
-        rec = np.frombuffer(payload.tobytes(), dtype=[('data', '<u4'), ('ts', '<i4')])
+        rec = _records(payload, [('data', '<u4'), ('ts', '<i4')], self.encoding)
         if rec.size == 0:
             return DecodedEvents.empty()
         ts = rec['ts'].astype(np.int64)
@@ -259,9 +263,7 @@ class MonoDecoder:
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
-        if payload.size % 8:
-            raise DecodeError(f'mono payload of {payload.size} bytes is not whole 64-bit words')
-        w = np.frombuffer(payload.tobytes(), dtype='<u8')
+        w = _records(payload, '<u8', self.encoding)
         if w.size == 0:
             return DecodedEvents.empty()
         t = int(time_base) + (w & np.uint64(0xFFFFFFFF)).astype(np.int64)
