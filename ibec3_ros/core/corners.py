@@ -7,16 +7,17 @@ outer ring of square corners are ends of lines (L- and T-junctions).
 
 Pipeline:
 
-1. **Candidates**: Shi-Tomasi (``cv2.goodFeaturesToTrack``) on the normalized, lightly
-   smoothed magnitude of the IWE, with a relaxed quality threshold (the paper's).
+1. **Candidates**: the Shi-Tomasi response (what ``cv2.goodFeaturesToTrack`` ranks by)
+   of the lightly smoothed signed IWE, itself smoothed so that each crossing gives one
+   maximum, with a relaxed quality threshold (the paper's).
 2. **Lattice**: the two dominant neighbour vectors of the candidates, then a
    breadth-first walk from the candidate nearest their centroid that assigns integer
    lattice coordinates, following the local lattice vectors so that perspective and
    distortion are tolerated. (The paper starts from an axis-aligned uniform grid,
    which cannot follow a rotated board.)
 3. **Board window**: the cols x rows block of the lattice with the most X-junction
-   evidence, in either orientation; the X-junction score tells the inner corners from
-   the outer ring of line ends.
+   evidence, in either orientation; the point-antisymmetry score of step 7 tells the
+   inner corners from the outer ring of line ends.
 4. **Grid model** (paper): all grid points as free variables, minimizing a proximity
    term to the nearest candidates, a spacing-uniformity term and an orthogonality term
    (L-BFGS with analytic gradients).
@@ -24,8 +25,8 @@ Pipeline:
    within a maximum distance.
 6. **Validation** (paper): spacing std/mean per row and column below ``tau_spacing``,
    mean |cos| between row and column directions below ``tau_orthogonality``.
-7. **Sub-pixel refinement** of every corner on the smoothed signed IWE, where the two
-   lines cross (the paper's corners are whole pixels).
+7. **Sub-pixel refinement** of every corner on the smoothed signed IWE, by point
+   antisymmetry about the crossing (the paper's corners are whole pixels).
 8. **Homography consistency**: the whole grid must be one projective image of the
    board (after undistortion with the current camera estimate, when there is one).
 9. **Ordering**: row-major from a well-defined corner with fixed handedness, so every

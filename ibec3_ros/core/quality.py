@@ -12,8 +12,8 @@ For an IWE made of lines of width w, GE_norm is about 2 / w, so its reciprocal
     edge_width_px = 2 / GE_norm
 
 is the mean width of the IWE's lines in pixels: independent of event count, of
-contrast threshold and of sensor size, and directly interpretable (a perfectly
-compensated DAVIS346 window gives about 2.5-3.5 px at sigma = 1).
+contrast threshold and of sensor size, and directly interpretable (at sigma = 1 the
+accepted windows of the simulated DAVIS346 sequences measure 2.8-3.3 px).
 
 Every way a window can fail is named in :data:`REJECTION_REASONS`; the pipeline counts
 them.
