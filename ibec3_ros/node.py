@@ -164,7 +164,8 @@ class Ibec3Node(Node):
         self._event_type: str | None = None
         self._last_warning: dict[str, float] = {}
 
-        qos_img = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT,
+        # Reliable, shallow: rqt_image_view (reliable) and best-effort viewers both match.
+        qos_img = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
         self._pub_iwe = self.create_publisher(Image, '~/iwe', qos_img)
         self._pub_det = self.create_publisher(Image, '~/detections', qos_img)
@@ -186,7 +187,8 @@ class Ibec3Node(Node):
         self._resolve_timer = None
         self._setup_subscription()
         # Workers: each drains the buffer (one at a time) and processes windows. numpy and
-        # OpenCV release the GIL in their loops, so two workers use two cores.
+        # OpenCV release the GIL in their loops, so on real cores more workers help; on
+        # this project's machine (two vCPUs on one core) one is fastest, the default.
         self._drain_lock = threading.Lock()
         self._workers = [threading.Thread(target=self._work, name=f'ibec3_worker{k}',
                                           daemon=True)
