@@ -51,8 +51,17 @@ def test_play_bag_into_node_and_calibrate(processes, sim_bags, sim_recording, tm
     early = call(processes, f'/{ns}/ibec3/calibrate')
     assert early['success'] is False and early['message']
     assert not output.exists()
+    images = processes(helper('echo_images.py', 40, f'/{ns}/ibec3/iwe',
+                              f'/{ns}/ibec3/detections'))
+    images.wait_for('^ready', 20)
     player = processes(python('-m', 'ibec3_ros.cli', 'play', sim_bags[kind]))
     player.wait_for('^done', 60)
+    images.stop()
+    seen = json.loads(images.wait_for('^IMAGES ', 10).string[len('IMAGES '):])
+    iwe, det = seen[f'/{ns}/ibec3/iwe'], seen[f'/{ns}/ibec3/detections']
+    assert iwe['count'] >= 10 and iwe['encoding'] == 'mono8' and iwe['size'][:2] == [346, 260]
+    assert det['count'] > iwe['count'] and det['encoding'] == 'bgr8'
+    assert det['size'][2] == 3 * det['size'][0] == det['size'][3] // det['size'][1]
     status = last_status(processes, f'/{ns}/ibec3/status')
     values = status['values']
     assert int(values['windows_processed']) > 50
