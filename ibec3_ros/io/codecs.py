@@ -140,8 +140,10 @@ def _records(payload: np.ndarray, dtype, what: str) -> np.ndarray:
     return np.frombuffer(payload if payload.flags.c_contiguous else payload.tobytes(), dtype)
 
 
-def _words16(payload: np.ndarray, what: str) -> np.ndarray:
-    return _records(payload, '<u2', what)
+def _split16(payload: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """16-bit words split into their 4-bit code (top) and 12-bit content (libcaer_cmp, evt3)."""
+    w = _records(payload, '<u2', what)
+    return w >> 12, w & np.uint16(0x0FFF)
 
 
 class LibcaerCmpDecoder:
@@ -159,11 +161,9 @@ class LibcaerCmpDecoder:
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
-        w = _words16(payload, self.encoding)
-        if w.shape[0] == 0:
+        code, rest = _split16(payload, self.encoding)
+        if code.shape[0] == 0:
             return DecodedEvents.empty()
-        code = w >> 12
-        rest = w & np.uint16(0x0FFF)
         counts = np.bincount(code, minlength=16)  # one pass tells which paths are needed
         self.unknown_words += int(counts[7:].sum())
         is_v8 = code == 5
@@ -200,7 +200,7 @@ class LibcaerCmpDecoder:
             v8_rank = np.cumsum(~is_single) - 1
             base_rank = _last_value(base_mask, np.cumsum(is_v8, dtype=np.int64), pos,
                                     np.int64(0))
-            has_base = _last_value(base_mask, np.ones(w.shape[0], bool), pos, False)
+            has_base = _last_value(base_mask, np.ones(code.shape[0], bool), pos, False)
             first_v8 = np.where(has_base, base_rank, -self._v8_since_base)
             offset = 8 * (v8_rank - first_v8)
             valid = r & np.uint16(0xFF)
@@ -292,11 +292,9 @@ class Evt3Decoder:
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
-        w = _words16(payload, self.encoding)
-        if w.shape[0] == 0:
+        code, rest = _split16(payload, self.encoding)
+        if code.shape[0] == 0:
             return DecodedEvents.empty()
-        code = w >> 12
-        rest = w & np.uint16(0x0FFF)
         if not self.valid_time:
             # As the reference decoder: nothing counts before a TIME_LOW that follows a
             # TIME_HIGH within the same packet.
