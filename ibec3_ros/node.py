@@ -312,10 +312,7 @@ class Ibec3Node(Node):
         if not raw or self._decoder is None:
             return
         cfg = self.config
-        for _, data in raw:
-            batch = self._decoder.decode(data)
-            if batch is None:
-                continue
+        for batch in self._decoder.decode_many([data for _, data in raw]):
             self._event_rate.add(len(batch))
             if self._session is None:
                 self._session = CalibrationSession(cfg, batch.width, batch.height)

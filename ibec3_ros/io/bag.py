@@ -109,10 +109,13 @@ def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, heig
                        ) -> Iterator[EventBatch]:
     """Decoded event batches of an event topic (bad messages are counted, skipped)."""
     dec = decoder or EventStreamDecoder(topic.msgtype, width=width, height=height)
+    chunk: list[bytes] = []
     for _, raw in iter_raw_messages(reader, topic.name):
-        batch = dec.decode(raw)
-        if batch is not None:
-            yield batch
+        chunk.append(raw)
+        if len(chunk) == 32:  # a few at a time: small evt3 packets are decoded together
+            yield from dec.decode_many(chunk)
+            chunk = []
+    yield from dec.decode_many(chunk)
 
 
 @dataclass

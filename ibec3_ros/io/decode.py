@@ -15,7 +15,8 @@ import numpy as np
 
 from ..core.events import EventBatch
 from ..errors import DecodeError
-from .cdr import DVS_EVENT_ARRAY, EVENT_PACKET, parse_dvs_event_array, parse_event_packet
+from .cdr import (DVS_EVENT_ARRAY, EVENT_PACKET, EventPacket, parse_dvs_event_array,
+                  parse_event_packet)
 from .codecs import DecodedEvents, make_decoder
 
 __all__ = ['EventStreamDecoder', 'StreamCounters', 'EVENT_MESSAGE_TYPES']
@@ -75,43 +76,90 @@ class EventStreamDecoder:
         Never raises for bad input: problems are counted in :attr:`counters` (and the
         last one is in ``counters.errors``).
         """
-        c = self.counters
-        c.messages += 1
-        try:
-            if self.msgtype == DVS_EVENT_ARRAY:
-                msg = parse_dvs_event_array(data)
+        batches = self.decode_many([data])
+        return batches[0] if batches else None
+
+    def decode_many(self, messages: list[bytes | memoryview]) -> list[EventBatch]:
+        """Decode consecutive messages; return their non-empty batches, in order.
+
+        Consecutive evt3 packets (whose decoder state runs on from packet to packet and
+        whose time does not depend on the packet) are decoded in one call: their
+        payloads are often a few hundred events each, where per-call costs dominate.
+        """
+        out: list[EventBatch] = []
+        if self.msgtype == DVS_EVENT_ARRAY:
+            for data in messages:
+                self.counters.messages += 1
+                try:
+                    msg = parse_dvs_event_array(data)
+                except (DecodeError, ValueError, IndexError, OverflowError) as err:
+                    self._count_error(err)
+                    continue
                 decoded = DecodedEvents(msg.x, msg.y, msg.t_ns, msg.polarity,
                                         np.zeros(0, np.int64), np.zeros(0, np.uint8))
-                width, height = msg.width, msg.height
-            else:
+                self._emit(out, decoded, msg.width, msg.height)
+            return out
+        run: list[EventPacket] = []
+        for data in messages:
+            self.counters.messages += 1
+            try:
                 pkt = parse_event_packet(data)
-                width, height = pkt.width, pkt.height
-                if self._last_seq is not None and pkt.seq > self._last_seq + 1:
-                    c.lost_packets += pkt.seq - self._last_seq - 1
-                self._last_seq = pkt.seq
-                if pkt.encoding != self._encoding or self._codec is None:
-                    self._codec = make_decoder(pkt.encoding)
-                    self._encoding = pkt.encoding
-                c.encodings[pkt.encoding] += 1
-                if pkt.is_bigendian:
-                    raise DecodeError('big-endian event payloads are not supported')
-                decoded = self._codec.decode(pkt.events, time_base=pkt.time_base,
-                                             width=self.width or width,
-                                             height=self.height or height)
-        except DecodeError as err:
-            text = str(err)
-            if 'unknown event encoding' in text:
-                c.unknown_encoding += 1
-                self._codec = None
-                self._encoding = None
-            else:
-                c.bad_messages += 1
-            c.errors[text.split(':')[0]] += 1
-            return None
-        except (ValueError, IndexError, OverflowError) as err:  # garbage that parsed
+            except (DecodeError, ValueError, IndexError, OverflowError) as err:
+                self._count_error(err)
+                continue
+            if self._last_seq is not None and pkt.seq > self._last_seq + 1:
+                self.counters.lost_packets += pkt.seq - self._last_seq - 1
+            self._last_seq = pkt.seq
+            if run and not self._joinable(run[-1], pkt):
+                self._decode_run(run, out)
+                run = []
+            run.append(pkt)
+        if run:
+            self._decode_run(run, out)
+        return out
+
+    def _joinable(self, a: EventPacket, b: EventPacket) -> bool:
+        return (a.encoding == b.encoding == 'evt3' and (a.width, a.height) == (b.width, b.height)
+                and not a.is_bigendian and not b.is_bigendian and self._encoding == 'evt3'
+                and getattr(self._codec, 'valid_time', False))
+
+    def _count_error(self, err: Exception) -> None:
+        c = self.counters
+        text = str(err)
+        if 'unknown event encoding' in text:
+            c.unknown_encoding += 1
+            self._codec = None
+            self._encoding = None
+        elif isinstance(err, DecodeError):
             c.bad_messages += 1
-            c.errors[type(err).__name__] += 1
-            return None
+        else:
+            c.bad_messages += 1
+            text = type(err).__name__
+        c.errors[text.split(':')[0]] += 1
+
+    def _decode_run(self, run: list[EventPacket], out: list[EventBatch]) -> None:
+        """Decode packets of one encoding (several only for evt3) into ``out``."""
+        first = run[0]
+        try:
+            if first.encoding != self._encoding or self._codec is None:
+                self._codec = make_decoder(first.encoding)
+                self._encoding = first.encoding
+            self.counters.encodings[first.encoding] += len(run)
+            if first.is_bigendian:
+                raise DecodeError('big-endian event payloads are not supported')
+            payload = first.events if len(run) == 1 else np.concatenate([p.events for p in run])
+            decoded = self._codec.decode(payload, time_base=first.time_base,
+                                         width=self.width or first.width,
+                                         height=self.height or first.height)
+        except (DecodeError, ValueError, IndexError, OverflowError) as err:
+            self._count_error(err)
+            return
+        self._emit(out, decoded, first.width, first.height)
+
+    def _emit(self, out: list[EventBatch], decoded: DecodedEvents, width: int, height: int
+              ) -> None:
+        """Count a decoded payload and append its events as a batch."""
+        c = self.counters
         if decoded.trigger_edge.size:
             for edge, count in enumerate(np.bincount(decoded.trigger_edge)):
                 if count:
@@ -122,7 +170,7 @@ class EventStreamDecoder:
             if len(decoded):
                 c.bad_messages += 1
                 c.errors['no sensor size'] += 1
-            return None
+            return
         if self.width == 0:
             self.width, self.height = int(width), int(height)
         x, y, t, p = decoded.x, decoded.y, decoded.t_ns, decoded.polarity
@@ -135,12 +183,12 @@ class EventStreamDecoder:
             c.outside_sensor += int(np.count_nonzero(~inside))
             x, y, t, p = x[inside], y[inside], t[inside], p[inside]
         if t.size == 0:
-            return None
+            return
         c.events += int(t.size)
         on = int(np.count_nonzero(p))
         c.on_events += on
         c.off_events += int(t.size) - on
         c.first_t_ns = int(t[0]) if c.first_t_ns is None else min(c.first_t_ns, int(t[0]))
         c.last_t_ns = int(t[-1]) if c.last_t_ns is None else max(c.last_t_ns, int(t[-1]))
-        return EventBatch.from_arrays(x, y, t, p, width=self.width, height=self.height,
-                                      check=False)
+        out.append(EventBatch.from_arrays(x, y, t, p, width=self.width, height=self.height,
+                                          check=False))

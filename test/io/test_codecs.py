@@ -139,3 +139,22 @@ def test_events_outside_the_sensor_are_dropped_and_counted():
                                     np.array([True, False]))
     batch = dec.decode(raw)
     assert len(batch) == 1 and dec.counters.outside_sensor == 1
+
+
+def test_batched_evt3_decoding_equals_packet_by_packet(shared_data):
+    from ibec3_ros.io.bag import iter_raw_messages
+    reader = open_bag(shared_data / 'real_prophesee_evt3')
+    topic = find_event_topic(reader)
+    raws = [raw for _, raw in iter_raw_messages(reader, topic.name)]
+    one = EventStreamDecoder(topic.msgtype)
+    singles = [b for b in (one.decode(r) for r in raws) if b is not None]
+    many = EventStreamDecoder(topic.msgtype)
+    batches = [b for k in range(0, len(raws), 50) for b in many.decode_many(raws[k:k + 50])]
+
+    def times(bs):
+        return np.concatenate([b.t0_ns + np.round(b.t * 1e9).astype(np.int64) for b in bs])
+    assert np.array_equal(times(singles), times(batches))
+    assert np.array_equal(np.concatenate([b.x for b in singles]),
+                          np.concatenate([b.x for b in batches]))
+    assert many.counters.triggers == one.counters.triggers
+    assert many.counters.messages == one.counters.messages == 517
