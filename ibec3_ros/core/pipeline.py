@@ -26,7 +26,7 @@ from .corners import BoardDetection, CornerParams, detect_board, object_points, 
 from .events import EventBatch, EventWindow
 from .iwe import compute_iwe, normalize_to_uint8
 from .motion import MotionFit, fit_velocity
-from .quality import REJECTION_REASONS, WindowQuality, measure_quality, motion_axis_angle_deg
+from .quality import WindowQuality, measure_quality, motion_axis_angle_deg
 from .refine import refine_view
 from .views import Coverage, ViewDatabase
 
@@ -355,7 +355,3 @@ class CalibrationSession:
             self.last_result = result
             self.last_views = views
         return result
-
-    @staticmethod
-    def rejection_names() -> list[str]:
-        return list(REJECTION_REASONS)

@@ -215,7 +215,6 @@ def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/
         conn = writer.add_connection(topic, msgtype, typestore=store)
         t_abs = events.t0_ns + np.round(events.t * 1e9).astype(np.int64)
         seq = 0
-        evt3_first = True
         for start, stop, stamp in _packets(events, rate_hz):
             x, y = events.x[start:stop], events.y[start:stop]
             t, p = t_abs[start:stop], events.p[start:stop] > 0
@@ -225,8 +224,7 @@ def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/
             else:
                 if encoding == 'evt3':
                     time_base = 0
-                    payload = encode_evt3(x, y, t - events.t0_ns, p, first_packet=evt3_first)
-                    evt3_first = False
+                    payload = encode_evt3(x, y, t - events.t0_ns, p)
                 else:
                     time_base = int(t[0]) // 1000 * 1000
                     payload = _ENCODERS[encoding](x, y, t, p, time_base=time_base)

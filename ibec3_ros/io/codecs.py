@@ -439,38 +439,50 @@ def make_decoder(encoding: str):
 # Used by the simulator to write realistic bags, and by tests to exercise every path.
 
 
+def _encode_words(t_us: np.ndarray, address: np.ndarray, event: np.ndarray, *,
+                  codes: tuple[int, int, int, int], address_after_time: bool) -> bytes:
+    """16-bit word stream shared by libcaer_cmp and evt3.
+
+    Per event: [TIME_HIGH] [TIME_LOW] [address] event word, where the time words are
+    written when they change and the address word (x for libcaer_cmp, y for evt3) when
+    it changes (and, with ``address_after_time``, after every time word).
+    ``codes`` are the (TIME_HIGH, TIME_LOW, address, event) codes; ``address`` and
+    ``event`` hold the words' 12-bit contents.
+    """
+    high = t_us >> 12
+    new_high = np.concatenate([[True], high[1:] != high[:-1]])
+    new_low = np.concatenate([[True], t_us[1:] != t_us[:-1]])
+    new_addr = np.concatenate([[True], address[1:] != address[:-1]])
+    if address_after_time:
+        new_addr |= new_low
+    counts = new_high.astype(int) + new_low.astype(int) + new_addr.astype(int) + 1
+    out = np.zeros(int(counts.sum()), np.uint16)
+    pos = np.cumsum(counts) - counts
+    c_high, c_low, c_addr, c_event = codes
+    out[pos[new_high]] = (c_high << 12) | high[new_high]
+    pos = pos + new_high
+    out[pos[new_low]] = (c_low << 12) | (t_us[new_low] & 0xFFF)
+    pos = pos + new_low
+    out[pos[new_addr]] = (c_addr << 12) | address[new_addr]
+    pos = pos + new_addr
+    out[pos] = (c_event << 12) | event
+    return out.astype('<u2').tobytes()
+
+
 def encode_libcaer_cmp(x: np.ndarray, y: np.ndarray, t_ns: np.ndarray, polarity: np.ndarray,
                        *, time_base: int) -> bytes:
     """Encode one packet as libcaer_cmp: TIME_HIGH/TIME_LOW on change, ADDR_X on change, ADDR_Y.
 
     Times must be at or after ``time_base`` and within 2^24 us of it.
     """
-    n = len(x)
-    if n == 0:
+    if len(x) == 0:
         return b''
     t_us = (np.asarray(t_ns, np.int64) - int(time_base)) // 1000
     if t_us.min() < 0 or t_us.max() >= (1 << 24):
         raise ValueError('libcaer_cmp times must lie within 2^24 us after time_base')
-    high = t_us >> 12
-    low = t_us & 0xFFF
-    xs = np.asarray(x, np.int64)
-    new_high = np.concatenate([[True], high[1:] != high[:-1]])
-    new_low = np.concatenate([[True], t_us[1:] != t_us[:-1]])
-    new_x = np.concatenate([[True], xs[1:] != xs[:-1]]) | new_low
-    # Per event: [TIME_HIGH] [TIME_LOW] [ADDR_X] ADDR_Y
-    counts = new_high.astype(int) + new_low.astype(int) + new_x.astype(int) + 1
-    out = np.zeros(int(counts.sum()), np.uint16)
-    start = np.cumsum(counts) - counts
-    pos = start.copy()
-    out[pos[new_high]] = (0 << 12) | high[new_high]
-    pos = pos + new_high
-    out[pos[new_low]] = (1 << 12) | low[new_low]
-    pos = pos + new_low
-    out[pos[new_x]] = (2 << 12) | (xs[new_x] & 0x7FF)
-    pos = pos + new_x
-    pol = np.asarray(polarity, np.int64)
-    out[pos] = (3 << 12) | (pol << 11) | (np.asarray(y, np.int64) & 0x7FF)
-    return out.astype('<u2').tobytes()
+    event = (np.asarray(polarity, np.int64) << 11) | (np.asarray(y, np.int64) & 0x7FF)
+    return _encode_words(t_us, np.asarray(x, np.int64) & 0x7FF, event, codes=(0, 1, 2, 3),
+                         address_after_time=True)
 
 
 def encode_libcaer(x, y, t_ns, polarity, *, time_base: int) -> bytes:
@@ -492,33 +504,17 @@ def encode_mono(x, y, t_ns, polarity, *, time_base: int) -> bytes:
     return w.astype('<u8').tobytes()
 
 
-def encode_evt3(x, y, t_ns, polarity, *, first_packet: bool = True) -> bytes:
+def encode_evt3(x, y, t_ns, polarity) -> bytes:
     """Encode one packet as evt3 (sensor time = t_ns / 1000 us, below 2^24 us).
 
-    Writes TIME_HIGH and TIME_LOW on change, ADDR_Y on change, then ADDR_X per event.
-    The first packet of a stream starts with a TIME_HIGH, TIME_LOW pair.
+    Writes TIME_HIGH and TIME_LOW on change (so every packet starts with both), ADDR_Y on
+    change, then ADDR_X per event.
     """
-    n = len(x)
-    if n == 0:
+    if len(x) == 0:
         return b''
     t_us = np.asarray(t_ns, np.int64) // 1000
     if t_us.max() >= (1 << 24):
         raise ValueError('this evt3 encoder writes times below 2^24 us only')
-    high = t_us >> 12
-    low = t_us & 0xFFF
-    ys = np.asarray(y, np.int64)
-    new_high = np.concatenate([[True], high[1:] != high[:-1]])
-    new_low = np.concatenate([[True], t_us[1:] != t_us[:-1]])
-    new_y = np.concatenate([[True], ys[1:] != ys[:-1]])
-    counts = new_high.astype(int) + new_low.astype(int) + new_y.astype(int) + 1
-    out = np.zeros(int(counts.sum()), np.uint16)
-    pos = np.cumsum(counts) - counts
-    out[pos[new_high]] = (8 << 12) | high[new_high]
-    pos = pos + new_high
-    out[pos[new_low]] = (6 << 12) | low[new_low]
-    pos = pos + new_low
-    out[pos[new_y]] = (0 << 12) | (ys[new_y] & 0x7FF)
-    pos = pos + new_y
-    pol = np.asarray(polarity, np.int64)
-    out[pos] = (2 << 12) | (pol << 11) | (np.asarray(x, np.int64) & 0x7FF)
-    return out.astype('<u2').tobytes()
+    event = (np.asarray(polarity, np.int64) << 11) | (np.asarray(x, np.int64) & 0x7FF)
+    return _encode_words(t_us, np.asarray(y, np.int64) & 0x7FF, event, codes=(8, 6, 0, 2),
+                         address_after_time=False)

@@ -23,6 +23,9 @@ __all__ = ['EventStreamDecoder', 'StreamCounters', 'EVENT_MESSAGE_TYPES']
 
 EVENT_MESSAGE_TYPES = (DVS_EVENT_ARRAY, EVENT_PACKET)
 
+# What parsing or decoding garbage can raise: counted as a bad message, never fatal.
+_BAD_INPUT = (DecodeError, ValueError, IndexError, OverflowError)
+
 
 @dataclass
 class StreamCounters:
@@ -92,7 +95,7 @@ class EventStreamDecoder:
                 self.counters.messages += 1
                 try:
                     msg = parse_dvs_event_array(data)
-                except (DecodeError, ValueError, IndexError, OverflowError) as err:
+                except _BAD_INPUT as err:
                     self._count_error(err)
                     continue
                 decoded = DecodedEvents(msg.x, msg.y, msg.t_ns, msg.polarity,
@@ -104,7 +107,7 @@ class EventStreamDecoder:
             self.counters.messages += 1
             try:
                 pkt = parse_event_packet(data)
-            except (DecodeError, ValueError, IndexError, OverflowError) as err:
+            except _BAD_INPUT as err:
                 self._count_error(err)
                 continue
             if self._last_seq is not None and pkt.seq > self._last_seq + 1:
@@ -130,11 +133,10 @@ class EventStreamDecoder:
             c.unknown_encoding += 1
             self._codec = None
             self._encoding = None
-        elif isinstance(err, DecodeError):
-            c.bad_messages += 1
         else:
             c.bad_messages += 1
-            text = type(err).__name__
+            if not isinstance(err, DecodeError):
+                text = type(err).__name__
         c.errors[text.split(':')[0]] += 1
 
     def _decode_run(self, run: list[EventPacket], out: list[EventBatch]) -> None:
@@ -151,7 +153,7 @@ class EventStreamDecoder:
             decoded = self._codec.decode(payload, time_base=first.time_base,
                                          width=self.width or first.width,
                                          height=self.height or first.height)
-        except (DecodeError, ValueError, IndexError, OverflowError) as err:
+        except _BAD_INPUT as err:
             self._count_error(err)
             return
         self._emit(out, decoded, first.width, first.height)
