@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from ibec3_ros.core.calibration import CalibrationResult, calibrate
-from ibec3_ros.core.corners import _order, object_points
+from ibec3_ros.core.corners import BoardDetection, _order, object_points
 from ibec3_ros.core.simulator import SimulationResult, render_intensity
 from ibec3_ros.core.views import ViewDatabase
 
@@ -53,7 +53,6 @@ def frame_calibration(sim: SimulationResult, *, rate_hz: float = 25.0, exposure_
             continue
         detected += 1
         grid = _order(corners.reshape(board.rows, board.cols, 2).astype(np.float64))
-        from ibec3_ros.core.corners import BoardDetection
         det = BoardDetection(grid.reshape(-1, 2), board.cols, board.rows, 0.0, 0.0, 0.0, 0.0,
                              1.0, np.zeros(2), np.zeros(2))
         # Time of the view: the middle of the exposure (only for reporting).

@@ -76,8 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--type', choices=('dvs', 'packet'), default='dvs',
                    help='dvs_msgs/EventArray or event_camera_msgs/EventPacket')
-    p.add_argument('--encoding', default='libcaer_cmp',
-                   choices=('libcaer_cmp', 'libcaer', 'mono', 'evt3'),
+    from .io.codecs import ENCODINGS
+    p.add_argument('--encoding', default='libcaer_cmp', choices=ENCODINGS,
                    help='payload encoding of EventPacket messages')
     p.add_argument('--topic', default='/dvs/events')
     p.add_argument('--storage', choices=('sqlite3', 'mcap'), default='sqlite3')

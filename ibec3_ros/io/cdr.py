@@ -167,19 +167,16 @@ def parse_dvs_event_array(data: bytes | memoryview) -> DvsEventArray:
     if n:
         raw = np.frombuffer(r.buf, np.uint8)
         first = np.frombuffer(raw[start:start + 13].tobytes() + b'\x00', _FIRST_EVENT, count=1)
-        rest_count = n - 1
-        fields = [first]
-        if rest_count:
-            block = raw[start + 14:start + 14 + 16 * rest_count]
-            if block.size < 16 * rest_count:  # the last event's trailing pad may be absent
-                block = np.concatenate([block, np.zeros(16 * rest_count - block.size, np.uint8)])
-            fields.append(np.frombuffer(block.data, _LATER_EVENT, count=rest_count))
         x[0] = first['x'][0]
         y[0] = first['y'][0]
         t[0] = int(first['sec'][0]) * 1_000_000_000 + int(first['nsec'][0])
         pol[0] = first['pol'][0] != 0
+        rest_count = n - 1
         if rest_count:
-            rest = fields[1]
+            block = raw[start + 14:start + 14 + 16 * rest_count]
+            if block.size < 16 * rest_count:  # the last event's trailing pad may be absent
+                block = np.concatenate([block, np.zeros(16 * rest_count - block.size, np.uint8)])
+            rest = np.frombuffer(block.data, _LATER_EVENT, count=rest_count)
             x[1:] = rest['x']
             y[1:] = rest['y']
             t[1:] = rest['sec'].astype(np.int64) * 1_000_000_000 + rest['nsec']
