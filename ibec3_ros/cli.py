@@ -217,7 +217,9 @@ def _info(args) -> int:
                           'topics': [{'name': t.name, 'type': t.msgtype, 'count': t.count}
                                      for t in topics],
                           'event_topics': [s.as_dict() for s in summaries]}, indent=2))
-        return 0 if events else 1
+        if not events:
+            return 1
+        return 2 if any(s.read_error for s in summaries) else 0
     if not events:
         listing = ', '.join(f'{t.name} [{t.msgtype}]' for t in topics) or 'none'
         print(f'no event topic in {args.bag}; topics: {listing}', file=sys.stderr)
@@ -232,11 +234,20 @@ def _info(args) -> int:
         print(f'  sensor          {s.width}x{s.height}')
         print(f'  duration        {s.duration_s:.3f} s')
         print(f'  event rate      {s.event_rate_hz / 1e6:.3f} Mev/s')
-        print(f'  lost packets    {s.lost_packets}')
-        if s.bad_messages or s.outside_sensor or s.unknown_words:
-            print(f'  problems        {s.bad_messages} bad messages, {s.outside_sensor} '
-                  f'events outside the sensor, {s.unknown_words} unknown words')
-    return 0
+        print(f'  lost packets    {s.lost_packets}' + (
+            f' (and {s.seq_resets} restarts of seq)' if s.seq_resets else ''))
+        if s.size_changes:
+            print(f'  size changes    {s.size_changes} (now {s.width}x{s.height})')
+        if s.bad_messages or s.dropped_events or s.unknown_words:
+            problems = [f'{s.bad_messages} bad messages'] + [
+                f'{n} events dropped ({reason.replace("_", " ")})'
+                for reason, n in s.dropped_events.items()] + [f'{s.unknown_words} unknown words']
+            print(f'  problems        {", ".join(problems)}')
+            for reason, n in sorted(s.errors.items(), key=lambda kv: -kv[1])[:5]:
+                print(f'    {n:6d} x {reason}')
+        if s.read_error:
+            print(f'  error           {s.read_error}')
+    return 2 if any(s.read_error for s in summaries) else 0
 
 
 # ----------------------------------------------------------------------------- simulate

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+import logging
 from pathlib import Path
 import time
 from typing import Callable
@@ -16,6 +17,8 @@ from .io.bag import find_event_topic, iter_event_batches, open_bag
 from .io.decode import EventStreamDecoder
 
 __all__ = ['OfflineRun', 'process_bag', 'calibrate_bag']
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -33,6 +36,8 @@ class OfflineRun:
         Wall time spent.
     result : CalibrationResult or None
         Set by :func:`calibrate_bag`.
+    read_error : str or None
+        Why reading stopped early (a corrupt bag); what was read before is used.
     """
 
     session: CalibrationSession | None
@@ -41,6 +46,7 @@ class OfflineRun:
     msgtype: str
     seconds: float
     result: CalibrationResult | None = None
+    read_error: str | None = None
 
 
 def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = None,
@@ -71,22 +77,36 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
                                      height=config.sensor_height)
         cutter = WindowCutter(config.window_s, config.window_overlap)
         session: CalibrationSession | None = None
-        done = 0
-        for batch in iter_event_batches(reader, info, decoder=decoder):
-            if session is None:
-                session = CalibrationSession(config, batch.width, batch.height)
-            for window in cutter.push(batch):
-                session.process(window)
-            done = decoder.counters.messages
-            if progress is not None:
-                progress(done, info.count, session)
+        read_error = None
+        try:
+            for batch in iter_event_batches(reader, info, decoder=decoder):
+                if session is None:
+                    session = CalibrationSession(config, batch.width, batch.height)
+                elif (batch.width, batch.height) != (session.width, session.height):
+                    raise BagError(
+                        f'the sensor size of {info.name} changes from {session.width}x'
+                        f'{session.height} to {batch.width}x{batch.height} after '
+                        f'{decoder.counters.messages} messages: one camera per calibration '
+                        '(split the bag, or set sensor_width and sensor_height)')
+                for window in cutter.push(batch):
+                    session.process(window)
+                if progress is not None:
+                    progress(decoder.counters.messages, info.count, session)
+        except BagError as err:
+            if session is None or 'corrupt' not in str(err):
+                raise
+            read_error = str(err)
+            log.warning('%s; calibrating from what was read before', err)
     finally:
         reader.close()
     if session is None:
+        c = decoder.counters
         raise BagError(f'{info.name} in {path} holds no decodable events '
-                       f'({decoder.counters.bad_messages} bad messages, '
-                       f'{decoder.counters.unknown_encoding} of unknown encoding)')
-    return OfflineRun(session, decoder, info.name, info.msgtype, time.perf_counter() - start)
+                       f'({c.messages} messages: {c.bad_messages} bad, '
+                       f'{c.unknown_encoding} of unknown encoding, '
+                       f'{sum(c.dropped_events.values())} events dropped)')
+    return OfflineRun(session, decoder, info.name, info.msgtype, time.perf_counter() - start,
+                      read_error=read_error)
 
 
 def calibrate_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = None,

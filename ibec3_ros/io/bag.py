@@ -15,7 +15,7 @@ from typing import Iterator
 
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-from rosbags.rosbag2.errors import ReaderError, WriterError
+from rosbags.rosbag2.errors import WriterError
 
 from ..core.events import EventBatch
 from ..errors import BagError
@@ -52,15 +52,24 @@ def open_bag(path: str | Path) -> Reader:
             candidates = _storage_files(p)[:1]
         else:
             candidates = [p] + _storage_files(p)[:1]
+        if not candidates:
+            raise BagError(f'{p} is not a bag: it holds neither metadata.yaml nor a .db3 or '
+                           '.mcap file')
     last_error: Exception | None = None
     for candidate in candidates:
         try:
             reader = Reader(candidate)
             reader.open()
             return reader
-        except (ReaderError, FileNotFoundError, KeyError, ValueError) as err:
+        except Exception as err:  # noqa: BLE001 - any failure of the parser: not a bag
             last_error = err
-    raise BagError(f'cannot read bag {p}: {last_error}')
+    raise BagError(f'cannot read bag {p}: {_describe(last_error)}')
+
+
+def _describe(err: BaseException | None) -> str:
+    text = str(err) if err is not None else ''
+    return f'{type(err).__name__}: {text}' if err is not None and (
+        not text or isinstance(err, (MemoryError, OverflowError))) else text or 'unknown error'
 
 
 def bag_topics(reader: Reader) -> list[TopicInfo]:
@@ -98,10 +107,22 @@ def find_event_topic(reader: Reader, topic: str | None = None) -> TopicInfo:
 
 
 def iter_raw_messages(reader: Reader, topic: str) -> Iterator[tuple[int, bytes]]:
-    """(receive time ns, CDR bytes) of a topic, in bag order."""
+    """(receive time ns, CDR bytes) of a topic, in bag order.
+
+    Raises
+    ------
+    BagError
+        The bag is corrupt (after the messages already yielded).
+    """
     conns = [c for c in reader.connections if c.topic == topic]
-    for _, timestamp, raw in reader.messages(connections=conns):
-        yield int(timestamp), raw
+    count = 0
+    try:
+        for _, timestamp, raw in reader.messages(connections=conns):
+            yield int(timestamp), raw
+            count += 1
+    except Exception as err:  # noqa: BLE001 - whatever the parser hits in a corrupt file
+        raise BagError(f'the bag is corrupt after {count} messages of {topic}: '
+                       f'{_describe(err)}') from err
 
 
 def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, height: int = 0,
@@ -138,6 +159,11 @@ class TopicSummary:
     bad_messages: int
     outside_sensor: int
     unknown_words: int
+    seq_resets: int = 0
+    size_changes: int = 0
+    dropped_events: dict[str, int] = field(default_factory=dict)
+    errors: dict[str, int] = field(default_factory=dict)
+    read_error: str | None = None
     counters: StreamCounters = field(repr=False, default_factory=StreamCounters)
 
     def as_dict(self) -> dict:
@@ -145,10 +171,17 @@ class TopicSummary:
 
 
 def summarize_topic(reader: Reader, topic: TopicInfo) -> TopicSummary:
-    """Decode a whole event topic and count everything."""
+    """Decode a whole event topic and count everything.
+
+    A corrupt bag gives the counts up to the corruption, with ``read_error`` set.
+    """
     dec = EventStreamDecoder(topic.msgtype)
-    for _ in iter_event_batches(reader, topic, decoder=dec):
-        pass
+    read_error = None
+    try:
+        for _ in iter_event_batches(reader, topic, decoder=dec):
+            pass
+    except BagError as err:
+        read_error = str(err)
     c = dec.counters
     duration = 0.0 if c.first_t_ns is None else (c.last_t_ns - c.first_t_ns) * 1e-9
     return TopicSummary(
@@ -158,7 +191,10 @@ def summarize_topic(reader: Reader, topic: TopicInfo) -> TopicSummary:
         width=dec.width, height=dec.height, duration_s=duration,
         event_rate_hz=c.events / duration if duration > 0 else 0.0,
         lost_packets=c.lost_packets, bad_messages=c.bad_messages,
-        outside_sensor=c.outside_sensor, unknown_words=dec.unknown_words, counters=c)
+        outside_sensor=c.outside_sensor, unknown_words=dec.unknown_words,
+        seq_resets=c.seq_resets, size_changes=c.size_changes,
+        dropped_events={k: int(v) for k, v in c.dropped_events.items() if v},
+        errors=dict(c.errors), read_error=read_error, counters=c)
 
 
 _ENCODERS = {'libcaer_cmp': encode_libcaer_cmp, 'libcaer': encode_libcaer, 'mono': encode_mono}

@@ -141,6 +141,13 @@ class _Reader:
         return Header(sec * 1_000_000_000 + nsec, self.string())
 
 
+def _check_trailing(extra: int, what: str) -> None:
+    """Bytes after the last field beyond CDR's padding mean the message is another type."""
+    if extra > 3:
+        raise DecodeError(f'{what}: {extra} bytes after the last field; the message is not a '
+                          f'{what} (is the topic of another type?)')
+
+
 def parse_dvs_event_array(data: bytes | memoryview) -> DvsEventArray:
     """Parse the CDR bytes of a dvs_msgs/msg/EventArray without a Python object per event.
 
@@ -160,6 +167,7 @@ def parse_dvs_event_array(data: bytes | memoryview) -> DvsEventArray:
     if start + need > len(r.buf):
         raise DecodeError(f'{DVS_EVENT_ARRAY}: {n} events need {need} bytes, '
                           f'{len(r.buf) - start} left (truncated)')
+    _check_trailing(len(r.buf) - (start + need), DVS_EVENT_ARRAY)
     x = np.empty(n, np.uint16)
     y = np.empty(n, np.uint16)
     t = np.empty(n, np.int64)
@@ -204,6 +212,7 @@ def parse_event_packet(data: bytes | memoryview) -> EventPacket:
     if r.pos + n > len(r.buf):
         raise DecodeError(f'{EVENT_PACKET}: payload of {n} bytes, {len(r.buf) - r.pos} left '
                           '(truncated)')
+    _check_trailing(len(r.buf) - (r.pos + n), EVENT_PACKET)
     events = np.frombuffer(r.buf, np.uint8, count=n, offset=r.pos)
     return EventPacket(header, int(height), int(width), int(seq), int(time_base), encoding,
                        is_bigendian, events)

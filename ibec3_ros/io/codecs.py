@@ -2,45 +2,62 @@
 
 Bit layouts follow the public headers of ros-event-camera/event_camera_codecs
 (``libcaer_cmp_types.h``, ``libcaer_decoder.h``, ``evt3_types.h``, ``mono_decoder.h``);
-the implementation is numpy only: state that the reference decoders carry from one
-word to the next (current x or y, vector base, time high bits) is forward-filled with
-``np.maximum.accumulate`` over word indices, and vector words are expanded with
-``np.unpackbits``.
+the implementation is numpy only. State that the reference decoders carry from one
+word to the next (current address, vector base, time high bits) is forward-filled over
+word indices with ``np.maximum.accumulate``; vector words are expanded bit by bit.
 
 - ``libcaer_cmp`` (libcaer_driver's default): 16-bit words, code in the top 4 bits:
   TIME_HIGH (t << 12), TIME_LOW, ADDR_X, ADDR_Y (emits an event, polarity bit 11),
   VECT_BASE_Y, VECT_8 (8 events at y = base .. base+7, base += 8 after). Time in us
-  from the packet's ``time_base`` (ns); time state restarts with every packet.
+  from the packet's ``time_base`` (ns); time state restarts with every packet, x and
+  the vector base carry over.
 - ``libcaer``: 8-byte libcaer polarity events {uint32 data, int32 timestamp us}; x bits
   17-31, y bits 2-16, polarity bit 1; timestamps roll over at 2^31 us within a packet.
 - ``evt3`` (Prophesee): 16-bit words: ADDR_Y, ADDR_X (emits), VECT_BASE_X, VECT_12,
   VECT_8, TIME_LOW, TIME_HIGH (24-bit rollover detection), EXT_TRIGGER, OTHERS,
-  CONTINUED. Sensor time in us; ``time_base`` is undefined. State carries across
-  packets; nothing is emitted before the first TIME_HIGH + TIME_LOW pair.
+  CONTINUED. Sensor time in us; ``time_base`` is undefined. All state carries across
+  packets; nothing is emitted before a TIME_HIGH then a TIME_LOW in one packet.
 - ``mono``: 64-bit words: dt (ns) bits 0-31, x bits 32-47, y bits 48-62, polarity bit
   63; t = time_base + dt.
 
+Where the reference decoders have undefined or overflowing behaviour on malformed
+input, these are defined and bounded: the vector base saturates at 65535 instead of
+wrapping at 16 bits; libcaer timestamps are read as signed; a ``time_base`` that would
+put an event time beyond int64 nanoseconds is a :class:`~ibec3_ros.errors.DecodeError`.
+Words with codes a decoder does not know are counted in ``unknown_words``, not fatal.
+Events outside ``width`` x ``height`` are dropped and counted in ``outside``, as the
+reference decoders drop them.
+
 Decoders are stateful objects (one per stream) because libcaer_cmp and evt3 carry state
-from packet to packet. Words with codes a decoder does not know are counted in
-``unknown_words``, not fatal.
+from packet to packet. The only exception they raise is DecodeError.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
 from ..errors import DecodeError
 
-__all__ = ['DecodedEvents', 'make_decoder', 'ENCODINGS', 'encode_libcaer_cmp', 'encode_libcaer',
-           'encode_evt3', 'encode_mono', 'LibcaerCmpDecoder', 'LibcaerDecoder', 'Evt3Decoder',
-           'MonoDecoder']
+__all__ = ['DecodedEvents', 'make_decoder', 'ENCODINGS', 'COORDINATE_LIMITS', 'INT64_MAX',
+           'encode_libcaer_cmp', 'encode_libcaer', 'encode_evt3', 'encode_mono',
+           'LibcaerCmpDecoder', 'LibcaerDecoder', 'Evt3Decoder', 'MonoDecoder']
+
+INT64_MAX = (1 << 63) - 1
+
+# One past the largest (x, y) each encoding can express.
+COORDINATE_LIMITS: dict[str, tuple[int, int]] = {
+    'libcaer_cmp': (2048, 2048), 'libcaer': (32768, 32768), 'evt3': (2048, 2048),
+    'mono': (65536, 32768)}
+
+_BASE_LIMIT = 0xFFFF   # the vector base saturates here (the reference wraps at 16 bits)
 
 
 @dataclass(frozen=True)
 class DecodedEvents:
-    """Events of one payload.
+    """Events of one payload, or of consecutive payloads of one stream.
 
     Attributes
     ----------
@@ -52,6 +69,10 @@ class DecodedEvents:
         Times of external trigger events.
     trigger_edge : (M,) uint8 ndarray
         Edge of each trigger event (as encoded).
+    outside : int
+        Events dropped because they lie outside the requested width x height.
+    packet_counts : (P,) int64 ndarray or None
+        Events of each payload, in order (from :meth:`decode_packets`).
     """
 
     x: np.ndarray
@@ -60,6 +81,8 @@ class DecodedEvents:
     polarity: np.ndarray
     trigger_t_ns: np.ndarray
     trigger_edge: np.ndarray
+    outside: int = 0
+    packet_counts: np.ndarray | None = None
 
     @classmethod
     def empty(cls) -> 'DecodedEvents':
@@ -71,64 +94,8 @@ class DecodedEvents:
         return int(self.x.shape[0])
 
 
-def _last_value(mask: np.ndarray, values: np.ndarray, positions: np.ndarray, default, *,
-                compressed: bool = False) -> np.ndarray:
-    """For each of the sorted ``positions``, ``values`` at the last True of ``mask`` before it.
-
-    ``values`` is aligned with ``mask`` (one per word), or holds only the values at the
-    True words when ``compressed``. Positions before the first True get ``default``.
-    Dense masks use one cumulative count over all words; sparse ones (a few state
-    changes) search the change points among the positions and repeat values, which is
-    much cheaper than a full scan.
-    """
-    n_true = int(np.count_nonzero(mask))
-    if n_true == 0:
-        return np.full(positions.shape[0], default, dtype=values.dtype)
-    if n_true * 32 < positions.shape[0]:
-        where = np.flatnonzero(mask)
-        starts = np.searchsorted(positions, where, side='right')
-        at = values if compressed else values[where]
-        seq = np.concatenate([[default], at]).astype(values.dtype)
-        counts = np.diff(np.concatenate([[0], starts, [positions.shape[0]]]))
-        return np.repeat(seq, counts)
-    count = np.cumsum(mask, dtype=np.int32)[positions] - 1
-    at = values if compressed else np.compress(mask, values)
-    out = at[np.maximum(count, 0)]
-    before = int(np.searchsorted(count, 0))   # counts only grow: a prefix is negative
-    if before:
-        out[:before] = default
-    return out
-
-
-def _count_before(mask: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """Number of True words of ``mask`` before each of the sorted ``positions`` (int64)."""
-    n_true = int(np.count_nonzero(mask))
-    if n_true == 0:
-        return np.zeros(positions.shape[0], np.int64)
-    if n_true * 32 < positions.shape[0]:
-        return np.searchsorted(np.flatnonzero(mask), positions).astype(np.int64)
-    return np.cumsum(mask, dtype=np.int32)[positions].astype(np.int64) - mask[positions]
-
-
-def _value_at_count(mask: np.ndarray, values: np.ndarray, count: np.ndarray, default
-                    ) -> np.ndarray:
-    """Value of the ``count``-th True word of ``mask`` (1-based; 0 gives ``default``)."""
-    at = np.compress(mask, values)
-    if at.size == 0:
-        return np.full(count.shape[0], default, dtype=values.dtype)
-    out = at[np.maximum(count - 1, 0)]
-    before = int(np.searchsorted(count, 1))  # counts only grow: a prefix is zero
-    if before:
-        out[:before] = default
-    return out
-
-
-def _last_index(mask: np.ndarray) -> int:
-    """Index of the last True of ``mask``, or -1 (one vectorized pass, no allocation)."""
-    if mask.shape[0] == 0:
-        return -1
-    k = int(np.argmax(mask[::-1]))
-    return -1 if not mask[mask.shape[0] - 1 - k] else mask.shape[0] - 1 - k
+def _no_triggers() -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros(0, np.int64), np.zeros(0, np.uint8)
 
 
 def _records(payload: np.ndarray, dtype, what: str) -> np.ndarray:
@@ -146,273 +113,374 @@ def _split16(payload: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
     return w >> 12, w & np.uint16(0x0FFF)
 
 
-class LibcaerCmpDecoder:
-    """Decoder of the ``libcaer_cmp`` encoding (state carried from packet to packet)."""
+def _check_time_base(time_base: int, max_offset_ns: int, what: str) -> None:
+    """Refuse a time base that would put event times outside int64 nanoseconds."""
+    if not 0 <= int(time_base) <= INT64_MAX - int(max_offset_ns):
+        raise DecodeError(f'{what}: time_base {int(time_base)} ns puts event times beyond '
+                          'int64 nanoseconds')
 
-    encoding = 'libcaer_cmp'
-    filters_geometry = True
+
+def _last_index(mask: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """For every word, the index of the last True of ``mask`` at or before it, or -1."""
+    return np.maximum.accumulate(np.where(mask, index, -1))
+
+
+def _keep_inside(x, y, width, height):
+    """Mask of events inside width x height, and how many are outside."""
+    keep = (x < width) & (y < height)
+    return keep, int(keep.size - np.count_nonzero(keep))
+
+
+@dataclass
+class _WordState:
+    """Registers of a 16-bit word stream, carried from word to word and packet to packet.
+
+    ``address`` is the coordinate an address word sets (x in libcaer_cmp, y in evt3);
+    ``base`` and ``polarity`` belong to the vector words (y, resp. x, of vector events).
+    """
+
+    address: int = 0
+    base: int = 0
+    polarity: int = 0
+
+
+@dataclass(frozen=True)
+class _WordCodes:
+    """Codes of a 16-bit word stream: address, single event, vector base, vectors."""
+
+    address: int
+    event: int
+    base: int
+    vectors: tuple[tuple[int, int], ...]   # (code, number of valid bits)
+
+
+def _expand_words(code: np.ndarray, rest: np.ndarray, codes: _WordCodes, state: _WordState
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Events of a word stream in word and bit order; ``state`` is advanced past it.
+
+    Returns
+    -------
+    word : (N,) int64 ndarray
+        Index of the word each event came from.
+    address, varying : (N,) int64 ndarray
+        The address register's coordinate and the word's own (single events: bits 0-10;
+        vector events: vector base + bit number).
+    polarity : (N,) int64 ndarray
+    """
+    n = code.shape[0]
+    index = np.arange(n, dtype=np.int64)
+    steps = np.zeros(n, np.int64)
+    for vector_code, bits in codes.vectors:
+        steps[code == vector_code] = bits
+    single = code == codes.event
+    has_vectors = bool(steps.any())
+    pos = np.flatnonzero(single | (steps > 0)) if has_vectors else np.flatnonzero(single)
+    last_address = _last_index(code == codes.address, index)
+    last_base = _last_index(code == codes.base, index)
+    cum = np.cumsum(steps) - steps         # vector bits before each word
+    out = (np.zeros(0, np.int64),) * 4
+    if pos.size:
+        la = last_address[pos]
+        address = np.where(la >= 0, rest[la] & 0x7FF, state.address).astype(np.int64)
+        r = rest[pos].astype(np.int64)
+        if not has_vectors:
+            out = (pos.astype(np.int64), address, r & 0x7FF, (r >> 11) & 1)
+        else:
+            lb = last_base[pos]
+            from_base = (rest[lb] & 0x7FF).astype(np.int64) + cum[pos] - cum[lb]
+            base = np.minimum(np.where(lb >= 0, from_base, state.base + cum[pos]), _BASE_LIMIT)
+            vector_polarity = np.where(lb >= 0, (rest[lb] >> 11) & 1, state.polarity)
+            is_single = single[pos]
+            valid = np.where(is_single, 1, r & ((np.int64(1) << steps[pos]) - 1))
+            rows, bit = np.nonzero((valid[:, None] >> np.arange(12, dtype=np.int64)) & 1)
+            one = is_single[rows]
+            varying = np.where(one, r[rows] & 0x7FF, base[rows] + bit)
+            polarity = np.where(one, (r[rows] >> 11) & 1, vector_polarity[rows])
+            out = (pos[rows].astype(np.int64), address[rows], varying, polarity)
+    if n:
+        if last_address[-1] >= 0:
+            state.address = int(rest[last_address[-1]] & 0x7FF)
+        total = int(cum[-1] + steps[-1])
+        b = int(last_base[-1])
+        if b >= 0:
+            state.base = min(int(rest[b] & 0x7FF) + total - int(cum[b]), _BASE_LIMIT)
+            state.polarity = int((rest[b] >> 11) & 1)
+        else:
+            state.base = min(state.base + total, _BASE_LIMIT)
+    return out
+
+
+class _Codec:
+    """What every payload decoder offers; subclasses define :meth:`decode`."""
+
+    encoding = ''
+    word_bytes = 1
 
     def __init__(self) -> None:
-        self.x = 0
-        self.base_y = 0
-        self.vector_polarity = 0
-        self._v8_since_base = 0
         self.unknown_words = 0
+
+    def check(self, payload: np.ndarray, time_base: int) -> None:
+        """Raise DecodeError if one payload cannot be decoded (length, time base)."""
+        if payload.size % self.word_bytes:
+            raise DecodeError(f'{self.encoding} payload of {payload.size} bytes is not whole '
+                              f'{self.word_bytes}-byte words')
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
+        raise NotImplementedError
+
+    def decode_packets(self, payloads: Sequence[np.ndarray], time_bases: Sequence[int], *,
+                       width: int, height: int) -> DecodedEvents:
+        """Decode consecutive payloads of this stream; ``packet_counts`` says whose is what.
+
+        Raises DecodeError (before decoding anything) if any payload fails :meth:`check`.
+        """
+        for payload, base in zip(payloads, time_bases):
+            self.check(payload, base)
+        parts = [self.decode(p, time_base=b, width=width, height=height)
+                 for p, b in zip(payloads, time_bases)]
+        return _join(parts)
+
+
+def _join(parts: list[DecodedEvents]) -> DecodedEvents:
+    """Concatenate the events of consecutive payloads, with their packet counts."""
+    if not parts:
+        out = DecodedEvents.empty()
+        return DecodedEvents(out.x, out.y, out.t_ns, out.polarity, out.trigger_t_ns,
+                             out.trigger_edge, 0, np.zeros(0, np.int64))
+    counts = np.concatenate([p.packet_counts if p.packet_counts is not None
+                             else np.array([len(p)], np.int64) for p in parts])
+    if len(parts) == 1:
+        p = parts[0]
+        return DecodedEvents(p.x, p.y, p.t_ns, p.polarity, p.trigger_t_ns, p.trigger_edge,
+                             p.outside, counts)
+    cat = np.concatenate
+
+    def joined(name):
+        return cat([getattr(p, name) for p in parts])
+    return DecodedEvents(joined('x'), joined('y'), joined('t_ns'), joined('polarity'),
+                         joined('trigger_t_ns'), joined('trigger_edge'),
+                         sum(p.outside for p in parts), counts)
+
+
+class LibcaerCmpDecoder(_Codec):
+    """Decoder of the ``libcaer_cmp`` encoding (x and vector base carried across packets)."""
+
+    encoding = 'libcaer_cmp'
+    word_bytes = 2
+    _codes = _WordCodes(address=2, event=3, base=4, vectors=((5, 8),))
+    _max_offset_ns = ((1 << 24) - 1) * 1000
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.state = _WordState()
+
+    def check(self, payload: np.ndarray, time_base: int) -> None:
+        super().check(payload, time_base)
+        _check_time_base(time_base, self._max_offset_ns, self.encoding)
+
+    def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
+               ) -> DecodedEvents:
+        self.check(payload, time_base)
         code, rest = _split16(payload, self.encoding)
         if code.shape[0] == 0:
             return DecodedEvents.empty()
-        counts = np.bincount(code, minlength=16)  # one pass tells which paths are needed
-        self.unknown_words += int(counts[7:].sum())
-        is_v8 = code == 5
-        vectors = bool(counts[5])
-        # Words that emit events, in order: ADDR_Y (one event) and VECT_8 (up to eight).
-        pos = np.flatnonzero((code == 3) | is_v8) if vectors else np.flatnonzero(code == 3)
-        if pos.size == 0:
-            self._carry(code, rest, is_v8)
-            return DecodedEvents.empty()
+        self.unknown_words += int(np.count_nonzero(code >= 6))
+        word, x, y, pol = _expand_words(code, rest, self._codes, self.state)
+        keep, outside = _keep_inside(x, y, width, height)
+        if outside:
+            word, x, y, pol = word[keep], x[keep], y[keep], pol[keep]
         # Time restarts at zero in every packet.
-        is_low, is_high, is_x = code == 1, code == 0, code == 2
-        n_low = _count_before(is_low, pos)
-        n_high = _count_before(is_high, pos)
-        if counts[4:].any():
-            n_x = _count_before(is_x, pos)
-        else:
-            # Only the four basic codes: every word before an event that is not an event,
-            # a time word or (so) an ADDR_X is accounted for without another scan.
-            n_x = pos - np.arange(pos.shape[0]) - n_low - n_high
-        x = _value_at_count(is_x, rest & np.uint16(0x7FF), n_x, np.uint16(self.x))
-        t_low = _value_at_count(is_low, rest, n_low, np.uint16(0))
-        t_high = _value_at_count(is_high, rest, n_high, np.uint16(0))
-        t_ns = ((t_high.astype(np.int64) << 12) | t_low) * 1000 + int(time_base)
-        r = rest[pos]
-        if not vectors:
-            y = r & np.uint16(0x7FF)
-            pol = (r >> 11) & 1
-        else:
-            is_single = code[pos] == 3
-            base_mask = code == 4
-            base = _last_value(base_mask, rest, pos, np.uint16(
-                self.base_y | (self.vector_polarity << 11)))
-            # Each VECT_8 after a VECT_BASE_Y moves the base by 8 rows.
-            v8_rank = np.cumsum(~is_single) - 1
-            base_rank = _last_value(base_mask, np.cumsum(is_v8, dtype=np.int64), pos,
-                                    np.int64(0))
-            has_base = _last_value(base_mask, np.ones(code.shape[0], bool), pos, False)
-            first_v8 = np.where(has_base, base_rank, -self._v8_since_base)
-            offset = 8 * (v8_rank - first_v8)
-            valid = r & np.uint16(0xFF)
-            bits = ((valid[:, None] >> np.arange(8, dtype=np.uint16)) & 1).astype(bool)
-            bits[is_single] = False
-            bits[is_single, 0] = True
-            rows, cols_ = np.nonzero(bits)
-            single = is_single[rows]
-            y = np.where(single, r[rows] & 0x7FF, (base[rows] & 0x7FF) + offset[rows] + cols_)
-            pol = np.where(single, (r[rows] >> 11) & 1, (base[rows] >> 11) & 1)
-            x, t_ns = x[rows], t_ns[rows]
-        self._carry(code, rest, is_v8)
-        keep = (x < width) & (y < height)
-        if not keep.all():
-            x, y, t_ns, pol = x[keep], y[keep], t_ns[keep], pol[keep]
-        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t_ns,
-                             pol.astype(bool), np.zeros(0, np.int64), np.zeros(0, np.uint8))
-
-    def _carry(self, code: np.ndarray, rest: np.ndarray, is_v8: np.ndarray) -> None:
-        """State for the next packet: last x, vector base and polarity."""
-        last = _last_index(code == 2)
-        if last >= 0:
-            self.x = int(rest[last] & 0x7FF)
-        last = _last_index(code == 4)
-        if last >= 0:
-            self.base_y = int(rest[last] & 0x7FF)
-            self.vector_polarity = int((rest[last] >> 11) & 1)
-            self._v8_since_base = int(np.count_nonzero(is_v8[last:]))
-        else:
-            self._v8_since_base += int(np.count_nonzero(is_v8))
+        index = np.arange(code.shape[0], dtype=np.int64)
+        lh = _last_index(code == 0, index)[word]
+        ll = _last_index(code == 1, index)[word]
+        t_high = np.where(lh >= 0, rest[lh], 0).astype(np.int64)
+        t_low = np.where(ll >= 0, rest[ll], 0).astype(np.int64)
+        t_ns = ((t_high << 12) | t_low) * 1000 + int(time_base)
+        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t_ns, pol.astype(bool),
+                             *_no_triggers(), outside)
 
 
-class LibcaerDecoder:
+class LibcaerDecoder(_Codec):
     """Decoder of the ``libcaer`` encoding (8-byte polarity events)."""
 
     encoding = 'libcaer'
-    unknown_words = 0
+    word_bytes = 8
+    _dtype = np.dtype([('data', '<u4'), ('ts', '<i4')])
+
+    def check(self, payload: np.ndarray, time_base: int) -> None:
+        super().check(payload, time_base)
+        # Times reach 2^31 us per record at most (one rollover each), a bound the data
+        # cannot exceed whatever its timestamps.
+        records = payload.size // self.word_bytes
+        _check_time_base(time_base, (records + 1) * (1 << 31) * 1000, self.encoding)
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
-        rec = _records(payload, [('data', '<u4'), ('ts', '<i4')], self.encoding)
+        self.check(payload, time_base)
+        rec = _records(payload, self._dtype, self.encoding)
         if rec.size == 0:
             return DecodedEvents.empty()
         ts = rec['ts'].astype(np.int64)
-        rollover = np.concatenate([[0], np.cumsum(ts[1:] < ts[:-1])])
-        t = int(time_base) + (ts + rollover * (1 << 31)) * 1000
+        rollovers = np.zeros(ts.shape[0], np.int64)
+        np.cumsum(ts[1:] < ts[:-1], out=rollovers[1:])
+        offset_us = ts + rollovers * (1 << 31)
         data = rec['data']
         x = (data >> 17) & 0x7FFF
         y = (data >> 2) & 0x7FFF
-        p = (data >> 1) & 1
-        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t.astype(np.int64),
-                             p.astype(bool), np.zeros(0, np.int64), np.zeros(0, np.uint8))
+        keep, outside = _keep_inside(x, y, width, height)
+        t = int(time_base) + offset_us * 1000
+        p = ((data >> 1) & 1).astype(bool)
+        if outside:
+            x, y, t, p = x[keep], y[keep], t[keep], p[keep]
+        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t, p, *_no_triggers(),
+                             outside)
 
 
-class MonoDecoder:
+class MonoDecoder(_Codec):
     """Decoder of the ``mono`` encoding (64-bit words)."""
 
     encoding = 'mono'
-    unknown_words = 0
+    word_bytes = 8
+    _max_offset_ns = (1 << 32) - 1
+
+    def check(self, payload: np.ndarray, time_base: int) -> None:
+        super().check(payload, time_base)
+        _check_time_base(time_base, self._max_offset_ns, self.encoding)
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
+        self.check(payload, time_base)
         w = _records(payload, '<u8', self.encoding)
         if w.size == 0:
             return DecodedEvents.empty()
+        x = ((w >> np.uint64(32)) & np.uint64(0xFFFF)).astype(np.int64)
+        y = ((w >> np.uint64(48)) & np.uint64(0x7FFF)).astype(np.int64)
+        keep, outside = _keep_inside(x, y, width, height)
+        if outside:
+            w, x, y = w[keep], x[keep], y[keep]
         t = int(time_base) + (w & np.uint64(0xFFFFFFFF)).astype(np.int64)
-        x = (w >> np.uint64(32)) & np.uint64(0xFFFF)
-        y = (w >> np.uint64(48)) & np.uint64(0x7FFF)
         p = (w >> np.uint64(63)) != 0
-        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t, p,
-                             np.zeros(0, np.int64), np.zeros(0, np.uint8))
+        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t, p, *_no_triggers(),
+                             outside)
 
 
-class Evt3Decoder:
-    """Decoder of Prophesee's ``evt3`` (state carried from packet to packet)."""
+class Evt3Decoder(_Codec):
+    """Decoder of Prophesee's ``evt3`` (all state carried from packet to packet)."""
 
     encoding = 'evt3'
-    filters_geometry = True
+    word_bytes = 2
+    _codes = _WordCodes(address=0, event=2, base=3, vectors=((4, 12), (5, 8)))
+    _unknown_codes = (1, 9, 11, 12, 13)   # the reference decoder throws on these
 
     def __init__(self) -> None:
-        self.y = 0
-        self.base_x = 0           # vector base, already advanced by the vectors since
-        self.vector_polarity = 0
+        super().__init__()
+        self.state = _WordState()
         self.time_high = 0        # last TIME_HIGH value (12 bits)
         self.rollovers = 0        # 24-bit rollovers of the high time
         self.time_low = 0
         self.valid_time = False   # a TIME_HIGH then a TIME_LOW have been seen
-        self.unknown_words = 0
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
+        out = self.decode_packets([payload], [time_base], width=width, height=height)
+        return DecodedEvents(out.x, out.y, out.t_ns, out.polarity, out.trigger_t_ns,
+                             out.trigger_edge, out.outside)
+
+    def decode_packets(self, payloads: Sequence[np.ndarray], time_bases: Sequence[int], *,
+                       width: int, height: int) -> DecodedEvents:
+        """Decode consecutive payloads; once time is valid, all the rest in one pass.
+
+        Evt3 state and time run on from packet to packet and do not depend on the
+        packet, so consecutive payloads are one word stream: decoding them together
+        costs the per-call overhead once (real packets hold a few hundred events).
+        """
+        for payload, base in zip(payloads, time_bases):
+            self.check(payload, base)
+        parts = []
+        k = 0
+        while k < len(payloads) and not self.valid_time:
+            parts.append(self._decode_words(*self._gate(payloads[k]), width, height))
+            k += 1
+        if k < len(payloads):
+            rest_payloads = list(payloads[k:])
+            words = np.array([p.size // 2 for p in rest_payloads], np.int64)
+            joined = rest_payloads[0] if len(rest_payloads) == 1 else np.concatenate(
+                rest_payloads)
+            code, rest = _split16(joined, self.encoding)
+            parts.append(self._decode_words(code, rest, width, height, words))
+        return _join(parts)
+
+    def _gate(self, payload: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Words after the first TIME_HIGH then TIME_LOW of a packet (as the reference)."""
         code, rest = _split16(payload, self.encoding)
-        if code.shape[0] == 0:
-            return DecodedEvents.empty()
-        if not self.valid_time:
-            # As the reference decoder: nothing counts before a TIME_LOW that follows a
-            # TIME_HIGH within the same packet.
-            highs = np.flatnonzero(code == 8)
-            lows = np.flatnonzero(code == 6)
-            after = lows[lows > highs[0]] if highs.size else lows[:0]
-            if after.size == 0:
-                self._update_high(rest[highs])
-                return DecodedEvents.empty()
-            start = int(after[0]) + 1
-            self._update_high(rest[highs[highs < start]])
-            self.time_low = int(rest[start - 1])
-            self.valid_time = True
-            code, rest = code[start:], rest[start:]
-            if code.size == 0:
-                return DecodedEvents.empty()
-        counts = np.bincount(code, minlength=16)  # one pass tells which paths are needed
-        self.unknown_words += int(counts[1] + counts[11:14].sum())
+        highs = np.flatnonzero(code == 8)
+        lows = np.flatnonzero(code == 6)
+        after = lows[lows > highs[0]] if highs.size else lows[:0]
+        if after.size == 0:
+            self._update_high(rest[highs])
+            if lows.size:
+                self.time_low = int(rest[lows[-1]])
+            return code[:0], rest[:0]
+        start = int(after[0]) + 1
+        self._update_high(rest[highs[highs < start]])
+        self.time_low = int(rest[start - 1])
+        self.valid_time = True
+        return code[start:], rest[start:]
+
+    def _decode_words(self, code: np.ndarray, rest: np.ndarray, width: int, height: int,
+                      packet_words: np.ndarray | None = None) -> DecodedEvents:
+        """Events and triggers of a valid-time word stream of one packet, or of several
+        with ``packet_words`` words each."""
+        n = code.shape[0]
+        packets = 1 if packet_words is None else len(packet_words)
+        if n == 0:
+            return _empty_with_counts(packets)
+        counts = np.bincount(code, minlength=16)
+        self.unknown_words += int(counts[list(self._unknown_codes)].sum())
+        index = np.arange(n, dtype=np.int64)
         # High time with rollovers: a drop of more than 10 (of 4096) is a rollover.
-        is_high = code == 8
-        highs = np.compress(is_high, rest).astype(np.int64)
+        high_at = np.flatnonzero(code == 8)
+        highs = rest[high_at].astype(np.int64)
+        prev = np.empty_like(highs)
         if highs.size:
-            prev = np.empty_like(highs)
             prev[0] = self.time_high
             prev[1:] = highs[:-1]
-            roll = np.cumsum((highs < prev) & (prev - highs > 10)) + self.rollovers
-            high_full = (roll << 24) | (highs << 12)
-        else:
-            roll = high_full = highs
-        is_v12 = code == 4
-        is_v8 = code == 5
-        vectors = bool(counts[4] or counts[5])
-        is_x = code == 2
-        pos = np.flatnonzero(is_x | is_v12 | is_v8) if vectors else np.flatnonzero(is_x)
-        trig = np.flatnonzero(code == 10) if counts[10] else np.zeros(0, np.intp)
+        roll = self.rollovers + np.cumsum((highs < prev) & (prev - highs > 10))
+        full_high = (roll << 24) | (highs << 12)
+        if highs.size and int(full_high[-1] + 4095) * 1000 > INT64_MAX:
+            raise DecodeError('evt3: sensor time beyond int64 nanoseconds')
         carried_high = (self.rollovers << 24) | (self.time_high << 12)
-        if pos.size:
-            is_low, is_y = code == 6, code == 0
-            n_low = _count_before(is_low, pos)
-            n_high = _count_before(is_high, pos)
-            if vectors:
-                n_y = _count_before(is_y, pos)
-            else:
-                # Words before an ADDR_X that are not events, times or others are ADDR_Y.
-                n_y = pos - np.arange(pos.shape[0]) - n_low - n_high
-                if counts[[1, 7, 9, 10, 11, 12, 13, 14, 15]].any():
-                    n_y -= _count_before(~(is_x | is_low | is_high | is_y), pos)
-            y = _value_at_count(is_y, rest & np.uint16(0x7FF), n_y, np.uint16(self.y))
-            t_low = _value_at_count(is_low, rest, n_low, np.uint16(self.time_low))
-            t_high = _last_value(is_high, high_full, pos, np.int64(carried_high),
-                                 compressed=True)
-            t_ns = (t_high | t_low) * 1000
-            r = rest[pos]
-            if not vectors:
-                x = r & np.uint16(0x7FF)
-                pol = (r >> 11) & 1
-            else:
-                x, y, t_ns, pol = self._expand(code, rest, pos, r, y, t_ns, is_v12, is_v8)
-            keep = (x < width) & (y < height)
-            if not keep.all():
-                x, y, t_ns, pol = x[keep], y[keep], t_ns[keep], pol[keep]
-        else:
-            x = y = np.zeros(0, np.uint16)
-            t_ns = np.zeros(0, np.int64)
-            pol = np.zeros(0, bool)
-        if trig.size:
-            tl = _last_value(code == 6, rest, trig, np.uint16(self.time_low))
-            th = _last_value(is_high, high_full, trig, np.int64(carried_high), compressed=True)
-            trig_t = (th | tl) * 1000
-            trig_edge = (rest[trig] & 1).astype(np.uint8)
-        else:
-            trig_t = np.zeros(0, np.int64)
-            trig_edge = np.zeros(0, np.uint8)
-        self._carry(code, rest, highs, roll, is_v12, is_v8)
-        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t_ns.astype(np.int64),
-                             pol.astype(bool), trig_t.astype(np.int64), trig_edge)
+        last_low = _last_index(code == 6, index)
 
-    def _expand(self, code, rest, pos, r, y, t_ns, is_v12, is_v8):
-        """Events of ADDR_X, VECT_12 and VECT_8 words at ``pos``, in word and bit order."""
-        kind = code[pos]
-        is_single = kind == 2
-        step = np.where(kind == 4, 12, np.where(kind == 5, 8, 0))
-        base_mask = code == 3
-        base = _last_value(base_mask, rest, pos,
-                           np.uint16(self.base_x | (self.vector_polarity << 11)))
-        # Vector base: the last VECT_BASE_X advanced by every vector word since.
-        advance = np.cumsum(step) - step
-        at_base = _last_value(base_mask, np.cumsum(np.where(is_v12, 12, np.where(is_v8, 8, 0)
-                                                            )), pos, np.int64(0))
-        has_base = _last_value(base_mask, np.ones(code.shape[0], bool), pos, False)
-        offset = np.where(has_base, advance - at_base, advance)
-        valid = np.where(is_single, 1, r & np.uint16(0x0FFF))
-        valid = np.where(kind == 5, valid & 0xFF, valid)
-        bits = ((valid[:, None] >> np.arange(12, dtype=np.uint16)) & 1).astype(bool)
-        rows, cols = np.nonzero(bits)
-        single = is_single[rows]
-        x = np.where(single, r[rows] & 0x7FF, (base[rows] & 0x7FF) + offset[rows] + cols)
-        pol = np.where(single, (r[rows] >> 11) & 1, (base[rows] >> 11) & 1)
-        return x, y[rows], t_ns[rows], pol
+        def time_ns(at: np.ndarray) -> np.ndarray:
+            k = np.searchsorted(high_at, at, side='right') - 1
+            high = np.where(k >= 0, full_high[np.maximum(k, 0)] if highs.size else 0,
+                            carried_high)
+            ll = last_low[at]
+            low = np.where(ll >= 0, rest[ll], self.time_low).astype(np.int64)
+            return (high | low) * 1000
 
-    def _carry(self, code, rest, highs, roll, is_v12, is_v8) -> None:
-        """State for the next packet."""
+        word, y, x, pol = _expand_words(code, rest, self._codes, self.state)
+        keep, outside = _keep_inside(x, y, width, height)
+        if outside:
+            word, x, y, pol = word[keep], x[keep], y[keep], pol[keep]
+        t_ns = time_ns(word)
+        trig = np.flatnonzero(code == 10)
+        trig_t = time_ns(trig) if trig.size else np.zeros(0, np.int64)
+        trig_edge = (rest[trig] & 1).astype(np.uint8)
         if highs.size:
             self.time_high = int(highs[-1])
             self.rollovers = int(roll[-1])
-        last = _last_index(code == 6)
-        if last >= 0:
-            self.time_low = int(rest[last])
-        last = _last_index(code == 0)
-        if last >= 0:
-            self.y = int(rest[last] & 0x7FF)
-        last = _last_index(code == 3)
-        if last >= 0:
-            self.vector_polarity = int((rest[last] >> 11) & 1)
-            self.base_x = int(rest[last] & 0x7FF)
-        start = max(last, 0)
-        self.base_x += 12 * int(np.count_nonzero(is_v12[start:])) + 8 * int(
-            np.count_nonzero(is_v8[start:]))
+        if last_low[-1] >= 0:
+            self.time_low = int(rest[last_low[-1]])
+        if packet_words is None:
+            packet_counts = np.array([word.shape[0]])
+        else:
+            packet_counts = np.diff(np.searchsorted(word, np.concatenate(
+                [[0], np.cumsum(packet_words)]), side='left'))
+        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t_ns, pol.astype(bool),
+                             trig_t, trig_edge, outside, packet_counts.astype(np.int64))
 
     def _update_high(self, highs: np.ndarray) -> None:
         for h in highs.tolist():
@@ -421,12 +489,18 @@ class Evt3Decoder:
             self.time_high = int(h)
 
 
+def _empty_with_counts(packets: int) -> DecodedEvents:
+    e = DecodedEvents.empty()
+    return DecodedEvents(e.x, e.y, e.t_ns, e.polarity, e.trigger_t_ns, e.trigger_edge, 0,
+                         np.zeros(packets, np.int64))
+
+
 _DECODERS = {'libcaer_cmp': LibcaerCmpDecoder, 'libcaer': LibcaerDecoder, 'evt3': Evt3Decoder,
              'mono': MonoDecoder}
 ENCODINGS = tuple(_DECODERS)
 
 
-def make_decoder(encoding: str):
+def make_decoder(encoding: str) -> _Codec:
     """A new decoder for ``encoding``; raises DecodeError for unknown encodings."""
     try:
         return _DECODERS[encoding]()

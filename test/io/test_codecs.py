@@ -134,11 +134,13 @@ def test_dvs_event_array_parse_matches_and_catches_truncation(events):
 
 def test_events_outside_the_sensor_are_dropped_and_counted():
     dec = EventStreamDecoder('dvs_msgs/msg/EventArray')
-    raw = serialize_dvs_event_array(0, 'c', 346, 260, np.array([5, 400], np.uint16),
-                                    np.array([5, 5], np.uint16), np.array([10, 20]),
-                                    np.array([True, False]))
+    x = np.arange(20, dtype=np.uint16)
+    y = np.full(20, 5, np.uint16)
+    x[3] = 400
+    raw = serialize_dvs_event_array(0, 'c', 346, 260, x, y, np.arange(20), x % 2 == 0)
     batch = dec.decode(raw)
-    assert len(batch) == 1 and dec.counters.outside_sensor == 1
+    assert len(batch) == 19 and dec.counters.outside_sensor == 1
+    assert (dec.width, dec.height) == (346, 260)
 
 
 def test_batched_evt3_decoding_equals_packet_by_packet(shared_data):
