@@ -12,9 +12,10 @@ import cv2
 import numpy as np
 
 from ibec3_ros.core.calibration import CalibrationResult, calibrate
-from ibec3_ros.core.corners import BoardDetection, _order, object_points
+from ibec3_ros.core.corners import BoardDetection, order_grid, object_points
 from ibec3_ros.core.simulator import SimulationResult, render_intensity
-from ibec3_ros.core.views import ViewDatabase
+from ibec3_ros.config import Ibec3Config
+from ibec3_ros.core.pipeline import view_database
 
 __all__ = ['render_frame', 'frame_calibration']
 
@@ -43,7 +44,8 @@ def frame_calibration(sim: SimulationResult, *, rate_hz: float = 25.0, exposure_
     board = spec.board
     rng = np.random.default_rng(seed)
     rays = cam.pixel_rays()
-    db = ViewDatabase(board.cols, board.rows, cam.width, cam.height)
+    db = view_database(Ibec3Config(board_cols=board.cols, board_rows=board.rows), cam.width,
+                       cam.height)
     detected = 0
     flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
     for k, t in enumerate(np.arange(exposure_s + 1e-3, spec.duration_s, 1.0 / rate_hz)):
@@ -52,7 +54,7 @@ def frame_calibration(sim: SimulationResult, *, rate_hz: float = 25.0, exposure_
         if not found:
             continue
         detected += 1
-        grid = _order(corners.reshape(board.rows, board.cols, 2).astype(np.float64))
+        grid = order_grid(corners.reshape(board.rows, board.cols, 2).astype(np.float64))
         det = BoardDetection(grid.reshape(-1, 2), board.cols, board.rows, 0.0, 0.0, 0.0, 0.0,
                              1.0, np.zeros(2), np.zeros(2))
         # Time of the view: the middle of the exposure (only for reporting).

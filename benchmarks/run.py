@@ -96,7 +96,7 @@ def bench_accuracy() -> dict:
         for window in iter_windows(sim.events, window_s=cfg.window_s,
                                    overlap=cfg.window_overlap):
             session.process(window)
-        paper_like = session._calibrate()
+        paper_like = session.calibrate(require_ready=False, refine_passes=0)
         result = session.calibrate(require_ready=False)
         seconds = time.perf_counter() - start
         ev_err = errors(sim.camera, result.camera)
@@ -383,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = sorted(set(args.sections) - set(SECTIONS))
     if unknown:
         parser.error(f'unknown sections {unknown}')
-    from ibec3_ros.core._allocator import keep_freed_memory
+    from ibec3_ros.core.allocator import keep_freed_memory
     keep_freed_memory()
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     for name in args.sections or list(SECTIONS):

@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format='%(levelname)s %(name)s: %(message)s')
-    from .core._allocator import keep_freed_memory
+    from .core.allocator import keep_freed_memory
     keep_freed_memory()
     try:
         return {'calibrate': _calibrate, 'info': _info, 'simulate': _simulate,

@@ -9,7 +9,8 @@ and its flags. Neither repeats a default.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,22 @@ import yaml
 from .errors import ConfigError
 from .resources import config_path
 
-__all__ = ['Parameter', 'PARAMETERS', 'Ibec3Config', 'load_config', 'load_defaults']
+__all__ = ['Parameter', 'PARAMETERS', 'Ibec3Config', 'load_config', 'load_defaults',
+           'MAX_SENSOR_SIDE', 'check_sensor_size']
+
+# The largest sensors made today are 1280 x 960; 4096 leaves room and keeps one IWE of
+# the sensor below 128 MB (a claim of 65535 x 65535 would ask for 32 GiB).
+MAX_SENSOR_SIDE = 4096
+
+
+def check_sensor_size(width: int, height: int) -> None:
+    """Raise ConfigError unless a configured sensor size is usable (0 x 0: from messages)."""
+    if (width > 0) != (height > 0):
+        raise ConfigError(f'sensor size {width}x{height}: set both sensor_width and '
+                          'sensor_height, or neither (0 takes them from the messages)')
+    if not (0 <= width <= MAX_SENSOR_SIDE and 0 <= height <= MAX_SENSOR_SIDE):
+        raise ConfigError(f'sensor size {width}x{height}: each side must be at most '
+                          f'{MAX_SENSOR_SIDE} pixels')
 
 
 @dataclass(frozen=True)
@@ -82,8 +98,10 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
        choices=('auto', 'dvs_msgs/msg/EventArray', 'event_camera_msgs/msg/EventPacket')),
     _P('event_qos', str, 'Reliability of the event subscription; auto is best effort unless '
        'every publisher is reliable.', choices=('auto', 'best_effort', 'reliable')),
-    _P('sensor_width', int, 'Sensor width in pixels; 0 takes it from the messages.', 0, 65535),
-    _P('sensor_height', int, 'Sensor height in pixels; 0 takes it from the messages.', 0, 65535),
+    _P('sensor_width', int, 'Sensor width in pixels; 0 takes it from the messages.', 0,
+       MAX_SENSOR_SIDE),
+    _P('sensor_height', int, 'Sensor height in pixels; 0 takes it from the messages.', 0,
+       MAX_SENSOR_SIDE),
     _P('buffer_max_events', int, 'Events buffered before the oldest are dropped.', 1e5, 5e8),
     _P('buffer_max_s', float, 'Seconds of events buffered before the oldest are dropped.',
        0.2, 60.0),
@@ -169,8 +187,8 @@ def _read_params_file(path: Path) -> dict[str, Any]:
     return merged
 
 
-def load_defaults() -> dict[str, Any]:
-    """Defaults of every parameter, from the installed ``config/ibec3.yaml``."""
+@lru_cache(maxsize=1)
+def _defaults() -> dict[str, Any]:
     values = _read_params_file(config_path())
     missing = sorted(set(PARAMETERS) - set(values))
     if missing:
@@ -178,72 +196,81 @@ def load_defaults() -> dict[str, Any]:
     return {name: PARAMETERS[name].check(values[name]) for name in PARAMETERS}
 
 
-_DEFAULTS = load_defaults()
+def load_defaults() -> dict[str, Any]:
+    """Defaults of every parameter, from the installed ``config/ibec3.yaml`` (read once)."""
+    return dict(_defaults())
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Ibec3Config:
-    """Every parameter of ibec3_ros, validated. Defaults are those of config/ibec3.yaml."""
+    """Every parameter of ibec3_ros, validated.
 
-    event_topic: str = _DEFAULTS['event_topic']
-    event_type: str = _DEFAULTS['event_type']
-    event_qos: str = _DEFAULTS['event_qos']
-    sensor_width: int = _DEFAULTS['sensor_width']
-    sensor_height: int = _DEFAULTS['sensor_height']
-    buffer_max_events: int = _DEFAULTS['buffer_max_events']
-    buffer_max_s: float = _DEFAULTS['buffer_max_s']
-    max_pending_windows: int = _DEFAULTS['max_pending_windows']
-    worker_threads: int = _DEFAULTS['worker_threads']
-    camera_name: str = _DEFAULTS['camera_name']
-    output_path: str = _DEFAULTS['output_path']
-    set_camera_info_service: str = _DEFAULTS['set_camera_info_service']
-    status_period_s: float = _DEFAULTS['status_period_s']
-    publish_detections: bool = _DEFAULTS['publish_detections']
-    board_cols: int = _DEFAULTS['board_cols']
-    board_rows: int = _DEFAULTS['board_rows']
-    square_size_m: float = _DEFAULTS['square_size_m']
-    window_s: float = _DEFAULTS['window_s']
-    window_overlap: float = _DEFAULTS['window_overlap']
-    min_events: int = _DEFAULTS['min_events']
-    corner_window_fraction: float = _DEFAULTS['corner_window_fraction']
-    objective: str = _DEFAULTS['objective']
-    r1_epsilon: float = _DEFAULTS['r1_epsilon']
-    objective_sigma_px: float = _DEFAULTS['objective_sigma_px']
-    max_speed_px_s: float = _DEFAULTS['max_speed_px_s']
-    max_fit_events: int = _DEFAULTS['max_fit_events']
-    min_speed_px_s: float = _DEFAULTS['min_speed_px_s']
-    min_motion_gain: float = _DEFAULTS['min_motion_gain']
-    max_edge_width_px: float = _DEFAULTS['max_edge_width_px']
-    max_axis_angle_deg: float = _DEFAULTS['max_axis_angle_deg']
-    corner_quality_level: float = _DEFAULTS['corner_quality_level']
-    tau_spacing: float = _DEFAULTS['tau_spacing']
-    tau_orthogonality: float = _DEFAULTS['tau_orthogonality']
-    max_snap_fraction: float = _DEFAULTS['max_snap_fraction']
-    max_homography_residual: float = _DEFAULTS['max_homography_residual']
-    coverage_min_distance: float = _DEFAULTS['coverage_min_distance']
-    min_views: int = _DEFAULTS['min_views']
-    ready_views: int = _DEFAULTS['ready_views']
-    max_views: int = _DEFAULTS['max_views']
-    distortion_model: str = _DEFAULTS['distortion_model']
-    fix_k3: bool = _DEFAULTS['fix_k3']
-    outlier_mads: float = _DEFAULTS['outlier_mads']
-    refine_passes: int = _DEFAULTS['refine_passes']
+    ``Ibec3Config(**values)`` takes any parameters by name; the rest are the defaults of
+    ``config/ibec3.yaml``, which is read the first time a configuration is made (not at
+    import).
+    """
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            object.__setattr__(self, f.name, PARAMETERS[f.name].check(getattr(self, f.name)))
+    event_topic: str
+    event_type: str
+    event_qos: str
+    sensor_width: int
+    sensor_height: int
+    buffer_max_events: int
+    buffer_max_s: float
+    max_pending_windows: int
+    worker_threads: int
+    camera_name: str
+    output_path: str
+    set_camera_info_service: str
+    status_period_s: float
+    publish_detections: bool
+    board_cols: int
+    board_rows: int
+    square_size_m: float
+    window_s: float
+    window_overlap: float
+    min_events: int
+    corner_window_fraction: float
+    objective: str
+    r1_epsilon: float
+    objective_sigma_px: float
+    max_speed_px_s: float
+    max_fit_events: int
+    min_speed_px_s: float
+    min_motion_gain: float
+    max_edge_width_px: float
+    max_axis_angle_deg: float
+    corner_quality_level: float
+    tau_spacing: float
+    tau_orthogonality: float
+    max_snap_fraction: float
+    max_homography_residual: float
+    coverage_min_distance: float
+    min_views: int
+    ready_views: int
+    max_views: int
+    distortion_model: str
+    fix_k3: bool
+    outlier_mads: float
+    refine_passes: int
+
+    def __init__(self, **values: Any) -> None:
+        unknown = sorted(set(values) - set(PARAMETERS))
+        if unknown:
+            raise ConfigError(f'unknown parameters {unknown}')
+        merged = {**_defaults(), **values}
+        for name, spec in PARAMETERS.items():
+            object.__setattr__(self, name, spec.check(merged[name]))
         if self.ready_views < self.min_views:
             raise ConfigError('ready_views must be at least min_views')
+        check_sensor_size(self.sensor_width, self.sensor_height)
 
     def updated(self, **changes: Any) -> 'Ibec3Config':
         """Return a copy with some parameters changed (validated)."""
-        unknown = sorted(set(changes) - set(PARAMETERS))
-        if unknown:
-            raise ConfigError(f'unknown parameters {unknown}')
-        return replace(self, **changes)
+        return Ibec3Config(**{**self.as_dict(), **changes})
 
     def as_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {name: getattr(self, name) for name in PARAMETERS}
 
 
 if set(f.name for f in fields(Ibec3Config)) != set(PARAMETERS):  # pragma: no cover
@@ -263,4 +290,4 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> Ibec3Config
         if unknown:
             raise ConfigError(f'{path}: unknown parameters {unknown}')
     values.update({k: v for k, v in overrides.items() if v is not None})
-    return Ibec3Config().updated(**values)
+    return Ibec3Config(**values)

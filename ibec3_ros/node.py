@@ -1,27 +1,20 @@
 """``ibec3_node``: live calibration of an event camera while a person waves a checkerboard.
 
-Subscribes (raw, best effort) to the driver's event stream, cuts it into sliding
-windows in a worker thread, runs the IBEC3 pipeline, shows what it accepts on
-``~/iwe`` and ``~/detections``, reports progress on ``~/status`` and writes the
-camera_info YAML when ``~/calibrate`` is called. Every name is relative, so
-namespaces and remapping work as usual.
-
-Callbacks only append serialized messages to a bounded buffer; the worker decodes,
-windows and processes. When the worker falls behind, the oldest pending windows are
-dropped and counted; memory stays bounded and the executor is never blocked.
+ROS glue around :class:`~ibec3_ros.live.LiveFeeder`, which does the work: the raw
+subscription hands it serialized messages, its worker threads decode, window and
+process them, and the node publishes what they produce (``~/iwe``, ``~/detections``),
+reports ``~/status`` and serves ``~/calibrate`` and ``~/reset``. Every name is relative,
+so namespaces and remapping work as usual.
 """
 
 from __future__ import annotations
 
-from collections import deque
-import os
 from pathlib import Path
 import signal
 import threading
 import time
 
 import cv2
-import numpy as np
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -37,43 +30,31 @@ from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
 from .config import PARAMETERS, Ibec3Config, load_defaults
-from .core._allocator import keep_freed_memory
-from .core.camera_info import CameraInfo, write_camera_info
+from .core.allocator import keep_freed_memory
 from .core.draw import draw_window
-from .core.events import WindowCutter
 from .core.iwe import normalize_to_uint8
-from .core.pipeline import CalibrationSession, WindowResult
-from .errors import CalibrationError, CameraInfoError, ConfigError
+from .errors import ConfigError
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
-from .io.decode import EventStreamDecoder
+from .live import LiveFeeder, default_output_path
+from .ros_messages import camera_info_message, image_message, message_class
 
 __all__ = ['Ibec3Node', 'main']
 
-# Bytes per event of each message type, to bound the raw buffer by an event count.
-_BYTES_PER_EVENT = {DVS_EVENT_ARRAY: 16, EVENT_PACKET: 4}
-
-
-def _message_class(type_name: str):
-    """The rclpy message class of a supported event type (ImportError if not installed)."""
-    if type_name == DVS_EVENT_ARRAY:
-        from dvs_msgs.msg import EventArray
-        return EventArray
-    if type_name == EVENT_PACKET:
-        from event_camera_msgs.msg import EventPacket
-        return EventPacket
-    raise ValueError(f'unsupported event type {type_name}')
+# The event subscription's depth: drivers send up to 1000 packets a second.
+_EVENT_QOS_DEPTH = 1000
+# How long ~/calibrate waits for the driver's SetCameraInfo answer.
+_SET_CAMERA_INFO_TIMEOUT_S = 2.0
 
 
 def _descriptor(name: str) -> ParameterDescriptor:
     spec = PARAMETERS[name]
-    desc = ParameterDescriptor(description=spec.description,
-                               read_only=False)
+    desc = ParameterDescriptor(description=spec.description, read_only=False)
+    constraints = []
     if spec.choices:
-        desc.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+        constraints.append('one of: ' + ', '.join(spec.choices))
     if not spec.runtime:
-        desc.additional_constraints = (desc.additional_constraints + '; ' if
-                                       desc.additional_constraints else '') + \
-            'takes effect at start-up'
+        constraints.append('takes effect at start-up')
+    desc.additional_constraints = '; '.join(constraints)
     if spec.kind is float and spec.low is not None and spec.high is not None:
         desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
                                                         to_value=float(spec.high), step=0.0)]
@@ -81,53 +62,6 @@ def _descriptor(name: str) -> ParameterDescriptor:
         desc.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high),
                                            step=1)]
     return desc
-
-
-def image_message(array: np.ndarray, encoding: str, stamp, frame_id: str) -> Image:
-    """A sensor_msgs/Image from a uint8 array (mono8 or bgr8), without cv_bridge."""
-    msg = Image()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.height, msg.width = int(array.shape[0]), int(array.shape[1])
-    msg.encoding = encoding
-    msg.is_bigendian = 0
-    msg.step = int(array.strides[0])
-    msg.data = np.ascontiguousarray(array).tobytes()
-    return msg
-
-
-def camera_info_message(info: CameraInfo, stamp, frame_id: str) -> CameraInfoMsg:
-    msg = CameraInfoMsg()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    cam = info.camera
-    msg.width, msg.height = cam.width, cam.height
-    msg.distortion_model = cam.model
-    msg.d = [float(v) for v in cam.D]
-    msg.k = [float(v) for v in cam.K.ravel()]
-    msg.r = [float(v) for v in info.R.ravel()]
-    msg.p = [float(v) for v in info.P.ravel()]
-    return msg
-
-
-class _RateCounter:
-    """Events per second over a sliding few seconds."""
-
-    def __init__(self, span_s: float = 2.0) -> None:
-        self.span_s = span_s
-        self.samples: deque[tuple[float, int]] = deque()
-
-    def add(self, count: int) -> None:
-        now = time.monotonic()
-        self.samples.append((now, count))
-        while self.samples and now - self.samples[0][0] > self.span_s:
-            self.samples.popleft()
-
-    def rate(self) -> float:
-        if len(self.samples) < 2:
-            return 0.0
-        span = self.samples[-1][0] - self.samples[0][0]
-        return sum(c for _, c in list(self.samples)[1:]) / span if span > 0 else 0.0
 
 
 class Ibec3Node(Node):
@@ -145,23 +79,10 @@ class Ibec3Node(Node):
             self.get_logger().fatal(f'invalid parameters: {err}')
             raise
         self.add_on_set_parameters_callback(self._on_set_parameters)
-
-        self._lock = threading.Lock()
-        self._raw: deque[tuple[int, bytes]] = deque()
-        self._raw_bytes = 0
-        self._wake = threading.Event()
-        self._stop = threading.Event()
-        self._session: CalibrationSession | None = None
-        self._decoder: EventStreamDecoder | None = None
-        self._cutter = WindowCutter(self.config.window_s, self.config.window_overlap)
-        self._pending_windows: deque = deque()
-        self._counters = {'messages_received': 0, 'messages_dropped': 0, 'windows_received': 0,
-                          'windows_dropped': 0, 'events_dropped': 0, 'worker_errors': 0}
-        self._latencies_ms: deque[float] = deque(maxlen=200)
-        self._process_ms: deque[float] = deque(maxlen=200)
-        self._event_rate = _RateCounter()
+        self.feeder: LiveFeeder | None = None
         self._subscription = None
-        self._event_type: str | None = None
+        self._stop = threading.Event()
+        self._workers: list[threading.Thread] = []
         self._last_warning: dict[str, float] = {}
 
         # Reliable, shallow: rqt_image_view (reliable) and best-effort viewers both match.
@@ -173,6 +94,8 @@ class Ibec3Node(Node):
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self._pub_info = self.create_publisher(CameraInfoMsg, '~/camera_info', latched)
+        # Services may wait (calibration, the driver's answer): their own group, so the
+        # subscription and the timers always have an executor thread.
         services = ReentrantCallbackGroup()
         self.create_service(Trigger, '~/calibrate', self._on_calibrate, callback_group=services)
         self.create_service(Trigger, '~/reset', self._on_reset, callback_group=services)
@@ -182,19 +105,11 @@ class Ibec3Node(Node):
             self._set_info_client = self.create_client(
                 SetCameraInfo, self.config.set_camera_info_service, callback_group=services)
         self._timer_group = MutuallyExclusiveCallbackGroup()
+        self._events_group = MutuallyExclusiveCallbackGroup()
         self.create_timer(self.config.status_period_s, self._publish_status,
                           callback_group=self._timer_group)
         self._resolve_timer = None
         self._setup_subscription()
-        # Workers: each drains the buffer (one at a time) and processes windows. numpy and
-        # OpenCV release the GIL in their loops, so on real cores more workers help; on
-        # this project's machine (two vCPUs on one core) one is fastest, the default.
-        self._drain_lock = threading.Lock()
-        self._workers = [threading.Thread(target=self._work, name=f'ibec3_worker{k}',
-                                          daemon=True)
-                         for k in range(self.config.worker_threads)]
-        for worker in self._workers:
-            worker.start()
         self.get_logger().info(
             f'waiting for events on {self.resolve_topic_name(self.config.event_topic)} '
             f'({self.config.event_type}); board {self.config.board_cols}x'
@@ -241,223 +156,94 @@ class Ibec3Node(Node):
 
     def _subscribe(self, type_name: str, reliable: bool) -> bool:
         try:
-            cls = _message_class(type_name)
+            cls = message_class(type_name)
         except ImportError:
             self._warn('import', f'{type_name} is not installed (see README: interface '
                        'packages); cannot subscribe')
             return False
-        qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+        qos = QoSProfile(depth=_EVENT_QOS_DEPTH, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE if reliable else
                          ReliabilityPolicy.BEST_EFFORT)
-        self._event_type = type_name
-        self._decoder = EventStreamDecoder(type_name, width=self.config.sensor_width,
-                                           height=self.config.sensor_height)
-        self._subscription = self.create_subscription(cls, self.config.event_topic,
-                                                      self._on_events, qos, raw=True)
+        self.feeder = LiveFeeder(self.config, type_name)
+        self._workers = [threading.Thread(target=self.feeder.work, name=f'ibec3_worker{k}',
+                                          args=(self._stop, self._publish_result,
+                                                self._on_worker_error), daemon=True)
+                         for k in range(self.config.worker_threads)]
+        for worker in self._workers:
+            worker.start()
+        self._subscription = self.create_subscription(
+            cls, self.config.event_topic, self.feeder.push, qos, raw=True,
+            callback_group=self._events_group)
         self.get_logger().info(f'subscribed to {self._subscription.topic_name} as {type_name} '
                                f'({"reliable" if reliable else "best effort"})')
         return True
 
-    def _on_events(self, data: bytes) -> None:
-        """Only buffer: decoding and processing happen in the worker."""
-        now = time.monotonic_ns()
-        cfg = self.config
-        limit_bytes = cfg.buffer_max_events * _BYTES_PER_EVENT.get(self._event_type, 8)
-        with self._lock:
-            self._raw.append((now, data))
-            self._raw_bytes += len(data)
-            self._counters['messages_received'] += 1
-            while self._raw and (self._raw_bytes > limit_bytes or
-                                 now - self._raw[0][0] > cfg.buffer_max_s * 1e9):
-                _, old = self._raw.popleft()
-                self._raw_bytes -= len(old)
-                self._counters['messages_dropped'] += 1
-        self._wake.set()
+    # ------------------------------------------------------------------ outputs
 
-    # ------------------------------------------------------------------ worker
-
-    def _work(self) -> None:
-        while not self._stop.is_set():
-            self._wake.wait(0.1)
-            self._wake.clear()
-            try:
-                self._drain_raw()
-                while not self._stop.is_set():
-                    with self._lock:
-                        if not self._pending_windows:
-                            break
-                        window = self._pending_windows.popleft()
-                        more = bool(self._pending_windows)
-                    if more:
-                        self._wake.set()  # let another worker take the next one
-                    self._process(window)
-                    self._drain_raw()
-            except Exception as err:  # never let the worker die: count and keep going
-                self._counters['worker_errors'] += 1
-                self._warn('worker', f'worker error (counted, continuing): {err!r}')
-
-    def _drain_raw(self) -> None:
-        if not self._drain_lock.acquire(blocking=False):
-            return  # another worker is draining: it will queue the windows
-        try:
-            self._drain_raw_locked()
-        finally:
-            self._drain_lock.release()
-
-    def _drain_raw_locked(self) -> None:
-        with self._lock:
-            raw = list(self._raw)
-            self._raw.clear()
-            self._raw_bytes = 0
-        if not raw or self._decoder is None:
-            return
-        cfg = self.config
-        for batch in self._decoder.decode_many([data for _, data in raw]):
-            self._event_rate.add(len(batch))
-            if self._session is None:
-                self._session = CalibrationSession(cfg, batch.width, batch.height)
-            elif (batch.width, batch.height) != (self._session.width, self._session.height):
-                self._warn('size', f'sensor size changed to {batch.width}x{batch.height}; '
-                           'ignoring those events')
-                continue
-            windows = self._cutter.push(batch)
-            if self._cutter.pending_events > cfg.buffer_max_events:
-                last = batch.t0_ns + int(batch.t[-1] * 1e9)
-                dropped = self._cutter.drop_before(last - int(cfg.buffer_max_s * 1e9))
-                self._counters['events_dropped'] += dropped
-            with self._lock:
-                self._counters['windows_received'] += len(windows)
-                self._pending_windows.extend(windows)
-                while len(self._pending_windows) > cfg.max_pending_windows:
-                    self._pending_windows.popleft()
-                    self._counters['windows_dropped'] += 1
-
-    def _process(self, window) -> None:
-        session = self._session
-        if session is None:
-            return
-        start = time.perf_counter()
-        result = session.process(window)
-        self._process_ms.append(1e3 * (time.perf_counter() - start))
-        end_ns = window.events.t0_ns + int(round(window.t_end * 1e9))
+    def _publish_result(self, result, window) -> None:
         stamp = rclpy.time.Time(nanoseconds=window.t_ref_ns).to_msg()
+        frame = self.config.camera_name
         if result.accepted and result.iwe is not None:
             self._pub_iwe.publish(image_message(normalize_to_uint8(result.iwe), 'mono8', stamp,
-                                                self.config.camera_name))
-        now_ns = self.get_clock().now().nanoseconds
-        if abs(now_ns - end_ns) < 60e9:  # only meaningful for live (ROS-time) streams
-            self._latencies_ms.append((now_ns - end_ns) * 1e-6)
+                                                frame))
         if self.config.publish_detections and self._pub_det.get_subscription_count() > 0:
-            self._pub_det.publish(image_message(self._detection_image(result), 'bgr8', stamp,
-                                                self.config.camera_name))
+            det = result.detection
+            session = self.feeder.session
+            image = draw_window(result.iwe, corners=None if det is None else det.corners,
+                                cols=self.config.board_cols, rows=self.config.board_rows,
+                                velocity_px_s=None if result.motion is None else
+                                result.motion.velocity_px_s, window_s=self.config.window_s,
+                                reason=result.reason,
+                                coverage=session.coverage() if session else None)
+            self._pub_det.publish(image_message(image, 'bgr8', stamp, frame))
 
-    def _detection_image(self, result: WindowResult) -> np.ndarray:
-        det = result.detection
-        return draw_window(result.iwe, corners=None if det is None else det.corners,
-                           cols=self.config.board_cols, rows=self.config.board_rows,
-                           velocity_px_s=None if result.motion is None else
-                           result.motion.velocity_px_s, window_s=self.config.window_s,
-                           reason=result.reason,
-                           coverage=self._session.coverage() if self._session else None)
-
-    # ------------------------------------------------------------------ status
+    def _on_worker_error(self, err: Exception) -> None:
+        self._warn('worker', f'worker error (counted, continuing): {err!r}')
 
     def _publish_status(self) -> None:
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
         status = DiagnosticStatus()
         status.name = f'{self.get_name()}: event camera calibration'
         status.hardware_id = self.config.camera_name
-        values: list[tuple[str, str]] = []
-        session = self._session
-        with self._lock:
-            counters = dict(self._counters)
-            pending = len(self._pending_windows)
-        dec = self._decoder
-        values.append(('event_type', self._event_type or 'waiting for a publisher'))
-        values.append(('event_rate_hz', f'{self._event_rate.rate():.0f}'))
-        for key, value in counters.items():
-            values.append((key, str(value)))
-        values.append(('windows_pending', str(pending)))
-        if dec is not None:
-            c = dec.counters
-            values += [('events_decoded', str(c.events)), ('lost_packets', str(c.lost_packets)),
-                       ('bad_messages', str(c.bad_messages)),
-                       ('unknown_encoding', str(c.unknown_encoding)),
-                       ('events_outside_sensor', str(c.outside_sensor))]
-        values += [('time_resets', str(self._cutter.time_resets)),
-                   ('time_jumps', str(self._cutter.time_jumps))]
-        if self._latencies_ms:
-            values.append(('latency_ms_median', f'{np.median(self._latencies_ms):.0f}'))
-        if self._process_ms:
-            values.append(('process_ms_median', f'{np.median(self._process_ms):.1f}'))
-        ready = False
-        if session is not None:
-            st = session.stats
-            cov = session.coverage()
-            ready = cov.ready
-            values += [('windows_processed', str(st.windows_processed)),
-                       ('windows_accepted', str(st.windows_accepted)),
-                       ('views_kept', str(cov.views))]
-            for reason, count in sorted(st.rejections.items()):
-                values.append((f'rejected.{reason}', str(count)))
-            for name, value in cov.as_dict().items():
-                values.append((f'coverage.{name}', f'{value:.2f}'))
-            values.append(('calibration_ready', str(ready).lower()))
-            if cov.missing:
-                values.append(('missing', cov.missing))
-            status.message = ('ready to calibrate: call ~/calibrate' if ready else
-                              f'collecting views ({cov.views} kept): {cov.missing}')
-        else:
+        if self.feeder is None:
+            status.level = DiagnosticStatus.OK
             status.message = 'waiting for events'
-        problems = counters['windows_dropped'] or counters['worker_errors'] or (
-            dec is not None and (dec.counters.bad_messages or dec.counters.lost_packets))
-        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
-        status.values = [KeyValue(key=k, value=v) for k, v in values]
+            status.values = [KeyValue(key='event_type', value='waiting for a publisher')]
+        else:
+            report = self.feeder.status()
+            status.level = bytes([report.level])
+            status.message = report.message
+            status.values = [KeyValue(key=k, value=v) for k, v in report.values]
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status]
         self._pub_status.publish(msg)
 
     # ------------------------------------------------------------------ services
 
-    def _output_path(self) -> Path:
-        if self.config.output_path:
-            return Path(os.path.expanduser(self.config.output_path))
-        ros_home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
-        return Path(ros_home) / 'camera_info' / f'{self.config.camera_name}.yaml'
-
     def _on_calibrate(self, request, response):
-        session = self._session
-        if session is None:
-            response.success = False
-            response.message = 'no events received yet'
+        if self.feeder is None:
+            response.success, response.message = False, 'no events received yet'
             return response
-        try:
-            result = session.calibrate()
-            info = CameraInfo.from_camera(result.camera, self.config.camera_name)
-            path = write_camera_info(self._output_path(), info)
-        except (CalibrationError, CameraInfoError, OSError) as err:
-            response.success = False
-            response.message = str(err)
-            self.get_logger().warn(f'calibration refused: {err}')
+        path = (Path(self.config.output_path).expanduser() if self.config.output_path
+                else default_output_path(self.config.camera_name))
+        outcome = self.feeder.calibrate(path, self.config.camera_name)
+        response.success, response.message = outcome.success, outcome.message
+        if not outcome.success:
+            self.get_logger().warn(f'calibration refused: {outcome.message}')
             return response
         stamp = self.get_clock().now().to_msg()
-        self._pub_info.publish(camera_info_message(info, stamp, self.config.camera_name))
-        cam = result.camera
-        summary = (f'RMS {result.rms_px:.3f} px over {len(result.views_used)} views; '
-                   f'fx {cam.fx:.2f} fy {cam.fy:.2f} cx {cam.cx:.2f} cy {cam.cy:.2f}; '
-                   f'written to {path}')
+        self._pub_info.publish(camera_info_message(outcome.info, stamp, self.config.camera_name))
         if self._set_info_client is not None:
-            summary += '; ' + self._send_camera_info(info)
-        self.get_logger().info('calibrated: ' + summary)
-        response.success = True
-        response.message = summary
+            response.message += '; ' + self._send_camera_info(outcome.info)
+        self.get_logger().info('calibrated: ' + response.message)
         return response
 
-    def _send_camera_info(self, info: CameraInfo) -> str:
+    def _send_camera_info(self, info) -> str:
+        """Send the result to the driver; wait a little for its answer (never for long)."""
         from sensor_msgs.srv import SetCameraInfo
         client = self._set_info_client
         name = self.config.set_camera_info_service
-        if not client.wait_for_service(timeout_sec=1.0):
+        if not client.service_is_ready():
             return f'{name} not available'
         req = SetCameraInfo.Request()
         req.camera_info = camera_info_message(info, self.get_clock().now().to_msg(),
@@ -465,14 +251,17 @@ class Ibec3Node(Node):
         future = client.call_async(req)
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
-        if not done.wait(5.0):
-            return f'{name} did not answer'
+        if not done.wait(_SET_CAMERA_INFO_TIMEOUT_S):
+            future.add_done_callback(lambda f: self.get_logger().info(
+                f'{name} answered late: {"accepted" if f.result().success else "refused"}'))
+            return (f'{name} did not answer within {_SET_CAMERA_INFO_TIMEOUT_S:.0f} s (the '
+                    'YAML is written; its answer will be logged)')
         res = future.result()
         return f'{name}: ' + ('accepted' if res.success else f'refused ({res.status_message})')
 
     def _on_reset(self, request, response):
-        if self._session is not None:
-            self._session.reset()
+        if self.feeder is not None:
+            self.feeder.reset()
         response.success = True
         response.message = 'views cleared'
         return response
@@ -494,8 +283,8 @@ class Ibec3Node(Node):
         except ConfigError as err:
             return SetParametersResult(successful=False, reason=str(err))
         self.config = config
-        if self._session is not None:
-            self._session.reconfigure(config)
+        if self.feeder is not None:
+            self.feeder.reconfigure(config)
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ misc
@@ -508,7 +297,8 @@ class Ibec3Node(Node):
 
     def stop_worker(self, timeout_s: float = 1.5) -> None:
         self._stop.set()
-        self._wake.set()
+        if self.feeder is not None:
+            self.feeder.wake()
         deadline = time.monotonic() + timeout_s
         for worker in self._workers:
             worker.join(max(0.0, deadline - time.monotonic()))
@@ -531,7 +321,9 @@ def main(args: list[str] | None = None) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node = None
-    executor = MultiThreadedExecutor(num_threads=2)
+    # Threads: the event subscription, the timers and the services each get one, so a
+    # long calibration never holds the others up.
+    executor = MultiThreadedExecutor(num_threads=4)
     spinner = None
     try:
         node = Ibec3Node()

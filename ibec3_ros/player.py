@@ -44,7 +44,7 @@ def play_bag(path: str | Path, *, topic: str | None = None, remap: str | None = 
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from .node import _message_class
+    from .ros_messages import message_class
 
     if rate <= 0:
         raise ValueError('--rate must be positive')
@@ -54,7 +54,7 @@ def play_bag(path: str | Path, *, topic: str | None = None, remap: str | None = 
     node = rclpy.create_node('ibec3_player')
     try:
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        pub = node.create_publisher(_message_class(info.msgtype), remap or info.name, qos)
+        pub = node.create_publisher(message_class(info.msgtype), remap or info.name, qos)
         deadline = time.monotonic() + wait_subscriber_s
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.05)

@@ -96,7 +96,7 @@ def test_bad_input_is_counted_and_good_data_still_calibrates(processes, sim_bags
     status = last_status(processes, f'/{ns}/ibec3/status')['values']
     assert int(status['bad_messages']) >= 2
     assert int(status['unknown_encoding']) >= 1
-    assert int(status['events_outside_sensor']) >= 500
+    assert int(status['events_dropped.outside_sensor']) >= 500
     assert int(status['time_resets']) + int(status['time_jumps']) >= 1
     player = processes(python('-m', 'ibec3_ros.cli', 'play', sim_bags['packet']))
     player.wait_for('^done', 60)
@@ -121,3 +121,33 @@ def test_parameters_change_at_run_time_within_their_ranges(processes, tmp_path):
     assert not verdict['tau_spacing']['successful']
     assert verdict['distortion_model']['successful']
     assert out['values'] == [12, 8, 0.1, 'equidistant']
+
+
+def test_a_slow_driver_and_concurrent_calibrations_never_stall_the_node(processes, sim_bags,
+                                                                        tmp_path):
+    import time
+    ns = 'slow'
+    driver = processes(helper('set_camera_info_server.py', '/slow/set_camera_info', 8))
+    driver.wait_for('^ready', 30)
+    start_node(processes, ns, '/event_camera/events', tmp_path / 'c.yaml',
+               ['-p', 'set_camera_info_service:=/slow/set_camera_info', '-p', 'min_views:=6',
+                '-p', 'ready_views:=6'])
+    player = processes(python('-m', 'ibec3_ros.cli', 'play', sim_bags['packet']))
+    player.wait_for('^done', 60)
+    status = processes(helper('echo_status.py', f'/{ns}/ibec3/status'))
+    status.wait_for('^STATUS ', 20)
+    start = time.monotonic()
+    calls = [processes(helper('call_trigger.py', f'/{ns}/ibec3/calibrate', 60))
+             for _ in range(2)]
+    results = [json.loads(c.wait_for('^RESULT ', 90).string[len('RESULT '):]) for c in calls]
+    end = time.monotonic()
+    ok = [r for r in results if r['success']]
+    busy = [r for r in results if not r['success']]
+    assert len(ok) == 1 and 'did not answer within' in ok[0]['message'], results
+    assert len(busy) == 1 and 'already running' in busy[0]['message'], results
+    # The status timer kept its 2 Hz while a calibration waited for the slow driver.
+    stamps = [json.loads(ln[len('STATUS '):])['t'] for ln in status.lines
+              if ln.startswith('STATUS ')]
+    during = [t for t in stamps if start + 1.0 <= t <= end]
+    assert end - start > 3.0
+    assert len(during) >= 0.6 * 2 * (end - start - 1.0), (len(during), end - start)

@@ -48,13 +48,17 @@ from .camera import CameraModel
 
 __all__ = [
     'CornerParams', 'BoardDetection', 'DetectionResult', 'detect_board', 'object_points',
-    'outer_corners', 'warn_if_square', 'refine_corners',
+    'outer_corners', 'warn_if_square', 'refine_corners', 'homography_residual', 'order_grid',
 ]
 
 
 @dataclass(frozen=True)
 class CornerParams:
     """Options of :func:`detect_board`.
+
+    The first five come from the configuration and have no defaults here
+    (``config/ibec3.yaml`` is their one source; :func:`ibec3_ros.core.pipeline.corner_params`
+    builds them); the others are this detector's own constants.
 
     Attributes
     ----------
@@ -91,17 +95,17 @@ class CornerParams:
         Smallest grid spacing accepted, pixels.
     """
 
-    quality_level: float = 0.01
+    quality_level: float
+    max_snap_fraction: float
+    tau_spacing: float
+    tau_orthogonality: float
+    max_homography_residual: float
     candidates_factor: float = 3.0
     min_distance_px: float = 4.0
     response_smoothing_px: float = 2.0
     smoothing_px: float = 1.0
-    max_snap_fraction: float = 0.3
     min_snapped_fraction: float = 0.9
-    tau_spacing: float = 0.1
-    tau_orthogonality: float = 0.2
     detrend_spacing: bool = True
-    max_homography_residual: float = 0.06
     symmetry_radius_fraction: float = 0.4
     min_symmetry: float = 0.5
     min_spacing_px: float = 6.0
@@ -558,7 +562,7 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
     return c, symmetry
 
 
-def _homography_residual(grid: np.ndarray, camera: CameraModel | None) -> float:
+def homography_residual(grid: np.ndarray, camera: CameraModel | None) -> float:
     """Largest distance of a corner from the grid's least-squares homography, pixels."""
     rows, cols = grid.shape[:2]
     pts = grid.reshape(-1, 2)
@@ -574,7 +578,7 @@ def _homography_residual(grid: np.ndarray, camera: CameraModel | None) -> float:
     return float(np.max(np.hypot(*(proj - pts).T)))
 
 
-def _order(grid: np.ndarray) -> np.ndarray:
+def order_grid(grid: np.ndarray) -> np.ndarray:
     """Re-index a (rows, cols, 2) grid: fixed handedness, first corner well defined.
 
     Handedness: det[col direction, row direction] > 0 in image coordinates (x right,
@@ -598,7 +602,7 @@ def detect_board(
     *,
     cols: int,
     rows: int,
-    params: CornerParams = CornerParams(),
+    params: CornerParams,
     camera: CameraModel | None = None,
 ) -> DetectionResult:
     """Find the inner corners of a cols x rows checkerboard on a signed IWE.
@@ -698,11 +702,11 @@ def detect_board(
     refined = refined.reshape(rows, cols, 2)
     if np.any(symmetry < params.min_symmetry):
         return DetectionResult(None, 'grid_incomplete', cands)
-    residual = _homography_residual(refined, camera)
+    residual = homography_residual(refined, camera)
     if residual > params.max_homography_residual * spacing and (
             camera is not None or residual > 2 * params.max_homography_residual * spacing):
         return DetectionResult(None, 'homography_inconsistent', cands)
-    ordered = _order(refined)
+    ordered = order_grid(refined)
     col_dir = np.mean(ordered[:, 1:] - ordered[:, :-1], axis=(0, 1))
     row_dir = np.mean(ordered[1:] - ordered[:-1], axis=(0, 1))
     detection = BoardDetection(

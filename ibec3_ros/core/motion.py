@@ -4,14 +4,16 @@ The velocity v (px/s) maximizes the contrast of the IWE of the window's events w
 to the window's middle (eq. 4). The objective is the paper's R1 (eq. 6, after
 Stoffregen and Kleeman) or the IWE's variance.
 
-Search, coarse to fine, so that the fit cannot lock onto a wrong local optimum:
+Search, coarse to fine, so that the fit cannot lock onto a wrong local optimum
+(``_PYRAMID``):
 
-1. a grid of velocities on a 16x downsampled count image, all grid points voted in one
+1. a grid of velocities on a 32x downsampled count image, all grid points voted in one
    ``np.bincount`` (velocities x events), over the whole allowed speed range;
-2. a finer local grid at 4x downsampling around the best point;
+2. local grids of +-4 steps at 8x and of +-2 steps at 2x downsampling around the best
+   point so far (and around the previous window's velocity when that is elsewhere);
 3. L-BFGS on the full-resolution objective with its analytic gradient (the chain rule
    through bilinear voting, :class:`~ibec3_ros.core.iwe.BilinearVotes`), started from
-   the better of the grid's best and the previous window's velocity (warm start).
+   the best grid point.
 
 Events are subsampled (evenly, which keeps the time distribution) where it does not
 cost accuracy: to a few thousand for the grids and to ``max_events`` for L-BFGS.
@@ -34,10 +36,50 @@ from scipy.optimize import minimize
 
 from .iwe import BilinearVotes, warp_events
 
-__all__ = ['MotionFit', 'PlanarFlow', 'fit_velocity', 'refine_planar_flow', 'contrast',
-           'OBJECTIVES']
+__all__ = ['MotionFit', 'MotionParams', 'PlanarFlow', 'fit_velocity', 'refine_planar_flow',
+           'contrast', 'OBJECTIVES']
 
 OBJECTIVES = ('r1', 'variance')
+
+
+@dataclass(frozen=True)
+class MotionParams:
+    """Options of the contrast maximization.
+
+    No defaults here: ``config/ibec3.yaml`` is their one source
+    (:func:`ibec3_ros.core.pipeline.motion_params` builds them from a configuration).
+
+    Attributes
+    ----------
+    objective : {'r1', 'variance'}
+        Contrast measure: R1 of eq. 6 or the IWE's variance.
+    epsilon : float
+        R1's constant, in (0, 1).
+    sigma_px : float
+        Gaussian smoothing of the IWE inside the objective, pixels.
+    max_speed_px_s : float
+        Largest speed the coarse grid searches, pixels per second.
+    max_events : int
+        Events used by the local optimizer (evenly subsampled above it).
+    """
+
+    objective: str
+    epsilon: float
+    sigma_px: float
+    max_speed_px_s: float
+    max_events: int
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f'unknown objective {self.objective!r}; expected one of '
+                             f'{OBJECTIVES}')
+        if not 0 < self.epsilon < 1:
+            raise ValueError(f'epsilon must be in (0, 1), got {self.epsilon}')
+
+    @property
+    def contrast_options(self) -> dict:
+        """Keyword arguments of :func:`contrast`."""
+        return dict(objective=self.objective, epsilon=self.epsilon, sigma_px=self.sigma_px)
 
 
 @dataclass(frozen=True)
@@ -99,8 +141,7 @@ def _objective(image: np.ndarray, kind: str, epsilon: float) -> tuple[float, np.
 def contrast(
     x: np.ndarray, y: np.ndarray, dt_s: np.ndarray, weights: np.ndarray | None,
     velocity_px_s: np.ndarray, shape: tuple[int, int], *,
-    objective: str = 'r1', epsilon: float = 0.5, sigma_px: float = 1.0,
-    with_gradient: bool = False,
+    objective: str, epsilon: float, sigma_px: float, with_gradient: bool = False,
 ) -> float | tuple[float, np.ndarray]:
     """Contrast of the IWE for one velocity, optionally with d(contrast)/dv.
 
@@ -208,11 +249,7 @@ def fit_velocity(
     *,
     t_ref: float,
     shape: tuple[int, int],
-    objective: str = 'r1',
-    epsilon: float = 0.5,
-    sigma_px: float = 1.0,
-    max_speed_px_s: float = 2500.0,
-    max_events: int = 20000,
+    params: MotionParams,
     grid_events: int = 1500,
     initial_velocity_px_s: np.ndarray | None = None,
     signed: bool = True,
@@ -228,20 +265,13 @@ def fit_velocity(
         Reference time (seconds, same base as ``t``), normally the window's middle.
     shape : (int, int)
         Sensor (height, width).
-    objective : {'r1', 'variance'}
-        Contrast measure: R1 of eq. 6 or the IWE's variance.
-    epsilon : float
-        R1's constant.
-    sigma_px : float
-        Gaussian smoothing of the IWE inside the objective, pixels.
-    max_speed_px_s : float
-        Largest speed the coarse grid searches, pixels per second.
-    max_events : int
-        Events used by the local optimizer (evenly subsampled above it).
+    params : MotionParams
+        Objective, speed range and event budget.
     grid_events : int
         Events used by each coarse grid.
     initial_velocity_px_s : (2,) array_like, optional
-        Warm start (e.g. the previous window's velocity); used if it beats the grid.
+        Warm start (e.g. the previous window's velocity): the finer grids search around
+        it too when it lies away from the coarse grid's best point.
     signed : bool
         Polarity-weighted IWE (eq. 5) in the objective.
 
@@ -249,14 +279,11 @@ def fit_velocity(
     -------
     MotionFit
     """
-    if objective not in OBJECTIVES:
-        raise ValueError(f'unknown objective {objective!r}; expected one of {OBJECTIVES}')
-    if not 0 < epsilon < 1:
-        raise ValueError(f'epsilon must be in (0, 1), got {epsilon}')
     n = x.shape[0]
     dt = (t_ref - t)
     weights_all = p.astype(np.float32) if signed else None
-    kwargs = dict(objective=objective, epsilon=epsilon, sigma_px=sigma_px)
+    kwargs = params.contrast_options
+    max_speed_px_s = params.max_speed_px_s
     zero = np.zeros(2)
     if n < 10:
         return MotionFit(zero, 0.0, 0.0, 0, n)
@@ -292,7 +319,7 @@ def fit_velocity(
 
     # 3: L-BFGS at full resolution on a subsample, velocity scaled to pixels of
     # displacement at the window's ends so that the problem is well conditioned.
-    sub, xs, ys = _dithered_subsample(x, y, max_events)
+    sub, xs, ys = _dithered_subsample(x, y, params.max_events)
     dts = dt[sub]
     ws = None if weights_all is None else weights_all[sub]
     start = best
@@ -315,7 +342,7 @@ def fit_velocity(
         velocity = start
     # Sharpness against zero motion by the IWE's variance, whatever the objective: R1's
     # empty-pixel term would make the ratio depend on the event count.
-    variance = dict(objective='variance', epsilon=epsilon, sigma_px=sigma_px)
+    variance = {**kwargs, 'objective': 'variance'}
     full = contrast(xs, ys, dts, ws, velocity, shape, **variance)
     zero_value = contrast(xs, ys, dts, ws, zero, shape, **variance)
     return MotionFit(velocity_px_s=np.asarray(velocity, dtype=float), contrast=float(full),
@@ -388,10 +415,8 @@ def refine_planar_flow(
     velocity_px_s: np.ndarray,
     centre_px: np.ndarray,
     radius_px: float,
-    objective: str = 'r1',
-    epsilon: float = 0.5,
-    sigma_px: float = 1.0,
-    max_events: int = 20000,
+    params: MotionParams,
+    max_events: int,
     max_iterations: int = 60,
     ftol: float = 1e-6,
 ) -> PlanarFlow:
@@ -419,11 +444,16 @@ def refine_planar_flow(
         Centre of the expansion (the board's centre), pixels.
     radius_px : float
         Typical distance of the board's corners from the centre, pixels.
+    params : MotionParams
+        Objective and its smoothing (the speed range is not used).
+    max_events : int
+        Events used (evenly subsampled above it).
 
     Returns
     -------
     PlanarFlow
     """
+    sigma_px = params.sigma_px
     sub, xs, ys = _dithered_subsample(x, y, max_events)
     dt = (t_ref - t[sub]).astype(np.float32)
     ws = p[sub].astype(np.float32)
@@ -448,7 +478,7 @@ def refine_planar_flow(
         image = votes.image().astype(np.float32)
         if sigma_px > 0:
             image = cv2.GaussianBlur(image, (0, 0), sigma_px, borderType=cv2.BORDER_CONSTANT)
-        value, grad_image = _objective(image, objective, epsilon)
+        value, grad_image = _objective(image, params.objective, params.epsilon)
         grad_image = grad_image.astype(np.float32)
         if sigma_px > 0:
             grad_image = cv2.GaussianBlur(grad_image, (0, 0), sigma_px,

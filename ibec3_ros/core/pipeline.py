@@ -25,12 +25,13 @@ from .camera import CameraModel, Rectifier
 from .corners import BoardDetection, CornerParams, detect_board, object_points, warn_if_square
 from .events import EventBatch, EventWindow
 from .iwe import compute_iwe, normalize_to_uint8
-from .motion import MotionFit, fit_velocity
+from .motion import MotionFit, MotionParams, fit_velocity
 from .quality import WindowQuality, measure_quality, motion_axis_angle_deg
 from .refine import refine_view
 from .views import Coverage, ViewDatabase
 
-__all__ = ['WindowResult', 'process_window', 'CalibrationSession', 'corner_params']
+__all__ = ['WindowResult', 'process_window', 'CalibrationSession', 'corner_params',
+           'motion_params', 'view_database']
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +93,20 @@ def corner_params(config: Ibec3Config) -> CornerParams:
                         max_homography_residual=config.max_homography_residual)
 
 
+def motion_params(config: Ibec3Config) -> MotionParams:
+    """Contrast maximization options from the configuration."""
+    return MotionParams(objective=config.objective, epsilon=config.r1_epsilon,
+                        sigma_px=config.objective_sigma_px,
+                        max_speed_px_s=config.max_speed_px_s, max_events=config.max_fit_events)
+
+
+def view_database(config: Ibec3Config, width: int, height: int) -> ViewDatabase:
+    """An empty view database with the configuration's coverage rules."""
+    return ViewDatabase(config.board_cols, config.board_rows, width, height,
+                        min_distance=config.coverage_min_distance, min_views=config.min_views,
+                        ready_views=config.ready_views, max_views=config.max_views)
+
+
 def process_window(window: EventWindow, config: Ibec3Config, *,
                    previous_velocity_px_s: np.ndarray | None = None,
                    camera: CameraModel | None = None) -> WindowResult:
@@ -125,10 +140,7 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
         return done('too_few_events')
     t0 = time.perf_counter()
     motion = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=window.t_ref, shape=shape,
-                          objective=config.objective, epsilon=config.r1_epsilon,
-                          sigma_px=config.objective_sigma_px,
-                          max_speed_px_s=config.max_speed_px_s,
-                          max_events=config.max_fit_events,
+                          params=motion_params(config),
                           initial_velocity_px_s=previous_velocity_px_s)
     t1 = time.perf_counter()
     timings['motion'] = 1e3 * (t1 - t0)
@@ -191,10 +203,7 @@ class CalibrationSession:
         self.width = int(width)
         self.height = int(height)
         warn_if_square(config.board_cols, config.board_rows)
-        self.views = ViewDatabase(config.board_cols, config.board_rows, self.width, self.height,
-                                  min_distance=config.coverage_min_distance,
-                                  min_views=config.min_views, ready_views=config.ready_views,
-                                  max_views=config.max_views)
+        self.views = view_database(config, self.width, self.height)
         self.stats = SessionStats()
         self.estimate: CameraModel | None = None
         self._estimate_views = 0
@@ -203,6 +212,8 @@ class CalibrationSession:
         self.last_views: list = []
         self.refined_views = 0
         self._estimating: threading.Thread | None = None
+        # Bumped by reset(): work started before a reset must not write its result after.
+        self._generation = 0
 
     def reconfigure(self, config: Ibec3Config) -> None:
         """Apply changed thresholds; a different board or sensor starts the views over."""
@@ -215,10 +226,8 @@ class CalibrationSession:
             self.views.ready_views = config.ready_views
             self.views.max_views = config.max_views
             if board_changed:
-                self.views = ViewDatabase(config.board_cols, config.board_rows, self.width,
-                                          self.height, config.coverage_min_distance,
-                                          config.min_views, config.ready_views, config.max_views)
-                self.estimate = None
+                self.views = view_database(config, self.width, self.height)
+                self._forget_locked()
 
     def process(self, window: EventWindow) -> WindowResult:
         """Process one window and update views and counters."""
@@ -229,14 +238,18 @@ class CalibrationSession:
             config = self.config
             previous = self._previous_velocity
             estimate = self.estimate
+            generation = self._generation
         result = process_window(window, config, previous_velocity_px_s=previous,
                                 camera=estimate)
         with self._lock:
             self.stats.windows_processed += 1
+            if result.reason is not None:
+                self.stats.rejections[result.reason] += 1
+            if generation != self._generation:
+                return result   # reset meanwhile: this window belongs to the old run
             if result.motion is not None and result.reason not in ('no_motion_gain',):
                 self._previous_velocity = result.motion.velocity_px_s
             if result.reason is not None:
-                self.stats.rejections[result.reason] += 1
                 return result
             self.stats.windows_accepted += 1
             outcome = self.views.offer(result.detection, sharpness_px=result.quality.edge_width_px,
@@ -255,48 +268,61 @@ class CalibrationSession:
         return result
 
     def _maybe_update_estimate(self) -> None:
-        """Refresh the interim camera estimate every 20 new views (enables strict checks).
-
-        Runs in a background thread so that a live stream is not held up; windows use
-        whichever estimate is current when they start.
-        """
+        """Refresh the interim camera estimate every 20 new views (enables strict checks)."""
         n = len(self.views)
         if n < max(self.config.min_views, 20) or n < self._estimate_views + 20:
             return
-        if self._estimating is not None and self._estimating.is_alive():
-            return
-        self._estimate_views = n
-        corners = [v.corners for v in self.views.views]
+        self.update_estimate()
 
-        def estimate():
-            try:
-                camera = self._calibrate(corners).camera
-            except CalibrationError:
-                return
-            with self._lock:
-                self.estimate = camera
+    def update_estimate(self) -> threading.Thread | None:
+        """Start an interim calibration of the current views in a background thread.
 
-        self._estimating = threading.Thread(target=estimate, name='ibec3_estimate', daemon=True)
-        self._estimating.start()
+        A live stream is not held up: windows use whichever estimate is current when
+        they start. An estimate that finishes after :meth:`reset` is discarded. Returns
+        the thread (None if one is already running).
+        """
+        with self._lock:
+            if self._estimating is not None and self._estimating.is_alive():
+                return None
+            self._estimate_views = len(self.views)
+            corners = [v.corners for v in self.views.views]
+            generation = self._generation
+            config = self.config
+
+            def estimate():
+                try:
+                    camera = self._calibrate(corners, config).camera
+                except CalibrationError:
+                    return
+                with self._lock:
+                    if generation == self._generation:
+                        self.estimate = camera
+
+            self._estimating = threading.Thread(target=estimate, name='ibec3_estimate',
+                                                daemon=True)
+            self._estimating.start()
+            return self._estimating
 
     def coverage(self) -> Coverage:
         with self._lock:
             return self.views.coverage()
 
     def reset(self) -> None:
-        """Forget all views (counters are kept)."""
+        """Forget all views, the interim estimate and the last velocity (counters are kept)."""
         with self._lock:
             self.views.clear()
-            self.estimate = None
-            self._estimate_views = 0
-            self.last_result = None
+            self._forget_locked()
 
-    def _calibrate(self, corners: list[np.ndarray] | None = None,
-                   config: Ibec3Config | None = None) -> CalibrationResult:
-        cfg = config or self.config
+    def _forget_locked(self) -> None:
+        self._generation += 1
+        self.estimate = None
+        self._estimate_views = 0
+        self._previous_velocity = None
+        self.last_result = None
+        self.last_views = []
+
+    def _calibrate(self, corners: list[np.ndarray], cfg: Ibec3Config) -> CalibrationResult:
         obj = object_points(cfg.board_cols, cfg.board_rows, cfg.square_size_m)
-        if corners is None:
-            corners = [v.corners for v in self.views.views]
         return calibrate(corners, obj, (self.width, self.height),
                          model=cfg.distortion_model, fix_k3=cfg.fix_k3,
                          min_views=min(cfg.min_views, len(corners)) or 1,
@@ -316,7 +342,8 @@ class CalibrationSession:
                     continue
                 try:
                     r = refine_view(view.events, view.t_ref, view.corners, cfg.board_cols,
-                                    cfg.board_rows, view.velocity_px_s, rectifier)
+                                    cfg.board_rows, view.velocity_px_s, rectifier,
+                                    motion=motion_params(cfg), corner=corner_params(cfg))
                 except (ValueError, cv2.error, np.linalg.LinAlgError) as err:
                     # A view refinement cannot handle keeps its first corners.
                     log.warning('refinement of view %d failed: %s', view.window_index, err)
@@ -329,8 +356,16 @@ class CalibrationSession:
             result = self._calibrate(corners, cfg)
         return result, refined_count
 
-    def calibrate(self, *, require_ready: bool = True) -> CalibrationResult:
+    def calibrate(self, *, require_ready: bool = True, refine_passes: int | None = None
+                  ) -> CalibrationResult:
         """Calibrate from the kept views.
+
+        Parameters
+        ----------
+        require_ready : bool
+            Refuse unless the coverage is complete (or there are ``ready_views``).
+        refine_passes : int, optional
+            Override the configuration's ``refine_passes`` (0: the paper's corners only).
 
         Raises
         ------
@@ -346,12 +381,16 @@ class CalibrationSession:
             # live stream keeps being processed meanwhile.
             views = list(self.views.views)
             cfg = self.config
+            generation = self._generation
+        if refine_passes is not None:
+            cfg = cfg.updated(refine_passes=refine_passes)
         result = self._calibrate([v.corners for v in views], cfg)
         refined = 0
         if cfg.refine_passes > 0:
             result, refined = self._refine(result, views, cfg)
         with self._lock:
-            self.refined_views = refined
-            self.last_result = result
-            self.last_views = views
+            if generation == self._generation:
+                self.refined_views = refined
+                self.last_result = result
+                self.last_views = views
         return result

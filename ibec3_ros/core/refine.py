@@ -21,12 +21,16 @@ import cv2
 import numpy as np
 
 from .camera import Rectifier
-from .corners import _homography_residual, refine_corners
+from .corners import CornerParams, homography_residual, refine_corners
 from .events import EventBatch
 from .iwe import accumulate
-from .motion import refine_planar_flow
+from .motion import MotionParams, refine_planar_flow
 
-__all__ = ['RefinedView', 'refine_view']
+__all__ = ['RefinedView', 'refine_view', 'REFINE_MAX_EVENTS']
+
+# Events of a view the planar-flow fit uses: more than a window's velocity fit, because
+# ten coefficients are fitted once per view, not two per window.
+REFINE_MAX_EVENTS = 20000
 
 
 @dataclass(frozen=True)
@@ -51,8 +55,8 @@ def _jacobian(rectifier: Rectifier, point: np.ndarray) -> np.ndarray:
 
 
 def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int, rows: int,
-                velocity_px_s: np.ndarray, rectifier: Rectifier, *, sigma_px: float = 1.0,
-                symmetry_radius_fraction: float = 0.4, min_symmetry: float = 0.5,
+                velocity_px_s: np.ndarray, rectifier: Rectifier, *, motion: MotionParams,
+                corner: CornerParams, max_events: int = REFINE_MAX_EVENTS,
                 max_homography_residual_px: float = 0.5, max_move_fraction: float = 0.25
                 ) -> RefinedView:
     """Re-locate a view's corners on an IWE compensated by planar flow in undistorted space.
@@ -70,6 +74,12 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
         Fitted velocity of the window in sensor pixels per second (starting point).
     rectifier : Rectifier
         Undistortion by the current calibration.
+    motion : MotionParams
+        Objective of the flow fit (as for the windows' velocities).
+    corner : CornerParams
+        Smoothing and X-junction test of the corners (as for detection).
+    max_events : int
+        Events the flow fit uses (evenly subsampled above it).
 
     Returns
     -------
@@ -102,20 +112,20 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
     v0 = _jacobian(rectifier, sensor_centre) @ np.asarray(velocity_px_s, dtype=float)
     flow = refine_planar_flow(ux, uy, events.t, events.p, t_ref=t_ref, shape=shape,
                               velocity_px_s=v0, centre_px=centre, radius_px=radius,
-                              sigma_px=sigma_px)
+                              params=motion, max_events=max_events)
     xw, yw = flow.warp(ux, uy, t_ref - events.t)
     iwe = accumulate(xw, yw, events.p, shape).astype(np.float32)
-    smooth = cv2.GaussianBlur(iwe, (0, 0), sigma_px)
+    smooth = cv2.GaussianBlur(iwe, (0, 0), corner.smoothing_px)
     grid = start.reshape(rows, cols, 2)
     spacing = 0.5 * (np.mean(np.hypot(*np.moveaxis(np.diff(grid, axis=0), -1, 0)))
                      + np.mean(np.hypot(*np.moveaxis(np.diff(grid, axis=1), -1, 0))))
-    refined, symmetry = refine_corners(smooth, start, symmetry_radius_fraction * spacing)
+    refined, symmetry = refine_corners(smooth, start, corner.symmetry_radius_fraction * spacing)
     moved = float(np.max(np.hypot(*(refined - start).T)))
-    if np.any(symmetry < min_symmetry):
+    if np.any(symmetry < corner.min_symmetry):
         return RefinedView(None, 'grid_incomplete', moved_px=moved)
     if moved > max_move_fraction * spacing:
         return RefinedView(None, 'corners_moved', moved_px=moved)
-    residual = _homography_residual(refined.reshape(rows, cols, 2), None)
+    residual = homography_residual(refined.reshape(rows, cols, 2), None)
     if residual > max_homography_residual_px:
         return RefinedView(None, 'homography_inconsistent', residual, moved)
     return RefinedView(rectifier.to_sensor(refined + offset), None, residual, moved)

@@ -34,6 +34,7 @@ __all__ = [
     'BoardSpec', 'SensorSpec', 'MotionSpec', 'SimulationSpec', 'Trajectory', 'LinearTrajectory',
     'SimulationResult',
     'PRESETS', 'preset', 'simulate', 'render_intensity', 'board_object_points',
+    'rotation_matrix',
 ]
 
 
@@ -192,7 +193,7 @@ def board_object_points(board: BoardSpec) -> np.ndarray:
     return pts
 
 
-def _rotation(rx: float, ry: float, rz: float) -> np.ndarray:
+def rotation_matrix(rx: float, ry: float, rz: float) -> np.ndarray:
     """Rotation matrix Rz @ Ry @ Rx for angles in radians."""
     cx, sx = np.cos(rx), np.sin(rx)
     cy, sy = np.cos(ry), np.sin(ry)
@@ -327,7 +328,7 @@ class Trajectory(_TrajectoryBase):
         ry = tilt * self._eval(self._waves['ry'], t)
         rz = np.radians(m.roll_offset_deg) + np.radians(m.roll_deg) * self._eval(
             self._waves['rz'], t)
-        R = _rotation(rx, ry, rz)
+        R = rotation_matrix(rx, ry, rz)
         T = center_cam - R @ self.center_board
         return R, T
 

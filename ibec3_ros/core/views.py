@@ -126,6 +126,9 @@ class Coverage:
 class ViewDatabase:
     """The views kept for calibration.
 
+    The limits come from the configuration (``config/ibec3.yaml``; see
+    :func:`ibec3_ros.core.pipeline.view_database`).
+
     Parameters
     ----------
     cols, rows : int
@@ -146,10 +149,10 @@ class ViewDatabase:
     rows: int
     width: int
     height: int
-    min_distance: float = 0.2
-    min_views: int = 10
-    ready_views: int = 40
-    max_views: int = 80
+    min_distance: float
+    min_views: int
+    ready_views: int
+    max_views: int
     views: list[View] = field(default_factory=list)
 
     def offer(self, detection: BoardDetection, *, sharpness_px: float, t_ref_ns: int,

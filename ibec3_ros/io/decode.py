@@ -29,19 +29,17 @@ from typing import Sequence
 import numpy as np
 
 from ..core.events import EventBatch
-from ..errors import ConfigError, DecodeError
+from ..config import MAX_SENSOR_SIDE, check_sensor_size
+from ..errors import DecodeError
 from .cdr import (DVS_EVENT_ARRAY, EVENT_PACKET, EventPacket, parse_dvs_event_array,
                   parse_event_packet)
 from .codecs import COORDINATE_LIMITS, DecodedEvents, make_decoder
 
-__all__ = ['EventStreamDecoder', 'StreamCounters', 'EVENT_MESSAGE_TYPES', 'MAX_SENSOR_SIDE',
-           'MAX_SEQ_GAP', 'SIZE_CONFIRMATIONS', 'check_sensor_size']
+__all__ = ['EventStreamDecoder', 'StreamCounters', 'EVENT_MESSAGE_TYPES', 'MAX_SEQ_GAP',
+           'SIZE_CONFIRMATIONS']
 
 EVENT_MESSAGE_TYPES = (DVS_EVENT_ARRAY, EVENT_PACKET)
 
-# The largest sensors made today are 1280 x 960; 4096 leaves room and keeps one IWE of
-# the sensor below 128 MB (a claim of 65535 x 65535 would ask for 32 GiB).
-MAX_SENSOR_SIDE = 4096
 # Packets lost in a row before a jump in seq counts as the sender restarting.
 MAX_SEQ_GAP = 100_000
 # Messages in a row that must declare (and fit) a new sensor size before it is used.
@@ -51,16 +49,6 @@ SIZE_CONFIRMATIONS = 10
 _FIT_FRACTION = 0.9
 
 _DVS_LIMIT = (65536, 65536)
-
-
-def check_sensor_size(width: int, height: int) -> None:
-    """Raise ConfigError unless a configured sensor size is usable (0 x 0: from messages)."""
-    if (width > 0) != (height > 0):
-        raise ConfigError(f'sensor size {width}x{height}: set both sensor_width and '
-                          'sensor_height, or neither (0 takes them from the messages)')
-    if not (0 <= width <= MAX_SENSOR_SIDE and 0 <= height <= MAX_SENSOR_SIDE):
-        raise ConfigError(f'sensor size {width}x{height}: each side must be at most '
-                          f'{MAX_SENSOR_SIDE} pixels')
 
 
 @dataclass
@@ -118,7 +106,7 @@ class EventStreamDecoder:
     ------
     DecodeError
         An unsupported message type.
-    ConfigError
+    ~ibec3_ros.errors.ConfigError
         Only one of width and height set, or a side above :data:`MAX_SENSOR_SIDE`.
     """
 

@@ -8,7 +8,7 @@ from ibec3_ros.core.camera import CameraModel, ray_error
 from ibec3_ros.core.camera_info import (CameraInfo, from_yaml, read_camera_info, to_yaml,
                                         write_camera_info)
 from ibec3_ros.core.corners import object_points
-from ibec3_ros.core.simulator import _rotation
+from ibec3_ros.core.simulator import rotation_matrix
 from ibec3_ros.errors import CalibrationError, CameraInfoError
 
 CAMERAS = {
@@ -28,7 +28,7 @@ def synthetic_views(camera, n=30, noise=0.05, seed=0):
     centre = np.array([0.105, 0.075, 0])
     views = []
     while len(views) < n:
-        R = _rotation(*np.radians(rng.uniform([-35, -35, -40], [35, 35, 40])))
+        R = rotation_matrix(*np.radians(rng.uniform([-35, -35, -40], [35, 35, 40])))
         z = rng.uniform(0.3, 0.7) if camera.model != 'equidistant' else rng.uniform(0.2, 0.4)
         xy = rng.uniform(-0.6, 0.6, 2) * z
         pts = (obj - centre) @ R.T + [xy[0], xy[1], z]

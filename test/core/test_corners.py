@@ -5,23 +5,29 @@ import pytest
 
 from ibec3_ros.core import simulator as S
 from ibec3_ros.core.camera import CameraModel
-from ibec3_ros.core.corners import _order, detect_board, object_points, warn_if_square
+from ibec3_ros.core.corners import order_grid, detect_board, object_points, warn_if_square
 from ibec3_ros.core.iwe import compute_iwe
+from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.motion import fit_velocity
+from ibec3_ros.core.pipeline import corner_params, motion_params
+
+CONFIG = Ibec3Config()
+CORNERS = corner_params(CONFIG)
 
 
 def _view(roll_deg, velocity, position=(0.0, 0.0), camera=None, seed=4):
     cam = camera or CameraModel(346, 260, np.array([[290., 0, 173], [0, 290, 130], [0, 0, 1]]),
                                 np.zeros(5))
     spec = S.SimulationSpec(camera=cam, duration_s=0.2, seed=seed)
-    R = S._rotation(np.radians(10), np.radians(-8), np.radians(roll_deg))
+    R = S.rotation_matrix(np.radians(10), np.radians(-8), np.radians(roll_deg))
     vel = np.array([*velocity, 0.0])
     T0 = np.array([*position, 0.6]) - R @ np.array([0.105, 0.075, 0]) - vel * 0.1
     traj = S.LinearTrajectory(spec, R, T0, vel)
     ev = S.simulate(spec, trajectory=traj).events
     lo, hi = np.searchsorted(ev.t, [0.05, 0.15])
     w = ev.slice(lo, hi)
-    fit = fit_velocity(w.x, w.y, w.t, w.p, t_ref=0.1, shape=(260, 346))
+    fit = fit_velocity(w.x, w.y, w.t, w.p, t_ref=0.1, shape=(260, 346),
+                       params=motion_params(CONFIG))
     iwe = compute_iwe(w.x, w.y, w.t, w.p, velocity_px_s=fit.velocity_px_s, t_ref=0.1,
                       shape=(260, 346))
     return iwe, traj.project_corners(0.1)
@@ -38,7 +44,7 @@ def _match(corners, truth):
 @pytest.mark.parametrize('roll', [25, -30, 70])
 def test_corners_subpixel_against_truth(roll):
     iwe, truth = _view(roll, (0.3, 0.2))
-    result = detect_board(iwe, cols=8, rows=6)
+    result = detect_board(iwe, cols=8, rows=6, params=CORNERS)
     assert result.ok, result.reason
     c = _match(result.detection.corners, truth)
     err = c - truth
@@ -49,7 +55,7 @@ def test_corners_subpixel_against_truth(roll):
 
 def test_order_is_row_major_with_fixed_handedness():
     iwe, truth = _view(25, (0.3, 0.2))
-    det = detect_board(iwe, cols=8, rows=6).detection
+    det = detect_board(iwe, cols=8, rows=6, params=CORNERS).detection
     col, row = det.col_direction, det.row_direction
     assert col[0] * row[1] - col[1] * row[0] > 0       # same handedness as the board's axes
     assert col[0] > 0
@@ -64,7 +70,7 @@ def test_order_handles_any_in_plane_rotation():
         rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
         g = base @ rot.T + 100
         for variant in (g, g[::-1], g[:, ::-1], g[::-1, ::-1]):
-            out = _order(variant.copy())
+            out = order_grid(variant.copy())
             col = np.mean(out[:, 1:] - out[:, :-1], axis=(0, 1))
             row = np.mean(out[1:] - out[:-1], axis=(0, 1))
             assert col[0] * row[1] - col[1] * row[0] > 0
@@ -75,7 +81,7 @@ def test_order_handles_any_in_plane_rotation():
 def test_motion_along_a_board_axis_finds_no_crossings_or_is_flagged():
     from ibec3_ros.core.quality import motion_axis_angle_deg
     iwe, _ = _view(0, (0.4, 0.0))
-    result = detect_board(iwe, cols=8, rows=6)
+    result = detect_board(iwe, cols=8, rows=6, params=CORNERS)
     if result.ok:  # corners found: the pipeline must then reject by the axis angle
         d = result.detection
         assert motion_axis_angle_deg(np.array([1.0, 0.0]), d.col_direction,
@@ -85,8 +91,8 @@ def test_motion_along_a_board_axis_finds_no_crossings_or_is_flagged():
 def test_noise_is_not_a_board():
     rng = np.random.default_rng(5)
     iwe = rng.normal(0, 1, (260, 346)).astype(np.float32)
-    assert not detect_board(iwe, cols=8, rows=6).ok
-    assert not detect_board(np.zeros((260, 346), np.float32), cols=8, rows=6).ok
+    assert not detect_board(iwe, cols=8, rows=6, params=CORNERS).ok
+    assert not detect_board(np.zeros((260, 346), np.float32), cols=8, rows=6, params=CORNERS).ok
 
 
 def test_object_points_and_square_board_warning():

@@ -6,7 +6,11 @@ import pytest
 from ibec3_ros.core import simulator as S
 from ibec3_ros.core.camera import CameraModel
 from ibec3_ros.core.iwe import accumulate, compute_iwe
+from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.motion import contrast, fit_velocity
+from ibec3_ros.core.pipeline import motion_params
+
+PARAMS = motion_params(Ibec3Config())
 
 
 def test_bilinear_votes_conserve_weight_and_match_add_at():
@@ -33,10 +37,11 @@ def test_analytic_gradient_matches_finite_differences(objective):
     dt = rng.uniform(-0.05, 0.05, n)
     w = rng.choice([-1.0, 1.0], n).astype(np.float32)
     v = np.array([130.0, -70.0])
-    _, grad = contrast(x, y, dt, w, v, (80, 100), objective=objective, with_gradient=True)
+    options = dict(objective=objective, epsilon=0.5, sigma_px=1.0)
+    _, grad = contrast(x, y, dt, w, v, (80, 100), with_gradient=True, **options)
     h = 0.05
-    num = [(contrast(x, y, dt, w, v + h * e, (80, 100), objective=objective)
-            - contrast(x, y, dt, w, v - h * e, (80, 100), objective=objective)) / (2 * h)
+    num = [(contrast(x, y, dt, w, v + h * e, (80, 100), **options)
+            - contrast(x, y, dt, w, v - h * e, (80, 100), **options)) / (2 * h)
            for e in np.eye(2)]
     np.testing.assert_allclose(grad, num, rtol=0.05, atol=1e-9 + 0.02 * np.abs(num).max())
 
@@ -47,7 +52,7 @@ def _translating_window(speed_m_s, angle_deg, seed=3):
     spec = S.SimulationSpec(camera=cam, duration_s=0.3, seed=seed)
     a = np.radians(angle_deg)
     vel = speed_m_s * np.array([np.cos(a), np.sin(a), 0.0])
-    R = S._rotation(0, 0, np.radians(20))
+    R = S.rotation_matrix(0, 0, np.radians(20))
     T0 = np.array([0, 0, 0.6]) - R @ np.array([0.105, 0.075, 0]) - vel * 0.15
     traj = S.LinearTrajectory(spec, R, T0, vel)
     ev = S.simulate(spec, trajectory=traj).events
@@ -58,18 +63,18 @@ def _translating_window(speed_m_s, angle_deg, seed=3):
 @pytest.mark.parametrize('speed, angle', [(0.5, 120), (1.0, 200), (1.5, 290), (0.6, 2)])
 def test_velocity_within_two_percent(speed, angle):
     ev, truth, _ = _translating_window(speed, angle)
-    fit = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=0.15, shape=(260, 346))
+    fit = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=0.15, shape=(260, 346), params=PARAMS)
     assert np.linalg.norm(fit.velocity_px_s - truth) / np.linalg.norm(truth) < 0.02
     assert fit.gain > 3
 
 
 def test_warm_start_and_objectives_agree():
     ev, truth, _ = _translating_window(1.0, 40)
-    cold = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=0.15, shape=(260, 346))
-    warm = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=0.15, shape=(260, 346),
+    cold = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=0.15, shape=(260, 346), params=PARAMS)
+    warm = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=0.15, shape=(260, 346), params=PARAMS,
                         initial_velocity_px_s=truth + [300, -200])
     var = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=0.15, shape=(260, 346),
-                       objective='variance')
+                       params=motion_params(Ibec3Config(objective='variance')))
     for f in (cold, warm, var):
         assert np.linalg.norm(f.velocity_px_s - truth) / np.linalg.norm(truth) < 0.02
 
@@ -81,7 +86,7 @@ def test_noise_only_window_is_no_sharper_than_zero_motion():
     y = rng.integers(0, 260, n).astype(np.uint16)
     t = np.sort(rng.uniform(0, 0.1, n))
     p = rng.choice(np.array([-1, 1], np.int8), n)
-    fit = fit_velocity(x, y, t, p, t_ref=0.05, shape=(260, 346))
+    fit = fit_velocity(x, y, t, p, t_ref=0.05, shape=(260, 346), params=PARAMS)
     assert fit.gain < 1.3
 
 

@@ -5,6 +5,7 @@ Usage: echo_status.py TOPIC [COUNT]
 
 import json
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
@@ -21,7 +22,7 @@ def main() -> None:
         for st in msg.status:
             print('STATUS ' + json.dumps({'level': int.from_bytes(st.level, 'little')
                                           if isinstance(st.level, bytes) else int(st.level),
-                                          'message': st.message,
+                                          'message': st.message, 't': time.monotonic(),
                                           'values': {kv.key: kv.value for kv in st.values}}),
                   flush=True)
         got[0] += 1

@@ -1,10 +1,12 @@
 """A driver's sensor_msgs/srv/SetCameraInfo, as camera_info_manager offers it.
 
-Usage: set_camera_info_server.py SERVICE. Prints each request as one JSON line.
+Usage: set_camera_info_server.py SERVICE [DELAY_S]. Prints each request as one JSON
+line; with DELAY_S, answers that much later (a slow driver).
 """
 
 import json
 import sys
+import time
 
 import rclpy
 from sensor_msgs.srv import SetCameraInfo
@@ -14,7 +16,10 @@ def main() -> None:
     rclpy.init()
     node = rclpy.create_node('test_camera_driver')
 
+    delay = float(sys.argv[2]) if len(sys.argv) > 2 else 0.0
+
     def on_set(request, response):
+        time.sleep(delay)
         info = request.camera_info
         print('CAMERA_INFO ' + json.dumps({'k': list(info.k), 'd': list(info.d),
                                            'model': info.distortion_model,

@@ -14,9 +14,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from ibec3_ros.io.cdr import (DVS_EVENT_ARRAY, EVENT_PACKET, serialize_dvs_event_array,
                               serialize_event_packet)
 from ibec3_ros.io.codecs import encode_evt3, encode_libcaer, encode_libcaer_cmp, encode_mono
-from ibec3_ros.io.decode import (MAX_SENSOR_SIDE, MAX_SEQ_GAP, SIZE_CONFIRMATIONS,
-                                 EventStreamDecoder,
-                                 check_sensor_size)
+from ibec3_ros.config import MAX_SENSOR_SIDE, check_sensor_size
+from ibec3_ros.io.decode import MAX_SEQ_GAP, SIZE_CONFIRMATIONS, EventStreamDecoder
 from ibec3_ros.errors import ConfigError
 
 from reference import REFERENCES, RefError

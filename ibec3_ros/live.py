@@ -1,0 +1,406 @@
+"""Live calibration without ROS: what the node's callbacks and worker threads share.
+
+:class:`LiveFeeder` takes serialized event messages as they arrive (:meth:`~LiveFeeder.push`
+only appends, so a subscription callback returns at once), and its workers
+(:meth:`~LiveFeeder.work`) decode them, cut sliding windows and run each window through a
+:class:`~ibec3_ros.core.pipeline.CalibrationSession`. Memory is bounded three ways, and
+every drop is counted:
+
+- raw messages beyond ``buffer_max_events`` worth of bytes, or older than
+  ``buffer_max_s``, are dropped oldest first (``messages_dropped``);
+- events waiting for their window beyond ``buffer_max_events`` are dropped oldest first
+  (``events_dropped``);
+- windows waiting for a worker beyond ``max_pending_windows`` are dropped oldest first
+  (``windows_dropped``): whole windows, so what is processed stays current and the
+  feeder never falls behind without bound.
+
+:meth:`~LiveFeeder.status` reports all of it; :meth:`~LiveFeeder.calibrate` is what the
+node's ``~/calibrate`` does. The node (:mod:`ibec3_ros.node`) is glue around this class,
+as ROS's camera_calibration keeps its calibrator apart from its node.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import asdict, dataclass, field
+import logging
+import os
+from pathlib import Path
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+from .config import Ibec3Config
+from .core.camera_info import CameraInfo, write_camera_info
+from .core.events import EventWindow, WindowCutter
+from .core.pipeline import CalibrationSession, WindowResult
+from .errors import CalibrationError, CameraInfoError
+from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
+from .io.decode import EventStreamDecoder
+
+__all__ = ['LiveFeeder', 'FeederCounters', 'StatusReport', 'CalibrationOutcome',
+           'default_output_path', 'OK', 'WARN', 'ERROR']
+
+log = logging.getLogger(__name__)
+
+# diagnostic_msgs/DiagnosticStatus levels.
+OK, WARN, ERROR = 0, 1, 2
+
+# Bytes per event of each message type, to bound the raw buffer by an event count
+# (EventPacket encodings take 2-8 bytes per event; 4 is a middle).
+_BYTES_PER_EVENT = {DVS_EVENT_ARRAY: 16, EVENT_PACKET: 4}
+# Messages decoded in one go by a worker: small enough that the windows they complete
+# are known to within a few messages' arrival, large enough to amortize per-call costs.
+_DRAIN_CHUNK = 64
+
+
+@dataclass
+class FeederCounters:
+    """What the feeder has received, dropped and done (all cumulative)."""
+
+    messages_received: int = 0
+    messages_dropped: int = 0
+    events_dropped: int = 0
+    windows_received: int = 0
+    windows_dropped: int = 0
+    worker_errors: int = 0
+    sensor_changes: int = 0
+
+
+@dataclass(frozen=True)
+class StatusReport:
+    """One diagnostic status: level (OK, WARN, ERROR), message and key/value pairs."""
+
+    level: int
+    message: str
+    values: list[tuple[str, str]]
+    ready: bool = False
+
+
+@dataclass(frozen=True)
+class CalibrationOutcome:
+    """What ``~/calibrate`` answers: success, a message, and the result when there is one."""
+
+    success: bool
+    message: str
+    info: CameraInfo | None = None
+    path: Path | None = None
+
+
+class _RateCounter:
+    """Events per second over the last few seconds."""
+
+    def __init__(self, span_s: float = 2.0, clock: Callable[[], float] = time.monotonic
+                 ) -> None:
+        self.span_s = span_s
+        self.clock = clock
+        self.samples: deque[tuple[float, int]] = deque()
+
+    def add(self, count: int) -> None:
+        now = self.clock()
+        self.samples.append((now, count))
+        while self.samples and now - self.samples[0][0] > self.span_s:
+            self.samples.popleft()
+
+    def rate(self) -> float:
+        samples = list(self.samples)
+        if len(samples) < 2:
+            return 0.0
+        span = samples[-1][0] - samples[0][0]
+        return sum(c for _, c in samples[1:]) / span if span > 0 else 0.0
+
+
+def default_output_path(camera_name: str) -> Path:
+    """Where camera_info_manager looks by default: $ROS_HOME/camera_info/<name>.yaml."""
+    ros_home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
+    return Path(ros_home) / 'camera_info' / f'{camera_name}.yaml'
+
+
+@dataclass
+class _Pending:
+    """A window waiting for a worker, and when the message that completed it arrived."""
+
+    window: EventWindow
+    arrived_s: float = field(compare=False)
+
+
+class LiveFeeder:
+    """Raw event messages in; windows decoded, cut, processed and counted.
+
+    Parameters
+    ----------
+    config : Ibec3Config
+    msgtype : str
+        Message type of the subscription (``dvs_msgs/msg/EventArray`` or
+        ``event_camera_msgs/msg/EventPacket``).
+    clock : callable
+        Monotonic clock in seconds (tests pass their own).
+
+    Thread safety: :meth:`push` may be called from any thread while workers run;
+    one worker at a time decodes (decoder and window cutter are sequential), any number
+    process windows; counters change under a lock.
+    """
+
+    def __init__(self, config: Ibec3Config, msgtype: str, *,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.config = config
+        self.msgtype = msgtype
+        self.clock = clock
+        self.decoder = EventStreamDecoder(msgtype, width=config.sensor_width,
+                                          height=config.sensor_height)
+        self.cutter = WindowCutter(config.window_s, config.window_overlap)
+        self.session: CalibrationSession | None = None
+        self._lock = threading.Lock()
+        self._drain_lock = threading.Lock()
+        self._calibrate_lock = threading.Lock()
+        self._wake = threading.Event()
+        self._raw: deque[tuple[float, bytes]] = deque()
+        self._raw_bytes = 0
+        self._pending: deque[_Pending] = deque()
+        self._counters = FeederCounters()
+        self._latencies_ms: deque[float] = deque(maxlen=200)
+        self._process_ms: deque[float] = deque(maxlen=200)
+        self._event_rate = _RateCounter(clock=clock)
+        self._last_status: dict[str, int] = {}
+
+    # ------------------------------------------------------------------ input
+
+    def push(self, data: bytes) -> None:
+        """Buffer one serialized message (called by the subscription; never blocks long)."""
+        now = self.clock()
+        cfg = self.config
+        limit_bytes = cfg.buffer_max_events * _BYTES_PER_EVENT[self.msgtype]
+        with self._lock:
+            self._raw.append((now, data))
+            self._raw_bytes += len(data)
+            self._counters.messages_received += 1
+            while self._raw and (self._raw_bytes > limit_bytes or
+                                 now - self._raw[0][0] > cfg.buffer_max_s):
+                _, old = self._raw.popleft()
+                self._raw_bytes -= len(old)
+                self._counters.messages_dropped += 1
+        self._wake.set()
+
+    def drain(self) -> int:
+        """Decode the buffered messages into pending windows; return how many were cut.
+
+        Only one thread drains at a time; a second caller returns 0 at once.
+        """
+        if not self._drain_lock.acquire(blocking=False):
+            return 0
+        try:
+            cut = 0
+            while True:
+                with self._lock:
+                    chunk = [self._raw.popleft() for _ in range(min(_DRAIN_CHUNK,
+                                                                    len(self._raw)))]
+                    self._raw_bytes -= sum(len(d) for _, d in chunk)
+                if not chunk:
+                    return cut
+                cut += self._cut(chunk)
+        finally:
+            self._drain_lock.release()
+
+    def _cut(self, chunk: list[tuple[float, bytes]]) -> int:
+        cfg = self.config
+        arrived = chunk[-1][0]
+        windows: list[EventWindow] = []
+        for batch in self.decoder.decode_many([data for _, data in chunk]):
+            self._event_rate.add(len(batch))
+            session = self.session
+            if session is None or (batch.width, batch.height) != (session.width,
+                                                                  session.height):
+                if session is not None:
+                    log.warning('the sensor size changed from %dx%d to %dx%d: starting over '
+                                '(the views of the old sensor are dropped)', session.width,
+                                session.height, batch.width, batch.height)
+                    with self._lock:
+                        self._counters.sensor_changes += 1
+                        self._counters.windows_dropped += len(self._pending) + len(windows)
+                        self._pending.clear()
+                    windows.clear()
+                self.session = CalibrationSession(cfg, batch.width, batch.height)
+            windows += self.cutter.push(batch)
+            if self.cutter.pending_events > cfg.buffer_max_events:
+                last = batch.t0_ns + int(batch.t[-1] * 1e9)
+                dropped = self.cutter.drop_before(last - int(cfg.buffer_max_s * 1e9))
+                with self._lock:
+                    self._counters.events_dropped += dropped
+        with self._lock:
+            self._counters.windows_received += len(windows)
+            self._pending.extend(_Pending(w, arrived) for w in windows)
+            while len(self._pending) > cfg.max_pending_windows:
+                self._pending.popleft()
+                self._counters.windows_dropped += 1
+        return len(windows)
+
+    # ------------------------------------------------------------------ processing
+
+    def process_next(self) -> tuple[WindowResult, EventWindow] | None:
+        """Process the oldest pending window; None when there is none (or no session)."""
+        with self._lock:
+            if not self._pending:
+                return None
+            item = self._pending.popleft()
+            more = bool(self._pending)
+        if more:
+            self._wake.set()   # another worker may take the next one
+        session = self.session
+        if session is None or (item.window.events.width, item.window.events.height) != (
+                session.width, session.height):
+            return None
+        start = time.perf_counter()
+        result = session.process(item.window)
+        self._process_ms.append(1e3 * (time.perf_counter() - start))
+        self._latencies_ms.append(1e3 * (self.clock() - item.arrived_s))
+        return result, item.window
+
+    def step(self) -> list[tuple[WindowResult, EventWindow]]:
+        """Drain, then process every pending window (tests and single-threaded use)."""
+        self.drain()
+        out = []
+        while (item := self.process_next()) is not None:
+            out.append(item)
+        return out
+
+    def work(self, stop: threading.Event,
+             on_result: Callable[[WindowResult, EventWindow], None] | None = None,
+             on_error: Callable[[Exception], None] | None = None) -> None:
+        """Worker loop until ``stop`` is set: drain, process, hand results to ``on_result``.
+
+        An exception is counted (``worker_errors``), passed to ``on_error`` and the loop
+        goes on: a bad window never stops the worker nor loses the views.
+        """
+        while not stop.is_set():
+            self._wake.wait(0.1)
+            self._wake.clear()
+            while not stop.is_set():
+                try:
+                    self.drain()
+                    item = self.process_next()
+                    if item is None:
+                        break
+                    if on_result is not None:
+                        on_result(*item)
+                except Exception as err:  # noqa: BLE001 - counted, reported, and survived
+                    with self._lock:
+                        self._counters.worker_errors += 1
+                    if on_error is not None:
+                        on_error(err)
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    # ------------------------------------------------------------------ control
+
+    def reconfigure(self, config: Ibec3Config) -> None:
+        """Apply run-time parameters (thresholds); start-up ones are the node's to refuse."""
+        self.config = config
+        if self.session is not None:
+            self.session.reconfigure(config)
+
+    def reset(self) -> None:
+        """Forget the views (and the interim estimate); counters are kept."""
+        if self.session is not None:
+            self.session.reset()
+
+    def counters(self) -> FeederCounters:
+        """A consistent copy of the counters."""
+        with self._lock:
+            return FeederCounters(**asdict(self._counters))
+
+    @property
+    def pending_windows(self) -> int:
+        with self._lock:
+            return len(self._pending)
+
+    @property
+    def buffered_bytes(self) -> int:
+        with self._lock:
+            return self._raw_bytes
+
+    def calibrate(self, output_path: Path, camera_name: str) -> CalibrationOutcome:
+        """Calibrate from the views, write the camera_info YAML atomically.
+
+        One calibration at a time: a second call while one runs is answered at once
+        (the executor thread is not held). No file is touched on failure.
+        """
+        if not self._calibrate_lock.acquire(blocking=False):
+            return CalibrationOutcome(False, 'a calibration is already running; try again '
+                                      'when it has answered')
+        try:
+            session = self.session
+            if session is None:
+                return CalibrationOutcome(False, 'no events received yet')
+            try:
+                result = session.calibrate()
+                info = CameraInfo.from_camera(result.camera, camera_name)
+                path = write_camera_info(output_path, info)
+            except (CalibrationError, CameraInfoError, OSError) as err:
+                return CalibrationOutcome(False, str(err))
+            cam = result.camera
+            message = (f'RMS {result.rms_px:.3f} px over {len(result.views_used)} views; '
+                       f'fx {cam.fx:.2f} fy {cam.fy:.2f} cx {cam.cx:.2f} cy {cam.cy:.2f}; '
+                       f'written to {path}')
+            return CalibrationOutcome(True, message, info, path)
+        finally:
+            self._calibrate_lock.release()
+
+    # ------------------------------------------------------------------ status
+
+    def status(self) -> StatusReport:
+        """Diagnostics of the whole live pipeline.
+
+        WARN while something goes wrong: messages, events or windows dropped, bad or lost
+        packets, or worker errors since the previous report; OK again once they stop.
+        """
+        counters = asdict(self.counters())
+        dec = self.decoder.counters
+        values: list[tuple[str, str]] = [('event_type', self.msgtype),
+                                         ('event_rate_hz', f'{self._event_rate.rate():.0f}')]
+        values += [(k if k != 'events_dropped' else 'events_dropped.buffer_full', str(v))
+                   for k, v in counters.items()]
+        values += [('windows_pending', str(self.pending_windows)),
+                   ('events_decoded', str(dec.events)), ('lost_packets', str(dec.lost_packets)),
+                   ('seq_resets', str(dec.seq_resets)), ('bad_messages', str(dec.bad_messages)),
+                   ('unknown_encoding', str(dec.unknown_encoding)),
+                   ('sensor_size_changes', str(dec.size_changes))]
+        values += [(f'events_dropped.{reason}', str(n))
+                   for reason, n in sorted(dec.dropped_events.items()) if n]
+        values += [('time_resets', str(self.cutter.time_resets)),
+                   ('time_jumps', str(self.cutter.time_jumps))]
+        latencies, process = list(self._latencies_ms), list(self._process_ms)
+        if latencies:
+            values.append(('latency_ms_median', f'{np.median(latencies):.0f}'))
+        if process:
+            values.append(('process_ms_median', f'{np.median(process):.1f}'))
+        watched = {**{k: counters[k] for k in ('messages_dropped', 'events_dropped',
+                                               'windows_dropped', 'worker_errors')},
+                   'bad_messages': dec.bad_messages, 'lost_packets': dec.lost_packets}
+        problems = [k for k, v in watched.items() if v > self._last_status.get(k, 0)]
+        self._last_status = watched
+        session = self.session
+        ready = False
+        if session is None:
+            message = 'waiting for events'
+        else:
+            st = session.stats
+            cov = session.coverage()
+            ready = cov.ready
+            values += [('sensor', f'{session.width}x{session.height}'),
+                       ('windows_processed', str(st.windows_processed)),
+                       ('windows_accepted', str(st.windows_accepted)),
+                       ('views_kept', str(cov.views))]
+            values += [(f'rejected.{reason}', str(n)) for reason, n in
+                       sorted(st.rejections.items())]
+            values += [(f'coverage.{name}', f'{v:.2f}') for name, v in cov.as_dict().items()]
+            values.append(('calibration_ready', str(ready).lower()))
+            if cov.missing:
+                values.append(('missing', cov.missing))
+            message = ('ready to calibrate: call ~/calibrate' if ready else
+                       f'collecting views ({cov.views} kept): {cov.missing}')
+        if problems:
+            message += ' (dropping: ' + ', '.join(p.replace('_', ' ') for p in problems) + ')'
+        return StatusReport(WARN if problems else OK, message, values, ready)

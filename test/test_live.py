@@ -1,0 +1,224 @@
+"""The live feeder without ROS: buffering, drop policy, counters, threads, calibration.
+
+Messages are the serialized bytes a subscription would hand over; time is a fake clock,
+so the drop rules are tested exactly.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ibec3_ros.config import Ibec3Config
+from ibec3_ros.io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET, serialize_event_packet
+from ibec3_ros.io.codecs import encode_libcaer_cmp
+from ibec3_ros.live import OK, WARN, LiveFeeder
+
+
+class FakeClock:
+    def __init__(self):
+        self.now = 1000.0
+
+    def __call__(self):
+        return self.now
+
+
+def packets(events, period_s=0.01, width=346, height=260, first_seq=0):
+    """An event batch as serialized libcaer_cmp EventPackets of period_s each."""
+    t_ns = events.t0_ns + np.round(events.t * 1e9).astype(np.int64)
+    edges = np.searchsorted(events.t, np.arange(events.t[0], events.t[-1], period_s))
+    out = []
+    for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        if b <= a:
+            continue
+        base = int(t_ns[a]) // 1000 * 1000
+        payload = encode_libcaer_cmp(events.x[a:b], events.y[a:b], t_ns[a:b],
+                                     events.p[a:b] > 0, time_base=base)
+        out.append(serialize_event_packet(int(t_ns[b - 1]), 'cam', width, height,
+                                          first_seq + k, base, 'libcaer_cmp', payload))
+    return out
+
+
+@pytest.fixture(scope='module')
+def stream(sim_recording):
+    """3 s of the simulated recording as 10 ms packets."""
+    ev = sim_recording.events
+    return packets(ev.slice(0, int(np.searchsorted(ev.t, 3.0))))
+
+
+def test_windows_are_cut_processed_and_counted(stream):
+    clock = FakeClock()
+    feeder = LiveFeeder(Ibec3Config(), EVENT_PACKET, clock=clock)
+    results = []
+    for k, raw in enumerate(stream):
+        feeder.push(raw)
+        if k % 20 == 19:
+            clock.now += 0.02
+            results += feeder.step()
+    results += feeder.step()
+    c = feeder.counters()
+    assert c.messages_received == len(stream) and c.messages_dropped == 0
+    assert c.windows_received == len(results) >= 35     # 3 s, a window every 75 ms
+    assert c.windows_dropped == 0 and c.worker_errors == 0
+    assert feeder.session.stats.windows_processed == len(results)
+    assert feeder.session.stats.windows_accepted > 0
+    report = feeder.status()
+    values = dict(report.values)
+    assert report.level == OK
+    assert values['windows_received'] == str(len(results))
+    assert values['sensor'] == '346x260'
+    assert float(values['latency_ms_median']) == pytest.approx(20.0, abs=20.0)
+
+
+def test_a_slow_worker_drops_whole_windows_oldest_first_and_counts_them(stream):
+    feeder = LiveFeeder(Ibec3Config(max_pending_windows=3), EVENT_PACKET, clock=FakeClock())
+    for raw in stream:
+        feeder.push(raw)
+    feeder.drain()                     # a worker that cuts but never gets to process
+    c = feeder.counters()
+    assert feeder.pending_windows == 3
+    assert c.windows_dropped == c.windows_received - 3 > 20
+    result, window = feeder.process_next()
+    assert window.index == c.windows_received - 3     # the newest were kept
+    assert feeder.status().level == WARN
+    assert feeder.status().level == OK                 # nothing new dropped since
+
+
+def test_the_raw_buffer_is_bounded_by_bytes_and_age(stream):
+    clock = FakeClock()
+    feeder = LiveFeeder(Ibec3Config(buffer_max_events=100_000, buffer_max_s=0.5),
+                        EVENT_PACKET, clock=clock)
+    for raw in stream:
+        feeder.push(raw)
+    limit = 100_000 * 4
+    assert feeder.buffered_bytes <= limit
+    dropped = feeder.counters().messages_dropped
+    assert dropped > 0
+    clock.now += 1.0
+    feeder.push(stream[0])             # everything older than 0.5 s goes
+    assert feeder.counters().messages_dropped == len(stream)
+    assert feeder.buffered_bytes == len(stream[0])
+
+
+def test_a_sensor_change_starts_over_and_is_counted(sim_recording):
+    ev = sim_recording.events
+    part = ev.slice(0, int(np.searchsorted(ev.t, 1.0)))
+    small = packets(part)
+    # The same events claimed by a larger sensor, later in time.
+    later = part.rebased(part.t0_ns - 2_000_000_000)
+    large = packets(later, width=640, height=480, first_seq=len(small))
+    feeder = LiveFeeder(Ibec3Config(), EVENT_PACKET, clock=FakeClock())
+    for raw in small:
+        feeder.push(raw)
+    feeder.step()
+    first = feeder.session
+    for raw in large:
+        feeder.push(raw)
+    feeder.step()
+    assert feeder.session is not first
+    assert (feeder.session.width, feeder.session.height) == (640, 480)
+    assert feeder.counters().sensor_changes == 1
+    values = dict(feeder.status().values)
+    assert int(values['events_dropped.sensor_size_changed']) > 0
+
+
+def test_a_failing_window_is_counted_and_the_worker_goes_on(stream, monkeypatch):
+    feeder = LiveFeeder(Ibec3Config(), EVENT_PACKET, clock=FakeClock())
+    for raw in stream[:150]:
+        feeder.push(raw)
+    feeder.drain()
+    calls = {'n': 0}
+    real = feeder.session.process
+
+    def flaky(window):
+        calls['n'] += 1
+        if calls['n'] == 2:
+            raise RuntimeError('boom')
+        return real(window)
+    monkeypatch.setattr(feeder.session, 'process', flaky)
+    stop = threading.Event()
+    errors, results = [], []
+    worker = threading.Thread(target=feeder.work, args=(stop, lambda r, w: results.append(r),
+                                                        errors.append))
+    worker.start()
+    feeder.wake()
+    deadline = time.monotonic() + 60
+    while feeder.pending_windows and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.2)
+    stop.set()
+    worker.join(5)
+    assert not worker.is_alive()
+    assert feeder.counters().worker_errors == 1 and len(errors) == 1
+    assert len(results) == calls['n'] - 1 >= 10
+
+
+def test_reset_wins_over_an_estimate_started_before_it(stream, monkeypatch):
+    """A background estimate that finishes after ~/reset must not write its result."""
+    feeder = LiveFeeder(Ibec3Config(), EVENT_PACKET, clock=FakeClock())
+    for raw in stream:
+        feeder.push(raw)
+    feeder.step()
+    session = feeder.session
+    assert len(session.views) > 0 and session._previous_velocity is not None
+    started, release = threading.Event(), threading.Event()
+    real = session._calibrate
+
+    def slow(corners, cfg):
+        started.set()
+        release.wait(10)
+        return real(corners, cfg)
+    monkeypatch.setattr(session, '_calibrate', slow)
+    thread = session.update_estimate()
+    assert started.wait(10)
+    feeder.reset()
+    release.set()
+    thread.join(20)
+    assert session.estimate is None
+    assert session._previous_velocity is None and len(session.views) == 0
+
+
+def test_one_calibration_at_a_time_and_nothing_written_on_failure(
+        stream, tmp_path, monkeypatch):
+    feeder = LiveFeeder(Ibec3Config(min_views=4, ready_views=4), EVENT_PACKET,
+                        clock=FakeClock())
+    out = tmp_path / 'cam.yaml'
+    assert not feeder.calibrate(out, 'cam').success          # no events yet
+    for raw in stream:
+        feeder.push(raw)
+    feeder.step()
+    started, release = threading.Event(), threading.Event()
+    real = feeder.session.calibrate
+
+    def slow(**kwargs):
+        started.set()
+        release.wait(10)
+        return real(**kwargs)
+    monkeypatch.setattr(feeder.session, 'calibrate', slow)
+    outcomes = []
+    first = threading.Thread(target=lambda: outcomes.append(feeder.calibrate(out, 'cam')))
+    first.start()
+    assert started.wait(10)
+    busy = feeder.calibrate(out, 'cam')
+    assert not busy.success and 'already running' in busy.message
+    release.set()
+    first.join(60)
+    assert outcomes[0].success, outcomes[0].message
+    assert out.exists() and str(out) in outcomes[0].message
+
+
+def test_dvs_messages_feed_the_same_way(sim_recording):
+    from ibec3_ros.io.cdr import serialize_dvs_event_array
+    ev = sim_recording.events
+    t_ns = ev.t0_ns + np.round(ev.t * 1e9).astype(np.int64)
+    edges = np.searchsorted(ev.t, np.arange(0, 1.0, 1 / 30))
+    feeder = LiveFeeder(Ibec3Config(), DVS_EVENT_ARRAY, clock=FakeClock())
+    for a, b in zip(edges[:-1], edges[1:]):
+        feeder.push(serialize_dvs_event_array(int(t_ns[b - 1]), 'c', 346, 260, ev.x[a:b],
+                                              ev.y[a:b], t_ns[a:b], ev.p[a:b] > 0))
+    out = feeder.step()
+    assert len(out) >= 10
+    assert feeder.decoder.counters.events == int(edges[-1])
