@@ -12,6 +12,8 @@ Sections (all by default):
 - ``decoders``: ingest throughput of every message type and payload encoding.
 - ``offline``: ``ibec3 calibrate`` wall time on a 14 s, 1 M events/s bag.
 - ``node``: the live node fed in real time at 1 M events/s: dropped windows, latency.
+- ``overload``: the node flooded with ten times the rate it sustains for a minute:
+  memory, counted drops, recovery, shutdown under load.
 
 Every figure printed is measured in this run on this machine.
 """
@@ -370,8 +372,172 @@ def bench_node() -> dict:
     return values
 
 
+# ----------------------------------------------------------------------------- overload
+
+
+def _stream_pool(factors, *, name='davis346_paper', packet_s=0.01):
+    """Pre-encoded payloads at several multiples of a recording's rate (cached)."""
+    from benchmarks.stream_publisher import build_pool
+    path = CACHE / f'pool_{name}_{packet_s:g}_{"_".join(map(str, factors))}.npz'
+    if not path.exists():
+        sim = simulation(name)
+        seconds = 256 * packet_s if packet_s >= 0.01 else 512 * packet_s
+        print(f'  encoding a stream pool at {factors} x (cached in {CACHE}) ...', flush=True)
+        pool = build_pool(sim.events, factors, packet_s=packet_s, seconds=seconds)
+        np.savez(path, width=sim.camera.width, height=sim.camera.height,
+                 encoding='libcaer_cmp', packet_s=packet_s,
+                 base_rate=len(sim.events) / sim.spec.duration_s, **pool)
+    return path
+
+
+class _LiveRun:
+    """A node, a status echo and a publisher, all on loopback in a domain of their own."""
+
+    def __init__(self, params: list[str]):
+        self.env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                        ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
+                        ROS_HOME=tempfile.mkdtemp(prefix='ibec3-bench-'))
+        args = [str(Path(sys.prefix) / 'bin' / 'ibec3_node'), '--ros-args', '-p',
+                'event_topic:=/bench/events', '-p',
+                f'output_path:={self.env["ROS_HOME"]}/c.yaml', *params]
+        self.node = subprocess.Popen(args, env=self.env, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL)
+        self.status_file = Path(self.env['ROS_HOME']) / 'status.jsonl'
+        self._status_out = open(self.status_file, 'w')
+        self.status = subprocess.Popen(
+            [sys.executable, str(ROOT / 'test' / 'helpers' / 'echo_status.py'),
+             '/ibec3/status'], env=self.env, stdout=self._status_out, text=True)
+        time.sleep(3)
+
+    def publish(self, pool: Path, phases: str) -> tuple[float, list[str]]:
+        start = time.monotonic()
+        out = subprocess.run([sys.executable, '-m', 'benchmarks.stream_publisher', str(pool),
+                              '/bench/events', phases], env=self.env, capture_output=True,
+                             text=True, cwd=ROOT)
+        return start, [ln for ln in out.stdout.splitlines() if ln.startswith('PHASE')]
+
+    def statuses(self) -> list[dict]:
+        rows = []
+        for line in self.status_file.read_text().splitlines():
+            if line.startswith('STATUS '):
+                rows.append(json.loads(line[len('STATUS '):]))
+        return rows
+
+    def rss_mb(self) -> float:
+        for line in Path(f'/proc/{self.node.pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024
+        return float('nan')
+
+    def close(self) -> float:
+        """Stop everything; return the node's exit time after SIGINT, seconds."""
+        start = time.monotonic()
+        if self.node.poll() is None:
+            self.node.send_signal(signal.SIGINT)
+            try:
+                self.node.wait(10)
+            except subprocess.TimeoutExpired:
+                self.node.kill()
+                self.node.wait()
+        took = time.monotonic() - start
+        self.status.send_signal(signal.SIGINT)
+        self.status.wait(10)
+        self._status_out.close()
+        return took
+
+
+def _value(row, key, default=0):
+    return int(row['values'].get(key, default))
+
+
+def _phase_rows(rows, start, end):
+    return [r for r in rows if start <= r['t'] <= end]
+
+
+def bench_overload(flood_s: float = 60.0) -> dict:
+    """The node flooded with ten times the rate it sustains: bounded, counted, recovering."""
+    print('\n== overload: ten times the sustainable rate for a minute ==')
+    ramp = (1, 2, 4, 8)
+    run = _LiveRun([])
+    try:
+        pool = _stream_pool(ramp)
+        base = float(np.load(pool)['base_rate'])
+        start, phases = run.publish(pool, ','.join(f'{f}:8' for f in ramp))
+        rows = run.statuses()
+        sustained = 0
+        for k, f in enumerate(ramp):
+            sel = _phase_rows(rows, start + 8 * k + 2, start + 8 * (k + 1) + 1)
+            if len(sel) >= 2 and _value(sel[-1], 'windows_dropped') == _value(
+                    sel[0], 'windows_dropped') and _value(sel[-1], 'windows_processed') > \
+                    _value(sel[0], 'windows_processed'):
+                sustained = f
+        print('ramp: ' + '; '.join(phases))
+    finally:
+        run.close()
+    if not sustained:
+        print('the node dropped windows even at the base rate: no flood measured')
+        return {}
+    flood = 10 * sustained
+    print(f'sustained: {sustained} x = {sustained * base / 1e6:.1f} M events/s without a '
+          f'dropped window; flooding with {flood} x')
+    pool = _stream_pool((1, flood))
+    run = _LiveRun([])
+    rss = []
+    try:
+        import threading
+        stop = threading.Event()
+
+        def sample():
+            while not stop.is_set():
+                rss.append((time.monotonic(), run.rss_mb()))
+                time.sleep(0.5)
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        start, phases = run.publish(pool, f'{flood}:{flood_s:g},1:10')
+        # A second flood, stopped by SIGINT half-way: shutdown under load.
+        publisher = subprocess.Popen([sys.executable, '-m', 'benchmarks.stream_publisher',
+                                      str(pool), '/bench/events', f'{flood}:20'],
+                                     env=run.env, cwd=ROOT, stdout=subprocess.DEVNULL)
+        time.sleep(6)
+        stop.set()
+        rows = run.statuses()
+        exit_s = run.close()
+        publisher.terminate()
+        publisher.wait(10)
+    except BaseException:
+        run.close()
+        raise
+    flood_rows = _phase_rows(rows, start, start + flood_s)
+    calm = _phase_rows(rows, start + flood_s, start + flood_s + 10)
+    first, last = flood_rows[0], flood_rows[-1]
+    received = _value(last, 'windows_received') - _value(first, 'windows_received')
+    processed = _value(last, 'windows_processed') - _value(first, 'windows_processed')
+    dropped = _value(last, 'windows_dropped') - _value(first, 'windows_dropped')
+    pending = _value(last, 'windows_pending')
+    in_flood = [m for t, m in rss if start + 5 <= t <= start + flood_s]
+    recovered = next((r['t'] - start - flood_s for r in calm
+                      if _value(r, 'windows_pending') <= 1 and all(
+                          _value(q, 'windows_dropped') == _value(r, 'windows_dropped')
+                          for q in calm if q['t'] >= r['t'])), float('nan'))
+    print('; '.join(phases))
+    balance = received == processed + dropped + pending - _value(first, 'windows_pending')
+    print(f'flood {flood_s:.0f} s: windows received {received}, processed {processed}, '
+          f'dropped {dropped} (counted), pending at the end {pending}; every window '
+          f'accounted for: {balance}')
+    print(f'  messages dropped (raw buffer) {_value(last, "messages_dropped")}, packets lost '
+          f'before the node (DDS, counted from seq) {_value(last, "lost_packets")}, events '
+          f'dropped waiting for a window {_value(last, "events_dropped.buffer_full")}')
+    print(f'  memory: RSS {min(in_flood):.0f}-{max(in_flood):.0f} MB over the flood (first and '
+          f'last 10 s: {np.median(in_flood[:20]):.0f} / {np.median(in_flood[-20:]):.0f} MB)')
+    print(f'recovery: windows no longer dropped {recovered:.1f} s after the flood ended')
+    print(f'shutdown under a flood: {exit_s:.2f} s after SIGINT (target <= 2), exit code '
+          f'{run.node.returncode}')
+    return {'flood_factor': flood, 'windows_dropped': dropped, 'recovery_s': recovered,
+            'exit_s': exit_s, 'rss_mb': [min(in_flood), max(in_flood)]}
+
+
 SECTIONS = {'accuracy': bench_accuracy, 'speed': bench_speed, 'decoders': bench_decoders,
-            'offline': bench_offline, 'node': bench_node}
+            'offline': bench_offline, 'node': bench_node, 'overload': bench_overload}
 
 
 def main(argv: list[str] | None = None) -> int:

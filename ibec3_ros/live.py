@@ -10,9 +10,10 @@ every drop is counted:
   ``buffer_max_s``, are dropped oldest first (``messages_dropped``);
 - events waiting for their window beyond ``buffer_max_events`` are dropped oldest first
   (``events_dropped``);
-- windows waiting for a worker beyond ``max_pending_windows`` are dropped oldest first
-  (``windows_dropped``): whole windows, so what is processed stays current and the
-  feeder never falls behind without bound.
+- windows waiting for a worker beyond ``max_pending_windows``, or holding more than
+  ``buffer_max_events`` events together, are dropped oldest first (``windows_dropped``):
+  whole windows, so what is processed stays current and the feeder never falls behind
+  without bound.
 
 :meth:`~LiveFeeder.status` reports all of it; :meth:`~LiveFeeder.calibrate` is what the
 node's ``~/calibrate`` does. The node (:mod:`ibec3_ros.node`) is glue around this class,
@@ -159,6 +160,7 @@ class LiveFeeder:
         self._raw: deque[tuple[float, bytes]] = deque()
         self._raw_bytes = 0
         self._pending: deque[_Pending] = deque()
+        self._pending_events = 0
         self._counters = FeederCounters()
         self._latencies_ms: deque[float] = deque(maxlen=200)
         self._process_ms: deque[float] = deque(maxlen=200)
@@ -184,22 +186,28 @@ class LiveFeeder:
         self._wake.set()
 
     def drain(self) -> int:
-        """Decode the buffered messages into pending windows; return how many were cut.
+        """Decode the messages buffered now into pending windows; return how many were cut.
 
-        Only one thread drains at a time; a second caller returns 0 at once.
+        Only what is buffered when it starts: under a flood, a worker alternates between
+        decoding and processing instead of decoding for ever. Only one thread drains at
+        a time; a second caller returns 0 at once.
         """
         if not self._drain_lock.acquire(blocking=False):
             return 0
         try:
+            with self._lock:
+                todo = len(self._raw)
             cut = 0
-            while True:
+            while todo > 0:
                 with self._lock:
-                    chunk = [self._raw.popleft() for _ in range(min(_DRAIN_CHUNK,
-                                                                    len(self._raw)))]
+                    n = min(_DRAIN_CHUNK, todo, len(self._raw))
+                    chunk = [self._raw.popleft() for _ in range(n)]
                     self._raw_bytes -= sum(len(d) for _, d in chunk)
                 if not chunk:
-                    return cut
+                    break
+                todo -= n
                 cut += self._cut(chunk)
+            return cut
         finally:
             self._drain_lock.release()
 
@@ -220,6 +228,7 @@ class LiveFeeder:
                         self._counters.sensor_changes += 1
                         self._counters.windows_dropped += len(self._pending) + len(windows)
                         self._pending.clear()
+                        self._pending_events = 0
                     windows.clear()
                 self.session = CalibrationSession(cfg, batch.width, batch.height)
             windows += self.cutter.push(batch)
@@ -231,8 +240,10 @@ class LiveFeeder:
         with self._lock:
             self._counters.windows_received += len(windows)
             self._pending.extend(_Pending(w, arrived) for w in windows)
-            while len(self._pending) > cfg.max_pending_windows:
-                self._pending.popleft()
+            self._pending_events += sum(len(w.events) for w in windows)
+            while len(self._pending) > cfg.max_pending_windows or (
+                    self._pending_events > cfg.buffer_max_events and len(self._pending) > 1):
+                self._pending_events -= len(self._pending.popleft().window.events)
                 self._counters.windows_dropped += 1
         return len(windows)
 
@@ -244,6 +255,7 @@ class LiveFeeder:
             if not self._pending:
                 return None
             item = self._pending.popleft()
+            self._pending_events -= len(item.window.events)
             more = bool(self._pending)
         if more:
             self._wake.set()   # another worker may take the next one
