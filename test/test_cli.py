@@ -87,3 +87,36 @@ def test_simulate_writes_bag_and_ground_truth(tmp_path):
     assert topic['encodings'] == ['evt3'] and topic['events'] > 10000
     again = run('simulate', '-o', tmp_path / 'sim', '--seconds', '0.3')
     assert again.returncode == 2 and 'exists' in again.stderr
+
+
+def test_corrupt_and_empty_bags_are_clear_errors(shared_data, tmp_path):
+    """Fuzzing found tracebacks: a huge mcap record length, and 'None' for an empty folder."""
+    import struct
+    src = next((shared_data / 'real_davis346_libcaer_cmp').glob('*.mcap')).read_bytes()
+    records, pos = {}, 8
+    while pos < len(src) - 8:
+        records.setdefault(src[pos], pos)     # first record of each opcode
+        pos += 9 + struct.unpack_from('<Q', src, pos + 1)[0]
+    outcomes = set()
+    # A chunk (6), a summary offset (13: a MemoryError, an OverflowError before) and the
+    # footer (2).
+    for k, at in enumerate(records[op] for op in (13, 6, 2)):
+        for length in (2**62, 0):
+            bad = bytearray(src)
+            struct.pack_into('<Q', bad, at + 1, length)
+            path = tmp_path / f'bad_{k}_{length}.mcap'
+            path.write_bytes(bytes(bad))
+            cmds = [['info', path]]
+            if k == 0:
+                cmds.append(['calibrate', path, '--board', '8x6', '--square', '0.03', '-o',
+                             tmp_path / 'c.yaml'])
+            for cmd in cmds:
+                out = run(*cmd)
+                assert 'Traceback' not in out.stderr, out.stderr
+                assert out.returncode in (0, 2), out.stderr
+                outcomes.add(out.returncode)
+    assert 2 in outcomes
+    assert not (tmp_path / 'c.yaml').exists()     # the DAVIS fixture has no board
+    (tmp_path / 'empty').mkdir()
+    empty = run('info', tmp_path / 'empty')
+    assert empty.returncode == 2 and 'neither metadata.yaml nor' in empty.stderr

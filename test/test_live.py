@@ -87,6 +87,19 @@ def test_a_slow_worker_drops_whole_windows_oldest_first_and_counts_them(stream):
     assert feeder.status().level == OK                 # nothing new dropped since
 
 
+def test_pending_windows_are_bounded_by_their_events_too(stream):
+    feeder = LiveFeeder(Ibec3Config(max_pending_windows=1000, buffer_max_events=100_000),
+                        EVENT_PACKET, clock=FakeClock())
+    for k in range(0, len(stream), 3):     # pushed in small steps: the raw buffer keeps up
+        for raw in stream[k:k + 3]:
+            feeder.push(raw)
+        feeder.drain()
+    assert feeder.counters().messages_dropped == 0
+    kept = sum(len(p.window.events) for p in feeder._pending)
+    assert kept <= 100_000 + max(len(p.window.events) for p in feeder._pending)
+    assert feeder.counters().windows_dropped > 0
+
+
 def test_the_raw_buffer_is_bounded_by_bytes_and_age(stream):
     clock = FakeClock()
     feeder = LiveFeeder(Ibec3Config(buffer_max_events=100_000, buffer_max_s=0.5),
