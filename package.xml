@@ -11,6 +11,9 @@
   <maintainer email="ibec3@example.com">ibec3_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- The decoders' C kernels (optional: without them numpy decodes, more slowly). -->
+  <build_depend>python3-dev</build_depend>
+  <build_depend>python3-numpy</build_depend>
   <depend>rclpy</depend>
   <depend>sensor_msgs</depend>
   <depend>std_srvs</depend>

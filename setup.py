@@ -3,9 +3,20 @@
 from glob import glob
 import os
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = 'ibec3_ros'
+
+
+def _native_extension() -> list[Extension]:
+    """The decoders' compiled kernels (optional: without a compiler, numpy decodes)."""
+    try:
+        import numpy
+    except ImportError:
+        return []
+    return [Extension('ibec3_ros.io._native', sources=['ibec3_ros/io/_native.c'],
+                      include_dirs=[numpy.get_include()],
+                      extra_compile_args=['-O3', '-std=c99', '-Wall'], optional=True)]
 
 
 def _msg_files(package: str) -> list[tuple[str, list[str]]]:
@@ -29,8 +40,9 @@ setup(
         *_msg_files('dvs_msgs'),
         *_msg_files('event_camera_msgs'),
     ],
+    ext_modules=_native_extension(),
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='ibec3_ros maintainers',
     maintainer_email='ibec3@example.com',
     description='Event camera calibration from raw events and a waved checkerboard (IBEC3).',

@@ -12,7 +12,15 @@ class EventDataError(Ibec3Error, ValueError):
 
 
 class DecodeError(Ibec3Error, ValueError):
-    """A message payload that cannot be decoded (truncated, garbage, unknown encoding)."""
+    """A message payload that cannot be decoded (truncated, garbage, unknown encoding).
+
+    ``reason`` is a short fixed text for counting such messages by kind (the message
+    itself may carry numbers that differ from one message to the next).
+    """
+
+    def __init__(self, message: str, reason: str | None = None) -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 class BagError(Ibec3Error):

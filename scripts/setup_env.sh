@@ -96,9 +96,9 @@ for pkg in dvs_msgs event_camera_msgs; do
   echo "$want" >"$stamp"
 done
 
-# 4. This package, editable.
+# 4. This package, editable (its C kernels are compiled here, in place).
 stamp="$venv/.stamp-package"
-want="$(fingerprint setup.py setup.cfg package.xml)"
+want="$(fingerprint setup.py setup.cfg package.xml ibec3_ros/io/_native.c)"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] || ! "$py" -c 'import ibec3_ros' >/dev/null 2>&1; then
   say "installing ibec3_ros (editable)"
   "$py" -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e "$root" \

@@ -133,7 +133,7 @@ def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, heig
     chunk: list[bytes] = []
     for _, raw in iter_raw_messages(reader, topic.name):
         chunk.append(raw)
-        if len(chunk) == 32:  # a few at a time: small evt3 packets are decoded together
+        if len(chunk) == 128:  # many at a time: per-call costs are paid once per chunk
             yield from dec.decode_many(chunk)
             chunk = []
     yield from dec.decode_many(chunk)

@@ -23,7 +23,8 @@ import numpy as np
 from ..errors import DecodeError
 
 __all__ = [
-    'Header', 'DvsEventArray', 'EventPacket', 'parse_dvs_event_array', 'parse_event_packet',
+    'PARSE_REASONS', 'Header', 'DvsEventArray', 'EventPacket', 'parse_dvs_event_array',
+    'parse_event_packet',
     'serialize_dvs_event_array', 'serialize_event_packet', 'DVS_EVENT_ARRAY', 'EVENT_PACKET',
 ]
 
@@ -31,6 +32,18 @@ DVS_EVENT_ARRAY = 'dvs_msgs/msg/EventArray'
 EVENT_PACKET = 'event_camera_msgs/msg/EventPacket'
 
 _ENCAPSULATION_LE = b'\x00\x01\x00\x00'
+
+# Why a message cannot be parsed, by status code (the native parser returns the codes).
+PARSE_REASONS = ('', 'too short for CDR', 'not little-endian CDR', 'truncated',
+                 'bad string length', 'string is not UTF-8',
+                 'bytes after the last field (a message of another type?)')
+_SHORT, _ENCAPSULATION, _TRUNCATED, _STRING, _UTF8, _TRAILING = range(1, 7)
+
+
+def _error(what: str, text: str, status: int) -> DecodeError:
+    return DecodeError(f'{what}: {text}', PARSE_REASONS[status])
+
+
 _FIRST_EVENT = np.dtype({'names': ['x', 'y', 'sec', 'nsec', 'pol'],
                          'formats': ['<u2', '<u2', '<i4', '<u4', 'u1'],
                          'offsets': [0, 2, 4, 8, 12], 'itemsize': 14})
@@ -72,7 +85,8 @@ class DvsEventArray:
 
 @dataclass(frozen=True)
 class EventPacket:
-    """A parsed event_camera_msgs/msg/EventPacket; ``events`` is its encoded payload."""
+    """A parsed event_camera_msgs/msg/EventPacket; ``events`` is its encoded payload (a view
+    of the message's bytes from ``payload_offset``)."""
 
     header: Header
     height: int
@@ -82,6 +96,7 @@ class EventPacket:
     encoding: str
     is_bigendian: bool
     events: np.ndarray
+    payload_offset: int = 0
 
 
 class _Reader:
@@ -91,11 +106,12 @@ class _Reader:
         self.buf = memoryview(data).cast('B')
         self.what = what
         if len(self.buf) < 4:
-            raise DecodeError(f'{what}: {len(self.buf)} bytes is too short for CDR')
+            raise _error(what, f'{len(self.buf)} bytes is too short for CDR', _SHORT)
         if bytes(self.buf[:2]) != b'\x00\x01':
             kind = 'big-endian CDR' if bytes(self.buf[:2]) == b'\x00\x00' else \
                 f'encapsulation {bytes(self.buf[:2]).hex()}'
-            raise DecodeError(f'{what}: unsupported {kind} (expected little-endian CDR)')
+            raise _error(what, f'unsupported {kind} (expected little-endian CDR)',
+                         _ENCAPSULATION)
         self.pos = 4
 
     def _align(self, size: int) -> None:
@@ -106,7 +122,8 @@ class _Reader:
         self._align(size)
         end = self.pos + size
         if end > len(self.buf):
-            raise DecodeError(f'{self.what}: truncated at byte {self.pos} of {len(self.buf)}')
+            raise _error(self.what, f'truncated at byte {self.pos} of {len(self.buf)}',
+                         _TRUNCATED)
         value = struct.unpack_from(fmt, self.buf, self.pos)[0]
         self.pos = end
         return value
@@ -127,13 +144,13 @@ class _Reader:
         n = self.u32()
         end = self.pos + n
         if n == 0 or end > len(self.buf):
-            raise DecodeError(f'{self.what}: bad string length {n} at byte {self.pos}')
+            raise _error(self.what, f'bad string length {n} at byte {self.pos}', _STRING)
         raw = bytes(self.buf[self.pos:end - 1])
         self.pos = end
         try:
             return raw.decode('utf-8')
         except UnicodeDecodeError as err:
-            raise DecodeError(f'{self.what}: string is not UTF-8') from err
+            raise _error(self.what, 'string is not UTF-8', _UTF8) from err
 
     def header(self) -> Header:
         sec = self.i32()
@@ -144,8 +161,8 @@ class _Reader:
 def _check_trailing(extra: int, what: str) -> None:
     """Bytes after the last field beyond CDR's padding mean the message is another type."""
     if extra > 3:
-        raise DecodeError(f'{what}: {extra} bytes after the last field; the message is not a '
-                          f'{what} (is the topic of another type?)')
+        raise _error(what, f'{extra} bytes after the last field; the message is not a {what} '
+                     '(is the topic of another type?)', _TRAILING)
 
 
 def parse_dvs_event_array(data: bytes | memoryview) -> DvsEventArray:
@@ -165,8 +182,8 @@ def parse_dvs_event_array(data: bytes | memoryview) -> DvsEventArray:
     # Byte span: the first event 14 (13 used), later ones 16 each (the last uses 15).
     need = 0 if n == 0 else (13 if n == 1 else 14 + 16 * (n - 2) + 15)
     if start + need > len(r.buf):
-        raise DecodeError(f'{DVS_EVENT_ARRAY}: {n} events need {need} bytes, '
-                          f'{len(r.buf) - start} left (truncated)')
+        raise _error(DVS_EVENT_ARRAY, f'{n} events need {need} bytes, '
+                     f'{len(r.buf) - start} left (truncated)', _TRUNCATED)
     _check_trailing(len(r.buf) - (start + need), DVS_EVENT_ARRAY)
     x = np.empty(n, np.uint16)
     y = np.empty(n, np.uint16)
@@ -210,12 +227,12 @@ def parse_event_packet(data: bytes | memoryview) -> EventPacket:
     is_bigendian = r.boolean()
     n = r.u32()
     if r.pos + n > len(r.buf):
-        raise DecodeError(f'{EVENT_PACKET}: payload of {n} bytes, {len(r.buf) - r.pos} left '
-                          '(truncated)')
+        raise _error(EVENT_PACKET, f'payload of {n} bytes, {len(r.buf) - r.pos} left '
+                     '(truncated)', _TRUNCATED)
     _check_trailing(len(r.buf) - (r.pos + n), EVENT_PACKET)
     events = np.frombuffer(r.buf, np.uint8, count=n, offset=r.pos)
     return EventPacket(header, int(height), int(width), int(seq), int(time_base), encoding,
-                       is_bigendian, events)
+                       is_bigendian, events, r.pos)
 
 
 class _Writer:

@@ -41,7 +41,9 @@ import numpy as np
 
 from ..errors import DecodeError
 
-__all__ = ['DecodedEvents', 'make_decoder', 'ENCODINGS', 'COORDINATE_LIMITS', 'INT64_MAX',
+__all__ = ['DecodedEvents', 'DecodedBatch', 'make_decoder', 'ENCODINGS', 'COORDINATE_LIMITS',
+           'INT64_MAX',
+           'PAYLOAD_REASONS', 'EVT3_ROLLOVER_LIMIT',
            'encode_libcaer_cmp', 'encode_libcaer', 'encode_evt3', 'encode_mono',
            'LibcaerCmpDecoder', 'LibcaerDecoder', 'Evt3Decoder', 'MonoDecoder']
 
@@ -53,6 +55,9 @@ COORDINATE_LIMITS: dict[str, tuple[int, int]] = {
     'mono': (65536, 32768)}
 
 _BASE_LIMIT = 0xFFFF   # the vector base saturates here (the reference wraps at 16 bits)
+# Most 24-bit rollovers of evt3's time that keep (rollovers << 24 | 0xFFFFFF) us an int64
+# in nanoseconds.
+EVT3_ROLLOVER_LIMIT = (INT64_MAX // 1000) >> 24
 
 
 @dataclass(frozen=True)
@@ -94,6 +99,46 @@ class DecodedEvents:
         return int(self.x.shape[0])
 
 
+@dataclass(frozen=True)
+class DecodedBatch:
+    """Events of consecutive payloads as :class:`~ibec3_ros.core.events.EventBatch` holds
+    them: ``t`` float64 seconds after ``t0_ns`` (the first event's time), ``p`` +1/-1
+    int8, all inside the requested width x height.
+
+    The compiled decoders write this directly, so nothing passes over the events again.
+    ``on`` counts ON events; ``t_min_ns`` and ``t_max_ns`` bound the times (0 events:
+    int64's max and min).
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    t: np.ndarray
+    p: np.ndarray
+    t0_ns: int
+    on: int
+    t_min_ns: int
+    t_max_ns: int
+    outside: int
+    packet_counts: np.ndarray
+    trigger_t_ns: np.ndarray
+    trigger_edge: np.ndarray
+
+    @classmethod
+    def from_events(cls, ev: DecodedEvents) -> 'DecodedBatch':
+        """The same conversion the compiled decoders do, in numpy."""
+        t0 = int(ev.t_ns[0]) if len(ev) else 0
+        t = (ev.t_ns - np.int64(t0)).astype(np.float64) * 1e-9
+        p = ev.polarity.view(np.int8) * np.int8(2) - np.int8(1)
+        empty = not len(ev)
+        return cls(ev.x, ev.y, t, p, t0, int(np.count_nonzero(ev.polarity)),
+                   INT64_MAX if empty else int(ev.t_ns.min()),
+                   -INT64_MAX - 1 if empty else int(ev.t_ns.max()), ev.outside,
+                   ev.packet_counts, ev.trigger_t_ns, ev.trigger_edge)
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+
 def _no_triggers() -> tuple[np.ndarray, np.ndarray]:
     return np.zeros(0, np.int64), np.zeros(0, np.uint8)
 
@@ -111,13 +156,6 @@ def _split16(payload: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
     """16-bit words split into their 4-bit code (top) and 12-bit content (libcaer_cmp, evt3)."""
     w = _records(payload, '<u2', what)
     return w >> 12, w & np.uint16(0x0FFF)
-
-
-def _check_time_base(time_base: int, max_offset_ns: int, what: str) -> None:
-    """Refuse a time base that would put event times outside int64 nanoseconds."""
-    if not 0 <= int(time_base) <= INT64_MAX - int(max_offset_ns):
-        raise DecodeError(f'{what}: time_base {int(time_base)} ns puts event times beyond '
-                          'int64 nanoseconds')
 
 
 def _last_index(mask: np.ndarray, index: np.ndarray) -> np.ndarray:
@@ -211,23 +249,62 @@ def _expand_words(code: np.ndarray, rest: np.ndarray, codes: _WordCodes, state: 
 
 
 class _Codec:
-    """What every payload decoder offers; subclasses define :meth:`decode`."""
+    """What every payload decoder offers.
+
+    Subclasses define the numpy decoding of one payload (:meth:`_numpy_one`) and, for
+    the compiled kernels, how their state maps to the kernel's int64 state array.
+    ``native`` picks the kernels (None: when :func:`~ibec3_ros.io.native.available`).
+    """
 
     encoding = ''
     word_bytes = 1
+    max_offset_ns = 0   # the largest event time after time_base, ns
+    _state_names: tuple[str, ...] = ()
 
-    def __init__(self) -> None:
+    def __init__(self, native: bool | None = None) -> None:
+        from .native import native as _kernels
         self.unknown_words = 0
+        kernels = _kernels()
+        if native and kernels is None:
+            raise DecodeError('the compiled decoders are not available here')
+        self._native = kernels if native is None or native else None
+
+    @property
+    def is_native(self) -> bool:
+        return self._native is not None
+
+    # ------------------------------------------------------------------ validity
+
+    def problems(self, length: np.ndarray, time_base: np.ndarray) -> np.ndarray:
+        """Per payload: 0 if it can be decoded, else the index of its reason in
+        :data:`PAYLOAD_REASONS` (not whole words, time base beyond int64 nanoseconds)."""
+        length = np.asarray(length, np.int64)
+        base = np.asarray(time_base, np.uint64)
+        out = np.zeros(length.shape, np.int8)
+        out[~self._time_base_ok(length, base)] = 2
+        out[length % self.word_bytes != 0] = 1
+        return out
+
+    def _time_base_ok(self, length: np.ndarray, time_base: np.ndarray) -> np.ndarray:
+        return time_base <= np.uint64(INT64_MAX - self.max_offset_ns)
 
     def check(self, payload: np.ndarray, time_base: int) -> None:
         """Raise DecodeError if one payload cannot be decoded (length, time base)."""
-        if payload.size % self.word_bytes:
-            raise DecodeError(f'{self.encoding} payload of {payload.size} bytes is not whole '
-                              f'{self.word_bytes}-byte words')
+        base = int(time_base) if 0 <= int(time_base) < 1 << 64 else (1 << 64) - 1
+        problem = int(self.problems(np.array([payload.size]), np.array([base], np.uint64))[0])
+        if problem:
+            raise DecodeError(f'{self.encoding} payload of {payload.size} bytes with time_base '
+                              f'{int(time_base)}: {PAYLOAD_REASONS[problem]}',
+                              f'{self.encoding}: {PAYLOAD_REASONS[problem]}')
+
+    # ------------------------------------------------------------------ decoding
 
     def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
                ) -> DecodedEvents:
-        raise NotImplementedError
+        """Decode one payload (state carried over from the previous one)."""
+        out = self.decode_packets([payload], [time_base], width=width, height=height)
+        return DecodedEvents(out.x, out.y, out.t_ns, out.polarity, out.trigger_t_ns,
+                             out.trigger_edge, out.outside)
 
     def decode_packets(self, payloads: Sequence[np.ndarray], time_bases: Sequence[int], *,
                        width: int, height: int) -> DecodedEvents:
@@ -237,17 +314,75 @@ class _Codec:
         """
         for payload, base in zip(payloads, time_bases):
             self.check(payload, base)
-        parts = [self.decode(p, time_base=b, width=width, height=height)
-                 for p, b in zip(payloads, time_bases)]
-        return _join(parts)
+        if self._native is not None:
+            n = len(payloads)
+            return self.decode_run(list(payloads), np.arange(n, dtype=np.int64),
+                                   np.zeros(n, np.int64),
+                                   np.array([p.size for p in payloads], np.int64),
+                                   np.array([int(b) for b in time_bases], np.uint64),
+                                   width=width, height=height)
+        return self._numpy_packets(list(payloads), [int(b) for b in time_bases], width, height)
+
+    def decode_run(self, messages: Sequence, index: np.ndarray, offset: np.ndarray,
+                   length: np.ndarray, time_base: np.ndarray, *, width: int, height: int,
+                   batch: bool = False) -> 'DecodedEvents | DecodedBatch':
+        """Decode payloads that lie inside messages (message ``index[k]``, from
+        ``offset[k]``, ``length[k]`` bytes) without copying them out first.
+
+        The payloads must have passed :meth:`problems`. With ``batch``, the events come
+        as an :class:`~ibec3_ros.core.events.EventBatch` holds them (:class:`DecodedBatch`).
+        """
+        if self._native is None:
+            payloads = [np.frombuffer(messages[i], np.uint8, count=n, offset=o)
+                        for i, o, n in zip(index.tolist(), offset.tolist(), length.tolist())]
+            out = self._numpy_packets(payloads, time_base.tolist(), width, height)
+            return DecodedBatch.from_events(out) if batch else out
+        state = np.array([self._get_state(name) for name in self._state_names] or [0],
+                         np.int64)
+        kernel = getattr(self._native, 'decode_' + self.encoding)
+        try:
+            result = kernel(messages, np.ascontiguousarray(index, np.int64),
+                            np.ascontiguousarray(offset, np.int64),
+                            np.ascontiguousarray(length, np.int64),
+                            np.ascontiguousarray(time_base, np.uint64), state, int(width),
+                            int(height), bool(batch))
+        except OverflowError as err:
+            raise DecodeError(str(err), str(err)) from None
+        finally:
+            for name, value in zip(self._state_names, state.tolist()):
+                self._set_state(name, value)
+        x, y, t, p, trig_t, trig_edge, counts, n, n_trig, outside, unknown = result[:11]
+        self.unknown_words += unknown
+        if batch:
+            t0, on, t_min, t_max = result[11:]
+            return DecodedBatch(x[:n], y[:n], t[:n], p[:n], t0, on, t_min, t_max, outside,
+                                counts, trig_t[:n_trig], trig_edge[:n_trig])
+        return DecodedEvents(x[:n], y[:n], t[:n], p[:n], trig_t[:n_trig], trig_edge[:n_trig],
+                             outside, counts)
+
+    def _numpy_packets(self, payloads: list[np.ndarray], time_bases: list[int], width: int,
+                       height: int) -> DecodedEvents:
+        return _join([self._numpy_one(p, b, width, height) for p, b in zip(payloads, time_bases)])
+
+    def _numpy_one(self, payload: np.ndarray, time_base: int, width: int, height: int
+                   ) -> DecodedEvents:
+        raise NotImplementedError
+
+    def _get_state(self, name: str) -> int:
+        return int(getattr(self, name))
+
+    def _set_state(self, name: str, value: int) -> None:
+        setattr(self, name, int(value))
+
+
+PAYLOAD_REASONS = ('', 'payload is not whole words', 'time_base puts event times beyond int64 '
+                   'nanoseconds')
 
 
 def _join(parts: list[DecodedEvents]) -> DecodedEvents:
     """Concatenate the events of consecutive payloads, with their packet counts."""
     if not parts:
-        out = DecodedEvents.empty()
-        return DecodedEvents(out.x, out.y, out.t_ns, out.polarity, out.trigger_t_ns,
-                             out.trigger_edge, 0, np.zeros(0, np.int64))
+        return _empty_with_counts(0)
     counts = np.concatenate([p.packet_counts if p.packet_counts is not None
                              else np.array([len(p)], np.int64) for p in parts])
     if len(parts) == 1:
@@ -263,25 +398,43 @@ def _join(parts: list[DecodedEvents]) -> DecodedEvents:
                          sum(p.outside for p in parts), counts)
 
 
-class LibcaerCmpDecoder(_Codec):
+def _empty_with_counts(packets: int) -> DecodedEvents:
+    e = DecodedEvents.empty()
+    return DecodedEvents(e.x, e.y, e.t_ns, e.polarity, e.trigger_t_ns, e.trigger_edge, 0,
+                         np.zeros(packets, np.int64))
+
+
+class _WordStateCodec(_Codec):
+    """A 16-bit word stream decoder whose registers live in a :class:`_WordState`."""
+
+    word_bytes = 2
+
+    def __init__(self, native: bool | None = None) -> None:
+        super().__init__(native)
+        self.state = _WordState()
+
+    def _get_state(self, name: str) -> int:
+        if name.startswith('state.'):
+            return int(getattr(self.state, name[6:]))
+        return super()._get_state(name)
+
+    def _set_state(self, name: str, value: int) -> None:
+        if name.startswith('state.'):
+            setattr(self.state, name[6:], int(value))
+        else:
+            super()._set_state(name, value)
+
+
+class LibcaerCmpDecoder(_WordStateCodec):
     """Decoder of the ``libcaer_cmp`` encoding (x and vector base carried across packets)."""
 
     encoding = 'libcaer_cmp'
-    word_bytes = 2
+    max_offset_ns = ((1 << 24) - 1) * 1000
     _codes = _WordCodes(address=2, event=3, base=4, vectors=((5, 8),))
-    _max_offset_ns = ((1 << 24) - 1) * 1000
+    _state_names = ('state.address', 'state.base', 'state.polarity')
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.state = _WordState()
-
-    def check(self, payload: np.ndarray, time_base: int) -> None:
-        super().check(payload, time_base)
-        _check_time_base(time_base, self._max_offset_ns, self.encoding)
-
-    def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
-               ) -> DecodedEvents:
-        self.check(payload, time_base)
+    def _numpy_one(self, payload: np.ndarray, time_base: int, width: int, height: int
+                   ) -> DecodedEvents:
         code, rest = _split16(payload, self.encoding)
         if code.shape[0] == 0:
             return DecodedEvents.empty()
@@ -308,16 +461,18 @@ class LibcaerDecoder(_Codec):
     word_bytes = 8
     _dtype = np.dtype([('data', '<u4'), ('ts', '<i4')])
 
-    def check(self, payload: np.ndarray, time_base: int) -> None:
-        super().check(payload, time_base)
+    def _time_base_ok(self, length: np.ndarray, time_base: np.ndarray) -> np.ndarray:
         # Times reach 2^31 us per record at most (one rollover each), a bound the data
-        # cannot exceed whatever its timestamps.
-        records = payload.size // self.word_bytes
-        _check_time_base(time_base, (records + 1) * (1 << 31) * 1000, self.encoding)
+        # cannot exceed whatever its timestamps: (records + 1) 2^31 us after time_base.
+        unit = np.uint64((1 << 31) * 1000)
+        headroom = np.where(time_base <= np.uint64(INT64_MAX),
+                            (np.uint64(INT64_MAX) - np.minimum(time_base, np.uint64(INT64_MAX)))
+                            // unit, np.uint64(0))
+        return (time_base <= np.uint64(INT64_MAX)) & (
+            (length // self.word_bytes + 1).astype(np.uint64) <= headroom)
 
-    def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
-               ) -> DecodedEvents:
-        self.check(payload, time_base)
+    def _numpy_one(self, payload: np.ndarray, time_base: int, width: int, height: int
+                   ) -> DecodedEvents:
         rec = _records(payload, self._dtype, self.encoding)
         if rec.size == 0:
             return DecodedEvents.empty()
@@ -342,15 +497,10 @@ class MonoDecoder(_Codec):
 
     encoding = 'mono'
     word_bytes = 8
-    _max_offset_ns = (1 << 32) - 1
+    max_offset_ns = (1 << 32) - 1
 
-    def check(self, payload: np.ndarray, time_base: int) -> None:
-        super().check(payload, time_base)
-        _check_time_base(time_base, self._max_offset_ns, self.encoding)
-
-    def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
-               ) -> DecodedEvents:
-        self.check(payload, time_base)
+    def _numpy_one(self, payload: np.ndarray, time_base: int, width: int, height: int
+                   ) -> DecodedEvents:
         w = _records(payload, '<u8', self.encoding)
         if w.size == 0:
             return DecodedEvents.empty()
@@ -365,45 +515,46 @@ class MonoDecoder(_Codec):
                              outside)
 
 
-class Evt3Decoder(_Codec):
+class Evt3Decoder(_WordStateCodec):
     """Decoder of Prophesee's ``evt3`` (all state carried from packet to packet)."""
 
     encoding = 'evt3'
-    word_bytes = 2
     _codes = _WordCodes(address=0, event=2, base=3, vectors=((4, 12), (5, 8)))
     _unknown_codes = (1, 9, 11, 12, 13)   # the reference decoder throws on these
+    _state_names = ('state.address', 'state.base', 'state.polarity', 'time_high',
+                    'rollovers', 'time_low', 'valid_time')
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.state = _WordState()
+    def __init__(self, native: bool | None = None) -> None:
+        super().__init__(native)
         self.time_high = 0        # last TIME_HIGH value (12 bits)
         self.rollovers = 0        # 24-bit rollovers of the high time
         self.time_low = 0
         self.valid_time = False   # a TIME_HIGH then a TIME_LOW have been seen
 
-    def decode(self, payload: np.ndarray, *, time_base: int, width: int, height: int
-               ) -> DecodedEvents:
-        out = self.decode_packets([payload], [time_base], width=width, height=height)
-        return DecodedEvents(out.x, out.y, out.t_ns, out.polarity, out.trigger_t_ns,
-                             out.trigger_edge, out.outside)
+    def _time_base_ok(self, length: np.ndarray, time_base: np.ndarray) -> np.ndarray:
+        return np.ones(length.shape, bool)   # evt3 times are the sensor's: no time base
 
-    def decode_packets(self, payloads: Sequence[np.ndarray], time_bases: Sequence[int], *,
-                       width: int, height: int) -> DecodedEvents:
-        """Decode consecutive payloads; once time is valid, all the rest in one pass.
+    def _set_state(self, name: str, value: int) -> None:
+        if name == 'valid_time':
+            self.valid_time = bool(value)
+        else:
+            super()._set_state(name, value)
+
+    def _numpy_packets(self, payloads: list[np.ndarray], time_bases: list[int], width: int,
+                       height: int) -> DecodedEvents:
+        """Once time is valid, all the rest in one pass.
 
         Evt3 state and time run on from packet to packet and do not depend on the
         packet, so consecutive payloads are one word stream: decoding them together
         costs the per-call overhead once (real packets hold a few hundred events).
         """
-        for payload, base in zip(payloads, time_bases):
-            self.check(payload, base)
         parts = []
         k = 0
         while k < len(payloads) and not self.valid_time:
             parts.append(self._decode_words(*self._gate(payloads[k]), width, height))
             k += 1
         if k < len(payloads):
-            rest_payloads = list(payloads[k:])
+            rest_payloads = payloads[k:]
             words = np.array([p.size // 2 for p in rest_payloads], np.int64)
             joined = rest_payloads[0] if len(rest_payloads) == 1 else np.concatenate(
                 rest_payloads)
@@ -448,8 +599,9 @@ class Evt3Decoder(_Codec):
             prev[1:] = highs[:-1]
         roll = self.rollovers + np.cumsum((highs < prev) & (prev - highs > 10))
         full_high = (roll << 24) | (highs << 12)
-        if highs.size and int(full_high[-1] + 4095) * 1000 > INT64_MAX:
-            raise DecodeError('evt3: sensor time beyond int64 nanoseconds')
+        if highs.size and int(roll[-1]) > EVT3_ROLLOVER_LIMIT:
+            raise DecodeError('evt3: sensor time beyond int64 nanoseconds',
+                              'evt3: sensor time beyond int64 nanoseconds')
         carried_high = (self.rollovers << 24) | (self.time_high << 12)
         last_low = _last_index(code == 6, index)
 
@@ -489,24 +641,23 @@ class Evt3Decoder(_Codec):
             self.time_high = int(h)
 
 
-def _empty_with_counts(packets: int) -> DecodedEvents:
-    e = DecodedEvents.empty()
-    return DecodedEvents(e.x, e.y, e.t_ns, e.polarity, e.trigger_t_ns, e.trigger_edge, 0,
-                         np.zeros(packets, np.int64))
-
-
 _DECODERS = {'libcaer_cmp': LibcaerCmpDecoder, 'libcaer': LibcaerDecoder, 'evt3': Evt3Decoder,
              'mono': MonoDecoder}
 ENCODINGS = tuple(_DECODERS)
 
 
-def make_decoder(encoding: str) -> _Codec:
-    """A new decoder for ``encoding``; raises DecodeError for unknown encodings."""
+def make_decoder(encoding: str, *, native: bool | None = None) -> _Codec:
+    """A new decoder for ``encoding``; raises DecodeError for unknown encodings.
+
+    ``native``: use the compiled kernels (True), numpy (False), or the kernels where
+    they are available (None).
+    """
     try:
-        return _DECODERS[encoding]()
+        cls = _DECODERS[encoding]
     except KeyError:
         raise DecodeError(f'unknown event encoding {encoding!r}; supported: {list(ENCODINGS)}'
                           ) from None
+    return cls(native)
 
 
 # ----------------------------------------------------------------------------- encoders

@@ -17,23 +17,32 @@ not passed on is counted by reason:
   (``size_changes``); until then their events are dropped as ``sensor_size_changed``.
   Events outside the sensor are dropped as ``outside_sensor``, events before any size
   is known as ``no_sensor_size``.
+
+Many messages are handled in one call (:meth:`EventStreamDecoder.decode_many`): their
+headers are parsed into one table (by the compiled kernels when they are built, else
+message by message), the bookkeeping above runs on the table's columns, and the
+payloads of each run of one encoding are decoded in one call, straight out of the
+message buffers. Real packets are small (a few hundred events for a Prophesee camera);
+per-message work in Python would cost more than decoding them.
 """
 
 from __future__ import annotations
 
 from collections import Counter
-import re
 from dataclasses import dataclass, field
+import re
 from typing import Sequence
 
 import numpy as np
 
-from ..core.events import EventBatch
 from ..config import MAX_SENSOR_SIDE, check_sensor_size
+from ..core.events import EventBatch
 from ..errors import DecodeError
-from .cdr import (DVS_EVENT_ARRAY, EVENT_PACKET, EventPacket, parse_dvs_event_array,
+from .cdr import (DVS_EVENT_ARRAY, EVENT_PACKET, PARSE_REASONS, parse_dvs_event_array,
                   parse_event_packet)
-from .codecs import COORDINATE_LIMITS, DecodedEvents, make_decoder
+from .codecs import (COORDINATE_LIMITS, ENCODINGS, PAYLOAD_REASONS, DecodedBatch, DecodedEvents,
+                     make_decoder)
+from .native import native as _native
 
 __all__ = ['EventStreamDecoder', 'StreamCounters', 'EVENT_MESSAGE_TYPES', 'MAX_SEQ_GAP',
            'SIZE_CONFIRMATIONS']
@@ -84,11 +93,61 @@ class StreamCounters:
 
 
 @dataclass
-class _Segment:
-    """Decoded events of consecutive messages and what each message declared."""
+class _PacketTable:
+    """The headers of a list of EventPacket messages, one row each.
 
-    events: DecodedEvents
-    declared: list[tuple[int, int]]
+    ``status`` indexes :data:`~ibec3_ros.io.cdr.PARSE_REASONS` (0: parsed); ``encoding``
+    indexes :data:`~ibec3_ros.io.codecs.ENCODINGS` (-1: unknown); ``offset`` and
+    ``length`` locate each payload inside its message.
+    """
+
+    status: np.ndarray
+    width: np.ndarray
+    height: np.ndarray
+    seq: np.ndarray
+    time_base: np.ndarray
+    encoding: np.ndarray
+    bigendian: np.ndarray
+    offset: np.ndarray
+    length: np.ndarray
+
+    @classmethod
+    def parse(cls, messages: Sequence, kernels) -> '_PacketTable':
+        """Parse with the compiled ``kernels``, or message by message when None."""
+        if kernels is not None:
+            return cls(*kernels.parse_packets(messages))
+        n = len(messages)
+        cols = [np.zeros(n, t) for t in (np.int8, np.int64, np.int64, np.uint64, np.uint64,
+                                         np.int8, bool, np.int64, np.int64)]
+        table = cls(*cols)
+        table.encoding[:] = -1
+        for k, data in enumerate(messages):
+            try:
+                pkt = parse_event_packet(data)
+            except DecodeError as err:
+                table.status[k] = PARSE_REASONS.index(err.reason)
+                continue
+            table.width[k], table.height[k] = pkt.width, pkt.height
+            table.seq[k], table.time_base[k] = pkt.seq, pkt.time_base
+            table.encoding[k] = ENCODINGS.index(pkt.encoding) if pkt.encoding in ENCODINGS \
+                else -1
+            table.bigendian[k] = pkt.is_bigendian
+            table.offset[k], table.length[k] = pkt.payload_offset, pkt.events.size
+        return table
+
+
+@dataclass
+class _Segment:
+    """Decoded events of consecutive messages and the sensor size each declared.
+
+    ``events`` is a :class:`DecodedBatch` already judged by the sensor size in use (the
+    usual case: every message declares it), or :class:`DecodedEvents` at the encoding's
+    limits, still to be judged message by message.
+    """
+
+    events: DecodedEvents | DecodedBatch
+    width: np.ndarray
+    height: np.ndarray
     limit: tuple[int, int]
 
 
@@ -101,6 +160,9 @@ class EventStreamDecoder:
         ``dvs_msgs/msg/EventArray`` or ``event_camera_msgs/msg/EventPacket``.
     width, height : int
         Sensor size; 0 x 0 takes it from the messages.
+    native : bool, optional
+        Use the compiled kernels (True), numpy (False), or the kernels where they are
+        built (None). Both give the same results.
 
     Raises
     ------
@@ -110,17 +172,22 @@ class EventStreamDecoder:
         Only one of width and height set, or a side above :data:`MAX_SENSOR_SIDE`.
     """
 
-    def __init__(self, msgtype: str, *, width: int = 0, height: int = 0) -> None:
+    def __init__(self, msgtype: str, *, width: int = 0, height: int = 0,
+                 native: bool | None = None) -> None:
         if msgtype not in EVENT_MESSAGE_TYPES:
             raise DecodeError(f'unsupported event message type {msgtype!r}; '
                               f'supported: {list(EVENT_MESSAGE_TYPES)}')
         check_sensor_size(int(width), int(height))
         self.msgtype = msgtype
+        self.native = native
+        self._kernels = _native() if native is not False else None
+        if native and self._kernels is None:
+            raise DecodeError('the compiled decoders are not available here')
         self._fixed = (int(width), int(height)) if width > 0 else None
         self.width, self.height = self._fixed or (0, 0)
         self.counters = StreamCounters()
         self._codec = None
-        self._encoding: str | None = None
+        self._encoding: int | None = None
         self._last_seq: int | None = None
         self._candidate: tuple[int, int] | None = None
         self._candidate_count = 0
@@ -140,11 +207,10 @@ class EventStreamDecoder:
 
         Never raises for bad input: problems are counted in :attr:`counters`.
         """
+        messages = messages if isinstance(messages, list) else list(messages)
         self.counters.messages += len(messages)
-        if self.msgtype == DVS_EVENT_ARRAY:
-            segments = list(self._dvs_segments(messages))
-        else:
-            segments = list(self._packet_segments(messages))
+        segments = (self._dvs_segments(messages) if self.msgtype == DVS_EVENT_ARRAY
+                    else self._packet_segments(messages))
         out: list[EventBatch] = []
         for segment in segments:
             self._emit(segment, out)
@@ -152,77 +218,123 @@ class EventStreamDecoder:
 
     # ------------------------------------------------------------------ parsing
 
-    def _bad(self, reason: str) -> None:
-        self.counters.bad_messages += 1
-        self.counters.errors[reason] += 1
+    def _bad(self, reason: str, count: int = 1) -> None:
+        self.counters.bad_messages += count
+        self.counters.errors[reason] += count
 
-    def _dvs_segments(self, messages):
-        for data in messages:
-            try:
-                msg = parse_dvs_event_array(data)
-            except DecodeError as err:
-                self._bad(_reason(err))
-                continue
-            decoded = DecodedEvents(msg.x, msg.y, msg.t_ns, msg.polarity,
-                                    np.zeros(0, np.int64), np.zeros(0, np.uint8),
-                                    packet_counts=np.array([msg.x.shape[0]]))
-            yield _Segment(decoded, [(msg.width, msg.height)], _DVS_LIMIT)
+    def _size_in_use(self, width: np.ndarray, height: np.ndarray) -> tuple[int, int] | None:
+        """The sensor size every one of these messages is judged by, if that is known now."""
+        if self._fixed is not None:
+            return self._fixed
+        if self.width and self._candidate is None and bool(
+                np.all((width == self.width) & (height == self.height))):
+            return self.width, self.height
+        return None
 
-    def _packet_segments(self, messages):
-        run: list[EventPacket] = []
-        for data in messages:
-            try:
-                pkt = parse_event_packet(data)
-            except DecodeError as err:
-                self._bad(_reason(err))
-                continue
-            self._count_seq(pkt.seq)
-            if pkt.encoding != self._encoding:
-                if run:
-                    yield from self._decode_run(run)
-                    run = []
-                try:
-                    self._codec = make_decoder(pkt.encoding)
-                except DecodeError:
-                    self.counters.unknown_encoding += 1
-                    self.last_unknown_encoding = pkt.encoding[:64]
-                    self._codec = self._encoding = None
-                    continue
-                self._encoding = pkt.encoding
-            self.counters.encodings[pkt.encoding] += 1
-            try:
-                if pkt.is_bigendian:
-                    raise DecodeError('big-endian payloads are not supported')
-                self._codec.check(pkt.events, pkt.time_base)
-            except DecodeError as err:
-                self._bad(_reason(err))
-                continue
-            run.append(pkt)
-        if run:
-            yield from self._decode_run(run)
-
-    def _count_seq(self, seq: int) -> None:
-        last = self._last_seq
-        self._last_seq = seq
-        if last is None or seq == last + 1:
-            return
-        if last + 1 < seq <= last + 1 + MAX_SEQ_GAP:
-            self.counters.lost_packets += seq - last - 1
+    def _dvs_segments(self, messages: list) -> list[_Segment]:
+        if self._kernels is not None:
+            known = self._fixed or ((self.width, self.height) if self.width and
+                                    self._candidate is None else None)
+            w, h = known or _DVS_LIMIT
+            status, width, height, counts, x, y, t, p, n, outside, t0, on, t_min, t_max = \
+                self._kernels.parse_dvs(messages, w, h, known is not None)
+            good = status == 0
+            if known is not None and self._size_in_use(width[good], height[good]) == known:
+                self._count_bad(status, PARSE_REASONS.__getitem__)
+                batch = DecodedBatch(x[:n], y[:n], t[:n], p[:n], t0, on, t_min, t_max,
+                                     outside, counts[good], np.zeros(0, np.int64),
+                                     np.zeros(0, np.uint8))
+                return [_Segment(batch, width[good], height[good], _DVS_LIMIT)] if good.any() \
+                    else []
+            if known is not None:   # a message declares another size: judge each one
+                status, width, height, counts, x, y, t, p = self._kernels.parse_dvs(
+                    messages, *_DVS_LIMIT, False)[:8]
         else:
-            self.counters.seq_resets += 1
+            status, width, height, counts = (np.zeros(len(messages), t) for t in (
+                np.int8, np.int64, np.int64, np.int64))
+            parts = []
+            for k, data in enumerate(messages):
+                try:
+                    msg = parse_dvs_event_array(data)
+                except DecodeError as err:
+                    status[k] = PARSE_REASONS.index(err.reason)
+                    continue
+                width[k], height[k], counts[k] = msg.width, msg.height, msg.x.shape[0]
+                parts.append((msg.x, msg.y, msg.t_ns, msg.polarity))
+            x, y, t, p = ([np.concatenate(c) for c in zip(*parts)] if parts else
+                          [np.zeros(0, d) for d in (np.uint16, np.uint16, np.int64, bool)])
+        self._count_bad(status, PARSE_REASONS.__getitem__)
+        good = status == 0
+        if not good.any():
+            return []
+        decoded = DecodedEvents(x, y, t, p, np.zeros(0, np.int64), np.zeros(0, np.uint8),
+                                packet_counts=counts[good])
+        return [_Segment(decoded, width[good], height[good], _DVS_LIMIT)]
 
-    def _decode_run(self, run: list[EventPacket]):
-        """Decode checked packets of one encoding in one call."""
-        limit = COORDINATE_LIMITS[run[0].encoding]
-        try:
-            decoded = self._codec.decode_packets([p.events for p in run],
-                                                 [p.time_base for p in run],
-                                                 width=limit[0], height=limit[1])
-        except DecodeError as err:
-            for _ in run:
-                self._bad(_reason(err))
-            return
-        yield _Segment(decoded, [(p.width, p.height) for p in run], limit)
+    def _count_bad(self, codes: np.ndarray, reasons) -> None:
+        """Count the bad messages of a chunk by reason (``codes`` 0: good)."""
+        if codes.any():
+            for code, n in zip(*np.unique(codes[codes != 0], return_counts=True)):
+                self._bad(reasons(int(code)), int(n))
+
+    def _packet_segments(self, messages: list) -> list[_Segment]:
+        # Per-chunk costs matter as much as per-event ones (real packets are small): the
+        # usual case (all parsed, one encoding, nothing wrong) takes the short paths.
+        table = _PacketTable.parse(messages, self._kernels)
+        self._count_bad(table.status, PARSE_REASONS.__getitem__)
+        good = np.flatnonzero(table.status == 0)
+        if good.size == 0:
+            return []
+        self._count_seqs(table.seq[good])
+        encoding = table.encoding[good]
+        runs = [good] if encoding[0] == encoding[-1] and not np.any(encoding != encoding[0]) \
+            else np.split(good, np.flatnonzero(np.diff(encoding)) + 1)
+        segments = []
+        for run in runs:
+            code = int(table.encoding[run[0]])
+            if code < 0:
+                self.counters.unknown_encoding += run.size
+                self.last_unknown_encoding = _encoding_name(messages[run[-1]])
+                self._codec = self._encoding = None
+                continue
+            if code != self._encoding:
+                self._codec = make_decoder(ENCODINGS[code], native=self._kernels is not None)
+                self._encoding = code
+            name = ENCODINGS[code]
+            self.counters.encodings[name] += run.size
+            problems = self._codec.problems(table.length[run], table.time_base[run])
+            problems[table.bigendian[run]] = -1
+            if problems.any():
+                self._count_bad(problems, lambda p: 'big-endian payloads are not supported'
+                                if p < 0 else f'{name}: {PAYLOAD_REASONS[p]}')
+                run = run[problems == 0]
+                if run.size == 0:
+                    continue
+            limit = COORDINATE_LIMITS[name]
+            size = self._size_in_use(table.width[run], table.height[run])
+            w, h = size or limit
+            try:
+                decoded = self._codec.decode_run(messages, run, table.offset[run],
+                                                 table.length[run], table.time_base[run],
+                                                 width=w, height=h, batch=size is not None)
+            except DecodeError as err:
+                self._bad(err.reason or _reason(err), run.size)
+                continue
+            segments.append(_Segment(decoded, table.width[run], table.height[run], limit))
+        return segments
+
+    def _count_seqs(self, seqs: np.ndarray) -> None:
+        """Lost packets and restarts from consecutive seq values (uint64, no wrap)."""
+        if self._last_seq is not None:
+            seqs = np.concatenate([np.array([self._last_seq], np.uint64), seqs])
+        self._last_seq = int(seqs[-1])
+        prev, cur = seqs[:-1], seqs[1:]
+        if cur.size and int(cur[-1]) - int(prev[0]) == cur.size and bool(np.all(cur > prev)):
+            return   # consecutive, the usual case
+        step = np.where(cur > prev, cur - prev, np.uint64(0))
+        gap = (step > 1) & (step <= MAX_SEQ_GAP + 1)
+        self.counters.lost_packets += int((step[gap] - np.uint64(1)).sum())
+        self.counters.seq_resets += int(np.count_nonzero(~gap & (step != 1)))
 
     # ------------------------------------------------------------------ sizes and output
 
@@ -263,6 +375,29 @@ class EventStreamDecoder:
         self.counters.size_changes += 1
         return (w, h), ''
 
+    def _groups(self, segment: _Segment, starts: np.ndarray, ends: np.ndarray
+                ) -> list[list]:
+        """[size, first event, end event] of consecutive messages judged by one size."""
+        ev = segment.events
+        groups: list[list] = []
+        for k in range(starts.shape[0]):
+            lo, hi = int(starts[k]), int(ends[k])
+
+            def fraction_inside(w, h, lo=lo, hi=hi):
+                if hi == lo:
+                    return 1.0
+                inside = (ev.x[lo:hi] < w) & (ev.y[lo:hi] < h)
+                return float(np.count_nonzero(inside)) / (hi - lo)
+            size, reason = self._size_for((segment.width[k], segment.height[k]), segment.limit,
+                                          fraction_inside)
+            if size is None:
+                self.counters.dropped_events[reason] += hi - lo
+            elif groups and groups[-1][0] == size and groups[-1][2] == lo:
+                groups[-1][2] = hi
+            else:
+                groups.append([size, lo, hi])
+        return groups
+
     def _emit(self, segment: _Segment, out: list[EventBatch]) -> None:
         """Judge each message of a segment, filter its events, append batches to ``out``."""
         c = self.counters
@@ -273,49 +408,45 @@ class EventStreamDecoder:
                     c.triggers[edge] += int(count)
         if ev.outside:
             c.dropped_events['outside_sensor'] += ev.outside
-        counts = ev.packet_counts
-        ends = np.cumsum(counts)
-        starts = ends - counts
-
-        def fraction_inside(k):
-            lo, hi = int(starts[k]), int(ends[k])
-            return lambda w, h: 1.0 if hi == lo else float(
-                np.count_nonzero((ev.x[lo:hi] < w) & (ev.y[lo:hi] < h))) / (hi - lo)
-        # Consecutive messages judged by the same size form one batch.
-        groups: list[list] = []
-        for k, declared in enumerate(segment.declared):
-            size, reason = self._size_for(declared, segment.limit, fraction_inside(k))
-            if size is None:
-                c.dropped_events[reason] += int(counts[k])
-                continue
-            if groups and groups[-1][0] == size and groups[-1][2] == starts[k]:
-                groups[-1][2] = int(ends[k])
-            else:
-                groups.append([size, int(starts[k]), int(ends[k])])
-        for (width, height), lo, hi in groups:
+        if isinstance(ev, DecodedBatch):
+            self._emit_batch(ev, out)
+            return
+        ends = np.cumsum(ev.packet_counts)
+        starts = ends - ev.packet_counts
+        for (width, height), lo, hi in self._groups(segment, starts, ends):
             x, y, t, p = ev.x[lo:hi], ev.y[lo:hi], ev.t_ns[lo:hi], ev.polarity[lo:hi]
             inside = (x < width) & (y < height)
             n_inside = int(np.count_nonzero(inside))
             if n_inside < x.shape[0]:
                 c.dropped_events['outside_sensor'] += x.shape[0] - n_inside
                 x, y, t, p = x[inside], y[inside], t[inside], p[inside]
-            if t.size == 0:
-                continue
-            c.events += int(t.size)
-            on = int(np.count_nonzero(p))
-            c.on_events += on
-            c.off_events += int(t.size) - on
-            t_min, t_max = int(t.min()), int(t.max())
-            c.first_t_ns = t_min if c.first_t_ns is None else min(c.first_t_ns, t_min)
-            c.last_t_ns = t_max if c.last_t_ns is None else max(c.last_t_ns, t_max)
-            out.append(EventBatch.from_arrays(x, y, t, p, width=width, height=height,
-                                              check=False))
+            self._emit_batch(DecodedBatch.from_events(DecodedEvents(
+                x, y, t, p, ev.trigger_t_ns[:0], ev.trigger_edge[:0])), out, (width, height))
+
+    def _emit_batch(self, ev: DecodedBatch, out: list[EventBatch],
+                    size: tuple[int, int] | None = None) -> None:
+        """Count the events of a judged batch and pass them on (no copy)."""
+        n = len(ev)
+        if n == 0:
+            return
+        c = self.counters
+        width, height = size or (self._fixed or (self.width, self.height))
+        c.events += n
+        c.on_events += ev.on
+        c.off_events += n - ev.on
+        c.first_t_ns = ev.t_min_ns if c.first_t_ns is None else min(c.first_t_ns, ev.t_min_ns)
+        c.last_t_ns = ev.t_max_ns if c.last_t_ns is None else max(c.last_t_ns, ev.t_max_ns)
+        out.append(EventBatch(ev.x, ev.y, ev.t, ev.p, ev.t0_ns, width, height))
+
+
+def _encoding_name(data) -> str:
+    """The encoding a message names (for the warning about an unknown one)."""
+    try:
+        return parse_event_packet(data).encoding[:64]
+    except DecodeError:
+        return ''
 
 
 def _reason(err: DecodeError) -> str:
     """A countable reason: the error without its numbers (a bounded set of keys)."""
-    text = str(err)
-    for prefix in (f'{DVS_EVENT_ARRAY}: ', f'{EVENT_PACKET}: '):
-        if text.startswith(prefix):
-            text = text[len(prefix):]
-    return re.sub(r'-?\d+', 'N', text)[:100]
+    return re.sub(r'-?\d+', 'N', str(err))[:100]

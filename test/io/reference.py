@@ -135,7 +135,7 @@ class RefEvt3:
                 triggers.append((self._t(), rest & 1))
             elif code in (1, 9, 11, 12, 13):
                 self.unknown += 1
-        if self._t() > INT64_MAX:
+        if self.rollovers > (INT64_MAX // 1000) >> 24:
             raise RefError('time beyond int64')
         return events, triggers, outside
 

@@ -15,8 +15,13 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from ibec3_ros.errors import DecodeError
 from ibec3_ros.io.codecs import COORDINATE_LIMITS, INT64_MAX, make_decoder
+from ibec3_ros.io.native import available as native_available
 
 from reference import REFERENCES, RefError
+
+# Every property holds for both implementations: numpy, and the compiled kernels.
+_NOT_BUILT = pytest.mark.skipif(not native_available(), reason='compiled decoders not built')
+BACKENDS = pytest.mark.parametrize('native', [False, pytest.param(True, marks=_NOT_BUILT)])
 
 SETTINGS = settings(max_examples=150, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -91,9 +96,9 @@ def _as_lists(out):
     return events, triggers
 
 
-def _run(encoding, packets, time_base, size):
+def _run(encoding, packets, time_base, size, native):
     """Decode packet by packet with both; compare every packet's outcome."""
-    dec = make_decoder(encoding)
+    dec = make_decoder(encoding, native=native)
     ref = REFERENCES[encoding]()
     width, height = size
     for payload in packets:
@@ -116,36 +121,39 @@ def _run(encoding, packets, time_base, size):
         assert dec.unknown_words == ref.unknown
 
 
+@BACKENDS
 @pytest.mark.parametrize('encoding', ['libcaer_cmp', 'evt3'])
 @SETTINGS
 @given(data=st.data())
-def test_word_decoders_equal_the_reference(encoding, data):
+def test_word_decoders_equal_the_reference(encoding, native, data):
     packets = data.draw(word_packets(encoding))
-    _run(encoding, packets, data.draw(time_bases), data.draw(geometry(encoding)))
+    _run(encoding, packets, data.draw(time_bases), data.draw(geometry(encoding)), native)
 
 
+@BACKENDS
 @pytest.mark.parametrize('encoding', ['libcaer', 'mono'])
 @SETTINGS
 @given(data=st.data())
-def test_record_decoders_equal_the_reference(encoding, data):
+def test_record_decoders_equal_the_reference(encoding, native, data):
     packets = data.draw(record_packets(encoding))
-    _run(encoding, packets, data.draw(time_bases), data.draw(geometry(encoding)))
+    _run(encoding, packets, data.draw(time_bases), data.draw(geometry(encoding)), native)
 
 
+@BACKENDS
 @pytest.mark.parametrize('encoding', ['libcaer_cmp', 'evt3', 'libcaer', 'mono'])
 @SETTINGS
 @given(data=st.data())
-def test_decode_packets_equals_packet_by_packet(encoding, data):
+def test_decode_packets_equals_packet_by_packet(encoding, native, data):
     """Several payloads in one call: the same events, and per-packet counts that add up."""
     strategy = word_packets(encoding) if encoding in _CODE_WEIGHTS else record_packets(encoding)
     packets = [p for p in data.draw(strategy) if len(p) % (2 if encoding in _CODE_WEIGHTS
                                                            else 8) == 0]
     width, height = data.draw(geometry(encoding))
     base = data.draw(st.integers(0, 2**61))
-    one = make_decoder(encoding)
+    one = make_decoder(encoding, native=native)
     singles = [one.decode(np.frombuffer(p, np.uint8), time_base=base, width=width,
                           height=height) for p in packets]
-    many = make_decoder(encoding).decode_packets(
+    many = make_decoder(encoding, native=native).decode_packets(
         [np.frombuffer(p, np.uint8) for p in packets], [base] * len(packets), width=width,
         height=height)
     assert many.packet_counts.tolist() == [len(s) for s in singles]
@@ -155,9 +163,10 @@ def test_decode_packets_equals_packet_by_packet(encoding, data):
     assert many.outside == sum(s.outside for s in singles)
 
 
-def test_evt3_vector_base_stays_bounded_and_is_carried_whole():
+@BACKENDS
+def test_evt3_vector_base_stays_bounded_and_is_carried_whole(native):
     """Fuzzing found: a growing base overflowed uint16; a carried base > 2047 was cut."""
-    dec = make_decoder('evt3')
+    dec = make_decoder('evt3', native=native)
     start = np.array([0x8000, 0x6000, 0x0005], '<u2')          # valid time, y = 5
     vectors = np.array([0x3000 | 2040] + [0x4FFF] * 6000, '<u2')  # base 2040, 6000 x VECT_12
     for payload in (start, vectors, vectors[1:], np.array([0x5001, 0x3000 | 7], '<u2'),
@@ -166,7 +175,7 @@ def test_evt3_vector_base_stays_bounded_and_is_carried_whole():
         assert (out.x < 2048).all()
     assert dec.state.base == 7 + 8
     # Base 2040 + 12 > 2047 carried into the next packet: no spurious small x.
-    dec2 = make_decoder('evt3')
+    dec2 = make_decoder('evt3', native=native)
     dec2.decode(np.array([0x8000, 0x6000, 0x0005, 0x3000 | 2040, 0x4001], '<u2').view(
         np.uint8), time_base=0, width=2048, height=2048)
     out = dec2.decode(np.array([0x4FFF], '<u2').view(np.uint8), time_base=0, width=2048,
@@ -178,9 +187,10 @@ def test_evt3_vector_base_stays_bounded_and_is_carried_whole():
     assert len(out) == 0
 
 
+@BACKENDS
 @pytest.mark.parametrize('encoding', ['libcaer_cmp', 'libcaer', 'mono'])
-def test_time_base_beyond_int64_is_a_decode_error(encoding):
-    dec = make_decoder(encoding)
+def test_time_base_beyond_int64_is_a_decode_error(encoding, native):
+    dec = make_decoder(encoding, native=native)
     payload = {'libcaer_cmp': np.array([0x3001], '<u2'), 'libcaer': np.zeros(1, '<u8'),
                'mono': np.zeros(1, '<u8')}[encoding].view(np.uint8)
     for base in (2**63, 2**64 - 1, INT64_MAX):

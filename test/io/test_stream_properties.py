@@ -18,7 +18,12 @@ from ibec3_ros.config import MAX_SENSOR_SIDE, check_sensor_size
 from ibec3_ros.io.decode import MAX_SEQ_GAP, SIZE_CONFIRMATIONS, EventStreamDecoder
 from ibec3_ros.errors import ConfigError
 
+from ibec3_ros.io.native import available as native_available
+
 from reference import REFERENCES, RefError
+
+_NOT_BUILT = pytest.mark.skipif(not native_available(), reason='compiled decoders not built')
+BACKENDS = pytest.mark.parametrize('native', [False, pytest.param(True, marks=_NOT_BUILT)])
 
 SETTINGS = settings(max_examples=120, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -82,11 +87,12 @@ def message_sequences(draw):
     return messages, cuts
 
 
+@BACKENDS
 @SETTINGS
-@given(message_sequences())
-def test_any_sequence_is_accounted_for_and_never_raises(sequence):
+@given(sequence=message_sequences())
+def test_any_sequence_is_accounted_for_and_never_raises(native, sequence):
     messages, cuts = sequence
-    dec = EventStreamDecoder(EVENT_PACKET)
+    dec = EventStreamDecoder(EVENT_PACKET, native=native)
     batches = []
     bounds = [0, *cuts, len(messages)]
     for lo, hi in zip(bounds[:-1], bounds[1:]):
@@ -102,25 +108,27 @@ def test_any_sequence_is_accounted_for_and_never_raises(sequence):
         assert set(np.unique(b.p).tolist()) <= {-1, 1}
 
 
+@BACKENDS
 @SETTINGS
-@given(st.lists(st.binary(max_size=120), max_size=20))
-def test_random_bytes_as_either_type(blobs):
+@given(blobs=st.lists(st.binary(max_size=120), max_size=20))
+def test_random_bytes_as_either_type(native, blobs):
     for msgtype in (DVS_EVENT_ARRAY, EVENT_PACKET):
-        dec = EventStreamDecoder(msgtype)
+        dec = EventStreamDecoder(msgtype, native=native)
         for raw in (blobs, [b'\x00\x01\x00\x00' + b for b in blobs]):
             for b in dec.decode_many(raw):
                 assert int(b.x.max()) < b.width and int(b.y.max()) < b.height
         assert dec.counters.messages == 2 * len(blobs)
 
 
+@BACKENDS
 @pytest.mark.parametrize('encoding', ['libcaer_cmp', 'evt3', 'libcaer', 'mono'])
 @SETTINGS
 @given(seed=st.integers(0, 2**32 - 1), chunk=st.integers(1, 12))
-def test_clean_stream_equals_the_reference(encoding, seed, chunk):
+def test_clean_stream_equals_the_reference(encoding, native, seed, chunk):
     """Good packets in any chunking: exactly the reference's events, in order."""
     rng = np.random.default_rng(seed)
     messages = [_packet(rng, encoding, k, n=int(rng.integers(0, 150))) for k in range(12)]
-    dec = EventStreamDecoder(EVENT_PACKET)
+    dec = EventStreamDecoder(EVENT_PACKET, native=native)
     got = []
     for k in range(0, len(messages), chunk):
         for b in dec.decode_many(messages[k:k + chunk]):
@@ -135,6 +143,33 @@ def test_clean_stream_equals_the_reference(encoding, seed, chunk):
         expected += [(x, y, t, bool(p)) for x, y, t, p in events]
     assert got == expected
     assert dec.counters.lost_packets == dec.counters.bad_messages == 0
+
+
+@_NOT_BUILT
+@SETTINGS
+@given(sequence=message_sequences(), dvs=st.booleans())
+def test_compiled_and_numpy_streams_agree_exactly(sequence, dvs):
+    """The same messages through both: the same batches and the same counters."""
+    messages, cuts = sequence
+    if dvs:   # the same bytes read as the other type, and real dvs messages among them
+        rng = np.random.default_rng(len(messages))
+        x, y, t, p = _events(rng, 40)
+        messages = messages + [serialize_dvs_event_array(0, 'c', 346, 260, x, y, t, p)] * 2
+    msgtype = DVS_EVENT_ARRAY if dvs else EVENT_PACKET
+    results = []
+    for native in (False, True):
+        dec = EventStreamDecoder(msgtype, native=native)
+        bounds = [0, *cuts, len(messages)]
+        batches = [b for lo, hi in zip(bounds[:-1], bounds[1:])
+                   for b in dec.decode_many(messages[lo:hi])]
+        results.append((dec, batches))
+    (a, ba), (b, bb) = results
+    assert a.counters == b.counters
+    assert len(ba) == len(bb)
+    for u, v in zip(ba, bb):
+        assert (u.width, u.height, u.t0_ns) == (v.width, v.height, v.t0_ns)
+        for name in ('x', 'y', 't', 'p'):
+            assert np.array_equal(getattr(u, name), getattr(v, name))
 
 
 def test_odd_packet_in_an_evt3_run_is_judged_alone():
@@ -218,7 +253,7 @@ def test_an_event_packet_on_an_event_array_topic_is_refused():
     dec = EventStreamDecoder(DVS_EVENT_ARRAY)
     assert dec.decode(_packet(rng, 'libcaer_cmp', 3, n=400)) is None
     assert dec.counters.bad_messages == 1
-    assert any('not a dvs_msgs' in k for k in dec.counters.errors)
+    assert any('another type' in k for k in dec.counters.errors)
     x, y, t, p = _events(rng, 30)
     ok = dec.decode(serialize_dvs_event_array(0, 'c', 346, 260, x, y, t, p))
     assert len(ok) == 30
