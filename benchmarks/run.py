@@ -226,48 +226,115 @@ def bench_speed() -> dict:
 # ----------------------------------------------------------------------------- decoders
 
 
-def bench_decoders() -> dict:
+SHARED_DATA = Path(os.environ.get('IBEC3_SHARED_DATA', ROOT.parent / 'shared' / 'data'))
+
+
+def _spread(values) -> str:
+    """Median and range of repeated measurements."""
+    v = np.asarray(values, float)
+    return f'{np.median(v):6.1f} ({v.min():.1f}-{v.max():.1f})'
+
+
+def _packets_of(events, per_packet: int, encoding: str | None) -> list[bytes]:
+    """Events re-encoded as messages of ``per_packet`` events (dvs_msgs when encoding is
+    None)."""
     from ibec3_ros.io.cdr import serialize_dvs_event_array, serialize_event_packet
     from ibec3_ros.io.codecs import (encode_evt3, encode_libcaer, encode_libcaer_cmp,
                                      encode_mono)
+    t_ns = events.t0_ns + np.round(events.t * 1e9).astype(np.int64)
+    out = []
+    for k, a in enumerate(range(0, len(events), per_packet)):
+        b = min(a + per_packet, len(events))
+        x, y, t, p = events.x[a:b], events.y[a:b], t_ns[a:b], events.p[a:b] > 0
+        w, h = events.width, events.height
+        if encoding is None:
+            out.append(serialize_dvs_event_array(int(t[-1]), 'c', w, h, x, y, t, p))
+            continue
+        if encoding == 'evt3':
+            payload, base = encode_evt3(x, y, t - events.t0_ns, p), 0
+        else:
+            base = int(t[0])
+            payload = {'libcaer_cmp': encode_libcaer_cmp, 'libcaer': encode_libcaer,
+                       'mono': encode_mono}[encoding](x, y, t, p, time_base=base)
+        out.append(serialize_event_packet(int(t[-1]), 'c', w, h, k, base, encoding, payload))
+    return out
+
+
+def _decode_rate(raws: list[bytes], msgtype: str, native: bool, runs: int,
+                 chunk: int = 128) -> tuple[list[float], int]:
+    """Events per second from serialized messages to EventBatches, one per run."""
     from ibec3_ros.io.decode import EventStreamDecoder
-    print('\n== decoders: events per second on one core (messages of 33 ms at 1.4 Mev/s) ==')
-    sim = simulation('davis346_paper')
-    ev = sim.events.slice(0, min(len(sim.events), 3_000_000))
-    t_ns = ev.t0_ns + np.round(ev.t * 1e9).astype(np.int64)
-    edges = np.searchsorted(ev.t, np.arange(0, ev.t[-1], 1 / 30.0))
-    chunks = list(zip(edges[:-1], edges[1:]))
+    rates = []
+    for _ in range(runs):
+        dec = EventStreamDecoder(msgtype, native=native)
+        start = time.perf_counter()
+        n = 0
+        for k in range(0, len(raws), chunk):
+            for batch in dec.decode_many(raws[k:k + chunk]):
+                n += len(batch)
+        rates.append(n / (time.perf_counter() - start) / 1e6)
+    return rates, n
+
+
+def bench_decoders(runs: int = 5) -> dict:
+    """Bytes to EventBatches: real recordings as recorded, and re-encoded at real and large
+    packet sizes, numpy beside the compiled kernels."""
+    from ibec3_ros.core.events import concatenate
+    from ibec3_ros.io.bag import find_event_topic, iter_event_batches, iter_raw_messages, \
+        open_bag
+    from ibec3_ros.io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
+    from ibec3_ros.io.native import available
+    print(f'\n== decoders: M events/s from serialized messages to event batches, one core '
+          f'(median and range of {runs} runs; target >= 100) ==')
+    if not available():
+        print('(compiled decoders not built: numpy only)')
+    backends = [('numpy', False)] + ([('compiled', True)] if available() else [])
     out = {}
-    cases = [('dvs_msgs/EventArray', 'dvs_msgs/msg/EventArray', None)]
-    cases += [(f'EventPacket {e}', 'event_camera_msgs/msg/EventPacket', e)
-              for e in ('libcaer_cmp', 'libcaer', 'evt3', 'mono')]
-    for label, msgtype, encoding in cases:
-        raws = []
-        for k, (a, b) in enumerate(chunks):
-            x, y, t, p = ev.x[a:b], ev.y[a:b], t_ns[a:b], ev.p[a:b] > 0
-            if encoding is None:
-                raws.append(serialize_dvs_event_array(int(t[-1]), 'c', 346, 260, x, y, t, p))
-                continue
-            if encoding == 'evt3':
-                payload, base = encode_evt3(x, y, t - ev.t0_ns, p), 0
-            else:
-                base = int(t[0])
-                payload = {'libcaer_cmp': encode_libcaer_cmp, 'libcaer': encode_libcaer,
-                           'mono': encode_mono}[encoding](x, y, t, p, time_base=base)
-            raws.append(serialize_event_packet(int(t[-1]), 'c', 346, 260, k, base, encoding,
-                                               payload))
-        best = float('inf')
-        for _ in range(3):
-            dec = EventStreamDecoder(msgtype)
+    print(f'{"messages":46s} {"events/msg":>10s} ' + ' '.join(f'{b:>22s}' for b, _ in backends))
+
+    def row(label, raws, msgtype, events_per_msg):
+        cells = []
+        for name, native in backends:
+            rates, _ = _decode_rate(raws, msgtype, native, runs)
+            out[f'{label} / {name}'] = float(np.median(rates))
+            cells.append(f'{_spread(rates):>22s}')
+        print(f'{label:46s} {events_per_msg:10.0f} ' + ' '.join(cells), flush=True)
+
+    real = {}
+    for folder, label in (('real_davis346_libcaer_cmp', 'real DAVIS346 bag, libcaer_cmp'),
+                          ('real_prophesee_evt3', 'real Prophesee bag, evt3')):
+        path = SHARED_DATA / folder
+        if not path.exists():
+            print(f'{label}: {path} absent, skipped')
+            continue
+        reader = open_bag(path)
+        topic = find_event_topic(reader)
+        raws = [bytes(raw) for _, raw in iter_raw_messages(reader, topic.name)]
+        real[folder] = concatenate(list(iter_event_batches(reader, topic)))
+        reader.close()
+        row(label + ' (as recorded)', raws, EVENT_PACKET, len(real[folder]) / len(raws))
+        best = []
+        for _ in range(runs):   # the whole way: open the bag, read it, decode it
             start = time.perf_counter()
-            n = 0
-            for raw in raws:
-                batch = dec.decode(raw)
-                n += 0 if batch is None else len(batch)
-            best = min(best, time.perf_counter() - start)
-        out[label] = n / best
-        print(f'{label:28s} {n / best / 1e6:6.1f} M events/s ({len(raws)} messages of '
-              f'{n / len(raws) / 1e3:.0f}k events; target >= 20)')
+            reader = open_bag(path)
+            n = sum(len(b) for b in iter_event_batches(reader, find_event_topic(reader)))
+            reader.close()
+            best.append(n / (time.perf_counter() - start) / 1e6)
+        out[f'{label} from the bag file'] = float(np.median(best))
+        print(f'{"  the same from the bag file (rosbags reading)":46s} {"":10s} '
+              f'{_spread(best):>22s}  (default backend)', flush=True)
+    events = real.get('real_davis346_libcaer_cmp')
+    if events is None:
+        events = simulation('davis346_paper').events.slice(0, 600_000)
+    for per in (5700, 660, 44000):
+        kind = {5700: 'DAVIS346 packet size', 660: 'Prophesee packet size',
+                44000: 'large packets'}[per]
+        for encoding in (None, 'libcaer_cmp', 'libcaer', 'evt3', 'mono'):
+            if per == 660 and encoding not in ('evt3', None):
+                continue
+            raws = _packets_of(events, per, encoding)
+            label = f'{"dvs_msgs" if encoding is None else encoding}, {kind}'
+            row(label, raws, DVS_EVENT_ARRAY if encoding is None else EVENT_PACKET, per)
     return out
 
 

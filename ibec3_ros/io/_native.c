@@ -562,18 +562,26 @@ static int libcaer_cmp_pass(const Run *run, Out *o, int64_t *st, uint64_t W, uin
     int64_t t = (int64_t)tb;
     for (int64_t k = 0; k < words; k++) {
       uint16_t w = le16(b + 2 * k);
-      unsigned rest = w & 0xFFF;
-      switch (w >> 12) {
+      unsigned code = w >> 12, rest = w & 0xFFF;
+      /* Real streams: TIME_LOW ADDR_X ADDR_Y per event, most often (see evt3_pass). */
+      if (code == 3) {
+        EMIT(x, rest & 0x7FF, t, (rest >> 11) & 1);
+        continue;
+      }
+      if (code == 2) {
+        x = rest & 0x7FF;
+        continue;
+      }
+      if (code == 1) {
+        low = rest;
+        t = (int64_t)(tb + ((high << 12) | low) * 1000ULL);
+        continue;
+      }
+      switch (code) {
         case 0:
           high = rest;
           t = (int64_t)(tb + ((high << 12) | low) * 1000ULL);
           break;
-        case 1:
-          low = rest;
-          t = (int64_t)(tb + ((high << 12) | low) * 1000ULL);
-          break;
-        case 2: x = rest & 0x7FF; break;
-        case 3: EMIT(x, rest & 0x7FF, t, (rest >> 11) & 1); break;
         case 4:
           base = rest & 0x7FF;
           pol = (rest >> 11) & 1;
@@ -664,9 +672,22 @@ static int evt3_pass(const Run *run, Out *o, int64_t *st, uint64_t W, uint64_t H
     for (; k < words && valid; k++) {
       uint16_t w = le16(b + 2 * k);
       unsigned code = w >> 12, rest = w & 0xFFF;
+      /* The common words first, most frequent first (on real streams, LOW Y X with a
+       * HIGH now and then, an if-chain predicts better than the switch's jump table). */
+      if (code == 2) {
+        EMIT(rest & 0x7FF, y, t, (rest >> 11) & 1);
+        continue;
+      }
+      if (code == 0) {
+        y = rest & 0x7FF;
+        continue;
+      }
+      if (code == 6) {
+        low = rest;
+        t = (int64_t)(((roll << 24) | (high << 12) | low) * 1000ULL);
+        continue;
+      }
       switch (code) {
-        case 0: y = rest & 0x7FF; break;
-        case 2: EMIT(rest & 0x7FF, y, t, (rest >> 11) & 1); break;
         case 3:
           base = rest & 0x7FF;
           pol = (rest >> 11) & 1;
@@ -680,10 +701,6 @@ static int evt3_pass(const Run *run, Out *o, int64_t *st, uint64_t W, uint64_t H
           base = base + bits > BASE_LIMIT ? BASE_LIMIT : base + bits;
           break;
         }
-        case 6:
-          low = rest;
-          t = (int64_t)(((roll << 24) | (high << 12) | low) * 1000ULL);
-          break;
         case 8:
           if (rest < high && high - rest > 10) roll++;
           high = rest;

@@ -209,11 +209,15 @@ class EventStreamDecoder:
         """
         messages = messages if isinstance(messages, list) else list(messages)
         self.counters.messages += len(messages)
-        segments = (self._dvs_segments(messages) if self.msgtype == DVS_EVENT_ARRAY
-                    else self._packet_segments(messages))
         out: list[EventBatch] = []
-        for segment in segments:
-            self._emit(segment, out)
+        if self.msgtype == DVS_EVENT_ARRAY:
+            # Until a size is known, the first message alone settles it.
+            if not (self._fixed or self.width) and len(messages) > 1:
+                self._decode_dvs(messages[:1], out)
+                messages = messages[1:]
+            self._decode_dvs(messages, out)
+        else:
+            self._decode_packets(messages, out)
         return out
 
     # ------------------------------------------------------------------ parsing
@@ -231,7 +235,7 @@ class EventStreamDecoder:
             return self.width, self.height
         return None
 
-    def _dvs_segments(self, messages: list) -> list[_Segment]:
+    def _decode_dvs(self, messages: list, out: list[EventBatch]) -> None:
         if self._kernels is not None:
             known = self._fixed or ((self.width, self.height) if self.width and
                                     self._candidate is None else None)
@@ -244,8 +248,9 @@ class EventStreamDecoder:
                 batch = DecodedBatch(x[:n], y[:n], t[:n], p[:n], t0, on, t_min, t_max,
                                      outside, counts[good], np.zeros(0, np.int64),
                                      np.zeros(0, np.uint8))
-                return [_Segment(batch, width[good], height[good], _DVS_LIMIT)] if good.any() \
-                    else []
+                if good.any():
+                    self._emit(_Segment(batch, width[good], height[good], _DVS_LIMIT), out)
+                return
             if known is not None:   # a message declares another size: judge each one
                 status, width, height, counts, x, y, t, p = self._kernels.parse_dvs(
                     messages, *_DVS_LIMIT, False)[:8]
@@ -265,11 +270,10 @@ class EventStreamDecoder:
                           [np.zeros(0, d) for d in (np.uint16, np.uint16, np.int64, bool)])
         self._count_bad(status, PARSE_REASONS.__getitem__)
         good = status == 0
-        if not good.any():
-            return []
-        decoded = DecodedEvents(x, y, t, p, np.zeros(0, np.int64), np.zeros(0, np.uint8),
-                                packet_counts=counts[good])
-        return [_Segment(decoded, width[good], height[good], _DVS_LIMIT)]
+        if good.any():
+            decoded = DecodedEvents(x, y, t, p, np.zeros(0, np.int64), np.zeros(0, np.uint8),
+                                    packet_counts=counts[good])
+            self._emit(_Segment(decoded, width[good], height[good], _DVS_LIMIT), out)
 
     def _count_bad(self, codes: np.ndarray, reasons) -> None:
         """Count the bad messages of a chunk by reason (``codes`` 0: good)."""
@@ -277,19 +281,18 @@ class EventStreamDecoder:
             for code, n in zip(*np.unique(codes[codes != 0], return_counts=True)):
                 self._bad(reasons(int(code)), int(n))
 
-    def _packet_segments(self, messages: list) -> list[_Segment]:
+    def _decode_packets(self, messages: list, out: list[EventBatch]) -> None:
         # Per-chunk costs matter as much as per-event ones (real packets are small): the
         # usual case (all parsed, one encoding, nothing wrong) takes the short paths.
         table = _PacketTable.parse(messages, self._kernels)
         self._count_bad(table.status, PARSE_REASONS.__getitem__)
         good = np.flatnonzero(table.status == 0)
         if good.size == 0:
-            return []
+            return
         self._count_seqs(table.seq[good])
         encoding = table.encoding[good]
         runs = [good] if encoding[0] == encoding[-1] and not np.any(encoding != encoding[0]) \
             else np.split(good, np.flatnonzero(np.diff(encoding)) + 1)
-        segments = []
         for run in runs:
             code = int(table.encoding[run[0]])
             if code < 0:
@@ -311,17 +314,22 @@ class EventStreamDecoder:
                 if run.size == 0:
                     continue
             limit = COORDINATE_LIMITS[name]
-            size = self._size_in_use(table.width[run], table.height[run])
-            w, h = size or limit
-            try:
-                decoded = self._codec.decode_run(messages, run, table.offset[run],
-                                                 table.length[run], table.time_base[run],
-                                                 width=w, height=h, batch=size is not None)
-            except DecodeError as err:
-                self._bad(err.reason or _reason(err), run.size)
-                continue
-            segments.append(_Segment(decoded, table.width[run], table.height[run], limit))
-        return segments
+            while run.size:
+                # Until a size is known, messages are judged one by one (the first one
+                # usually settles it); then the rest of the run goes at once.
+                size = self._size_in_use(table.width[run], table.height[run])
+                part = run if size is not None or self.width else run[:1]
+                run = run[part.size:]
+                w, h = size or limit
+                try:
+                    decoded = self._codec.decode_run(messages, part, table.offset[part],
+                                                     table.length[part], table.time_base[part],
+                                                     width=w, height=h, batch=size is not None)
+                except DecodeError as err:
+                    self._bad(err.reason or _reason(err), part.size)
+                    continue
+                self._emit(_Segment(decoded, table.width[part], table.height[part], limit),
+                           out)
 
     def _count_seqs(self, seqs: np.ndarray) -> None:
         """Lost packets and restarts from consecutive seq values (uint64, no wrap)."""
