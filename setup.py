@@ -8,15 +8,17 @@ from setuptools import Extension, find_packages, setup
 package_name = 'ibec3_ros'
 
 
-def _native_extension() -> list[Extension]:
-    """The decoders' compiled kernels (optional: without a compiler, numpy decodes)."""
+def _native_extensions() -> list[Extension]:
+    """The compiled kernels of the decoders and of the IWE (optional: without a C
+    compiler the build goes on, and numpy does the same work more slowly)."""
     try:
         import numpy
     except ImportError:
         return []
-    return [Extension('ibec3_ros.io._native', sources=['ibec3_ros/io/_native.c'],
+    return [Extension(name, sources=[name.replace('.', '/') + '.c'],
                       include_dirs=[numpy.get_include()],
-                      extra_compile_args=['-O3', '-std=c99', '-Wall'], optional=True)]
+                      extra_compile_args=['-O3', '-std=c99', '-Wall'], optional=True)
+            for name in ('ibec3_ros.io._native', 'ibec3_ros.core._kernels')]
 
 
 def _msg_files(package: str) -> list[tuple[str, list[str]]]:
@@ -40,7 +42,7 @@ setup(
         *_msg_files('dvs_msgs'),
         *_msg_files('event_camera_msgs'),
     ],
-    ext_modules=_native_extension(),
+    ext_modules=_native_extensions(),
     install_requires=['setuptools'],
     zip_safe=False,
     maintainer='ibec3_ros maintainers',

@@ -35,7 +35,6 @@ Pipeline:
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 import warnings
 
@@ -285,28 +284,32 @@ def _grow_lattice(cands: np.ndarray, tree: cKDTree, a: np.ndarray, b: np.ndarray
         assigned: dict[tuple[int, int], int] = {(0, 0): int(seed)}
         used = {int(seed)}
         local = {(0, 0): (a.copy(), b.copy())}
-        queue = deque([(0, 0)])
-        while queue:
-            ij = queue.popleft()
-            p = cands[assigned[ij]]
-            la, lb = local[ij]
-            for di, dj, step in ((1, 0, la), (-1, 0, -la), (0, 1, lb), (0, -1, -lb)):
-                nb = (ij[0] + di, ij[1] + dj)
-                if nb in assigned:
-                    continue
-                d, k = tree.query(p + step, k=1)
-                if d > tol or int(k) in used:
-                    continue
-                assigned[nb] = int(k)
-                used.add(int(k))
-                actual = cands[k] - p
-                na, nb_vec = la.copy(), lb.copy()
-                if di:
-                    na = actual * di
-                else:
-                    nb_vec = actual * dj
-                local[nb] = (na, nb_vec)
-                queue.append(nb)
+        level = [(0, 0)]
+        while level:
+            # One KD-tree query for the four predicted neighbours of every node at this
+            # depth (where a neighbour is predicted does not depend on what is taken);
+            # then the nodes take them in breadth-first order, as one at a time would.
+            steps = []
+            for ij in level:
+                la, lb = local[ij]
+                p = cands[assigned[ij]]
+                steps += [p + la, p - la, p + lb, p - lb]
+            dist, nearest = tree.query(np.array(steps), k=1)
+            following = []
+            for n_k, ij in enumerate(level):
+                p = cands[assigned[ij]]
+                la, lb = local[ij]
+                for m, (di, dj) in enumerate(((1, 0), (-1, 0), (0, 1), (0, -1))):
+                    nb = (ij[0] + di, ij[1] + dj)
+                    k = int(nearest[4 * n_k + m])
+                    if nb in assigned or dist[4 * n_k + m] > tol or k in used:
+                        continue
+                    assigned[nb] = k
+                    used.add(k)
+                    actual = cands[k] - p
+                    local[nb] = (actual * di, lb.copy()) if di else (la.copy(), actual * dj)
+                    following.append(nb)
+            level = following
         if len(assigned) > len(best):
             best = assigned
         if len(best) >= enough:
@@ -471,13 +474,24 @@ def _spacing_stats(grid: np.ndarray, detrend: bool = True) -> tuple[float, float
     return float(spacing), float(max(cv_rows.max(), cv_cols.max())), float(np.mean(np.abs(cos)))
 
 
+# Samples across a symmetry disk's radius at most: on a large sensor's board (spacing of
+# 60 px and more) a pixel grid would give thousands of samples per corner, and the
+# antisymmetry measure does not get better for them.
+_DISK_SAMPLES = 12
+
+
 def _disk_offsets(radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Offsets d of one half-disk (d and -d counted once) and their Gaussian weights."""
-    r = int(np.ceil(radius))
-    dy, dx = np.mgrid[-r:r + 1, -r:r + 1].astype(np.float64)
+    """Offsets d of one half-disk (d and -d counted once) and their Gaussian weights.
+
+    A pixel grid, or for radii above :data:`_DISK_SAMPLES` px a grid of that many steps
+    across the radius.
+    """
+    step = max(1.0, radius / _DISK_SAMPLES)
+    r = int(np.ceil(radius / step))
+    dy, dx = np.mgrid[-r:r + 1, -r:r + 1].astype(np.float64) * step
     rr = dx * dx + dy * dy
     half = (dy > 0) | ((dy == 0) & (dx > 0))
-    keep = half & (rr <= radius * radius) & (rr >= 1.0)
+    keep = half & (rr <= radius * radius) & (rr >= step * step)
     d = np.stack([dx[keep], dy[keep]], 1)
     weight = np.exp(-rr[keep] / (2 * (0.6 * radius) ** 2))
     return d, weight
@@ -518,19 +532,32 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
     c = np.asarray(corners, dtype=np.float64).reshape(-1, 2).copy()
     if not np.isfinite(radius) or radius < 1.5 or not np.all(np.isfinite(c)):
         return c, np.zeros(c.shape[0])  # nothing to refine on: report no symmetry
-    img = image.astype(np.float32)
+    # Only the part of the image the samples can reach: corners move at most a radius,
+    # samples lie a radius around them, and interpolation and gradient need a pixel each.
+    # (On a large sensor the board is a small part of the image.)
+    margin = int(np.ceil(2 * radius)) + 3
+    h, wd = image.shape
+    x0 = max(0, int(np.floor(c[:, 0].min())) - margin)
+    y0 = max(0, int(np.floor(c[:, 1].min())) - margin)
+    x1 = min(wd, int(np.ceil(c[:, 0].max())) + margin + 1)
+    y1 = min(h, int(np.ceil(c[:, 1].max())) + margin + 1)
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return c, np.zeros(c.shape[0])  # all outside the image: nothing to refine on
+    img = np.ascontiguousarray(image[y0:y1, x0:x1], np.float32)
+    offset = np.array([x0, y0], np.float64)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=1, scale=0.5)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=1, scale=0.5)
     # Image and gradient as one 3-channel image: one remap samples all three.
     stack = cv2.merge([img, gx, gy])
     d, w = _disk_offsets(radius)
     start = c.copy()
-    h, wd = img.shape
 
     def sample(pts):
         """Bilinear samples (..., 3): value, d/dx, d/dy. Outside the image reads 0."""
-        return cv2.remap(stack, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT).astype(np.float64)
+        local = pts - offset
+        return cv2.remap(stack, local[..., 0].astype(np.float32),
+                         local[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT).astype(np.float64)
 
     for _ in range(iterations):
         both = sample(c[:, None, :] + d[None]) + sample(c[:, None, :] - d[None])
@@ -597,6 +624,29 @@ def order_grid(grid: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(grid)
 
 
+def _busy_region(iwe: np.ndarray, smoothing_px: float, *, block: int = 16,
+                 min_pixels: int = 200_000) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1): the part of a large IWE with mass, plus a margin; the whole IWE
+    when it is small or the mass is everywhere.
+
+    Blocks of ``block`` pixels whose |IWE| sum reaches 5 % of the 99th percentile block
+    are busy; their box grows by two blocks (and a blur's reach) on every side.
+    """
+    h, w = iwe.shape
+    if h * w < min_pixels:
+        return 0, 0, w, h
+    blocks = cv2.resize(np.abs(iwe.astype(np.float32)), (max(1, w // block), max(1, h // block)),
+                        interpolation=cv2.INTER_AREA)
+    top = float(np.percentile(blocks, 99))
+    if top <= 0:
+        return 0, 0, w, h
+    ys, xs = np.nonzero(blocks >= 0.05 * top)
+    pad = 2 * block + int(np.ceil(4 * smoothing_px))
+    sx, sy = w / blocks.shape[1], h / blocks.shape[0]
+    return (max(0, int(xs.min() * sx) - pad), max(0, int(ys.min() * sy) - pad),
+            min(w, int((xs.max() + 1) * sx) + pad), min(h, int((ys.max() + 1) * sy) + pad))
+
+
 def detect_board(
     iwe: np.ndarray,
     *,
@@ -624,23 +674,31 @@ def detect_board(
         The detection, or the named reason for failing.
     """
     n_corners = cols * rows
-    image = iwe.astype(np.float32)
+    full_h, full_w = iwe.shape
+    # On a large sensor, look only where the IWE has mass (the board; noise is sparse):
+    # the crop's coordinates are shifted back at the end.
+    x0, y0, x1, y1 = _busy_region(iwe, params.smoothing_px)
+    offset = np.array([x0, y0], np.float64)
+    image = np.ascontiguousarray(iwe[y0:y1, x0:x1], np.float32)
     smooth = cv2.GaussianBlur(image, (0, 0), params.smoothing_px)
     cands = _candidates(smooth, params.candidates_factor * n_corners, params.quality_level,
                         params.min_distance_px, params.response_smoothing_px)
     if cands.shape[0] < 0.8 * n_corners:
-        return DetectionResult(None, 'too_few_candidates', cands)
+        return DetectionResult(None, 'too_few_candidates', cands + offset)
     tree = cKDTree(cands)
+
+    def fail(reason: str) -> DetectionResult:
+        return DetectionResult(None, reason, cands + offset)
     vectors = _lattice_vectors(cands, tree)
     if vectors is None:
-        return DetectionResult(None, 'no_lattice', cands)
+        return fail('no_lattice')
     a, b = vectors
     assigned = _grow_lattice(cands, tree, a, b, enough=n_corners)
     if len(assigned) < 0.7 * n_corners:
-        return DetectionResult(None, 'no_lattice', cands)
+        return fail('no_lattice')
     lattice_spacing = float(min(np.hypot(*a), np.hypot(*b)))
     if lattice_spacing < params.min_spacing_px:
-        return DetectionResult(None, 'board_too_small', cands)
+        return fail('board_too_small')
     radius = params.symmetry_radius_fraction * lattice_spacing
     keys = list(assigned.keys())
     refined_cands, symmetry = refine_corners(smooth, cands[[assigned[k] for k in keys]], radius,
@@ -649,7 +707,7 @@ def detect_board(
     scores = {k: float(s) if s > params.min_symmetry else 0.0 for k, s in zip(keys, symmetry)}
     window = _select_window(assigned, scores, cols, rows)
     if window is None:
-        return DetectionResult(None, 'board_not_found', cands)
+        return fail('board_not_found')
     i0, j0, transposed = window
     ni, nj = (rows, cols) if transposed else (cols, rows)
     # Initial grid: homography from lattice coordinates of the X-junctions in the window
@@ -660,10 +718,10 @@ def detect_board(
             src.append(key)
             dst.append(p)
     if len(src) < max(4, 0.5 * n_corners):
-        return DetectionResult(None, 'board_not_found', cands)
+        return fail('board_not_found')
     H, _ = cv2.findHomography(np.array(src, float), np.array(dst, float), 0)
     if H is None:
-        return DetectionResult(None, 'board_not_found', cands)
+        return fail('board_not_found')
     r_idx, c_idx = np.mgrid[0:rows, 0:cols]
     if transposed:
         lattice = np.stack([i0 + r_idx, j0 + c_idx], -1)
@@ -673,11 +731,11 @@ def detect_board(
                                     ).reshape(rows, cols, 2)
     spacing, _, _ = _spacing_stats(grid)
     if not np.isfinite(spacing) or spacing < params.min_spacing_px:
-        return DetectionResult(None, 'board_too_small', cands)
+        return fail('board_too_small')
     # Grid model and snapping (paper), against the refined X-junction candidates.
     good = symmetry > params.min_symmetry
     if good.sum() < 4:
-        return DetectionResult(None, 'board_not_found', cands)
+        return fail('board_not_found')
     snap_cands = refined_cands[good]
     snap_tree = cKDTree(snap_cands)
     max_snap = params.max_snap_fraction * spacing
@@ -685,27 +743,28 @@ def detect_board(
     grid, snapped = _snap(grid, snap_cands, snap_tree, max_snap)
     snapped_fraction = float(snapped.mean())
     if snapped_fraction < params.min_snapped_fraction:
-        return DetectionResult(None, 'grid_incomplete', cands)
-    h, w = iwe.shape
+        return fail('grid_incomplete')
     margin = 1 + radius
-    inside = ((grid[..., 0] >= margin) & (grid[..., 0] <= w - 1 - margin)
-              & (grid[..., 1] >= margin) & (grid[..., 1] <= h - 1 - margin))
+    whole = grid + offset
+    inside = ((whole[..., 0] >= margin) & (whole[..., 0] <= full_w - 1 - margin)
+              & (whole[..., 1] >= margin) & (whole[..., 1] <= full_h - 1 - margin))
     if not inside.all():
-        return DetectionResult(None, 'grid_incomplete', cands)
+        return fail('grid_incomplete')
     spacing, spacing_cv, mean_cos = _spacing_stats(grid, params.detrend_spacing)
     if spacing_cv > params.tau_spacing:
-        return DetectionResult(None, 'spacing_irregular', cands)
+        return fail('spacing_irregular')
     if mean_cos > params.tau_orthogonality:
-        return DetectionResult(None, 'not_orthogonal', cands)
+        return fail('not_orthogonal')
     radius = params.symmetry_radius_fraction * spacing
     refined, symmetry = refine_corners(smooth, grid.reshape(-1, 2), radius)
     refined = refined.reshape(rows, cols, 2)
     if np.any(symmetry < params.min_symmetry):
-        return DetectionResult(None, 'grid_incomplete', cands)
+        return fail('grid_incomplete')
+    refined = refined + offset
     residual = homography_residual(refined, camera)
     if residual > params.max_homography_residual * spacing and (
             camera is not None or residual > 2 * params.max_homography_residual * spacing):
-        return DetectionResult(None, 'homography_inconsistent', cands)
+        return fail('homography_inconsistent')
     ordered = order_grid(refined)
     col_dir = np.mean(ordered[:, 1:] - ordered[:, :-1], axis=(0, 1))
     row_dir = np.mean(ordered[1:] - ordered[:-1], axis=(0, 1))
@@ -714,4 +773,4 @@ def detect_board(
         spacing_cv=spacing_cv, mean_abs_cos=mean_cos, homography_residual_px=residual,
         snapped_fraction=snapped_fraction,
         col_direction=col_dir / np.hypot(*col_dir), row_direction=row_dir / np.hypot(*row_dir))
-    return DetectionResult(detection, None, cands)
+    return DetectionResult(detection, None, cands + offset)

@@ -254,11 +254,16 @@ class WindowCutter:
     """Cut a live stream of event batches into (sliding) windows.
 
     Batches arrive in time order; each :meth:`push` returns the windows that became
-    complete. Bad timing is handled, never fatal:
+    complete. Events are appended once to a growing buffer and every window is a view of
+    it (no copy per window; a window keeps its part of the buffer alive). Bad timing is
+    handled, never fatal:
 
-    - events out of order inside a batch are sorted (counted in ``unsorted_batches``);
-    - a batch that starts before the previous one ended (the driver restarted, or a
-      bag looped) resets the cutter (counted in ``time_resets``);
+    - events out of order inside a batch, or up to ``backwards_tolerance_s`` before the
+      end of the previous one, are sorted into place (counted in ``unsorted_batches``);
+      so that they land in their window, a window is cut only once the stream has gone
+      ``backwards_tolerance_s`` past its end;
+    - a batch that starts further back (the driver restarted, or a bag looped) resets the
+      cutter (counted in ``time_resets``);
     - a gap longer than ``max_gap_s`` skips the empty windows it would make (counted in
       ``time_jumps``).
 
@@ -286,19 +291,59 @@ class WindowCutter:
         self.unsorted_batches = 0
         self.time_resets = 0
         self.time_jumps = 0
-        self._pending: list[EventBatch] = []
+        self._buffer: EventBatch | None = None   # capacity-sized arrays, t from buffer t0
+        self._first = 0                          # buffer rows before this are done with
+        self._n = 0                              # rows filled
         self._start_ns: int | None = None
         self._last_ns: int | None = None
 
     def reset(self) -> None:
         """Forget pending events; the next batch starts new windows."""
-        self._pending.clear()
+        self._buffer = None
+        self._first = self._n = 0
         self._start_ns = None
         self._last_ns = None
 
     @property
     def pending_events(self) -> int:
-        return sum(len(b) for b in self._pending)
+        return self._n - self._first
+
+    def _append(self, batch: EventBatch) -> None:
+        """Copy a batch into the buffer (a new, larger one when it is full)."""
+        n = len(batch)
+        buf = self._buffer
+        if buf is not None and (batch.width, batch.height) != (buf.width, buf.height):
+            self.reset()
+            buf = None
+        if buf is None or self._n + n > len(buf):
+            live = self.pending_events
+            capacity = max(4 * (live + n), 1 << 16)
+            t0 = batch.t0_ns if buf is None or live == 0 else \
+                buf.t0_ns + int(round(float(buf.t[self._first]) * 1e9))
+            new = EventBatch(np.empty(capacity, np.uint16), np.empty(capacity, np.uint16),
+                             np.empty(capacity, np.float64), np.empty(capacity, np.int8),
+                             t0, batch.width, batch.height)
+            if live:
+                lo, hi = self._first, self._n
+                shift = (buf.t0_ns - t0) * 1e-9
+                new.x[:live], new.y[:live], new.p[:live] = buf.x[lo:hi], buf.y[lo:hi], \
+                    buf.p[lo:hi]
+                np.add(buf.t[lo:hi], shift, out=new.t[:live])
+            self._buffer, self._first, self._n = new, 0, live
+            buf = new
+        lo, hi = self._n, self._n + n
+        buf.x[lo:hi], buf.y[lo:hi], buf.p[lo:hi] = batch.x, batch.y, batch.p
+        np.add(batch.t, (batch.t0_ns - buf.t0_ns) * 1e-9, out=buf.t[lo:hi])
+        if n and lo > self._first and buf.t[lo] < buf.t[lo - 1]:
+            # Late events (within the tolerance): sort the overlap into place.
+            at = self._first + int(np.searchsorted(buf.t[self._first:lo], buf.t[lo],
+                                                   side='right'))
+            order = np.argsort(buf.t[at:hi], kind='stable') + at
+            for name in ('x', 'y', 't', 'p'):
+                column = getattr(buf, name)
+                column[at:hi] = column[order]
+            self.unsorted_batches += 1
+        self._n = hi
 
     def push(self, batch: EventBatch) -> list[EventWindow]:
         """Add a batch; return the windows it completed."""
@@ -316,46 +361,38 @@ class WindowCutter:
             self.reset()
         elif self._last_ns is not None and first_ns - self._last_ns > self.max_gap_ns:
             self.time_jumps += 1
-            self._pending.clear()
+            self._first = self._n
             self._start_ns = None
         if self._start_ns is None:
             self._start_ns = first_ns
-        if self._pending and (batch.width, batch.height) != (self._pending[0].width,
-                                                             self._pending[0].height):
-            self.reset()
+        self._append(batch)
+        if self._start_ns is None:      # the size changed: _append started over
             self._start_ns = first_ns
-        self._pending.append(batch)
         self._last_ns = max(last_ns, self._last_ns or last_ns)
         windows: list[EventWindow] = []
-        if self._last_ns < self._start_ns + self.window_ns:
-            return windows
-        joined = concatenate(self._pending)
-        t_ns = _relative_ns(joined.t) + (joined.t0_ns - self._start_ns)
-        base = self._start_ns
-        first = 0
-        while self._start_ns + self.window_ns <= self._last_ns:
-            offset = self._start_ns - base
-            lo = first + int(np.searchsorted(t_ns[first:], offset, side='left'))
-            hi = lo + int(np.searchsorted(t_ns[lo:], offset + self.window_ns, side='left'))
-            events = joined.slice(lo, hi).rebased(self._start_ns)
-            windows.append(EventWindow(self.next_index, 0.0, self.window_ns * 1e-9, events))
+        buf = self._buffer
+        ready_ns = self._last_ns - self.tolerance_ns
+        while self._start_ns + self.window_ns <= ready_ns:
+            lo_s = (self._start_ns - buf.t0_ns) * 1e-9
+            hi_s = (self._start_ns + self.window_ns - buf.t0_ns) * 1e-9
+            t = buf.t[self._first:self._n]
+            lo, hi = (self._first + int(k) for k in np.searchsorted(t, [lo_s, hi_s]))
+            windows.append(EventWindow(self.next_index, lo_s, hi_s, buf.slice(lo, hi)))
             self.next_index += 1
             self._start_ns += self.step_ns
-            first = lo
-        cut = first + int(np.searchsorted(t_ns[first:], self._start_ns - base, side='left'))
-        rest = joined.slice(cut, len(joined))
-        self._pending = [rest] if len(rest) else []
+            self._first = lo
+        self._first += int(np.searchsorted(buf.t[self._first:self._n],
+                                           (self._start_ns - buf.t0_ns) * 1e-9))
         return windows
 
     def drop_before(self, t_ns: int) -> int:
         """Drop pending events older than ``t_ns`` (bounded memory); return how many."""
-        if not self._pending:
+        buf = self._buffer
+        if buf is None or not self.pending_events:
             return 0
-        joined = concatenate(self._pending)
-        cut = int(np.searchsorted(joined.t, (t_ns - joined.t0_ns) * 1e-9, side='left'))
-        if cut:
-            self._pending = [joined.slice(cut, len(joined))]
-            if self._start_ns is not None and self._start_ns < t_ns:
-                steps = -(-(t_ns - self._start_ns) // self.step_ns)
-                self._start_ns += steps * self.step_ns
+        cut = int(np.searchsorted(buf.t[self._first:self._n], (t_ns - buf.t0_ns) * 1e-9))
+        self._first += cut
+        if cut and self._start_ns is not None and self._start_ns < t_ns:
+            steps = -(-(t_ns - self._start_ns) // self.step_ns)
+            self._start_ns += steps * self.step_ns
         return cut

@@ -1,9 +1,10 @@
 """Warping events and the Image of Warped Events, IWE (IBEC3 eqs. 4-5).
 
 Events are moved along one image-plane velocity to a reference time (eq. 4) and
-voted into a 2-D histogram with bilinear weights (eq. 5). Voting is one
-``np.bincount`` over the four neighbour pixels of every event; there is no Python
-loop over events and no ``np.add.at`` (about 10x slower).
+voted into a 2-D histogram with bilinear weights (eq. 5). Voting is one pass of a
+compiled kernel (:mod:`~ibec3_ros.core.kernels`), or without it one ``np.bincount``
+over the four neighbour pixels of every event; never a Python loop over events nor
+``np.add.at`` (about 10x slower than the bincount).
 
 Which IWE is used where, and why the signed one:
 
@@ -24,6 +25,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+
+from .kernels import kernels
 
 __all__ = ['warp_events', 'BilinearVotes', 'accumulate', 'compute_iwe', 'normalize_to_uint8']
 
@@ -59,6 +62,8 @@ class BilinearVotes:
 
     The image has a one-pixel border on every side, so events warped just outside the
     sensor still vote (and still receive gradient); events further out are dropped.
+    The compiled kernels (:mod:`~ibec3_ros.core.kernels`) do this in one pass per call;
+    without them, one ``np.bincount`` over the four neighbours of every event.
 
     Parameters
     ----------
@@ -75,6 +80,13 @@ class BilinearVotes:
         height, width = shape
         self.shape = (int(height), int(width))
         self.padded_shape = (height + 2, width + 2)
+        self._kernels = kernels()
+        if self._kernels is not None:
+            self.xw = np.ascontiguousarray(xw, np.float32)
+            self.yw = np.ascontiguousarray(yw, np.float32)
+            self.weights = None if weights is None else np.ascontiguousarray(weights,
+                                                                             np.float32)
+            return
         xp = xw + np.float32(1.0)
         yp = yw + np.float32(1.0)
         inside = (xp >= 0) & (xp < width + 1) & (yp >= 0) & (yp < height + 1)
@@ -96,6 +108,8 @@ class BilinearVotes:
 
     def image(self) -> np.ndarray:
         """Return the padded vote image, shape (height + 2, width + 2), float64."""
+        if self._kernels is not None:
+            return self._kernels.votes(self.xw, self.yw, self.weights, *self.shape)
         a, b, w = self.a, self.b, self.w
         wb = w * b
         wnb = w - wb
@@ -124,6 +138,9 @@ class BilinearVotes:
         gx, gy : (N,) float32 ndarray
             dF/dxw and dF/dyw per event.
         """
+        if self._kernels is not None:
+            return self._kernels.pullback(self.xw, self.yw, self.weights,
+                                          np.ascontiguousarray(grad_image, np.float32))
         g = grad_image.astype(np.float32, copy=False).ravel()
         g00 = g[self.i00]
         g10 = g[self.i00 + 1]

@@ -35,9 +35,10 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .iwe import BilinearVotes, warp_events
+from .kernels import kernels
 
 __all__ = ['MotionFit', 'MotionParams', 'PlanarFlow', 'fit_velocity', 'refine_planar_flow',
-           'contrast', 'OBJECTIVES']
+           'contrast', 'event_bounds', 'OBJECTIVES']
 
 OBJECTIVES = ('r1', 'variance')
 
@@ -119,31 +120,76 @@ class MotionFit:
         return float(self.contrast / self.contrast_zero_motion)
 
 
-def _objective(image: np.ndarray, kind: str, epsilon: float) -> tuple[float, np.ndarray]:
-    """Contrast of an IWE and its gradient with respect to every pixel."""
+def _objective(image: np.ndarray, kind: str, epsilon: float, size: int | None = None
+               ) -> tuple[float, np.ndarray]:
+    """Contrast of an IWE and its gradient with respect to every pixel.
+
+    ``image`` may be a crop of the IWE holding all its non-zero pixels; ``size`` is then
+    the whole IWE's pixel count (the empty pixels outside count as zeros).
+    """
+    outside = 0 if size is None else size - image.size
     if kind == 'r1':
         # Eq. 6: sum I^2 + sum eps^I. For a polarity-weighted IWE, I < 0 would make eps^I
         # unbounded, so the exponent is |I|: unchanged for count images, and for signed
-        # ones it still rewards empty pixels, the term's purpose.
+        # ones it still rewards empty pixels, the term's purpose (eps^0 = 1 each).
         log_eps = np.float32(np.log(epsilon))
         expo = np.exp(np.abs(image) * log_eps)
-        value = float(np.dot(image.ravel(), image.ravel()) + expo.sum(dtype=np.float64))
+        value = float(np.dot(image.ravel(), image.ravel()) + expo.sum(dtype=np.float64)
+                      + outside)
         grad = 2.0 * image + (log_eps * expo) * np.sign(image)
         return value, grad
     if kind == 'variance':
-        mean = image.mean()
-        centred = image - mean
-        value = float(np.mean(centred * centred))
-        return value, (2.0 / image.size) * centred
+        n = image.size + outside
+        mean = image.sum(dtype=np.float64) / n
+        centred = image - np.float32(mean)
+        value = float((np.dot(centred.ravel(), centred.ravel()) + outside * mean * mean) / n)
+        return value, (2.0 / n) * centred
     raise ValueError(f'unknown objective {kind!r}; expected one of {OBJECTIVES}')
+
+
+def event_bounds(x: np.ndarray, y: np.ndarray, dt_s: np.ndarray, *, outliers: float = 0.0
+                 ) -> tuple[float, ...]:
+    """(x min, x max, y min, y max, dt min, dt max) of events, for :func:`contrast`.
+
+    With ``outliers`` > 0, that fraction of the events at each end of x and of y is left
+    outside the box: background noise scattered over a large sensor would otherwise make
+    the box the whole sensor, and the few events outside it hardly change the contrast.
+    """
+    if x.shape[0] == 0:
+        return (0.0,) * 6
+    if outliers > 0:
+        (x_lo, x_hi), (y_lo, y_hi) = (np.quantile(c, [outliers, 1 - outliers]) for c in (x, y))
+    else:
+        x_lo, x_hi, y_lo, y_hi = x.min(), x.max(), y.min(), y.max()
+    return (float(x_lo), float(x_hi), float(y_lo), float(y_hi), float(dt_s.min()),
+            float(dt_s.max()))
+
+
+def _crop(bounds, v, shape, sigma_px) -> tuple[int, int, int, int]:
+    """(x0, y0, rows, cols) of the padded IWE that holds every vote and, by a blur's reach
+    beyond them, every pixel the objective and its gradient at the events depend on."""
+    x_lo, x_hi, y_lo, y_hi, dt_lo, dt_hi = bounds
+    height, width = shape
+    margin = int(np.ceil(4 * sigma_px)) + 2
+    sx = sorted((v[0] * dt_lo, v[0] * dt_hi))
+    sy = sorted((v[1] * dt_lo, v[1] * dt_hi))
+    x0 = max(0, int(np.floor(x_lo + sx[0] + 1)) - margin)
+    x1 = min(width + 2, int(np.floor(x_hi + sx[1] + 1)) + 2 + margin)
+    y0 = max(0, int(np.floor(y_lo + sy[0] + 1)) - margin)
+    y1 = min(height + 2, int(np.floor(y_hi + sy[1] + 1)) + 2 + margin)
+    return x0, y0, max(y1 - y0, 2), max(x1 - x0, 2)
 
 
 def contrast(
     x: np.ndarray, y: np.ndarray, dt_s: np.ndarray, weights: np.ndarray | None,
     velocity_px_s: np.ndarray, shape: tuple[int, int], *,
     objective: str, epsilon: float, sigma_px: float, with_gradient: bool = False,
+    bounds: tuple[float, ...] | None = None,
 ) -> float | tuple[float, np.ndarray]:
     """Contrast of the IWE for one velocity, optionally with d(contrast)/dv.
+
+    With the compiled kernels, only the part of the IWE the events reach is computed (a
+    board covers a fraction of a large sensor); the result is that of the whole IWE.
 
     Parameters
     ----------
@@ -164,14 +210,27 @@ def contrast(
         Gaussian smoothing of the IWE before the objective (0 for none), pixels.
     with_gradient : bool
         Also return the gradient with respect to the velocity, (2,) ndarray.
+    bounds : tuple, optional
+        :func:`event_bounds` of the events (computed when not given); events whose votes
+        fall outside the box it implies are left out.
     """
     v = np.asarray(velocity_px_s, dtype=float)
-    xw, yw = warp_events(x, y, dt_s, v)
-    votes = BilinearVotes(xw, yw, weights, shape)
-    image = votes.image().astype(np.float32)
+    fused = kernels()
+    size = None
+    if fused is not None:   # warp, vote and pull back in one pass each, no warped arrays
+        x32, y32, dt32, w32 = (None if a is None else np.ascontiguousarray(a, np.float32)
+                               for a in (x, y, dt_s, weights))
+        x0, y0, rows, cols = _crop(bounds or event_bounds(x32, y32, dt32), v, shape, sigma_px)
+        image = fused.votes_velocity(x32, y32, dt32, float(v[0]), float(v[1]), w32, *shape,
+                                     x0, y0, rows, cols).astype(np.float32)
+        size = (shape[0] + 2) * (shape[1] + 2)
+    else:
+        xw, yw = warp_events(x, y, dt_s, v)
+        votes = BilinearVotes(xw, yw, weights, shape)
+        image = votes.image().astype(np.float32)
     if sigma_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), sigma_px, borderType=cv2.BORDER_CONSTANT)
-    value, grad_image = _objective(image, objective, epsilon)
+    value, grad_image = _objective(image, objective, epsilon, size)
     if not with_gradient:
         return value
     grad_image = grad_image.astype(np.float32)
@@ -179,6 +238,10 @@ def contrast(
         # The Gaussian kernel is symmetric, so blurring is its own adjoint.
         grad_image = cv2.GaussianBlur(grad_image, (0, 0), sigma_px,
                                       borderType=cv2.BORDER_CONSTANT)
+    if fused is not None:
+        return value, np.array(fused.pullback_velocity(x32, y32, dt32, float(v[0]),
+                                                       float(v[1]), w32, grad_image, *shape,
+                                                       x0, y0))
     gx, gy = votes.pullback(grad_image)
     dt = dt_s.astype(np.float32, copy=False)
     return value, np.array([float(np.dot(gx, dt)), float(np.dot(gy, dt))])
@@ -192,6 +255,13 @@ def _grid_best(xs, ys, dts, velocities, shape, scale):
     bincount over (velocity, pixel), events warped out of the image go to an extra bin.
     """
     height, width = shape
+    fused = kernels()
+    if fused is not None:
+        scores = fused.grid_scores(xs, ys, dts, np.ascontiguousarray(velocities[:, 0],
+                                                                     np.float32),
+                                   np.ascontiguousarray(velocities[:, 1], np.float32), scale,
+                                   height, width)
+        return velocities[int(np.argmax(scores))], scores
     hs, ws = height // scale + 1, width // scale + 1
     inv = np.float32(1.0 / scale)
     vx = velocities[:, 0].astype(np.float32)[:, None]
@@ -320,8 +390,10 @@ def fit_velocity(
     # 3: L-BFGS at full resolution on a subsample, velocity scaled to pixels of
     # displacement at the window's ends so that the problem is well conditioned.
     sub, xs, ys = _dithered_subsample(x, y, params.max_events)
-    dts = dt[sub]
+    dts = dt[sub].astype(np.float32)
     ws = None if weights_all is None else weights_all[sub]
+    # Noise outside the board's box is left out of the objective (0.5 % each side).
+    kwargs['bounds'] = event_bounds(xs, ys, dts, outliers=0.005)
     start = best
     scale = half_span
     evaluations = 0

@@ -166,6 +166,19 @@ PRESETS: dict[str, SimulationSpec] = {
                          [-0.12, 0.06, -0.0015, 0.0010, 0.0], 'plumb_bob'),
         motion=MotionSpec(distance_m=(0.65, 1.05)),
         name='davis346_narrow'),
+    # The largest sensors: a Prophesee EVK4 HD (IMX636, 1280 x 720, 4.86 um pixels) with
+    # a 5.3 mm lens, and a GenX320 (320 x 320, 6.3 um) with a 2 mm lens. They exist for
+    # throughput tests; their sensor is the same idealized DVS as the DAVIS346's.
+    'prophesee_hd': SimulationSpec(
+        camera=CameraModel(1280, 720, np.array([[1100.0, 0, 645.0], [0, 1100.0, 355.0],
+                                                [0, 0, 1]]),
+                           np.array([-0.12, 0.09, 0.0005, -0.0004, 0.0]), 'plumb_bob'),
+        motion=MotionSpec(distance_m=(0.5, 0.95)), name='prophesee_hd'),
+    'prophesee_genx320': SimulationSpec(
+        camera=CameraModel(320, 320, np.array([[300.0, 0, 161.0], [0, 300.0, 158.0],
+                                               [0, 0, 1]]),
+                           np.array([-0.25, 0.08, 0.0008, 0.0005, 0.0]), 'plumb_bob'),
+        motion=MotionSpec(distance_m=(0.3, 0.6)), name='prophesee_genx320'),
 }
 
 

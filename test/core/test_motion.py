@@ -97,3 +97,26 @@ def test_iwe_is_sharp_at_the_true_velocity():
     blurred = compute_iwe(ev.x, ev.y, ev.t, ev.p, velocity_px_s=truth * 0.8, t_ref=0.15,
                           shape=(260, 346))
     assert np.sum(sharp ** 2) > 2 * np.sum(blurred ** 2)
+
+
+@pytest.mark.parametrize('objective', ['r1', 'variance'])
+def test_the_compiled_cropped_contrast_equals_the_whole_image(objective, monkeypatch):
+    """With the kernels only the events' part of the IWE is made; the result must not move."""
+    from ibec3_ros.core import kernels as K
+    if K.kernels() is None:
+        pytest.skip('compiled kernels not built')
+    rng = np.random.default_rng(7)
+    n = 4000
+    x = rng.uniform(120, 200, n).astype(np.float32)      # a board in part of the image
+    y = rng.uniform(60, 140, n).astype(np.float32)
+    dt = rng.uniform(-0.05, 0.05, n).astype(np.float32)
+    w = rng.choice([-1.0, 1.0], n).astype(np.float32)
+    options = dict(objective=objective, epsilon=0.5, sigma_px=1.0)
+    for v in ([0.0, 0.0], [800.0, -300.0], [-2500.0, 1900.0]):
+        fast = contrast(x, y, dt, w, v, (260, 346), with_gradient=True, **options)
+        monkeypatch.setattr(K, '_module', None)
+        whole = contrast(x, y, dt, w, v, (260, 346), with_gradient=True, **options)
+        monkeypatch.undo()
+        assert fast[0] == pytest.approx(whole[0], rel=1e-4)   # float32 sums, other orders
+        np.testing.assert_allclose(fast[1], whole[1], rtol=2e-3, atol=1e-6 * np.abs(
+            whole[1]).max())

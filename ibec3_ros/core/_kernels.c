@@ -1,0 +1,287 @@
+/*
+ * Compiled kernels of ibec3_ros.core: bilinear voting of warped events into an image and
+ * its adjoint (the pull-back of an image gradient to the events), the inner loops of
+ * contrast maximization and of every IWE.
+ *
+ * Semantics are those of ibec3_ros.core.iwe.BilinearVotes (see its docstring): the
+ * image has a one-pixel border on every side; an event at (xw, yw) votes into the four
+ * pixels around (xw + 1, yw + 1) with bilinear weights when 0 <= xw + 1 < width + 1 and
+ * 0 <= yw + 1 < height + 1, and not at all otherwise. Coordinates are float32 as in
+ * numpy; votes are summed in float64. The velocity variants warp on the fly
+ * (xw = x + vx dt), so no warped arrays are made.
+ */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+#include <math.h>
+
+static int f32(PyObject *o, PyArrayObject **out, npy_intp n, const char *what)
+{
+  if (o == Py_None) {
+    *out = NULL;
+    return 1;
+  }
+  if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_FLOAT32 ||
+      !PyArray_ISCARRAY((PyArrayObject *)o) || (n >= 0 && PyArray_SIZE((PyArrayObject *)o) != n)) {
+    PyErr_Format(PyExc_TypeError, "%s must be a contiguous float32 array of the events' length",
+                 what);
+    return 0;
+  }
+  *out = (PyArrayObject *)o;
+  return 1;
+}
+
+/* One event: its top-left pixel index in the padded image and bilinear weights, or 0. */
+static inline int place(float xw, float yw, npy_intp height, npy_intp width, npy_intp *i00,
+                        float *a, float *b)
+{
+  float xp = xw + 1.0f, yp = yw + 1.0f;
+  if (!(xp >= 0.0f && xp < (float)(width + 1) && yp >= 0.0f && yp < (float)(height + 1)))
+    return 0;
+  npy_intp ix = (npy_intp)xp, iy = (npy_intp)yp;
+  *a = xp - (float)ix;
+  *b = yp - (float)iy;
+  *i00 = iy * (width + 2) + ix;
+  return 1;
+}
+
+/* Votes into a crop of the padded image: rows y0 .. y0 + hc, columns x0 .. x0 + wc (padded
+ * coordinates). Which events vote, and where, is decided on the whole image, so a crop
+ * holds exactly the whole image's values there; events outside the crop are skipped. */
+static PyObject *vote(PyArrayObject *xa, PyArrayObject *ya, PyArrayObject *dta, float vx,
+                      float vy, PyArrayObject *wa, npy_intp height, npy_intp width,
+                      npy_intp x0, npy_intp y0, npy_intp hc, npy_intp wc)
+{
+  npy_intp n = PyArray_SIZE(xa);
+  npy_intp dims[2] = {hc, wc};
+  PyArrayObject *img = (PyArrayObject *)PyArray_ZEROS(2, dims, NPY_FLOAT64, 0);
+  if (img == NULL) return NULL;
+  double *im = PyArray_DATA(img);
+  const float *x = PyArray_DATA(xa), *y = PyArray_DATA(ya);
+  const float *dt = dta ? PyArray_DATA(dta) : NULL, *w = wa ? PyArray_DATA(wa) : NULL;
+  const npy_intp stride = width + 2;
+  for (npy_intp k = 0; k < n; k++) {
+    float xw = x[k], yw = y[k];
+    if (dt) {
+      xw += vx * dt[k];
+      yw += vy * dt[k];
+    }
+    npy_intp i;
+    float a, b;
+    if (!place(xw, yw, height, width, &i, &a, &b)) continue;
+    npy_intp cy = i / stride - y0, cx = i % stride - x0;
+    if (cx < 0 || cx + 1 >= wc || cy < 0 || cy + 1 >= hc) continue;
+    i = cy * wc + cx;
+    float wk = w ? w[k] : 1.0f;
+    float wb = wk * b, wnb = wk - wb;
+    float v01 = wnb * a, v11 = wb * a;
+    im[i] += (double)(wnb - v01);
+    im[i + 1] += (double)v01;
+    im[i + wc] += (double)(wb - v11);
+    im[i + wc + 1] += (double)v11;
+  }
+  return (PyObject *)img;
+}
+
+/* votes(xw, yw, weights, height, width) -> (height + 2, width + 2) float64 */
+static PyObject *votes(PyObject *self, PyObject *args)
+{
+  PyObject *xo, *yo, *wo;
+  Py_ssize_t height, width;
+  PyArrayObject *x, *y, *w;
+  if (!PyArg_ParseTuple(args, "OOOnn", &xo, &yo, &wo, &height, &width)) return NULL;
+  if (!f32(xo, &x, -1, "xw") || x == NULL || !f32(yo, &y, PyArray_SIZE(x), "yw") ||
+      y == NULL || !f32(wo, &w, PyArray_SIZE(x), "weights"))
+    return NULL;
+  return vote(x, y, NULL, 0.0f, 0.0f, w, height, width, 0, 0, height + 2, width + 2);
+}
+
+/* votes_velocity(x, y, dt, vx, vy, weights, height, width, x0, y0, hc, wc): the same with
+ * xw = x + vx dt, into the crop (x0, y0, hc, wc) of the padded image. */
+static PyObject *votes_velocity(PyObject *self, PyObject *args)
+{
+  PyObject *xo, *yo, *dto, *wo;
+  double vx, vy;
+  Py_ssize_t height, width, x0, y0, hc, wc;
+  PyArrayObject *x, *y, *dt, *w;
+  if (!PyArg_ParseTuple(args, "OOOddOnnnnnn", &xo, &yo, &dto, &vx, &vy, &wo, &height, &width,
+                        &x0, &y0, &hc, &wc))
+    return NULL;
+  if (hc < 0 || wc < 0) {
+    PyErr_SetString(PyExc_ValueError, "negative crop");
+    return NULL;
+  }
+  if (!f32(xo, &x, -1, "x") || x == NULL || !f32(yo, &y, PyArray_SIZE(x), "y") || y == NULL ||
+      !f32(dto, &dt, PyArray_SIZE(x), "dt") || dt == NULL ||
+      !f32(wo, &w, PyArray_SIZE(x), "weights"))
+    return NULL;
+  return vote(x, y, dt, (float)vx, (float)vy, w, height, width, x0, y0, hc, wc);
+}
+
+static int grad_image(PyObject *o, PyArrayObject **out, npy_intp *height, npy_intp *width)
+{
+  if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_FLOAT32 ||
+      PyArray_NDIM((PyArrayObject *)o) != 2 || !PyArray_ISCARRAY((PyArrayObject *)o)) {
+    PyErr_SetString(PyExc_TypeError, "the gradient image must be a contiguous 2-D float32 array");
+    return 0;
+  }
+  *out = (PyArrayObject *)o;
+  *height = PyArray_DIM(*out, 0) - 2;
+  *width = PyArray_DIM(*out, 1) - 2;
+  return *height >= 0 && *width >= 0;
+}
+
+/* d(sum over the image)/d(warped coordinates) of one event (0 when it did not vote), from
+ * the gradient image's crop (x0, y0, hc, wc) of the padded image. */
+static inline int pull(const float *g, float xw, float yw, npy_intp height, npy_intp width,
+                       npy_intp x0, npy_intp y0, npy_intp hc, npy_intp wc, float wk, float *gx,
+                       float *gy)
+{
+  npy_intp i;
+  float a, b;
+  if (!place(xw, yw, height, width, &i, &a, &b)) return 0;
+  npy_intp cy = i / (width + 2) - y0, cx = i % (width + 2) - x0;
+  if (cx < 0 || cx + 1 >= wc || cy < 0 || cy + 1 >= hc) return 0;
+  i = cy * wc + cx;
+  float g00 = g[i], g10 = g[i + 1], g01 = g[i + wc], g11 = g[i + wc + 1];
+  *gx = wk * ((g10 - g00) + b * ((g11 - g01) - (g10 - g00)));
+  *gy = wk * ((g01 - g00) + a * ((g11 - g10) - (g01 - g00)));
+  return 1;
+}
+
+/* pullback(xw, yw, weights, grad) -> (gx, gy) float32 per event */
+static PyObject *pullback(PyObject *self, PyObject *args)
+{
+  PyObject *xo, *yo, *wo, *go;
+  PyArrayObject *x, *y, *w, *g;
+  npy_intp height, width;
+  if (!PyArg_ParseTuple(args, "OOOO", &xo, &yo, &wo, &go)) return NULL;
+  if (!f32(xo, &x, -1, "xw") || x == NULL || !f32(yo, &y, PyArray_SIZE(x), "yw") ||
+      y == NULL || !f32(wo, &w, PyArray_SIZE(x), "weights") || !grad_image(go, &g, &height, &width))
+    return NULL;
+  npy_intp n = PyArray_SIZE(x);
+  PyArrayObject *gxa = (PyArrayObject *)PyArray_ZEROS(1, &n, NPY_FLOAT32, 0);
+  PyArrayObject *gya = (PyArrayObject *)PyArray_ZEROS(1, &n, NPY_FLOAT32, 0);
+  if (gxa == NULL || gya == NULL) {
+    Py_XDECREF(gxa);
+    Py_XDECREF(gya);
+    return NULL;
+  }
+  const float *xd = PyArray_DATA(x), *yd = PyArray_DATA(y), *wd = w ? PyArray_DATA(w) : NULL;
+  const float *gd = PyArray_DATA(g);
+  float *gx = PyArray_DATA(gxa), *gy = PyArray_DATA(gya);
+  for (npy_intp k = 0; k < n; k++)
+    pull(gd, xd[k], yd[k], height, width, 0, 0, height + 2, width + 2, wd ? wd[k] : 1.0f, &gx[k],
+         &gy[k]);
+  return Py_BuildValue("(NN)", gxa, gya);
+}
+
+/* pullback_velocity(x, y, dt, vx, vy, weights, grad, height, width, x0, y0) ->
+ * (sum dt gx, sum dt gy): the gradient of the objective with respect to the velocity, in
+ * one pass; grad is the crop at (x0, y0) of the padded gradient image. */
+static PyObject *pullback_velocity(PyObject *self, PyObject *args)
+{
+  PyObject *xo, *yo, *dto, *wo, *go;
+  double vx, vy;
+  PyArrayObject *x, *y, *dt, *w, *g;
+  Py_ssize_t height, width, x0, y0;
+  npy_intp hc, wc;
+  if (!PyArg_ParseTuple(args, "OOOddOOnnnn", &xo, &yo, &dto, &vx, &vy, &wo, &go, &height,
+                        &width, &x0, &y0))
+    return NULL;
+  if (!f32(xo, &x, -1, "x") || x == NULL || !f32(yo, &y, PyArray_SIZE(x), "y") || y == NULL ||
+      !f32(dto, &dt, PyArray_SIZE(x), "dt") || dt == NULL ||
+      !f32(wo, &w, PyArray_SIZE(x), "weights") || !grad_image(go, &g, &hc, &wc))
+    return NULL;
+  hc += 2;
+  wc += 2;
+  npy_intp n = PyArray_SIZE(x);
+  const float *xd = PyArray_DATA(x), *yd = PyArray_DATA(y), *dtd = PyArray_DATA(dt);
+  const float *wd = w ? PyArray_DATA(w) : NULL, *gd = PyArray_DATA(g);
+  const float fvx = (float)vx, fvy = (float)vy;
+  double sx = 0.0, sy = 0.0;
+  for (npy_intp k = 0; k < n; k++) {
+    float gx, gy;
+    if (pull(gd, xd[k] + fvx * dtd[k], yd[k] + fvy * dtd[k], height, width, x0, y0, hc, wc,
+             wd ? wd[k] : 1.0f, &gx, &gy)) {
+      sx += (double)(gx * dtd[k]);
+      sy += (double)(gy * dtd[k]);
+    }
+  }
+  return Py_BuildValue("(dd)", sx, sy);
+}
+
+/* grid_scores(xs, ys, dts, vx, vy, scale, height, width) -> int64 scores, one per velocity:
+ * the sum of squared counts of the events warped by that velocity into a count image
+ * downsampled by scale (see motion._grid_best: coordinates come offset by 4096 px, so
+ * that truncation is floor; out-of-image events do not count). */
+static PyObject *grid_scores(PyObject *self, PyObject *args)
+{
+  PyObject *xo, *yo, *dto, *vxo, *vyo;
+  Py_ssize_t scale, height, width;
+  PyArrayObject *x, *y, *dt, *vx, *vy;
+  if (!PyArg_ParseTuple(args, "OOOOOnnn", &xo, &yo, &dto, &vxo, &vyo, &scale, &height, &width))
+    return NULL;
+  if (!f32(xo, &x, -1, "xs") || x == NULL || !f32(yo, &y, PyArray_SIZE(x), "ys") || y == NULL ||
+      !f32(dto, &dt, PyArray_SIZE(x), "dts") || dt == NULL || !f32(vxo, &vx, -1, "vx") ||
+      vx == NULL || !f32(vyo, &vy, PyArray_SIZE(vx), "vy") || vy == NULL)
+    return NULL;
+  if (scale <= 0 || height < 0 || width < 0) {
+    PyErr_SetString(PyExc_ValueError, "scale must be positive, the shape not negative");
+    return NULL;
+  }
+  npy_intp n = PyArray_SIZE(x), nv = PyArray_SIZE(vx);
+  const npy_intp hs = height / scale + 1, ws = width / scale + 1, off = 4096 / scale;
+  int32_t *counts = PyMem_Calloc((size_t)(hs * ws), sizeof(int32_t));
+  npy_intp *touched = PyMem_Malloc((size_t)(n > 0 ? n : 1) * sizeof(npy_intp));
+  PyArrayObject *out = (PyArrayObject *)PyArray_ZEROS(1, &nv, NPY_INT64, 0);
+  if (counts == NULL || touched == NULL || out == NULL) {
+    PyMem_Free(counts);
+    PyMem_Free(touched);
+    Py_XDECREF(out);
+    return PyErr_NoMemory();
+  }
+  const float *xd = PyArray_DATA(x), *yd = PyArray_DATA(y), *dtd = PyArray_DATA(dt);
+  const float *vxd = PyArray_DATA(vx), *vyd = PyArray_DATA(vy);
+  const float inv = 1.0f / (float)scale;
+  int64_t *scores = PyArray_DATA(out);
+  for (npy_intp v = 0; v < nv; v++) {
+    int64_t score = 0;
+    npy_intp m = 0;
+    for (npy_intp k = 0; k < n; k++) {
+      npy_intp cx = (npy_intp)((xd[k] + vxd[v] * dtd[k]) * inv) - off;
+      npy_intp cy = (npy_intp)((yd[k] + vyd[v] * dtd[k]) * inv) - off;
+      if (cx < 0 || cx >= ws || cy < 0 || cy >= hs) continue;
+      npy_intp i = cy * ws + cx;
+      int32_t c = ++counts[i];
+      score += 2 * (int64_t)c - 1;   /* c^2 - (c - 1)^2 */
+      touched[m++] = i;
+    }
+    for (npy_intp j = 0; j < m; j++) counts[touched[j]] = 0;
+    scores[v] = score;
+  }
+  PyMem_Free(counts);
+  PyMem_Free(touched);
+  return (PyObject *)out;
+}
+
+static PyMethodDef METHODS[] = {
+  {"grid_scores", grid_scores, METH_VARARGS, "Sharpness of a grid of velocities."},
+  {"votes", votes, METH_VARARGS, "Bilinear votes of warped events into a padded image."},
+  {"votes_velocity", votes_velocity, METH_VARARGS, "Votes of events warped by a velocity."},
+  {"pullback", pullback, METH_VARARGS, "Image gradient pulled back to every event."},
+  {"pullback_velocity", pullback_velocity, METH_VARARGS,
+   "Image gradient pulled back to a velocity."},
+  {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef MODULE = {PyModuleDef_HEAD_INIT, "_kernels",
+                                    "Compiled kernels of ibec3_ros.core (see _kernels.c).", -1,
+                                    METHODS};
+
+PyMODINIT_FUNC PyInit__kernels(void)
+{
+  import_array();
+  return PyModule_Create(&MODULE);
+}
