@@ -59,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
                    'config/ibec3.yaml)')
     p.add_argument('--json', action='store_true', help='print a machine-readable summary')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument('-j', '--jobs', type=int, default=None, metavar='N',
+                   help='worker processes (default: the cores, at most 4; 1: none)')
 
     p = sub.add_parser('info', help='count the events of a bag',
                        description='Per event topic: type, encoding, packets, events, ON/OFF, '
@@ -121,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
 def _calibrate(args) -> int:
     from .config import load_config
     from .core.camera_info import CameraInfo, write_camera_info
-    from .offline import calibrate_bag
+    from .offline import calibrate_bag, default_jobs
 
     overrides = {}
     if args.board:
@@ -140,7 +142,10 @@ def _calibrate(args) -> int:
     bar = None
     if not args.no_progress and not args.json:
         from tqdm import tqdm
-        bar = tqdm(unit='msg', file=sys.stderr, dynamic_ncols=True, desc='windows')
+        # No monitor thread: worker processes are forked later, and a process that forks
+        # should not hold threads.
+        tqdm.monitor_interval = 0
+        bar = tqdm(unit='msg', file=sys.stderr, dynamic_ncols=True, desc='messages')
 
     def progress(done, total, session):
         if bar is None:
@@ -153,7 +158,8 @@ def _calibrate(args) -> int:
                             refresh=False)
         bar.refresh()
     try:
-        run = calibrate_bag(args.bag, config, topic=args.topic, progress=progress)
+        run = calibrate_bag(args.bag, config, topic=args.topic, progress=progress,
+                            jobs=args.jobs or default_jobs())
     finally:
         if bar is not None:
             bar.close()

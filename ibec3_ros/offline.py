@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import logging
+import multiprocessing
+import os
 from pathlib import Path
 import time
 from typing import Callable
@@ -16,7 +18,7 @@ from .errors import BagError, CalibrationError
 from .io.bag import find_event_topic, iter_event_batches, open_bag
 from .io.decode import EventStreamDecoder
 
-__all__ = ['OfflineRun', 'process_bag', 'calibrate_bag']
+__all__ = ['OfflineRun', 'process_bag', 'calibrate_bag', 'WorkerPool', 'default_jobs']
 
 log = logging.getLogger(__name__)
 
@@ -49,10 +51,78 @@ class OfflineRun:
     read_error: str | None = None
 
 
+def _process_range(path: str | Path, config: Ibec3Config, topic: str | None,
+                   start_ns: int | None, stop_ns: int | None, session_factory,
+                   on_messages: Callable):
+    """Decode a bag's messages received in [start_ns, stop_ns), window and process them.
+
+    ``on_messages(done, total, session)`` is called as messages are decoded. Returns
+    (topic info, decoder, session or None, read error or None).
+    """
+    reader = open_bag(path)
+    session: CalibrationSession | None = None
+    read_error = None
+    try:
+        info = find_event_topic(reader, topic)
+        decoder = EventStreamDecoder(info.msgtype, width=config.sensor_width,
+                                     height=config.sensor_height)
+        cutter = WindowCutter(config.window_s, config.window_overlap)
+        try:
+            for batch in iter_event_batches(reader, info, decoder=decoder, start_ns=start_ns,
+                                            stop_ns=stop_ns):
+                if session is None:
+                    session = session_factory(batch.width, batch.height)
+                elif (batch.width, batch.height) != (session.width, session.height):
+                    raise BagError(
+                        f'the sensor size of {info.name} changes from {session.width}x'
+                        f'{session.height} to {batch.width}x{batch.height} after '
+                        f'{decoder.counters.messages} messages: one camera per calibration '
+                        '(split the bag, or set sensor_width and sensor_height)')
+                for window in cutter.push(batch):
+                    session.process(window)
+                on_messages(decoder.counters.messages, info.count, session)
+        except BagError as err:
+            if session is None or 'corrupt' not in str(err):
+                raise
+            read_error = str(err)
+            log.warning('%s; calibrating from what was read before', err)
+    finally:
+        reader.close()
+    return info, decoder, session, read_error
+
+
+# The worker processes of a parallel run: the pool, and messages decoded by each so far.
+_POOL = None
+_PROGRESS = None
+
+
+def _share(task):
+    """One worker's share: a time range of the bag, its windows as light results."""
+    path, config, topic, start_ns, stop_ns, k = task
+
+    def on_messages(done, total, session):
+        _PROGRESS[k] = done
+    info, decoder, session, read_error = _process_range(
+        path, config, topic, start_ns, stop_ns,
+        lambda w, h: CalibrationSession(config, w, h, keep_results=True), on_messages)
+    results = [] if session is None else session.take_results()
+    size = None if session is None else (session.width, session.height)
+    return info, decoder.counters, size, results, read_error
+
+
+def default_jobs() -> int:
+    """Worker processes for offline work: the machine's cores, at most 4."""
+    return max(1, min(4, os.cpu_count() or 1))
+
+
 def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = None,
-                progress: Callable[[int, int, CalibrationSession | None], None] | None = None
-                ) -> OfflineRun:
+                progress: Callable[[int, int, CalibrationSession | None], None] | None = None,
+                jobs: int = 1) -> OfflineRun:
     """Run every window of a bag's event topic through the pipeline.
+
+    With ``jobs`` > 1, worker processes take one time range of the bag each (decoding
+    and processing it), and their views are merged in time order into one session; the
+    window or two that would straddle a range's start are not made.
 
     Parameters
     ----------
@@ -62,7 +132,9 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
     topic : str, optional
         Event topic; found automatically when the bag has exactly one.
     progress : callable, optional
-        Called with (messages done, messages total, session) after each message.
+        Called with (messages done, messages total, session) as the work goes on.
+    jobs : int
+        Worker processes (1: all in this process).
 
     Raises
     ------
@@ -70,35 +142,44 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
         Unreadable bag, or no usable event topic.
     """
     start = time.perf_counter()
-    reader = open_bag(path)
-    try:
-        info = find_event_topic(reader, topic)
-        decoder = EventStreamDecoder(info.msgtype, width=config.sensor_width,
-                                     height=config.sensor_height)
-        cutter = WindowCutter(config.window_s, config.window_overlap)
-        session: CalibrationSession | None = None
-        read_error = None
+    if jobs <= 1 or _POOL is None:
+        info, decoder, session, read_error = _process_range(
+            path, config, topic, None, None, lambda w, h: CalibrationSession(config, w, h),
+            progress or (lambda *_: None))
+    else:
+        reader = open_bag(path)
         try:
-            for batch in iter_event_batches(reader, info, decoder=decoder):
-                if session is None:
-                    session = CalibrationSession(config, batch.width, batch.height)
-                elif (batch.width, batch.height) != (session.width, session.height):
-                    raise BagError(
-                        f'the sensor size of {info.name} changes from {session.width}x'
-                        f'{session.height} to {batch.width}x{batch.height} after '
-                        f'{decoder.counters.messages} messages: one camera per calibration '
-                        '(split the bag, or set sensor_width and sensor_height)')
-                for window in cutter.push(batch):
-                    session.process(window)
-                if progress is not None:
-                    progress(decoder.counters.messages, info.count, session)
-        except BagError as err:
-            if session is None or 'corrupt' not in str(err):
-                raise
-            read_error = str(err)
-            log.warning('%s; calibrating from what was read before', err)
-    finally:
-        reader.close()
+            info = find_event_topic(reader, topic)
+            first, last = reader.start_time, reader.end_time
+        finally:
+            reader.close()
+        edges = [first + (last + 1 - first) * k // jobs for k in range(jobs + 1)]
+        tasks = [(path, config, topic, edges[k], edges[k + 1], k) for k in range(jobs)]
+        pending = _POOL.map_async(_share, tasks)
+        while not pending.ready():
+            pending.wait(0.2)
+            if progress is not None:
+                progress(int(sum(_PROGRESS[:jobs])), info.count, None)
+        shares = pending.get()
+        sizes = {size for _, _, size, _, _ in shares if size is not None}
+        if len(sizes) > 1:
+            raise BagError(f'the sensor size of {info.name} changes within the bag '
+                           f'({", ".join(f"{w}x{h}" for w, h in sorted(sizes))}): one camera '
+                           'per calibration (split the bag, or set sensor_width and '
+                           'sensor_height)')
+        decoder = EventStreamDecoder(info.msgtype)
+        for _, counters, _, _, _ in shares:
+            decoder.counters.add(counters)
+        read_error = next((e for *_, e in shares if e), None)
+        session = None
+        if sizes:
+            session = CalibrationSession(config, *sizes.pop())
+            results = sorted((r for _, _, _, rs, _ in shares for r in rs),
+                             key=lambda r: r.t_ref_ns)
+            for r in results:
+                session.record(r, estimate=False)
+        if progress is not None:
+            progress(info.count, info.count, session)
     if session is None:
         c = decoder.counters
         raise BagError(f'{info.name} in {path} holds no decodable events '
@@ -109,25 +190,57 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
                       read_error=read_error)
 
 
+class WorkerPool:
+    """Worker processes for :func:`process_bag` and the views' refinement, as a context.
+
+    The workers are forked when the context is entered, before this process starts
+    threads or reads anything, so they start at once (no imports) and safely.
+    """
+
+    def __init__(self, jobs: int) -> None:
+        self.jobs = jobs
+
+    def __enter__(self) -> 'WorkerPool':
+        global _POOL, _PROGRESS
+        if self.jobs > 1:
+            context = multiprocessing.get_context('fork')
+            _PROGRESS = context.Array('q', self.jobs, lock=False)
+            _POOL = context.Pool(self.jobs)
+        return self
+
+    def map(self, fn, items):
+        return _POOL.map(fn, items) if _POOL is not None else list(map(fn, items))
+
+    def __exit__(self, *exc) -> None:
+        global _POOL
+        if _POOL is not None:
+            _POOL.close()
+            _POOL.join()
+            _POOL = None
+
+
 def calibrate_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = None,
-                  progress: Callable[[int, int, CalibrationSession | None], None] | None = None
-                  ) -> OfflineRun:
+                  progress: Callable[[int, int, CalibrationSession | None], None] | None = None,
+                  jobs: int = 1) -> OfflineRun:
     """Process a bag and calibrate from its views.
 
     A recording is what it is, so calibration runs once there are ``min_views`` views
     even if the coverage bars are not full (the caller can warn about it).
 
+    ``jobs``: worker processes for the windows and the views' refinement.
+
     Raises
     ------
     BagError, CalibrationError
     """
-    run = process_bag(path, config, topic=topic, progress=progress)
-    session = run.session
-    start = time.perf_counter()
-    if len(session.views) < config.min_views:
-        cov = session.coverage()
-        raise CalibrationError(f'only {len(session.views)} views from '
-                               f'{session.stats.windows_processed} windows: {cov.missing}')
-    run.result = session.calibrate(require_ready=False)
+    with WorkerPool(jobs) as pool:
+        run = process_bag(path, config, topic=topic, progress=progress, jobs=jobs)
+        session = run.session
+        start = time.perf_counter()
+        if len(session.views) < config.min_views:
+            cov = session.coverage()
+            raise CalibrationError(f'only {len(session.views)} views from '
+                                   f'{session.stats.windows_processed} windows: {cov.missing}')
+        run.result = session.calibrate(require_ready=False, map_views=pool.map)
     run.seconds += time.perf_counter() - start
     return run

@@ -120,3 +120,17 @@ def test_corrupt_and_empty_bags_are_clear_errors(shared_data, tmp_path):
     (tmp_path / 'empty').mkdir()
     empty = run('info', tmp_path / 'empty')
     assert empty.returncode == 2 and 'neither metadata.yaml nor' in empty.stderr
+
+
+def test_parallel_and_sequential_calibrations_agree(sim_bags, tmp_path):
+    """Worker processes take a time range each; the result must not depend on it much."""
+    out = {}
+    for jobs in (1, 2):
+        res = run('calibrate', sim_bags['dvs'], '--board', '8x6', '--square', '0.03', '-o',
+                  tmp_path / f'{jobs}.yaml', '--json', '--jobs', jobs)
+        assert res.returncode == 0, res.stderr
+        out[jobs] = json.loads(res.stdout)
+    assert out[2]['windows'] >= out[1]['windows'] - 3
+    assert abs(out[2]['views'] - out[1]['views']) <= 0.25 * out[1]['views']
+    for key in ('fx', 'fy'):
+        assert out[2][key] == pytest.approx(out[1][key], rel=0.01)

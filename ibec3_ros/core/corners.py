@@ -552,21 +552,29 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
     d, w = _disk_offsets(radius)
     start = c.copy()
 
-    def sample(pts):
-        """Bilinear samples (..., 3): value, d/dx, d/dy. Outside the image reads 0."""
-        local = pts - offset
-        return cv2.remap(stack, local[..., 0].astype(np.float32),
-                         local[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+    # Both ends of every offset, d and -d, in one remap: (K, 2D) points, then split.
+    both_ends = np.concatenate([d, -d]).astype(np.float32)
+    n_d = d.shape[0]
+    origin = offset.astype(np.float32)
+
+    def sample(centres):
+        """Bilinear samples (K, 2D, 3) at centres + d and centres - d: value, d/dx,
+        d/dy. Outside the image reads 0."""
+        pts = centres.astype(np.float32)[:, None, :] + (both_ends - origin)[None]
+        return cv2.remap(stack, np.ascontiguousarray(pts[..., 0]),
+                         np.ascontiguousarray(pts[..., 1]), cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_CONSTANT).astype(np.float64)
 
     for _ in range(iterations):
-        both = sample(c[:, None, :] + d[None]) + sample(c[:, None, :] - d[None])
+        s = sample(c)
+        both = s[:, :n_d] + s[:, n_d:]
         res, jx, jy = both[..., 0], both[..., 1], both[..., 2]
-        a11 = np.sum(w * jx * jx, 1)
-        a12 = np.sum(w * jx * jy, 1)
-        a22 = np.sum(w * jy * jy, 1)
-        b1 = np.sum(w * jx * res, 1)
-        b2 = np.sum(w * jy * res, 1)
+        wjx, wjy = jx * w, jy * w
+        a11 = np.einsum('kd,kd->k', wjx, jx)
+        a12 = np.einsum('kd,kd->k', wjx, jy)
+        a22 = np.einsum('kd,kd->k', wjy, jy)
+        b1 = np.einsum('kd,kd->k', wjx, res)
+        b2 = np.einsum('kd,kd->k', wjy, res)
         det = a11 * a22 - a12 * a12
         ok = det > 1e-12 * (a11 + a22) ** 2 + 1e-30
         det = np.where(ok, det, 1.0)
@@ -582,8 +590,8 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
         c[far] = start[far] + off[far] * (radius / dist[far])[:, None]
         if np.max(norm) < 1e-3:
             break
-    vp = sample(c[:, None, :] + d[None])[..., 0]
-    vm = sample(c[:, None, :] - d[None])[..., 0]
+    s = sample(c)[..., 0]
+    vp, vm = s[:, :n_d], s[:, n_d:]
     energy = np.sum(w * (vp * vp + vm * vm), 1)
     symmetry = 1.0 - np.sum(w * (vp + vm) ** 2, 1) / np.maximum(energy, 1e-30)
     return c, symmetry

@@ -10,10 +10,11 @@ session; neither contains pipeline logic of its own.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import logging
 import threading
 import time
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -175,6 +176,34 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     return done(None, motion, quality, det, iwe, angle)
 
 
+def _light(result: WindowResult) -> WindowResult:
+    """A result without what only an accepted window needs (IWE, events): cheap to keep
+    and to send to another process."""
+    if result.accepted:
+        events = result.corner_events
+        if events is not None:   # a compact copy: a view would keep the stream alive
+            events = EventBatch(events.x.copy(), events.y.copy(), events.t.copy(),
+                                events.p.copy(), events.t0_ns, events.width, events.height)
+        return replace(result, corner_events=events)
+    return replace(result, iwe=None, corner_events=None)
+
+
+def _refine_one(task) -> np.ndarray | None:
+    """Refined corners of one view, or None when it keeps its first ones (a pool's task)."""
+    view, rectifier, cfg = task
+    if view.events is None or view.velocity_px_s is None:
+        return None
+    try:
+        r = refine_view(view.events, view.t_ref, view.corners, cfg.board_cols, cfg.board_rows,
+                        view.velocity_px_s, rectifier, motion=motion_params(cfg),
+                        corner=corner_params(cfg))
+    except (ValueError, cv2.error, np.linalg.LinAlgError) as err:
+        # A view refinement cannot handle keeps its first corners.
+        log.warning('refinement of view %d failed: %s', view.window_index, err)
+        return None
+    return None if r is None or r.corners is None else r.corners
+
+
 @dataclass
 class SessionStats:
     """Counters of a calibration session."""
@@ -197,8 +226,11 @@ class CalibrationSession:
         Sensor size, pixels.
     """
 
-    def __init__(self, config: Ibec3Config, width: int, height: int) -> None:
+    def __init__(self, config: Ibec3Config, width: int, height: int, *,
+                 keep_results: bool = False) -> None:
         self._lock = threading.RLock()
+        # Light copies of every processed window's result (see take_results).
+        self._results: list[WindowResult] | None = [] if keep_results else None
         self.config = config
         self.width = int(width)
         self.height = int(height)
@@ -241,16 +273,30 @@ class CalibrationSession:
             generation = self._generation
         result = process_window(window, config, previous_velocity_px_s=previous,
                                 camera=estimate)
+        self.record(result, generation)
+        return result
+
+    def record(self, result: WindowResult, generation: int | None = None, *,
+               estimate: bool = True) -> None:
+        """Count a processed window and offer its view (done by :meth:`process`; also for
+        windows processed elsewhere, e.g. by :mod:`ibec3_ros.offline`'s worker processes).
+
+        ``generation``: the session's generation when the window started (a window from
+        before a :meth:`reset` is counted but not kept). ``estimate``: refresh the interim
+        camera estimate as views accumulate.
+        """
         with self._lock:
+            if self._results is not None:
+                self._results.append(_light(result))
             self.stats.windows_processed += 1
             if result.reason is not None:
                 self.stats.rejections[result.reason] += 1
-            if generation != self._generation:
-                return result   # reset meanwhile: this window belongs to the old run
+            if generation is not None and generation != self._generation:
+                return   # reset meanwhile: this window belongs to the old run
             if result.motion is not None and result.reason not in ('no_motion_gain',):
                 self._previous_velocity = result.motion.velocity_px_s
             if result.reason is not None:
-                return result
+                return
             self.stats.windows_accepted += 1
             outcome = self.views.offer(result.detection, sharpness_px=result.quality.edge_width_px,
                                        t_ref_ns=result.t_ref_ns, window_index=result.index,
@@ -264,8 +310,15 @@ class CalibrationSession:
                 self.stats.views_replaced += 1
             else:
                 self.stats.views_redundant += 1
-            self._maybe_update_estimate()
-        return result
+            if estimate:
+                self._maybe_update_estimate()
+
+    def take_results(self) -> list[WindowResult]:
+        """The light results kept since the last call (``keep_results``): what another
+        session needs to :meth:`record` these windows."""
+        with self._lock:
+            out, self._results = self._results or [], [] if self._results is not None else None
+        return out
 
     def _maybe_update_estimate(self) -> None:
         """Refresh the interim camera estimate every 20 new views (enables strict checks)."""
@@ -328,36 +381,20 @@ class CalibrationSession:
                          min_views=min(cfg.min_views, len(corners)) or 1,
                          outlier_mads=cfg.outlier_mads)
 
-    def _refine(self, result: CalibrationResult, views: list, cfg: Ibec3Config
-                ) -> tuple[CalibrationResult, int]:
+    def _refine(self, result: CalibrationResult, views: list, cfg: Ibec3Config,
+                map_views: Callable = map) -> tuple[CalibrationResult, int]:
         """Refinement passes (see :mod:`.refine`); return the result and views refined."""
         refined_count = 0
         for _ in range(cfg.refine_passes):
             rectifier = Rectifier.from_camera(result.camera)
-            corners = []
-            refined_count = 0
-            for view in views:
-                if view.events is None or view.velocity_px_s is None:
-                    corners.append(view.corners)
-                    continue
-                try:
-                    r = refine_view(view.events, view.t_ref, view.corners, cfg.board_cols,
-                                    cfg.board_rows, view.velocity_px_s, rectifier,
-                                    motion=motion_params(cfg), corner=corner_params(cfg))
-                except (ValueError, cv2.error, np.linalg.LinAlgError) as err:
-                    # A view refinement cannot handle keeps its first corners.
-                    log.warning('refinement of view %d failed: %s', view.window_index, err)
-                    r = None
-                if r is None or r.corners is None:
-                    corners.append(view.corners)
-                else:
-                    corners.append(r.corners)
-                    refined_count += 1
+            refined = list(map_views(_refine_one, [(view, rectifier, cfg) for view in views]))
+            refined_count = sum(r is not None for r in refined)
+            corners = [view.corners if r is None else r for view, r in zip(views, refined)]
             result = self._calibrate(corners, cfg)
         return result, refined_count
 
-    def calibrate(self, *, require_ready: bool = True, refine_passes: int | None = None
-                  ) -> CalibrationResult:
+    def calibrate(self, *, require_ready: bool = True, refine_passes: int | None = None,
+                  map_views: Callable = map) -> CalibrationResult:
         """Calibrate from the kept views.
 
         Parameters
@@ -366,6 +403,8 @@ class CalibrationSession:
             Refuse unless the coverage is complete (or there are ``ready_views``).
         refine_passes : int, optional
             Override the configuration's ``refine_passes`` (0: the paper's corners only).
+        map_views : callable
+            ``map`` of the view refinement (a process pool's, to use more cores).
 
         Raises
         ------
@@ -387,7 +426,7 @@ class CalibrationSession:
         result = self._calibrate([v.corners for v in views], cfg)
         refined = 0
         if cfg.refine_passes > 0:
-            result, refined = self._refine(result, views, cfg)
+            result, refined = self._refine(result, views, cfg, map_views)
         with self._lock:
             if generation == self._generation:
                 self.refined_views = refined

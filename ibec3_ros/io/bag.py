@@ -106,8 +106,10 @@ def find_event_topic(reader: Reader, topic: str | None = None) -> TopicInfo:
     return events[0]
 
 
-def iter_raw_messages(reader: Reader, topic: str) -> Iterator[tuple[int, bytes]]:
-    """(receive time ns, CDR bytes) of a topic, in bag order.
+def iter_raw_messages(reader: Reader, topic: str, *, start_ns: int | None = None,
+                      stop_ns: int | None = None) -> Iterator[tuple[int, bytes]]:
+    """(receive time ns, CDR bytes) of a topic, in bag order; with ``start_ns`` and
+    ``stop_ns``, only the messages received in [start_ns, stop_ns).
 
     Raises
     ------
@@ -117,7 +119,8 @@ def iter_raw_messages(reader: Reader, topic: str) -> Iterator[tuple[int, bytes]]
     conns = [c for c in reader.connections if c.topic == topic]
     count = 0
     try:
-        for _, timestamp, raw in reader.messages(connections=conns):
+        for _, timestamp, raw in reader.messages(connections=conns, start=start_ns,
+                                                 stop=stop_ns):
             yield int(timestamp), raw
             count += 1
     except Exception as err:  # noqa: BLE001 - whatever the parser hits in a corrupt file
@@ -126,12 +129,13 @@ def iter_raw_messages(reader: Reader, topic: str) -> Iterator[tuple[int, bytes]]
 
 
 def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, height: int = 0,
-                       decoder: EventStreamDecoder | None = None
-                       ) -> Iterator[EventBatch]:
-    """Decoded event batches of an event topic (bad messages are counted, skipped)."""
+                       decoder: EventStreamDecoder | None = None, start_ns: int | None = None,
+                       stop_ns: int | None = None) -> Iterator[EventBatch]:
+    """Decoded event batches of an event topic (bad messages are counted, skipped); with
+    ``start_ns`` and ``stop_ns``, of the messages received in [start_ns, stop_ns)."""
     dec = decoder or EventStreamDecoder(topic.msgtype, width=width, height=height)
     chunk: list[bytes] = []
-    for _, raw in iter_raw_messages(reader, topic.name):
+    for _, raw in iter_raw_messages(reader, topic.name, start_ns=start_ns, stop_ns=stop_ns):
         chunk.append(raw)
         if len(chunk) == 128:  # many at a time: per-call costs are paid once per chunk
             yield from dec.decode_many(chunk)

@@ -29,7 +29,7 @@ per-message work in Python would cost more than decoding them.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 import re
 from typing import Sequence
 
@@ -90,6 +90,19 @@ class StreamCounters:
     @property
     def outside_sensor(self) -> int:
         return int(self.dropped_events['outside_sensor'])
+
+    def add(self, other: 'StreamCounters') -> None:
+        """Add the counts of another stream's part (the times span both)."""
+        for f in fields(self):
+            mine, theirs = getattr(self, f.name), getattr(other, f.name)
+            if f.name in ('first_t_ns', 'last_t_ns'):
+                pick = min if f.name == 'first_t_ns' else max
+                setattr(self, f.name, theirs if mine is None else
+                        mine if theirs is None else pick(mine, theirs))
+            elif isinstance(mine, Counter):
+                mine.update(theirs)
+            else:
+                setattr(self, f.name, mine + theirs)
 
 
 @dataclass
