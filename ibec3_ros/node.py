@@ -189,7 +189,9 @@ class Ibec3Node(Node):
         if self.config.publish_detections and self._pub_det.get_subscription_count() > 0:
             det = result.detection
             session = self.feeder.session
-            image = draw_window(result.iwe, corners=None if det is None else det.corners,
+            events = window.events
+            image = draw_window(result.iwe, shape=(events.height, events.width),
+                                corners=None if det is None else det.corners,
                                 cols=self.config.board_cols, rows=self.config.board_rows,
                                 velocity_px_s=None if result.motion is None else
                                 result.motion.velocity_px_s, window_s=self.config.window_s,

@@ -8,7 +8,7 @@ import numpy as np
 from .iwe import normalize_to_uint8
 from .views import Coverage
 
-__all__ = ['draw_window', 'draw_coverage']
+__all__ = ['draw_window', 'draw_coverage', 'display_scale']
 
 _GREEN = (60, 200, 60)
 _RED = (60, 60, 230)
@@ -28,20 +28,41 @@ def draw_coverage(image: np.ndarray, coverage: Coverage, origin: tuple[int, int]
         cv2.rectangle(image, (x0 + 34, y), (x0 + 34 + int(round(100 * value)), y + 9), colour, -1)
 
 
-def draw_window(iwe: np.ndarray | None, *, corners: np.ndarray | None, cols: int, rows: int,
+def display_scale(width: int) -> float:
+    """Scale of the drawn window for a sensor width: about 700 px wide, whatever the sensor
+    (a small one enlarged twice, a 1280-wide one halved: an HD frame in bgr8 at twice its
+    size would be 11 MB a message)."""
+    return 2.0 if width <= 400 else (1.0 if width <= 800 else 0.5)
+
+
+def draw_window(iwe: np.ndarray | None, *, shape: tuple[int, int],
+                corners: np.ndarray | None, cols: int, rows: int,
                 velocity_px_s: np.ndarray | None, window_s: float, reason: str | None,
-                coverage: Coverage | None = None, scale: int = 2) -> np.ndarray:
-    """A window's IWE (upscaled) with its corners, motion arrow and verdict drawn on it.
+                coverage: Coverage | None = None, scale: float | None = None) -> np.ndarray:
+    """A window's IWE, scaled for display, with its corners, motion arrow and verdict.
+
+    Parameters
+    ----------
+    iwe : (H, W) ndarray or None
+        The window's IWE (None: a window rejected before one was made).
+    shape : (int, int)
+        (height, width) of the sensor: every drawing of a stream has the same size.
+    scale : float, optional
+        Display scale (default: :func:`display_scale` of the width).
 
     Returns
     -------
-    (H * scale, W * scale, 3) uint8 ndarray
+    (round(H * scale), round(W * scale), 3) uint8 ndarray
         BGR image.
     """
+    height, width = shape
+    scale = display_scale(width) if scale is None else scale
     if iwe is None:
-        iwe = np.zeros((260, 346), np.float32)
+        iwe = np.zeros((height, width), np.float32)
     base = cv2.cvtColor(normalize_to_uint8(iwe), cv2.COLOR_GRAY2BGR)
-    img = cv2.resize(base, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    size = (max(1, int(round(width * scale))), max(1, int(round(height * scale))))
+    img = cv2.resize(base, size, interpolation=cv2.INTER_NEAREST if scale >= 1 else
+                     cv2.INTER_AREA)
     accepted = reason is None
     if corners is not None:
         pts = (np.asarray(corners).reshape(-1, 2) * scale + (scale - 1) / 2.0)
