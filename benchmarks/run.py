@@ -12,6 +12,8 @@ Sections (all by default):
 - ``decoders``: ingest throughput of every message type and payload encoding.
 - ``offline``: ``ibec3 calibrate`` wall time on a 14 s, 1 M events/s bag.
 - ``node``: the live node fed in real time at 1 M events/s: dropped windows, latency.
+- ``live``: the node fed 10 M events/s of evt3 in 1 ms packets from simulated
+  Prophesee HD (1280x720) and GenX320 sensors: decoded share, drops, latency, memory.
 - ``overload``: the node flooded with ten times the rate it sustains for a minute:
   memory, counted drops, recovery, shutdown under load.
 
@@ -442,18 +444,23 @@ def bench_node() -> dict:
 # ----------------------------------------------------------------------------- overload
 
 
-def _stream_pool(factors, *, name='davis346_paper', packet_s=0.01):
-    """Pre-encoded payloads at several multiples of a recording's rate (cached)."""
+def _stream_pool(factors, *, name='davis346_paper', packet_s=0.01, encoding='libcaer_cmp',
+                 sim_seconds=SECONDS, rate_hz=None):
+    """Pre-encoded payloads at multiples of a rate (the recording's, or ``rate_hz``), named
+    by the multiple (cached). Pools last a multiple of 4096 us (see stream_publisher)."""
     from benchmarks.stream_publisher import build_pool
-    path = CACHE / f'pool_{name}_{packet_s:g}_{"_".join(map(str, factors))}.npz'
+    path = CACHE / (f'pool_{name}_{encoding}_{packet_s:g}_{rate_hz or 0:g}_'
+                    f'{"_".join(map(str, factors))}.npz')
     if not path.exists():
-        sim = simulation(name)
-        seconds = 256 * packet_s if packet_s >= 0.01 else 512 * packet_s
-        print(f'  encoding a stream pool at {factors} x (cached in {CACHE}) ...', flush=True)
-        pool = build_pool(sim.events, factors, packet_s=packet_s, seconds=seconds)
-        np.savez(path, width=sim.camera.width, height=sim.camera.height,
-                 encoding='libcaer_cmp', packet_s=packet_s,
-                 base_rate=len(sim.events) / sim.spec.duration_s, **pool)
+        sim = simulation(name, seconds=sim_seconds)
+        base = rate_hz or len(sim.events) / sim.spec.duration_s
+        seconds = 2.56 if packet_s >= 0.01 else 2.048
+        print(f'  encoding a stream pool at {factors} x {base / 1e6:.1f} M events/s (cached in '
+              f'{CACHE}) ...', flush=True)
+        pool = build_pool(sim.events, {str(f): f * base for f in factors}, packet_s=packet_s,
+                          seconds=seconds, encoding=encoding)
+        np.savez(path, width=sim.camera.width, height=sim.camera.height, encoding=encoding,
+                 packet_s=packet_s, base_rate=base, **pool)
     return path
 
 
@@ -603,8 +610,64 @@ def bench_overload(flood_s: float = 60.0) -> dict:
             'exit_s': exit_s, 'rss_mb': [min(in_flood), max(in_flood)]}
 
 
+# ----------------------------------------------------------------------------- live
+
+
+def bench_live(seconds: float = 20.0) -> dict:
+    """The node fed the largest sensors' streams in 1 ms evt3 packets, as metavision_driver
+    sends them: what it decodes, drops and how late it is."""
+    import threading
+    print(f'\n== live: evt3 in 1 ms packets at 10 M events/s, {seconds:.0f} s, into ibec3_node ==')
+    out = {}
+    for name, label in (('prophesee_hd', 'Prophesee HD 1280x720'),
+                        ('prophesee_genx320', 'GenX320 320x320')):
+        pool = _stream_pool((1,), name=name, packet_s=0.001, encoding='evt3', sim_seconds=2.048,
+                            rate_hz=10e6)
+        width = int(np.load(pool)['width'])
+        # Image speeds scale with the resolution: the HD sensor's board moves ~4x faster.
+        max_speed = 2500.0 * max(1.0, width / 346)
+        run = _LiveRun(['-p', f'max_speed_px_s:={max_speed:.0f}'])
+        rss = []
+        stop = threading.Event()
+
+        def sample():
+            while not stop.is_set():
+                rss.append(run.rss_mb())
+                time.sleep(0.5)
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        try:
+            start, phases = run.publish(pool, f'1:{seconds:g}')
+            time.sleep(2.0)
+        finally:
+            stop.set()
+            rows = run.statuses()
+            run.close()
+        sent = int(phases[0].rsplit('(', 1)[1].split()[0]) if phases else 0
+        last = rows[-1]['values'] if rows else {}
+        decoded = int(last.get('events_decoded', 0))
+        values = {k: last.get(k) for k in ('windows_received', 'windows_processed',
+                                           'windows_dropped', 'messages_dropped',
+                                           'lost_packets', 'latency_ms_median',
+                                           'process_ms_median', 'views_kept')}
+        print(f'{label}: {phases[0] if phases else "nothing sent"}')
+        print(f'  decoded {decoded / max(sent, 1):.1%} of the events sent (target >= 95 %); '
+              f'packets lost before the node {values["lost_packets"]}, dropped in it '
+              f'{values["messages_dropped"]}')
+        print(f'  windows received {values["windows_received"]}, processed '
+              f'{values["windows_processed"]}, dropped {values["windows_dropped"]} (target 0); '
+              f'median latency from the message completing a window to its result '
+              f'{values["latency_ms_median"]} ms (target <= 200); processing '
+              f'{values["process_ms_median"]} ms per window; views {values["views_kept"]}')
+        if rss:
+            print(f'  node memory (RSS): {min(rss):.0f}-{max(rss):.0f} MB')
+        out[name] = dict(values, decoded_fraction=decoded / max(sent, 1))
+    return out
+
+
 SECTIONS = {'accuracy': bench_accuracy, 'speed': bench_speed, 'decoders': bench_decoders,
-            'offline': bench_offline, 'node': bench_node, 'overload': bench_overload}
+            'offline': bench_offline, 'node': bench_node, 'live': bench_live,
+            'overload': bench_overload}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,12 +16,13 @@ import time
 
 import cv2
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter as RosParameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -47,13 +48,16 @@ _SET_CAMERA_INFO_TIMEOUT_S = 2.0
 
 
 def _descriptor(name: str) -> ParameterDescriptor:
+    """A parameter's ROS description: start-up ones read-only; floats accept integers
+    (``-p window_s:=1``), which Ibec3Config converts and range-checks."""
     spec = PARAMETERS[name]
-    desc = ParameterDescriptor(description=spec.description, read_only=False)
+    desc = ParameterDescriptor(description=spec.description, read_only=not spec.runtime,
+                               dynamic_typing=spec.kind is float)
     constraints = []
     if spec.choices:
         constraints.append('one of: ' + ', '.join(spec.choices))
     if not spec.runtime:
-        constraints.append('takes effect at start-up')
+        constraints.append('read-only: set at start-up (--ros-args -p or a params file)')
     desc.additional_constraints = '; '.join(constraints)
     if spec.kind is float and spec.low is not None and spec.high is not None:
         desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
@@ -94,20 +98,23 @@ class Ibec3Node(Node):
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self._pub_info = self.create_publisher(CameraInfoMsg, '~/camera_info', latched)
-        # Services may wait (calibration, the driver's answer): their own group, so the
-        # subscription and the timers always have an executor thread.
+        # One executor thread does everything (see main); what takes long (calibrating,
+        # waiting for the driver) runs in threads the service callbacks await. A callback
+        # in progress holds its group: the services and the wake-up of the executor have
+        # groups of their own, so the event subscription and the timers (the default
+        # group) go on meanwhile, and a second call is answered at once.
         services = ReentrantCallbackGroup()
+        self._wakeup = self.create_guard_condition(lambda: None,
+                                                   callback_group=ReentrantCallbackGroup())
         self.create_service(Trigger, '~/calibrate', self._on_calibrate, callback_group=services)
         self.create_service(Trigger, '~/reset', self._on_reset, callback_group=services)
         self._set_info_client = None
         if self.config.set_camera_info_service:
             from sensor_msgs.srv import SetCameraInfo
             self._set_info_client = self.create_client(
-                SetCameraInfo, self.config.set_camera_info_service, callback_group=services)
-        self._timer_group = MutuallyExclusiveCallbackGroup()
-        self._events_group = MutuallyExclusiveCallbackGroup()
-        self.create_timer(self.config.status_period_s, self._publish_status,
-                          callback_group=self._timer_group)
+                SetCameraInfo, self.config.set_camera_info_service,
+                callback_group=ReentrantCallbackGroup())
+        self.create_timer(self.config.status_period_s, self._publish_status)
         self._resolve_timer = None
         self._setup_subscription()
         self.get_logger().info(
@@ -122,8 +129,7 @@ class Ibec3Node(Node):
         if wanted != 'auto' and self.config.event_qos != 'auto':
             self._subscribe(wanted, self.config.event_qos == 'reliable')
             return
-        self._resolve_timer = self.create_timer(0.5, self._resolve_publisher,
-                                                callback_group=self._timer_group)
+        self._resolve_timer = self.create_timer(0.5, self._resolve_publisher)
         self._resolve_publisher()
 
     def _resolve_publisher(self) -> None:
@@ -171,9 +177,8 @@ class Ibec3Node(Node):
                          for k in range(self.config.worker_threads)]
         for worker in self._workers:
             worker.start()
-        self._subscription = self.create_subscription(
-            cls, self.config.event_topic, self.feeder.push, qos, raw=True,
-            callback_group=self._events_group)
+        self._subscription = self.create_subscription(cls, self.config.event_topic,
+                                                      self.feeder.push, qos, raw=True)
         self.get_logger().info(f'subscribed to {self._subscription.topic_name} as {type_name} '
                                f'({"reliable" if reliable else "best effort"})')
         return True
@@ -222,13 +227,15 @@ class Ibec3Node(Node):
 
     # ------------------------------------------------------------------ services
 
-    def _on_calibrate(self, request, response):
+    async def _on_calibrate(self, request, response):
+        """Calibrate in a thread of its own: the executor (one thread, which the event
+        subscription needs every millisecond) goes on meanwhile."""
         if self.feeder is None:
             response.success, response.message = False, 'no events received yet'
             return response
         path = (Path(self.config.output_path).expanduser() if self.config.output_path
                 else default_output_path(self.config.camera_name))
-        outcome = self.feeder.calibrate(path, self.config.camera_name)
+        outcome = await self._in_thread(self.feeder.calibrate, path, self.config.camera_name)
         response.success, response.message = outcome.success, outcome.message
         if not outcome.success:
             self.get_logger().warn(f'calibration refused: {outcome.message}')
@@ -236,12 +243,30 @@ class Ibec3Node(Node):
         stamp = self.get_clock().now().to_msg()
         self._pub_info.publish(camera_info_message(outcome.info, stamp, self.config.camera_name))
         if self._set_info_client is not None:
-            response.message += '; ' + self._send_camera_info(outcome.info)
+            response.message += '; ' + await self._in_thread(self._send_camera_info,
+                                                             outcome.info)
         self.get_logger().info('calibrated: ' + response.message)
         return response
 
+    def _in_thread(self, fn, *args) -> Future:
+        """Run ``fn(*args)`` in a new thread; a future the executor can await."""
+        future = Future()
+
+        def run():
+            try:
+                future.set_result(fn(*args))
+            except Exception as err:  # noqa: BLE001 - handed to the awaiting callback
+                future.set_exception(err)
+            self._wakeup.trigger()   # the executor may be waiting for something to do
+        threading.Thread(target=run, name='ibec3_service', daemon=True).start()
+        return future
+
     def _send_camera_info(self, info) -> str:
-        """Send the result to the driver; wait a little for its answer (never for long)."""
+        """Send the result to the driver; wait a little for its answer (never for long).
+
+        Runs in a thread of its own (:meth:`_in_thread`): the answer arrives through the
+        executor, which is free meanwhile.
+        """
         from sensor_msgs.srv import SetCameraInfo
         client = self._set_info_client
         name = self.config.set_camera_info_service
@@ -323,9 +348,10 @@ def main(args: list[str] | None = None) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node = None
-    # Threads: the event subscription, the timers and the services each get one, so a
-    # long calibration never holds the others up.
-    executor = MultiThreadedExecutor(num_threads=4)
+    # One thread: rclpy's multi-threaded executor hands each callback to a thread pool,
+    # which costs so much per message that it received an eighth of a 1 kHz packet
+    # stream here (measured: 1293 of 10001 packets; the single-threaded one, all).
+    executor = SingleThreadedExecutor()
     spinner = None
     try:
         node = Ibec3Node()

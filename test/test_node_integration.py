@@ -117,7 +117,7 @@ def test_parameters_change_at_run_time_within_their_ranges(processes, tmp_path):
     verdict = {r['name']: r for r in out['results']}
     assert verdict['min_views']['successful']
     assert not verdict['board_cols']['successful']
-    assert 'start-up' in verdict['board_cols']['reason']
+    assert 'read-only' in verdict['board_cols']['reason']
     assert not verdict['tau_spacing']['successful']
     assert verdict['distortion_model']['successful']
     assert out['values'] == [12, 8, 0.1, 'equidistant']
