@@ -184,15 +184,13 @@ def _baseline_fit(x, y, t, p, t_ref, shape, epsilon=0.5):
     return res.x
 
 
-def bench_speed() -> dict:
-    from ibec3_ros.config import Ibec3Config
+def _window_times(name: str, rate_hz: float, seconds: float, cfg) -> tuple[dict, list]:
+    """Median ms per stage over the windows of a simulated recording thinned to a rate."""
     from ibec3_ros.core import iter_windows, process_window
-    print('\n== speed: one 0.1 s window of 100k events (1 M events/s), one core ==')
-    cv2.setNumThreads(1)
-    sim = simulation('davis346_paper')
-    events = thin_to_rate(sim.events, 1.0e6)
-    cfg = Ibec3Config(window_overlap=0.0)
-    windows = [w for w in iter_windows(events, window_s=0.1) if len(w.events) > 20000]
+    sim = simulation(name, seconds=seconds)
+    events = thin_to_rate(sim.events, rate_hz)
+    windows = [w for w in iter_windows(events, window_s=0.1)
+               if len(w.events) > 0.2 * rate_hz * 0.1]
     times = {'motion': [], 'iwe': [], 'quality': [], 'corners': [], 'total': []}
     prev = None
     for w in windows:
@@ -203,26 +201,47 @@ def bench_speed() -> dict:
         for k in ('motion', 'iwe', 'quality', 'corners'):
             if k in r.timings_ms:
                 times[k].append(r.timings_ms[k])
-    median = {k: float(np.median(v)) for k, v in times.items() if v}
+    return {k: float(np.median(v)) for k, v in times.items() if v}, windows
+
+
+def bench_speed() -> dict:
+    from ibec3_ros.config import Ibec3Config
+    from ibec3_ros.core.motion import _dithered_subsample
+    print('\n== speed: one 0.1 s window through motion fit, IWE, quality and corners, one core ==')
+    cv2.setNumThreads(1)
+    cfg = Ibec3Config(window_overlap=0.0)
+    median, windows = _window_times('davis346_paper', 1.0e6, SECONDS, cfg)
     n_events = float(np.median([len(w.events) for w in windows]))
-    base = []
+    print(f'DAVIS346 at 1 M events/s: {len(windows)} windows, median {n_events:.0f} events: '
+          f'{median["total"]:.1f} ms median (motion {median["motion"]:.1f}, IWE '
+          f'{median["iwe"]:.1f}, quality {median.get("quality", 0):.1f}, corners '
+          f'{median.get("corners", 0):.1f}); target <= 15 ms')
+    base_all, base_sub = [], []
     for w in windows[::max(1, len(windows) // 6)][:6]:
         e = w.events
         start = time.perf_counter()
         _baseline_fit(e.x.astype(float), e.y.astype(float), e.t, e.p.astype(float), w.t_ref,
                       (e.height, e.width))
-        base.append(1e3 * (time.perf_counter() - start))
-    base_ms = float(np.median(base))
-    ours_motion_iwe = median['motion'] + median['iwe']
-    print(f'{len(windows)} windows, median {n_events:.0f} events')
-    print(f'ibec3_ros: total {median["total"]:.1f} ms median per window (motion '
-          f'{median["motion"]:.1f}, IWE {median["iwe"]:.1f}, quality '
-          f'{median.get("quality", 0):.1f}, corners {median.get("corners", 0):.1f}); target '
-          f'<= 50 ms')
-    print(f'straightforward paper implementation (np.add.at IWE, BFGS numeric gradients): '
-          f'motion fit + IWE {base_ms:.0f} ms median over {len(base)} windows')
-    print(f'speed-up on motion fit + IWE: {base_ms / ours_motion_iwe:.0f}x')
-    return {'total_ms': median['total'], 'baseline_ms': base_ms}
+        base_all.append(1e3 * (time.perf_counter() - start))
+        # The same events our optimizer uses (an even subsample of max_fit_events).
+        sub, _, _ = _dithered_subsample(e.x, e.y, cfg.max_fit_events)
+        start = time.perf_counter()
+        _baseline_fit(e.x[sub].astype(float), e.y[sub].astype(float), e.t[sub],
+                      e.p[sub].astype(float), w.t_ref, (e.height, e.width))
+        base_sub.append(1e3 * (time.perf_counter() - start))
+    ours = median['motion'] + median['iwe']
+    print(f'straightforward paper implementation (np.add.at IWE, BFGS numeric gradients), '
+          f'motion fit + IWE: {np.median(base_all):.0f} ms on all events '
+          f'({np.median(base_all) / ours:.0f}x ours), {np.median(base_sub):.0f} ms on the '
+          f'{cfg.max_fit_events} events our optimizer uses ({np.median(base_sub) / ours:.0f}x)')
+    hd_cfg = Ibec3Config(window_overlap=0.0, max_speed_px_s=10000.0)
+    hd, hd_windows = _window_times('prophesee_hd', 1.0e7, 2.048, hd_cfg)
+    print(f'Prophesee HD 1280x720 at 10 M events/s: {len(hd_windows)} windows, median '
+          f'{np.median([len(w.events) for w in hd_windows]):.0f} events: {hd["total"]:.1f} ms '
+          f'median (motion {hd["motion"]:.1f}, IWE {hd["iwe"]:.1f}, quality '
+          f'{hd.get("quality", 0):.1f}, corners {hd.get("corners", 0):.1f}); target <= 60 ms')
+    return {'total_ms': median['total'], 'baseline_ms': float(np.median(base_all)),
+            'baseline_same_events_ms': float(np.median(base_sub)), 'hd_total_ms': hd['total']}
 
 
 # ----------------------------------------------------------------------------- decoders

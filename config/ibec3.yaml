@@ -12,7 +12,7 @@ ibec3:
     sensor_height: 0
     buffer_max_events: 20000000       # callbacks drop the oldest events beyond this
     buffer_max_s: 3.0                 # ... or beyond this much time
-    max_pending_windows: 20           # the workers drop the oldest windows beyond this
+    max_pending_windows: 3            # the workers drop the oldest windows beyond this (latency)
     worker_threads: 1                 # threads processing windows (this machine: 1 is fastest)
 
     # --- output (node only) ---
