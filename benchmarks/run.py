@@ -385,7 +385,7 @@ def bench_offline() -> dict:
     windows = summary['windows']
     err = errors(sim.camera, _camera_from_summary(summary, sim.camera))
     print(f'{len(events) / 1e6:.1f} M events, {windows} windows, {summary["views"]} views: '
-          f'{wall:.1f} s wall (target <= 30 s); focal {err[0]:.3f} %, pp {err[1]:.2f} px, '
+          f'{wall:.1f} s wall (target <= 4 s); focal {err[0]:.3f} %, pp {err[1]:.2f} px, '
           f'ray {err[2]:.3f} px')
     speed = bench_baseline_per_window(events)
     print(f'straightforward paper implementation on the same windows: {speed:.0f} ms per '
@@ -454,9 +454,10 @@ def bench_node() -> dict:
         print(play.stdout, play.stderr)
     print(f'windows received {values.get("windows_received")}, processed '
           f'{values.get("windows_processed")}, dropped {values.get("windows_dropped")} '
-          f'(target 0); median latency window end -> IWE {values.get("latency_ms_median")} ms '
-          f'(target <= 200); views {values.get("views_kept")}; processing '
-          f'{values.get("process_ms_median")} ms median per window')
+          f'(target 0); median latency from the message completing a window to its result '
+          f'{values.get("latency_ms_median")} ms (target <= 200); views '
+          f'{values.get("views_kept")}; processing {values.get("process_ms_median")} ms '
+          'median per window')
     return values
 
 
@@ -590,7 +591,8 @@ def bench_overload(flood_s: float = 60.0) -> dict:
         # A second flood, stopped by SIGINT half-way: shutdown under load.
         publisher = subprocess.Popen([sys.executable, '-m', 'benchmarks.stream_publisher',
                                       str(pool), '/bench/events', f'{flood}:20'],
-                                     env=run.env, cwd=ROOT, stdout=subprocess.DEVNULL)
+                                     env=run.env, cwd=ROOT, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL)
         time.sleep(6)
         stop.set()
         rows = run.statuses()
@@ -613,7 +615,9 @@ def bench_overload(flood_s: float = 60.0) -> dict:
                           _value(q, 'windows_dropped') == _value(r, 'windows_dropped')
                           for q in calm if q['t'] >= r['t'])), float('nan'))
     print('; '.join(phases))
-    balance = received == processed + dropped + pending - _value(first, 'windows_pending')
+    # A window may be in a worker's hands (neither pending nor processed yet).
+    waiting = pending - _value(first, 'windows_pending')
+    balance = abs(received - (processed + dropped + waiting)) <= 1
     print(f'flood {flood_s:.0f} s: windows received {received}, processed {processed}, '
           f'dropped {dropped} (counted), pending at the end {pending}; every window '
           f'accounted for: {balance}')

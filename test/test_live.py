@@ -123,7 +123,7 @@ def test_a_sensor_change_starts_over_and_is_counted(sim_recording):
     # The same events claimed by a larger sensor, later in time.
     later = part.rebased(part.t0_ns - 2_000_000_000)
     large = packets(later, width=640, height=480, first_seq=len(small))
-    feeder = LiveFeeder(Ibec3Config(), EVENT_PACKET, clock=FakeClock())
+    feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock())
     for raw in small:
         feeder.push(raw)
     feeder.step()
@@ -138,8 +138,12 @@ def test_a_sensor_change_starts_over_and_is_counted(sim_recording):
     assert int(values['events_dropped.sensor_size_changed']) > 0
 
 
+# Tests that push a whole stream before processing keep every window waiting.
+KEEP_ALL = dict(max_pending_windows=1000)
+
+
 def test_a_failing_window_is_counted_and_the_worker_goes_on(stream, monkeypatch):
-    feeder = LiveFeeder(Ibec3Config(), EVENT_PACKET, clock=FakeClock())
+    feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock())
     for raw in stream[:150]:
         feeder.push(raw)
     feeder.drain()
@@ -171,7 +175,7 @@ def test_a_failing_window_is_counted_and_the_worker_goes_on(stream, monkeypatch)
 
 def test_reset_wins_over_an_estimate_started_before_it(stream, monkeypatch):
     """A background estimate that finishes after ~/reset must not write its result."""
-    feeder = LiveFeeder(Ibec3Config(), EVENT_PACKET, clock=FakeClock())
+    feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock())
     for raw in stream:
         feeder.push(raw)
     feeder.step()
@@ -196,7 +200,7 @@ def test_reset_wins_over_an_estimate_started_before_it(stream, monkeypatch):
 
 def test_one_calibration_at_a_time_and_nothing_written_on_failure(
         stream, tmp_path, monkeypatch):
-    feeder = LiveFeeder(Ibec3Config(min_views=4, ready_views=4), EVENT_PACKET,
+    feeder = LiveFeeder(Ibec3Config(min_views=4, ready_views=4, **KEEP_ALL), EVENT_PACKET,
                         clock=FakeClock())
     out = tmp_path / 'cam.yaml'
     assert not feeder.calibrate(out, 'cam').success          # no events yet
@@ -228,7 +232,7 @@ def test_dvs_messages_feed_the_same_way(sim_recording):
     ev = sim_recording.events
     t_ns = ev.t0_ns + np.round(ev.t * 1e9).astype(np.int64)
     edges = np.searchsorted(ev.t, np.arange(0, 1.0, 1 / 30))
-    feeder = LiveFeeder(Ibec3Config(), DVS_EVENT_ARRAY, clock=FakeClock())
+    feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), DVS_EVENT_ARRAY, clock=FakeClock())
     for a, b in zip(edges[:-1], edges[1:]):
         feeder.push(serialize_dvs_event_array(int(t_ns[b - 1]), 'c', 346, 260, ev.x[a:b],
                                               ev.y[a:b], t_ns[a:b], ev.p[a:b] > 0))

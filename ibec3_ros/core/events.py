@@ -317,7 +317,7 @@ class WindowCutter:
             buf = None
         if buf is None or self._n + n > len(buf):
             live = self.pending_events
-            capacity = max(4 * (live + n), 1 << 16)
+            capacity = max(2 * (live + n), 1 << 16)
             t0 = batch.t0_ns if buf is None or live == 0 else \
                 buf.t0_ns + int(round(float(buf.t[self._first]) * 1e9))
             new = EventBatch(np.empty(capacity, np.uint16), np.empty(capacity, np.uint16),
