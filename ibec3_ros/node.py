@@ -104,6 +104,7 @@ class Ibec3Node(Node):
         # groups of their own, so the event subscription and the timers (the default
         # group) go on meanwhile, and a second call is answered at once.
         services = ReentrantCallbackGroup()
+        self._calibrating = False   # only the executor thread reads and writes it
         self._wakeup = self.create_guard_condition(lambda: None,
                                                    callback_group=ReentrantCallbackGroup())
         self.create_service(Trigger, '~/calibrate', self._on_calibrate, callback_group=services)
@@ -233,20 +234,30 @@ class Ibec3Node(Node):
         if self.feeder is None:
             response.success, response.message = False, 'no events received yet'
             return response
-        path = (Path(self.config.output_path).expanduser() if self.config.output_path
-                else default_output_path(self.config.camera_name))
-        outcome = await self._in_thread(self.feeder.calibrate, path, self.config.camera_name)
-        response.success, response.message = outcome.success, outcome.message
-        if not outcome.success:
-            self.get_logger().warn(f'calibration refused: {outcome.message}')
+        if self._calibrating:   # one call at a time, until the driver has answered too
+            response.success = False
+            response.message = 'a calibration is already running; try again when it has answered'
             return response
-        stamp = self.get_clock().now().to_msg()
-        self._pub_info.publish(camera_info_message(outcome.info, stamp, self.config.camera_name))
-        if self._set_info_client is not None:
-            response.message += '; ' + await self._in_thread(self._send_camera_info,
-                                                             outcome.info)
-        self.get_logger().info('calibrated: ' + response.message)
-        return response
+        self._calibrating = True
+        try:
+            path = (Path(self.config.output_path).expanduser() if self.config.output_path
+                    else default_output_path(self.config.camera_name))
+            outcome = await self._in_thread(self.feeder.calibrate, path,
+                                            self.config.camera_name)
+            response.success, response.message = outcome.success, outcome.message
+            if not outcome.success:
+                self.get_logger().warn(f'calibration refused: {outcome.message}')
+                return response
+            stamp = self.get_clock().now().to_msg()
+            self._pub_info.publish(camera_info_message(outcome.info, stamp,
+                                                       self.config.camera_name))
+            if self._set_info_client is not None:
+                response.message += '; ' + await self._in_thread(self._send_camera_info,
+                                                                 outcome.info)
+            self.get_logger().info('calibrated: ' + response.message)
+            return response
+        finally:
+            self._calibrating = False
 
     def _in_thread(self, fn, *args) -> Future:
         """Run ``fn(*args)`` in a new thread; a future the executor can await."""
