@@ -21,7 +21,7 @@ bench: setup
 	$(PY) -m benchmarks.run
 
 lint: setup
-	$(PY) -m flake8 ibec3_ros test benchmarks
+	$(PY) -m flake8 ibec3_ros test benchmarks launch
 
 clean:
 	rm -rf build .pytest_cache

@@ -15,6 +15,7 @@
   <build_depend>python3-dev</build_depend>
   <build_depend>python3-numpy</build_depend>
   <depend>rclpy</depend>
+  <depend>rcl_interfaces</depend>
   <depend>sensor_msgs</depend>
   <depend>std_srvs</depend>
   <depend>diagnostic_msgs</depend>
@@ -32,8 +33,14 @@
   <!-- The event message types the node consumes; optional at run time
        (ros-jazzy-event-camera-msgs, or msg/ of this repository). -->
   <exec_depend>event_camera_msgs</exec_depend>
+  <!-- dvs_msgs (the DAVIS driver's EventArray) has no Jazzy release: msg/dvs_msgs of this
+       repository builds it (colcon finds it there). -->
+  <!-- launch/ibec3.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -37,6 +37,8 @@ import time
 import cv2
 import numpy as np
 
+from ibec3_ros.resources import executable
+
 ROOT = Path(__file__).resolve().parent.parent
 CACHE = ROOT / '.cache' / 'bench'
 SECONDS = 14.0
@@ -431,9 +433,9 @@ def bench_node() -> dict:
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
                ROS_HOME=tempfile.mkdtemp(prefix='ibec3-bench-'))
-    node = subprocess.Popen([str(Path(sys.prefix) / 'bin' / 'ibec3_node'), '--ros-args',
+    node = subprocess.Popen([executable('ibec3_node'), '--ros-args',
                              '-p', 'event_topic:=/event_camera/events', '-p',
-                             f'output_path:={env["ROS_HOME"]}/c.yaml'],
+                             f'camera_info_url:=file://{env["ROS_HOME"]}/c.yaml'],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         status = subprocess.Popen([sys.executable, str(ROOT / 'test' / 'helpers' /
@@ -491,9 +493,9 @@ class _LiveRun:
         self.env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                         ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
                         ROS_HOME=tempfile.mkdtemp(prefix='ibec3-bench-'))
-        args = [str(Path(sys.prefix) / 'bin' / 'ibec3_node'), '--ros-args', '-p',
+        args = [executable('ibec3_node'), '--ros-args', '-p',
                 'event_topic:=/bench/events', '-p',
-                f'output_path:={self.env["ROS_HOME"]}/c.yaml', *params]
+                f'camera_info_url:=file://{self.env["ROS_HOME"]}/c.yaml', *params]
         self.node = subprocess.Popen(args, env=self.env, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.DEVNULL)
         self.status_file = Path(self.env['ROS_HOME']) / 'status.jsonl'

@@ -2,7 +2,7 @@
 # The node (ros2 run ibec3_ros ibec3_node --ros-args --params-file this.yaml) and the
 # command line (ibec3 calibrate --config this.yaml) read the same file; every parameter
 # is documented in README.md (Parameters) and in ibec3_ros/config.py.
-ibec3:
+/**/ibec3:   # the node named ibec3 in any namespace
   ros__parameters:
     # --- input (node only) ---
     event_topic: /dvs/events          # event stream to calibrate from
@@ -16,8 +16,9 @@ ibec3:
     worker_threads: 1                 # threads processing windows (this machine: 1 is fastest)
 
     # --- output (node only) ---
-    camera_name: event_camera         # camera_info_manager name of the camera
-    output_path: ''                   # '' = $ROS_HOME/camera_info/<camera_name>.yaml
+    camera_name: event_camera         # camera_info_manager name of the camera ([A-Za-z0-9_])
+    camera_info_url: 'file://${ROS_HOME}/camera_info/${NAME}.yaml'  # as camera_info_manager
+    frame_id: camera                  # frame_id of every message published
     set_camera_info_service: ''       # e.g. /event_camera/set_camera_info; '' = do not send
     status_period_s: 0.5              # ~/status rate
     publish_detections: true          # ~/detections (bgr8) for every processed window
@@ -56,6 +57,7 @@ ibec3:
     # --- views and calibration ---
     coverage_min_distance: 0.2        # camera_calibration: L1 distance of new views
     min_views: 10                     # fewest views to calibrate from
+    require_full_coverage: false      # true: as camera_calibration, full bars (or ready_views)
     ready_views: 40                   # calibrate whatever the coverage after this many
     max_views: 80                     # views kept at most
     distortion_model: plumb_bob       # plumb_bob | rational_polynomial | equidistant

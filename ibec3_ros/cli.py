@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 from pathlib import Path
 import sys
 
@@ -39,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog='ibec3', description='Event camera calibration from raw events and a waved '
         'checkerboard (IBEC3).')
     parser.add_argument('--version', action='version', version=f'ibec3_ros {__version__}')
-    parser.add_argument('-v', '--verbose', action='store_true', help='debug logging')
+    parser.add_argument('--debug', action='store_true', help='debug logging')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
 
     p = sub.add_parser('calibrate', help='calibrate from a recorded bag',
@@ -55,6 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='camera_info YAML to write (default: camera.yaml)')
     p.add_argument('--camera-name', default=None, help='camera_name in the YAML')
     p.add_argument('--report', type=Path, help='also write a PNG report here')
+    p.add_argument('--save', type=Path, metavar='DIR', help='also write calibrationdata.tar.gz '
+                   '(every view\'s IWE and corners, ost.yaml, report, summary) into DIR')
+    p.add_argument('-v', '--verbose', action='store_true', dest='verdicts',
+                   help="print every window's verdict (accepted, or why not)")
     p.add_argument('--config', type=Path, help='ROS 2 params file (default: the installed '
                    'config/ibec3.yaml)')
     p.add_argument('--json', action='store_true', help='print a machine-readable summary')
@@ -103,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+    logging.basicConfig(level=logging.DEBUG if args.debug else logging.INFO,
                         format='%(levelname)s %(name)s: %(message)s')
     from .core.allocator import keep_freed_memory
     keep_freed_memory()
@@ -123,7 +128,10 @@ def main(argv: list[str] | None = None) -> int:
 def _calibrate(args) -> int:
     from .config import load_config
     from .core.camera_info import CameraInfo, write_camera_info
-    from .offline import calibrate_bag, default_jobs
+    from .errors import CalibrationError
+    from .offline import WorkerPool, calibrate_run, default_jobs, process_bag
+    from .results import ARCHIVE_NAME, calibration_summary, window_verdict, \
+        write_calibration_data
 
     overrides = {}
     if args.board:
@@ -157,52 +165,93 @@ def _calibrate(args) -> int:
             bar.set_postfix(accepted=session.stats.windows_accepted, views=len(session.views),
                             refresh=False)
         bar.refresh()
-    try:
-        run = calibrate_bag(args.bag, config, topic=args.topic, progress=progress,
-                            jobs=args.jobs or default_jobs())
-    finally:
-        if bar is not None:
-            bar.close()
+    jobs = args.jobs or default_jobs()
+    verdicts = None
+    with WorkerPool(jobs) as pool:
+        try:
+            run = process_bag(args.bag, config, topic=args.topic, progress=progress, jobs=jobs,
+                              keep_results=args.verdicts)
+        finally:
+            if bar is not None:
+                bar.close()
+        if args.verdicts:
+            results = run.session.take_results()
+            t0_ns = results[0].t_ref_ns if results else 0
+            verdicts = [window_verdict(r, t0_ns) for r in results]
+            if not args.json:
+                _print_verdicts(verdicts)
+        try:
+            calibrate_run(run, config, pool)
+        except CalibrationError as err:
+            return _calibration_failed(args, err, verdicts)
     result = run.result
     session = run.session
     info = CameraInfo.from_camera(result.camera, config.camera_name)
     path = write_camera_info(args.output, info)
     coverage = session.coverage()
+    title = f'{args.bag.name}: {config.distortion_model}'
     report_path = None
     if args.report:
         from .report import write_report
         report_path = write_report(args.report, session.last_views, result,
-                                   cols=config.board_cols,
-                                   title=f'{args.bag.name}: {config.distortion_model}')
-    cam = result.camera
-    summary = {
-        'bag': str(args.bag), 'topic': run.topic, 'type': run.msgtype,
-        'windows': session.stats.windows_processed, 'accepted': session.stats.windows_accepted,
-        'rejections': dict(session.stats.rejections), 'views': len(session.views),
-        'views_used': len(result.views_used), 'views_dropped': len(result.views_dropped),
-        'coverage': coverage.as_dict(), 'coverage_complete': coverage.ready,
-        'rms_px': result.rms_px, 'model': cam.model,
-        'fx': cam.fx, 'fy': cam.fy, 'cx': cam.cx, 'cy': cam.cy,
-        'distortion': [float(v) for v in cam.D], 'std': result.std,
-        'per_view_rms_px': [float(v) for v in result.per_view_rms_px],
-        'output': str(path), 'report': str(report_path) if report_path else None,
-        'seconds': run.seconds,
-    }
+                                   cols=config.board_cols, title=title)
+    summary = calibration_summary(session, result, session.last_views, bag=str(args.bag),
+                                  topic=run.topic, type=run.msgtype)
+    summary.update(output=str(path), report=str(report_path) if report_path else None,
+                   seconds=run.seconds)
+    if args.save:
+        archive = write_calibration_data(args.save / ARCHIVE_NAME, session.last_views, result,
+                                         info, summary, cols=config.board_cols, title=title)
+        summary['archive'] = str(archive)
+    if verdicts is not None and args.json:
+        summary['verdicts'] = verdicts
     if args.json:
         print(json.dumps(summary, indent=2))
-    else:
-        s = result.std
-        print(f'{summary["windows"]} windows, {summary["accepted"]} accepted, '
-              f'{summary["views"]} views kept, {summary["views_used"]} used '
-              f'({summary["views_dropped"]} outliers dropped) in {run.seconds:.1f} s')
-        if not coverage.ready:
-            print(f'warning: coverage incomplete: {coverage.missing}')
-        print(f'RMS reprojection error {result.rms_px:.3f} px')
-        print(f'fx {cam.fx:.2f} ± {s.get("fx", 0):.2f}   fy {cam.fy:.2f} ± {s.get("fy", 0):.2f}')
-        print(f'cx {cam.cx:.2f} ± {s.get("cx", 0):.2f}   cy {cam.cy:.2f} ± {s.get("cy", 0):.2f}')
-        print(f'{cam.model} ' + ' '.join(f'{d:.5f}' for d in cam.D))
-        print(f'wrote {path}' + (f' and {report_path}' if report_path else ''))
+        return 0
+    cam = result.camera
+    s = result.std
+    print(f'{summary["windows"]} windows, {summary["accepted"]} accepted, '
+          f'{summary["views"]} views kept, {summary["views_used"]} used '
+          f'({summary["views_dropped"]} outliers dropped) in {run.seconds:.1f} s')
+    if not coverage.ready:
+        print(f'warning: coverage incomplete: {coverage.missing}')
+    print(f'RMS reprojection error {result.rms_px:.3f} px')
+    print(f'fx {cam.fx:.2f} ± {s.get("fx", 0):.2f}   fy {cam.fy:.2f} ± {s.get("fy", 0):.2f}')
+    print(f'cx {cam.cx:.2f} ± {s.get("cx", 0):.2f}   cy {cam.cy:.2f} ± {s.get("cy", 0):.2f}')
+    print(f'{cam.model} ' + ' '.join(f'{d:.5f}' for d in cam.D))
+    written = [str(path)] + [summary[k] for k in ('report', 'archive') if summary.get(k)]
+    print('wrote ' + ', '.join(written))
     return 0
+
+
+def _print_verdicts(verdicts: list[dict]) -> None:
+    for k, v in enumerate(verdicts):
+        speed = ('-' if v['velocity_px_s'] is None else
+                 f'{math.hypot(*v["velocity_px_s"]):7.0f} px/s')
+        edge = '-' if v['edge_width_px'] is None else f'{v["edge_width_px"]:.2f} px'
+        print(f'window {k:4d}  t {v["t_s"]:7.3f} s  {v["events"]:8d} events  '
+              f'speed {speed:>12}  edge {edge:>8}  {v["verdict"]}')
+
+
+def _calibration_failed(args, err, verdicts) -> int:
+    """Why calibration failed, with the counts and what to do: a JSON object with
+    ``--json``; exit code 2."""
+    details = err.details
+    if args.json:
+        out = {'error': str(err), 'bag': str(args.bag), **details}
+        if verdicts is not None:
+            out['verdicts'] = verdicts
+        print(json.dumps(out, indent=2))
+        return 2
+    print(f'ibec3 calibrate: error: {err}', file=sys.stderr)
+    if details:
+        rejected = ', '.join(f'{n} {reason}' for reason, n in sorted(
+            details.get('rejections', {}).items(), key=lambda kv: -kv[1])) or 'none'
+        print(f'  {details.get("windows", 0)} windows: {details.get("accepted", 0)} accepted, '
+              f'{details.get("views", 0)} views kept; rejected: {rejected}', file=sys.stderr)
+        for hint in details.get('hints', []):
+            print(f'  hint: {hint}', file=sys.stderr)
+    return 2
 
 
 # ----------------------------------------------------------------------------- info

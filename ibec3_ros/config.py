@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from functools import lru_cache
 from pathlib import Path
+import re
 from typing import Any
 
 import yaml
@@ -20,11 +21,16 @@ from .errors import ConfigError
 from .resources import config_path
 
 __all__ = ['Parameter', 'PARAMETERS', 'Ibec3Config', 'load_config', 'load_defaults',
-           'MAX_SENSOR_SIDE', 'check_sensor_size']
+           'MAX_SENSOR_SIDE', 'check_sensor_size', 'valid_camera_name']
 
 # The largest sensors made today are 1280 x 960; 4096 leaves room and keeps one IWE of
 # the sensor below 128 MB (a claim of 65535 x 65535 would ask for 32 GiB).
 MAX_SENSOR_SIDE = 4096
+
+
+def valid_camera_name(name: str) -> bool:
+    """camera_info_manager's rule for camera names: letters, digits and '_' only."""
+    return re.fullmatch(r'[A-Za-z0-9_]+', name) is not None
 
 
 def check_sensor_size(width: int, height: int) -> None:
@@ -108,9 +114,11 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
     _P('max_pending_windows', int, 'Windows waiting for the worker before the oldest are '
        'dropped.', 1, 1000),
     _P('worker_threads', int, 'Threads processing windows in parallel.', 1, 16),
-    _P('camera_name', str, 'Camera name written into the camera_info file.'),
-    _P('output_path', str, "camera_info YAML to write; '' means "
-       "$ROS_HOME/camera_info/<camera_name>.yaml."),
+    _P('camera_name', str, 'Camera name written into the camera_info file (letters, digits, '
+       '_: as camera_info_manager).'),
+    _P('camera_info_url', str, 'Where to write the camera_info YAML, as camera_info_manager '
+       'reads it: file:// or package://, with ${NAME} and ${ROS_HOME}.'),
+    _P('frame_id', str, 'frame_id of every published message.'),
     _P('set_camera_info_service', str, "Also send the result to this "
        "sensor_msgs/srv/SetCameraInfo service ('' = do not)."),
     _P('status_period_s', float, 'Period of ~/status, seconds.', 0.05, 60.0),
@@ -155,6 +163,8 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
     _P('coverage_min_distance', float, 'L1 coverage distance a new view needs (ROS: 0.2).',
        0.0, 4.0, runtime=True),
     _P('min_views', int, 'Fewest views to calibrate from.', 4, 10000, runtime=True),
+    _P('require_full_coverage', bool, 'Calibrate only with full coverage bars (or ready_views '
+       'views), as camera_calibration does; else from min_views views on.', runtime=True),
     _P('ready_views', int, 'Views after which calibration runs whatever the coverage '
        '(ROS: 40).', 4, 10000, runtime=True),
     _P('max_views', int, 'Most views kept.', 4, 10000, runtime=True),
@@ -170,7 +180,8 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
 
 
 def _read_params_file(path: Path) -> dict[str, Any]:
-    """Parameters of the ibec3 node (or '/**') from a ROS 2 params file."""
+    """Parameters of the ibec3 node (keys /**, /**/ibec3, ibec3, /ibec3) from a ROS 2 params
+    file."""
     try:
         doc = yaml.safe_load(path.read_text(encoding='utf-8'))
     except (OSError, yaml.YAMLError) as err:
@@ -178,7 +189,7 @@ def _read_params_file(path: Path) -> dict[str, Any]:
     if not isinstance(doc, dict):
         raise ConfigError(f'{path} is not a ROS 2 params file (a mapping)')
     merged: dict[str, Any] = {}
-    for node_name in ('/**', 'ibec3', '/ibec3'):
+    for node_name in ('/**', '/**/ibec3', 'ibec3', '/ibec3'):
         section = doc.get(node_name)
         if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
             merged.update(section['ros__parameters'])
@@ -220,7 +231,8 @@ class Ibec3Config:
     max_pending_windows: int
     worker_threads: int
     camera_name: str
-    output_path: str
+    camera_info_url: str
+    frame_id: str
     set_camera_info_service: str
     status_period_s: float
     publish_detections: bool
@@ -247,6 +259,7 @@ class Ibec3Config:
     max_homography_residual: float
     coverage_min_distance: float
     min_views: int
+    require_full_coverage: bool
     ready_views: int
     max_views: int
     distortion_model: str
@@ -264,6 +277,13 @@ class Ibec3Config:
         if self.ready_views < self.min_views:
             raise ConfigError('ready_views must be at least min_views')
         check_sensor_size(self.sensor_width, self.sensor_height)
+        if not valid_camera_name(self.camera_name):
+            raise ConfigError(f'camera_name {self.camera_name!r}: camera_info_manager accepts '
+                              'letters, digits and _ only')
+        if self.camera_info_url and not self.camera_info_url.startswith(('file://',
+                                                                         'package://')):
+            raise ConfigError(f'camera_info_url {self.camera_info_url!r}: expected file:// or '
+                              'package://')
 
     def updated(self, **changes: Any) -> 'Ibec3Config':
         """Return a copy with some parameters changed (validated)."""

@@ -22,6 +22,8 @@ import tempfile
 import threading
 import time
 
+from .resources import executable
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -97,11 +99,11 @@ def main(argv: list[str] | None = None) -> int:
     yaml_path = args.output / 'davis346.yaml'
 
     print(f'[2/4] starting ibec3_node (ROS_DOMAIN_ID={domain}, DDS on loopback)', flush=True)
-    node_cmd = [str(Path(sys.prefix) / 'bin' / 'ibec3_node'), '--ros-args',
+    node_cmd = [executable('ibec3_node'), '--ros-args',
                 '-p', 'event_topic:=/event_camera/events', '-p', 'board_cols:=8',
                 '-p', 'board_rows:=6',
                 '-p', 'square_size_m:=0.03', '-p', 'camera_name:=davis346',
-                '-p', f'output_path:={yaml_path}']
+                '-p', f'camera_info_url:=file://{yaml_path.resolve()}']
     node = subprocess.Popen(node_cmd, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     node_lines: list[str] = []

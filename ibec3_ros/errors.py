@@ -28,7 +28,15 @@ class BagError(Ibec3Error):
 
 
 class CalibrationError(Ibec3Error):
-    """A calibration that cannot be computed: too few views, too little coverage, divergence."""
+    """A calibration that cannot be computed: too few views, too little coverage, divergence.
+
+    ``details``: what was counted on the way (windows, rejections by reason, views), for
+    the user to see why.
+    """
+
+    def __init__(self, message: str, details: dict | None = None) -> None:
+        super().__init__(message)
+        self.details = dict(details or {})
 
 
 class CameraInfoError(Ibec3Error, ValueError):

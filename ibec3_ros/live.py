@@ -25,7 +25,6 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import asdict, dataclass, field
 import logging
-import os
 from pathlib import Path
 import threading
 import time
@@ -37,12 +36,14 @@ from .config import Ibec3Config
 from .core.camera_info import CameraInfo, write_camera_info
 from .core.events import EventWindow, WindowCutter
 from .core.pipeline import CalibrationSession, WindowResult
+from .core.quality import rejection_hints
 from .errors import CalibrationError, CameraInfoError
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 from .io.decode import EventStreamDecoder
+from .results import ARCHIVE_NAME, calibration_summary, coverage_note, write_calibration_data
 
-__all__ = ['LiveFeeder', 'FeederCounters', 'StatusReport', 'CalibrationOutcome',
-           'default_output_path', 'OK', 'WARN', 'ERROR']
+__all__ = ['LiveFeeder', 'FeederCounters', 'StatusReport', 'CalibrationOutcome', 'OK', 'WARN',
+           'ERROR']
 
 log = logging.getLogger(__name__)
 
@@ -113,12 +114,6 @@ class _RateCounter:
         return sum(c for _, c in samples[1:]) / span if span > 0 else 0.0
 
 
-def default_output_path(camera_name: str) -> Path:
-    """Where camera_info_manager looks by default: $ROS_HOME/camera_info/<name>.yaml."""
-    ros_home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
-    return Path(ros_home) / 'camera_info' / f'{camera_name}.yaml'
-
-
 @dataclass
 class _Pending:
     """A window waiting for a worker, and when the message that completed it arrived."""
@@ -138,6 +133,9 @@ class LiveFeeder:
         ``event_camera_msgs/msg/EventPacket``).
     clock : callable
         Monotonic clock in seconds (tests pass their own).
+    ros_clock : callable
+        ROS time in nanoseconds (the node's clock), to stamp results in ROS time when
+        the stream's clock is the sensor's own (evt3).
 
     Thread safety: :meth:`push` may be called from any thread while workers run;
     one worker at a time decodes (decoder and window cutter are sequential), any number
@@ -145,10 +143,15 @@ class LiveFeeder:
     """
 
     def __init__(self, config: Ibec3Config, msgtype: str, *,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 ros_clock: Callable[[], int] = time.time_ns) -> None:
         self.config = config
         self.msgtype = msgtype
         self.clock = clock
+        self.ros_clock = ros_clock
+        # ROS time of arrival minus stream time of the newest event, per drained chunk:
+        # their minimum is the stream's clock offset plus the smallest transport delay.
+        self._offsets_ns: deque[int] = deque(maxlen=256)
         self.decoder = EventStreamDecoder(msgtype, width=config.sensor_width,
                                           height=config.sensor_height)
         self.cutter = WindowCutter(config.window_s, config.window_overlap)
@@ -214,9 +217,11 @@ class LiveFeeder:
     def _cut(self, chunk: list[tuple[float, bytes]]) -> int:
         cfg = self.config
         arrived = chunk[-1][0]
+        now_ros = self.ros_clock()
         windows: list[EventWindow] = []
         for batch in self.decoder.decode_many([data for _, data in chunk]):
             self._event_rate.add(len(batch))
+            self._offsets_ns.append(now_ros - (batch.t0_ns + int(float(batch.t[-1]) * 1e9)))
             session = self.session
             if session is None or (batch.width, batch.height) != (session.width,
                                                                   session.height):
@@ -305,6 +310,16 @@ class LiveFeeder:
     def wake(self) -> None:
         self._wake.set()
 
+    def ros_time_ns(self, t_ns: int) -> int:
+        """The ROS time of a stream time: itself when the stream's clock is ROS time (within
+        a day of it), else shifted by the clock offset seen at arrival (a sensor's own
+        clock, as evt3's, which would otherwise stamp messages in 1970)."""
+        offsets = list(self._offsets_ns)
+        if not offsets:
+            return int(t_ns)
+        offset = min(offsets)
+        return int(t_ns) if abs(offset) < 86_400 * 10**9 else int(t_ns) + offset
+
     # ------------------------------------------------------------------ control
 
     def reconfigure(self, config: Ibec3Config) -> None:
@@ -336,8 +351,11 @@ class LiveFeeder:
     def calibrate(self, output_path: Path, camera_name: str) -> CalibrationOutcome:
         """Calibrate from the views, write the camera_info YAML atomically.
 
-        One calibration at a time: a second call while one runs is answered at once
-        (the executor thread is not held). No file is touched on failure.
+        From ``min_views`` views on, whatever the coverage (unless
+        ``require_full_coverage``): what the coverage still lacks goes into the message,
+        with the standard deviations that say how much it matters. One calibration at a
+        time: a second call while one runs is answered at once. No file is touched on
+        failure.
         """
         if not self._calibrate_lock.acquire(blocking=False):
             return CalibrationOutcome(False, 'a calibration is already running; try again '
@@ -347,18 +365,48 @@ class LiveFeeder:
             if session is None:
                 return CalibrationOutcome(False, 'no events received yet')
             try:
-                result = session.calibrate()
+                result = session.calibrate(require_ready=self.config.require_full_coverage)
                 info = CameraInfo.from_camera(result.camera, camera_name)
                 path = write_camera_info(output_path, info)
-            except (CalibrationError, CameraInfoError, OSError) as err:
+            except CalibrationError as err:
+                hints = rejection_hints(dict(session.stats.rejections))
+                return CalibrationOutcome(False, '; '.join([str(err), *hints]))
+            except (CameraInfoError, OSError) as err:
                 return CalibrationOutcome(False, str(err))
             cam = result.camera
             message = (f'RMS {result.rms_px:.3f} px over {len(result.views_used)} views; '
                        f'fx {cam.fx:.2f} fy {cam.fy:.2f} cx {cam.cx:.2f} cy {cam.cy:.2f}; '
                        f'written to {path}')
-            return CalibrationOutcome(True, message, info, path)
+            note = coverage_note(session.coverage(), result)
+            return CalibrationOutcome(True, message + (f'; {note}' if note else ''), info, path)
         finally:
             self._calibrate_lock.release()
+
+    def save(self, output_path: Path, camera_name: str) -> CalibrationOutcome:
+        """Write ``calibrationdata.tar.gz`` beside the YAML (calibrating first if there
+        is no calibration yet), as camera_calibration's SAVE."""
+        session = self.session
+        if session is None:
+            return CalibrationOutcome(False, 'no events received yet')
+        if session.last_result is None:
+            outcome = self.calibrate(output_path, camera_name)
+            if not outcome.success:
+                return outcome
+        with self._calibrate_lock:
+            result, views = session.last_result, session.last_views
+            if result is None:
+                return CalibrationOutcome(False, 'the views were reset: calibrate again')
+            info = CameraInfo.from_camera(result.camera, camera_name)
+            summary = calibration_summary(session, result, views, camera_name=camera_name,
+                                          event_type=self.msgtype)
+            try:
+                path = write_calibration_data(output_path.with_name(ARCHIVE_NAME), views,
+                                              result, info, summary,
+                                              cols=self.config.board_cols, title=camera_name)
+            except OSError as err:
+                return CalibrationOutcome(False, f'cannot write the archive: {err}')
+        return CalibrationOutcome(True, f'{len(views)} views, their IWEs and corners, ost.yaml, '
+                                  f'report.png and summary.json written to {path}', info, path)
 
     # ------------------------------------------------------------------ status
 
@@ -400,7 +448,8 @@ class LiveFeeder:
         else:
             st = session.stats
             cov = session.coverage()
-            ready = cov.ready
+            ready = cov.views >= self.config.min_views and (
+                cov.ready or not self.config.require_full_coverage)
             values += [('sensor', f'{session.width}x{session.height}'),
                        ('windows_processed', str(st.windows_processed)),
                        ('windows_accepted', str(st.windows_accepted)),
@@ -411,8 +460,12 @@ class LiveFeeder:
             values.append(('calibration_ready', str(ready).lower()))
             if cov.missing:
                 values.append(('missing', cov.missing))
-            message = ('ready to calibrate: call ~/calibrate' if ready else
-                       f'collecting views ({cov.views} kept): {cov.missing}')
+            if ready:
+                message = f'ready to calibrate ({cov.views} views): call ~/calibrate'
+                if not cov.ready:
+                    message += f'; more coverage would help: {cov.missing}'
+            else:
+                message = f'collecting views ({cov.views} kept): {cov.missing}'
         if problems:
             message += ' (dropping: ' + ', '.join(p.replace('_', ' ') for p in problems) + ')'
         return StatusReport(WARN if problems else OK, message, values, ready)

@@ -9,8 +9,8 @@ so namespaces and remapping work as usual.
 
 from __future__ import annotations
 
-from pathlib import Path
 import signal
+import sys
 import threading
 import time
 
@@ -18,6 +18,7 @@ import cv2
 import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter as RosParameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -32,11 +33,12 @@ from std_srvs.srv import Trigger
 
 from .config import PARAMETERS, Ibec3Config, load_defaults
 from .core.allocator import keep_freed_memory
+from .core.camera_info import resolve_url
 from .core.draw import draw_window
 from .core.iwe import normalize_to_uint8
-from .errors import ConfigError
+from .errors import CameraInfoError, ConfigError
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
-from .live import LiveFeeder, default_output_path
+from .live import LiveFeeder
 from .ros_messages import camera_info_message, image_message, message_class
 
 __all__ = ['Ibec3Node', 'main']
@@ -75,13 +77,14 @@ class Ibec3Node(Node):
         super().__init__('ibec3', **kwargs)
         defaults = load_defaults()
         for name in PARAMETERS:
-            self.declare_parameter(name, defaults[name], _descriptor(name))
+            try:
+                self.declare_parameter(name, defaults[name], _descriptor(name))
+            except ParameterException as err:   # a wrong type or range given at start-up
+                spec = PARAMETERS[name]
+                raise ConfigError(f'{name} must be {spec.kind.__name__} ({err})') from None
         values = {name: self.get_parameter(name).value for name in PARAMETERS}
-        try:
-            self.config = Ibec3Config(**values)
-        except ConfigError as err:
-            self.get_logger().fatal(f'invalid parameters: {err}')
-            raise
+        self.config = Ibec3Config(**values)
+        self._output = resolve_url(self.config.camera_info_url, self.config.camera_name)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.feeder: LiveFeeder | None = None
         self._subscription = None
@@ -95,6 +98,8 @@ class Ibec3Node(Node):
         self._pub_iwe = self.create_publisher(Image, '~/iwe', qos_img)
         self._pub_det = self.create_publisher(Image, '~/detections', qos_img)
         self._pub_status = self.create_publisher(DiagnosticArray, '~/status', 10)
+        # Where rqt's Runtime Monitor and the diagnostic aggregators look.
+        self._pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         self._pub_info = self.create_publisher(CameraInfoMsg, '~/camera_info', latched)
@@ -109,6 +114,7 @@ class Ibec3Node(Node):
                                                    callback_group=ReentrantCallbackGroup())
         self.create_service(Trigger, '~/calibrate', self._on_calibrate, callback_group=services)
         self.create_service(Trigger, '~/reset', self._on_reset, callback_group=services)
+        self.create_service(Trigger, '~/save', self._on_save, callback_group=services)
         self._set_info_client = None
         if self.config.set_camera_info_service:
             from sensor_msgs.srv import SetCameraInfo
@@ -171,7 +177,8 @@ class Ibec3Node(Node):
         qos = QoSProfile(depth=_EVENT_QOS_DEPTH, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE if reliable else
                          ReliabilityPolicy.BEST_EFFORT)
-        self.feeder = LiveFeeder(self.config, type_name)
+        self.feeder = LiveFeeder(self.config, type_name,
+                                 ros_clock=lambda: self.get_clock().now().nanoseconds)
         self._workers = [threading.Thread(target=self.feeder.work, name=f'ibec3_worker{k}',
                                           args=(self._stop, self._publish_result,
                                                 self._on_worker_error), daemon=True)
@@ -187,8 +194,8 @@ class Ibec3Node(Node):
     # ------------------------------------------------------------------ outputs
 
     def _publish_result(self, result, window) -> None:
-        stamp = rclpy.time.Time(nanoseconds=window.t_ref_ns).to_msg()
-        frame = self.config.camera_name
+        stamp = rclpy.time.Time(nanoseconds=self.feeder.ros_time_ns(window.t_ref_ns)).to_msg()
+        frame = self.config.frame_id
         if result.accepted and result.iwe is not None:
             self._pub_iwe.publish(image_message(normalize_to_uint8(result.iwe), 'mono8', stamp,
                                                 frame))
@@ -209,8 +216,10 @@ class Ibec3Node(Node):
         self._warn('worker', f'worker error (counted, continuing): {err!r}')
 
     def _publish_status(self) -> None:
+        """~/status and /diagnostics, as diagnostic_updater publishes: name, hardware id,
+        level, message and values."""
         status = DiagnosticStatus()
-        status.name = f'{self.get_name()}: event camera calibration'
+        status.name = f'{self.get_fully_qualified_name().lstrip("/")}: event camera calibration'
         status.hardware_id = self.config.camera_name
         if self.feeder is None:
             status.level = DiagnosticStatus.OK
@@ -223,8 +232,10 @@ class Ibec3Node(Node):
             status.values = [KeyValue(key=k, value=v) for k, v in report.values]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.config.frame_id
         msg.status = [status]
         self._pub_status.publish(msg)
+        self._pub_diagnostics.publish(msg)
 
     # ------------------------------------------------------------------ services
 
@@ -240,9 +251,7 @@ class Ibec3Node(Node):
             return response
         self._calibrating = True
         try:
-            path = (Path(self.config.output_path).expanduser() if self.config.output_path
-                    else default_output_path(self.config.camera_name))
-            outcome = await self._in_thread(self.feeder.calibrate, path,
+            outcome = await self._in_thread(self.feeder.calibrate, self._output,
                                             self.config.camera_name)
             response.success, response.message = outcome.success, outcome.message
             if not outcome.success:
@@ -250,7 +259,7 @@ class Ibec3Node(Node):
                 return response
             stamp = self.get_clock().now().to_msg()
             self._pub_info.publish(camera_info_message(outcome.info, stamp,
-                                                       self.config.camera_name))
+                                                       self.config.frame_id))
             if self._set_info_client is not None:
                 response.message += '; ' + await self._in_thread(self._send_camera_info,
                                                                  outcome.info)
@@ -285,7 +294,7 @@ class Ibec3Node(Node):
             return f'{name} not available'
         req = SetCameraInfo.Request()
         req.camera_info = camera_info_message(info, self.get_clock().now().to_msg(),
-                                              self.config.camera_name)
+                                              self.config.frame_id)
         future = client.call_async(req)
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
@@ -296,6 +305,17 @@ class Ibec3Node(Node):
                     'YAML is written; its answer will be logged)')
         res = future.result()
         return f'{name}: ' + ('accepted' if res.success else f'refused ({res.status_message})')
+
+    async def _on_save(self, request, response):
+        """Write calibrationdata.tar.gz beside the YAML (as camera_calibration's SAVE)."""
+        if self.feeder is None:
+            response.success, response.message = False, 'no events received yet'
+            return response
+        outcome = await self._in_thread(self.feeder.save, self._output, self.config.camera_name)
+        response.success, response.message = outcome.success, outcome.message
+        (self.get_logger().info if outcome.success else self.get_logger().warn)(
+            'save: ' + outcome.message)
+        return response
 
     def _on_reset(self, request, response):
         if self.feeder is not None:
@@ -364,6 +384,7 @@ def main(args: list[str] | None = None) -> None:
     # stream here (measured: 1293 of 10001 packets; the single-threaded one, all).
     executor = SingleThreadedExecutor()
     spinner = None
+    code = 0
     try:
         node = Ibec3Node()
         executor.add_node(node)
@@ -371,6 +392,10 @@ def main(args: list[str] | None = None) -> None:
         spinner.start()
         while not stop.wait(0.2) and spinner.is_alive():
             pass
+    except (ConfigError, CameraInfoError) as err:
+        # A wrong parameter is the user's to fix: one line saying which, no traceback.
+        print(f'ibec3_node: {err}', file=sys.stderr, flush=True)
+        code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -382,6 +407,8 @@ def main(args: list[str] | None = None) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if code:
+        sys.exit(code)
 
 
 if __name__ == '__main__':

@@ -17,8 +17,10 @@ from .core.pipeline import CalibrationSession
 from .errors import BagError, CalibrationError
 from .io.bag import find_event_topic, iter_event_batches, open_bag
 from .io.decode import EventStreamDecoder
+from .results import window_counts
 
-__all__ = ['OfflineRun', 'process_bag', 'calibrate_bag', 'WorkerPool', 'default_jobs']
+__all__ = ['OfflineRun', 'process_bag', 'calibrate_run', 'calibrate_bag', 'WorkerPool',
+           'default_jobs']
 
 log = logging.getLogger(__name__)
 
@@ -117,7 +119,7 @@ def default_jobs() -> int:
 
 def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = None,
                 progress: Callable[[int, int, CalibrationSession | None], None] | None = None,
-                jobs: int = 1) -> OfflineRun:
+                jobs: int = 1, keep_results: bool = False) -> OfflineRun:
     """Run every window of a bag's event topic through the pipeline.
 
     With ``jobs`` > 1, worker processes take one time range of the bag each (decoding
@@ -135,6 +137,9 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
         Called with (messages done, messages total, session) as the work goes on.
     jobs : int
         Worker processes (1: all in this process).
+    keep_results : bool
+        Keep every window's (light) result in the session, for
+        :meth:`~ibec3_ros.core.pipeline.CalibrationSession.take_results`.
 
     Raises
     ------
@@ -144,7 +149,8 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
     start = time.perf_counter()
     if jobs <= 1 or _POOL is None:
         info, decoder, session, read_error = _process_range(
-            path, config, topic, None, None, lambda w, h: CalibrationSession(config, w, h),
+            path, config, topic, None, None,
+            lambda w, h: CalibrationSession(config, w, h, keep_results=keep_results),
             progress or (lambda *_: None))
     else:
         reader = open_bag(path)
@@ -173,7 +179,7 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
         read_error = next((e for *_, e in shares if e), None)
         session = None
         if sizes:
-            session = CalibrationSession(config, *sizes.pop())
+            session = CalibrationSession(config, *sizes.pop(), keep_results=keep_results)
             results = sorted((r for _, _, _, rs, _ in shares for r in rs),
                              key=lambda r: r.t_ref_ns)
             for r in results:
@@ -219,6 +225,32 @@ class WorkerPool:
             _POOL = None
 
 
+def calibrate_run(run: OfflineRun, config: Ibec3Config, pool: 'WorkerPool | None' = None
+                  ) -> OfflineRun:
+    """Calibrate from the views of a processed bag (sets ``run.result``); see
+    :func:`calibrate_bag`.
+
+    Raises
+    ------
+    CalibrationError
+        With ``details``: the windows' counts, rejections and hints.
+    """
+    session = run.session
+    start = time.perf_counter()
+    if len(session.views) < config.min_views:
+        cov = session.coverage()
+        raise CalibrationError(f'only {len(session.views)} views from '
+                               f'{session.stats.windows_processed} windows: {cov.missing}',
+                               window_counts(session))
+    try:
+        run.result = session.calibrate(require_ready=False,
+                                       map_views=pool.map if pool is not None else map)
+    except CalibrationError as err:
+        raise CalibrationError(str(err), window_counts(session)) from err
+    run.seconds += time.perf_counter() - start
+    return run
+
+
 def calibrate_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = None,
                   progress: Callable[[int, int, CalibrationSession | None], None] | None = None,
                   jobs: int = 1) -> OfflineRun:
@@ -235,12 +267,4 @@ def calibrate_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = 
     """
     with WorkerPool(jobs) as pool:
         run = process_bag(path, config, topic=topic, progress=progress, jobs=jobs)
-        session = run.session
-        start = time.perf_counter()
-        if len(session.views) < config.min_views:
-            cov = session.coverage()
-            raise CalibrationError(f'only {len(session.views)} views from '
-                                   f'{session.stats.windows_processed} windows: {cov.missing}')
-        run.result = session.calibrate(require_ready=False, map_views=pool.map)
-    run.seconds += time.perf_counter() - start
-    return run
+        return calibrate_run(run, config, pool)

@@ -16,7 +16,7 @@ from .core.calibration import CalibrationResult
 from .core.camera_info import atomic_write_bytes, projection_matrix
 from .core.views import View
 
-__all__ = ['write_report', 'undistort_image', 'undistort_points']
+__all__ = ['write_report', 'render_report', 'undistort_image', 'undistort_points']
 
 
 def undistort_points(points: np.ndarray, result: CalibrationResult) -> np.ndarray:
@@ -38,7 +38,17 @@ def undistort_image(image: np.ndarray, result: CalibrationResult) -> np.ndarray:
 
 def write_report(path: str | Path, views: list[View], result: CalibrationResult, *,
                  cols: int, title: str = '', magnify: float | None = None) -> Path:
-    """Write the report PNG atomically; return its path.
+    """Write the report PNG (:func:`render_report`) atomically; return its path."""
+    return atomic_write_bytes(Path(path), render_report(views, result, cols=cols, title=title,
+                                                        magnify=magnify))
+
+
+def render_report(views: list[View], result: CalibrationResult, *, cols: int, title: str = '',
+                  magnify: float | None = None) -> bytes:
+    """The report as PNG bytes.
+
+    matplotlib's object interface without pyplot: no global state, so a service thread
+    of the node can draw one while the rest goes on.
 
     Parameters
     ----------
@@ -48,24 +58,27 @@ def write_report(path: str | Path, views: list[View], result: CalibrationResult,
     cols : int
         Inner corners per board row.
     """
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Rectangle
 
     cam = result.camera
     used = [views[k] for k in result.views_used]
-    fig, axes = plt.subplots(2, 2, figsize=(12, 9), constrained_layout=True)
+    fig = Figure(figsize=(12, 9), constrained_layout=True)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 2)
     fig.suptitle(title or 'ibec3 calibration report', fontsize=13)
 
     ax = axes[0, 0]
-    colours = plt.cm.turbo(np.linspace(0, 1, max(len(used), 1)))
+    colours = colormaps['turbo'](np.linspace(0, 1, max(len(used), 1)))
     for view, colour in zip(used, colours):
         c = view.corners
         ax.plot(c[:, 0], c[:, 1], '.', ms=3, color=colour)
     for k in result.views_dropped:
         c = views[k].corners
         ax.plot(c[:, 0], c[:, 1], 'x', ms=3, color='0.5')
-    ax.add_patch(plt.Rectangle((-0.5, -0.5), cam.width, cam.height, fill=False, lw=1.5))
+    ax.add_patch(Rectangle((-0.5, -0.5), cam.width, cam.height, fill=False, lw=1.5))
     ax.set_xlim(-5, cam.width + 5)
     ax.set_ylim(cam.height + 5, -5)
     ax.set_aspect('equal')
@@ -92,7 +105,7 @@ def write_report(path: str | Path, views: list[View], result: CalibrationResult,
     bar = 0.05
     ax.plot([10, 10 + bar * scale], [cam.height - 10] * 2, 'k-', lw=3)
     ax.text(10, cam.height - 16, f'{bar} px', fontsize=8)
-    ax.add_patch(plt.Rectangle((-0.5, -0.5), cam.width, cam.height, fill=False, lw=1.5))
+    ax.add_patch(Rectangle((-0.5, -0.5), cam.width, cam.height, fill=False, lw=1.5))
     ax.set_xlim(-5, cam.width + 5)
     ax.set_ylim(cam.height + 5, -5)
     ax.set_aspect('equal')
@@ -139,9 +152,7 @@ def write_report(path: str | Path, views: list[View], result: CalibrationResult,
     ax.set_xlabel(text, fontsize=9)
     ax.set_xticks([])
     ax.set_yticks([])
-    out = Path(path)
     import io
     buffer = io.BytesIO()
     fig.savefig(buffer, format='png', dpi=100)
-    plt.close(fig)
-    return atomic_write_bytes(out, buffer.getvalue())
+    return buffer.getvalue()

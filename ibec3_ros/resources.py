@@ -8,10 +8,12 @@ index when it is there and through the install prefix otherwise.
 from __future__ import annotations
 
 from functools import lru_cache
+import os
 from pathlib import Path
+import shutil
 import sys
 
-__all__ = ['share_dir', 'config_path', 'msg_dir']
+__all__ = ['share_dir', 'config_path', 'msg_dir', 'executable']
 
 _PACKAGE = 'ibec3_ros'
 
@@ -43,3 +45,24 @@ def config_path() -> Path:
 def msg_dir() -> Path:
     """Folder with one sub-folder per interface package (dvs_msgs, event_camera_msgs)."""
     return share_dir() / 'msg'
+
+
+def executable(name: str) -> str:
+    """The path of one of the package's programs (``ibec3_node``, ``ibec3``).
+
+    Where ``ros2 run`` finds it first: ``lib/ibec3_ros/`` of a prefix on the ament index
+    (a colcon install); then ``PATH``; then the Python environment's ``bin/`` (a pip or
+    editable install).
+    """
+    for prefix in filter(None, os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)):
+        candidate = Path(prefix) / 'lib' / _PACKAGE / name
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
+    found = shutil.which(name)
+    if found:
+        return found
+    candidate = Path(sys.prefix) / 'bin' / name
+    if candidate.is_file():
+        return str(candidate)
+    raise FileNotFoundError(f'{name} of {_PACKAGE} is not installed (looked in lib/{_PACKAGE} '
+                            'of AMENT_PREFIX_PATH, on PATH and in the Python environment)')

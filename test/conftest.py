@@ -9,6 +9,7 @@ SIGKILL) when the test ends, whether it passed or failed.
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 import random
@@ -167,3 +168,40 @@ def sim_bags(sim_recording, sim_cache) -> dict[str, Path]:
                                   encoding='libcaer_cmp', topic='/event_camera/events',
                                   storage='mcap', overwrite=True),
     }
+
+
+def check_calibration_archive(path: Path, yaml_path: Path | None = None) -> dict:
+    """Open a calibrationdata.tar.gz and check it is complete: one decodable IWE PNG and
+    one corners CSV per view, ost.yaml (the same as ``yaml_path`` if given), report.png
+    and summary.json. Return the summary."""
+    import tarfile
+
+    import cv2
+    import numpy as np
+    import yaml as pyyaml
+
+    with tarfile.open(path, 'r:gz') as tar:
+        files = {m.name: tar.extractfile(m).read() for m in tar.getmembers()}
+    summary = json.loads(files['summary.json'])
+    n = summary['views']
+    assert n >= 1
+    expected = ({f'iwe-{k:03d}.png' for k in range(n)} | {f'corners-{k:03d}.csv'
+                                                          for k in range(n)}
+                | {'ost.yaml', 'report.png', 'summary.json'})
+    assert set(files) == expected, sorted(set(files) ^ expected)
+    width, height = summary['width'], summary['height']
+    corners_per_view = summary['board_cols'] * summary['board_rows']
+    for k in range(n):
+        image = cv2.imdecode(np.frombuffer(files[f'iwe-{k:03d}.png'], np.uint8),
+                             cv2.IMREAD_UNCHANGED)
+        assert image is not None and image.shape == (height, width)
+        rows = files[f'corners-{k:03d}.csv'].decode().splitlines()
+        assert rows[0] == 'x,y' and len(rows) == 1 + corners_per_view
+        xy = np.array([[float(v) for v in r.split(',')] for r in rows[1:]])
+        assert np.all((xy >= -0.5) & (xy <= [width - 0.5, height - 0.5]))
+    assert files['report.png'][:4] == b'\x89PNG'
+    ost = pyyaml.safe_load(files['ost.yaml'])
+    assert ost['camera_matrix']['data'][0] == pytest.approx(summary['fx'])
+    if yaml_path is not None:
+        assert files['ost.yaml'] == Path(yaml_path).read_bytes()
+    return summary

@@ -2,16 +2,17 @@
 
 import json
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import check_calibration_archive
 from ibec3_ros.core.camera import ray_error
 from ibec3_ros.core.camera_info import read_camera_info
+from ibec3_ros.core.quality import REJECTION_HINTS
+from ibec3_ros.resources import executable
 
-IBEC3 = [str(Path(sys.prefix) / 'bin' / 'ibec3')]
+IBEC3 = [executable('ibec3')]
 
 
 def run(*args, timeout=300):
@@ -43,9 +44,13 @@ def test_calibrate_a_simulated_bag(sim_bags, sim_recording, tmp_path, kind):
     yaml_path = tmp_path / 'cam.yaml'
     report = tmp_path / 'report.png'
     out = run('calibrate', sim_bags[kind], '--board', '8x6', '--square', '0.03', '-o',
-              yaml_path, '--report', report, '--json')
+              yaml_path, '--report', report, '--json', '--save', tmp_path / 'data')
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
+    archived = check_calibration_archive(tmp_path / 'data' / 'calibrationdata.tar.gz',
+                                         yaml_path)
+    assert summary['archive'] == str(tmp_path / 'data' / 'calibrationdata.tar.gz')
+    assert archived['views'] == summary['views'] and archived['fx'] == summary['fx']
     assert summary['views'] >= 10 and summary['rms_px'] < 0.3
     assert set(summary['std']) >= {'fx', 'fy', 'cx', 'cy'}
     err = ray_error(sim_recording.camera, read_camera_info(yaml_path).camera, step_px=4)
@@ -134,3 +139,43 @@ def test_parallel_and_sequential_calibrations_agree(sim_bags, tmp_path):
     assert abs(out[2]['views'] - out[1]['views']) <= 0.25 * out[1]['views']
     for key in ('fx', 'fy'):
         assert out[2][key] == pytest.approx(out[1][key], rel=0.01)
+
+
+def test_a_failed_calibration_says_why_and_what_to_do(sim_bags, tmp_path):
+    """A board size that is not the recording's: every window rejected, the counts and the
+    two most frequent reasons as hints; --json gives the same as an object; -v every
+    window's verdict. Exit code 2, no file written."""
+    args = ['calibrate', sim_bags['dvs'], '--board', '9x7', '--square', '0.03', '-o',
+            tmp_path / 'x.yaml', '--no-progress']
+    text = run(*args, '-v')
+    assert text.returncode == 2
+    assert not (tmp_path / 'x.yaml').exists()
+    verdict_lines = [line for line in text.stdout.splitlines() if line.startswith('window ')]
+    structured = run(*args, '--json', '-v')
+    assert structured.returncode == 2
+    failure = json.loads(structured.stdout)
+    assert 'views' in failure['error']
+    rejections = failure['rejections']
+    assert failure['windows'] == len(verdict_lines) == len(failure['verdicts']) > 50
+    assert failure['accepted'] == 0 and sum(rejections.values()) == failure['windows']
+    assert [v['verdict'] for v in failure['verdicts']].count('accepted') == 0
+    for reason, n in rejections.items():
+        assert sum(line.endswith(' ' + reason) for line in verdict_lines) == n
+    top = sorted(rejections.items(), key=lambda kv: (-kv[1], kv[0]))[:2]
+    assert failure['hints'] == [f'{n} window{"s" if n != 1 else ""} {REJECTION_HINTS[r]}'
+                                for r, n in top]
+    hints = [line.strip()[len('hint: '):] for line in text.stderr.splitlines()
+             if line.strip().startswith('hint: ')]
+    assert hints == failure['hints']
+    assert f'{failure["windows"]} windows: 0 accepted' in text.stderr
+    assert 'board size' in hints[0]
+
+
+def test_every_rejection_reason_has_a_hint():
+    from ibec3_ros.core.quality import REJECTION_REASONS, rejection_hints
+    assert set(REJECTION_HINTS) == set(REJECTION_REASONS)
+    assert rejection_hints({'slow_motion': 218, 'blurry': 3, 'no_lattice': 40}) == [
+        '218 windows too slow: move the board faster',
+        f'40 windows {REJECTION_HINTS["no_lattice"]}']
+    assert rejection_hints({'blurry': 1, 'slow_motion': 0}) == [
+        f'1 window {REJECTION_HINTS["blurry"]}']

@@ -10,15 +10,15 @@ from ibec3_ros.resources import config_path
 
 def test_every_parameter_has_a_default_and_a_description():
     doc = yaml.safe_load(config_path().read_text())
-    params = doc['ibec3']['ros__parameters']
+    params = doc['/**/ibec3']['ros__parameters']
     assert set(params) == set(PARAMETERS)
     assert all(p.description for p in PARAMETERS.values())
     assert Ibec3Config().as_dict() == load_defaults()
 
 
 def test_readme_documents_every_parameter():
-    from ibec3_ros.resources import share_dir
-    readme = (share_dir() / 'README.md').read_text()
+    from conftest import ROOT
+    readme = (ROOT / 'README.md').read_text()
     missing = [name for name in PARAMETERS if f'`{name}`' not in readme]
     assert not missing, f'README lacks {missing}'
 

@@ -239,3 +239,60 @@ def test_dvs_messages_feed_the_same_way(sim_recording):
     out = feeder.step()
     assert len(out) >= 10
     assert feeder.decoder.counters.events == int(edges[-1])
+
+
+def test_results_are_stamped_in_ros_time_whatever_the_stream_clock(stream, sim_recording):
+    """A stream in ROS time keeps its stamps; a sensor's own clock (evt3 counts from the
+    camera's start, i.e. 1970) is shifted by the offset seen at arrival."""
+    import dataclasses
+    ros_now = [0]
+    first_event_ns = sim_recording.events.t0_ns
+    in_ros_time = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock(),
+                             ros_clock=lambda: ros_now[0])
+    ros_now[0] = first_event_ns + 3 * 10**9 + 5 * 10**6    # 5 ms after the last event
+    for raw in stream:
+        in_ros_time.push(raw)
+    in_ros_time.drain()
+    assert in_ros_time.ros_time_ns(first_event_ns + 10**9) == first_event_ns + 10**9
+
+    ev = sim_recording.events
+    sensor = dataclasses.replace(ev.slice(0, int(np.searchsorted(ev.t, 1.0))), t0_ns=12345)
+    feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock(),
+                        ros_clock=lambda: ros_now[0])
+    boot_ns = 1_765_000_000 * 10**9        # ROS time of the sensor's t = 0
+    for k, raw in enumerate(packets(sensor)):
+        # Each packet arrives 2-7 ms after its last event (a transport delay).
+        ros_now[0] = boot_ns + 12345 + int(0.01 * (k + 1) * 1e9) + (2 + k % 6) * 10**6
+        feeder.push(raw)
+        feeder.drain()
+    got = feeder.ros_time_ns(12345 + 5 * 10**8)
+    assert abs(got - (boot_ns + 12345 + 5 * 10**8)) < 3 * 10**6     # the smallest delay
+    assert in_ros_time.ros_time_ns(0) == 0 and got > 10**18
+
+
+def test_calibrates_from_min_views_whatever_the_coverage_unless_strict(stream, tmp_path):
+    from conftest import check_calibration_archive
+    feeders = {}
+    for strict in (False, True):
+        feeder = LiveFeeder(Ibec3Config(min_views=6, ready_views=40, require_full_coverage=strict,
+                                        **KEEP_ALL), EVENT_PACKET, clock=FakeClock())
+        for raw in stream:
+            feeder.push(raw)
+        feeder.step()
+        feeders[strict] = feeder
+        cov = feeder.session.coverage()
+        assert 6 <= cov.views < 40 and not cov.ready      # the case this test is about
+        assert feeder.status().ready is not strict
+    out = tmp_path / 'strict' / 'cam.yaml'
+    refused = feeders[True].calibrate(out, 'cam')
+    assert not refused.success and 'not ready' in refused.message and not out.exists()
+    out = tmp_path / 'lenient' / 'cam.yaml'
+    done = feeders[False].calibrate(out, 'cam')
+    assert done.success and out.exists()
+    assert 'coverage incomplete' in done.message and '+-' in done.message
+    saved = feeders[False].save(out, 'cam')
+    assert saved.success, saved.message
+    summary = check_calibration_archive(out.with_name('calibrationdata.tar.gz'), out)
+    assert summary['views'] == len(feeders[False].session.last_views)
+    # ~/save before any ~/calibrate calibrates first; the strict feeder cannot.
+    assert not feeders[True].save(tmp_path / 'strict' / 'cam.yaml', 'cam').success

@@ -2,24 +2,24 @@
 real time, calibrated by a Trigger client, with both message types and with bad input."""
 
 import json
-import sys
-from pathlib import Path
+import time
 
 import numpy as np
 import pytest
 
+from ibec3_ros.resources import executable
 from conftest import helper, python
 from ibec3_ros.core.camera import ray_error
 from ibec3_ros.core.camera_info import read_camera_info
 
-NODE = [str(Path(sys.prefix) / 'bin' / 'ibec3_node')]
+NODE = [executable('ibec3_node')]
 # 8 s of simulation give a few dozen views; ask for fewer before calibrating.
 VIEW_PARAMS = ['-p', 'min_views:=10', '-p', 'ready_views:=14']
 
 
 def start_node(processes, ns, topic, output, extra=()):
     node = processes(NODE + ['--ros-args', '-r', f'__ns:=/{ns}', '-p', f'event_topic:={topic}',
-                             '-p', f'output_path:={output}', *VIEW_PARAMS, *extra])
+                             '-p', f'camera_info_url:=file://{output}', *VIEW_PARAMS, *extra])
     node.wait_for('waiting for events', 30)
     return node
 
@@ -62,6 +62,9 @@ def test_play_bag_into_node_and_calibrate(processes, sim_bags, sim_recording, tm
     assert iwe['count'] >= 10 and iwe['encoding'] == 'mono8' and iwe['size'][:2] == [346, 260]
     assert det['count'] > iwe['count'] and det['encoding'] == 'bgr8'
     assert det['size'][2] == 3 * det['size'][0] == det['size'][3] // det['size'][1]
+    # frame_id as configured (the default); stamps in ROS time (the replay is re-stamped).
+    assert iwe['frame_id'] == det['frame_id'] == 'camera'
+    assert abs(iwe['stamp_s'] - time.time()) < 120
     status = last_status(processes, f'/{ns}/ibec3/status')
     values = status['values']
     assert int(values['windows_processed']) > 50
@@ -125,7 +128,6 @@ def test_parameters_change_at_run_time_within_their_ranges(processes, tmp_path):
 
 def test_a_slow_driver_and_concurrent_calibrations_never_stall_the_node(processes, sim_bags,
                                                                         tmp_path):
-    import time
     ns = 'slow'
     driver = processes(helper('set_camera_info_server.py', '/slow/set_camera_info', 8))
     driver.wait_for('^ready', 30)

@@ -2,15 +2,14 @@
 
 import json
 import signal
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
+from ibec3_ros.resources import executable
 from conftest import helper
 
-NODE = [str(Path(sys.prefix) / 'bin' / 'ibec3_node')]
+NODE = [executable('ibec3_node')]
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
@@ -33,8 +32,29 @@ def test_node_reports_status_and_exits_cleanly(processes, sig):
     assert 'Traceback' not in node.output and 'terminate called' not in node.output
 
 
-def test_invalid_parameter_is_refused_at_start(processes):
-    node = processes(NODE + ['--ros-args', '-p', 'window_s:=-1.0'])
+@pytest.mark.parametrize('param, named', [
+    ('window_s:=-1.0', 'window_s'),                 # out of range (our check)
+    ('board_cols:=eight', 'board_cols'),            # wrong type (ROS's check)
+    ('window_s:=true', 'window_s'),                 # wrong type for a float
+    ('objective:=sharpness', 'objective'),          # not one of the choices
+    ('camera_name:=my-cam', 'camera_name'),         # camera_info_manager's rule
+    ('camera_info_url:=http://x/c.yaml', 'camera_info_url'),
+    ('camera_info_url:=file://relative.yaml', 'absolute'),
+    ('sensor_width:=346', 'sensor_width')])         # one of the pair alone
+def test_invalid_parameter_is_one_clear_line_and_exit_code_2(processes, param, named):
+    node = processes(NODE + ['--ros-args', '-p', param])
     code = node.wait(30)
-    assert code != 0
-    assert 'window_s' in node.output
+    assert code == 2, node.output
+    assert named in node.output
+    assert 'Traceback' not in node.output and 'terminate called' not in node.output
+    assert any(line.startswith('ibec3_node: ') and named in line for line in node.lines)
+
+
+def test_integers_are_accepted_for_float_parameters(processes):
+    node = processes(NODE + ['--ros-args', '-r', '__ns:=/ints', '-p', 'window_s:=1',
+                             '-p', 'event_topic:=/nothing/here'])
+    node.wait_for('waiting for events', 30)
+    proc = processes(helper('set_parameters.py', '/ints/ibec3', 'min_speed_px_s:=60'))
+    out = json.loads(proc.wait_for('^PARAMS ', 40).string[len('PARAMS '):])
+    assert out['results'][0]['successful'], out
+    assert out['values'] == [60.0]

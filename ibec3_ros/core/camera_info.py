@@ -27,11 +27,58 @@ import cv2
 import numpy as np
 import yaml
 
+from ..config import valid_camera_name
 from ..errors import CameraInfoError
 from .camera import DISTORTION_MODELS, CameraModel
 
 __all__ = ['CameraInfo', 'projection_matrix', 'to_yaml', 'from_yaml', 'write_camera_info',
-           'read_camera_info', 'atomic_write_text', 'atomic_write_bytes']
+           'read_camera_info', 'atomic_write_text', 'atomic_write_bytes', 'resolve_url',
+           'DEFAULT_CAMERA_INFO_URL']
+
+# camera_info_manager's default: where a driver looks when it is given no URL.
+DEFAULT_CAMERA_INFO_URL = 'file://${ROS_HOME}/camera_info/${NAME}.yaml'
+
+
+def resolve_url(url: str, camera_name: str, *, package_share=None) -> Path:
+    """The file a camera_info URL names, as camera_info_manager resolves it.
+
+    ``file:///abs/path.yaml`` or ``package://pkg/relative/path.yaml``; ``${NAME}`` is the
+    camera name and ``${ROS_HOME}`` is ``$ROS_HOME`` or ``~/.ros``; an empty URL is
+    :data:`DEFAULT_CAMERA_INFO_URL`. ``package_share(pkg)`` finds a package's share
+    folder (default: the ament index).
+
+    Raises
+    ------
+    CameraInfoError
+        An unsupported scheme, a relative file path, an unknown package, or a camera name
+        camera_info_manager would refuse.
+    """
+    if not valid_camera_name(camera_name):
+        raise CameraInfoError(f'camera name {camera_name!r}: camera_info_manager accepts '
+                              'letters, digits and _ only')
+    ros_home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
+    text = (url or DEFAULT_CAMERA_INFO_URL).replace('${NAME}', camera_name).replace(
+        '${ROS_HOME}', ros_home)
+    if text.startswith('file://'):
+        path = Path(text[len('file://'):])
+        if not path.is_absolute():
+            raise CameraInfoError(f'camera_info_url {url!r}: file:// needs an absolute path')
+        return path
+    if text.startswith('package://'):
+        package, _, rest = text[len('package://'):].partition('/')
+        if not package or not rest:
+            raise CameraInfoError(f'camera_info_url {url!r}: package://PACKAGE/PATH expected')
+        if package_share is None:
+            def package_share(name):
+                from ament_index_python.packages import get_package_share_directory
+                return get_package_share_directory(name)
+        try:
+            return Path(package_share(package)) / rest
+        except Exception as err:  # noqa: BLE001 - the ament index's own error types vary
+            raise CameraInfoError(f'camera_info_url {url!r}: package {package!r} not found '
+                                  f'({err})') from err
+    raise CameraInfoError(f'camera_info_url {url!r}: expected file:// or package:// (as '
+                          'camera_info_manager)')
 
 
 @dataclass(frozen=True)
@@ -158,13 +205,32 @@ def atomic_write_text(path: str | os.PathLike, text: str, *, keep_backup: bool =
     return atomic_write_bytes(path, text.encode('utf-8'), keep_backup=keep_backup)
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it (other threads may create files)."""
+    try:
+        for line in Path('/proc/self/status').read_text().splitlines():
+            if line.startswith('Umask:'):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)   # no /proc: the only portable way, briefly
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, keep_backup: bool = True
                        ) -> Path:
-    """Write a file atomically (see :func:`atomic_write_text`)."""
+    """Write a file atomically (see :func:`atomic_write_text`).
+
+    The file gets the permissions a new file gets (0666 less the umask: the driver's user
+    must be able to read it; a temporary file would be 0600), and the folder is synced
+    after the rename, so that the rename itself survives a crash.
+    """
     target = Path(path).expanduser()
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f'.{target.name}.', suffix='.tmp', dir=target.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, 'wb') as handle:
             handle.write(data)
             handle.flush()
@@ -181,6 +247,11 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, keep_backup: boo
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    folder = os.open(target.parent, os.O_RDONLY)
+    try:
+        os.fsync(folder)
+    finally:
+        os.close(folder)
     return target
 
 

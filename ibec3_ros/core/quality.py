@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 __all__ = ['WindowQuality', 'measure_quality', 'gradient_energy', 'REJECTION_REASONS',
-           'motion_axis_angle_deg']
+           'REJECTION_HINTS', 'rejection_hints', 'motion_axis_angle_deg']
 
 # Name -> what it means; the order is the order of the checks.
 REJECTION_REASONS: dict[str, str] = {
@@ -46,6 +46,41 @@ REJECTION_REASONS: dict[str, str] = {
     'motion_along_board_axis': "motion within max_axis_angle_deg of a board axis: one set "
                                "of edges fires no events",
 }
+
+# Name -> what it looks like ("N windows ..."), and what the person holding the board can
+# do about it.
+_BOARD_SIZE = 'check the board size (inner corners: --board COLSxROWS, or board_cols and ' \
+    'board_rows)'
+REJECTION_HINTS: dict[str, str] = {
+    'too_few_events': 'with too few events: more light or contrast on the board, or a longer '
+                      'window_s',
+    'slow_motion': 'too slow: move the board faster',
+    'no_motion_gain': 'no sharper with motion than without: move the board steadily, not '
+                      'shaking it',
+    'blurry': 'blurred: move in one direction without turning the board, or a shorter '
+              'window_s',
+    'too_few_candidates': 'without a board in view: bring it into view, closer',
+    'no_lattice': f'without a board found: bring it closer; {_BOARD_SIZE}',
+    'board_not_found': f'without a board found: keep all of it in view; {_BOARD_SIZE}',
+    'board_too_small': 'with the board too small: bring it closer',
+    'grid_incomplete': 'with the board incomplete: keep all of it in view, fingers off the '
+                       f'squares; {_BOARD_SIZE}',
+    'spacing_irregular': 'with irregular corner spacing: tilt the board less, keep it flat',
+    'not_orthogonal': 'seen too obliquely: tilt the board less',
+    'homography_inconsistent': 'with corners not of one flat board: keep it flat and its '
+                               'motion steady',
+    'motion_along_board_axis': 'moving along a board edge: move diagonally to its squares',
+}
+
+
+def rejection_hints(rejections: dict[str, int], top: int = 2) -> list[str]:
+    """The ``top`` most frequent rejection reasons, each as its count and a hint, e.g.
+    ``'218 windows too slow: move the board faster'``."""
+    ranked = sorted(((n, reason) for reason, n in rejections.items() if n > 0),
+                    key=lambda item: (-item[0], item[1]))
+    return [f'{n} window{"s" if n != 1 else ""} '
+            f'{REJECTION_HINTS.get(reason, reason.replace("_", " "))}'
+            for n, reason in ranked[:top]]
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,9 @@ def main() -> None:
     seconds = float(sys.argv[1])
     rclpy.init()
     node = rclpy.create_node('test_image_echo')
-    seen = {t: {'count': 0, 'encoding': None, 'size': None} for t in sys.argv[2:]}
+    seen = {t: {'count': 0, 'encoding': None, 'size': None, 'frame_id': None, 'stamp_s': None}
+            for t in sys.argv[2:]}
+    take_errors = []
 
     def make(topic):
         def on_image(msg):
@@ -23,6 +25,8 @@ def main() -> None:
             s['count'] += 1
             s['encoding'] = msg.encoding
             s['size'] = [msg.width, msg.height, msg.step, len(msg.data)]
+            s['frame_id'] = msg.header.frame_id
+            s['stamp_s'] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         return on_image
 
     for topic in seen:
@@ -31,10 +35,13 @@ def main() -> None:
     deadline = time.monotonic() + seconds
     try:
         while rclpy.ok() and time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.1)
+            try:
+                rclpy.spin_once(node, timeout_sec=0.1)
+            except RuntimeError as err:   # rclpy failing to take one message: count, go on
+                take_errors.append(str(err))
     except KeyboardInterrupt:
         pass
-    print('IMAGES ' + json.dumps(seen), flush=True)
+    print('IMAGES ' + json.dumps({**seen, 'take_errors': take_errors}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
 

@@ -20,8 +20,12 @@ def main() -> None:
 
     def on_status(msg):
         for st in msg.status:
+            stamp = msg.header.stamp
             print('STATUS ' + json.dumps({'level': int.from_bytes(st.level, 'little')
                                           if isinstance(st.level, bytes) else int(st.level),
+                                          'name': st.name, 'hardware_id': st.hardware_id,
+                                          'frame_id': msg.header.frame_id,
+                                          'stamp_s': stamp.sec + stamp.nanosec * 1e-9,
                                           'message': st.message, 't': time.monotonic(),
                                           'values': {kv.key: kv.value for kv in st.values}}),
                   flush=True)
@@ -30,7 +34,10 @@ def main() -> None:
     node.create_subscription(DiagnosticArray, topic, on_status, 10)
     try:
         while rclpy.ok() and got[0] < count:
-            rclpy.spin_once(node, timeout_sec=0.1)
+            try:
+                rclpy.spin_once(node, timeout_sec=0.1)
+            except RuntimeError as err:   # rclpy failing to take one message: say so, go on
+                print(f'TAKE_ERROR {err}', flush=True)
     except KeyboardInterrupt:
         pass
     node.destroy_node()

@@ -1,0 +1,117 @@
+"""What a calibration leaves behind: a summary, and camera_calibration's data archive.
+
+:func:`calibration_summary` is the one description of a calibration that ``ibec3
+calibrate --json``, ``~/save`` and the archive share. :func:`write_calibration_data` writes
+``calibrationdata.tar.gz`` as ROS's camera_calibration does on SAVE: every kept view's
+IWE as PNG and its corners, the camera_info YAML (``ost.yaml``), the report PNG and the
+summary as JSON.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+import tarfile
+import time
+
+import cv2
+import numpy as np
+
+from .core.calibration import CalibrationResult
+from .core.camera_info import CameraInfo, atomic_write_bytes, to_yaml
+from .core.pipeline import CalibrationSession, WindowResult
+from .core.quality import rejection_hints
+from .core.views import Coverage, View
+
+__all__ = ['calibration_summary', 'window_counts', 'window_verdict', 'coverage_note',
+           'write_calibration_data', 'ARCHIVE_NAME']
+
+ARCHIVE_NAME = 'calibrationdata.tar.gz'
+
+
+def coverage_note(coverage: Coverage, result: CalibrationResult) -> str:
+    """What the coverage still lacks, and how much it matters (the intrinsics' std)."""
+    if coverage.ready:
+        return ''
+    std = result.std
+    spread = ', '.join(f'{k} +-{std[k]:.2f}' for k in ('fx', 'fy', 'cx', 'cy') if k in std)
+    return (f'coverage incomplete ({coverage.missing}); the result\'s standard deviations '
+            f'say how much that matters: {spread} px')
+
+
+def window_counts(session: CalibrationSession) -> dict:
+    """What became of a session's windows: counts, rejections by reason, the top two
+    hints, views kept and coverage (JSON-ready; also what a failure reports)."""
+    stats = session.stats
+    coverage = session.coverage()
+    rejections = dict(stats.rejections)
+    return {'windows': stats.windows_processed, 'accepted': stats.windows_accepted,
+            'rejections': rejections, 'hints': rejection_hints(rejections),
+            'views': len(session.views), 'coverage': coverage.as_dict(),
+            'coverage_complete': coverage.ready}
+
+
+def window_verdict(result: WindowResult, t0_ns: int = 0) -> dict:
+    """One window's verdict, JSON-ready: its reference time (seconds after ``t0_ns``),
+    events, fitted velocity (px/s), edge width (px), angle to the nearest board axis
+    (degrees) and ``'accepted'`` or the rejection reason."""
+    motion, quality = result.motion, result.quality
+    return {'t_s': round((result.t_ref_ns - t0_ns) * 1e-9, 6), 'events': result.n_events,
+            'velocity_px_s': None if motion is None else [round(float(v), 1)
+                                                          for v in motion.velocity_px_s],
+            'edge_width_px': None if quality is None else round(quality.edge_width_px, 3),
+            'axis_angle_deg': None if result.axis_angle_deg is None else round(
+                float(result.axis_angle_deg), 1),
+            'verdict': 'accepted' if result.accepted else result.reason}
+
+
+def calibration_summary(session: CalibrationSession, result: CalibrationResult,
+                        views: list[View], **extra) -> dict:
+    """A JSON-ready description of a calibration and of the windows it came from."""
+    cam = result.camera
+    board = session.config
+    return {
+        **extra, **window_counts(session), 'views': len(views),
+        'board_cols': board.board_cols, 'board_rows': board.board_rows,
+        'square_size_m': board.square_size_m,
+        'views_used': len(result.views_used), 'views_dropped': len(result.views_dropped),
+        'rms_px': result.rms_px, 'model': cam.model, 'width': cam.width,
+        'height': cam.height, 'fx': cam.fx, 'fy': cam.fy, 'cx': cam.cx, 'cy': cam.cy,
+        'distortion': [float(v) for v in cam.D], 'std': result.std,
+        'per_view_rms_px': [float(v) for v in result.per_view_rms_px],
+    }
+
+
+def _add(tar: tarfile.TarFile, name: str, data: bytes) -> None:
+    item = tarfile.TarInfo(name)
+    item.size = len(data)
+    item.mtime = int(time.time())
+    item.mode = 0o644
+    tar.addfile(item, io.BytesIO(data))
+
+
+def write_calibration_data(path: str | Path, views: list[View], result: CalibrationResult,
+                           info: CameraInfo, summary: dict, *, cols: int, title: str = ''
+                           ) -> Path:
+    """Write ``calibrationdata.tar.gz`` (atomically); return its path.
+
+    Holds ``iwe-NNN.png`` (each view's IWE, mono8, zero is mid-grey) and
+    ``corners-NNN.csv`` (x, y in pixels, row-major as the object points) for every view,
+    ``ost.yaml``, ``report.png`` and ``summary.json``.
+    """
+    from .report import render_report
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode='w:gz') as tar:
+        for k, view in enumerate(views):
+            if view.image is not None:
+                ok, png = cv2.imencode('.png', view.image)
+                if ok:
+                    _add(tar, f'iwe-{k:03d}.png', png.tobytes())
+            corners = np.asarray(view.corners, float).reshape(-1, 2)
+            text = 'x,y\n' + ''.join(f'{x:.4f},{y:.4f}\n' for x, y in corners)
+            _add(tar, f'corners-{k:03d}.csv', text.encode())
+        _add(tar, 'ost.yaml', to_yaml(info).encode())
+        _add(tar, 'report.png', render_report(views, result, cols=cols, title=title))
+        _add(tar, 'summary.json', json.dumps(summary, indent=2).encode())
+    return atomic_write_bytes(Path(path), buffer.getvalue(), keep_backup=False)
