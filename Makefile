@@ -6,7 +6,7 @@
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 PY := .venv/bin/python
 
-.PHONY: setup demo test bench lint clean
+.PHONY: setup demo test bench lint coverage clean
 
 setup:
 	@scripts/setup_env.sh
@@ -19,6 +19,14 @@ test: setup
 
 bench: setup
 	$(PY) -m benchmarks.run
+
+# Statement coverage of every module, across the processes the tests start (nodes,
+# helpers, workers), and every except branch reached (scripts/coverage_check.py).
+coverage: setup
+	rm -rf .cache/coverage && mkdir -p .cache/coverage
+	$(PY) -m coverage run -m pytest -q -p no:cacheprovider test
+	$(PY) -m coverage combine -q
+	$(PY) scripts/coverage_check.py
 
 lint: setup
 	$(PY) -m flake8 ibec3_ros test benchmarks launch

@@ -396,8 +396,8 @@ def main(args: list[str] | None = None) -> None:
         # A wrong parameter is the user's to fix: one line saying which, no traceback.
         print(f'ibec3_node: {err}', file=sys.stderr, flush=True)
         code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+    except (KeyboardInterrupt, ExternalShutdownException):  # pragma: no cover - SIGINT only
+        pass                # sets `stop` here; these come only from an embedding process
     finally:
         if node is not None:
             node.stop_worker()

@@ -177,6 +177,10 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
         for _, counters, _, _, _ in shares:
             decoder.counters.add(counters)
         read_error = next((e for *_, e in shares if e), None)
+        if read_error is None and decoder.counters.messages < info.count:
+            read_error = (f'the bag is corrupt: {decoder.counters.messages} of the '
+                          f'{info.count} messages of {info.name} it declares could be read')
+            log.warning('%s; calibrating from what was read', read_error)
         session = None
         if sizes:
             session = CalibrationSession(config, *sizes.pop(), keep_results=keep_results)

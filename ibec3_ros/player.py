@@ -64,7 +64,7 @@ def play_bag(path: str | Path, *, topic: str | None = None, remap: str | None = 
         start_bag = None
         offset = 0
         sent = 0
-        for stamp, raw in iter_raw_messages(reader, info.name):
+        for stamp, raw in iter_raw_messages(reader, info.name, expected=info.count):
             if start_wall is None:
                 start_wall = time.monotonic()
                 start_bag = stamp

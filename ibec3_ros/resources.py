@@ -21,15 +21,20 @@ _PACKAGE = 'ibec3_ros'
 @lru_cache(maxsize=1)
 def share_dir() -> Path:
     """Folder holding ``config/`` and ``msg/`` (source tree or share/ibec3_ros)."""
-    source = Path(__file__).resolve().parent.parent
+    def from_index(name: str) -> str:
+        from ament_index_python.packages import get_package_share_directory
+        return get_package_share_directory(name)
+    return _find_share(Path(__file__).resolve().parent.parent, from_index, Path(sys.prefix))
+
+
+def _find_share(source: Path, from_index, prefix: Path) -> Path:
     if (source / 'config' / 'ibec3.yaml').is_file() and (source / 'msg').is_dir():
         return source
     try:
-        from ament_index_python.packages import get_package_share_directory
-        return Path(get_package_share_directory(_PACKAGE))
-    except Exception:  # not on an ament index: fall back to the install prefix
+        return Path(from_index(_PACKAGE))
+    except Exception:  # noqa: BLE001 - not on an ament index: fall back to the prefix
         pass
-    candidate = Path(sys.prefix) / 'share' / _PACKAGE
+    candidate = prefix / 'share' / _PACKAGE
     if (candidate / 'config' / 'ibec3.yaml').is_file():
         return candidate
     raise FileNotFoundError(

@@ -179,3 +179,60 @@ def test_every_rejection_reason_has_a_hint():
         f'40 windows {REJECTION_HINTS["no_lattice"]}']
     assert rejection_hints({'blurry': 1, 'slow_motion': 0}) == [
         f'1 window {REJECTION_HINTS["blurry"]}']
+
+
+def test_play_stops_on_ctrl_c(processes, sim_bags):
+    import signal
+    from conftest import python
+    player = processes(python('-m', 'ibec3_ros.cli', 'play', sim_bags['dvs'],
+                              '--wait-subscriber', '0'))
+    player.wait_for('^playing ', 30)
+    player.wait_for('^played 100/', 30)
+    assert player.stop(signal.SIGINT) == 130
+    assert 'interrupted' in player.output and 'Traceback' not in player.output
+
+
+def test_calibrate_text_output_with_model_and_camera_name(sim_bags, tmp_path):
+    yaml_path = tmp_path / 'left.yaml'
+    out = run('calibrate', sim_bags['packet'], '-o', yaml_path, '--model',
+              'rational_polynomial', '--camera-name', 'left_cam', '--no-progress')
+    assert out.returncode == 0, out.stderr
+    assert 'using the board from the configuration: 8x6' in out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[-1] == f'wrote {yaml_path}'
+    assert any(line.startswith('RMS reprojection error') for line in lines)
+    assert any(line.startswith('rational_polynomial ') for line in lines)
+    info = read_camera_info(yaml_path)
+    assert info.camera_name == 'left_cam' and info.camera.model == 'rational_polynomial'
+
+
+def test_info_reports_bad_messages_and_no_event_topic(tmp_path):
+    from rosbags.rosbag2 import Writer
+    from ibec3_ros.io.cdr import EVENT_PACKET, serialize_event_packet
+    from ibec3_ros.io.codecs import encode_libcaer_cmp
+    from ibec3_ros.io.msgdefs import typestore
+    bag = tmp_path / 'mixed'
+    with Writer(bag, version=8) as writer:
+        conn = writer.add_connection('/cam/events', EVENT_PACKET, typestore=typestore())
+        t = np.arange(100, dtype=np.int64) * 1000 + 10**15
+        good = encode_libcaer_cmp(np.arange(100) % 346, np.arange(100) % 260, t,
+                                  np.ones(100, bool), time_base=10**15)
+        for seq in range(5):
+            writer.write(conn, 10**15 + seq * 10**6, serialize_event_packet(
+                10**15 + seq, 'c', 346, 260, seq, 10**15, 'libcaer_cmp', good))
+        writer.write(conn, 10**15 + 9 * 10**6, serialize_event_packet(
+            10**15 + 9, 'c', 346, 260, 5, 10**15, 'libcaer_cmp', good[:-1]))   # odd length
+    out = run('info', bag)
+    assert out.returncode == 0, out.stderr
+    assert '1 bad messages' in out.stdout and 'packets         6' in out.stdout
+    assert 'events          500' in out.stdout
+    strings = tmp_path / 'strings'
+    from ibec3_ros.io.msgdefs import typestore as store
+    with Writer(strings, version=8) as writer:
+        conn = writer.add_connection('/chatter', 'std_msgs/msg/String', typestore=store())
+        msg = store().types['std_msgs/msg/String'](data='hi')
+        writer.write(conn, 1, store().serialize_cdr(msg, 'std_msgs/msg/String'))
+    as_json = run('info', strings, '--json')
+    assert as_json.returncode == 1 and json.loads(as_json.stdout)['event_topics'] == []
+    text = run('info', strings)
+    assert text.returncode == 1 and '/chatter [std_msgs/msg/String]' in text.stderr

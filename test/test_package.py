@@ -44,7 +44,8 @@ def test_package_xml_declares_every_import():
     missing = {ROSDEP_KEYS.get(m, m) for m in run_time - NOT_RELEASED} - declared(
         'depend', 'exec_depend')
     assert not missing, f'package.xml lacks exec_depend on {sorted(missing)}'
-    test_time = imported_modules(ROOT.glob('test/**/*.py')) - {'conftest', 'reference'}
+    local = {path.stem for path in ROOT.glob('test/**/*.py')}     # the tests' own modules
+    test_time = imported_modules(ROOT.glob('test/**/*.py')) - local
     missing = {ROSDEP_KEYS.get(m, m) for m in test_time - run_time - NOT_RELEASED} - declared(
         'depend', 'exec_depend', 'test_depend')
     assert not missing, f'package.xml lacks test_depend on {sorted(missing)}'

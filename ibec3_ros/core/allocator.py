@@ -27,7 +27,7 @@ def keep_freed_memory(mmap_threshold_bytes: int = 64 << 20,
     try:
         libc = ctypes.CDLL(name)
         mallopt = libc.mallopt
-    except (OSError, AttributeError):
+    except (OSError, AttributeError):  # pragma: no cover - a C library without mallopt
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int

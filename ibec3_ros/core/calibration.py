@@ -22,7 +22,8 @@ import numpy as np
 from ..errors import CalibrationError
 from .camera import DISTORTION_MODELS, CameraModel
 
-__all__ = ['CalibrationResult', 'calibrate', 'reprojection_errors']
+__all__ = ['CalibrationResult', 'calibrate', 'reprojection_errors', 'orientation_diversity',
+           'MIN_ORIENTATION_DIVERSITY']
 
 _PINHOLE_STD_NAMES = ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'p1', 'p2', 'k3', 'k4', 'k5', 'k6')
 
@@ -151,6 +152,47 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
     return camera, total, per_view, std, list(rvecs), list(tvecs), residuals
 
 
+# Below this, the views leave the focal length and principal point free (see
+# orientation_diversity): one pose repeated, or boards all parallel to the image, measure
+# 0.000-0.002 with 0.1 px of noise; three views tilted 15 degrees apart measure 0.012.
+MIN_ORIENTATION_DIVERSITY = 0.003
+
+
+def orientation_diversity(image_points: list[np.ndarray], object_points: np.ndarray,
+                          image_size: tuple[int, int]) -> float:
+    """How much the views constrain the intrinsics, from their homographies (Zhang).
+
+    Each view's homography H = K [r1 r2 t] gives two linear constraints on
+    B = K^-T K^-1 (6 unknowns up to scale, with zero skew as one more). Views of one
+    orientation give the same two constraints whatever their position, and B stays
+    undetermined. Returned: the fifth singular value of the stacked, row-normalized
+    constraints over the largest, in image coordinates scaled to [-1, 1]; 0 when the
+    views cannot fix the intrinsics, about 0.05-0.2 for a well-waved board.
+    """
+    width, height = image_size
+    scale = max(width, height) / 2.0
+    plane = np.asarray(object_points, np.float64)[:, :2]
+    rows = [np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])]        # zero skew
+    for pts in image_points:
+        uv = (np.asarray(pts, np.float64).reshape(-1, 2) - [width / 2.0, height / 2.0]) / scale
+        H, _ = cv2.findHomography(plane, uv, 0)
+        if H is None:
+            continue
+        h1, h2 = H[:, 0], H[:, 1]
+
+        def v(a, b):
+            return np.array([a[0] * b[0], a[0] * b[1] + a[1] * b[0], a[1] * b[1],
+                             a[2] * b[0] + a[0] * b[2], a[2] * b[1] + a[1] * b[2], a[2] * b[2]])
+        for row in (v(h1, h2), v(h1, h1) - v(h2, h2)):
+            norm = np.linalg.norm(row)
+            if norm > 0:
+                rows.append(row / norm)
+    if len(rows) < 5:
+        return 0.0
+    singular = np.linalg.svd(np.array(rows), compute_uv=False)
+    return float(singular[4] / singular[0])
+
+
 def calibrate(
     image_points: list[np.ndarray],
     object_points: np.ndarray,
@@ -194,7 +236,8 @@ def calibrate(
     Raises
     ------
     CalibrationError
-        Too few views, or OpenCV failed.
+        Too few views, views of one orientation only (:func:`orientation_diversity`), or
+        OpenCV failed.
     """
     if model not in DISTORTION_MODELS:
         raise CalibrationError(f'unknown distortion model {model!r}; '
@@ -209,6 +252,14 @@ def calibrate(
         if np.asarray(pts).reshape(-1, 2).shape[0] != n_points:
             raise CalibrationError(f'view {k} has {np.asarray(pts).size // 2} corners, '
                                    f'the board {n_points}')
+        if not np.all(np.isfinite(pts)):
+            raise CalibrationError(f'view {k} has non-finite corners')
+    diversity = orientation_diversity(image_points, object_points, (width, height))
+    if diversity < MIN_ORIENTATION_DIVERSITY:
+        raise CalibrationError(
+            f'the {len(image_points)} views do not fix the focal length and principal point: '
+            f'they show the board in (nearly) one orientation (diversity {diversity:.4f} < '
+            f'{MIN_ORIENTATION_DIVERSITY}); tilt the board differently between views')
     used = list(range(len(image_points)))
     dropped: list[int] = []
     max_drop = int(max_dropped_fraction * len(image_points))

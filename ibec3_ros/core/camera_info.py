@@ -205,10 +205,10 @@ def atomic_write_text(path: str | os.PathLike, text: str, *, keep_backup: bool =
     return atomic_write_bytes(path, text.encode('utf-8'), keep_backup=keep_backup)
 
 
-def _umask() -> int:
+def _umask(status_path: Path = Path('/proc/self/status')) -> int:
     """The process's umask, read without changing it (other threads may create files)."""
     try:
-        for line in Path('/proc/self/status').read_text().splitlines():
+        for line in status_path.read_text().splitlines():
             if line.startswith('Umask:'):
                 return int(line.split()[1], 8)
     except (OSError, ValueError):

@@ -107,9 +107,15 @@ def find_event_topic(reader: Reader, topic: str | None = None) -> TopicInfo:
 
 
 def iter_raw_messages(reader: Reader, topic: str, *, start_ns: int | None = None,
-                      stop_ns: int | None = None) -> Iterator[tuple[int, bytes]]:
+                      stop_ns: int | None = None, expected: int | None = None
+                      ) -> Iterator[tuple[int, bytes]]:
     """(receive time ns, CDR bytes) of a topic, in bag order; with ``start_ns`` and
     ``stop_ns``, only the messages received in [start_ns, stop_ns).
+
+    ``expected``: the number of messages the bag declares (its metadata or mcap
+    statistics). rosbags writes mcap chunks without checksums, and a damaged chunk can
+    end its messages early without an error; fewer messages than declared is then how
+    the damage shows.
 
     Raises
     ------
@@ -126,6 +132,9 @@ def iter_raw_messages(reader: Reader, topic: str, *, start_ns: int | None = None
     except Exception as err:  # noqa: BLE001 - whatever the parser hits in a corrupt file
         raise BagError(f'the bag is corrupt after {count} messages of {topic}: '
                        f'{_describe(err)}') from err
+    if expected is not None and count < expected:
+        raise BagError(f'the bag is corrupt: {count} of the {expected} messages of {topic} '
+                       'it declares could be read')
 
 
 def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, height: int = 0,
@@ -135,11 +144,17 @@ def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, heig
     ``start_ns`` and ``stop_ns``, of the messages received in [start_ns, stop_ns)."""
     dec = decoder or EventStreamDecoder(topic.msgtype, width=width, height=height)
     chunk: list[bytes] = []
-    for _, raw in iter_raw_messages(reader, topic.name, start_ns=start_ns, stop_ns=stop_ns):
-        chunk.append(raw)
-        if len(chunk) == 128:  # many at a time: per-call costs are paid once per chunk
-            yield from dec.decode_many(chunk)
-            chunk = []
+    whole = start_ns is None and stop_ns is None
+    try:
+        for _, raw in iter_raw_messages(reader, topic.name, start_ns=start_ns, stop_ns=stop_ns,
+                                        expected=topic.count if whole else None):
+            chunk.append(raw)
+            if len(chunk) == 128:  # many at a time: per-call costs are paid once per chunk
+                yield from dec.decode_many(chunk)
+                chunk = []
+    except BagError:
+        yield from dec.decode_many(chunk)   # what was read before the damage counts
+        raise
     yield from dec.decode_many(chunk)
 
 
@@ -249,9 +264,10 @@ def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     try:
         writer = Writer(out, version=8, storage_plugin=plugin)
-    except WriterError as err:
+        writer.open()
+    except (WriterError, OSError) as err:
         raise BagError(f'cannot create bag {out}: {err}') from err
-    with writer:
+    try:
         conn = writer.add_connection(topic, msgtype, typestore=store)
         t_abs = events.t0_ns + np.round(events.t * 1e9).astype(np.int64)
         seq = 0
@@ -272,4 +288,6 @@ def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/
                                              seq, time_base, encoding, payload)
                 seq += 1
             writer.write(conn, stamp, raw)
+    finally:
+        writer.close()
     return out

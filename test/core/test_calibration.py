@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from ibec3_ros.core.calibration import calibrate
+from ibec3_ros.core.calibration import (MIN_ORIENTATION_DIVERSITY, calibrate,
+                                        orientation_diversity)
 from ibec3_ros.core.camera import CameraModel, ray_error
 from ibec3_ros.core.camera_info import (CameraInfo, from_yaml, read_camera_info, to_yaml,
                                         write_camera_info)
@@ -72,15 +73,35 @@ def test_too_few_views_and_bad_input_raise():
         calibrate(views, obj, (346, 260), model='pinhole')
 
 
-def test_degenerate_views_raise_or_are_flagged():
-    """The same view repeated gives no focal length: an error, not a silent answer."""
+@pytest.mark.parametrize('model', sorted(CAMERAS))
+def test_views_of_one_orientation_are_refused(model):
+    """One pose repeated, or boards all parallel to the image, leave the focal length
+    free (OpenCV would still answer, e.g. fx 50 with a std of 0.05 for the rational
+    model): a CalibrationError that says so, every model."""
+    cam = CAMERAS[model]
+    (view,), obj = synthetic_views(cam, n=1)
+    rng = np.random.default_rng(1)
+    repeated = [view + rng.normal(0, 0.1, view.shape) for _ in range(8)]
+    with pytest.raises(CalibrationError, match='one orientation'):
+        calibrate(repeated, obj, (346, 260), min_views=4, model=model)
+    R = rotation_matrix(0.0, 0.0, np.radians(5))
+    parallel = [cam.project((obj - [0.105, 0.075, 0]) @ R.T + [dx, dy, z])
+                for dx, dy, z in [(0, 0, .5), (.05, 0, .5), (0, .05, .6), (-.05, .03, .45),
+                                  (.03, -.04, .55)]]
+    with pytest.raises(CalibrationError, match='one orientation'):
+        calibrate(parallel, obj, (346, 260), min_views=4, model=model)
+
+
+def test_orientation_diversity_separates_waved_from_held_boards():
     cam = CAMERAS['plumb_bob']
-    views, obj = synthetic_views(cam, n=1)
-    try:
-        res = calibrate(views * 8, obj, (346, 260), min_views=4)
-    except CalibrationError:
-        return
-    assert not all(np.isfinite(v) and v < 1.0 for v in res.std.values())
+    views, obj = synthetic_views(cam, n=30)
+    waved = orientation_diversity(views, obj, (346, 260))
+    tilted = [cam.project((obj - [0.105, 0.075, 0]) @ rotation_matrix(*np.radians(a)).T
+                          + [0, 0, .5]) for a in [(0, 0, 0), (15, 0, 0), (0, 15, 0)]]
+    three = orientation_diversity(tilted, obj, (346, 260))
+    assert waved > 0.05 and three > 3 * MIN_ORIENTATION_DIVERSITY
+    assert orientation_diversity(views[:1] * 6, obj, (346, 260)) < 1e-9
+    calibrate(tilted * 2, obj, (346, 260), min_views=4)      # three orientations are enough
 
 
 @pytest.mark.parametrize('model', sorted(CAMERAS))

@@ -78,14 +78,41 @@ def test_order_handles_any_in_plane_rotation():
                 set(map(tuple, g.reshape(-1, 2).round(6)))
 
 
-def test_motion_along_a_board_axis_finds_no_crossings_or_is_flagged():
-    from ibec3_ros.core.quality import motion_axis_angle_deg
-    iwe, _ = _view(0, (0.4, 0.0))
-    result = detect_board(iwe, cols=8, rows=6, params=CORNERS)
-    if result.ok:  # corners found: the pipeline must then reject by the axis angle
-        d = result.detection
-        assert motion_axis_angle_deg(np.array([1.0, 0.0]), d.col_direction,
-                                     d.row_direction) < 10
+def _window(roll_deg, direction_deg, speed_m_s=0.3, seed=4):
+    """A 0.1 s window of a board (tilted 10 and -8 degrees, rolled ``roll_deg``) moving
+    at ``direction_deg`` in the image, as the pipeline gets it."""
+    from ibec3_ros.core.events import EventWindow
+    cam = CameraModel(346, 260, np.array([[290., 0, 173], [0, 290, 130], [0, 0, 1]]),
+                      np.zeros(5))
+    spec = S.SimulationSpec(camera=cam, duration_s=0.2, seed=seed)
+    R = S.rotation_matrix(np.radians(10), np.radians(-8), np.radians(roll_deg))
+    a = np.radians(direction_deg)
+    vel = speed_m_s * np.array([np.cos(a), np.sin(a), 0.0])
+    T0 = np.array([0.0, 0.0, 0.6]) - R @ np.array([0.105, 0.075, 0]) - vel * 0.1
+    ev = S.simulate(spec, trajectory=S.LinearTrajectory(spec, R, T0, vel)).events
+    lo, hi = np.searchsorted(ev.t, [0.05, 0.15])
+    return EventWindow(0, 0.05, 0.15, ev.slice(lo, hi))
+
+
+@pytest.mark.parametrize('offset_deg', [0.0, 4.0, -6.0, 90.0])
+def test_motion_along_a_board_axis_is_rejected_by_the_pipeline(offset_deg):
+    """Moving along one of the board's axes, one set of its edges fires (almost) no events:
+    the pipeline finds the board but rejects the window for it, whatever else it would
+    have passed."""
+    from ibec3_ros.core.pipeline import process_window
+    roll = 20.0
+    result = process_window(_window(roll, roll + offset_deg), CONFIG)
+    assert result.detection is not None        # the board is found (its other edges fire)
+    assert result.reason == 'motion_along_board_axis'
+    assert result.axis_angle_deg < CONFIG.max_axis_angle_deg
+
+
+def test_the_same_board_moving_diagonally_is_accepted():
+    """The control of the test above: only the direction of motion differs."""
+    from ibec3_ros.core.pipeline import process_window
+    result = process_window(_window(20.0, 20.0 + 40.0), CONFIG)
+    assert result.accepted, result.reason
+    assert result.axis_angle_deg > CONFIG.max_axis_angle_deg
 
 
 def test_noise_is_not_a_board():

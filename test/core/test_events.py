@@ -19,12 +19,75 @@ def test_times_keep_nanoseconds_after_a_day():
 
 
 @pytest.mark.parametrize('bad, match', [
-    (dict(x=[10]), 'outside'), (dict(t=[5, 4]), 'decrease')])
+    (dict(x=[10]), 'outside'), (dict(t=[5, 4]), 'decrease'), (dict(y=[0, 0]), 'one length'),
+    (dict(width=0), 'positive')])
 def test_invalid_events_raise(bad, match):
     x = bad.get('x', [0] * len(bad.get('t', [0])))
     t = bad.get('t', [0])
     with pytest.raises(EventDataError, match=match):
-        EventBatch.from_arrays(x, [0] * len(x), t, [1] * len(x), width=10, height=10)
+        EventBatch.from_arrays(x, bad.get('y', [0] * len(x)), t, [1] * len(x),
+                               width=bad.get('width', 10), height=10)
+
+
+def test_non_finite_times_and_signed_polarities():
+    b = EventBatch(np.zeros(2, np.uint16), np.zeros(2, np.uint16), np.array([0.0, np.nan]),
+                   np.ones(2, np.int8), 0, 4, 4)
+    with pytest.raises(EventDataError, match='not finite'):
+        b.validate()
+    signed = EventBatch.from_arrays([0, 1], [0, 1], [0, 1], [-1, 1], width=4, height=4)
+    assert signed.p.tolist() == [-1, 1] and signed.duration_s == pytest.approx(1e-9)
+    assert EventBatch.empty(4, 4).duration_s == 0.0
+    EventBatch.empty(4, 4).validate()
+
+
+def test_bad_window_arguments_and_short_streams():
+    with pytest.raises(ValueError, match='window_s'):
+        list(iter_windows(batch([0, 1]), window_s=0))
+    with pytest.raises(ValueError, match='overlap'):
+        list(iter_windows(batch([0, 1]), window_s=0.1, overlap=1.0))
+    with pytest.raises(ValueError, match='window_s'):
+        WindowCutter(0.1, overlap=-0.1)
+    assert list(iter_windows(EventBatch.empty(4, 4), window_s=0.1)) == []
+    assert list(iter_windows(batch([0, 10 ** 6]), window_s=0.1)) == []   # shorter than one
+    assert WindowCutter(0.1).push(EventBatch.empty(4, 4)) == []
+
+
+def test_concatenate_refuses_nothing_and_mixed_sensors():
+    with pytest.raises(EventDataError, match='nothing'):
+        concatenate([])
+    with pytest.raises(EventDataError, match='sensor sizes'):
+        concatenate([batch([0]), batch([1], width=20)])
+
+
+def test_cutter_sorts_late_events_into_their_window():
+    """Events up to the tolerance before the previous batch's end go where they belong."""
+    ms = 1_000_000
+    cutter = WindowCutter(0.1, 0.0, backwards_tolerance_s=0.005)
+    windows = cutter.push(batch(np.arange(0, 150 * ms, ms)))
+    windows += cutter.push(batch(np.array([147 * ms + 500_000, 148 * ms + 200_000])))
+    windows += cutter.push(batch(np.arange(150 * ms, 320 * ms, ms)))
+    assert cutter.unsorted_batches == 1 and cutter.time_resets == 0
+    assert [len(w.events) for w in windows] == [100, 102, 100]
+    assert all(np.all(np.diff(w.events.t) >= 0) for w in windows)
+
+
+def test_cutter_starts_over_when_the_sensor_changes():
+    ms = 1_000_000
+    cutter = WindowCutter(0.1)
+    cutter.push(batch(np.arange(0, 50 * ms, ms)))
+    windows = cutter.push(batch(np.arange(50 * ms, 260 * ms, ms), width=20, height=20))
+    assert windows[0].events.width == 20 and windows[0].t_ref_ns == 100 * ms   # 50-150 ms
+    assert all(len(w.events) == 100 for w in windows)
+
+
+def test_cutter_drops_old_pending_events():
+    ms = 1_000_000
+    cutter = WindowCutter(0.1)
+    assert cutter.drop_before(10 * ms) == 0                       # nothing pending
+    cutter.push(batch(np.arange(0, 80 * ms, ms)))
+    assert cutter.drop_before(50 * ms) == 50 and cutter.pending_events == 30
+    windows = cutter.push(batch(np.arange(80 * ms, 300 * ms, ms)))
+    assert windows[0].t_start == pytest.approx(0.1)               # the next whole window
 
 
 def test_windows_cover_the_stream_with_overlap():
