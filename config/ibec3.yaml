@@ -28,6 +28,10 @@
     board_rows: 6                     # inner corners per column
     square_size_m: 0.03               # side of one square, metres
 
+    # --- target ---
+    target_motion: auto               # auto | moving (a waved board) | flashing (a screen)
+    flash_min_contrast: 0.5           # flashing: (toggling - still) / toggling square counts
+
     # --- windows ---
     window_s: 0.1                     # window duration (paper: fixed windows)
     window_overlap: 0.25              # fraction shared by consecutive windows

@@ -1,11 +1,16 @@
-"""``ibec3``: calibrate from a bag, inspect a bag, simulate one, or play one over ROS 2.
+"""``ibec3``: calibrate from recordings, inspect them, simulate one, play them over ROS 2,
+or make a flashing board to show on a screen.
 
 Subcommands (each has ``--help``):
 
-- ``ibec3 calibrate BAG --board 8x6 --square 0.03``: camera_info YAML and a summary;
-- ``ibec3 info BAG``: counts per event topic;
+- ``ibec3 calibrate INPUT... --board 8x6 --square 0.03``: camera_info YAML and a summary;
+- ``ibec3 info INPUT...``: counts per event topic or recording;
 - ``ibec3 simulate -o BAG``: a simulated DAVIS346 recording with its ground truth;
-- ``ibec3 play BAG``: publish a bag's event messages with their recorded timing.
+- ``ibec3 play INPUT...``: publish event messages with their recorded timing;
+- ``ibec3 pattern --board 9x6 -o board.html``: a page that flashes a checkerboard.
+
+An INPUT is a ROS 2 bag (folder, .db3, .mcap) or a recording of another supported kind
+(jAER .aedat, AEDAT4, Prophesee .raw, HDF5), recognized by its content.
 """
 
 from __future__ import annotations
@@ -43,15 +48,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--debug', action='store_true', help='debug logging')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
 
-    p = sub.add_parser('calibrate', help='calibrate from a recorded bag',
-                       description='Calibrate intrinsics from the event topic of a ROS 2 bag '
-                       '(folder, .db3 or .mcap) and write a camera_info YAML.')
-    p.add_argument('bag', type=Path, help='bag folder or storage file')
+    from .io.recordings import supported_kinds_text
+    inputs_help = f'recordings, recognized by content: {supported_kinds_text()}'
+    p = sub.add_parser('calibrate', help='calibrate from recordings',
+                       description='Calibrate intrinsics from one or more recordings of one '
+                       'camera (all together: e.g. one still pose of a flashing board per '
+                       'recording) and write a camera_info YAML.')
+    p.add_argument('inputs', type=Path, nargs='+', metavar='INPUT', help=inputs_help)
     p.add_argument('--board', type=_board, help='inner corners as COLSxROWS (e.g. 8x6)')
     p.add_argument('--square', type=float, metavar='METRES', help='square size in metres')
     p.add_argument('--topic', help='event topic (default: the only event topic)')
     p.add_argument('--model', choices=('plumb_bob', 'rational_polynomial', 'equidistant'),
                    help='distortion model (default: plumb_bob)')
+    p.add_argument('--target-motion', choices=('auto', 'moving', 'flashing'),
+                   help='a waved board (moving), a still board flashing on a screen '
+                   '(flashing), or decided per window (auto, the default)')
     p.add_argument('-o', '--output', type=Path, default=Path('camera.yaml'),
                    help='camera_info YAML to write (default: camera.yaml)')
     p.add_argument('--camera-name', default=None, help='camera_name in the YAML')
@@ -67,10 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('-j', '--jobs', type=int, default=None, metavar='N',
                    help='worker processes (default: the cores, at most 4; 1: none)')
 
-    p = sub.add_parser('info', help='count the events of a bag',
-                       description='Per event topic: type, encoding, packets, events, ON/OFF, '
-                       'triggers, sensor size, duration, rate, lost packets.')
-    p.add_argument('bag', type=Path)
+    p = sub.add_parser('info', help='count the events of recordings',
+                       description='Per bag event topic: type, encoding, packets, events, '
+                       'ON/OFF, triggers, sensor size, duration, rate, lost packets; per other '
+                       'recording: kind, events, ON/OFF, sensor size, duration, rate.')
+    p.add_argument('inputs', type=Path, nargs='+', metavar='INPUT', help=inputs_help)
     p.add_argument('--json', action='store_true')
 
     p = sub.add_parser('simulate', help='simulate a recording with ground truth',
@@ -91,10 +103,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--rate', type=float, default=30.0, help='messages per second')
     p.add_argument('--force', action='store_true', help='overwrite an existing bag')
 
-    p = sub.add_parser('play', help='publish a bag over ROS 2 in real time',
-                       description='Publish the event messages of a bag with their recorded '
-                       'timing (what ros2 bag play would do), re-stamped to the current time.')
-    p.add_argument('bag', type=Path)
+    p = sub.add_parser('play', help='publish recordings over ROS 2 in real time',
+                       description='Publish the event messages of bags with their recorded '
+                       'timing (what ros2 bag play would do), re-stamped to the current time; '
+                       'other recordings as dvs_msgs/EventArray messages. Several inputs play '
+                       'one after the other, --gap apart.')
+    p.add_argument('inputs', type=Path, nargs='+', metavar='INPUT', help=inputs_help)
     p.add_argument('--topic', help='event topic of the bag (default: the only one)')
     p.add_argument('--remap', metavar='TOPIC', help='publish on this topic instead')
     p.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1.0)')
@@ -102,6 +116,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help='publish the recorded times instead of shifting them to now')
     p.add_argument('--wait-subscriber', type=float, default=10.0, metavar='S',
                    help='wait up to S seconds for a subscriber before starting')
+    p.add_argument('--gap', type=float, default=0.5, metavar='S',
+                   help='seconds between two inputs (default 0.5)')
+    p.add_argument('--message-rate', type=float, default=30.0, metavar='HZ',
+                   help='messages per second made from recordings that are not bags')
+
+    p = sub.add_parser('pattern', help='write a page that flashes a checkerboard',
+                       description='Write a self-contained HTML page that shows a full-screen '
+                       'checkerboard flashing at a chosen rate, for calibrating with '
+                       '--target-motion flashing (or target_motion: flashing in the node).')
+    p.add_argument('--board', type=_board, default=(9, 6),
+                   help='inner corners as COLSxROWS (default 9x6)')
+    p.add_argument('--rate', type=float, default=30.0, metavar='HZ',
+                   help='full on/off cycles per second (default 30: one frame on, one off '
+                   'at 60 Hz); a window (window_s) must hold two cycles')
+    p.add_argument('-o', '--output', type=Path, default=Path('board.html'),
+                   help='page to write (default: board.html)')
     return parser
 
 
@@ -114,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     keep_freed_memory()
     try:
         return {'calibrate': _calibrate, 'info': _info, 'simulate': _simulate,
-                'play': _play}[args.command](args)
+                'play': _play, 'pattern': _pattern}[args.command](args)
     except Ibec3Error as err:
         print(f'ibec3 {args.command}: error: {err}', file=sys.stderr)
         return 2
@@ -129,7 +159,7 @@ def _calibrate(args) -> int:
     from .config import load_config
     from .core.camera_info import CameraInfo, write_camera_info
     from .errors import CalibrationError
-    from .offline import WorkerPool, calibrate_run, default_jobs, process_bag
+    from .offline import WorkerPool, calibrate_run, default_jobs, process_inputs
     from .results import ARCHIVE_NAME, calibration_summary, window_verdict, \
         write_calibration_data
 
@@ -142,6 +172,8 @@ def _calibrate(args) -> int:
         overrides['distortion_model'] = args.model
     if args.camera_name:
         overrides['camera_name'] = args.camera_name
+    if args.target_motion:
+        overrides['target_motion'] = args.target_motion
     config = load_config(args.config, **overrides)
     if not args.board or not args.square:
         log.warning('using the board from the configuration: %dx%d inner corners, %.4f m '
@@ -153,7 +185,10 @@ def _calibrate(args) -> int:
         # No monitor thread: worker processes are forked later, and a process that forks
         # should not hold threads.
         tqdm.monitor_interval = 0
-        bar = tqdm(unit='msg', file=sys.stderr, dynamic_ncols=True, desc='messages')
+        from .io.recordings import recording_kind
+        per_message = len(args.inputs) == 1 and recording_kind(args.inputs[0]) == 'rosbag2'
+        bar = tqdm(unit='msg' if per_message else 'input', file=sys.stderr, dynamic_ncols=True,
+                   desc='messages' if per_message else 'inputs')
 
     def progress(done, total, session):
         if bar is None:
@@ -169,8 +204,8 @@ def _calibrate(args) -> int:
     verdicts = None
     with WorkerPool(jobs) as pool:
         try:
-            run = process_bag(args.bag, config, topic=args.topic, progress=progress, jobs=jobs,
-                              keep_results=args.verdicts)
+            run = process_inputs(args.inputs, config, topic=args.topic, progress=progress,
+                                 jobs=jobs, keep_results=args.verdicts)
         finally:
             if bar is not None:
                 bar.close()
@@ -189,14 +224,16 @@ def _calibrate(args) -> int:
     info = CameraInfo.from_camera(result.camera, config.camera_name)
     path = write_camera_info(args.output, info)
     coverage = session.coverage()
-    title = f'{args.bag.name}: {config.distortion_model}'
+    names = ', '.join(p.name for p in args.inputs[:3]) + (
+        f' and {len(args.inputs) - 3} more' if len(args.inputs) > 3 else '')
+    title = f'{names}: {config.distortion_model}'
     report_path = None
     if args.report:
         from .report import write_report
         report_path = write_report(args.report, session.last_views, result,
                                    cols=config.board_cols, title=title)
-    summary = calibration_summary(session, result, session.last_views, bag=str(args.bag),
-                                  topic=run.topic, type=run.msgtype)
+    summary = calibration_summary(session, result, session.last_views,
+                                  inputs=run.inputs, topic=run.topic, type=run.msgtype)
     summary.update(output=str(path), report=str(report_path) if report_path else None,
                    seconds=run.seconds)
     if args.save:
@@ -238,7 +275,7 @@ def _calibration_failed(args, err, verdicts) -> int:
     ``--json``; exit code 2."""
     details = err.details
     if args.json:
-        out = {'error': str(err), 'bag': str(args.bag), **details}
+        out = {'error': str(err), 'inputs': [str(p) for p in args.inputs], **details}
         if verdicts is not None:
             out['verdicts'] = verdicts
         print(json.dumps(out, indent=2))
@@ -258,51 +295,81 @@ def _calibration_failed(args, err, verdicts) -> int:
 
 
 def _info(args) -> int:
+    """Counts of every input; exit 0, 1 (a bag without an event topic) or 2 (an input that
+    could not be read to its end). JSON: ``{"inputs": [...]}``, one object per input."""
+    from .io.recordings import recording_kind, summarize_recording
+    reports, code = [], 0
+    for path in args.inputs:
+        kind = recording_kind(path)
+        if kind == 'rosbag2':
+            report, status = _bag_info(path)
+        else:
+            summary = summarize_recording(path)
+            report, status = {'path': str(path), **summary.as_dict()}, 0
+        reports.append(report)
+        code = max(code, status)
+        if not args.json:
+            _print_info(report)
+    if args.json:
+        print(json.dumps({'inputs': reports}, indent=2))
+    return code
+
+
+def _bag_info(path: Path) -> tuple[dict, int]:
     from .io.bag import bag_topics, open_bag, summarize_topic
     from .io.decode import EVENT_MESSAGE_TYPES
-    reader = open_bag(args.bag)
+    reader = open_bag(path)
     try:
         topics = bag_topics(reader)
         events = [t for t in topics if t.msgtype in EVENT_MESSAGE_TYPES]
         summaries = [summarize_topic(reader, t) for t in events]
     finally:
         reader.close()
-    if args.json:
-        print(json.dumps({'bag': str(args.bag),
-                          'topics': [{'name': t.name, 'type': t.msgtype, 'count': t.count}
-                                     for t in topics],
-                          'event_topics': [s.as_dict() for s in summaries]}, indent=2))
-        if not events:
-            return 1
-        return 2 if any(s.read_error for s in summaries) else 0
+    report = {'path': str(path), 'kind': 'rosbag2',
+              'topics': [{'name': t.name, 'type': t.msgtype, 'count': t.count} for t in topics],
+              'event_topics': [s.as_dict() for s in summaries]}
     if not events:
-        listing = ', '.join(f'{t.name} [{t.msgtype}]' for t in topics) or 'none'
-        print(f'no event topic in {args.bag}; topics: {listing}', file=sys.stderr)
-        return 1
-    for s in summaries:
-        trig = ', '.join(f'edge {k}: {v}' for k, v in s.triggers.items()) or 'none'
-        print(f'{s.topic}  [{s.msgtype}]')
-        print(f'  encoding        {", ".join(s.encodings) or "-"}')
-        print(f'  packets         {s.packets}')
-        print(f'  events          {s.events}  (ON {s.on_events}, OFF {s.off_events})')
+        return report, 1
+    return report, 2 if any(s.read_error for s in summaries) else 0
+
+
+def _print_info(report: dict) -> None:
+    if report['kind'] != 'rosbag2':
+        print(f'{report["path"]}  [{report["description"]}]')
+        print(f'  events          {report["events"]}  (ON {report["on_events"]}, OFF '
+              f'{report["events"] - report["on_events"]})')
+        print(f'  sensor          {report["width"]}x{report["height"]}')
+        print(f'  duration        {report["duration_s"]:.3f} s')
+        print(f'  event rate      {report["event_rate_hz"] / 1e6:.3f} Mev/s')
+        return
+    if not report['event_topics']:
+        listing = ', '.join(f'{t["name"]} [{t["type"]}]' for t in report['topics']) or 'none'
+        print(f'no event topic in {report["path"]}; topics: {listing}', file=sys.stderr)
+        return
+    for s in report['event_topics']:
+        trig = ', '.join(f'edge {k}: {v}' for k, v in s['triggers'].items()) or 'none'
+        print(f'{s["topic"]}  [{s["msgtype"]}]')
+        print(f'  encoding        {", ".join(s["encodings"]) or "-"}')
+        print(f'  packets         {s["packets"]}')
+        print(f'  events          {s["events"]}  (ON {s["on_events"]}, OFF {s["off_events"]})')
         print(f'  triggers        {trig}')
-        print(f'  sensor          {s.width}x{s.height}')
-        print(f'  duration        {s.duration_s:.3f} s')
-        print(f'  event rate      {s.event_rate_hz / 1e6:.3f} Mev/s')
-        print(f'  lost packets    {s.lost_packets}' + (
-            f' (and {s.seq_resets} restarts of seq)' if s.seq_resets else ''))
-        if s.size_changes:
-            print(f'  size changes    {s.size_changes} (now {s.width}x{s.height})')
-        if s.bad_messages or s.dropped_events or s.unknown_words:
-            problems = [f'{s.bad_messages} bad messages'] + [
+        print(f'  sensor          {s["width"]}x{s["height"]}')
+        print(f'  duration        {s["duration_s"]:.3f} s')
+        print(f'  event rate      {s["event_rate_hz"] / 1e6:.3f} Mev/s')
+        print(f'  lost packets    {s["lost_packets"]}' + (
+            f' (and {s["seq_resets"]} restarts of seq)' if s['seq_resets'] else ''))
+        if s['size_changes']:
+            print(f'  size changes    {s["size_changes"]} (now {s["width"]}x{s["height"]})')
+        dropped = s['dropped_events']
+        if s['bad_messages'] or dropped or s['unknown_words']:
+            problems = [f'{s["bad_messages"]} bad messages'] + [
                 f'{n} events dropped ({reason.replace("_", " ")})'
-                for reason, n in s.dropped_events.items()] + [f'{s.unknown_words} unknown words']
+                for reason, n in dropped.items()] + [f'{s["unknown_words"]} unknown words']
             print(f'  problems        {", ".join(problems)}')
-            for reason, n in sorted(s.errors.items(), key=lambda kv: -kv[1])[:5]:
+            for reason, n in sorted(s['errors'].items(), key=lambda kv: -kv[1])[:5]:
                 print(f'    {n:6d} x {reason}')
-        if s.read_error:
-            print(f'  error           {s.read_error}')
-    return 2 if any(s.read_error for s in summaries) else 0
+        if s['read_error']:
+            print(f'  error           {s["read_error"]}')
 
 
 # ----------------------------------------------------------------------------- simulate
@@ -358,9 +425,23 @@ def _simulate(args) -> int:
 
 
 def _play(args) -> int:
-    from .player import play_bag
-    return play_bag(args.bag, topic=args.topic, remap=args.remap, rate=args.rate,
-                    keep_stamps=args.keep_stamps, wait_subscriber_s=args.wait_subscriber)
+    from .player import play_inputs
+    return play_inputs(args.inputs, topic=args.topic, remap=args.remap, rate=args.rate,
+                       keep_stamps=args.keep_stamps, wait_subscriber_s=args.wait_subscriber,
+                       gap_s=args.gap, message_rate_hz=args.message_rate)
+
+
+# ----------------------------------------------------------------------------- pattern
+
+
+def _pattern(args) -> int:
+    from .pattern import write_pattern
+    cols, rows = args.board
+    path = write_pattern(args.output, cols=cols, rows=rows, rate_hz=args.rate)
+    print(f'wrote {path}: {cols}x{rows} inner corners ({cols + 1}x{rows + 1} squares) '
+          f'flashing at {args.rate:g} Hz; open it full screen, measure one square and give '
+          'that size as --square (metres)')
+    return 0
 
 
 if __name__ == '__main__':

@@ -127,6 +127,12 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
     _P('board_cols', int, 'Inner corners per board row.', 3, 100),
     _P('board_rows', int, 'Inner corners per board column.', 3, 100),
     _P('square_size_m', float, 'Side of one board square, metres.', 1e-4, 10.0),
+    _P('target_motion', str, 'How the board shows itself: moving (waved), flashing (a still '
+       'board flashing on a screen), or auto (decided per window: a still target with a '
+       'periodic event rate is flashing).', choices=('auto', 'moving', 'flashing'),
+       runtime=True),
+    _P('flash_min_contrast', float, 'Flashing: smallest (toggling - still) / toggling ratio '
+       'of the squares\' event counts.', 0.0, 1.0, runtime=True),
     _P('window_s', float, 'Duration of one event window, seconds.', 0.005, 2.0),
     _P('window_overlap', float, 'Fraction of a window shared with the next.', 0.0, 0.95),
     _P('min_events', int, 'Fewest events in a usable window.', 10, 1e8, runtime=True),
@@ -239,6 +245,8 @@ class Ibec3Config:
     board_cols: int
     board_rows: int
     square_size_m: float
+    target_motion: str
+    flash_min_contrast: float
     window_s: float
     window_overlap: float
     min_events: int

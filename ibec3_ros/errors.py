@@ -27,6 +27,10 @@ class BagError(Ibec3Error):
     """A bag that cannot be read, or holds no usable event topic."""
 
 
+class RecordingError(Ibec3Error):
+    """A recording that cannot be read: of no supported kind, or damaged."""
+
+
 class CalibrationError(Ibec3Error):
     """A calibration that cannot be computed: too few views, too little coverage, divergence.
 

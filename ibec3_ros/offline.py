@@ -1,8 +1,9 @@
-"""Calibrating from a recorded bag: the same session as the node, fed from rosbags."""
+"""Calibrating from recordings: the same session as the node, fed from bags (rosbags) or
+from recordings of other kinds (:mod:`ibec3_ros.io.recordings`), one or several at once."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import logging
 import multiprocessing
 import os
@@ -14,13 +15,14 @@ from .config import Ibec3Config
 from .core.calibration import CalibrationResult
 from .core.events import WindowCutter
 from .core.pipeline import CalibrationSession
-from .errors import BagError, CalibrationError
+from .errors import BagError, CalibrationError, RecordingError
 from .io.bag import find_event_topic, iter_event_batches, open_bag
 from .io.decode import EventStreamDecoder
+from .io.recordings import iter_recording, recording_kind
 from .results import window_counts
 
-__all__ = ['OfflineRun', 'process_bag', 'calibrate_run', 'calibrate_bag', 'WorkerPool',
-           'default_jobs']
+__all__ = ['OfflineRun', 'process_bag', 'process_inputs', 'calibrate_run', 'calibrate_bag',
+           'WorkerPool', 'default_jobs']
 
 log = logging.getLogger(__name__)
 
@@ -33,24 +35,30 @@ class OfflineRun:
     ----------
     session : CalibrationSession or None
         Views and counters (None if the bag had no decodable events).
-    decoder : EventStreamDecoder
-    topic : str
-    msgtype : str
+    decoder : EventStreamDecoder or None
+        The bag's decoder and its counters (None for other recordings).
+    topic : str or None
+        The bag's event topic (None for other recordings).
+    msgtype : str or None
     seconds : float
         Wall time spent.
     result : CalibrationResult or None
         Set by :func:`calibrate_bag`.
     read_error : str or None
         Why reading stopped early (a corrupt bag); what was read before is used.
+    inputs : list of dict
+        Each input: ``path``, ``kind`` (:data:`~ibec3_ros.io.recordings.RECORDING_KINDS`),
+        ``windows`` and ``views_added`` (views it brought).
     """
 
     session: CalibrationSession | None
-    decoder: EventStreamDecoder
-    topic: str
-    msgtype: str
+    decoder: EventStreamDecoder | None
+    topic: str | None
+    msgtype: str | None
     seconds: float
     result: CalibrationResult | None = None
     read_error: str | None = None
+    inputs: list = field(default_factory=list)
 
 
 def _process_range(path: str | Path, config: Ibec3Config, topic: str | None,
@@ -110,6 +118,90 @@ def _share(task):
     results = [] if session is None else session.take_results()
     size = None if session is None else (session.width, session.height)
     return info, decoder.counters, size, results, read_error
+
+
+def _recording_share(task):
+    """One recording (not a bag) decoded and processed: its windows as light results."""
+    path, config = task
+    session = None
+    cutter = WindowCutter(config.window_s, config.window_overlap)
+    for batch in iter_recording(path, width=config.sensor_width, height=config.sensor_height):
+        if session is None:
+            session = CalibrationSession(config, batch.width, batch.height, keep_results=True)
+        for window in cutter.push(batch):
+            session.process(window)
+    if session is None:
+        return None, []
+    return (session.width, session.height), session.take_results()
+
+
+def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str | None = None,
+                   progress: Callable[[int, int, CalibrationSession | None], None] | None = None,
+                   jobs: int = 1, keep_results: bool = False) -> OfflineRun:
+    """Run every window of one or more recordings through one session.
+
+    Each input is recognized by its content (:func:`~ibec3_ros.io.recordings.recording_kind`):
+    a bag goes through :func:`process_bag`, any other recording through its reader. All
+    must come from one camera (one sensor size). With several inputs, ``progress`` counts
+    inputs done; worker processes take one input each.
+
+    Raises
+    ------
+    RecordingError, BagError
+        An input of no supported kind or unreadable, no events, or sensor sizes that differ.
+    """
+    paths = [Path(p) for p in paths]
+    kinds = [recording_kind(p) for p in paths]     # every input checked before any work
+    if len(paths) == 1 and kinds[0] == 'rosbag2':
+        run = process_bag(paths[0], config, topic=topic, progress=progress, jobs=jobs,
+                          keep_results=keep_results)
+        run.inputs = [{'path': str(paths[0]), 'kind': 'rosbag2',
+                       'windows': run.session.stats.windows_processed,
+                       'views_added': run.session.stats.views_added}]
+        return run
+    start = time.perf_counter()
+    done = 0
+
+    def step(session):
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, len(paths), session)
+
+    recordings = [p for p, k in zip(paths, kinds) if k != 'rosbag2']
+    tasks = [(p, config) for p in recordings]
+    shares = iter(_POOL.imap(_recording_share, tasks) if _POOL is not None and jobs > 1
+                  else map(_recording_share, tasks))
+    session: CalibrationSession | None = None
+    decoder = None
+    read_error = None
+    run_topic = run_type = None
+    inputs = []
+    for path, kind in zip(paths, kinds):
+        if kind == 'rosbag2':
+            part = process_bag(path, config, topic=topic, jobs=1, keep_results=True)
+            size = (part.session.width, part.session.height)
+            results = part.session.take_results()
+            decoder, read_error = part.decoder, read_error or part.read_error
+            run_topic, run_type = part.topic, part.msgtype
+        else:
+            size, results = next(shares)
+        if size is None:
+            raise RecordingError(f'{path} holds no events')
+        if session is None:
+            session = CalibrationSession(config, *size, keep_results=keep_results)
+        elif size != (session.width, session.height):
+            raise RecordingError(
+                f'{path} comes from a {size[0]}x{size[1]} sensor, the inputs before it from '
+                f'{session.width}x{session.height}: one camera per calibration')
+        before = session.stats.views_added
+        for r in results:
+            session.record(r, estimate=False)
+        inputs.append({'path': str(path), 'kind': kind, 'windows': len(results),
+                       'views_added': session.stats.views_added - before})
+        step(session)
+    return OfflineRun(session, decoder, run_topic, run_type, time.perf_counter() - start,
+                      read_error=read_error, inputs=inputs)
 
 
 def default_jobs() -> int:

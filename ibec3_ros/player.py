@@ -1,8 +1,11 @@
-"""``ibec3 play``: publish a bag's event messages over ROS 2 with their recorded timing.
+"""``ibec3 play``: publish recordings' event messages over ROS 2 with their recorded timing.
 
 Where ``ros2 bag play`` is not available. Messages are sent as serialized bytes; by
 default every time in them (header stamps, event times of dvs_msgs, ``time_base`` of
 time-based EventPacket encodings) is shifted so that the recording looks live.
+Recordings that are not bags (:mod:`ibec3_ros.io.recordings`) are sent as
+dvs_msgs/EventArray messages of 1 / ``message_rate_hz`` seconds each. Several inputs play
+one after the other, ``gap_s`` apart (as a person moving the camera between held poses).
 """
 
 from __future__ import annotations
@@ -11,11 +14,16 @@ from pathlib import Path
 import sys
 import time
 
+from typing import Iterator
+
+import numpy as np
+
 from .io.bag import find_event_topic, iter_raw_messages, open_bag
 from .io.cdr import (DVS_EVENT_ARRAY, parse_dvs_event_array, parse_event_packet,
                      serialize_dvs_event_array, serialize_event_packet)
+from .io.recordings import iter_recording, recording_kind
 
-__all__ = ['play_bag', 'restamp']
+__all__ = ['play_inputs', 'restamp', 'recording_messages']
 
 # Encodings whose event times are relative to time_base (so shifting it shifts them).
 _TIME_BASED = ('libcaer_cmp', 'libcaer', 'mono')
@@ -37,54 +45,94 @@ def restamp(msgtype: str, raw: bytes, offset_ns: int) -> bytes:
                                   p.is_bigendian)
 
 
-def play_bag(path: str | Path, *, topic: str | None = None, remap: str | None = None,
-             rate: float = 1.0, keep_stamps: bool = False, wait_subscriber_s: float = 10.0
-             ) -> int:
-    """Publish a bag's event topic in real time (times ``1 / rate``); return an exit code."""
+def recording_messages(path: str | Path, *, rate_hz: float = 30.0, frame_id: str = 'camera'
+                       ) -> Iterator[tuple[int, bytes]]:
+    """(stamp ns, serialized dvs_msgs/EventArray) of a recording that is not a bag: one
+    message per 1 / rate_hz seconds of events, stamped with its last event's time."""
+    period_ns = int(1e9 / rate_hz)
+    for batch in iter_recording(path):
+        t_ns = batch.t0_ns + np.round(batch.t * 1e9).astype(np.int64)
+        slot = (t_ns - t_ns[0]) // period_ns
+        edges = np.flatnonzero(np.diff(slot)) + 1
+        for lo, hi in zip(np.r_[0, edges], np.r_[edges, len(t_ns)]):
+            yield int(t_ns[hi - 1]), serialize_dvs_event_array(
+                int(t_ns[hi - 1]), frame_id, batch.width, batch.height, batch.x[lo:hi],
+                batch.y[lo:hi], t_ns[lo:hi], batch.p[lo:hi] > 0)
+
+
+def play_inputs(paths: list[str | Path], *, topic: str | None = None, remap: str | None = None,
+                rate: float = 1.0, keep_stamps: bool = False, wait_subscriber_s: float = 10.0,
+                gap_s: float = 0.5, message_rate_hz: float = 30.0) -> int:
+    """Publish recordings in real time (times ``1 / rate``), one after the other; return an
+    exit code.
+
+    Bags publish their event topic's messages as recorded; other recordings publish
+    dvs_msgs/EventArray messages on ``remap`` (default ``/dvs/events``).
+    """
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from .ros_messages import message_class
 
-    if rate <= 0:
-        raise ValueError('--rate must be positive')
-    reader = open_bag(path)
-    info = find_event_topic(reader, topic)
+    if rate <= 0 or message_rate_hz <= 0 or gap_s < 0:
+        raise ValueError('--rate and --message-rate must be positive, --gap not negative')
+    sources = []
+    for path in paths:   # every input opened (and checked) before anything is sent
+        if recording_kind(path) == 'rosbag2':
+            reader = open_bag(path)
+            info = find_event_topic(reader, topic)
+            sources.append((info.name, info.msgtype, info.count, reader))
+        else:
+            sources.append(('/dvs/events', DVS_EVENT_ARRAY, None, path))
     rclpy.init()
     node = rclpy.create_node('ibec3_player')
+    publishers = {}
     try:
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        pub = node.create_publisher(message_class(info.msgtype), remap or info.name, qos)
+        for name, msgtype, _, _ in sources:
+            key = (remap or name, msgtype)
+            if key not in publishers:
+                publishers[key] = node.create_publisher(message_class(msgtype), key[0], qos)
         deadline = time.monotonic() + wait_subscriber_s
-        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        while any(p.get_subscription_count() == 0 for p in publishers.values()) and \
+                time.monotonic() < deadline:
             time.sleep(0.05)
-        print(f'playing {info.count} messages of {info.name} [{info.msgtype}] on '
-              f'{pub.topic_name} ({pub.get_subscription_count()} subscribers)', flush=True)
-        start_wall = None
-        start_bag = None
-        offset = 0
         sent = 0
-        for stamp, raw in iter_raw_messages(reader, info.name, expected=info.count):
-            if start_wall is None:
-                start_wall = time.monotonic()
-                start_bag = stamp
-                offset = 0 if keep_stamps else time.time_ns() - stamp
-            due = start_wall + (stamp - start_bag) * 1e-9 / rate
-            delay = due - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            pub.publish(restamp(info.msgtype, bytes(raw), offset))
-            sent += 1
-            if sent % 100 == 0:
-                print(f'played {sent}/{info.count}', flush=True)
-        elapsed = time.monotonic() - start_wall if start_wall is not None else 0.0
-        print(f'done: {sent} messages in {elapsed:.1f} s', flush=True)
+        wall_start = time.monotonic()
+        next_start = None
+        for (name, msgtype, count, source), path in zip(sources, paths):
+            pub = publishers[(remap or name, msgtype)]
+            print(f'playing {path}: {count if count is not None else "the"} messages of '
+                  f'{name} [{msgtype}] on {pub.topic_name} ({pub.get_subscription_count()} '
+                  'subscribers)', flush=True)
+            messages = (iter_raw_messages(source, name, expected=count) if count is not None
+                        else recording_messages(source, rate_hz=message_rate_hz))
+            start_wall = start_stamp = None
+            offset = 0
+            for stamp, raw in messages:
+                if start_wall is None:
+                    start_wall = max(time.monotonic(), next_start or 0.0)
+                    start_stamp = stamp
+                    offset = 0 if keep_stamps else (
+                        time.time_ns() + int((start_wall - time.monotonic()) * 1e9) - stamp)
+                due = start_wall + (stamp - start_stamp) * 1e-9 / rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                pub.publish(restamp(msgtype, bytes(raw), offset))
+                sent += 1
+                if sent % 100 == 0:
+                    print(f'played {sent}', flush=True)
+            next_start = time.monotonic() + gap_s / rate
+        print(f'done: {sent} messages in {time.monotonic() - wall_start:.1f} s', flush=True)
         time.sleep(0.3)  # let the last messages leave before the node goes away
     except KeyboardInterrupt:
         print('interrupted', file=sys.stderr)
         return 130
     finally:
-        reader.close()
+        for _, _, count, source in sources:
+            if count is not None:
+                source.close()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0

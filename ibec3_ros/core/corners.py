@@ -498,8 +498,10 @@ def _disk_offsets(radius: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
-                   iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
-    """Sub-pixel X-junctions of a signed IWE by point antisymmetry.
+                   iterations: int = 10, symmetric: bool = False
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel X-junctions of a signed IWE by point antisymmetry (or of a filled
+    checkerboard image by point symmetry).
 
     At the true motion the signed IWE approximates the derivative of the board's
     brightness along the motion. Around an X-junction c that derivative is odd:
@@ -520,14 +522,18 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
         Radius of the symmetry disk, pixels (about 0.4 x the corner spacing).
     iterations : int
         Gauss-Newton iterations.
+    symmetric : bool
+        The image is a filled checkerboard with its local mean removed (a flashing
+        board's event counts): opposite quadrants are alike, I(c + d) = I(c - d), and
+        the residual is I(c + d) - I(c - d).
 
     Returns
     -------
     corners : (K, 2) float64 ndarray
         Refined positions.
     symmetry : (K,) float64 ndarray
-        1 - sum w (I(c+d) + I(c-d))^2 / sum w (I(c+d)^2 + I(c-d)^2): near 1 for an
-        X-junction, near 0 for a line end or noise.
+        1 - sum w (I(c+d) + I(c-d))^2 / sum w (I(c+d)^2 + I(c-d)^2) (with ``-`` for
+        ``symmetric``): near 1 for an X-junction, near 0 for a line end or noise.
     """
     c = np.asarray(corners, dtype=np.float64).reshape(-1, 2).copy()
     if not np.isfinite(radius) or radius < 1.5 or not np.all(np.isfinite(c)):
@@ -556,6 +562,7 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
     both_ends = np.concatenate([d, -d]).astype(np.float32)
     n_d = d.shape[0]
     origin = offset.astype(np.float32)
+    sign = -1.0 if symmetric else 1.0
 
     def sample(centres):
         """Bilinear samples (K, 2D, 3) at centres + d and centres - d: value, d/dx,
@@ -567,7 +574,7 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
 
     for _ in range(iterations):
         s = sample(c)
-        both = s[:, :n_d] + s[:, n_d:]
+        both = s[:, :n_d] + sign * s[:, n_d:]
         res, jx, jy = both[..., 0], both[..., 1], both[..., 2]
         wjx, wjy = jx * w, jy * w
         a11 = np.einsum('kd,kd->k', wjx, jx)
@@ -593,7 +600,7 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
     s = sample(c)[..., 0]
     vp, vm = s[:, :n_d], s[:, n_d:]
     energy = np.sum(w * (vp * vp + vm * vm), 1)
-    symmetry = 1.0 - np.sum(w * (vp + vm) ** 2, 1) / np.maximum(energy, 1e-30)
+    symmetry = 1.0 - np.sum(w * (vp + sign * vm) ** 2, 1) / np.maximum(energy, 1e-30)
     return c, symmetry
 
 

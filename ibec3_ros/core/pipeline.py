@@ -2,7 +2,9 @@
 
 :func:`process_window` takes one window of events through motion fit, IWE, quality
 checks and corner detection and says what happened (accepted, or the named reason it
-was rejected). :class:`CalibrationSession` keeps the views that add coverage, counts
+was rejected). A still board flashing on a screen takes the stages of
+:mod:`.flashing` instead (``target_motion``: flashing, or auto and a still target with
+a periodic event rate). :class:`CalibrationSession` keeps the views that add coverage, counts
 every outcome, and calibrates on request. The node and the command line both drive a
 session; neither contains pipeline logic of its own.
 """
@@ -25,6 +27,7 @@ from .calibration import CalibrationResult, calibrate
 from .camera import CameraModel, Rectifier
 from .corners import BoardDetection, CornerParams, detect_board, object_points, warn_if_square
 from .events import EventBatch, EventWindow
+from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .iwe import compute_iwe, normalize_to_uint8
 from .motion import MotionFit, MotionParams, fit_velocity
 from .quality import WindowQuality, measure_quality, motion_axis_angle_deg
@@ -56,7 +59,8 @@ class WindowResult:
         Rejection reason (a key of :data:`~ibec3_ros.core.quality.REJECTION_REASONS`), or
         None when accepted.
     iwe : (H, W) float32 ndarray or None
-        Signed IWE at the fitted motion.
+        Signed IWE at the fitted motion; for a flashing target, the event counts over
+        whole flash periods.
     corner_events : EventBatch or None
         The events the IWE was made of (the window's central part).
     t_ref : float
@@ -65,6 +69,12 @@ class WindowResult:
         Angle between the motion and the nearest board axis, degrees.
     timings_ms : dict[str, float]
         Time spent per stage, milliseconds.
+    target : str
+        'moving' or 'flashing': which stages the window went through.
+    flash : FlashPeriod or None
+        Period and periodicity of the event rate (flashing stages only).
+    flash_contrast : float or None
+        Flash contrast of the detected board (flashing stages only).
     """
 
     index: int
@@ -79,6 +89,9 @@ class WindowResult:
     timings_ms: dict[str, float]
     corner_events: EventBatch | None = None
     t_ref: float = 0.0
+    target: str = 'moving'
+    flash: FlashPeriod | None = None
+    flash_contrast: float | None = None
 
     @property
     def accepted(self) -> bool:
@@ -111,7 +124,11 @@ def view_database(config: Ibec3Config, width: int, height: int) -> ViewDatabase:
 def process_window(window: EventWindow, config: Ibec3Config, *,
                    previous_velocity_px_s: np.ndarray | None = None,
                    camera: CameraModel | None = None) -> WindowResult:
-    """Run one window through the IBEC3 stages.
+    """Run one window through the IBEC3 stages (or the flashing-target ones).
+
+    With ``target_motion`` auto, a window that the motion stages reject as still
+    (slow_motion, no_motion_gain) and whose event rate is periodic goes through the
+    flashing stages; their verdict stands then.
 
     Parameters
     ----------
@@ -126,6 +143,56 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     -------
     WindowResult
     """
+    n = len(window.events)
+    if n < config.min_events:
+        return WindowResult(window.index, window.t_ref_ns, n, None, None, None,
+                            'too_few_events', None, None, {}, None, window.t_ref,
+                            target='flashing' if config.target_motion == 'flashing' else
+                            'moving')
+    if config.target_motion == 'flashing':
+        return _process_flashing(window, config)
+    result = _process_moving(window, config, previous_velocity_px_s, camera)
+    if config.target_motion == 'auto' and result.reason in ('slow_motion', 'no_motion_gain'):
+        flashing = _process_flashing(window, config)
+        if flashing.reason != 'not_flashing':
+            return replace(flashing, motion=result.motion,
+                           timings_ms={**result.timings_ms, **flashing.timings_ms})
+    return result
+
+
+def _process_flashing(window: EventWindow, config: Ibec3Config) -> WindowResult:
+    """A still board flashing on a screen: flash period, counts over whole periods,
+    filled-board detection, flash contrast (see :mod:`.flashing`)."""
+    ev = window.events
+    t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+
+    def done(reason, period, counts=None, detection=None, contrast=None):
+        timings['flashing'] = 1e3 * (time.perf_counter() - t0)
+        return WindowResult(window.index, window.t_ref_ns, len(ev), None, None, detection,
+                            reason, counts, None, timings, None, window.t_ref,
+                            target='flashing', flash=period, flash_contrast=contrast)
+
+    period = flash_period(ev.t, window.t_start, window.t_end)
+    if not period.periodic:
+        return done('not_flashing', period)
+    span = window.t_end - window.t_start
+    # Whole periods only: the refresh sweeps down the screen, so part of a period shows
+    # part of the board. A period estimate a hair too long must not lose one of them.
+    n_periods = int(span / period.period_s + 0.02)
+    counts = flash_image(ev.x, ev.y, ev.t, window.t_start, period.period_s, n_periods,
+                         (ev.height, ev.width))
+    found = detect_flashing_board(counts, config.board_cols, config.board_rows,
+                                  min_contrast=config.flash_min_contrast)
+    return done(found.reason, period, counts, found.detection,
+                None if found.reason == 'board_not_found' else found.contrast)
+
+
+def _process_moving(window: EventWindow, config: Ibec3Config,
+                    previous_velocity_px_s: np.ndarray | None,
+                    camera: CameraModel | None) -> WindowResult:
+    """The paper's stages: motion fit, IWE, speed, gain and sharpness checks, corners,
+    motion direction."""
     ev = window.events
     n = len(ev)
     shape = (ev.height, ev.width)
@@ -137,8 +204,6 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
         return WindowResult(window.index, window.t_ref_ns, n, motion, quality, detection,
                             reason, iwe, angle, timings, corner_events, window.t_ref)
 
-    if n < config.min_events:
-        return done('too_few_events')
     t0 = time.perf_counter()
     motion = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=window.t_ref, shape=shape,
                           params=motion_params(config),
@@ -214,6 +279,7 @@ class SessionStats:
     views_added: int = 0
     views_replaced: int = 0
     views_redundant: int = 0
+    views_merged: int = 0
 
 
 class CalibrationSession:
@@ -298,14 +364,21 @@ class CalibrationSession:
             if result.reason is not None:
                 return
             self.stats.windows_accepted += 1
-            outcome = self.views.offer(result.detection, sharpness_px=result.quality.edge_width_px,
-                                       t_ref_ns=result.t_ref_ns, window_index=result.index,
-                                       image=normalize_to_uint8(result.iwe),
-                                       events=result.corner_events,
-                                       velocity_px_s=result.motion.velocity_px_s,
-                                       t_ref=result.t_ref)
+            if result.target == 'flashing':
+                # A still board: every window of one held pose is one view (averaged).
+                outcome = self.views.offer_held_pose(
+                    result.detection, t_ref_ns=result.t_ref_ns, window_index=result.index,
+                    image=normalize_to_uint8(result.iwe))
+            else:
+                outcome = self.views.offer(
+                    result.detection, sharpness_px=result.quality.edge_width_px,
+                    t_ref_ns=result.t_ref_ns, window_index=result.index,
+                    image=normalize_to_uint8(result.iwe), events=result.corner_events,
+                    velocity_px_s=result.motion.velocity_px_s, t_ref=result.t_ref)
             if outcome == 'added':
                 self.stats.views_added += 1
+            elif outcome == 'merged':
+                self.stats.views_merged += 1
             elif outcome == 'replaced':
                 self.stats.views_replaced += 1
             else:

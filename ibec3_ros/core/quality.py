@@ -45,6 +45,9 @@ REJECTION_REASONS: dict[str, str] = {
     'homography_inconsistent': 'corners are not one projective view of a plane',
     'motion_along_board_axis': "motion within max_axis_angle_deg of a board axis: one set "
                                "of edges fires no events",
+    'not_flashing': 'flashing target: the event rate is not periodic (no flash period)',
+    'low_flash_contrast': 'flashing target: toggling squares fire hardly more events than '
+                          'the others (below flash_min_contrast)',
 }
 
 # Name -> what it looks like ("N windows ..."), and what the person holding the board can
@@ -54,7 +57,8 @@ _BOARD_SIZE = 'check the board size (inner corners: --board COLSxROWS, or board_
 REJECTION_HINTS: dict[str, str] = {
     'too_few_events': 'with too few events: more light or contrast on the board, or a longer '
                       'window_s',
-    'slow_motion': 'too slow: move the board faster',
+    'slow_motion': 'too slow: move the board faster, or use --target-motion flashing for a '
+                   'static screen',
     'no_motion_gain': 'no sharper with motion than without: move the board steadily, not '
                       'shaking it',
     'blurry': 'blurred: move in one direction without turning the board, or a shorter '
@@ -70,6 +74,10 @@ REJECTION_HINTS: dict[str, str] = {
     'homography_inconsistent': 'with corners not of one flat board: keep it flat and its '
                                'motion steady',
     'motion_along_board_axis': 'moving along a board edge: move diagonally to its squares',
+    'not_flashing': 'without a periodic flash: make the screen flash the board (ibec3 '
+                    'pattern), or use --target-motion moving for a waved board',
+    'low_flash_contrast': 'with a weak flash: turn the screen brightness up and the room '
+                          'light down, keep the whole board on the screen',
 }
 
 

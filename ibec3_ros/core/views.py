@@ -22,7 +22,8 @@ import numpy as np
 from .corners import BoardDetection, outer_corners
 from .events import EventBatch
 
-__all__ = ['View', 'ViewDatabase', 'coverage_params', 'Coverage', 'COVERAGE_RANGES']
+__all__ = ['View', 'ViewDatabase', 'coverage_params', 'Coverage', 'COVERAGE_RANGES',
+           'HELD_POSE_TOLERANCE_PX']
 
 # Range of each parameter that counts as full coverage (camera_calibration's values).
 COVERAGE_RANGES = {'x': 0.7, 'y': 0.7, 'size': 0.4, 'skew': 0.5}
@@ -93,6 +94,8 @@ class View:
         The window's fitted velocity.
     t_ref : float
         Reference time in seconds, relative to ``events.t0_ns``.
+    windows : int
+        Windows averaged into this view (a still, flashing board's held pose).
     """
 
     corners: np.ndarray
@@ -104,6 +107,11 @@ class View:
     events: EventBatch | None = None
     velocity_px_s: np.ndarray | None = None
     t_ref: float = 0.0
+    windows: int = 1
+
+
+# Mean corner displacement (px) below which a still board's window shows the same pose.
+HELD_POSE_TOLERANCE_PX = 1.0
 
 
 @dataclass(frozen=True)
@@ -179,6 +187,34 @@ class ViewDatabase:
             self.views[nearest] = view
             return 'replaced'
         return 'redundant'
+
+    def offer_held_pose(self, detection: BoardDetection, *, t_ref_ns: int, window_index: int,
+                        image: np.ndarray | None = None) -> str:
+        """Consider a view of a still board (flashing on a screen); return 'merged',
+        'added' or 'redundant'.
+
+        Still windows of one pose are one view: a detection whose corners lie within
+        :data:`HELD_POSE_TOLERANCE_PX` (mean) of a kept view's is averaged into it, which
+        lowers the corners' noise. Any other pose is a view of its own, whatever its
+        coverage distance: the person chose to hold it (only ``max_views`` limits).
+        """
+        corners = np.asarray(detection.corners, np.float64)
+        for k, view in enumerate(self.views):
+            if view.corners.shape != corners.shape:
+                continue
+            if float(np.mean(np.hypot(*(view.corners - corners).T))) < HELD_POSE_TOLERANCE_PX:
+                n = view.windows
+                merged = (view.corners * n + corners) / (n + 1)
+                params = coverage_params(merged, self.cols, self.rows, self.width, self.height)
+                self.views[k] = View(merged, params, view.sharpness_px, view.t_ref_ns,
+                                     view.window_index, view.image, windows=n + 1)
+                return 'merged'
+        if len(self.views) >= self.max_views:
+            return 'redundant'
+        params = coverage_params(corners, self.cols, self.rows, self.width, self.height)
+        self.views.append(View(corners.copy(), params, float('nan'), int(t_ref_ns),
+                               int(window_index), image))
+        return 'added'
 
     def clear(self) -> None:
         self.views.clear()

@@ -1,0 +1,157 @@
+"""``ibec3 pattern``: a self-contained page that flashes a checkerboard full screen.
+
+For calibrating with a still camera in front of a screen (``target_motion: flashing``).
+The page draws ``(cols + 1) x (rows + 1)`` squares as large as the window allows, with a
+black margin. Only the white squares toggle (white, black, white, ...); the black squares
+and the margin never change, so the event counts over whole periods show a filled
+board with a still margin around it, as a printed board has. Toggles happen on display
+refreshes (``requestAnimationFrame``), the nearest whole number of frames to the asked
+rate; the rate actually shown is printed on the page.
+
+Keys: space holds the board on (to measure a square), f full screen, h hides the text,
++ and - change the rate. URL parameters ``cols``, ``rows``, ``rate`` override the
+values the page was written with; ``hold=1`` starts held. The page writes its state
+into ``<body data-...>`` attributes (toggles, square size in CSS and device pixels), for
+tests and for anyone who wants to check it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .core.camera_info import atomic_write_bytes
+
+__all__ = ['pattern_html', 'write_pattern']
+
+_PAGE = r"""<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<title>ibec3 flashing checkerboard</title>
+<style>
+  html, body { margin: 0; height: 100%; background: #000; overflow: hidden; }
+  canvas { display: block; width: 100vw; height: 100vh; }
+  #info { position: fixed; left: 8px; top: 6px; color: #888; font: 13px/1.4 sans-serif;
+          white-space: pre; pointer-events: none; }
+</style>
+</head>
+<body>
+<canvas id="board"></canvas>
+<div id="info"></div>
+<script>
+"use strict";
+const written = __SETTINGS__;
+const query = new URLSearchParams(location.search);
+const cols = parseInt(query.get("cols") || written.cols, 10);
+const rows = parseInt(query.get("rows") || written.rows, 10);
+let rateHz = parseFloat(query.get("rate") || written.rate_hz);
+let hold = query.get("hold") === "1";
+const canvas = document.getElementById("board");
+const info = document.getElementById("info");
+const ctx = canvas.getContext("2d");
+let squareCss = 0, lit = true, toggles = 0, frames = 0, frameMs = 1000 / 60;
+let lastStamp = null, sinceToggle = 0;
+
+function layout() {
+  const dpr = window.devicePixelRatio || 1;
+  canvas.width = Math.round(innerWidth * dpr);
+  canvas.height = Math.round(innerHeight * dpr);
+  // Whole device pixels per square, a margin of at least one square all round.
+  const squareDev = Math.max(1, Math.floor(Math.min(canvas.width / (cols + 3),
+                                                    canvas.height / (rows + 3))));
+  squareCss = squareDev / dpr;
+  document.body.dataset.squareCssPx = squareCss.toFixed(2);
+  document.body.dataset.squareDevicePx = String(squareDev);
+  draw(squareDev);
+}
+
+function draw(squareDev) {
+  ctx.fillStyle = "#000";
+  ctx.fillRect(0, 0, canvas.width, canvas.height);
+  if (!lit) return;
+  const x0 = Math.floor((canvas.width - (cols + 1) * squareDev) / 2);
+  const y0 = Math.floor((canvas.height - (rows + 1) * squareDev) / 2);
+  ctx.fillStyle = "#fff";
+  for (let r = 0; r <= rows; r++)
+    for (let c = 0; c <= cols; c++)
+      if ((r + c) % 2 === 0) ctx.fillRect(x0 + c * squareDev, y0 + r * squareDev,
+                                          squareDev, squareDev);
+}
+
+function framesPerHalfCycle() {
+  return Math.max(1, Math.round(1000 / (2 * rateHz) / frameMs));
+}
+
+function describe() {
+  const n = framesPerHalfCycle();
+  const shownHz = 1000 / (2 * n * frameMs);
+  document.body.dataset.toggles = String(toggles);
+  document.body.dataset.rateHz = shownHz.toFixed(2);
+  info.textContent =
+    `${cols}x${rows} inner corners (${cols + 1}x${rows + 1} squares), ` +
+    `${hold ? "held on" : "flashing at " + shownHz.toFixed(1) + " Hz"} ` +
+    `(${n} frame${n > 1 ? "s" : ""} on, ${n} off at ${(1000 / frameMs).toFixed(0)} Hz)\n` +
+    `square: ${squareCss.toFixed(1)} CSS px = ${document.body.dataset.squareDevicePx} ` +
+    `screen px. Its size in metres is --square: measure one square with a ruler ` +
+    `(space holds the board),\nor take screen width in mm / screen width in px x ` +
+    `${document.body.dataset.squareDevicePx} px / 1000.\n` +
+    `keys: space hold, f full screen, h hide this text, + / - rate. ` +
+    `Keep the camera still while the board flashes; move it, hold it again.`;
+}
+
+function tick(stamp) {
+  if (lastStamp !== null) {
+    // A running estimate of the display's frame time (robust to a dropped frame).
+    const dt = stamp - lastStamp;
+    if (dt > 2 && dt < 100) frameMs = 0.95 * frameMs + 0.05 * dt;
+  }
+  lastStamp = stamp;
+  frames++;
+  if (hold) {
+    if (!lit) { lit = true; draw(Math.round(squareCss * (devicePixelRatio || 1))); }
+  } else if (++sinceToggle >= framesPerHalfCycle()) {
+    sinceToggle = 0;
+    lit = !lit;
+    toggles++;
+    draw(Math.round(squareCss * (devicePixelRatio || 1)));
+  }
+  if (frames % 30 === 0 || frames < 3) describe();
+  requestAnimationFrame(tick);
+}
+
+addEventListener("resize", layout);
+addEventListener("keydown", (e) => {
+  if (e.key === " ") hold = !hold;
+  else if (e.key === "f") (document.fullscreenElement ? document.exitFullscreen()
+                            : document.documentElement.requestFullscreen());
+  else if (e.key === "h") info.style.display = info.style.display === "none" ? "" : "none";
+  else if (e.key === "+") rateHz = Math.min(60, rateHz * 1.25);
+  else if (e.key === "-") rateHz = Math.max(0.5, rateHz / 1.25);
+  describe();
+});
+layout();
+describe();
+requestAnimationFrame(tick);
+</script>
+</body>
+</html>
+"""
+
+
+def pattern_html(*, cols: int, rows: int, rate_hz: float) -> str:
+    """The page's text: a ``cols`` x ``rows`` inner-corner board flashing at ``rate_hz``
+    full on/off cycles per second."""
+    if cols < 2 or rows < 2:
+        raise ValueError(f'a board needs at least 2x2 inner corners, got {cols}x{rows}')
+    if not 0 < rate_hz <= 60:
+        raise ValueError(f'rate must be in (0, 60] Hz, got {rate_hz}')
+    settings = json.dumps({'cols': int(cols), 'rows': int(rows), 'rate_hz': float(rate_hz)})
+    return _PAGE.replace('__SETTINGS__', settings)
+
+
+def write_pattern(path: str | Path, *, cols: int, rows: int, rate_hz: float) -> Path:
+    """Write the page (atomically); return its path."""
+    return atomic_write_bytes(Path(path), pattern_html(cols=cols, rows=rows,
+                                                       rate_hz=rate_hz).encode('utf-8'),
+                              keep_backup=False)
