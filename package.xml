@@ -30,6 +30,9 @@
   <exec_depend>python3-tqdm</exec_depend>
   <!-- rosbags has no rosdep key in Jazzy's rosdistro: install it with pip. -->
   <exec_depend>rosbags</exec_depend>
+  <!-- Recordings that are not bags: HDF5 event files (h5py), AEDAT4 (aedat: no rosdep
+       key, install it with pip; only ibec3 calibrate/info/play of .aedat4 files need it). -->
+  <exec_depend>python3-h5py</exec_depend>
   <!-- The event message types the node consumes; optional at run time
        (ros-jazzy-event-camera-msgs, or msg/ of this repository). -->
   <exec_depend>event_camera_msgs</exec_depend>
@@ -41,6 +44,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <!-- dv-processing (pip only) writes the AEDAT4 file the reader's test reads. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -40,6 +40,23 @@ def _board(text: str) -> tuple[int, int]:
     return cols, rows
 
 
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a number, got {text!r}')
+    if not value > 0 or value == float('inf'):
+        raise argparse.ArgumentTypeError(f'expected a positive number, got {text}')
+    return value
+
+
+def _flash_rate(text: str) -> float:
+    value = _positive(text)
+    if value > 60:
+        raise argparse.ArgumentTypeError(f'a screen flashes at most at 60 Hz here, got {text}')
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='ibec3', description='Event camera calibration from raw events and a waved '
@@ -111,14 +128,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('inputs', type=Path, nargs='+', metavar='INPUT', help=inputs_help)
     p.add_argument('--topic', help='event topic of the bag (default: the only one)')
     p.add_argument('--remap', metavar='TOPIC', help='publish on this topic instead')
-    p.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1.0)')
+    p.add_argument('--rate', type=_positive, default=1.0, help='speed factor (default 1.0)')
     p.add_argument('--keep-stamps', action='store_true',
                    help='publish the recorded times instead of shifting them to now')
     p.add_argument('--wait-subscriber', type=float, default=10.0, metavar='S',
                    help='wait up to S seconds for a subscriber before starting')
     p.add_argument('--gap', type=float, default=0.5, metavar='S',
                    help='seconds between two inputs (default 0.5)')
-    p.add_argument('--message-rate', type=float, default=30.0, metavar='HZ',
+    p.add_argument('--message-rate', type=_positive, default=30.0, metavar='HZ',
                    help='messages per second made from recordings that are not bags')
 
     p = sub.add_parser('pattern', help='write a page that flashes a checkerboard',
@@ -127,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
                        '--target-motion flashing (or target_motion: flashing in the node).')
     p.add_argument('--board', type=_board, default=(9, 6),
                    help='inner corners as COLSxROWS (default 9x6)')
-    p.add_argument('--rate', type=float, default=30.0, metavar='HZ',
+    p.add_argument('--rate', type=_flash_rate, default=30.0, metavar='HZ',
                    help='full on/off cycles per second (default 30: one frame on, one off '
                    'at 60 Hz); a window (window_s) must hold two cycles')
     p.add_argument('-o', '--output', type=Path, default=Path('board.html'),

@@ -18,6 +18,7 @@ from typing import Iterator
 
 import numpy as np
 
+from .errors import ConfigError
 from .io.bag import find_event_topic, iter_raw_messages, open_bag
 from .io.cdr import (DVS_EVENT_ARRAY, parse_dvs_event_array, parse_event_packet,
                      serialize_dvs_event_array, serialize_event_packet)
@@ -74,8 +75,8 @@ def play_inputs(paths: list[str | Path], *, topic: str | None = None, remap: str
 
     from .ros_messages import message_class
 
-    if rate <= 0 or message_rate_hz <= 0 or gap_s < 0:
-        raise ValueError('--rate and --message-rate must be positive, --gap not negative')
+    if not (rate > 0 and message_rate_hz > 0 and gap_s >= 0):
+        raise ConfigError('--rate and --message-rate must be positive, --gap not negative')
     sources = []
     for path in paths:   # every input opened (and checked) before anything is sent
         if recording_kind(path) == 'rosbag2':

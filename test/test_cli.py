@@ -23,7 +23,7 @@ def run(*args, timeout=300):
 def test_help_lists_every_subcommand():
     out = run('--help')
     assert out.returncode == 0
-    for cmd in ('calibrate', 'info', 'simulate', 'play'):
+    for cmd in ('calibrate', 'info', 'simulate', 'play', 'pattern'):
         assert cmd in out.stdout
         assert run(cmd, '--help').returncode == 0
 
@@ -31,7 +31,7 @@ def test_help_lists_every_subcommand():
 def test_info_reproduces_reference_counts(shared_data):
     out = run('info', shared_data / 'real_davis346_libcaer_cmp', '--json')
     assert out.returncode == 0, out.stderr
-    topic = json.loads(out.stdout)['event_topics'][0]
+    topic = json.loads(out.stdout)['inputs'][0]['event_topics'][0]
     assert (topic['off_events'], topic['on_events']) == (360223, 211043)
     assert (topic['width'], topic['height'], topic['encodings']) == (346, 260, ['libcaer_cmp'])
     text = run('info', shared_data / 'real_prophesee_evt3')
@@ -88,7 +88,7 @@ def test_simulate_writes_bag_and_ground_truth(tmp_path):
     truth = read_camera_info(tmp_path / 'sim' / 'ground_truth.yaml')
     assert truth.camera.fx == pytest.approx(292.0)
     info = run('info', tmp_path / 'sim', '--json')
-    topic = json.loads(info.stdout)['event_topics'][0]
+    topic = json.loads(info.stdout)['inputs'][0]['event_topics'][0]
     assert topic['encodings'] == ['evt3'] and topic['events'] > 10000
     again = run('simulate', '-o', tmp_path / 'sim', '--seconds', '0.3')
     assert again.returncode == 2 and 'exists' in again.stderr
@@ -233,6 +233,7 @@ def test_info_reports_bad_messages_and_no_event_topic(tmp_path):
         msg = store().types['std_msgs/msg/String'](data='hi')
         writer.write(conn, 1, store().serialize_cdr(msg, 'std_msgs/msg/String'))
     as_json = run('info', strings, '--json')
-    assert as_json.returncode == 1 and json.loads(as_json.stdout)['event_topics'] == []
+    assert as_json.returncode == 1
+    assert json.loads(as_json.stdout)['inputs'][0]['event_topics'] == []
     text = run('info', strings)
     assert text.returncode == 1 and '/chatter [std_msgs/msg/String]' in text.stderr

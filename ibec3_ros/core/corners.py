@@ -523,9 +523,9 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
     iterations : int
         Gauss-Newton iterations.
     symmetric : bool
-        The image is a filled checkerboard with its local mean removed (a flashing
-        board's event counts): opposite quadrants are alike, I(c + d) = I(c - d), and
-        the residual is I(c + d) - I(c - d).
+        The image is a filled checkerboard (a flashing board's event counts): opposite
+        quadrants are alike, I(c + d) = I(c - d), and the residual is I(c + d) - I(c - d)
+        (a constant level cancels; the symmetry is measured around the disk's mean).
 
     Returns
     -------
@@ -598,6 +598,8 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
         if np.max(norm) < 1e-3:
             break
     s = sample(c)[..., 0]
+    if symmetric:   # the level of a filled board is no symmetry: measure around it
+        s = s - np.sum(w * s[:, :n_d] + w * s[:, n_d:], 1, keepdims=True) / (2 * w.sum())
     vp, vm = s[:, :n_d], s[:, n_d:]
     energy = np.sum(w * (vp * vp + vm * vm), 1)
     symmetry = 1.0 - np.sum(w * (vp + sign * vm) ** 2, 1) / np.maximum(energy, 1e-30)

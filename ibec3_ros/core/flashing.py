@@ -63,10 +63,12 @@ def flash_period(t_s: np.ndarray, start_s: float, stop_s: float, *,
     """Period of the event rate in [start_s, stop_s), from its autocorrelation.
 
     The rate is binned at 0.1 ms; the first autocorrelation peak after the rate has
-    decorrelated (its first zero crossing) and at a lag of at most half the span (two
-    periods seen) is the period. It is refined on the highest multiple of it in the
-    span, with a parabola through the peak, so that the error is a fraction of a bin
-    divided by that multiple.
+    decorrelated (its first zero crossing), at a lag of at most half the span (two
+    periods seen) and at least 0.8 times as high as the highest, is the period. Where
+    ON and OFF bursts look alike in the rate, that is half the screen's on/off cycle,
+    which is as good for accumulating whole periods. It is refined on the highest
+    multiple of it in the span, with a parabola through the peak, so that the error is
+    a fraction of a bin divided by that multiple.
 
     Parameters
     ----------
@@ -99,7 +101,14 @@ def flash_period(t_s: np.ndarray, start_s: float, stop_s: float, *,
     lo = max(lo, int(below[0]))
     if hi <= lo:
         return FlashPeriod(None, 0.0)
-    lag = lo + int(np.argmax(ac[lo:hi + 1]))
+    # The first peak nearly as high as the highest: the others are its multiples (and
+    # the unbiased estimate does not favour shorter lags).
+    part = ac[lo:hi + 1]
+    peaks = np.flatnonzero((part[1:-1] >= part[:-2]) & (part[1:-1] >= part[2:])) + 1
+    if not peaks.size:
+        peaks = np.array([int(np.argmax(part))])
+    best = float(part[peaks].max())
+    lag = lo + int(peaks[np.argmax(part[peaks] >= 0.8 * best)])
     periodicity = float(ac[lag])
     # The highest multiple whose overlap still spans a period.
     multiple = max(1, (n_bins - lag) // lag)
@@ -205,11 +214,8 @@ def detect_flashing_board(counts: np.ndarray, cols: int, rows: int, *,
     spacings = np.concatenate([spacing_cols, spacing_rows])
     spacing = float(spacings.mean())
     if refine and spacing >= 4.0:
-        # Local mean removed, so that the symmetry of the pattern, not the level of the
-        # counts, drives the fit.
         smooth = cv2.GaussianBlur(counts, (0, 0), 0.7)
-        detail = smooth - cv2.GaussianBlur(smooth, (0, 0), spacing)
-        refined, symmetry = refine_corners(detail, pts, 0.4 * spacing, symmetric=True)
+        refined, symmetry = refine_corners(smooth, pts, 0.4 * spacing, symmetric=True)
         moved = np.hypot(*(refined - pts).T)
         # Keep OpenCV's corner where the symmetry fit wandered (occlusion, screen edge).
         keep = (symmetry > 0.5) & (moved < 0.25 * spacing)
