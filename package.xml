@@ -33,6 +33,7 @@
   <!-- Recordings that are not bags: HDF5 event files (h5py), AEDAT4 (aedat: no rosdep
        key, install it with pip; only ibec3 calibrate/info/play of .aedat4 files need it). -->
   <exec_depend>python3-h5py</exec_depend>
+  <exec_depend>aedat</exec_depend>
   <!-- The event message types the node consumes; optional at run time
        (ros-jazzy-event-camera-msgs, or msg/ of this repository). -->
   <exec_depend>event_camera_msgs</exec_depend>
@@ -44,7 +45,9 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- dv-processing (pip only) writes the AEDAT4 file the reader's test reads. -->
+  <!-- dv-processing (no rosdep key: pip install dv-processing) writes the AEDAT4 file
+       the reader's test reads. -->
+  <test_depend>dv_processing</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

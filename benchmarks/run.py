@@ -14,6 +14,10 @@ Sections (all by default):
 - ``node``: the live node fed in real time at 1 M events/s: dropped windows, latency.
 - ``live``: the node fed 10 M events/s of evt3 in 1 ms packets from simulated
   Prophesee HD (1280x720) and GenX320 sensors: decoded share, drops, latency, memory.
+- ``flashing``: the twelve real DVS128 recordings of a flashing board
+  (``../shared/data/real_dvs128_flashing``) calibrated fully automatically, against the
+  recordings' own reference calibration, beside OpenCV's corners without the symmetry
+  refinement.
 - ``overload``: the node flooded with ten times the rate it sustains for a minute:
   memory, counted drops, recovery, shutdown under load.
 
@@ -690,9 +694,54 @@ def bench_live(seconds: float = 20.0) -> dict:
     return out
 
 
+FLASHING_REFERENCE = {'fx': 91.16, 'fy': 91.25, 'cx': 66.96, 'cy': 67.58}
+
+
+def bench_flashing() -> dict:
+    from functools import partial
+
+    from ibec3_ros.config import load_config
+    from ibec3_ros.core import pipeline
+    from ibec3_ros.offline import calibrate_run, process_inputs
+    print('\n== flashing: twelve real DVS128 recordings of a flashing board, fully automatic ==')
+    files = sorted((SHARED_DATA / 'real_dvs128_flashing').glob('*.aedat'))
+    if not files:
+        print(f'{SHARED_DATA / "real_dvs128_flashing"} is absent: skipped')
+        return {}
+    config = load_config(board_cols=8, board_rows=4, square_size_m=0.0055)
+    from ibec3_ros.io.recordings import summarize_recording
+    duration = sum(summarize_recording(f).duration_s for f in files)
+    ref = FLASHING_REFERENCE
+    print(f'reference (the recordings\' own MATLAB calibration over 26 recordings): '
+          f'fx {ref["fx"]} fy {ref["fy"]} cx {ref["cx"]} cy {ref["cy"]} (std 0.6 px in f, '
+          '0.3-0.4 px in the principal point)')
+    print(f'{"corners":34s} {"views":>5s} {"RMS px":>7s} {"fx %":>7s} {"fy %":>7s} '
+          f'{"pp px":>6s} {"s":>5s} {"x real time":>11s}')
+    out = {}
+    original = pipeline.detect_flashing_board
+    for name, detector in (('symmetry-refined (ibec3_ros)', original),
+                           ('OpenCV findChessboardCornersSB', partial(original, refine=False))):
+        pipeline.detect_flashing_board = detector
+        try:
+            start = time.perf_counter()
+            run = calibrate_run(process_inputs(files, config), config)
+            wall = time.perf_counter() - start
+        finally:
+            pipeline.detect_flashing_board = original
+        cam, res = run.result.camera, run.result
+        fx, fy = 100 * (cam.fx / ref['fx'] - 1), 100 * (cam.fy / ref['fy'] - 1)
+        pp = float(np.hypot(cam.cx - ref['cx'], cam.cy - ref['cy']))
+        print(f'{name:34s} {len(run.session.views):5d} {res.rms_px:7.3f} {fx:+7.2f} {fy:+7.2f} '
+              f'{pp:6.2f} {wall:5.1f} {duration / wall:11.1f}')
+        out[name] = {'views': len(run.session.views), 'rms_px': res.rms_px, 'fx_pct': fx,
+                     'fy_pct': fy, 'pp_px': pp, 'wall_s': wall}
+    print('targets: >= 10 views, fx and fy within 1.5 %, principal point within 1.5 px')
+    return out
+
+
 SECTIONS = {'accuracy': bench_accuracy, 'speed': bench_speed, 'decoders': bench_decoders,
             'offline': bench_offline, 'node': bench_node, 'live': bench_live,
-            'overload': bench_overload}
+            'overload': bench_overload, 'flashing': bench_flashing}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -110,7 +110,7 @@ def play_inputs(paths: list[str | Path], *, topic: str | None = None, remap: str
                         else recording_messages(source, rate_hz=message_rate_hz))
             start_wall = start_stamp = None
             offset = 0
-            for stamp, raw in messages:
+            for k, (stamp, raw) in enumerate(messages, 1):
                 if start_wall is None:
                     start_wall = max(time.monotonic(), next_start or 0.0)
                     start_stamp = stamp
@@ -122,8 +122,9 @@ def play_inputs(paths: list[str | Path], *, topic: str | None = None, remap: str
                     time.sleep(delay)
                 pub.publish(restamp(msgtype, bytes(raw), offset))
                 sent += 1
-                if sent % 100 == 0:
-                    print(f'played {sent}', flush=True)
+                if k % 100 == 0:
+                    print(f'played {k}' + (f'/{count}' if count is not None else ''),
+                          flush=True)
             next_start = time.monotonic() + gap_s / rate
         print(f'done: {sent} messages in {time.monotonic() - wall_start:.1f} s', flush=True)
         time.sleep(0.3)  # let the last messages leave before the node goes away

@@ -18,7 +18,7 @@ from conftest import ROOT
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'cv2': 'python3-opencv',
                'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib',
                'tqdm': 'python3-tqdm', 'pytest': 'python3-pytest',
-               'hypothesis': 'python3-hypothesis'}
+               'hypothesis': 'python3-hypothesis', 'h5py': 'python3-h5py'}
 # Built from msg/ of this repository where the install lacks it (no Jazzy release).
 NOT_RELEASED = {'dvs_msgs'}
 

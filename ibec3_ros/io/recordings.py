@@ -74,8 +74,11 @@ def recording_kind(path: str | Path) -> str:
     if p.is_dir():
         if (p / 'metadata.yaml').exists() or any(p.glob('*.db3')) or any(p.glob('*.mcap')):
             return 'rosbag2'
-        raise RecordingError(f'{p} is a folder but not a ROS 2 bag (no metadata.yaml, .db3 '
-                             f'or .mcap); supported inputs: {supported_kinds_text()}')
+        raise RecordingError(f'{p} is a folder but not a ROS 2 bag: it holds neither '
+                             'metadata.yaml nor a .db3 or .mcap file; supported inputs: '
+                             f'{supported_kinds_text()}')
+    if not p.exists():
+        raise RecordingError(f'no bag or recording at {p}')
     try:
         with open(p, 'rb') as f:
             head = f.read(4096)

@@ -198,7 +198,7 @@ def test_kinds_by_content_not_name(tmp_path, sim_bags):
         recording_kind(text)
     for description in RECORDING_KINDS.values():
         assert description in str(err.value)
-    with pytest.raises(RecordingError, match='cannot read'):
+    with pytest.raises(RecordingError, match='no bag or recording at'):
         recording_kind(tmp_path / 'missing.raw')
     (tmp_path / 'folder').mkdir()
     with pytest.raises(RecordingError, match='not a ROS 2 bag'):
