@@ -376,7 +376,9 @@ class LiveFeeder:
             cam = result.camera
             message = (f'RMS {result.rms_px:.3f} px over {len(result.views_used)} views; '
                        f'fx {cam.fx:.2f} fy {cam.fy:.2f} cx {cam.cx:.2f} cy {cam.cy:.2f}; '
-                       f'written to {path}')
+                       f'model valid on {100 * result.valid_fraction:.1f} % of the image' + (
+                           f' ({", ".join(result.fixed_terms)} held at 0)'
+                           if result.fixed_terms else '') + f'; written to {path}')
             note = coverage_note(session.coverage(), result)
             return CalibrationOutcome(True, message + (f'; {note}' if note else ''), info, path)
         finally:
@@ -458,6 +460,10 @@ class LiveFeeder:
                        sorted(st.rejections.items())]
             values += [(f'coverage.{name}', f'{v:.2f}') for name, v in cov.as_dict().items()]
             values.append(('calibration_ready', str(ready).lower()))
+            if session.last_result is not None:
+                last = session.last_result
+                values += [('last_rms_px', f'{last.rms_px:.3f}'),
+                           ('model_valid_fraction', f'{last.valid_fraction:.3f}')]
             if cov.missing:
                 values.append(('missing', cov.missing))
             if ready:

@@ -126,8 +126,11 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
     centre = np.array([cam.cx, cam.cy])
     sample = max(used, key=lambda v: float(np.hypot(*(v.corners.mean(0) - centre))),
                  default=None)
+    straight = None
     if sample is not None and sample.image is not None:
-        straight = undistort_points(sample.corners, result)
+        with np.errstate(all='ignore'):
+            straight = undistort_points(sample.corners, result)
+    if straight is not None and np.all(np.isfinite(straight)):
         after_full = undistort_image(sample.image, result)
         both = np.concatenate([sample.corners, straight])
         x0, y0 = np.maximum(np.floor(both.min(0) - 20), 0).astype(int)
@@ -147,7 +150,12 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
             f'fy {cam.fy:.2f}±{std.get("fy", float("nan")):.2f}\n'
             f'cx {cam.cx:.2f}±{std.get("cx", float("nan")):.2f}  '
             f'cy {cam.cy:.2f}±{std.get("cy", float("nan")):.2f}\n'
-            'D ' + ' '.join(f'{d:.4f}' for d in cam.D))
+            'D ' + ' '.join(f'{d:.4f}' for d in cam.D) +
+            f'\nvalid on {100 * result.valid_fraction:.1f} % of the image' +
+            (f' ({", ".join(result.fixed_terms)} held at 0)' if result.fixed_terms else ''))
+    if straight is not None and not np.all(np.isfinite(straight)):
+        ax.text(0.5, 0.5, 'the model cannot undistort these corners', ha='center',
+                transform=ax.transAxes)
     ax.set_title('an IWE before | after undistortion; lines join row ends')
     ax.set_xlabel(text, fontsize=9)
     ax.set_xticks([])

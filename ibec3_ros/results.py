@@ -79,6 +79,7 @@ def calibration_summary(session: CalibrationSession, result: CalibrationResult,
         'rms_px': result.rms_px, 'model': cam.model, 'width': cam.width,
         'height': cam.height, 'fx': cam.fx, 'fy': cam.fy, 'cx': cam.cx, 'cy': cam.cy,
         'distortion': [float(v) for v in cam.D], 'std': result.std,
+        'valid_fraction': result.valid_fraction, 'fixed_terms': list(result.fixed_terms),
         'per_view_rms_px': [float(v) for v in result.per_view_rms_px],
     }
 

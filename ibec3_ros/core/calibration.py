@@ -10,6 +10,13 @@ passed as (width, height), as OpenCV expects (the upstream research code passed
 Views whose own reprojection error is an outlier among all views (above the median by
 more than ``outlier_mads`` robust standard deviations) are dropped one at a time and
 the calibration is repeated, so that one bad detection cannot bend the result.
+
+A model that folds inside the image (where the board never reached, a fitted
+polynomial may turn back: two rays for one pixel, an undistortion no one can use) is
+not returned as it is: the fit is repeated holding the highest terms at zero (k3, then
+k2; fisheye k4, then k3, k2), and of the fits, the one with the lowest error on views
+held out of it (k-fold) among those valid on the whole image is kept (else the one
+valid on most of it). ``valid_fraction`` tells how much of the image the result covers.
 """
 
 from __future__ import annotations
@@ -23,7 +30,18 @@ from ..errors import CalibrationError
 from .camera import DISTORTION_MODELS, CameraModel
 
 __all__ = ['CalibrationResult', 'calibrate', 'reprojection_errors', 'orientation_diversity',
-           'MIN_ORIENTATION_DIVERSITY']
+           'MIN_ORIENTATION_DIVERSITY', 'held_out_rms', 'FULLY_VALID']
+
+# A model valid on this share of the image counts as valid everywhere (grid sampling).
+FULLY_VALID = 0.999
+_PINHOLE_FIX = {'k1': cv2.CALIB_FIX_K1, 'k2': cv2.CALIB_FIX_K2, 'k3': cv2.CALIB_FIX_K3,
+                'k4': cv2.CALIB_FIX_K4, 'k5': cv2.CALIB_FIX_K5, 'k6': cv2.CALIB_FIX_K6}
+_FISHEYE_FIX = {'k1': cv2.fisheye.CALIB_FIX_K1, 'k2': cv2.fisheye.CALIB_FIX_K2,
+                'k3': cv2.fisheye.CALIB_FIX_K3, 'k4': cv2.fisheye.CALIB_FIX_K4}
+# Fewer terms to try, in order, when a model folds inside the image.
+_REDUCTIONS = {'plumb_bob': (('k3',), ('k2', 'k3')),
+               'rational_polynomial': (('k4', 'k5', 'k6'), ('k3', 'k4', 'k5', 'k6')),
+               'equidistant': (('k4',), ('k3', 'k4'), ('k2', 'k3', 'k4'))}
 
 _PINHOLE_STD_NAMES = ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'p1', 'p2', 'k3', 'k4', 'k5', 'k6')
 
@@ -51,6 +69,11 @@ class CalibrationResult:
         Board poses of the views used.
     residuals : list[(K, 2) ndarray]
         Reprojection residuals (observed - projected) of each view used, pixels.
+    valid_fraction : float
+        Share of the image where the model is usable (one ray per pixel, no folding:
+        :meth:`~ibec3_ros.core.camera.CameraModel.valid_fraction`).
+    fixed_terms : tuple of str
+        Distortion coefficients held at zero (``fix_k3``, or to keep the model valid).
     """
 
     camera: CameraModel
@@ -62,6 +85,8 @@ class CalibrationResult:
     rvecs: list[np.ndarray] = field(default_factory=list)
     tvecs: list[np.ndarray] = field(default_factory=list)
     residuals: list[np.ndarray] = field(default_factory=list)
+    valid_fraction: float = 1.0
+    fixed_terms: tuple[str, ...] = ()
 
 
 def _project(camera: CameraModel, obj: np.ndarray, rvec: np.ndarray, tvec: np.ndarray):
@@ -108,17 +133,20 @@ def _fisheye_std(camera: CameraModel, obj: np.ndarray, images: list[np.ndarray],
 
 
 def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
-                    image_size: tuple[int, int], model: str, fix_k3: bool,
+                    image_size: tuple[int, int], model: str, fixed: tuple[str, ...],
                     initial: CameraModel | None):
     width, height = image_size
     obj = [object_points.astype(np.float32).reshape(-1, 3)] * len(image_points)
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     if model == 'equidistant':
         flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+        for name in fixed:
+            flags |= _FISHEYE_FIX[name]
         K0 = np.eye(3)
         D0 = np.zeros((4, 1))
         if initial is not None and initial.model == 'equidistant':
             K0, D0 = initial.K.copy(), initial.D.reshape(4, 1).copy()
+            D0[[int(name[1]) - 1 for name in fixed]] = 0.0
             flags |= cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
         objs = [o.reshape(-1, 1, 3).astype(np.float64) for o in obj]
         imgs = [np.asarray(i, np.float64).reshape(-1, 1, 2) for i in image_points]
@@ -130,12 +158,13 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
         flags = 0
         if model == 'rational_polynomial':
             flags |= cv2.CALIB_RATIONAL_MODEL
-        if fix_k3:
-            flags |= cv2.CALIB_FIX_K3
+        for name in fixed:
+            flags |= _PINHOLE_FIX[name]
         K0 = None
         D0 = None
         if initial is not None and initial.model == model:
             K0, D0 = initial.K.copy(), initial.D.copy()
+            D0[[_PINHOLE_STD_NAMES.index(name) - 4 for name in fixed]] = 0.0
             flags |= cv2.CALIB_USE_INTRINSIC_GUESS
         imgs = [np.asarray(i, np.float32).reshape(-1, 1, 2) for i in image_points]
         out = cv2.calibrateCameraExtended(obj, imgs, (width, height), K0, D0, flags=flags,
@@ -150,6 +179,40 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
     per_view = np.array([np.sqrt(np.mean(np.sum(r * r, axis=1))) for r in residuals])
     total = float(np.sqrt(np.mean(np.concatenate([np.sum(r * r, axis=1) for r in residuals]))))
     return camera, total, per_view, std, list(rvecs), list(tvecs), residuals
+
+
+def held_out_rms(object_points: np.ndarray, image_points: list[np.ndarray],
+                 image_size: tuple[int, int], model: str, fixed: tuple[str, ...] = (),
+                 folds: int = 5) -> float:
+    """RMS reprojection error of views held out of the calibration (k-fold), pixels.
+
+    Each fold is calibrated without its views; each held-out view's pose is then found
+    from its corners with the fold's model, and its residuals measured. Unlike the RMS
+    of a fit, this grows when more terms only fit the noise of the views.
+    """
+    n = len(image_points)
+    folds = max(2, min(folds, n))
+    squares = []
+    obj = np.asarray(object_points, np.float64).reshape(-1, 3)
+    for k in range(folds):
+        test = list(range(k, n, folds))
+        train = [image_points[j] for j in range(n) if j % folds != k]
+        try:
+            camera = _calibrate_once(object_points, train, image_size, model, fixed, None)[0]
+        except cv2.error:
+            return float('inf')
+        for j in test:
+            pts = np.asarray(image_points[j], np.float64).reshape(-1, 2)
+            with np.errstate(all='ignore'):
+                xn, yn = camera.undistort_normalized(pts[:, 0], pts[:, 1])
+            if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(yn))):
+                return float('inf')
+            ok, rvec, tvec = cv2.solvePnP(obj, np.stack([xn, yn], 1), np.eye(3), None)
+            if not ok:
+                return float('inf')
+            residual = pts - _project(camera, obj, rvec, tvec)[0]
+            squares.append(np.sum(residual * residual, axis=1))
+    return float(np.sqrt(np.mean(np.concatenate(squares))))
 
 
 # Below this, the views leave the focal length and principal point free (see
@@ -263,10 +326,11 @@ def calibrate(
     used = list(range(len(image_points)))
     dropped: list[int] = []
     max_drop = int(max_dropped_fraction * len(image_points))
+    fixed: tuple[str, ...] = ('k3',) if fix_k3 and model != 'equidistant' else ()
     while True:
         try:
             camera, rms, per_view, std, rvecs, tvecs, residuals = _calibrate_once(
-                object_points, [image_points[k] for k in used], (width, height), model, fix_k3,
+                object_points, [image_points[k] for k in used], (width, height), model, fixed,
                 initial)
         except cv2.error as err:
             raise CalibrationError(f'OpenCV could not calibrate: {err}') from err
@@ -279,6 +343,34 @@ def calibrate(
         if per_view[worst] <= limit or len(used) <= min_views or len(dropped) >= max_drop:
             break
         dropped.append(used.pop(worst))
+    fit = (camera, rms, per_view, std, rvecs, tvecs, residuals)
+    valid = camera.valid_fraction()
+    if valid < FULLY_VALID:
+        fit, fixed, valid = _valid_fit(object_points, [image_points[k] for k in used],
+                                       (width, height), model, fixed, fit, valid)
+    camera, rms, per_view, std, rvecs, tvecs, residuals = fit
     return CalibrationResult(camera=camera, rms_px=rms, per_view_rms_px=per_view, std=std,
                              views_used=used, views_dropped=dropped, rvecs=rvecs, tvecs=tvecs,
-                             residuals=residuals)
+                             residuals=residuals, valid_fraction=valid, fixed_terms=fixed)
+
+
+def _valid_fit(object_points, image_points, image_size, model, fixed, fit, valid):
+    """The fit to keep when ``fit`` folds inside the image (see the module's notes):
+    (fit, fixed terms, valid fraction)."""
+    candidates = [(fit, fixed, valid)]
+    for extra in _REDUCTIONS[model]:
+        terms = tuple(sorted(set(fixed) | set(extra)))
+        if terms == fixed or any(terms == c[1] for c in candidates):
+            continue
+        try:
+            reduced = _calibrate_once(object_points, image_points, image_size, model, terms,
+                                      None)
+        except cv2.error:
+            continue
+        if np.all(np.isfinite(reduced[0].K)) and np.all(np.isfinite(reduced[0].D)):
+            candidates.append((reduced, terms, reduced[0].valid_fraction()))
+    usable = [c for c in candidates if c[2] >= FULLY_VALID]
+    if not usable:
+        return max(candidates, key=lambda c: c[2])
+    return min(usable, key=lambda c: held_out_rms(object_points, image_points, image_size,
+                                                   model, c[1]))

@@ -178,6 +178,59 @@ class CameraModel:
         scale = np.where(theta_d > 1e-12, np.tan(theta) / np.maximum(theta_d, 1e-12), 1.0)
         return xd * scale, yd * scale
 
+    def _fold_radius(self, r_max: float) -> float:
+        """Smallest undistorted radius (normalized) where the radial distortion stops
+        increasing, up to ``r_max`` (inf if it does not)."""
+        d = self.D
+        r = np.linspace(0.0, r_max, 4001)
+        if self.model == 'equidistant':
+            theta = np.arctan(r)
+            t2 = theta * theta
+            radius = theta * (1 + t2 * (d[0] + t2 * (d[1] + t2 * (d[2] + t2 * d[3]))))
+        else:
+            r2 = r * r
+            radial = 1 + r2 * (d[0] + r2 * (d[1] + r2 * d[4]))
+            if self.model == 'rational_polynomial':
+                radial = radial / (1 + r2 * (d[5] + r2 * (d[6] + r2 * d[7])))
+            radius = r * radial
+        falling = np.flatnonzero(np.diff(radius) <= 0)
+        return float(r[falling[0]]) if falling.size else float('inf')
+
+    def valid_mask(self, step_px: float = 2.0) -> np.ndarray:
+        """Where in the image the model is usable: one ray per pixel, no folding.
+
+        On a grid of pixels every ``step_px``, a pixel is valid when undistortion finds
+        a point that distorts back to it (within 0.01 px), the radial distortion keeps
+        increasing from the centre out to that point (a fitted polynomial that turns
+        back folds the image: two rays for one pixel), and the distortion's Jacobian
+        is positive there (tangential terms can fold too).
+
+        Returns
+        -------
+        (ceil(H / step), ceil(W / step)) bool ndarray
+        """
+        v, u = np.mgrid[0:self.height:step_px, 0:self.width:step_px].astype(np.float64)
+        with np.errstate(all='ignore'):
+            xn, yn = self.undistort_normalized(u, v)
+            xd, yd = self.distort_normalized(xn, yn)
+            back_u = self.K[0, 0] * xd + self.K[0, 1] * yd + self.K[0, 2]
+            back_v = self.K[1, 1] * yd + self.K[1, 2]
+            converged = np.hypot(back_u - u, back_v - v) < 0.01
+            r = np.hypot(xn, yn)
+            finite = np.isfinite(r)
+            r_max = float(r[finite].max()) if finite.any() else 0.0
+            ok = converged & finite & (r < self._fold_radius(r_max) if r_max > 0 else True)
+            h = 1e-6
+            ax, ay = self.distort_normalized(xn + h, yn)
+            bx, by = self.distort_normalized(xn, yn + h)
+            det = (ax - xd) * (by - yd) - (bx - xd) * (ay - yd)
+            ok &= det > 0
+        return ok
+
+    def valid_fraction(self, step_px: float = 2.0) -> float:
+        """Share of the image where the model is usable (:meth:`valid_mask`), 0..1."""
+        return float(np.mean(self.valid_mask(step_px)))
+
     def pixel_rays(self, u: np.ndarray | None = None, v: np.ndarray | None = None) -> np.ndarray:
         """Unit viewing rays of pixels (default: every pixel centre of the image).
 

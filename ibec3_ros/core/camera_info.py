@@ -115,6 +115,9 @@ def projection_matrix(camera: CameraModel) -> np.ndarray:
             camera.K, camera.D.reshape(4, 1), size, np.eye(3), balance=0.0)
     else:
         new_k, _ = cv2.getOptimalNewCameraMatrix(camera.K, camera.D, size, 0.0, size)
+    if not np.all(np.isfinite(new_k)) or new_k[0, 0] <= 0 or new_k[1, 1] <= 0:
+        # A model that folds inside the image has no valid-pixel rectangle: K itself.
+        new_k = camera.K
     P = np.zeros((3, 4))
     P[:, :3] = new_k
     return P

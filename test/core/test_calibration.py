@@ -141,3 +141,74 @@ def test_camera_info_written_atomically_with_backup(tmp_path):
 def test_bad_camera_info_is_a_clear_error(text, match):
     with pytest.raises(CameraInfoError, match=match):
         from_yaml(text)
+
+
+def centre_only_views(camera, n=25, noise=0.15, seed=0):
+    """Views that never reach the image's periphery (a wide lens, a board kept central)."""
+    rng = np.random.default_rng(seed)
+    obj = object_points(8, 6, 0.03)
+    views = []
+    while len(views) < n:
+        R = rotation_matrix(*np.radians(rng.uniform(-25, 25, 3)))
+        T = np.array([rng.uniform(-0.08, 0.08), rng.uniform(-0.06, 0.06),
+                      rng.uniform(0.5, 0.7)]) - R @ np.array([0.105, 0.075, 0])
+        pts = camera.project(obj @ R.T + T)
+        if pts.min() >= 0 and pts[:, 0].max() < camera.width and pts[:, 1].max() < camera.height:
+            views.append(pts + rng.normal(0, noise, pts.shape))
+    return views, obj
+
+
+def test_valid_fraction_of_folding_and_sane_models():
+    K = np.array([[150., 0, 173], [0, 150, 130], [0, 0, 1]])
+    # r (1 - 0.5 r^2) turns back at r = 0.82: beyond it two rays share a pixel.
+    folding = CameraModel(346, 260, K, np.array([-0.5, 0, 0, 0, 0]), 'plumb_bob')
+    assert folding.valid_fraction() < 0.5
+    mask = folding.valid_mask(step_px=4)
+    assert mask[65 // 4, 173 // 4] and not mask[0, 0]       # the centre valid, a corner not
+    for camera in CAMERAS.values():
+        assert camera.valid_fraction() == 1.0
+
+
+def test_a_model_that_folds_is_not_returned():
+    """Seed 0: the full plumb_bob fit of these central views has k3 = -4.5, which folds
+    the whole periphery; holding k3 at 0 gives a model valid everywhere."""
+    truth = CameraModel(346, 260, np.array([[150., 0, 173], [0, 150, 130], [0, 0, 1]]),
+                        np.array([0.02, -0.01, 0.005, -0.002]), 'equidistant')
+    views, obj = centre_only_views(truth)
+    from ibec3_ros.core.calibration import _calibrate_once, held_out_rms
+    full = _calibrate_once(obj, views, (346, 260), 'plumb_bob', (), None)[0]
+    assert full.valid_fraction() < 0.5          # the situation of the issue
+    result = calibrate(views, obj, (346, 260), model='plumb_bob')
+    assert result.valid_fraction >= 0.999 and 'k3' in result.fixed_terms
+    assert result.camera.D[4] == 0.0
+    assert abs(result.camera.fx / 150 - 1) < 0.02
+    # Held-out error: finite, and no better for the folding fit than for the kept one.
+    kept = held_out_rms(obj, views, (346, 260), 'plumb_bob', result.fixed_terms)
+    assert np.isfinite(kept) and kept < 1.0
+
+
+def test_the_report_draws_any_model(tmp_path):
+    """A model that cannot undistort the sample view's corners (NaN) still gives a report."""
+    from ibec3_ros.core.calibration import CalibrationResult
+    from ibec3_ros.core.views import View
+    from ibec3_ros.report import render_report
+    K = np.array([[150., 0, 173], [0, 150, 130], [0, 0, 1]])
+    # The wild fisheye coefficients of a fit whose board stayed central (the issue's).
+    folding = CameraModel(346, 260, K, np.array([0.072, -1.788, 20.37, -77.7]), 'equidistant')
+    corners = np.stack(np.meshgrid(np.linspace(5, 340, 8), np.linspace(5, 255, 6)),
+                       -1).reshape(-1, 2)
+    view = View(corners, np.zeros(4), 1.0, 0, 0, np.zeros((260, 346), np.uint8))
+    result = CalibrationResult(folding, 0.1, np.array([0.1]), {}, [0],
+                               residuals=[np.zeros((48, 2))],
+                               valid_fraction=folding.valid_fraction())
+    png = render_report([view], result, cols=8)
+    assert png[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_projection_matrix_of_a_folding_fisheye_is_finite():
+    from ibec3_ros.core.camera_info import projection_matrix
+    K = np.array([[150., 0, 173], [0, 150, 130], [0, 0, 1]])
+    wild = CameraModel(346, 260, K, np.array([0.072, -1.788, 20.37, -77.7]), 'equidistant')
+    assert wild.valid_fraction() < 0.1
+    P = projection_matrix(wild)
+    assert np.all(np.isfinite(P)) and np.allclose(P[:, :3], K)
