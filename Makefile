@@ -6,7 +6,7 @@
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 PY := .venv/bin/python
 
-.PHONY: setup demo test bench lint coverage clean
+.PHONY: setup demo test bench lint coverage mutation clean
 
 setup:
 	@scripts/setup_env.sh
@@ -27,6 +27,13 @@ coverage: setup
 	$(PY) -m coverage run -m pytest -q -p no:cacheprovider test
 	$(PY) -m coverage combine -q
 	$(PY) scripts/coverage_check.py
+
+# Mutation testing of the decoders and the camera_info writer ([mutmut] in setup.cfg);
+# about an hour on 2 cores, resumable (results kept in mutants/). Not part of make test.
+mutation: setup
+	$(PY) -m pip install -q -r requirements-mutation.txt
+	.venv/bin/mutmut run
+	.venv/bin/mutmut results
 
 lint: setup
 	$(PY) -m flake8 ibec3_ros test benchmarks launch

@@ -372,5 +372,7 @@ def _valid_fit(object_points, image_points, image_size, model, fixed, fit, valid
     usable = [c for c in candidates if c[2] >= FULLY_VALID]
     if not usable:
         return max(candidates, key=lambda c: c[2])
-    return min(usable, key=lambda c: held_out_rms(object_points, image_points, image_size,
-                                                   model, c[1]))
+
+    def held_out(candidate):
+        return held_out_rms(object_points, image_points, image_size, model, candidate[1])
+    return min(usable, key=held_out)
