@@ -86,6 +86,15 @@ def test_inputs_of_no_supported_kind_or_two_cameras(flashing_files, sim_bags, tm
         assert out.returncode == 2, (command, out.stderr)
         assert 'Traceback' not in out.stderr and 'AEDAT4' in out.stderr
         assert 'Prophesee' in out.stderr and 'HDF5' in out.stderr
+    # Damaged files of a supported kind: named, exit 2, no traceback.
+    h5 = tmp_path / 'cut.h5'
+    h5.write_bytes(b'\x89HDF\r\n\x1a\n' + bytes(100))
+    aedat = tmp_path / 'cut.aedat'
+    aedat.write_bytes(b'#!AER-DAT2.0\r\n#' + b'x' * 5000)
+    for damaged in (h5, aedat):
+        out = run('info', damaged)
+        assert out.returncode == 2 and 'Traceback' not in out.stderr, out.stderr
+        assert str(damaged) in out.stderr
     mixed = run('calibrate', flashing_files[0], sim_bags['dvs'], '--board', '8x4')
     assert mixed.returncode == 2 and 'one camera per calibration' in mixed.stderr
 

@@ -93,7 +93,8 @@ def recording_kind(path: str | Path) -> str:
                          f'{head[:16]!r}); supported inputs: {supported_kinds_text()}')
 
 
-def _header_lines(data: bytes | np.ndarray, marker: bytes) -> tuple[list[str], int]:
+def _header_lines(data: bytes | np.ndarray, marker: bytes, path: Path | str = 'the file'
+                  ) -> tuple[list[str], int]:
     """Lines that start with ``marker`` at the start of ``data``, and where they end."""
     pos = 0
     lines = []
@@ -101,7 +102,8 @@ def _header_lines(data: bytes | np.ndarray, marker: bytes) -> tuple[list[str], i
     while pos < len(view) and bytes(view[pos:pos + 1]) == marker:
         end = bytes(view[pos:pos + 4096]).find(b'\n')
         if end < 0:
-            raise RecordingError('header line without an end of line')
+            raise RecordingError(f'{path}: a header line longer than 4096 bytes or without an '
+                                 'end of line (a damaged file?)')
         lines.append(bytes(view[pos:pos + end]).decode('latin-1').rstrip('\r'))
         pos += end + 1
     return lines, pos
@@ -130,7 +132,7 @@ def _aedat2_layout(header: list[str], address: np.ndarray) -> tuple[str, int, in
 
 def _iter_aedat2(path: Path, chunk: int) -> Iterator[EventBatch]:
     raw = np.memmap(path, np.uint8, 'r')
-    header, start = _header_lines(raw, b'#')
+    header, start = _header_lines(raw, b'#', path)
     if not header or not header[0].startswith('#!AER-DAT2'):
         raise RecordingError(f'{path}: not an AER-DAT2.0 file')
     n = (len(raw) - start) // 8
