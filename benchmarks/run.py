@@ -6,6 +6,8 @@ Sections (all by default):
   lens, a fisheye, a narrow lens), calibrated fully automatically from events, against
   the simulator's truth, beside frame-based calibration of rendered intensity frames of
   the same motion and the paper's Table 1 errors.
+  Then the sensor table: lens x sensor preset (ideal, indoor, dim), three seeds of 16 s
+  each (``IBEC3_BENCH_SEEDS``), mean and range, frames of the same motion beside.
 - ``speed``: time per 0.1 s window of 100k events (1 M events/s) through motion fit,
   IWE, quality and corner detection on one core, beside a straightforward
   implementation of the paper (``np.add.at`` IWE, BFGS with numeric gradients).
@@ -53,13 +55,13 @@ PRESETS = (('davis346_paper', 'plumb_bob'), ('davis346_fisheye', 'equidistant'),
 PAPER_ERRORS = {'IBEC3 automatic': (-7.4, 19.0, 11.0), 'E-Calib': (-2.7, 3.6, 2.6)}
 
 
-def simulation(name: str, seconds: float = SECONDS, seed: int = 1):
+def simulation(name: str, seconds: float = SECONDS, seed: int = 1, sensor: str | None = None):
     """A simulated recording (cached): SimulationResult with its trajectory."""
     from ibec3_ros.core.events import EventBatch
     from ibec3_ros.core.simulator import SimulationResult, Trajectory, preset, simulate
-    spec = preset(name, duration_s=seconds, seed=seed)
+    spec = preset(name, duration_s=seconds, seed=seed, sensor=sensor)
     key = hashlib.sha1(repr(spec).encode()).hexdigest()[:10]
-    path = CACHE / f'{name}_{seed}_{seconds:g}s_{key}.npz'
+    path = CACHE / f'{spec.name}_{seed}_{seconds:g}s_{key}.npz'
     if path.exists():
         d = np.load(path)
         ev = EventBatch(d['x'], d['y'], d['t'], d['p'], spec.t0_ns, spec.camera.width,
@@ -152,8 +154,70 @@ def bench_accuracy() -> dict:
               f'{ray:7.1f}   (ray error moved onto the paper\'s lens)')
     print('targets: focal <= 0.5 %, principal point <= 1.5 px, ray error <= 0.3 px; '
           'events within 1.5x of frames on every error')
-    return {r['name']: {'focal_pct': r['errors'][0], 'pp_px': r['errors'][1],
-                        'ray_px': r['errors'][2]} for r in rows}
+    out = {r['name']: {'focal_pct': r['errors'][0], 'pp_px': r['errors'][1],
+                       'ray_px': r['errors'][2]} for r in rows}
+    out['sensors'] = bench_sensors()
+    return out
+
+
+# Lens x sensor rows of the sensor table (the issue's: every sensor on the paper's lens,
+# indoor on the others, ideal beside them).
+SENSOR_ROWS = (('davis346_paper', 'plumb_bob', 'ideal'), ('davis346_paper', 'plumb_bob', 'indoor'),
+               ('davis346_paper', 'plumb_bob', 'dim'), ('davis346_narrow', 'plumb_bob', 'indoor'),
+               ('davis346_fisheye', 'equidistant', 'ideal'),
+               ('davis346_fisheye', 'equidistant', 'indoor'))
+
+
+def bench_sensors(seeds: int | None = None, seconds: float = 16.0) -> dict:
+    """Lens x sensor preset, ``seeds`` motions each (IBEC3_BENCH_SEEDS, default 3): mean
+    and range of every error, events beside frames (5 ms exposure) of the same motion."""
+    from benchmarks.frames import frame_calibration
+    from ibec3_ros.config import Ibec3Config
+    from ibec3_ros.core import CalibrationSession, iter_windows
+    from ibec3_ros.errors import CalibrationError
+    seeds = seeds or int(os.environ.get('IBEC3_BENCH_SEEDS', '3'))
+    print(f'\n== accuracy by sensor: {seconds:g} s of waving, {seeds} seeds, simulated ==')
+    print('(the sensor presets of ibec3_ros.core.simulator.SENSOR_PRESETS: ideal DVS; indoor '
+          'and dim with v2e-like thresholds, photoreceptor lag, leak, shot noise, jitter, '
+          'readout limit; the paper\'s Table 1 is real data and is not comparable)')
+    head = (f'{"lens":17s} {"sensor":7s} {"method":7s} {"views":>9s} {"focal %":>15s} '
+            f'{"pp px":>15s} {"ray px":>15s} {"valid %":>8s}')
+    print(head)
+    table = {}
+    for name, model, sensor in SENSOR_ROWS:
+        per = {'events': [], 'frames': []}
+        for seed in range(1, seeds + 1):
+            sim = simulation(name, seconds, seed, sensor)
+            cfg = Ibec3Config(distortion_model=model)
+            session = CalibrationSession(cfg, sim.camera.width, sim.camera.height)
+            for window in iter_windows(sim.events, window_s=cfg.window_s,
+                                       overlap=cfg.window_overlap):
+                session.process(window)
+            try:
+                result = session.calibrate(require_ready=False)
+                per['events'].append((len(result.views_used), *errors(sim.camera, result.camera),
+                                      100 * result.valid_fraction))
+            except CalibrationError as err:
+                print(f'  {name} {sensor} seed {seed}: {err}')
+            frames, _, used = frame_calibration(sim, exposure_s=0.005, noise=0.01, model=model)
+            per['frames'].append((used, *errors(sim.camera, frames.camera),
+                                  100 * frames.camera.valid_fraction()))
+        for method, values in per.items():
+            if not values:
+                continue
+            v = np.array(values, float)
+
+            def cell(k, fmt):
+                return (f'{fmt.format(v[:, k].mean())} ({fmt.format(v[:, k].min())}-'
+                        f'{fmt.format(v[:, k].max())})')
+            print(f'{name[9:]:17s} {sensor:7s} {method:7s} {cell(0, "{:.0f}"):>9s} '
+                  f'{cell(1, "{:.2f}"):>15s} {cell(2, "{:.2f}"):>15s} {cell(3, "{:.3f}"):>15s} '
+                  f'{v[:, 4].min():8.1f}')
+            table[f'{name}/{sensor}/{method}'] = v.mean(0).tolist()
+    print('targets: indoor on the paper\'s lens: focal <= 0.2 %, pp <= 1.0 px, ray <= 0.15 px, '
+          '>= 30 views; fisheye indoor: ray <= 0.5 px, valid on at least as much of the image '
+          'as the frames\' calibration; ideal rows no worse than before')
+    return table
 
 
 # ----------------------------------------------------------------------------- speed

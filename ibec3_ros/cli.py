@@ -107,7 +107,11 @@ def build_parser() -> argparse.ArgumentParser:
                        'and write a ROS 2 bag plus ground_truth.yaml (camera_info format) in it.')
     p.add_argument('-o', '--output', type=Path, required=True, help='bag folder to create')
     from .core.simulator import PRESETS
+    from .core.simulator import SENSOR_PRESETS
     p.add_argument('--preset', default='davis346_paper', choices=sorted(PRESETS))
+    p.add_argument('--sensor', default='ideal', choices=sorted(SENSOR_PRESETS),
+                   help='sensor behaviour: ideal DVS, or indoor / dim (thresholds, '
+                   'photoreceptor lag, leak, shot noise, jitter, readout limit)')
     p.add_argument('--seconds', type=float, default=12.0)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--type', choices=('dvs', 'packet'), default='dvs',
@@ -395,7 +399,7 @@ def _print_info(report: dict) -> None:
 
 
 def simulate_to_bag(output: Path, *, preset: str = 'davis346_paper', seconds: float = 12.0,
-                    seed: int = 1, msgtype: str = 'dvs', encoding: str = 'libcaer_cmp',
+                    seed: int = 1, sensor: str = 'ideal', msgtype: str = 'dvs', encoding: str = 'libcaer_cmp',
                     topic: str = '/dvs/events', storage: str = 'sqlite3', rate_hz: float = 30.0,
                     overwrite: bool = False, progress=None) -> tuple[Path, object]:
     """Simulate a recording into a bag with ``ground_truth.yaml``; return (bag, result)."""
@@ -403,7 +407,7 @@ def simulate_to_bag(output: Path, *, preset: str = 'davis346_paper', seconds: fl
     from .core.simulator import preset as make_preset, simulate
     from .io.bag import write_event_bag
     from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
-    spec = make_preset(preset, duration_s=seconds, seed=seed)
+    spec = make_preset(preset, duration_s=seconds, seed=seed, sensor=sensor)
     result = simulate(spec, progress=progress)
     out = write_event_bag(output, result.events, topic=topic,
                           msgtype=DVS_EVENT_ARRAY if msgtype == 'dvs' else EVENT_PACKET,
@@ -411,7 +415,8 @@ def simulate_to_bag(output: Path, *, preset: str = 'davis346_paper', seconds: fl
                           overwrite=overwrite)
     b = spec.board
     truth = to_yaml(CameraInfo.from_camera(spec.camera, preset)) + (
-        f'# simulation\nsimulation:\n  preset: {preset}\n  seconds: {seconds}\n  seed: {seed}\n'
+        f'# simulation\nsimulation:\n  preset: {preset}\n  sensor: {sensor}\n'
+        f'  seconds: {seconds}\n  seed: {seed}\n'
         f'  board_cols: {b.cols}\n  board_rows: {b.rows}\n  square_size_m: {b.square_size_m}\n'
         f'  events: {len(result.events)}\n')
     atomic_write_text(out / 'ground_truth.yaml', truth, keep_backup=False)
@@ -427,7 +432,8 @@ def _simulate(args) -> int:
         bar.refresh()
     try:
         out, result = simulate_to_bag(args.output, preset=args.preset, seconds=args.seconds,
-                                      seed=args.seed, msgtype=args.type, encoding=args.encoding,
+                                      seed=args.seed, sensor=args.sensor, msgtype=args.type,
+                                      encoding=args.encoding,
                                       topic=args.topic, storage=args.storage,
                                       rate_hz=args.rate, overwrite=args.force,
                                       progress=progress)

@@ -33,7 +33,7 @@ from .events import EventBatch
 __all__ = [
     'BoardSpec', 'SensorSpec', 'MotionSpec', 'SimulationSpec', 'Trajectory', 'LinearTrajectory',
     'SimulationResult',
-    'PRESETS', 'preset', 'simulate', 'render_intensity', 'board_object_points',
+    'PRESETS', 'SENSOR_PRESETS', 'preset', 'simulate', 'render_intensity', 'board_object_points',
     'rotation_matrix',
 ]
 
@@ -84,6 +84,24 @@ class SensorSpec:
         Timestamp resolution, seconds.
     background : float
         Reflectance of the uniform scene behind the board.
+    photoreceptor_hz : float
+        Cutoff of the photoreceptor's first-order low-pass for a white (reflectance 1)
+        pixel at ``illumination`` 1; it scales with the pixel's intensity, so dark
+        pixels lag more (v2e, Hu et al. 2021: a few hundred Hz in a lit room, tens of Hz
+        in dim light). 0: no low-pass (an ideal, instantaneous pixel).
+    illumination : float
+        Scene light relative to a lit office (1): scales the photoreceptor cutoff, and
+        shot noise grows as it falls.
+    leak_rate_hz : float
+        Leak events per pixel per second (ON: the reference drifts; v2e: about 0.1 Hz).
+    shot_noise_hz : float
+        Shot-noise events per pixel per second at ``illumination`` 1, divided by the
+        illumination (v2e: about 1 Hz in dim light).
+    jitter_s : float
+        Standard deviation of Gaussian timestamp jitter, seconds.
+    max_rate_eps : float
+        Readout limit, events per second (the DAVIS346 data sheet: 12 M): events beyond
+        it wait their turn (their timestamps are delayed). 0: no limit.
     """
 
     contrast_on: float = 0.50
@@ -95,6 +113,32 @@ class SensorSpec:
     hot_pixel_rate_hz: float = 300.0
     clock_s: float = 1e-6
     background: float = 0.30
+    photoreceptor_hz: float = 0.0
+    illumination: float = 1.0
+    leak_rate_hz: float = 0.0
+    shot_noise_hz: float = 0.0
+    jitter_s: float = 0.0
+    max_rate_eps: float = 0.0
+
+
+# Sensor behaviours (``ibec3 simulate --sensor``). ``ideal`` is the idealized DVS every
+# figure before them used. ``indoor`` and ``dim`` follow v2e's (Hu et al. 2021) typical
+# values and the DAVIS346 data sheet: thresholds about 0.2-0.35 with 0.03-0.05 mismatch,
+# ON thresholds higher than OFF ones (the real DAVIS346 recording of ../shared/data has
+# 37 % ON events: c_off / (c_on + c_off) = 0.37), refractory 0.1-0.5 ms, photoreceptor
+# cutoff a few hundred Hz indoors and tens of Hz in dim light, leak 0.1 Hz, shot noise
+# up to a few Hz per pixel in the dark, 12 M events/s readout.
+SENSOR_PRESETS: dict[str, SensorSpec] = {
+    'ideal': SensorSpec(),
+    'indoor': SensorSpec(contrast_on=0.34, contrast_off=0.20, contrast_mismatch=0.04,
+                         refractory_s=100e-6, noise_rate_hz=0.5, hot_pixels=20,
+                         photoreceptor_hz=300.0, illumination=1.0, leak_rate_hz=0.1,
+                         shot_noise_hz=0.2, jitter_s=50e-6, max_rate_eps=12e6),
+    'dim': SensorSpec(contrast_on=0.34, contrast_off=0.20, contrast_mismatch=0.05,
+                      refractory_s=300e-6, noise_rate_hz=0.5, hot_pixels=20,
+                      photoreceptor_hz=300.0, illumination=0.15, leak_rate_hz=0.1,
+                      shot_noise_hz=0.2, jitter_s=200e-6, max_rate_eps=12e6),
+}
 
 
 @dataclass(frozen=True)
@@ -182,12 +226,23 @@ PRESETS: dict[str, SimulationSpec] = {
 }
 
 
-def preset(name: str, **overrides) -> SimulationSpec:
-    """Return a named preset, with fields replaced by ``overrides`` (e.g. duration_s, seed)."""
+def preset(name: str, *, sensor: str | None = None, **overrides) -> SimulationSpec:
+    """Return a named preset, with fields replaced by ``overrides`` (e.g. duration_s, seed);
+    ``sensor`` names a :data:`SENSOR_PRESETS` behaviour (default: the preset's own)."""
     try:
         spec = PRESETS[name]
     except KeyError:
         raise ValueError(f'unknown simulation preset {name!r}; choose one of {sorted(PRESETS)}')
+    if sensor is not None:
+        if sensor not in SENSOR_PRESETS:
+            raise ValueError(f'unknown sensor preset {sensor!r}; choose one of '
+                             f'{sorted(SENSOR_PRESETS)}')
+        background = spec.sensor.background
+        overrides.setdefault('sensor', replace(SENSOR_PRESETS[sensor], background=background))
+        if sensor != 'ideal':
+            # A matte print: less contrast than the ideal board's.
+            overrides.setdefault('board', replace(spec.board, black=0.10, white=0.65))
+            overrides.setdefault('name', f'{spec.name}_{sensor}')
     return replace(spec, **overrides)
 
 
@@ -541,45 +596,74 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
     last_event = np.full((H, W), -1.0)
     outline_prev = traj.outline_points(times[0])
 
+    # The photoreceptor: its output ``lp`` follows the log intensity ``log_int`` through a
+    # first-order low-pass whose cutoff scales with the intensity; ``active`` marks the
+    # pixels that have not caught up yet (they keep changing, and firing, off the board).
+    lowpass = sensor.photoreceptor_hz > 0
+    log_int = np.log(intensity)
+    lp = log_int.copy()
+    active = np.zeros((H, W), bool)
+    omega = np.float32(2 * np.pi * sensor.photoreceptor_hz * sensor.illumination)
+
     chunks_x, chunks_y, chunks_t, chunks_p = [], [], [], []
     for k in range(1, times.size):
         t_prev, t_now = times[k - 1], times[k]
         outline = traj.outline_points(t_now)
         roi = _event_roi(outline_prev, outline, W, H)
         outline_prev = outline
-        if roi is None:
+        if roi is None and not (lowpass and active.any()):
             continue
-        x0, y0, x1, y1 = roi
-        R, T = traj.pose(t_now)
-        new = render_intensity(spec, R, T, rays, roi)
-        old = intensity[y0:y1, x0:x1]
-        # Only pixels whose intensity changed can fire; work on their flat indices.
-        rr, cc = np.nonzero(new != old)
-        if rr.size:
+        if roi is not None:
+            x0, y0, x1, y1 = roi
+            R, T = traj.pose(t_now)
+            new = render_intensity(spec, R, T, rays, roi)
+            old = intensity[y0:y1, x0:x1]
+            changed = new != old
+        if lowpass:
+            if roi is not None:
+                log_int[y0:y1, x0:x1] = np.log(new)
+                active[y0:y1, x0:x1] |= changed
+            rr, cc = np.nonzero(active)
+            target = log_int[rr, cc]
+            v_old = lp[rr, cc]
+            alpha = 1 - np.exp(-omega * np.exp(target) * np.float32(t_now - t_prev))
+            v_new = v_old + alpha * (target - v_old)
+            lp[rr, cc] = v_new
+            active[rr, cc] = np.abs(target - v_new) > 1e-3
+        else:
+            # Only pixels whose intensity changed can fire; work on their flat indices.
+            rr, cc = np.nonzero(changed)
             rr = rr + y0
             cc = cc + x0
             i_new = new[rr - y0, cc - x0]
             i_old = old[rr - y0, cc - x0]
+            v_old, v_new = i_old, np.log(i_new)
+        if rr.size:
             ref = log_ref[rr, cc]
             d_on = c_on[rr, cc]
             d_off = c_off[rr, cc]
-            delta = np.log(i_new) - ref
+            delta = v_new - ref
             n_on = np.floor(delta / d_on).astype(np.int32)
             n_off = np.floor(-delta / d_off).astype(np.int32)
             fire = (n_on > 0) | (n_off > 0)
             if fire.any():
                 rr, cc = rr[fire], cc[fire]
                 n_on, n_off = n_on[fire], n_off[fire]
-                ref, i_new, i_old = ref[fire], i_new[fire], i_old[fire]
+                ref, v_old_f = ref[fire], v_old[fire]
+                v_new_f = v_new[fire] if lowpass else i_new[fire]
                 counts = np.maximum(n_on, n_off)
                 sign = np.where(n_on > 0, 1, -1).astype(np.int8)
                 step = np.where(sign > 0, d_on[fire], -d_off[fire])
                 idx = np.repeat(np.arange(rr.size), counts)
                 m = np.arange(idx.size) - np.repeat(np.cumsum(counts) - counts, counts) + 1
                 level = ref[idx] + m * step[idx]
-                denom = (i_new - i_old)[idx]
+                # Crossing times: linear in what moves linearly within a step, the
+                # photoreceptor output, or without one the intensity (exact for a
+                # box-filtered edge at constant speed); v_* hold intensities then.
+                denom = (v_new_f - v_old_f)[idx]
+                num = level - v_old_f[idx] if lowpass else np.exp(level) - v_old_f[idx]
                 safe = np.where(np.abs(denom) > 1e-12, denom, np.float32(1.0))
-                frac = np.where(np.abs(denom) > 1e-12, (np.exp(level) - i_old[idx]) / safe, 1.0)
+                frac = np.where(np.abs(denom) > 1e-12, num / safe, 1.0)
                 t_ev = t_prev + np.clip(frac, 0.0, 1.0) * (t_now - t_prev)
                 ev_r, ev_c = rr[idx], cc[idx]
                 # Refractory period: keep an event only if the pixel's previous kept event
@@ -600,7 +684,8 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
                 if t_ev.size:
                     last_event[ev_r, ev_c] = t_ev
                 log_ref[rr, cc] = ref + counts * step
-        intensity[y0:y1, x0:x1] = new
+        if roi is not None:
+            intensity[y0:y1, x0:x1] = new
         if progress is not None and k % 2000 == 0:
             progress(k / times.size)
 
@@ -619,10 +704,28 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
         hot_t.append(rng.uniform(0, spec.duration_s, n))
         hot_p.append(np.full(n, 1 if rng.uniform() < 0.5 else -1, np.int8))
 
-    x = np.concatenate(chunks_x + [noise_x] + hot_x).astype(np.uint16)
-    y = np.concatenate(chunks_y + [noise_y] + hot_y).astype(np.uint16)
-    t = np.concatenate(chunks_t + [noise_t] + hot_t)
-    p = np.concatenate(chunks_p + [noise_p] + hot_p).astype(np.int8)
+    # Leak (ON) and shot noise (either polarity, more in dim light).
+    n_leak = rng.poisson(sensor.leak_rate_hz * H * W * spec.duration_s)
+    n_shot = rng.poisson(sensor.shot_noise_hz / max(sensor.illumination, 1e-3) * H * W
+                         * spec.duration_s)
+    extra_x = [rng.integers(0, W, n_leak), rng.integers(0, W, n_shot)]
+    extra_y = [rng.integers(0, H, n_leak), rng.integers(0, H, n_shot)]
+    extra_t = [rng.uniform(0, spec.duration_s, n_leak), rng.uniform(0, spec.duration_s, n_shot)]
+    extra_p = [np.ones(n_leak, np.int8), rng.choice(np.array([-1, 1], np.int8), n_shot)]
+
+    x = np.concatenate(chunks_x + [noise_x] + hot_x + extra_x).astype(np.uint16)
+    y = np.concatenate(chunks_y + [noise_y] + hot_y + extra_y).astype(np.uint16)
+    t = np.concatenate(chunks_t + [noise_t] + hot_t + extra_t)
+    p = np.concatenate(chunks_p + [noise_p] + hot_p + extra_p).astype(np.int8)
+    if sensor.jitter_s > 0:
+        t = np.clip(t + rng.normal(0, sensor.jitter_s, t.size), 0, spec.duration_s)
+    if sensor.max_rate_eps > 0:
+        # A readout of at most max_rate events per second: each event leaves when it has
+        # happened and the one before it has left (t_out[k] = max(t[k], t_out[k-1] + 1/R)).
+        order = np.argsort(t, kind='stable')
+        x, y, t, p = x[order], y[order], t[order], p[order]
+        k = np.arange(t.size) / sensor.max_rate_eps
+        t = np.maximum.accumulate(t - k) + k
     # Sensor clock.
     ticks = np.floor(t / sensor.clock_s).astype(np.int64)
     order = np.argsort(ticks, kind='stable')

@@ -58,3 +58,59 @@ def test_sharp_iwe_has_narrow_lines_and_noise_does_not_matter_to_the_measure():
     wide = measure_quality(cv2.GaussianBlur(img, (0, 0), 4))
     assert sharp.edge_width_px < 4 < wide.edge_width_px
     assert measure_quality(img * 7).edge_width_px == pytest.approx(sharp.edge_width_px)
+
+
+def test_sensor_presets_reproduce_a_real_davis346():
+    """indoor: ON thresholds above OFF ones give the real DAVIS346 recording's 37 % ON
+    events; ideal stays symmetric."""
+    from ibec3_ros.core.simulator import preset, simulate
+    shares = {}
+    for sensor in ('ideal', 'indoor'):
+        events = simulate(preset('davis346_paper', sensor=sensor, duration_s=0.6, seed=4)).events
+        shares[sensor] = float(np.mean(events.p > 0))
+        assert np.all(np.diff(events.t) >= 0)
+    assert 0.45 < shares['ideal'] < 0.55
+    assert 0.31 < shares['indoor'] < 0.43
+    with pytest.raises(ValueError, match='sensor preset'):
+        preset('davis346_paper', sensor='bright')
+
+
+def test_photoreceptor_lag_grows_in_the_dark():
+    """A board gliding at constant speed: with the photoreceptor's low-pass, each pixel's
+    events come later than an ideal pixel's, and later still in dim light."""
+    from dataclasses import replace as dc_replace
+
+    from ibec3_ros.core.simulator import (SENSOR_PRESETS, LinearTrajectory, preset,
+                                          rotation_matrix, simulate)
+    quiet = dict(noise_rate_hz=0.0, hot_pixels=0, refractory_s=0.0)
+
+    def first_times(**sensor):
+        spec = preset('davis346_paper', duration_s=0.25, seed=2)
+        spec = dc_replace(spec, sensor=dc_replace(SENSOR_PRESETS['ideal'], **quiet, **sensor))
+        traj = LinearTrajectory(spec, rotation_matrix(0.1, -0.1, 0.3),
+                                np.array([-0.15, -0.08, 0.5]), np.array([0.25, 0.1, 0.0]))
+        ev = simulate(spec, trajectory=traj).events
+        first = np.full(346 * 260, np.inf)
+        np.minimum.at(first, ev.y.astype(int) * 346 + ev.x, ev.t)
+        return first
+    ideal = first_times()
+    indoor = first_times(photoreceptor_hz=300.0, illumination=1.0)
+    dim = first_times(photoreceptor_hz=300.0, illumination=0.15)
+    both = np.isfinite(ideal) & np.isfinite(indoor) & np.isfinite(dim)
+    lag_indoor = np.median(indoor[both] - ideal[both])
+    lag_dim = np.median(dim[both] - ideal[both])
+    assert 0.0 < lag_indoor < lag_dim < 0.05, (lag_indoor, lag_dim)
+
+
+def test_readout_limit_and_jitter():
+    from dataclasses import replace as dc_replace
+
+    from ibec3_ros.core.simulator import SENSOR_PRESETS, preset, simulate
+    spec = preset('davis346_paper', duration_s=0.3, seed=5)
+    limited = dc_replace(spec, sensor=dc_replace(SENSOR_PRESETS['ideal'], max_rate_eps=2e6,
+                                                 jitter_s=1e-4))
+    ev = simulate(limited).events
+    assert np.all(np.diff(ev.t) >= 0)
+    # No millisecond holds more than the readout lets through (plus one clock tick).
+    per_ms = np.bincount((ev.t * 1e3).astype(int))
+    assert per_ms.max() <= 2e6 * 1e-3 + 2
