@@ -399,7 +399,8 @@ def _print_info(report: dict) -> None:
 
 
 def simulate_to_bag(output: Path, *, preset: str = 'davis346_paper', seconds: float = 12.0,
-                    seed: int = 1, sensor: str = 'ideal', msgtype: str = 'dvs', encoding: str = 'libcaer_cmp',
+                    seed: int = 1, sensor: str = 'ideal', msgtype: str = 'dvs',
+                    encoding: str = 'libcaer_cmp',
                     topic: str = '/dvs/events', storage: str = 'sqlite3', rate_hz: float = 30.0,
                     overwrite: bool = False, progress=None) -> tuple[Path, object]:
     """Simulate a recording into a bag with ``ground_truth.yaml``; return (bag, result)."""
