@@ -17,8 +17,14 @@ demo: setup
 test: setup
 	$(PY) -m pytest test
 
+# make bench: every section; make bench accuracy flashing: those sections only.
+BENCH_SECTIONS := accuracy speed decoders offline node live overload flashing
 bench: setup
-	$(PY) -m benchmarks.run
+	$(PY) -m benchmarks.run $(filter $(BENCH_SECTIONS),$(MAKECMDGOALS))
+ifneq ($(filter bench,$(MAKECMDGOALS)),)
+$(BENCH_SECTIONS):
+	@:
+endif
 
 # Statement coverage of every module, across the processes the tests start (nodes,
 # helpers, workers), and every except branch reached (scripts/coverage_check.py).
