@@ -93,19 +93,33 @@ def recording_kind(path: str | Path) -> str:
                          f'{head[:16]!r}); supported inputs: {supported_kinds_text()}')
 
 
+_TEXT = frozenset(range(0x20, 0x7F)) | {0x09, 0x0D}
+
+
 def _header_lines(data: bytes | np.ndarray, marker: bytes, path: Path | str = 'the file'
                   ) -> tuple[list[str], int]:
-    """Lines that start with ``marker`` at the start of ``data``, and where they end."""
+    """Lines that start with ``marker`` at the start of ``data``, and where they end.
+
+    A header line is text (printable ASCII) up to its end of line. Binary data may begin
+    with the marker byte too (a DAVIS address whose top byte is 0x23, '#'): a "line" with
+    bytes that are not text is where the data begins.
+    """
     pos = 0
     lines = []
     view = memoryview(data)
     while pos < len(view) and bytes(view[pos:pos + 1]) == marker:
-        end = bytes(view[pos:pos + 4096]).find(b'\n')
+        chunk = bytes(view[pos:pos + 4096])
+        end = chunk.find(b'\n')
+        line = chunk if end < 0 else chunk[:end]
+        if not set(line) <= _TEXT:
+            break
         if end < 0:
             raise RecordingError(f'{path}: a header line longer than 4096 bytes or without an '
                                  'end of line (a damaged file?)')
-        lines.append(bytes(view[pos:pos + end]).decode('latin-1').rstrip('\r'))
+        lines.append(line.decode('ascii').rstrip('\r'))
         pos += end + 1
+        if lines[-1] == '% end':    # Prophesee's last header line: data follows
+            break
     return lines, pos
 
 

@@ -218,3 +218,12 @@ def test_shared_dvs128_recordings(shared_data):
     assert all(0.1 <= s.duration_s <= 0.8 for s in summaries)
     x, y, _, p, _ = read_all(files[0])
     assert x.max() <= 127 and y.max() <= 127 and 0.2 < p.mean() < 0.5
+
+
+def test_aedat2_data_that_begins_with_a_hash_byte(tmp_path):
+    """A DAVIS address with y = 140 has 0x23 ('#') as its first byte: data, not header."""
+    address = (140 << 22) | (7 << 12) | (1 << 11)
+    path = write_aedat2(tmp_path / 'hash.aedat', [address, address], [5, 9],
+                        header=['# AEChip: eu.seebetter.ini.chips.davis.DAVIS240C'])
+    x, y, t_ns, p, size = read_all(path)
+    assert list(x) == [7, 7] and list(y) == [179 - 140] * 2 and list(t_ns) == [5000, 9000]
