@@ -96,13 +96,14 @@ def recording_kind(path: str | Path) -> str:
 _TEXT = frozenset(range(0x20, 0x7F)) | {0x09, 0x0D}
 
 
-def _header_lines(data: bytes | np.ndarray, marker: bytes, path: Path | str = 'the file'
-                  ) -> tuple[list[str], int]:
+def _header_lines(data: bytes | np.ndarray, marker: bytes, path: Path | str = 'the file',
+                  *, crlf: bool = False) -> tuple[list[str], int]:
     """Lines that start with ``marker`` at the start of ``data``, and where they end.
 
-    A header line is text (printable ASCII) up to its end of line. Binary data may begin
-    with the marker byte too (a DAVIS address whose top byte is 0x23, '#'): a "line" with
-    bytes that are not text is where the data begins.
+    A header line is text (printable ASCII) up to its end of line (``crlf``: "\\r\\n", as
+    jAER writes them). Binary data may begin with the marker byte too (a DAVIS address
+    whose top byte is 0x23, '#'): a "line" that is not text, or (``crlf``) ends without
+    "\\r", is where the data begins.
     """
     pos = 0
     lines = []
@@ -111,7 +112,7 @@ def _header_lines(data: bytes | np.ndarray, marker: bytes, path: Path | str = 't
         chunk = bytes(view[pos:pos + 4096])
         end = chunk.find(b'\n')
         line = chunk if end < 0 else chunk[:end]
-        if not set(line) <= _TEXT:
+        if not set(line) <= _TEXT or (crlf and end >= 0 and not line.endswith(b'\r')):
             break
         if end < 0:
             raise RecordingError(f'{path}: a header line longer than 4096 bytes or without an '
@@ -146,7 +147,7 @@ def _aedat2_layout(header: list[str], address: np.ndarray) -> tuple[str, int, in
 
 def _iter_aedat2(path: Path, chunk: int) -> Iterator[EventBatch]:
     raw = np.memmap(path, np.uint8, 'r')
-    header, start = _header_lines(raw, b'#', path)
+    header, start = _header_lines(raw, b'#', path, crlf=True)
     if not header or not header[0].startswith('#!AER-DAT2'):
         raise RecordingError(f'{path}: not an AER-DAT2.0 file')
     n = (len(raw) - start) // 8

@@ -227,3 +227,13 @@ def test_aedat2_data_that_begins_with_a_hash_byte(tmp_path):
                         header=['# AEChip: eu.seebetter.ini.chips.davis.DAVIS240C'])
     x, y, t_ns, p, size = read_all(path)
     assert list(x) == [7, 7] and list(y) == [179 - 140] * 2 and list(t_ns) == [5000, 9000]
+
+
+def test_aedat2_data_that_looks_like_a_header_line(tmp_path):
+    """y = 140, x = 160: the address's bytes are '#', '\\n': no jAER header line (those end
+    in '\\r\\n')."""
+    first = (140 << 22) | (160 << 12)
+    path = write_aedat2(tmp_path / 'nl.aedat', [first, 0], [0, 1],
+                        header=['# AEChip: eu.seebetter.ini.chips.davis.DAVIS240C'])
+    x, y, t_ns, _, _ = read_all(path)
+    assert list(x) == [160, 0] and list(y) == [39, 179] and list(t_ns) == [0, 1000]
