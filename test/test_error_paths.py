@@ -407,3 +407,68 @@ def test_demo_stops_a_process_that_ignores_sigint():
     start = time.monotonic()
     _stop(proc, timeout=0.5)
     assert proc.poll() is not None and time.monotonic() - start < 5
+
+
+def test_a_non_number_for_a_rate_is_an_argument_error(capsys):
+    from ibec3_ros.cli import main
+    with pytest.raises(SystemExit) as err:
+        main(['play', 'x', '--rate', 'fast'])
+    assert err.value.code == 2 and "expected a number, got 'fast'" in capsys.readouterr().err
+
+
+def test_a_reduced_fit_opencv_cannot_compute_is_skipped(monkeypatch):
+    """The fewer-terms refits and the held-out folds of a folding model: an OpenCV failure
+    drops that candidate (an infinite held-out error), not the calibration."""
+    import cv2
+    from core.test_calibration import centre_only_views
+    from ibec3_ros.core import calibration
+    from ibec3_ros.core.camera import CameraModel
+    truth = CameraModel(346, 260, np.array([[150., 0, 173], [0, 150, 130], [0, 0, 1]]),
+                        np.array([0.02, -0.01, 0.005, -0.002]), 'equidistant')
+    views, obj = centre_only_views(truth)
+    real = calibration._calibrate_once
+
+    def failing(object_points, image_points, size, model, fixed, initial):
+        if fixed:
+            raise cv2.error('no convergence')
+        return real(object_points, image_points, size, model, fixed, initial)
+    monkeypatch.setattr(calibration, '_calibrate_once', failing)
+    result = calibration.calibrate(views, obj, (346, 260), model='plumb_bob')
+    assert result.fixed_terms == () and result.valid_fraction < 0.999   # the best there is
+    assert calibration.held_out_rms(obj, views, (346, 260), 'plumb_bob', ('k3',)) == \
+        float('inf')
+
+
+def test_unreadable_and_not_quite_recordings(tmp_path, monkeypatch):
+    import socket
+
+    from ibec3_ros.errors import DecodeError, RecordingError
+    from ibec3_ros.io import recordings
+    sock_path = tmp_path / 'events.sock'
+    server = socket.socket(socket.AF_UNIX)
+    server.bind(str(sock_path))
+    try:
+        with pytest.raises(RecordingError, match='cannot read'):
+            recordings.recording_kind(sock_path)
+    finally:
+        server.close()
+    long_line = tmp_path / 'long.raw'
+    long_line.write_bytes(b'% ' + b'x' * 5000)
+    with pytest.raises(RecordingError, match='not a recording of a supported kind'):
+        recordings.recording_kind(long_line)
+    raw = tmp_path / 'rec.raw'
+    raw.write_bytes(b'% evt 3.0\n% geometry 640x480\n% end\n' + bytes(64))
+
+    def broken(self, payload, **kw):
+        raise DecodeError('evt3 time beyond int64')
+    monkeypatch.setattr(recordings.Evt3Decoder, 'decode', broken)
+    with pytest.raises(RecordingError, match='rec.raw: evt3 time beyond int64'):
+        list(recordings.iter_recording(raw))
+
+
+def test_a_pattern_page_of_an_impossible_board_or_rate():
+    from ibec3_ros.pattern import pattern_html
+    with pytest.raises(ValueError, match='2x2'):
+        pattern_html(cols=1, rows=5, rate_hz=30)
+    with pytest.raises(ValueError, match='rate'):
+        pattern_html(cols=9, rows=6, rate_hz=120)
