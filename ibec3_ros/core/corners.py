@@ -48,6 +48,7 @@ from .camera import CameraModel
 __all__ = [
     'CornerParams', 'BoardDetection', 'DetectionResult', 'detect_board', 'object_points',
     'outer_corners', 'warn_if_square', 'refine_corners', 'homography_residual', 'order_grid',
+    'spacing_stats',
 ]
 
 
@@ -456,7 +457,7 @@ def _detrended_cv(lengths: np.ndarray) -> np.ndarray:
     return np.sqrt((resid * resid).sum(-1) / (n - 2)) / lengths.mean(-1)
 
 
-def _spacing_stats(grid: np.ndarray, detrend: bool = True) -> tuple[float, float, float]:
+def spacing_stats(grid: np.ndarray, detrend: bool = True) -> tuple[float, float, float]:
     """(mean spacing, largest std/mean over rows and columns, mean |cos|) of a grid."""
     d_row = np.hypot(*np.moveaxis(np.diff(grid, axis=1), -1, 0))   # (rows, cols-1)
     d_col = np.hypot(*np.moveaxis(np.diff(grid, axis=0), -1, 0))   # (rows-1, cols)
@@ -746,7 +747,7 @@ def detect_board(
         lattice = np.stack([i0 + c_idx, j0 + r_idx], -1)
     grid = cv2.perspectiveTransform(lattice.reshape(-1, 1, 2).astype(np.float64), H
                                     ).reshape(rows, cols, 2)
-    spacing, _, _ = _spacing_stats(grid)
+    spacing, _, _ = spacing_stats(grid)
     if not np.isfinite(spacing) or spacing < params.min_spacing_px:
         return fail('board_too_small')
     # Grid model and snapping (paper), against the refined X-junction candidates.
@@ -767,7 +768,7 @@ def detect_board(
               & (whole[..., 1] >= margin) & (whole[..., 1] <= full_h - 1 - margin))
     if not inside.all():
         return fail('grid_incomplete')
-    spacing, spacing_cv, mean_cos = _spacing_stats(grid, params.detrend_spacing)
+    spacing, spacing_cv, mean_cos = spacing_stats(grid, params.detrend_spacing)
     if spacing_cv > params.tau_spacing:
         return fail('spacing_irregular')
     if mean_cos > params.tau_orthogonality:

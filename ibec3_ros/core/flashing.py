@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .corners import BoardDetection, homography_residual, order_grid, refine_corners
+from .corners import (BoardDetection, homography_residual, order_grid, refine_corners,
+                      spacing_stats)
 
 __all__ = ['FlashPeriod', 'flash_period', 'flash_image', 'FlashDetection',
            'detect_flashing_board', 'MIN_PERIODICITY']
@@ -209,10 +210,7 @@ def detect_flashing_board(counts: np.ndarray, cols: int, rows: int, *,
     # Pixel centres: pixel k of the original covers [k - 0.5, k + 0.5).
     pts = (corners.reshape(-1, 2).astype(np.float64) + 0.5) / up - 0.5
     grid = pts.reshape(rows, cols, 2)
-    spacing_cols = np.hypot(*(grid[:, 1:] - grid[:, :-1]).reshape(-1, 2).T)
-    spacing_rows = np.hypot(*(grid[1:] - grid[:-1]).reshape(-1, 2).T)
-    spacings = np.concatenate([spacing_cols, spacing_rows])
-    spacing = float(spacings.mean())
+    spacing = spacing_stats(grid, detrend=False)[0]
     if refine and spacing >= 4.0:
         smooth = cv2.GaussianBlur(counts, (0, 0), 0.7)
         refined, symmetry = refine_corners(smooth, pts, 0.4 * spacing, symmetric=True)
@@ -227,13 +225,10 @@ def detect_flashing_board(counts: np.ndarray, cols: int, rows: int, *,
     ordered = order_grid(grid)
     col_dir = np.mean(ordered[:, 1:] - ordered[:, :-1], axis=(0, 1))
     row_dir = np.mean(ordered[1:] - ordered[:-1], axis=(0, 1))
-    rows_cv = [np.std(s) / np.mean(s) for s in (np.hypot(*np.moveaxis(
-        ordered[:, 1:] - ordered[:, :-1], -1, 0)), np.hypot(*np.moveaxis(
-            ordered[1:] - ordered[:-1], -1, 0)))]
-    cos = abs(float(col_dir @ row_dir)) / (np.hypot(*col_dir) * np.hypot(*row_dir))
+    spacing, spacing_cv, mean_cos = spacing_stats(ordered, detrend=False)
     detection = BoardDetection(
         corners=ordered.reshape(-1, 2), cols=cols, rows=rows, spacing_px=spacing,
-        spacing_cv=float(max(rows_cv)), mean_abs_cos=cos,
+        spacing_cv=spacing_cv, mean_abs_cos=mean_cos,
         homography_residual_px=homography_residual(ordered, None), snapped_fraction=1.0,
         col_direction=col_dir / np.hypot(*col_dir), row_direction=row_dir / np.hypot(*row_dir))
     return FlashDetection(detection, None, contrast, picture)
