@@ -52,6 +52,10 @@ class BoardSpec:
         White border around the squares, metres.
     black, white : float
         Reflectances of the black squares and of the paper, in (0, 1].
+    hand : bool
+        A hand holds the card by its left edge: the thumb lies over the margin and part
+        of the outer column of squares, palm and arm reach out of the card (skin
+        reflectance 0.45; they move with the board).
     """
 
     cols: int = 8
@@ -60,6 +64,20 @@ class BoardSpec:
     margin_m: float = 0.025
     black: float = 0.12
     white: float = 0.80
+    hand: bool = False
+
+
+_SKIN = 0.45
+_ARM_M = 0.15          # how far palm and arm reach out of the card, metres
+
+
+def _hand_boxes(board: BoardSpec) -> list[tuple[float, float, float, float]]:
+    """(u0, u1, v0, v1) boxes of the thumb and of palm and arm, board coordinates."""
+    s, m = board.square_size_m, board.margin_m
+    edge = -s - m
+    middle = 0.5 * (board.rows - 1) * s
+    return [(edge - 0.005, edge + m + 0.6 * s, middle - 0.011, middle + 0.011),
+            (edge - _ARM_M, edge, middle - 0.045, middle + 0.045)]
 
 
 @dataclass(frozen=True)
@@ -240,8 +258,9 @@ def preset(name: str, *, sensor: str | None = None, **overrides) -> SimulationSp
         background = spec.sensor.background
         overrides.setdefault('sensor', replace(SENSOR_PRESETS[sensor], background=background))
         if sensor != 'ideal':
-            # A matte print: less contrast than the ideal board's.
-            overrides.setdefault('board', replace(spec.board, black=0.10, white=0.65))
+            # A matte print (less contrast than the ideal board's), held by hand.
+            overrides.setdefault('board', replace(spec.board, black=0.10, white=0.65,
+                                                  hand=True))
             overrides.setdefault('name', f'{spec.name}_{sensor}')
     return replace(spec, **overrides)
 
@@ -290,7 +309,7 @@ class _TrajectoryBase:
         """Image points along the outline of the whole card (for render bounds), (M, 2)."""
         b = self.spec.board
         s = b.square_size_m
-        u0, u1 = -s - b.margin_m, b.cols * s + b.margin_m
+        u0, u1 = -s - b.margin_m - (_ARM_M if b.hand else 0.0), b.cols * s + b.margin_m
         v0, v1 = -s - b.margin_m, b.rows * s + b.margin_m
         k = np.linspace(0, 1, 9)
         border = np.concatenate([
@@ -439,7 +458,14 @@ def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndar
     amp = 0.5 * (board.white - board.black)
     # The (0, 0) corner has a black square at its top left: sign flips with the wave.
     paper = inside_pattern * (mid - amp * checker) + (1 - inside_pattern) * board.white
-    return inside_card * paper + (1 - inside_card) * background
+    scene = inside_card * paper + (1 - inside_card) * background
+    if board.hand:
+        hand = np.zeros_like(scene)
+        for a, b, c, d in _hand_boxes(board):
+            hand = np.maximum(hand, _box_filtered_interval(u, wu, a, b)
+                              * _box_filtered_interval(v, wv, c, d))
+        scene = hand * _SKIN + (1 - hand) * scene
+    return scene
 
 
 def render_intensity(spec: SimulationSpec, R: np.ndarray, T: np.ndarray,

@@ -114,3 +114,26 @@ def test_readout_limit_and_jitter():
     # No millisecond holds more than the readout lets through (plus one clock tick).
     per_ms = np.bincount((ev.t * 1e3).astype(int))
     assert per_ms.max() <= 2e6 * 1e-3 + 2
+
+
+def test_a_hand_holds_the_board():
+    """The indoor board is held: skin over the margin and some outer squares, an arm off
+    the card, moving with it; inner corners away from the thumb stay as they were."""
+    from dataclasses import replace as dc_replace
+
+    from ibec3_ros.core.simulator import Trajectory, preset, render_intensity
+    held = preset('davis346_paper', sensor='indoor', duration_s=1.0, seed=1)
+    assert held.board.hand
+    bare = dc_replace(held, board=dc_replace(held.board, hand=False))
+    traj = Trajectory(held, np.random.default_rng(1))
+    R, T = traj.pose(0.7)
+    a, b = render_intensity(held, R, T), render_intensity(bare, R, T)
+    changed = np.abs(a - b) > 0.05
+    assert 300 < changed.sum() < 0.25 * changed.size
+    skin = np.isclose(a[changed], 0.45, atol=0.02).mean()
+    assert skin > 0.5
+    corners = traj.project_corners(0.7)
+    far = corners[np.argsort(-np.hypot(*(corners - corners[0]).T))[:10]]
+    inside = (far >= 0).all(1) & (far[:, 0] < 346) & (far[:, 1] < 260)
+    xi, yi = far[inside].round().astype(int).T
+    assert not changed[yi, xi].any()
