@@ -38,6 +38,15 @@ os.environ.setdefault('PYTHONUNBUFFERED', '1')
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 
+if ROOT.name == 'mutants':
+    # make mutation (mutmut runs a copy of the tree in mutants/): a mutant is killed by the first failing example; shrinking it (many
+    # more runs) only makes the report nicer, and would take most of the hour.
+    from hypothesis import Phase, settings
+    settings.register_profile('mutation', phases=[Phase.explicit, Phase.reuse,
+                                                  Phase.generate], deadline=None)
+    settings.load_profile('mutation')
+
+
 class Proc:
     """A child process whose output is collected line by line."""
 
