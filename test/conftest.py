@@ -39,8 +39,8 @@ os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 
 if ROOT.name == 'mutants':
-    # make mutation (mutmut runs a copy of the tree in mutants/): a mutant is killed by the first failing example; shrinking it (many
-    # more runs) only makes the report nicer, and would take most of the hour.
+    # make mutation (mutmut runs a copy of the tree in mutants/): the first failing
+    # example kills a mutant; shrinking it (many more runs) would take most of the hour.
     from hypothesis import Phase, settings
     settings.register_profile('mutation', phases=[Phase.explicit, Phase.reuse,
                                                   Phase.generate], deadline=None)
