@@ -214,3 +214,23 @@ def check_calibration_archive(path: Path, yaml_path: Path | None = None) -> dict
     if yaml_path is not None:
         assert files['ost.yaml'] == Path(yaml_path).read_bytes()
     return summary
+
+
+def centre_only_views(camera, n=25, noise=0.15, seed=0):
+    """Synthetic corners of an 8x6 board (3 cm squares) that never reach the image's
+    periphery (a wide lens, a board kept central): (views, object points)."""
+    import numpy as np
+
+    from ibec3_ros.core.corners import object_points
+    from ibec3_ros.core.simulator import rotation_matrix
+    rng = np.random.default_rng(seed)
+    obj = object_points(8, 6, 0.03)
+    views = []
+    while len(views) < n:
+        R = rotation_matrix(*np.radians(rng.uniform(-25, 25, 3)))
+        T = np.array([rng.uniform(-0.08, 0.08), rng.uniform(-0.06, 0.06),
+                      rng.uniform(0.5, 0.7)]) - R @ np.array([0.105, 0.075, 0])
+        pts = camera.project(obj @ R.T + T)
+        if pts.min() >= 0 and pts[:, 0].max() < camera.width and pts[:, 1].max() < camera.height:
+            views.append(pts + rng.normal(0, noise, pts.shape))
+    return views, obj

@@ -420,7 +420,7 @@ def test_a_reduced_fit_opencv_cannot_compute_is_skipped(monkeypatch):
     """The fewer-terms refits and the held-out folds of a folding model: an OpenCV failure
     drops that candidate (an infinite held-out error), not the calibration."""
     import cv2
-    from core.test_calibration import centre_only_views
+    from conftest import centre_only_views
     from ibec3_ros.core import calibration
     from ibec3_ros.core.camera import CameraModel
     truth = CameraModel(346, 260, np.array([[150., 0, 173], [0, 150, 130], [0, 0, 1]]),

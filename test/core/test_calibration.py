@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from conftest import centre_only_views
 from ibec3_ros.core.calibration import (MIN_ORIENTATION_DIVERSITY, calibrate,
                                         orientation_diversity)
 from ibec3_ros.core.camera import CameraModel, ray_error
@@ -141,21 +142,6 @@ def test_camera_info_written_atomically_with_backup(tmp_path):
 def test_bad_camera_info_is_a_clear_error(text, match):
     with pytest.raises(CameraInfoError, match=match):
         from_yaml(text)
-
-
-def centre_only_views(camera, n=25, noise=0.15, seed=0):
-    """Views that never reach the image's periphery (a wide lens, a board kept central)."""
-    rng = np.random.default_rng(seed)
-    obj = object_points(8, 6, 0.03)
-    views = []
-    while len(views) < n:
-        R = rotation_matrix(*np.radians(rng.uniform(-25, 25, 3)))
-        T = np.array([rng.uniform(-0.08, 0.08), rng.uniform(-0.06, 0.06),
-                      rng.uniform(0.5, 0.7)]) - R @ np.array([0.105, 0.075, 0])
-        pts = camera.project(obj @ R.T + T)
-        if pts.min() >= 0 and pts[:, 0].max() < camera.width and pts[:, 1].max() < camera.height:
-            views.append(pts + rng.normal(0, noise, pts.shape))
-    return views, obj
 
 
 def test_valid_fraction_of_folding_and_sane_models():
