@@ -76,3 +76,10 @@ def test_projection_matrix_keeps_only_valid_pixels(model):
     assert np.mean(out[2:-2, 2:-2] > 250) > 0.99     # nothing from outside the sensor
     assert P[0, 0] > 0.5 * K[0, 0] and P[1, 1] > 0.5 * K[1, 1]
     assert abs(P[0, 2] - 173) < 40 and abs(P[1, 2] - 130) < 40
+    # What camera_calibration writes: the documented OpenCV call for each model.
+    if model == 'equidistant':
+        expected = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(
+            K, D.reshape(4, 1), (346, 260), np.eye(3), balance=0.0)
+    else:
+        expected = cv2.getOptimalNewCameraMatrix(K, D, (346, 260), 0.0, (346, 260))[0]
+    assert np.allclose(P[:, :3], expected) and not np.allclose(P[:, :3], K)
