@@ -25,7 +25,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 HELPERS = Path(__file__).resolve().parent / 'helpers'
-SHARED_DATA = Path(os.environ.get('IBEC3_SHARED_DATA', ROOT.parent / 'shared' / 'data'))
+# Beside the repository; under make mutation the tree is a copy in mutants/, one deeper.
+SHARED_DATA = Path(os.environ.get('IBEC3_SHARED_DATA', (
+    ROOT.parent.parent if ROOT.name == 'mutants' else ROOT.parent) / 'shared' / 'data'))
 
 _SESSION_HOME = tempfile.mkdtemp(prefix='ibec3-test-ros-home-')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
