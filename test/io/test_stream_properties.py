@@ -271,3 +271,21 @@ def test_reference_raises_only_its_documented_error():
     """The reference itself refuses only with RefError (keeps the comparisons honest)."""
     with pytest.raises(RefError):
         REFERENCES['evt3']().decode(b'\x00', 0, 10, 10)
+
+
+@pytest.mark.parametrize('seqs,lost,resets', [
+    ((1, 2, 4), 1, 0),                        # one packet lost: the smallest gap
+    ((7, 8, 9, 10), 0, 0),                    # consecutive
+    ((1, 1 + 100_001), 100_000, 0),           # the largest gap still counted as losses
+    ((1, 1 + 100_002), 0, 1),                 # beyond it: the driver restarted
+    ((5, 5), 0, 1),                           # the same seq again: a restart
+    ((10, 11, 3), 0, 1),                      # back: a restart
+])
+def test_lost_packets_and_restarts_at_their_boundaries(seqs, lost, resets):
+    rng = np.random.default_rng(8)
+    for split in (1, len(seqs)):              # one call, and message by message
+        dec = EventStreamDecoder(EVENT_PACKET)
+        msgs = [_packet(rng, 'mono', s) for s in seqs]
+        for k in range(0, len(msgs), split):
+            dec.decode_many(msgs[k:k + split])
+        assert (dec.counters.lost_packets, dec.counters.seq_resets) == (lost, resets), split
