@@ -153,7 +153,6 @@ def _iter_aedat2(path: Path, chunk: int) -> Iterator[EventBatch]:
     n = (len(raw) - start) // 8
     words = np.ndarray((n, 2), '>u4', raw, start)
     layout, width, height = _aedat2_layout(header, words[:min(n, 1 << 20), 0])
-    t0_ns = None
     wraps = 0
     last = None
     for lo in range(0, n, chunk):
@@ -177,21 +176,21 @@ def _iter_aedat2(path: Path, chunk: int) -> Iterator[EventBatch]:
             on = ((a >> 11) & 1).astype(bool)
         t_ns = t_us[keep] * 1000
         inside = (x < width) & (y >= 0) & (y < height)
-        batch = _batch(x[inside], y[inside], t_ns[inside], on[inside], width, height, t0_ns)
+        batch = _batch(x[inside], y[inside], t_ns[inside], on[inside], width, height)
         if batch is not None:
-            t0_ns = batch.t0_ns
             yield batch
 
 
-def _batch(x, y, t_ns, on, width, height, t0_ns) -> EventBatch | None:
-    """An EventBatch of one chunk, sorted by time when it is not (a stable sort)."""
+def _batch(x, y, t_ns, on, width, height) -> EventBatch | None:
+    """An EventBatch of one chunk (times from its first event), sorted by time when it is
+    not (a stable sort)."""
     if not len(t_ns):
         return None
     if np.any(np.diff(t_ns) < 0):
         order = np.argsort(t_ns, kind='stable')
         x, y, t_ns, on = x[order], y[order], t_ns[order], on[order]
     return EventBatch.from_arrays(x, y, t_ns, on, width=width, height=height,
-                                  t0_ns=int(t_ns[0]) if t0_ns is None else t0_ns, check=False)
+                                  check=False)
 
 
 # ----------------------------------------------------------------------------- AEDAT4
@@ -212,33 +211,31 @@ def _iter_aedat4(path: Path, chunk: int) -> Iterator[EventBatch]:
                                  f'{", ".join(s.get("type", "?") for s in streams.values())})')
         sid = events[0]
         width, height = int(streams[sid]['width']), int(streams[sid]['height'])
-        parts, count, t0_ns = [], 0, None
+        parts, count = [], 0
         for packet in decoder:
             if packet.get('stream_id') != sid or 'events' not in packet:
                 continue
             parts.append(packet['events'])
             count += len(packet['events'])
             if count >= chunk:
-                batch = _aedat4_batch(parts, width, height, t0_ns)
-                t0_ns = batch.t0_ns if batch is not None else t0_ns
+                batch = _aedat4_batch(parts, width, height)
                 parts, count = [], 0
                 if batch is not None:
                     yield batch
     except RuntimeError as err:   # the decoder's error for damaged files
         raise RecordingError(f'{path}: damaged AEDAT4 file: {err}') from err
-    batch = _aedat4_batch(parts, width, height, t0_ns)
+    batch = _aedat4_batch(parts, width, height)
     if batch is not None:
         yield batch
 
 
-def _aedat4_batch(parts, width, height, t0_ns) -> EventBatch | None:
+def _aedat4_batch(parts, width, height) -> EventBatch | None:
     if not parts:
         return None
     ev = np.concatenate(parts)
     inside = (ev['x'] < width) & (ev['y'] < height)
     ev = ev[inside]
-    return _batch(ev['x'], ev['y'], ev['t'].astype(np.int64) * 1000, ev['on'], width, height,
-                  t0_ns)
+    return _batch(ev['x'], ev['y'], ev['t'].astype(np.int64) * 1000, ev['on'], width, height)
 
 
 # ----------------------------------------------------------------------------- Prophesee
@@ -274,7 +271,6 @@ def _iter_evt3(path: Path, chunk: int, width: int, height: int) -> Iterator[Even
         raise RecordingError(f'{path}: the header gives no sensor size; set sensor_width '
                              'and sensor_height')
     decoder = Evt3Decoder()
-    t0_ns = None
     step = 2 * chunk
     stop = start + (len(raw) - start) // 2 * 2
     for lo in range(start, stop, step):
@@ -283,9 +279,8 @@ def _iter_evt3(path: Path, chunk: int, width: int, height: int) -> Iterator[Even
                                 height=height)
         except DecodeError as err:
             raise RecordingError(f'{path}: {err}') from err
-        batch = _batch(ev.x, ev.y, ev.t_ns, ev.polarity, width, height, t0_ns)
+        batch = _batch(ev.x, ev.y, ev.t_ns, ev.polarity, width, height)
         if batch is not None:
-            t0_ns = batch.t0_ns
             yield batch
 
 
@@ -319,7 +314,6 @@ def _iter_hdf5(path: Path, chunk: int, width: int, height: int) -> Iterator[Even
             width, height = width or xm + 1, height or ym + 1
         seconds = np.issubdtype(t.dtype, np.floating)
         offset_us = int(np.asarray(f['t_offset'])) if 't_offset' in f else 0
-        t0_ns = None
         for lo in range(0, n, chunk):
             tt = t[lo:lo + chunk]
             t_ns = (np.round(tt * 1e9).astype(np.int64) if seconds
@@ -328,10 +322,8 @@ def _iter_hdf5(path: Path, chunk: int, width: int, height: int) -> Iterator[Even
             yy = y[lo:lo + chunk].astype(np.int64)
             inside = (xx >= 0) & (xx < width) & (yy >= 0) & (yy < height)
             on = p[lo:lo + chunk] > 0
-            batch = _batch(xx[inside], yy[inside], t_ns[inside], on[inside], width, height,
-                           t0_ns)
+            batch = _batch(xx[inside], yy[inside], t_ns[inside], on[inside], width, height)
             if batch is not None:
-                t0_ns = batch.t0_ns
                 yield batch
 
 
