@@ -163,7 +163,8 @@ def bench_accuracy() -> dict:
 # Lens x sensor rows of the sensor table (the issue's: every sensor on the paper's lens,
 # indoor on the others, ideal beside them).
 SENSOR_ROWS = (('davis346_paper', 'plumb_bob', 'ideal'), ('davis346_paper', 'plumb_bob', 'indoor'),
-               ('davis346_paper', 'plumb_bob', 'dim'), ('davis346_narrow', 'plumb_bob', 'indoor'),
+               ('davis346_paper', 'plumb_bob', 'dim'), ('davis346_paper', 'plumb_bob', 'flicker'),
+               ('davis346_narrow', 'plumb_bob', 'indoor'),
                ('davis346_fisheye', 'equidistant', 'ideal'),
                ('davis346_fisheye', 'equidistant', 'indoor'))
 

@@ -271,6 +271,9 @@ def _calibrate(args) -> int:
     print(f'{summary["windows"]} windows, {summary["accepted"]} accepted, '
           f'{summary["views"]} views kept, {summary["views_used"]} used '
           f'({summary["views_dropped"]} outliers dropped) in {run.seconds:.1f} s')
+    if summary['flicker']['windows']:
+        print(f'lamp flicker in {summary["flicker"]["windows"]} windows: '
+              f'{summary["flicker"]["events_removed"]} events removed')
     if not coverage.ready:
         print(f'warning: coverage incomplete: {coverage.missing}')
     print(f'RMS reprojection error {result.rms_px:.3f} px')

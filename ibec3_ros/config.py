@@ -131,6 +131,9 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
        'board flashing on a screen), or auto (decided per window: a still target with a '
        'periodic event rate is flashing).', choices=('auto', 'moving', 'flashing'),
        runtime=True),
+    _P('flicker_filter', str, 'auto: find the events of a lamp flickering at 100 or 120 Hz '
+       'in each window (pixels firing at one phase of every period) and remove them; off: '
+       'keep every event.', choices=('auto', 'off'), runtime=True),
     _P('flash_min_contrast', float, 'Flashing: smallest (toggling - still) / toggling ratio '
        'of the squares\' event counts.', 0.0, 1.0, runtime=True),
     _P('window_s', float, 'Duration of one event window, seconds.', 0.005, 2.0),
@@ -246,6 +249,7 @@ class Ibec3Config:
     board_rows: int
     square_size_m: float
     target_motion: str
+    flicker_filter: str
     flash_min_contrast: float
     window_s: float
     window_overlap: float

@@ -455,7 +455,9 @@ class LiveFeeder:
             values += [('sensor', f'{session.width}x{session.height}'),
                        ('windows_processed', str(st.windows_processed)),
                        ('windows_accepted', str(st.windows_accepted)),
-                       ('views_kept', str(cov.views))]
+                       ('views_kept', str(cov.views)),
+                       ('flicker_windows', str(st.flicker_windows)),
+                       ('flicker_events_removed', str(st.flicker_events_removed))]
             values += [(f'rejected.{reason}', str(n)) for reason, n in
                        sorted(st.rejections.items())]
             values += [(f'coverage.{name}', f'{v:.2f}') for name, v in cov.as_dict().items()]

@@ -42,14 +42,17 @@ def coverage_note(coverage: Coverage, result: CalibrationResult) -> str:
 
 def window_counts(session: CalibrationSession) -> dict:
     """What became of a session's windows: counts, rejections by reason, the top two
-    hints, views kept and coverage (JSON-ready; also what a failure reports)."""
+    hints, views kept, coverage and the lamp flicker removed (JSON-ready; also what a
+    failure reports)."""
     stats = session.stats
     coverage = session.coverage()
     rejections = dict(stats.rejections)
     return {'windows': stats.windows_processed, 'accepted': stats.windows_accepted,
             'rejections': rejections, 'hints': rejection_hints(rejections),
             'views': len(session.views), 'coverage': coverage.as_dict(),
-            'coverage_complete': coverage.ready}
+            'coverage_complete': coverage.ready,
+            'flicker': {'windows': stats.flicker_windows,
+                        'events_removed': stats.flicker_events_removed}}
 
 
 def window_verdict(result: WindowResult, t0_ns: int = 0) -> dict:

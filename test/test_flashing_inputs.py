@@ -46,6 +46,8 @@ def test_calibrate_twelve_flashing_recordings(flashing_files, tmp_path):
     assert summary['views'] >= 10 and summary['views_used'] >= 10
     check_reference(summary['fx'], summary['fy'], summary['cx'], summary['cy'])
     assert summary['rms_px'] < 0.3
+    # The screen's toggles are periodic, with harmonics at 60 and 120 Hz: not lamp flicker.
+    assert summary['flicker'] == {'windows': 0, 'events_removed': 0}
     assert [i['kind'] for i in summary['inputs']] == ['aedat2'] * 12
     assert sum(i['views_added'] for i in summary['inputs']) == summary['views']
     camera = read_camera_info(tmp_path / 'dvs128.yaml').camera
@@ -149,6 +151,7 @@ def test_live_node_calibrates_the_recordings_replayed(processes, flashing_files,
     status.wait_for('^STATUS ', 20)
     values = json.loads(status.lines[-1][len('STATUS '):])['values']
     assert int(values['views_kept']) >= 10, values
+    assert values['flicker_windows'] == '0', values   # the screen is not a lamp
     calibrate = processes(helper('call_trigger.py', '/flash/ibec3/calibrate', 120))
     answer = json.loads(calibrate.wait_for('^RESULT ', 150).string[len('RESULT '):])
     assert answer['success'], answer['message']

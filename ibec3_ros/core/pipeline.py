@@ -28,6 +28,7 @@ from .camera import CameraModel, Rectifier
 from .corners import BoardDetection, CornerParams, detect_board, object_points, warn_if_square
 from .events import EventBatch, EventWindow
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
+from .flicker import FlickerFilter, find_flicker
 from .iwe import compute_iwe, normalize_to_uint8
 from .motion import MotionFit, MotionParams, fit_velocity
 from .quality import WindowQuality, measure_quality, motion_axis_angle_deg
@@ -75,6 +76,10 @@ class WindowResult:
         Period and periodicity of the event rate (flashing stages only).
     flash_contrast : float or None
         Flash contrast of the detected board (flashing stages only).
+    flicker_hz : float or None
+        Frequency of the light's flicker found in the window, Hz (see :mod:`.flicker`).
+    flicker_removed : int
+        Events removed from the window as flicker (``n_events`` counts them).
     """
 
     index: int
@@ -92,6 +97,8 @@ class WindowResult:
     target: str = 'moving'
     flash: FlashPeriod | None = None
     flash_contrast: float | None = None
+    flicker_hz: float | None = None
+    flicker_removed: int = 0
 
     @property
     def accepted(self) -> bool:
@@ -143,6 +150,29 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     -------
     WindowResult
     """
+    n = len(window.events)
+    flicker = FlickerFilter(None)
+    timings: dict[str, float] = {}
+    if n >= config.min_events and config.flicker_filter == 'auto':
+        t0 = time.perf_counter()
+        ev = window.events
+        flicker = find_flicker(ev.t, ev.p)
+        if flicker.flicker is not None:
+            keep = ~flicker.flicker
+            window = replace(window, events=EventBatch(ev.x[keep], ev.y[keep], ev.t[keep],
+                                                       ev.p[keep], ev.t0_ns, ev.width,
+                                                       ev.height))
+        timings['flicker'] = 1e3 * (time.perf_counter() - t0)
+    result = _process_stages(window, config, previous_velocity_px_s, camera)
+    return replace(result, n_events=n, flicker_hz=flicker.frequency_hz,
+                   flicker_removed=flicker.removed,
+                   timings_ms={**timings, **result.timings_ms})
+
+
+def _process_stages(window: EventWindow, config: Ibec3Config,
+                    previous_velocity_px_s: np.ndarray | None,
+                    camera: CameraModel | None) -> WindowResult:
+    """The moving or flashing stages of one window (see :func:`process_window`)."""
     n = len(window.events)
     if n < config.min_events:
         return WindowResult(window.index, window.t_ref_ns, n, None, None, None,
@@ -280,6 +310,8 @@ class SessionStats:
     views_replaced: int = 0
     views_redundant: int = 0
     views_merged: int = 0
+    flicker_windows: int = 0
+    flicker_events_removed: int = 0
 
 
 class CalibrationSession:
@@ -355,6 +387,9 @@ class CalibrationSession:
             if self._results is not None:
                 self._results.append(_light(result))
             self.stats.windows_processed += 1
+            if result.flicker_hz is not None:
+                self.stats.flicker_windows += 1
+                self.stats.flicker_events_removed += result.flicker_removed
             if result.reason is not None:
                 self.stats.rejections[result.reason] += 1
             if generation is not None and generation != self._generation:

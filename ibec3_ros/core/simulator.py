@@ -16,6 +16,10 @@ per pixel (mismatch); crossing times are interpolated between renders (linearly 
 intensity, which is exact for a box-filtered edge moving at constant speed); a pixel
 cannot fire twice within its refractory period; background-activity noise and hot
 pixels are added; timestamps are quantized to the sensor's clock (1 us for a DAVIS).
+The sensor presets (:data:`SENSOR_PRESETS`) add what a real sensor does: a photoreceptor
+low-pass whose cutoff scales with the intensity, ON thresholds above OFF ones, leak and
+shot noise, timestamp jitter, a readout limit, and a lamp's flicker (the static scene's
+events under it computed over a few periods and repeated).
 
 Everything is seeded: one seed gives the same events on every machine.
 """
@@ -120,6 +124,13 @@ class SensorSpec:
     max_rate_eps : float
         Readout limit, events per second (the DAVIS346 data sheet: 12 M): events beyond
         it wait their turn (their timestamps are delayed). 0: no limit.
+    flicker_hz : float
+        Flicker frequency of the light, Hz: twice the mains frequency (100 Hz on 50 Hz
+        grids, 120 Hz on 60 Hz ones). 0: steady light.
+    flicker_depth : float
+        Modulation depth m of the light, I(t) = I (1 + m sin(2 pi f t)), in [0, 1)
+        (IEEE 1789's "percent flicker" / 100: a few % for good LED drivers, 0.1-0.4 for
+        fluorescent tubes on magnetic ballasts and cheap LED lamps).
     """
 
     contrast_on: float = 0.50
@@ -137,6 +148,8 @@ class SensorSpec:
     shot_noise_hz: float = 0.0
     jitter_s: float = 0.0
     max_rate_eps: float = 0.0
+    flicker_hz: float = 0.0
+    flicker_depth: float = 0.0
 
 
 # Sensor behaviours (``ibec3 simulate --sensor``). ``ideal`` is the idealized DVS every
@@ -145,17 +158,21 @@ class SensorSpec:
 # ON thresholds higher than OFF ones (the real DAVIS346 recording of ../shared/data has
 # 37 % ON events: c_off / (c_on + c_off) = 0.37), refractory 0.1-0.5 ms, photoreceptor
 # cutoff a few hundred Hz indoors and tens of Hz in dim light, leak 0.1 Hz, shot noise
-# up to a few Hz per pixel in the dark, 12 M events/s readout.
+# up to a few Hz per pixel in the dark, 12 M events/s readout. ``flicker`` is ``indoor``
+# under a lamp flickering at 100 Hz with depth 0.35 (a fluorescent tube on a magnetic
+# ballast): every pixel of the scene fires at fixed phases of each flicker period.
+_INDOOR = SensorSpec(contrast_on=0.34, contrast_off=0.20, contrast_mismatch=0.04,
+                     refractory_s=100e-6, noise_rate_hz=0.5, hot_pixels=20,
+                     photoreceptor_hz=300.0, illumination=1.0, leak_rate_hz=0.1,
+                     shot_noise_hz=0.2, jitter_s=50e-6, max_rate_eps=12e6)
 SENSOR_PRESETS: dict[str, SensorSpec] = {
     'ideal': SensorSpec(),
-    'indoor': SensorSpec(contrast_on=0.34, contrast_off=0.20, contrast_mismatch=0.04,
-                         refractory_s=100e-6, noise_rate_hz=0.5, hot_pixels=20,
-                         photoreceptor_hz=300.0, illumination=1.0, leak_rate_hz=0.1,
-                         shot_noise_hz=0.2, jitter_s=50e-6, max_rate_eps=12e6),
+    'indoor': _INDOOR,
     'dim': SensorSpec(contrast_on=0.34, contrast_off=0.20, contrast_mismatch=0.05,
                       refractory_s=300e-6, noise_rate_hz=0.5, hot_pixels=20,
                       photoreceptor_hz=300.0, illumination=0.15, leak_rate_hz=0.1,
                       shot_noise_hz=0.2, jitter_s=200e-6, max_rate_eps=12e6),
+    'flicker': replace(_INDOOR, flicker_hz=100.0, flicker_depth=0.35),
 }
 
 
@@ -585,6 +602,79 @@ def _event_roi(a: np.ndarray, b: np.ndarray, width: int, height: int, pad: int =
     return x0, y0, x1, y1
 
 
+# Phase samples per flicker period, warm-up periods and periods of the repeating pattern
+# in :func:`_flicker_events`.
+_FLICKER_SAMPLES = 128
+_FLICKER_WARMUP = 6
+_FLICKER_PATTERN = 4
+
+
+def _flicker_events(sensor: SensorSpec, c_on: np.ndarray, c_off: np.ndarray,
+                    duration_s: float, rng: np.random.Generator
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Events of the static scene under flickering light, every pixel, (x, y, t, p).
+
+    The light's flicker adds log(1 + m sin(2 pi f t)) to every pixel's log intensity,
+    whatever its reflectance; the photoreceptor low-pass (cutoff scaling with the
+    instantaneous intensity, as for the board) follows it. Each pixel's events are
+    computed with its own thresholds and a random reference level for a few periods
+    until they repeat, and that pattern is tiled over the recording. The scene is the
+    background everywhere: over the board its flicker events are superposed on the
+    board's own events (the pixel's reference level is not shared between the two, an
+    approximation).
+    """
+    period = 1.0 / sensor.flicker_hz
+    n_steps = _FLICKER_SAMPLES * (_FLICKER_WARMUP + _FLICKER_PATTERN)
+    dt = period / _FLICKER_SAMPLES
+    t = np.arange(n_steps + 1) * dt
+    light = 1.0 + sensor.flicker_depth * np.sin(2 * np.pi * sensor.flicker_hz * t)
+    target = np.log(sensor.background * light)
+    if sensor.photoreceptor_hz > 0:
+        omega = 2 * np.pi * sensor.photoreceptor_hz * sensor.illumination
+        lp = np.empty_like(target)
+        lp[0] = target.mean()
+        alpha = 1 - np.exp(-omega * sensor.background * light * dt)
+        for k in range(1, target.size):   # one signal for all pixels: n_steps scalars
+            lp[k] = lp[k - 1] + alpha[k] * (target[k] - lp[k - 1])
+    else:
+        lp = target
+    h, w = c_on.shape
+    ref = lp[0] - rng.uniform(0, 1, (h, w)).astype(np.float32) * c_off
+    first = _FLICKER_SAMPLES * _FLICKER_WARMUP
+    xs, ys, ts, ps = [], [], [], []
+    for k in range(1, target.size):
+        delta = np.float32(lp[k]) - ref
+        n_on = np.floor(delta / c_on)
+        n_off = np.floor(-delta / c_off)
+        # Steps are small (about a tenth of a threshold): at most a few events each.
+        fire_on = n_on > 0
+        fire_off = n_off > 0
+        if fire_on.any():
+            ref[fire_on] += n_on[fire_on] * c_on[fire_on]
+        if fire_off.any():
+            ref[fire_off] -= n_off[fire_off] * c_off[fire_off]
+        if k > first:
+            for mask, pol in ((fire_on, 1), (fire_off, -1)):
+                yy, xx = np.nonzero(mask)
+                if yy.size:
+                    xs.append(xx.astype(np.uint16))
+                    ys.append(yy.astype(np.uint16))
+                    ts.append(np.full(yy.size, t[k] - t[first] - 0.5 * dt))
+                    ps.append(np.full(yy.size, pol, np.int8))
+    if not xs:
+        empty = np.zeros(0)
+        return empty.astype(np.uint16), empty.astype(np.uint16), empty, empty.astype(np.int8)
+    x, y, tp, p = (np.concatenate(a) for a in (xs, ys, ts, ps))
+    span = _FLICKER_PATTERN * period
+    reps = int(np.ceil(duration_s / span))
+    offsets = rng.uniform(0, span)   # the light's phase at the start of the recording
+    t_all = (tp[None, :] + span * np.arange(reps)[:, None] - offsets).ravel()
+    keep = (t_all >= 0) & (t_all <= duration_s)
+    tile = np.broadcast_to
+    return (tile(x, (reps, x.size)).ravel()[keep], tile(y, (reps, y.size)).ravel()[keep],
+            t_all[keep], tile(p, (reps, p.size)).ravel()[keep])
+
+
 def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None = None,
              trajectory: _TrajectoryBase | None = None) -> SimulationResult:
     """Simulate the events of a hand-waved checkerboard.
@@ -738,6 +828,13 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
     extra_y = [rng.integers(0, H, n_leak), rng.integers(0, H, n_shot)]
     extra_t = [rng.uniform(0, spec.duration_s, n_leak), rng.uniform(0, spec.duration_s, n_shot)]
     extra_p = [np.ones(n_leak, np.int8), rng.choice(np.array([-1, 1], np.int8), n_shot)]
+
+    if sensor.flicker_hz > 0 and sensor.flicker_depth > 0:
+        fx, fy, ft, fp = _flicker_events(sensor, c_on, c_off, spec.duration_s, rng)
+        extra_x.append(fx)
+        extra_y.append(fy)
+        extra_t.append(ft)
+        extra_p.append(fp)
 
     x = np.concatenate(chunks_x + [noise_x] + hot_x + extra_x).astype(np.uint16)
     y = np.concatenate(chunks_y + [noise_y] + hot_y + extra_y).astype(np.uint16)
