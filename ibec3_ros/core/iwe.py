@@ -19,6 +19,8 @@ Which IWE is used where, and why the signed one:
   of :mod:`ibec3_ros.core.corners` solves for (the systematic lag of OFF against ON
   events cancels in it). The absolute IWE has neither property: its crossings are weak
   "+" shapes, and its blob at the junction is pulled towards the stronger edge.
+- Both weigh ON and OFF events so that each polarity has the same total weight
+  (:func:`balanced_polarity`): a real sensor's ON and OFF thresholds differ.
 """
 
 from __future__ import annotations
@@ -28,7 +30,40 @@ import numpy as np
 
 from .kernels import kernels
 
-__all__ = ['warp_events', 'BilinearVotes', 'accumulate', 'compute_iwe', 'normalize_to_uint8']
+__all__ = ['warp_events', 'balanced_polarity', 'BilinearVotes', 'accumulate', 'compute_iwe',
+           'normalize_to_uint8']
+
+
+def balanced_polarity(p: np.ndarray) -> np.ndarray:
+    """Signed vote weights that give ON and OFF events equal total weight.
+
+    An event stands for one contrast threshold of log-intensity change, and a sensor's
+    ON and OFF thresholds differ (a DAVIS346: about 0.3 against 0.2, so 37 % of its events
+    are ON). A board that passes over the pixels raises and lowers their log intensity by
+    the same total, so the count ratio of the two polarities is the inverse of their
+    thresholds' ratio: weighting each polarity by the other's count restores the
+    brightness derivative the signed IWE stands for (eq. 5 assumes equal thresholds).
+    Without it the stronger polarity's edges dominate, the corners lose their
+    point antisymmetry, and with a fast photoreceptor most lattices are lost.
+
+    Parameters
+    ----------
+    p : (N,) ndarray
+        Polarities (+1 ON, -1 OFF).
+
+    Returns
+    -------
+    (N,) float32 ndarray
+        +N / (2 N_on) for ON events, -N / (2 N_off) for OFF events (mean magnitude 1);
+        plain +-1 when either polarity is absent.
+    """
+    p = np.asarray(p)
+    on = p > 0
+    n_on = int(np.count_nonzero(on))
+    n_off = p.size - n_on
+    if n_on == 0 or n_off == 0:
+        return np.where(on, np.float32(1), np.float32(-1))
+    return np.where(on, np.float32(p.size / (2 * n_on)), np.float32(-p.size / (2 * n_off)))
 
 
 def warp_events(
@@ -181,7 +216,8 @@ def compute_iwe(
     Parameters
     ----------
     x, y, t, p : (N,) ndarray
-        Event columns, rows, times (s) and polarities (+1/-1).
+        Event columns, rows, times (s) and polarities (+1/-1, or signed weights such as
+        :func:`balanced_polarity`'s).
     velocity_px_s : (2,) array_like
         Image-plane velocity in pixels per second.
     t_ref : float

@@ -330,7 +330,8 @@ def fit_velocity(
     Parameters
     ----------
     x, y, t, p : (N,) ndarray
-        Event columns, rows, times in seconds and polarities (+1/-1), time-sorted.
+        Event columns, rows, times in seconds and polarities (+1/-1, or the signed
+        weights of :func:`~.iwe.balanced_polarity`), time-sorted.
     t_ref : float
         Reference time (seconds, same base as ``t``), normally the window's middle.
     shape : (int, int)
@@ -505,7 +506,7 @@ def refine_planar_flow(
     x, y : (N,) ndarray
         Event coordinates (undistorted, pixels).
     t, p : (N,) ndarray
-        Times (s) and polarities.
+        Times (s) and polarities (or signed weights, as for :func:`fit_velocity`).
     t_ref : float
         Reference time, seconds.
     shape : (int, int)

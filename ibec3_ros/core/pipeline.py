@@ -29,7 +29,7 @@ from .corners import BoardDetection, CornerParams, detect_board, object_points, 
 from .events import EventBatch, EventWindow
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .flicker import FlickerFilter, find_flicker
-from .iwe import compute_iwe, normalize_to_uint8
+from .iwe import balanced_polarity, compute_iwe, normalize_to_uint8
 from .motion import MotionFit, MotionParams, fit_velocity
 from .quality import WindowQuality, measure_quality, motion_axis_angle_deg
 from .refine import refine_view
@@ -235,7 +235,8 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
                             reason, iwe, angle, timings, corner_events, window.t_ref)
 
     t0 = time.perf_counter()
-    motion = fit_velocity(ev.x, ev.y, ev.t, ev.p, t_ref=window.t_ref, shape=shape,
+    weights = balanced_polarity(ev.p)
+    motion = fit_velocity(ev.x, ev.y, ev.t, weights, t_ref=window.t_ref, shape=shape,
                           params=motion_params(config),
                           initial_velocity_px_s=previous_velocity_px_s)
     t1 = time.perf_counter()
@@ -246,7 +247,7 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
     half = 0.5 * config.corner_window_fraction * (window.t_end - window.t_start)
     lo, hi = np.searchsorted(ev.t, [window.t_ref - half, window.t_ref + half])
     corner_events = ev.slice(int(lo), int(hi))
-    iwe = compute_iwe(ev.x[lo:hi], ev.y[lo:hi], ev.t[lo:hi], ev.p[lo:hi],
+    iwe = compute_iwe(ev.x[lo:hi], ev.y[lo:hi], ev.t[lo:hi], weights[lo:hi],
                       velocity_px_s=motion.velocity_px_s, t_ref=window.t_ref, shape=shape)
     t2 = time.perf_counter()
     timings['iwe'] = 1e3 * (t2 - t1)

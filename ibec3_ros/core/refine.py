@@ -23,7 +23,7 @@ import numpy as np
 from .camera import Rectifier
 from .corners import CornerParams, homography_residual, refine_corners
 from .events import EventBatch
-from .iwe import accumulate
+from .iwe import accumulate, balanced_polarity
 from .motion import MotionParams, refine_planar_flow
 
 __all__ = ['RefinedView', 'refine_view', 'REFINE_MAX_EVENTS']
@@ -110,11 +110,12 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
     radius = float(np.mean(np.hypot(*(start - centre).T)))
     sensor_centre = np.asarray(corners).reshape(-1, 2).mean(axis=0)
     v0 = _jacobian(rectifier, sensor_centre) @ np.asarray(velocity_px_s, dtype=float)
-    flow = refine_planar_flow(ux, uy, events.t, events.p, t_ref=t_ref, shape=shape,
+    weights = balanced_polarity(events.p)
+    flow = refine_planar_flow(ux, uy, events.t, weights, t_ref=t_ref, shape=shape,
                               velocity_px_s=v0, centre_px=centre, radius_px=radius,
                               params=motion, max_events=max_events)
     xw, yw = flow.warp(ux, uy, t_ref - events.t)
-    iwe = accumulate(xw, yw, events.p, shape).astype(np.float32)
+    iwe = accumulate(xw, yw, weights, shape).astype(np.float32)
     smooth = cv2.GaussianBlur(iwe, (0, 0), corner.smoothing_px)
     grid = start.reshape(rows, cols, 2)
     spacing = 0.5 * (np.mean(np.hypot(*np.moveaxis(np.diff(grid, axis=0), -1, 0)))
