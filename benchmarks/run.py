@@ -180,7 +180,8 @@ def bench_sensors(seeds: int | None = None, seconds: float = 16.0) -> dict:
     print(f'\n== accuracy by sensor: {seconds:g} s of waving, {seeds} seeds, simulated ==')
     print('(the sensor presets of ibec3_ros.core.simulator.SENSOR_PRESETS: ideal DVS; indoor '
           'and dim with v2e-like thresholds, photoreceptor lag, leak, shot noise, jitter, '
-          'readout limit; the paper\'s Table 1 is real data and is not comparable)')
+          'readout limit, a matte print held by hand; flicker: indoor under a 100 Hz lamp; '
+          'the paper\'s Table 1 is real data and is not comparable)')
     head = (f'{"lens":17s} {"sensor":7s} {"method":7s} {"views":>9s} {"focal %":>15s} '
             f'{"pp px":>15s} {"ray px":>15s} {"valid %":>8s}')
     print(head)
