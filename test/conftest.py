@@ -43,6 +43,9 @@ os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 if ROOT.name == 'mutants':
     # make mutation (mutmut runs a copy of the tree in mutants/): the first failing
     # example kills a mutant; shrinking it (many more runs) would take most of the hour.
+    # The property tests also draw fewer examples there (IBEC3_MUTATION): a mutant they
+    # kill is killed; one that survives is conservatively counted as a survivor.
+    os.environ['IBEC3_MUTATION'] = '1'
     from hypothesis import Phase, settings
     settings.register_profile('mutation', phases=[Phase.explicit, Phase.reuse,
                                                   Phase.generate], deadline=None)

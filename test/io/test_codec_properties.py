@@ -9,6 +9,8 @@ DecodeError (where the reference refuses the payload).
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
@@ -23,7 +25,9 @@ from reference import REFERENCES, RefError
 _NOT_BUILT = pytest.mark.skipif(not native_available(), reason='compiled decoders not built')
 BACKENDS = pytest.mark.parametrize('native', [False, pytest.param(True, marks=_NOT_BUILT)])
 
-SETTINGS = settings(max_examples=150, deadline=None,
+# Fewer under make mutation (see conftest.py), where every mutant runs them.
+EXAMPLES = 30 if os.environ.get('IBEC3_MUTATION') else 150
+SETTINGS = settings(max_examples=EXAMPLES, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 # Codes weighted towards what real streams hold; every code appears.

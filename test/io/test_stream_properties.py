@@ -7,6 +7,8 @@ fields), each defect a fuzzing run found has a test of its own.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
@@ -25,7 +27,9 @@ from reference import REFERENCES, RefError
 _NOT_BUILT = pytest.mark.skipif(not native_available(), reason='compiled decoders not built')
 BACKENDS = pytest.mark.parametrize('native', [False, pytest.param(True, marks=_NOT_BUILT)])
 
-SETTINGS = settings(max_examples=120, deadline=None,
+# Fewer under make mutation (see conftest.py), where every mutant runs them.
+EXAMPLES = 30 if os.environ.get('IBEC3_MUTATION') else 120
+SETTINGS = settings(max_examples=EXAMPLES, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 _ENCODE = {'libcaer_cmp': encode_libcaer_cmp, 'libcaer': encode_libcaer, 'mono': encode_mono}
