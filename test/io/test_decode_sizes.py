@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 from ibec3_ros.config import MAX_SENSOR_SIDE
-from ibec3_ros.io.cdr import EVENT_PACKET
+from ibec3_ros.io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET, serialize_dvs_event_array, \
+    serialize_event_packet
+from ibec3_ros.io.native import available as native_available
 from ibec3_ros.io.decode import (MAX_SEQ_GAP, SIZE_CONFIRMATIONS, _FIT_FRACTION,
                                  EventStreamDecoder)
 
@@ -93,7 +95,97 @@ def test_seq_counts_at_the_edges():
     assert seq_counts([1, 2 + MAX_SEQ_GAP]) == (MAX_SEQ_GAP, 0)
     assert seq_counts([1, 3 + MAX_SEQ_GAP]) == (0, 1)           # too far: a restart
     assert seq_counts([9, 3], [1]) == (0, 2)                    # restarts add up
-    # Near 2**64 (no wrap in CDR's uint64): exact, not rounded through a float.
-    top = 2**63 + 5
-    assert seq_counts([top], [top + 1, top + 2]) == (0, 0)
-    assert seq_counts([top], [top + 2]) == (1, 0)
+    # Large seqs (CDR's uint64, no wrap): exact, not rounded through a float.
+    for top in (2**60 + 5, 2**63 + 5):
+        assert seq_counts([top], [top + 1, top + 2]) == (0, 0)
+        assert seq_counts([top], [top + 2]) == (1, 0)
+
+
+# ------------------------------------------------------------------ whole messages
+
+N = 50
+_NOT_BUILT = pytest.mark.skipif(not native_available(), reason='compiled decoders not built')
+BACKENDS = pytest.mark.parametrize('native', [False, pytest.param(True, marks=_NOT_BUILT)])
+
+
+def dvs(width, height, *, x=None, y=None, t0=10**18, n=N):
+    """An EventArray declaring width x height; its events inside it unless given."""
+    x = np.arange(n) % min(width, 40) if x is None else np.asarray(x)
+    y = np.arange(n) % min(height, 30) if y is None else np.asarray(y)
+    t = t0 + 1000 * np.arange(len(x))
+    return serialize_dvs_event_array(0, 'c', width, height, x, y, t, np.arange(len(x)) % 2 == 0)
+
+
+@BACKENDS
+@pytest.mark.parametrize('new', [(346, 200), (300, 260)])
+def test_one_side_changing_is_a_size_change(native, new):
+    d = EventStreamDecoder(DVS_EVENT_ARRAY, native=native)
+    batches = d.decode_many([dvs(346, 260)] * 3 + [dvs(*new)] * (SIZE_CONFIRMATIONS + 2))
+    assert (batches[0].width, batches[0].height) == (346, 260)
+    assert (batches[-1].width, batches[-1].height) == new
+    assert d.counters.size_changes == 1
+    assert d.counters.dropped_events['sensor_size_changed'] == (SIZE_CONFIRMATIONS - 1) * N
+    assert d.counters.events == (3 + 3) * N
+
+
+@BACKENDS
+def test_the_current_size_between_candidates_starts_their_count_again(native):
+    d = EventStreamDecoder(DVS_EVENT_ARRAY, native=native)
+    d.decode_many([dvs(346, 260)] * 3)
+    d.decode_many([dvs(640, 480)] * 5)
+    d.decode_many([dvs(346, 260)] * 2)
+    d.decode_many([dvs(640, 480)] * (SIZE_CONFIRMATIONS - 1))
+    assert (d.width, d.height) == (346, 260)
+    assert d.counters.dropped_events['sensor_size_changed'] == (5 + SIZE_CONFIRMATIONS - 1) * N
+    d.decode_many([dvs(640, 480)])
+    assert (d.width, d.height) == (640, 480)
+
+
+@BACKENDS
+def test_a_candidate_between_messages_of_the_current_size_is_dropped_alone(native):
+    d = EventStreamDecoder(DVS_EVENT_ARRAY, native=native)
+    d.decode_many([dvs(346, 260)])
+    batches = d.decode_many([dvs(346, 260)] * 2 + [dvs(640, 480, x=np.full(N, 500))]
+                            + [dvs(346, 260)] * 2)
+    assert sum(len(b) for b in batches) == 4 * N
+    assert all(np.all(b.x < 346) for b in batches)
+    assert d.counters.dropped_events['sensor_size_changed'] == N
+
+
+@BACKENDS
+@pytest.mark.parametrize('x,y', [(100, 50), (50, 100)])
+def test_a_size_most_events_do_not_fit_is_not_believed(native, x, y):
+    """Half the first message's events on its declared size's edge (x or y equal to the
+    width or height, just outside): the size is not believed and the message is dropped."""
+    xs = np.where(np.arange(N) % 2 == 0, x, 10)
+    ys = np.where(np.arange(N) % 2 == 0, y, 10)
+    d = EventStreamDecoder(DVS_EVENT_ARRAY, native=native)
+    assert d.decode(dvs(100, 100, x=xs, y=ys)) is None
+    assert d.counters.dropped_events['no_sensor_size'] == N and d.width == 0
+
+
+@BACKENDS
+def test_events_on_the_edge_are_outside_and_counted_over_messages(native):
+    d = EventStreamDecoder(DVS_EVENT_ARRAY, native=native)
+    d.decode(dvs(346, 260))
+    for _ in range(2):
+        b = d.decode(dvs(346, 260, x=[5, 345, 346, 6], y=[259, 260, 3, 4]))
+        assert b.x.tolist() == [5, 6] and b.y.tolist() == [259, 4]
+    assert d.counters.dropped_events['outside_sensor'] == 4
+
+
+def test_first_and_last_times_span_every_batch():
+    d = EventStreamDecoder(DVS_EVENT_ARRAY)
+    d.decode(dvs(346, 260, t0=10**18))
+    d.decode(dvs(346, 260, t0=10**18 + 10**9))
+    d.decode(dvs(346, 260, t0=10**18 - 10**9))     # earlier than both: a clock step back
+    assert d.counters.first_t_ns == 10**18 - 10**9
+    assert d.counters.last_t_ns == 10**18 + 10**9 + 1000 * (N - 1)
+
+
+def test_triggers_add_up_over_messages():
+    words = np.array([0x8000, 0x6001, 0x0007, 0x2009, 0xA001, 0xA000, 0xA001], '<u2')
+    d = EventStreamDecoder(EVENT_PACKET)
+    for seq in range(3):
+        d.decode(serialize_event_packet(0, 'c', 640, 480, seq, 0, 'evt3', words.view(np.uint8)))
+    assert d.counters.triggers[1] == 6 and d.counters.triggers[0] == 3
