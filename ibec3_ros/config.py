@@ -136,6 +136,10 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
        'keep every event.', choices=('auto', 'off'), runtime=True),
     _P('flash_min_contrast', float, 'Flashing: smallest (toggling - still) / toggling ratio '
        'of the squares\' event counts.', 0.0, 1.0, runtime=True),
+    _P('burst_retry_gap_s', float, 'A moving window whose lattice or sharpness checks '
+       'fail is tried once more on the first event of each pixel\'s bursts (events of one '
+       'pixel and polarity this close after the previous are left out); 0: no retry.',
+       0.0, 0.1, runtime=True),
     _P('window_s', float, 'Duration of one event window, seconds.', 0.005, 2.0),
     _P('window_overlap', float, 'Fraction of a window shared with the next.', 0.0, 0.95),
     _P('min_events', int, 'Fewest events in a usable window.', 10, 1e8, runtime=True),
@@ -251,6 +255,7 @@ class Ibec3Config:
     target_motion: str
     flicker_filter: str
     flash_min_contrast: float
+    burst_retry_gap_s: float
     window_s: float
     window_overlap: float
     min_events: int

@@ -457,7 +457,8 @@ class LiveFeeder:
                        ('windows_accepted', str(st.windows_accepted)),
                        ('views_kept', str(cov.views)),
                        ('flicker_windows', str(st.flicker_windows)),
-                       ('flicker_events_removed', str(st.flicker_events_removed))]
+                       ('flicker_events_removed', str(st.flicker_events_removed)),
+                       ('leading_event_windows', str(st.leading_event_windows))]
             values += [(f'rejected.{reason}', str(n)) for reason, n in
                        sorted(st.rejections.items())]
             values += [(f'coverage.{name}', f'{v:.2f}') for name, v in cov.as_dict().items()]

@@ -52,7 +52,8 @@ def window_counts(session: CalibrationSession) -> dict:
             'views': len(session.views), 'coverage': coverage.as_dict(),
             'coverage_complete': coverage.ready,
             'flicker': {'windows': stats.flicker_windows,
-                        'events_removed': stats.flicker_events_removed}}
+                        'events_removed': stats.flicker_events_removed},
+            'leading_event_windows': stats.leading_event_windows}
 
 
 def window_verdict(result: WindowResult, t0_ns: int = 0) -> dict:

@@ -15,7 +15,8 @@ import numpy as np
 
 from ..errors import EventDataError
 
-__all__ = ['EventBatch', 'EventWindow', 'WindowCutter', 'iter_windows', 'concatenate']
+__all__ = ['EventBatch', 'EventWindow', 'WindowCutter', 'iter_windows', 'concatenate',
+           'leading_events']
 
 
 @dataclass(frozen=True)
@@ -231,6 +232,37 @@ def iter_windows(
 def _relative_ns(t: np.ndarray) -> np.ndarray:
     """Relative times in seconds back to integer nanoseconds (exact below 52 days)."""
     return np.round(t * 1e9).astype(np.int64)
+
+
+def leading_events(batch: EventBatch, gap_s: float) -> EventBatch:
+    """The first event of each burst: a pixel's events of one polarity that follow the
+    previous one by ``gap_s`` or less are left out.
+
+    An edge passing a pixel fires several events of one polarity; a photoreceptor that
+    lags (dark pixels, dim light) spreads them over milliseconds, which the warp turns
+    into a smear behind the edge. The first of them lags least.
+
+    Parameters
+    ----------
+    batch : EventBatch
+        Time-sorted events.
+    gap_s : float
+        Largest time between two events of one burst, seconds.
+
+    Returns
+    -------
+    EventBatch
+        The leading events, in time order.
+    """
+    key = (batch.y.astype(np.int64) * batch.width + batch.x) * 2 + (batch.p > 0)
+    order = np.argsort(key, kind='stable')   # stable: time order within a pixel
+    k, t = key[order], batch.t[order]
+    first = np.ones(k.size, bool)
+    first[1:] = (k[1:] != k[:-1]) | (t[1:] - t[:-1] > gap_s)
+    keep = np.empty(k.size, bool)
+    keep[order] = first
+    return EventBatch(batch.x[keep], batch.y[keep], batch.t[keep], batch.p[keep], batch.t0_ns,
+                      batch.width, batch.height)
 
 
 def concatenate(batches: list[EventBatch]) -> EventBatch:

@@ -26,7 +26,7 @@ from ..errors import CalibrationError
 from .calibration import CalibrationResult, calibrate
 from .camera import CameraModel, Rectifier
 from .corners import BoardDetection, CornerParams, detect_board, object_points, warn_if_square
-from .events import EventBatch, EventWindow
+from .events import EventBatch, EventWindow, leading_events
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .flicker import FlickerFilter, find_flicker
 from .iwe import balanced_polarity, compute_iwe, normalize_to_uint8
@@ -80,6 +80,9 @@ class WindowResult:
         Frequency of the light's flicker found in the window, Hz (see :mod:`.flicker`).
     flicker_removed : int
         Events removed from the window as flicker (``n_events`` counts them).
+    leading_events : bool
+        Accepted on a second try with the leading event of each burst only
+        (``burst_retry_gap_s``).
     """
 
     index: int
@@ -99,6 +102,7 @@ class WindowResult:
     flash_contrast: float | None = None
     flicker_hz: float | None = None
     flicker_removed: int = 0
+    leading_events: bool = False
 
     @property
     def accepted(self) -> bool:
@@ -128,6 +132,12 @@ def view_database(config: Ibec3Config, width: int, height: int) -> ViewDatabase:
                         ready_views=config.ready_views, max_views=config.max_views)
 
 
+# Verdicts of the lattice and sharpness stages a window is tried again for on its leading
+# events (see process_window).
+RETRY_REASONS = frozenset({'blurry', 'too_few_candidates', 'no_lattice', 'grid_incomplete',
+                           'spacing_irregular', 'homography_inconsistent'})
+
+
 def process_window(window: EventWindow, config: Ibec3Config, *,
                    previous_velocity_px_s: np.ndarray | None = None,
                    camera: CameraModel | None = None) -> WindowResult:
@@ -135,7 +145,12 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
 
     With ``target_motion`` auto, a window that the motion stages reject as still
     (slow_motion, no_motion_gain) and whose event rate is periodic goes through the
-    flashing stages; their verdict stands then.
+    flashing stages; their verdict stands then. Lamp flicker is removed first
+    (``flicker_filter``). A moving window whose lattice or sharpness checks fail
+    (:data:`RETRY_REASONS`) is tried once more on the leading event of each pixel's
+    bursts (:func:`~.events.leading_events`, ``burst_retry_gap_s``): a lagging
+    photoreceptor smears an edge's later events behind it, which costs small squares
+    their lattice; the retry's verdict stands only if it accepts.
 
     Parameters
     ----------
@@ -164,6 +179,15 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
                                                        ev.height))
         timings['flicker'] = 1e3 * (time.perf_counter() - t0)
     result = _process_stages(window, config, previous_velocity_px_s, camera)
+    if (config.burst_retry_gap_s > 0 and result.target == 'moving'
+            and result.reason in RETRY_REASONS):
+        t0 = time.perf_counter()
+        leading = replace(window, events=leading_events(window.events,
+                                                        config.burst_retry_gap_s))
+        retry = _process_moving(leading, config, previous_velocity_px_s, camera)
+        timings['retry'] = 1e3 * (time.perf_counter() - t0)
+        if retry.accepted:
+            result = replace(retry, leading_events=True)
     return replace(result, n_events=n, flicker_hz=flicker.frequency_hz,
                    flicker_removed=flicker.removed,
                    timings_ms={**timings, **result.timings_ms})
@@ -313,6 +337,7 @@ class SessionStats:
     views_merged: int = 0
     flicker_windows: int = 0
     flicker_events_removed: int = 0
+    leading_event_windows: int = 0
 
 
 class CalibrationSession:
@@ -400,6 +425,8 @@ class CalibrationSession:
             if result.reason is not None:
                 return
             self.stats.windows_accepted += 1
+            if result.leading_events:
+                self.stats.leading_event_windows += 1
             if result.target == 'flashing':
                 # A still board: every window of one held pose is one view (averaged).
                 outcome = self.views.offer_held_pose(
