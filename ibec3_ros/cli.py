@@ -274,6 +274,9 @@ def _calibrate(args) -> int:
     if summary['flicker']['windows']:
         print(f'lamp flicker in {summary["flicker"]["windows"]} windows: '
               f'{summary["flicker"]["events_removed"]} events removed')
+    if summary['leading_event_windows']:
+        print(f'{summary["leading_event_windows"]} windows accepted on their leading events '
+              '(burst_retry_gap_s)')
     if not coverage.ready:
         print(f'warning: coverage incomplete: {coverage.missing}')
     print(f'RMS reprojection error {result.rms_px:.3f} px')
