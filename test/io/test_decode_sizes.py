@@ -108,6 +108,15 @@ _NOT_BUILT = pytest.mark.skipif(not native_available(), reason='compiled decoder
 BACKENDS = pytest.mark.parametrize('native', [False, pytest.param(True, marks=_NOT_BUILT)])
 
 
+def packet(width, height, *, seq=0, n=N):
+    """An EventPacket (evt3) declaring width x height, its events inside it."""
+    from ibec3_ros.io.codecs import encode_evt3
+    x = np.arange(n) % min(width, 40)
+    y = np.arange(n) % min(height, 30)
+    payload = encode_evt3(x, y, 1000 * np.arange(n), np.arange(n) % 2 == 0)
+    return serialize_event_packet(0, 'c', width, height, seq, 10**15, 'evt3', payload)
+
+
 def dvs(width, height, *, x=None, y=None, t0=10**18, n=N):
     """An EventArray declaring width x height; its events inside it unless given."""
     x = np.arange(n) % min(width, 40) if x is None else np.asarray(x)
@@ -118,9 +127,11 @@ def dvs(width, height, *, x=None, y=None, t0=10**18, n=N):
 
 @BACKENDS
 @pytest.mark.parametrize('new', [(346, 200), (300, 260)])
-def test_one_side_changing_is_a_size_change(native, new):
-    d = EventStreamDecoder(DVS_EVENT_ARRAY, native=native)
-    batches = d.decode_many([dvs(346, 260)] * 3 + [dvs(*new)] * (SIZE_CONFIRMATIONS + 2))
+@pytest.mark.parametrize('kind', ['dvs', 'packet'])
+def test_one_side_changing_is_a_size_change(native, new, kind):
+    msgtype, make = (DVS_EVENT_ARRAY, dvs) if kind == 'dvs' else (EVENT_PACKET, packet)
+    d = EventStreamDecoder(msgtype, native=native)
+    batches = d.decode_many([make(346, 260)] * 3 + [make(*new)] * (SIZE_CONFIRMATIONS + 2))
     assert (batches[0].width, batches[0].height) == (346, 260)
     assert (batches[-1].width, batches[-1].height) == new
     assert d.counters.size_changes == 1
@@ -129,15 +140,17 @@ def test_one_side_changing_is_a_size_change(native, new):
 
 
 @BACKENDS
-def test_the_current_size_between_candidates_starts_their_count_again(native):
-    d = EventStreamDecoder(DVS_EVENT_ARRAY, native=native)
-    d.decode_many([dvs(346, 260)] * 3)
-    d.decode_many([dvs(640, 480)] * 5)
-    d.decode_many([dvs(346, 260)] * 2)
-    d.decode_many([dvs(640, 480)] * (SIZE_CONFIRMATIONS - 1))
+@pytest.mark.parametrize('kind', ['dvs', 'packet'])
+def test_the_current_size_between_candidates_starts_their_count_again(native, kind):
+    msgtype, make = (DVS_EVENT_ARRAY, dvs) if kind == 'dvs' else (EVENT_PACKET, packet)
+    d = EventStreamDecoder(msgtype, native=native)
+    d.decode_many([make(346, 260)] * 3)
+    d.decode_many([make(640, 480)] * 5)
+    d.decode_many([make(346, 260)] * 2)
+    d.decode_many([make(640, 480)] * (SIZE_CONFIRMATIONS - 1))
     assert (d.width, d.height) == (346, 260)
     assert d.counters.dropped_events['sensor_size_changed'] == (5 + SIZE_CONFIRMATIONS - 1) * N
-    d.decode_many([dvs(640, 480)])
+    d.decode_many([make(640, 480)])
     assert (d.width, d.height) == (640, 480)
 
 
