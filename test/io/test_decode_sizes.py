@@ -158,11 +158,12 @@ def test_the_current_size_between_candidates_starts_their_count_again(native, ki
 def test_a_candidate_between_messages_of_the_current_size_is_dropped_alone(native):
     d = EventStreamDecoder(DVS_EVENT_ARRAY, native=native)
     d.decode_many([dvs(346, 260)])
-    batches = d.decode_many([dvs(346, 260)] * 2 + [dvs(640, 480, x=np.full(N, 500))]
-                            + [dvs(346, 260)] * 2)
+    # The candidate's events would fit the current size too: they must not slip through
+    # with the messages around it.
+    batches = d.decode_many([dvs(346, 260)] * 2 + [dvs(640, 480)] + [dvs(346, 260)] * 2)
     assert sum(len(b) for b in batches) == 4 * N
-    assert all(np.all(b.x < 346) for b in batches)
     assert d.counters.dropped_events['sensor_size_changed'] == N
+    assert d.counters.dropped_events['outside_sensor'] == 0
 
 
 @BACKENDS
@@ -189,9 +190,9 @@ def test_events_on_the_edge_are_outside_and_counted_over_messages(native):
 
 def test_first_and_last_times_span_every_batch():
     d = EventStreamDecoder(DVS_EVENT_ARRAY)
-    d.decode(dvs(346, 260, t0=10**18))
-    d.decode(dvs(346, 260, t0=10**18 + 10**9))
-    d.decode(dvs(346, 260, t0=10**18 - 10**9))     # earlier than both: a clock step back
+    # Neither the earliest nor the latest batch comes last (a clock stepping back and forth).
+    for t0 in (10**18, 10**18 - 10**9, 10**18 + 10**9, 10**18 + 10**6):
+        d.decode(dvs(346, 260, t0=t0))
     assert d.counters.first_t_ns == 10**18 - 10**9
     assert d.counters.last_t_ns == 10**18 + 10**9 + 1000 * (N - 1)
 
