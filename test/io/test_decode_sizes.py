@@ -132,7 +132,11 @@ def test_one_side_changing_is_a_size_change(native, new, kind):
     msgtype, make = (DVS_EVENT_ARRAY, dvs) if kind == 'dvs' else (EVENT_PACKET, packet)
     d = EventStreamDecoder(msgtype, native=native)
     batches = d.decode_many([make(346, 260)] * 3 + [make(*new)] * (SIZE_CONFIRMATIONS + 2))
-    assert (batches[0].width, batches[0].height) == (346, 260)
+    # Every batch is labelled with the size its events were judged by.
+    by_size = {}
+    for b in batches:
+        by_size[(b.width, b.height)] = by_size.get((b.width, b.height), 0) + len(b)
+    assert by_size == {(346, 260): 3 * N, new: 3 * N}
     assert (batches[-1].width, batches[-1].height) == new
     assert d.counters.size_changes == 1
     assert d.counters.dropped_events['sensor_size_changed'] == (SIZE_CONFIRMATIONS - 1) * N
