@@ -131,7 +131,9 @@ def dvs(width, height, *, x=None, y=None, t0=10**18, n=N):
 def test_one_side_changing_is_a_size_change(native, new, kind):
     msgtype, make = (DVS_EVENT_ARRAY, dvs) if kind == 'dvs' else (EVENT_PACKET, packet)
     d = EventStreamDecoder(msgtype, native=native)
-    batches = d.decode_many([make(346, 260)] * 3 + [make(*new)] * (SIZE_CONFIRMATIONS + 2))
+    # One chunk with both sizes, and a chunk of the new one alone.
+    batches = d.decode_many([make(346, 260)] * 3 + [make(*new)] * 2)
+    batches += d.decode_many([make(*new)] * SIZE_CONFIRMATIONS)
     # Every batch is labelled with the size its events were judged by.
     by_size = {}
     for b in batches:
