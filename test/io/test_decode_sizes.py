@@ -128,12 +128,13 @@ def dvs(width, height, *, x=None, y=None, t0=10**18, n=N):
 @BACKENDS
 @pytest.mark.parametrize('new', [(346, 200), (300, 260)])
 @pytest.mark.parametrize('kind', ['dvs', 'packet'])
-def test_one_side_changing_is_a_size_change(native, new, kind):
+@pytest.mark.parametrize('mixed', [2, 0])
+def test_one_side_changing_is_a_size_change(native, new, kind, mixed):
     msgtype, make = (DVS_EVENT_ARRAY, dvs) if kind == 'dvs' else (EVENT_PACKET, packet)
     d = EventStreamDecoder(msgtype, native=native)
-    # One chunk with both sizes, and a chunk of the new one alone.
-    batches = d.decode_many([make(346, 260)] * 3 + [make(*new)] * 2)
-    batches += d.decode_many([make(*new)] * SIZE_CONFIRMATIONS)
+    # The new size's first messages in a chunk with the old size's, or in chunks of their own.
+    batches = d.decode_many([make(346, 260)] * 3 + [make(*new)] * mixed)
+    batches += d.decode_many([make(*new)] * (SIZE_CONFIRMATIONS + 2 - mixed))
     # Every batch is labelled with the size its events were judged by.
     by_size = {}
     for b in batches:
