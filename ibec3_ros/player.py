@@ -85,7 +85,10 @@ def play_inputs(paths: list[str | Path], *, topic: str | None = None, remap: str
             sources.append((info.name, info.msgtype, info.count, reader))
         else:
             sources.append(('/dvs/events', DVS_EVENT_ARRAY, None, path))
-    rclpy.init()
+    from rclpy.signals import SignalHandlerOptions
+    # Python's own SIGINT handling only: rclpy's would shut the context down under a
+    # publish in progress (an error, exit 1) before the KeyboardInterrupt arrives.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('ibec3_player')
     publishers = {}
     try:

@@ -8,6 +8,7 @@ import sys
 import time
 
 import rclpy
+import rclpy.executors
 from sensor_msgs.msg import Image
 
 
@@ -39,8 +40,8 @@ def main() -> None:
                 rclpy.spin_once(node, timeout_sec=0.1)
             except RuntimeError as err:   # rclpy failing to take one message: count, go on
                 take_errors.append(str(err))
-    except KeyboardInterrupt:
-        pass
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass   # SIGINT: rclpy may shut the context down before Python raises
     print('IMAGES ' + json.dumps({**seen, 'take_errors': take_errors}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()

@@ -9,6 +9,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
+import rclpy.executors
 
 
 def main() -> None:
@@ -38,8 +39,8 @@ def main() -> None:
                 rclpy.spin_once(node, timeout_sec=0.1)
             except RuntimeError as err:   # rclpy failing to take one message: say so, go on
                 print(f'TAKE_ERROR {err}', flush=True)
-    except KeyboardInterrupt:
-        pass
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass   # SIGINT: rclpy may shut the context down before Python raises
     node.destroy_node()
     rclpy.try_shutdown()
 
