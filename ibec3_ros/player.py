@@ -11,7 +11,9 @@ one after the other, ``gap_s`` apart (as a person moving the camera between held
 from __future__ import annotations
 
 from pathlib import Path
+import signal
 import sys
+import threading
 import time
 
 from typing import Iterator
@@ -87,8 +89,11 @@ def play_inputs(paths: list[str | Path], *, topic: str | None = None, remap: str
             sources.append(('/dvs/events', DVS_EVENT_ARRAY, None, path))
     from rclpy.signals import SignalHandlerOptions
     # Python's own SIGINT handling only: rclpy's would shut the context down under a
-    # publish in progress (an error, exit 1) before the KeyboardInterrupt arrives.
+    # publish in progress (an error, exit 1) before any KeyboardInterrupt, and none comes
+    # at all where SIGINT was inherited ignored (a job started with & by a script).
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     node = rclpy.create_node('ibec3_player')
     publishers = {}
     try:
