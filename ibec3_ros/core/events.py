@@ -138,6 +138,11 @@ class EventBatch:
         return EventBatch(self.x[start:stop], self.y[start:stop], self.t[start:stop],
                           self.p[start:stop], self.t0_ns, self.width, self.height)
 
+    def select(self, mask: np.ndarray) -> 'EventBatch':
+        """Return the events where ``mask`` (an (N,) bool array) is true, as a new batch."""
+        return EventBatch(self.x[mask], self.y[mask], self.t[mask], self.p[mask], self.t0_ns,
+                          self.width, self.height)
+
     def rebased(self, t0_ns: int) -> 'EventBatch':
         """Return the same events with times relative to another base ``t0_ns``."""
         shift_s = (self.t0_ns - int(t0_ns)) * 1e-9
@@ -261,8 +266,7 @@ def leading_events(batch: EventBatch, gap_s: float) -> EventBatch:
     first[1:] = (k[1:] != k[:-1]) | (t[1:] - t[:-1] > gap_s)
     keep = np.empty(k.size, bool)
     keep[order] = first
-    return EventBatch(batch.x[keep], batch.y[keep], batch.t[keep], batch.p[keep], batch.t0_ns,
-                      batch.width, batch.height)
+    return batch.select(keep)
 
 
 def concatenate(batches: list[EventBatch]) -> EventBatch:

@@ -59,6 +59,14 @@ class FlashPeriod:
         return self.period_s is not None and self.periodicity >= MIN_PERIODICITY
 
 
+def event_rate(t_s: np.ndarray, start_s: float, bin_s: float, n_bins: int) -> np.ndarray:
+    """Events per bin of ``bin_s`` seconds from ``start_s``, less their mean, (n_bins,)
+    float64 (events outside the bins are left out)."""
+    k = ((np.asarray(t_s) - start_s) / bin_s).astype(np.int64)
+    rate = np.bincount(k[(k >= 0) & (k < n_bins)], minlength=n_bins).astype(np.float64)
+    return rate - rate.mean()
+
+
 def flash_period(t_s: np.ndarray, start_s: float, stop_s: float, *,
                  min_period_s: float = 4e-3, max_period_s: float = 0.25) -> FlashPeriod:
     """Period of the event rate in [start_s, stop_s), from its autocorrelation.
@@ -83,10 +91,7 @@ def flash_period(t_s: np.ndarray, start_s: float, stop_s: float, *,
     n_bins = int((stop_s - start_s) / _BIN_S)
     if n_bins < 8 or len(t_s) < 16:
         return FlashPeriod(None, 0.0)
-    k = ((np.asarray(t_s) - start_s) / _BIN_S).astype(np.int64)
-    k = k[(k >= 0) & (k < n_bins)]
-    rate = np.bincount(k, minlength=n_bins).astype(np.float64)
-    rate -= rate.mean()
+    rate = event_rate(t_s, start_s, _BIN_S, n_bins)
     size = 1 << int(np.ceil(np.log2(2 * n_bins)))
     spectrum = np.fft.rfft(rate, size)
     ac = np.fft.irfft(spectrum * np.conj(spectrum), size)[:n_bins]

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .flashing import flash_period
+from .flashing import event_rate, flash_period
 
 __all__ = ['FLICKER_FREQUENCIES_HZ', 'FLICKER_BIN_S', 'FLICKER_NOTCH_FACTOR', 'FlickerFilter',
            'find_flicker', 'phase_notch']
@@ -82,9 +82,7 @@ def _spectral_lines(t_s: np.ndarray, frequencies_hz: tuple[float, ...]) -> list[
     n_bins = int((t_s[-1] - t_s[0]) / _RATE_BIN_S)
     if n_bins < 64:
         return []
-    k = ((t_s - t_s[0]) / _RATE_BIN_S).astype(np.int64)
-    rate = np.bincount(k[k < n_bins], minlength=n_bins).astype(np.float64)
-    rate -= rate.mean()
+    rate = event_rate(t_s, float(t_s[0]), _RATE_BIN_S, n_bins)
     power = np.abs(np.fft.rfft(rate * np.hanning(n_bins))) ** 2
     freq = np.fft.rfftfreq(n_bins, _RATE_BIN_S)
     floor = float(np.median(power[(freq >= 50.0) & (freq <= 2000.0)]))

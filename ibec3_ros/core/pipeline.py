@@ -173,10 +173,7 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
         ev = window.events
         flicker = find_flicker(ev.t, ev.p)
         if flicker.flicker is not None:
-            keep = ~flicker.flicker
-            window = replace(window, events=EventBatch(ev.x[keep], ev.y[keep], ev.t[keep],
-                                                       ev.p[keep], ev.t0_ns, ev.width,
-                                                       ev.height))
+            window = replace(window, events=ev.select(~flicker.flicker))
         timings['flicker'] = 1e3 * (time.perf_counter() - t0)
     result = _process_stages(window, config, previous_velocity_px_s, camera)
     if (config.burst_retry_gap_s > 0 and result.target == 'moving'

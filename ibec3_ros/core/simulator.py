@@ -602,6 +602,15 @@ def _event_roi(a: np.ndarray, b: np.ndarray, width: int, height: int, pad: int =
     return x0, y0, x1, y1
 
 
+def pixel_thresholds(sensor: SensorSpec, shape: tuple[int, int], rng: np.random.Generator
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Each pixel's ON and OFF thresholds (log intensity, at least 0.05), two (H, W)
+    float32 arrays drawn in that order."""
+    c_on = np.maximum(0.05, rng.normal(sensor.contrast_on, sensor.contrast_mismatch, shape))
+    c_off = np.maximum(0.05, rng.normal(sensor.contrast_off, sensor.contrast_mismatch, shape))
+    return c_on.astype(np.float32), c_off.astype(np.float32)
+
+
 # Phase samples per flicker period, warm-up periods and periods of the repeating pattern
 # in :func:`_flicker_events`.
 _FLICKER_SAMPLES = 128
@@ -670,9 +679,8 @@ def _flicker_events(sensor: SensorSpec, c_on: np.ndarray, c_off: np.ndarray,
     offsets = rng.uniform(0, span)   # the light's phase at the start of the recording
     t_all = (tp[None, :] + span * np.arange(reps)[:, None] - offsets).ravel()
     keep = (t_all >= 0) & (t_all <= duration_s)
-    tile = np.broadcast_to
-    return (tile(x, (reps, x.size)).ravel()[keep], tile(y, (reps, y.size)).ravel()[keep],
-            t_all[keep], tile(p, (reps, p.size)).ravel()[keep])
+    return (np.tile(x, reps)[keep], np.tile(y, reps)[keep], t_all[keep],
+            np.tile(p, reps)[keep])
 
 
 def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None = None,
@@ -697,10 +705,7 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
     traj = Trajectory(spec, rng) if trajectory is None else trajectory
     rays = cam.pixel_rays().astype(np.float32)
     H, W = cam.height, cam.width
-    c_on = np.maximum(0.05, rng.normal(sensor.contrast_on, sensor.contrast_mismatch, (H, W)))
-    c_off = np.maximum(0.05, rng.normal(sensor.contrast_off, sensor.contrast_mismatch, (H, W)))
-    c_on = c_on.astype(np.float32)
-    c_off = c_off.astype(np.float32)
+    c_on, c_off = pixel_thresholds(sensor, (H, W), rng)
 
     times = _render_times(traj, spec.duration_s, spec.max_step_px)
     intensity = np.full((H, W), sensor.background, np.float32)

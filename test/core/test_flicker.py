@@ -11,7 +11,7 @@ from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.events import EventBatch, EventWindow, iter_windows
 from ibec3_ros.core.flicker import find_flicker, phase_notch
 from ibec3_ros.core.pipeline import CalibrationSession, process_window
-from ibec3_ros.core.simulator import SENSOR_PRESETS, _flicker_events
+from ibec3_ros.core.simulator import SENSOR_PRESETS, _flicker_events, pixel_thresholds
 
 SHAPE = (260, 346)
 
@@ -20,10 +20,8 @@ def lamp_events(duration_s, *, hz=100.0, depth=0.35, seed=0):
     """The flicker events of the ``flicker`` preset's sensor alone, sorted."""
     sensor = replace(SENSOR_PRESETS['flicker'], flicker_hz=hz, flicker_depth=depth)
     rng = np.random.default_rng(seed)
-    c_on = np.maximum(0.05, rng.normal(sensor.contrast_on, sensor.contrast_mismatch, SHAPE))
-    c_off = np.maximum(0.05, rng.normal(sensor.contrast_off, sensor.contrast_mismatch, SHAPE))
-    x, y, t, p = _flicker_events(sensor, c_on.astype(np.float32), c_off.astype(np.float32),
-                                 duration_s, rng)
+    c_on, c_off = pixel_thresholds(sensor, SHAPE, rng)
+    x, y, t, p = _flicker_events(sensor, c_on, c_off, duration_s, rng)
     order = np.argsort(t, kind='stable')
     return x[order], y[order], t[order], p[order]
 
