@@ -159,6 +159,7 @@ def find_flicker(t_s: np.ndarray, p: np.ndarray, *,
     # The rate's own period: a flashing screen's toggles repeat more slowly than these
     # frequencies, which are its harmonics then (a 30 Hz screen's 60 and 120 Hz).
     rate_period = flash_period(t, float(t[0]), float(t[-1]))
+    on = np.asarray(p) > 0
     for f in lines:
         if rate_period.periodic and rate_period.period_s > 1.5 / f:
             continue
@@ -168,9 +169,7 @@ def find_flicker(t_s: np.ndarray, p: np.ndarray, *,
         # A lamp fires both polarities in every period; a flashing screen's toggles (whose
         # harmonics can fall on these frequencies) repeat each polarity only every few.
         period_index = np.floor((t - t[0]) * f).astype(np.int64)
-        if all(_every_period(period_index[notch & (np.asarray(p) > 0 if on else
-                                                   np.asarray(p) <= 0)])
-               for on in (True, False)):
+        if all(_every_period(period_index[notch & polarity]) for polarity in (on, ~on)):
             return FlickerFilter(f, notch)
     return FlickerFilter(None)
 
