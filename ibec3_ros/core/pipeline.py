@@ -484,8 +484,10 @@ class CalibrationSession:
                     if generation == self._generation:
                         self.estimate = camera
 
-            self._estimating = threading.Thread(target=estimate, name='ibec3_estimate',
-                                                daemon=True)
+            # Not a daemon: the interpreter waits for it at exit. A daemon thread still
+            # inside OpenCV when Python finalizes is torn down mid-C++ and aborts the
+            # process ("FATAL: exception not rethrown", exit 134).
+            self._estimating = threading.Thread(target=estimate, name='ibec3_estimate')
             self._estimating.start()
             return self._estimating
 

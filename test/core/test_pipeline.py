@@ -25,3 +25,32 @@ def test_session_calibrates_a_simulated_recording(sim_recording):
     assert err.principal_point_error_px < 5.0, err
     assert err.mean_px < 2.0, err
     assert res.rms_px < 0.3
+
+
+_EXIT_DURING_ESTIMATE = '''
+import atexit
+import numpy as np
+from ibec3_ros.config import Ibec3Config
+from ibec3_ros.core import CalibrationSession
+from ibec3_ros.core.simulator import Trajectory, preset
+from ibec3_ros.core.views import View
+spec = preset('davis346_paper', duration_s=8.0, seed=1)
+traj = Trajectory(spec, np.random.default_rng(1))
+session = CalibrationSession(Ibec3Config(), 346, 260)
+for k, t in enumerate(np.linspace(0.2, 7.8, 40)):
+    session.views.views.append(View(traj.project_corners(t), np.zeros(4), 1.0, k, k))
+atexit.register(lambda: print('estimate done:', session.estimate is not None, flush=True))
+assert session.update_estimate() is not None
+'''
+
+
+def test_exit_waits_for_the_interim_estimate():
+    """A run that ends while the interim estimate is being computed exits cleanly: the
+    interpreter waits for it (a daemon thread inside OpenCV at finalization aborts the
+    process now and then, exit 134)."""
+    import subprocess
+    import sys
+    done = subprocess.run([sys.executable, '-c', _EXIT_DURING_ESTIMATE], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert 'estimate done: True' in done.stdout, done.stdout
