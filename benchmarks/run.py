@@ -6,7 +6,8 @@ Sections (all by default):
   lens, a fisheye, a narrow lens), calibrated fully automatically from events, against
   the simulator's truth, beside frame-based calibration of rendered intensity frames of
   the same motion and the paper's Table 1 errors.
-  Then the sensor table: lens x sensor preset (ideal, indoor, dim), three seeds of 16 s
+  Then the sensor table: lens x sensor preset (ideal, indoor, dim, flicker, busy), three
+  seeds of 16 s
   each (``IBEC3_BENCH_SEEDS``), mean and range, frames of the same motion beside.
 - ``speed``: time per 0.1 s window of 100k events (1 M events/s) through motion fit,
   IWE, quality and corner detection on one core, beside a straightforward
@@ -164,6 +165,7 @@ def bench_accuracy() -> dict:
 # indoor on the others, ideal beside them).
 SENSOR_ROWS = (('davis346_paper', 'plumb_bob', 'ideal'), ('davis346_paper', 'plumb_bob', 'indoor'),
                ('davis346_paper', 'plumb_bob', 'dim'), ('davis346_paper', 'plumb_bob', 'flicker'),
+               ('davis346_paper', 'plumb_bob', 'busy'),
                ('davis346_narrow', 'plumb_bob', 'indoor'),
                ('davis346_fisheye', 'equidistant', 'ideal'),
                ('davis346_fisheye', 'equidistant', 'indoor'))
@@ -181,6 +183,7 @@ def bench_sensors(seeds: int | None = None, seconds: float = 16.0) -> dict:
     print('(the sensor presets of ibec3_ros.core.simulator.SENSOR_PRESETS: ideal DVS; indoor '
           'and dim with v2e-like thresholds, photoreceptor lag, leak, shot noise, jitter, '
           'readout limit, a matte print held by hand; flicker: indoor under a 100 Hz lamp; '
+          'busy: indoor with people walking past behind the board; '
           'the paper\'s Table 1 is real data and is not comparable)')
     head = (f'{"lens":17s} {"sensor":7s} {"method":7s} {"views":>9s} {"focal %":>15s} '
             f'{"pp px":>15s} {"ray px":>15s} {"valid %":>8s}')

@@ -111,7 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--preset', default='davis346_paper', choices=sorted(PRESETS))
     p.add_argument('--sensor', default='ideal', choices=sorted(SENSOR_PRESETS),
                    help='sensor behaviour: ideal DVS, or indoor / dim (thresholds, '
-                   'photoreceptor lag, leak, shot noise, jitter, readout limit)')
+                   'photoreceptor lag, leak, shot noise, jitter, readout limit, a hand '
+                   'holding a matte print); flicker: indoor under a 100 Hz lamp; busy: '
+                   'indoor with people walking past behind the board')
     p.add_argument('--seconds', type=float, default=12.0)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--type', choices=('dvs', 'packet'), default='dvs',

@@ -1,6 +1,7 @@
 """Event camera simulator: a printed checkerboard waved by hand in front of a known camera.
 
-The scene is a planar checkerboard on a white card in front of a uniform background.
+The scene is a planar checkerboard on a white card in front of a uniform background,
+optionally with people walking past far behind it (:class:`PasserBy`).
 The board's pose follows a smooth, hand-like trajectory (sums of sinusoids at a few
 random frequencies per degree of freedom, plus tremor) that sweeps the board over the
 whole field of view, tilts it and turns it in its plane.
@@ -35,8 +36,8 @@ from .camera import CameraModel
 from .events import EventBatch
 
 __all__ = [
-    'BoardSpec', 'SensorSpec', 'MotionSpec', 'SimulationSpec', 'Trajectory', 'LinearTrajectory',
-    'SimulationResult',
+    'BoardSpec', 'SensorSpec', 'MotionSpec', 'PasserBy', 'SimulationSpec', 'Trajectory',
+    'LinearTrajectory', 'SimulationResult', 'passers_by',
     'PRESETS', 'SENSOR_PRESETS', 'preset', 'simulate', 'render_intensity', 'board_object_points',
     'rotation_matrix',
 ]
@@ -161,6 +162,7 @@ class SensorSpec:
 # up to a few Hz per pixel in the dark, 12 M events/s readout. ``flicker`` is ``indoor``
 # under a lamp flickering at 100 Hz with depth 0.35 (a fluorescent tube on a magnetic
 # ballast): every pixel of the scene fires at fixed phases of each flicker period.
+# ``busy`` is ``indoor`` with people walking past behind the board (:func:`passers_by`).
 _INDOOR = SensorSpec(contrast_on=0.34, contrast_off=0.20, contrast_mismatch=0.04,
                      refractory_s=100e-6, noise_rate_hz=0.5, hot_pixels=20,
                      photoreceptor_hz=300.0, illumination=1.0, leak_rate_hz=0.1,
@@ -173,6 +175,7 @@ SENSOR_PRESETS: dict[str, SensorSpec] = {
                       photoreceptor_hz=300.0, illumination=0.15, leak_rate_hz=0.1,
                       shot_noise_hz=0.2, jitter_s=200e-6, max_rate_eps=12e6),
     'flicker': replace(_INDOOR, flicker_hz=100.0, flicker_depth=0.35),
+    'busy': _INDOOR,
 }
 
 
@@ -209,6 +212,96 @@ class MotionSpec:
 
 
 @dataclass(frozen=True)
+class PasserBy:
+    """A person walking past far behind the board: a dark silhouette (torso and head)
+    crossing the image from one side to the other, hidden where the board is in front.
+
+    At a few metres behind the board, the silhouette is drawn in image coordinates
+    (its own perspective and the lens's distortion of it do not matter to a calibration).
+
+    Attributes
+    ----------
+    enter_s : float
+        When its leading side reaches the image border, seconds.
+    speed_px_s : float
+        Horizontal image speed, px/s; positive walks left to right.
+    width_px : float
+        Width of the torso (shoulders), pixels; the head is 0.45 of it.
+    reflectance : float
+        Of the clothes and hair (dark: 0.08-0.15).
+    """
+
+    enter_s: float
+    speed_px_s: float
+    width_px: float
+    reflectance: float = 0.10
+
+    def boxes(self, t: float, width: int, height: int
+              ) -> list[tuple[float, float, float, float]]:
+        """(x0, x1, y0, y1) pixel boxes of torso and head at time ``t`` (seconds)."""
+        start = -self.width_px if self.speed_px_s > 0 else float(width)
+        left = start + self.speed_px_s * (t - self.enter_s)
+        head = 0.45 * self.width_px
+        middle = left + 0.5 * self.width_px
+        return [(left, left + self.width_px, 0.36 * height, height + 1.0),
+                (middle - 0.5 * head, middle + 0.5 * head, 0.12 * height, 0.34 * height)]
+
+
+def passers_by(camera: CameraModel, duration_s: float, seed: int, *,
+               every_s: float = 5.0) -> tuple[PasserBy, ...]:
+    """People walking past 2-4 m behind the board, one every ``every_s`` on average
+    (their entries jittered), at 0.8-1.6 m/s in either direction, 0.45 m shoulders:
+    image speeds and widths follow from the camera's focal length."""
+    rng = np.random.default_rng([seed, 0x9A55])
+    count = max(1, int(round(duration_s / every_s)))
+    out = []
+    for k in range(count):
+        distance_m = rng.uniform(2.0, 4.0)
+        speed_px_s = rng.uniform(0.8, 1.6) * camera.fx / distance_m * rng.choice([-1, 1])
+        enter_s = (k + rng.uniform(0.0, 0.8)) * duration_s / count
+        out.append(PasserBy(float(enter_s), float(speed_px_s),
+                            float(0.45 * camera.fx / distance_m),
+                            float(rng.uniform(0.08, 0.15))))
+    return tuple(out)
+
+
+def _scene_behind(spec: SimulationSpec, t: float, roi: tuple[int, int, int, int]
+                  ) -> np.ndarray | float:
+    """Reflectance behind the board in a pixel rectangle at time ``t``: the background,
+    and the people passing (box-filtered over one pixel); a float if there are none."""
+    background = spec.sensor.background
+    if not spec.passers_by:
+        return background
+    x0, y0, x1, y1 = roi
+    xs = np.arange(x0, x1, dtype=np.float32)[None, :] + np.float32(0.5)
+    ys = np.arange(y0, y1, dtype=np.float32)[:, None] + np.float32(0.5)
+    one = np.float32(1.0)
+    scene = np.full((y1 - y0, x1 - x0), background, np.float32)
+    for person in spec.passers_by:
+        cover = np.zeros_like(scene)
+        for a, b, c, d in person.boxes(t, spec.camera.width, spec.camera.height):
+            cover = np.maximum(cover, _box_filtered_interval(xs, one, a, b)
+                               * _box_filtered_interval(ys, one, c, d))
+        scene = cover * np.float32(person.reflectance) + (1 - cover) * scene
+    return scene
+
+
+def _passer_rois(spec: SimulationSpec, t_prev: float, t_now: float
+                 ) -> list[tuple[int, int, int, int]]:
+    """Pixel rectangles (x0, y0, x1, y1) the people passing cover at either time."""
+    W, H = spec.camera.width, spec.camera.height
+    out = []
+    for person in spec.passers_by:
+        boxes = person.boxes(t_prev, W, H) + person.boxes(t_now, W, H)
+        x0 = int(np.clip(np.floor(min(b[0] for b in boxes)) - 2, 0, W))
+        x1 = int(np.clip(np.ceil(max(b[1] for b in boxes)) + 2, 0, W))
+        y0 = int(np.clip(np.floor(min(b[2] for b in boxes)) - 2, 0, H))
+        if x1 > x0 and y0 < H:
+            out.append((x0, y0, x1, H))
+    return out
+
+
+@dataclass(frozen=True)
 class SimulationSpec:
     """Everything a simulation needs; with the seed, it defines the output exactly."""
 
@@ -221,6 +314,7 @@ class SimulationSpec:
     max_step_px: float = 0.5
     t0_ns: int = 1_700_000_000_000_000_000
     name: str = 'custom'
+    passers_by: tuple[PasserBy, ...] = ()
 
 
 def _davis346(K: list[list[float]], D: list[float], model: str) -> CameraModel:
@@ -279,6 +373,10 @@ def preset(name: str, *, sensor: str | None = None, **overrides) -> SimulationSp
             overrides.setdefault('board', replace(spec.board, black=0.10, white=0.65,
                                                   hand=True))
             overrides.setdefault('name', f'{spec.name}_{sensor}')
+        if sensor == 'busy':
+            overrides.setdefault('passers_by', passers_by(
+                spec.camera, overrides.get('duration_s', spec.duration_s),
+                overrides.get('seed', spec.seed)))
     return replace(spec, **overrides)
 
 
@@ -461,8 +559,9 @@ def _box_filtered_interval(u: np.ndarray, width: np.ndarray, lo: float, hi: floa
 
 
 def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndarray,
-                       board: BoardSpec, background: float) -> np.ndarray:
-    """Box-filtered reflectance at board coordinates (u, v) with footprint (wu, wv), metres."""
+                       board: BoardSpec, background: np.ndarray | float) -> np.ndarray:
+    """Box-filtered reflectance at board coordinates (u, v) with footprint (wu, wv), metres;
+    ``background`` (a float or an array shaped like u) where the card is not."""
     s = board.square_size_m
     # Squares span [-s, cols*s] x [-s, rows*s]; corner (0, 0) is the first inner corner.
     checker = _box_filtered_square_wave(u, wu, 2 * s) * _box_filtered_square_wave(v, wv, 2 * s)
@@ -487,7 +586,8 @@ def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndar
 
 def render_intensity(spec: SimulationSpec, R: np.ndarray, T: np.ndarray,
                      rays: np.ndarray | None = None,
-                     roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
+                     roi: tuple[int, int, int, int] | None = None,
+                     t: float = 0.0) -> np.ndarray:
     """Render the scene's reflectance for one board pose.
 
     Parameters
@@ -499,6 +599,8 @@ def render_intensity(spec: SimulationSpec, R: np.ndarray, T: np.ndarray,
         Pixel rays of ``spec.camera`` (computed if not given).
     roi : (x0, y0, x1, y1), optional
         Render only this pixel rectangle (exclusive ends).
+    t : float
+        Time, seconds: where the people passing behind the board are.
 
     Returns
     -------
@@ -521,9 +623,10 @@ def render_intensity(spec: SimulationSpec, R: np.ndarray, T: np.ndarray,
     u = lam * q[..., 0] - c[0]
     v = lam * q[..., 1] - c[1]
     wu, wv = _footprint(u, v)
-    refl = _board_reflectance(u, v, wu, wv, spec.board, spec.sensor.background)
+    behind = _scene_behind(spec, t, (x0, y0, x1, y1))
+    refl = _board_reflectance(u, v, wu, wv, spec.board, behind)
     if not valid.all():
-        refl = np.where(valid, refl, np.float32(spec.sensor.background))
+        refl = np.where(valid, refl, np.float32(behind) if np.isscalar(behind) else behind)
     return refl.astype(np.float32, copy=False)
 
 
@@ -730,20 +833,28 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
     for k in range(1, times.size):
         t_prev, t_now = times[k - 1], times[k]
         outline = traj.outline_points(t_now)
-        roi = _event_roi(outline_prev, outline, W, H)
+        rois = [roi for roi in [_event_roi(outline_prev, outline, W, H)]
+                + _passer_rois(spec, t_prev, t_now) if roi is not None]
         outline_prev = outline
-        if roi is None and not (lowpass and active.any()):
+        if not rois and not (lowpass and active.any()):
             continue
-        if roi is not None:
+        R, T = traj.pose(t_now)
+        changes = []
+        # Rectangles may overlap: each is rendered after the one before it was stored,
+        # so an overlap has changed only once.
+        for roi in rois:
             x0, y0, x1, y1 = roi
-            R, T = traj.pose(t_now)
-            new = render_intensity(spec, R, T, rays, roi)
+            new = render_intensity(spec, R, T, rays, roi, t_now)
             old = intensity[y0:y1, x0:x1]
             changed = new != old
-        if lowpass:
-            if roi is not None:
+            if lowpass:
                 log_int[y0:y1, x0:x1] = np.log(new)
                 active[y0:y1, x0:x1] |= changed
+            else:
+                r_c, c_c = np.nonzero(changed)
+                changes.append((r_c + y0, c_c + x0, old[r_c, c_c], new[r_c, c_c]))
+            intensity[y0:y1, x0:x1] = new
+        if lowpass:
             rr, cc = np.nonzero(active)
             target = log_int[rr, cc]
             v_old = lp[rr, cc]
@@ -752,12 +863,8 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
             lp[rr, cc] = v_new
             active[rr, cc] = np.abs(target - v_new) > 1e-3
         else:
-            # Only pixels whose intensity changed can fire; work on their flat indices.
-            rr, cc = np.nonzero(changed)
-            rr = rr + y0
-            cc = cc + x0
-            i_new = new[rr - y0, cc - x0]
-            i_old = old[rr - y0, cc - x0]
+            # Only pixels whose intensity changed can fire.
+            rr, cc, i_old, i_new = (np.concatenate(part) for part in zip(*changes))
             v_old, v_new = i_old, np.log(i_new)
         if rr.size:
             ref = log_ref[rr, cc]
@@ -805,8 +912,6 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
                 if t_ev.size:
                     last_event[ev_r, ev_c] = t_ev
                 log_ref[rr, cc] = ref + counts * step
-        if roi is not None:
-            intensity[y0:y1, x0:x1] = new
         if progress is not None and k % 2000 == 0:
             progress(k / times.size)
 

@@ -137,3 +137,64 @@ def test_a_hand_holds_the_board():
     inside = (far >= 0).all(1) & (far[:, 0] < 346) & (far[:, 1] < 260)
     xi, yi = far[inside].round().astype(int).T
     assert not changed[yi, xi].any()
+
+
+def test_people_walk_past_behind_the_board():
+    """busy: people pass behind the board, one every few seconds, their image speed and
+    width set by the focal length; their events lie where they walk, both polarities
+    (dark clothes arriving, then leaving), and the board's events are untouched
+    elsewhere."""
+    from dataclasses import replace as dc_replace
+
+    from ibec3_ros.core.simulator import PasserBy, preset, simulate
+    busy = preset('davis346_paper', sensor='busy', duration_s=16.0, seed=3)
+    assert len(busy.passers_by) == 3 and busy.sensor == preset(
+        'davis346_paper', sensor='indoor').sensor
+    assert all(0 <= p.enter_s < 16.0 for p in busy.passers_by)
+    narrow = preset('davis346_narrow', sensor='busy', duration_s=16.0, seed=3)
+    for a, b in zip(busy.passers_by, narrow.passers_by):  # same draws, another lens
+        assert b.speed_px_s / a.speed_px_s == pytest.approx(415.0 / 292.0)
+        assert b.width_px / a.width_px == pytest.approx(415.0 / 292.0)
+        assert 50 < abs(a.speed_px_s) < 240 and 30 < a.width_px < 70
+    assert preset('davis346_paper', sensor='indoor').passers_by == ()
+
+    plain = preset('davis346_paper', duration_s=0.5, seed=6)
+    person = PasserBy(enter_s=0.0, speed_px_s=160.0, width_px=40.0)
+    walked = dc_replace(plain, passers_by=(person,))
+    a, b = simulate(plain).events, simulate(walked).events
+    count = np.zeros((2, 260, 346), int)
+    for k, ev in enumerate((a, b)):
+        np.add.at(count[k], (ev.y, ev.x), 1)
+    extra = count[1] - count[0]
+    ys, xs = np.nonzero(extra)
+    # Swept: torso from x = -40 to 40 + 80, y from 36 % of the image; head above it.
+    assert xs.max() <= 82 and ys.min() >= int(0.12 * 260) - 2, (xs.max(), ys.min())
+    assert extra.sum() > 3000
+    mine = (b.x <= 82) & (b.y >= 0.36 * 260) & (count[0][b.y, b.x] == 0)
+    assert 0.3 < np.mean(b.p[mine] > 0) < 0.7
+
+
+def test_the_board_hides_the_people_behind_it():
+    from dataclasses import replace as dc_replace
+
+    from ibec3_ros.core.simulator import PasserBy, Trajectory, preset, render_intensity
+    plain = preset('davis346_paper', duration_s=1.0, seed=6)
+    traj = Trajectory(plain, np.random.default_rng(6))
+    R, T = traj.pose(0.25)
+    middle = traj.project_corners(0.25)[:, 0].mean()
+    # Its torso spans middle - 40 .. middle + 40 at t = 0.25.
+    person = PasserBy(enter_s=0.25 - (middle - 40 + 80) / 100.0, speed_px_s=100.0,
+                      width_px=80.0)
+    a = render_intensity(plain, R, T, t=0.25)
+    b = render_intensity(dc_replace(plain, passers_by=(person,)), R, T, t=0.25)
+    # The inner corners' hull lies a square inside the card's edge, all of it board.
+    pattern = np.zeros(a.shape, np.uint8)
+    hull = cv2.convexHull(traj.project_corners(0.25).astype(np.float32)).astype(np.int32)
+    cv2.fillConvexPoly(pattern, hull, 1)
+    inside = pattern > 0
+    assert inside.sum() > 5000
+    assert np.abs(a[inside] - b[inside]).max() < 1e-5  # float32 rounding of full cover
+    card = np.abs(a - plain.sensor.background) > 1e-3
+    behind = ~card & (np.abs(b - person.reflectance) < 1e-3)
+    assert behind.sum() > 1000
+    assert np.all(np.abs(np.nonzero(behind)[1] + 0.5 - middle) <= 41)
