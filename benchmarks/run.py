@@ -7,8 +7,8 @@ Sections (all by default):
   the simulator's truth, beside frame-based calibration of rendered intensity frames of
   the same motion and the paper's Table 1 errors.
   Then the sensor table: lens x sensor preset (ideal, indoor, dim, flicker, busy), three
-  seeds of 16 s
-  each (``IBEC3_BENCH_SEEDS``), mean and range, frames of the same motion beside.
+  seeds of 16 s each (``IBEC3_BENCH_SEEDS``), mean and range, frames of the same motion
+  beside.
 - ``speed``: time per 0.1 s window of 100k events (1 M events/s) through motion fit,
   IWE, quality and corner detection on one core, beside a straightforward
   implementation of the paper (``np.add.at`` IWE, BFGS with numeric gradients).
