@@ -235,7 +235,8 @@ class LiveFeeder:
                         self._pending.clear()
                         self._pending_events = 0
                     windows.clear()
-                self.session = CalibrationSession(cfg, batch.width, batch.height)
+                self.session = CalibrationSession(cfg, batch.width, batch.height,
+                                                  background_estimate=True)
             windows += self.cutter.push(batch)
             if self.cutter.pending_events > cfg.buffer_max_events:
                 last = batch.t0_ns + int(batch.t[-1] * 1e9)

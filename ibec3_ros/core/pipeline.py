@@ -345,10 +345,17 @@ class CalibrationSession:
     config : Ibec3Config
     width, height : int
         Sensor size, pixels.
+    keep_results : bool
+        Keep a light copy of every window's result (:meth:`take_results`).
+    background_estimate : bool
+        Compute the interim estimate (every 20 new views) in a background thread, so a
+        live stream is not held up; windows then use whichever estimate is current, and
+        the outcome depends on timing. False (offline): wait for it, so that one
+        recording always gives the same calibration.
     """
 
     def __init__(self, config: Ibec3Config, width: int, height: int, *,
-                 keep_results: bool = False) -> None:
+                 keep_results: bool = False, background_estimate: bool = False) -> None:
         self._lock = threading.RLock()
         # Light copies of every processed window's result (see take_results).
         self._results: list[WindowResult] | None = [] if keep_results else None
@@ -365,6 +372,7 @@ class CalibrationSession:
         self.last_views: list = []
         self.refined_views = 0
         self._estimating: threading.Thread | None = None
+        self.background_estimate = background_estimate
         # Bumped by reset(): work started before a reset must not write its result after.
         self._generation = 0
 
@@ -458,14 +466,15 @@ class CalibrationSession:
         n = len(self.views)
         if n < max(self.config.min_views, 20) or n < self._estimate_views + 20:
             return
-        self.update_estimate()
+        self.update_estimate(background=self.background_estimate)
 
-    def update_estimate(self) -> threading.Thread | None:
-        """Start an interim calibration of the current views in a background thread.
+    def update_estimate(self, *, background: bool = True) -> threading.Thread | None:
+        """Start an interim calibration of the current views in a background thread
+        (``background``), or compute it now.
 
         A live stream is not held up: windows use whichever estimate is current when
         they start. An estimate that finishes after :meth:`reset` is discarded. Returns
-        the thread (None if one is already running).
+        the thread (None if one is already running, or not ``background``).
         """
         with self._lock:
             if self._estimating is not None and self._estimating.is_alive():
@@ -484,6 +493,9 @@ class CalibrationSession:
                     if generation == self._generation:
                         self.estimate = camera
 
+            if not background:
+                estimate()
+                return None
             # Not a daemon: the interpreter waits for it at exit. A daemon thread still
             # inside OpenCV when Python finalizes is torn down mid-C++ and aborts the
             # process ("FATAL: exception not rethrown", exit 134).

@@ -10,8 +10,15 @@ from ibec3_ros.core.quality import REJECTION_REASONS
 def test_session_calibrates_a_simulated_recording(sim_recording):
     cfg = Ibec3Config()
     session = CalibrationSession(cfg, 346, 260)
-    results = [session.process(w) for w in iter_windows(
-        sim_recording.events, window_s=cfg.window_s, overlap=cfg.window_overlap)]
+    results, estimate_at_20 = [], []
+    for w in iter_windows(sim_recording.events, window_s=cfg.window_s,
+                          overlap=cfg.window_overlap):
+        results.append(session.process(w))
+        if not estimate_at_20 and len(session.views) >= 20:
+            estimate_at_20.append(session.estimate)
+    # Offline, the interim estimate is made before the next window (not in a thread, so
+    # that a recording always gives the same result).
+    assert estimate_at_20 and estimate_at_20[0] is not None
     st = session.stats
     assert st.windows_processed == len(results)
     assert st.windows_accepted + sum(st.rejections.values()) == st.windows_processed
