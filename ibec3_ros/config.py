@@ -138,7 +138,8 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
        'of the squares\' event counts.', 0.0, 1.0, runtime=True),
     _P('burst_retry_gap_s', float, 'A moving window whose lattice or sharpness checks '
        'fail is tried once more on the first event of each pixel\'s bursts (events of one '
-       'pixel and polarity this close after the previous are left out); 0: no retry.',
+       'pixel and polarity this close after the previous are left out, or closer than 3x '
+       'the window\'s median spacing of such events where that is longer); 0: no retry.',
        0.0, 0.1, runtime=True),
     _P('window_s', float, 'Duration of one event window, seconds.', 0.005, 2.0),
     _P('window_overlap', float, 'Fraction of a window shared with the next.', 0.0, 0.95),

@@ -239,20 +239,30 @@ def _relative_ns(t: np.ndarray) -> np.ndarray:
     return np.round(t * 1e9).astype(np.int64)
 
 
+# A burst's events come closer together than this many times a window's typical
+# spacing of one pixel's events of one polarity (measured, simulated DAVIS346: a median
+# of 1.2 ms in a lit room, 6 ms at 15 % of the light, where 20 ms gaps kept twice the
+# views of 5 ms ones and 60 ms gaps half as many).
+BURST_SPACING_FACTOR = 3.0
+
+
 def leading_events(batch: EventBatch, gap_s: float) -> EventBatch:
     """The first event of each burst: a pixel's events of one polarity that follow the
-    previous one by ``gap_s`` or less are left out.
+    previous one by the burst gap or less are left out.
 
     An edge passing a pixel fires several events of one polarity; a photoreceptor that
     lags (dark pixels, dim light) spreads them over milliseconds, which the warp turns
-    into a smear behind the edge. The first of them lags least.
+    into a smear behind the edge. The first of them lags least. The burst gap is
+    ``gap_s``, or :data:`BURST_SPACING_FACTOR` times the median time between a pixel's
+    consecutive events of one polarity in the batch if that is longer (the dimmer the
+    light, the slower the photoreceptor and the sparser its bursts).
 
     Parameters
     ----------
     batch : EventBatch
         Time-sorted events.
     gap_s : float
-        Largest time between two events of one burst, seconds.
+        Smallest burst gap: the largest time between two events of one burst, seconds.
 
     Returns
     -------
@@ -262,8 +272,12 @@ def leading_events(batch: EventBatch, gap_s: float) -> EventBatch:
     key = (batch.y.astype(np.int64) * batch.width + batch.x) * 2 + (batch.p > 0)
     order = np.argsort(key, kind='stable')   # stable: time order within a pixel
     k, t = key[order], batch.t[order]
+    same_pixel = k[1:] == k[:-1]
+    spacing = t[1:] - t[:-1]
+    if same_pixel.any():
+        gap_s = max(gap_s, BURST_SPACING_FACTOR * float(np.median(spacing[same_pixel])))
     first = np.ones(k.size, bool)
-    first[1:] = (k[1:] != k[:-1]) | (t[1:] - t[:-1] > gap_s)
+    first[1:] = ~same_pixel | (spacing > gap_s)
     keep = np.empty(k.size, bool)
     keep[order] = first
     return batch.select(keep)

@@ -1,19 +1,30 @@
 """The leading event of each burst, and the pipeline's second try with them on a lens of
 small squares and a lagging photoreceptor."""
 
+import statistics
+
 from hypothesis import given, settings, strategies as st
 import numpy as np
 
 from ibec3_ros.config import Ibec3Config
-from ibec3_ros.core.events import EventBatch, iter_windows, leading_events
+from ibec3_ros.core.events import (BURST_SPACING_FACTOR, EventBatch, iter_windows,
+                                   leading_events)
 from ibec3_ros.core.pipeline import process_window
 from ibec3_ros.core.simulator import preset, simulate
 
 
 def plain_leading(x, y, t, p, gap):
-    """leading_events written out: walk the events in time order per pixel and polarity."""
-    last = {}
-    keep = []
+    """leading_events written out: walk the events in time order per pixel and polarity,
+    once for the spacing of each pixel's events, once to keep the first of each burst."""
+    last, spacing = {}, []
+    for xi, yi, ti, pi in zip(x, y, t, p):
+        key = (int(xi), int(yi), int(pi) > 0)
+        if key in last:
+            spacing.append(ti - last[key])
+        last[key] = ti
+    if spacing:
+        gap = max(gap, BURST_SPACING_FACTOR * statistics.median(spacing))
+    last, keep = {}, []
     for xi, yi, ti, pi in zip(x, y, t, p):
         key = (int(xi), int(yi), int(pi) > 0)
         keep.append(key not in last or ti - last[key] > gap)
@@ -24,7 +35,7 @@ def plain_leading(x, y, t, p, gap):
 @settings(max_examples=80, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 3), st.integers(0, 2), st.floats(0, 0.05),
                           st.sampled_from([-1, 1])), max_size=200),
-       st.sampled_from([0.0, 1e-3, 5e-3]))
+       st.sampled_from([0.0, 1e-3, 5e-3, 0.1]))
 def test_leading_events_equal_the_plain_walk(events, gap):
     events = sorted(events, key=lambda e: e[2])
     x = np.array([e[0] for e in events], np.uint16)
@@ -36,6 +47,21 @@ def test_leading_events_equal_the_plain_walk(events, gap):
     np.testing.assert_array_equal(out.t, t[keep])
     np.testing.assert_array_equal(out.x, x[keep])
     np.testing.assert_array_equal(out.p, p[keep])
+
+
+def test_the_burst_gap_follows_a_slow_photoreceptor():
+    """Dim light: a burst's events 6 ms apart (more than the 5 ms gap) still count as
+    one burst, since the gap grows with the spacing of the window's pixel events."""
+    pixels, per_burst = 100, 8
+    x = np.repeat(np.arange(pixels), per_burst).astype(np.uint16)
+    t = np.repeat(np.linspace(0, 0.03, pixels), per_burst) + np.tile(
+        0.006 * np.arange(per_burst), pixels)
+    order = np.argsort(t, kind='stable')
+    batch = EventBatch(x[order], np.zeros(x.size, np.uint16), t[order],
+                       -np.ones(x.size, np.int8), 0, pixels, 1)
+    lead = leading_events(batch, 0.005)
+    assert len(lead) == pixels and np.array_equal(np.sort(lead.x), np.arange(pixels))
+    assert np.allclose(np.sort(lead.t), np.linspace(0, 0.03, pixels))
 
 
 def test_the_second_try_recovers_windows_of_small_lagging_squares():
