@@ -292,12 +292,11 @@ def _passer_rois(spec: SimulationSpec, t_prev: float, t_now: float
     W, H = spec.camera.width, spec.camera.height
     out = []
     for person in spec.passers_by:
-        boxes = person.boxes(t_prev, W, H) + person.boxes(t_now, W, H)
-        x0 = int(np.clip(np.floor(min(b[0] for b in boxes)) - 2, 0, W))
-        x1 = int(np.clip(np.ceil(max(b[1] for b in boxes)) + 2, 0, W))
-        y0 = int(np.clip(np.floor(min(b[2] for b in boxes)) - 2, 0, H))
-        if x1 > x0 and y0 < H:
-            out.append((x0, y0, x1, H))
+        corners = np.array([(x, y) for a, b, c, d in person.boxes(t_prev, W, H)
+                            + person.boxes(t_now, W, H) for x, y in ((a, c), (b, d))])
+        roi = _event_roi(corners, np.empty((0, 2)), W, H, pad=2)
+        if roi is not None:
+            out.append(roi)
     return out
 
 
@@ -840,12 +839,18 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
             continue
         R, T = traj.pose(t_now)
         changes = []
-        # Rectangles may overlap: each is rendered after the one before it was stored,
-        # so an overlap has changed only once.
-        for roi in rois:
+        for k, roi in enumerate(rois):
             x0, y0, x1, y1 = roi
             new = render_intensity(spec, R, T, rays, roi, t_now)
             old = intensity[y0:y1, x0:x1]
+            # A pixel is rendered once per step: where rectangles overlap, the first
+            # one's render (stored already) stands. Each render has its own footprint,
+            # so a second one could soften the board's edges a little differently.
+            for a0, b0, a1, b1 in rois[:k]:
+                u0, v0, u1, v1 = max(x0, a0), max(y0, b0), min(x1, a1), min(y1, b1)
+                if u1 > u0 and v1 > v0:
+                    new[v0 - y0:v1 - y0, u0 - x0:u1 - x0] = old[v0 - y0:v1 - y0,
+                                                                u0 - x0:u1 - x0]
             changed = new != old
             if lowpass:
                 log_int[y0:y1, x0:x1] = np.log(new)

@@ -198,3 +198,19 @@ def test_the_board_hides_the_people_behind_it():
     behind = ~card & (np.abs(b - person.reflectance) < 1e-3)
     assert behind.sum() > 1000
     assert np.all(np.abs(np.nonzero(behind)[1] + 0.5 - middle) <= 41)
+
+
+def test_a_person_the_colour_of_the_background_changes_no_event():
+    """Rendering the people's rectangles leaves the board's pixels as the board's own
+    rendering made them (each pixel is rendered once per step)."""
+    from dataclasses import replace as dc_replace
+
+    from ibec3_ros.core.simulator import PasserBy, Trajectory, preset, simulate
+    plain = preset('davis346_paper', duration_s=0.5, seed=6)
+    middle = Trajectory(plain, np.random.default_rng(6)).project_corners(0.25)[:, 0].mean()
+    # Over the board for most of the half second (its left side at `middle` at 0.25 s).
+    invisible = PasserBy(enter_s=0.25 - (middle + 60) / 240.0, speed_px_s=240.0,
+                         width_px=60.0, reflectance=plain.sensor.background)
+    a = simulate(plain).events
+    b = simulate(dc_replace(plain, passers_by=(invisible,))).events
+    assert len(a) == len(b) and np.array_equal(a.x, b.x) and np.array_equal(a.t, b.t)
