@@ -100,3 +100,12 @@ def test_a_mixed_chunk_equals_its_messages_one_by_one(native, chunk):
                          for k in kinds if k != 'unknown')
         assert c.encodings == parsed
         assert c.lost_packets == c.seq_resets == 0
+
+
+def test_any_iterable_of_messages_decodes_like_a_list():
+    rng = np.random.default_rng(5)
+    messages = [message(kind, seq, 50, rng) for seq, kind in enumerate(GOOD * 2)]
+    reference = events_of(EventStreamDecoder(EVENT_PACKET).decode_many(messages))
+    for wrap in (tuple, iter, lambda m: (x for x in m)):
+        got = events_of(EventStreamDecoder(EVENT_PACKET).decode_many(wrap(messages)))
+        assert np.array_equal(got, reference) and len(got) == 400
