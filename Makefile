@@ -35,7 +35,8 @@ coverage: setup
 	$(PY) scripts/coverage_check.py
 
 # Mutation testing of the decoders and the camera_info writer ([mutmut] in setup.cfg);
-# about an hour on 2 cores, resumable (results kept in mutants/). Not part of make test.
+# four to five hours on 2 cores from scratch, resumable (results kept in mutants/).
+# Not part of make test.
 mutation: setup
 	$(PY) -m pip install -q -r requirements-mutation.txt
 	.venv/bin/mutmut run
