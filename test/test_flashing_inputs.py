@@ -121,10 +121,15 @@ def test_pattern_page(tmp_path):
             return subprocess.run([chromium, *flags, f'--user-data-dir={profile}', *args],
                                   capture_output=True, text=True, timeout=120)
     url = (tmp_path / 'board.html').as_uri()
-    # Flashing: the page counts its toggles as it runs.
-    dom = browse('--virtual-time-budget=3000', '--dump-dom', url).stdout
-    body = dom[dom.index('<body'):dom.index('>', dom.index('<body'))]
-    attributes = dict(part.split('=', 1) for part in body.split()[1:])
+    # Flashing: the page counts its toggles as it runs. Headless chromium under load now
+    # and then runs no animation frame at all within its virtual time (seen once in a CI
+    # run beside a benchmark; the same page toggled on every try alone): up to 3 tries.
+    for _ in range(3):
+        dom = browse('--virtual-time-budget=3000', '--dump-dom', url).stdout
+        body = dom[dom.index('<body'):dom.index('>', dom.index('<body'))]
+        attributes = dict(part.split('=', 1) for part in body.split()[1:])
+        if int(attributes['data-toggles'].strip('"')) >= 1:
+            break
     assert int(attributes['data-toggles'].strip('"')) >= 1, body
     assert float(attributes['data-rate-hz'].strip('"')) > 0
     # Rendering: the held board is a checkerboard OpenCV finds, 9x6 inner corners.
