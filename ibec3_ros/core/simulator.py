@@ -839,14 +839,14 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
             continue
         R, T = traj.pose(t_now)
         changes = []
-        for k, roi in enumerate(rois):
+        for n_done, roi in enumerate(rois):
             x0, y0, x1, y1 = roi
             new = render_intensity(spec, R, T, rays, roi, t_now)
             old = intensity[y0:y1, x0:x1]
             # A pixel is rendered once per step: where rectangles overlap, the first
             # one's render (stored already) stands. Each render has its own footprint,
             # so a second one could soften the board's edges a little differently.
-            for a0, b0, a1, b1 in rois[:k]:
+            for a0, b0, a1, b1 in rois[:n_done]:
                 u0, v0, u1, v1 = max(x0, a0), max(y0, b0), min(x1, a1), min(y1, b1)
                 if u1 > u0 and v1 > v0:
                     new[v0 - y0:v1 - y0, u0 - x0:u1 - x0] = old[v0 - y0:v1 - y0,

@@ -39,7 +39,13 @@ def test_ray_error_is_zero_for_the_truth_and_grows_with_focal_error():
 
 def test_simulator_is_deterministic_and_realistic():
     spec = S.preset('davis346_paper', duration_s=0.4, seed=11)
-    a = S.simulate(spec).events
+    done = []
+    result = S.simulate(spec, progress=done.append)
+    a = result.events
+    # Progress every 2000 renders (a step with nothing to render reports none), rising,
+    # and 1 at the end.
+    assert 2 <= len(done) <= result.renders // 2000 + 1 and done[-1] == 1.0
+    assert all(b > a_ for a_, b in zip(done, done[1:])), done
     b = S.simulate(spec).events
     assert len(a) == len(b) and np.array_equal(a.x, b.x) and np.array_equal(a.t, b.t)
     assert np.all(np.diff(a.t) >= 0)
