@@ -39,13 +39,7 @@ def test_ray_error_is_zero_for_the_truth_and_grows_with_focal_error():
 
 def test_simulator_is_deterministic_and_realistic():
     spec = S.preset('davis346_paper', duration_s=0.4, seed=11)
-    done = []
-    result = S.simulate(spec, progress=done.append)
-    a = result.events
-    # Progress every 2000 renders (a step with nothing to render reports none), rising,
-    # and 1 at the end.
-    assert 2 <= len(done) <= result.renders // 2000 + 1 and done[-1] == 1.0
-    assert all(b > a_ for a_, b in zip(done, done[1:])), done
+    a = S.simulate(spec).events
     b = S.simulate(spec).events
     assert len(a) == len(b) and np.array_equal(a.x, b.x) and np.array_equal(a.t, b.t)
     assert np.all(np.diff(a.t) >= 0)
@@ -55,6 +49,16 @@ def test_simulator_is_deterministic_and_realistic():
     assert np.allclose(ticks, np.round(ticks), atol=1e-3)  # 1 us clock
     other = S.simulate(S.preset('davis346_paper', duration_s=0.4, seed=12)).events
     assert len(other) != len(a)
+
+
+def test_progress_rises_to_one():
+    from dataclasses import replace as dc_replace
+    spec = dc_replace(S.preset('davis346_paper', duration_s=0.8, seed=11), max_step_px=0.1)
+    done = []
+    result = S.simulate(spec, progress=done.append)
+    # Every 2000 renders (a step with nothing to render reports none), rising, 1 at the end.
+    assert 3 <= len(done) <= result.renders // 2000 + 1 and done[-1] == 1.0, done
+    assert all(b > a for a, b in zip(done, done[1:])), done
 
 
 def test_sharp_iwe_has_narrow_lines_and_noise_does_not_matter_to_the_measure():
