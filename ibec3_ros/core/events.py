@@ -241,8 +241,8 @@ def _relative_ns(t: np.ndarray) -> np.ndarray:
 
 # A burst's events come closer together than this many times a window's typical
 # spacing of one pixel's events of one polarity (measured, simulated DAVIS346: a median
-# of 1.2 ms in a lit room, 6 ms at 15 % of the light, where 20 ms gaps kept twice the
-# views of 5 ms ones and 60 ms gaps half as many).
+# of 1.2 ms in a lit room, 6 ms at 15 % of the light, where 20 ms gaps kept 20 views
+# of one recording, 5 ms gaps 2 and 60 ms gaps 10).
 BURST_SPACING_FACTOR = 3.0
 
 
