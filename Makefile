@@ -18,7 +18,7 @@ test: setup
 	$(PY) -m pytest test
 
 # make bench: every section; make bench accuracy flashing: those sections only.
-BENCH_SECTIONS := accuracy speed decoders offline node live overload flashing
+BENCH_SECTIONS := accuracy zoo scenarios speed decoders offline node live overload flashing
 bench: setup
 	$(PY) -m benchmarks.run $(filter $(BENCH_SECTIONS),$(MAKECMDGOALS))
 ifneq ($(filter bench,$(MAKECMDGOALS)),)

@@ -44,6 +44,7 @@ import time
 import cv2
 import numpy as np
 
+from benchmarks.zoo import bench_scenarios, bench_zoo
 from ibec3_ros.resources import executable
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -808,7 +809,8 @@ def bench_flashing() -> dict:
     return out
 
 
-SECTIONS = {'accuracy': bench_accuracy, 'speed': bench_speed, 'decoders': bench_decoders,
+SECTIONS = {'accuracy': bench_accuracy, 'zoo': bench_zoo, 'scenarios': bench_scenarios,
+            'speed': bench_speed, 'decoders': bench_decoders,
             'offline': bench_offline, 'node': bench_node, 'live': bench_live,
             'overload': bench_overload, 'flashing': bench_flashing}
 

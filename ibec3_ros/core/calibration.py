@@ -30,7 +30,7 @@ from ..errors import CalibrationError
 from .camera import DISTORTION_MODELS, CameraModel
 
 __all__ = ['CalibrationResult', 'calibrate', 'reprojection_errors', 'orientation_diversity',
-           'MIN_ORIENTATION_DIVERSITY', 'held_out_rms', 'FULLY_VALID']
+           'MIN_ORIENTATION_DIVERSITY', 'held_out_rms', 'FULLY_VALID', 'covered_region']
 
 # A model valid on this share of the image counts as valid everywhere (grid sampling).
 FULLY_VALID = 0.999
@@ -213,6 +213,58 @@ def held_out_rms(object_points: np.ndarray, image_points: list[np.ndarray],
             residual = pts - _project(camera, obj, rvec, tvec)[0]
             squares.append(np.sum(residual * residual, axis=1))
     return float(np.sqrt(np.mean(np.concatenate(squares))))
+
+
+def _board_outline(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
+    """Outline of a view's checkered area, (M, 2) pixels: its border corners, each moved
+    out by one square (extrapolated from its inner neighbour, which follows the lens's
+    curvature better than a straight quad)."""
+    g = np.asarray(corners, np.float64).reshape(rows, cols, 2)
+    if rows < 2 or cols < 2:
+        return g.reshape(-1, 2)
+    ext = np.empty((rows + 2, cols + 2, 2))
+    ext[1:-1, 1:-1] = g
+    ext[0, 1:-1] = 2 * g[0] - g[1]
+    ext[-1, 1:-1] = 2 * g[-1] - g[-2]
+    ext[:, 0] = 2 * ext[:, 1] - ext[:, 2]
+    ext[:, -1] = 2 * ext[:, -2] - ext[:, -3]
+    return np.concatenate([ext[0, :], ext[1:, -1], ext[-1, -2::-1], ext[-2:0:-1, 0]])
+
+
+def covered_region(image_points: list[np.ndarray], cols: int, rows: int,
+                   image_size: tuple[int, int], *, margin_px: float = 0.0) -> np.ndarray:
+    """Pixels the views' boards covered: the union of their checkered areas.
+
+    Parameters
+    ----------
+    image_points : list of (cols * rows, 2) ndarray
+        Row-major corners of each view, pixels.
+    cols, rows : int
+        Inner corners per row and per column.
+    image_size : (int, int)
+        (width, height).
+    margin_px : float
+        Grow the region by this many pixels.
+
+    Returns
+    -------
+    (height, width) bool ndarray
+    """
+    width, height = int(image_size[0]), int(image_size[1])
+    mask = np.zeros((height, width), np.uint8)
+    shift = 4   # sub-pixel polygon vertices (fillPoly's fixed point)
+    for pts in image_points:
+        outline = _board_outline(pts, cols, rows)
+        if not np.all(np.isfinite(outline)):
+            continue
+        poly = np.round(outline * (1 << shift)).astype(np.int64)
+        poly = np.clip(poly, -(1 << 28), 1 << 28).astype(np.int32)
+        cv2.fillPoly(mask, [poly.reshape(-1, 1, 2)], 1, lineType=cv2.LINE_8, shift=shift)
+    if margin_px >= 1:
+        radius = int(round(margin_px))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+        mask = cv2.dilate(mask, kernel)
+    return mask.astype(bool)
 
 
 # Below this, the views leave the focal length and principal point free (see

@@ -208,7 +208,16 @@ class CameraModel:
         Returns
         -------
         (ceil(H / step), ceil(W / step)) bool ndarray
+            Read-only (cached per step).
         """
+        key = ('valid', float(step_px))
+        if key not in self._cache:
+            mask = self._valid_mask(step_px)
+            mask.setflags(write=False)
+            self._cache[key] = mask
+        return self._cache[key]
+
+    def _valid_mask(self, step_px: float) -> np.ndarray:
         v, u = np.mgrid[0:self.height:step_px, 0:self.width:step_px].astype(np.float64)
         with np.errstate(all='ignore'):
             xn, yn = self.undistort_normalized(u, v)
@@ -256,20 +265,22 @@ class CameraModel:
 
 @dataclass(frozen=True)
 class RayError:
-    """Difference between two camera models over the whole image.
+    """Difference between two camera models over a set of pixels.
 
     Attributes
     ----------
-    mean_px, max_px : float
-        Mean and maximum angle between the rays the two models assign to each pixel,
-        after the best rotation of the camera frame, in pixels at the reference focal
-        length (angle in radians times mean(fx, fy)).
+    mean_px, max_px, p95_px : float
+        Mean, maximum and 95th percentile of the angle between the rays the two models
+        assign to each pixel, after the best rotation of the camera frame, in pixels at
+        the reference focal length (angle in radians times mean(fx, fy)).
     rotation_deg : float
         Angle of the best rotation, degrees.
     focal_error_pct : (2,) ndarray
         (fx, fy) relative errors in percent.
     principal_point_error_px : float
         Distance between the principal points, pixels.
+    pixels : int
+        Pixels compared.
     """
 
     mean_px: float
@@ -277,23 +288,46 @@ class RayError:
     rotation_deg: float
     focal_error_pct: np.ndarray
     principal_point_error_px: float
+    p95_px: float = 0.0
+    pixels: int = 0
 
 
-def _best_rotation(source: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Rotation R minimizing sum |R source_i - target_i|^2 (Kabsch), for (N, 3) unit vectors."""
-    h = source.T @ target
+def _best_rotation(source: np.ndarray, target: np.ndarray,
+                   weight: np.ndarray | None = None) -> np.ndarray:
+    """Rotation R minimizing sum w_i |R source_i - target_i|^2 (Kabsch), for (N, 3) unit
+    vectors."""
+    h = (source if weight is None else source * weight[:, None]).T @ target
     u, _, vt = np.linalg.svd(h)
     d = np.sign(np.linalg.det(vt.T @ u.T))
     return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
 
 
-def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1) -> RayError:
-    """Compare an estimated camera model with the true one over every pixel.
+def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles between (N, 3) unit vectors, radians. atan2 of the cross and dot products
+    is accurate at any angle; arccos of the dot product loses everything below about
+    1e-8 rad to rounding (and rounds differently from one CPU to another)."""
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.sum(a * b, axis=1))
+
+
+def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1,
+              region: np.ndarray | None = None) -> RayError:
+    """Compare an estimated camera model with the true one pixel by pixel.
 
     For each pixel centre (every ``step_px``-th), the angle between the ray of the true
     model and that of the estimate, after the rotation of the estimate's camera frame
     that best aligns all rays (a rotation absorbs a principal-point shift that harms no
     user of the calibration: it only re-defines the optical axis).
+
+    Parameters
+    ----------
+    truth, estimate : CameraModel
+        Of one image size.
+    step_px : int
+        Pixel grid spacing.
+    region : (height, width) bool ndarray, optional
+        Pixels to compare (e.g. those a board reached). Pixels where the true model has
+        no ray (:meth:`CameraModel.valid_mask`: a fitted polynomial that turns back)
+        are left out in any case, and so are pixels the estimate cannot undistort.
 
     Returns
     -------
@@ -301,26 +335,31 @@ def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1) ->
     """
     if (truth.width, truth.height) != (estimate.width, estimate.height):
         raise ValueError('camera models of different image sizes')
-    vv, uu = np.mgrid[0:truth.height:step_px, 0:truth.width:step_px].astype(np.float64)
+    vv, uu = np.mgrid[0:truth.height:step_px, 0:truth.width:step_px]
+    keep = truth.valid_mask(step_px=1)[vv, uu]
+    if region is not None:
+        region = np.asarray(region, bool)
+        if region.shape != (truth.height, truth.width):
+            raise ValueError(f'region of shape {region.shape}; expected '
+                             f'{(truth.height, truth.width)}')
+        keep &= region[vv, uu]
+    uu, vv = uu[keep].astype(np.float64), vv[keep].astype(np.float64)
     rt = truth.pixel_rays(uu, vv).reshape(-1, 3)
-    re = estimate.pixel_rays(uu, vv).reshape(-1, 3)
+    with np.errstate(all='ignore'):
+        re = estimate.pixel_rays(uu, vv).reshape(-1, 3)
+    finite = np.all(np.isfinite(re), axis=1) & np.all(np.isfinite(rt), axis=1)
+    rt, re = rt[finite], re[finite]
+    if rt.shape[0] < 3:
+        raise ValueError('fewer than three pixels to compare')
     rotation = _best_rotation(re, rt)
-    aligned = re @ rotation.T
+    angle = _angles(re @ rotation.T, rt)
     # Kabsch minimizes squared chord length; two Weiszfeld-like reweighting passes move it
     # towards the minimum of the mean angle, which is what is reported.
     for _ in range(2):
-        cos = np.clip(np.sum(aligned * rt, axis=1), -1.0, 1.0)
-        angle = np.arccos(cos)
-        weight = 1.0 / np.maximum(angle, 1e-9)
-        h = (re * weight[:, None]).T @ rt
-        u, _, vt = np.linalg.svd(h)
-        d = np.sign(np.linalg.det(vt.T @ u.T))
-        candidate = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-        cand_aligned = re @ candidate.T
-        cand_angle = np.arccos(np.clip(np.sum(cand_aligned * rt, axis=1), -1.0, 1.0))
+        candidate = _best_rotation(re, rt, 1.0 / np.maximum(angle, 1e-9))
+        cand_angle = _angles(re @ candidate.T, rt)
         if cand_angle.mean() < angle.mean():
-            rotation, aligned = candidate, cand_aligned
-    angle = np.arccos(np.clip(np.sum(aligned * rt, axis=1), -1.0, 1.0))
+            rotation, angle = candidate, cand_angle
     f_ref = 0.5 * (truth.fx + truth.fy)
     rot_angle = np.degrees(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)))
     return RayError(
@@ -329,6 +368,8 @@ def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1) ->
         rotation_deg=float(rot_angle),
         focal_error_pct=100.0 * np.array([estimate.fx / truth.fx - 1, estimate.fy / truth.fy - 1]),
         principal_point_error_px=float(np.hypot(estimate.cx - truth.cx, estimate.cy - truth.cy)),
+        p95_px=float(np.percentile(angle, 95) * f_ref),
+        pixels=int(angle.size),
     )
 
 

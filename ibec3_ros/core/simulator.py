@@ -38,8 +38,8 @@ from .events import EventBatch
 __all__ = [
     'BoardSpec', 'SensorSpec', 'MotionSpec', 'PasserBy', 'SimulationSpec', 'Trajectory',
     'LinearTrajectory', 'SimulationResult', 'passers_by',
-    'PRESETS', 'SENSOR_PRESETS', 'preset', 'simulate', 'render_intensity', 'board_object_points',
-    'rotation_matrix',
+    'PRESETS', 'SENSOR_PRESETS', 'preset', 'camera_scene', 'simulate', 'render_intensity',
+    'scene_rays', 'board_object_points', 'rotation_matrix', 'PublishedLens', 'load_lenses',
 ]
 
 
@@ -190,6 +190,10 @@ class MotionSpec:
     sweep : float
         Fraction of the half field of view the board centre sweeps (1 reaches the
         image border).
+    sweep_center : (float, float)
+        Centre of the sweep, as fractions of the half field of view along x and y
+        (0, 0: the image centre; (0.5, 0.5) with a sweep of 0.4 keeps the board in the
+        lower right quarter).
     sweep_hz : (float, float)
         Range of the main waving frequencies, Hz.
     tilt_deg : float
@@ -204,6 +208,7 @@ class MotionSpec:
 
     distance_m: tuple[float, float] = (0.33, 0.7)
     sweep: float = 0.85
+    sweep_center: tuple[float, float] = (0.0, 0.0)
     sweep_hz: tuple[float, float] = (0.5, 1.3)
     tilt_deg: float = 30.0
     roll_deg: float = 25.0
@@ -361,6 +366,12 @@ def preset(name: str, *, sensor: str | None = None, **overrides) -> SimulationSp
         spec = PRESETS[name]
     except KeyError:
         raise ValueError(f'unknown simulation preset {name!r}; choose one of {sorted(PRESETS)}')
+    return _with_sensor(spec, sensor, overrides)
+
+
+def _with_sensor(spec: SimulationSpec, sensor: str | None, overrides: dict) -> SimulationSpec:
+    """``spec`` with ``overrides``, and with the sensor behaviour ``sensor`` (a
+    :data:`SENSOR_PRESETS` name, or None to keep the spec's own)."""
     if sensor is not None:
         if sensor not in SENSOR_PRESETS:
             raise ValueError(f'unknown sensor preset {sensor!r}; choose one of '
@@ -377,6 +388,105 @@ def preset(name: str, *, sensor: str | None = None, **overrides) -> SimulationSp
                 spec.camera, overrides.get('duration_s', spec.duration_s),
                 overrides.get('seed', spec.seed)))
     return replace(spec, **overrides)
+
+
+def camera_scene(camera: CameraModel, *, name: str = 'custom', sensor: str | None = None,
+                 board: BoardSpec | None = None, fill: tuple[float, float] = (0.33, 0.69),
+                 motion: MotionSpec | None = None, **overrides) -> SimulationSpec:
+    """A hand-waved board that suits any camera: its resolution and focal length.
+
+    The board is waved between the distances at which its squares span ``fill`` (far,
+    near) of the image width at the image centre (without the lens's distortion, which
+    shrinks it a little more): (0.33, 0.69) is what the DAVIS346
+    preset with the paper's lens gives (0.33-0.7 m, f = 292 px). So the board's size in
+    pixels, and with it the image speeds and event rates, scale with the sensor.
+
+    Parameters
+    ----------
+    camera : CameraModel
+    name : str
+    sensor : str, optional
+        A :data:`SENSOR_PRESETS` name.
+    board : BoardSpec, optional
+        Default: 8 x 6 inner corners of 3 cm.
+    fill : (float, float)
+        Share of the image width the board's squares span at the farthest and the
+        nearest distance.
+    motion : MotionSpec, optional
+        Everything of the waving but the distances (which ``fill`` sets).
+    **overrides
+        Other :class:`SimulationSpec` fields (duration_s, seed, ...).
+    """
+    board = board or BoardSpec()
+    motion = motion or MotionSpec()
+    width_m = (board.cols + 1) * board.square_size_m
+    focal = 0.5 * (camera.fx + camera.fy)
+    far, near = (focal * width_m / (share * camera.width) for share in fill)
+    spec = SimulationSpec(camera=camera, board=board,
+                          motion=replace(motion, distance_m=(float(near), float(far))),
+                          name=name)
+    return _with_sensor(spec, sensor, overrides)
+
+
+@dataclass(frozen=True)
+class PublishedLens:
+    """A published calibration of a real camera (see :func:`load_lenses`).
+
+    Attributes
+    ----------
+    name : str
+    sensor : str
+        What the source says the camera is.
+    camera : CameraModel
+    source : str
+        repository@commit:path the numbers were copied from.
+    """
+
+    name: str
+    sensor: str
+    camera: CameraModel
+    source: str
+
+
+def _published_model(entry: dict) -> tuple[str, list[float]]:
+    """(distortion model, coefficients in its order) of one lens-list entry."""
+    model = str(entry['model']).lower()
+    dist = [float(d) for d in entry.get('dist') or []]
+    if not dist and 'dist_as_printed_k1_k2_k3_p1_p2' in entry:
+        # The IBEC3 paper's row: its header says k1 k2 k3 p1 p2, its text k1 k2 p1 p2 k3;
+        # a k3 of 0.000 beside a last value of -0.233 reads as the latter.
+        dist = [float(d) for d in entry['dist_as_printed_k1_k2_k3_p1_p2']]
+    if model.startswith(('equidistant', 'kb4')):
+        return 'equidistant', dist
+    if model.startswith(('plumb_bob', 'radtan', 'pinhole')):
+        return 'plumb_bob', dist
+    raise ValueError(f'lens {entry.get("name")!r}: unknown model {entry["model"]!r}')
+
+
+def load_lenses(path, *, event_cameras_only: bool = True) -> list[PublishedLens]:
+    """Published calibrations of real cameras from a YAML list (the conventions of
+    ``shared/data/lens_zoo/lenses.yaml``: ``K`` as [fx, fy, cx, cy] for ``width`` x
+    ``height``, ``dist`` in the source's order, ``model`` plumb_bob / radtan / pinhole
+    or equidistant / kb4).
+
+    ``event_cameras_only`` leaves out the frame cameras of event-camera rigs (their
+    ``sensor`` says "frame camera").
+    """
+    import yaml
+    with open(path, encoding='utf-8') as handle:
+        entries = yaml.safe_load(handle)
+    lenses = []
+    for entry in entries:
+        if event_cameras_only and 'frame camera' in str(entry.get('sensor', '')):
+            continue
+        model, dist = _published_model(entry)
+        fx, fy, cx, cy = (float(v) for v in entry['K'])
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        camera = CameraModel(int(entry['width']), int(entry['height']), K, np.array(dist),
+                             model)
+        lenses.append(PublishedLens(str(entry['name']), str(entry.get('sensor', '')), camera,
+                                    str(entry.get('source', ''))))
+    return lenses
 
 
 def board_object_points(board: BoardSpec) -> np.ndarray:
@@ -520,8 +630,11 @@ class Trajectory(_TrajectoryBase):
         z = d_lo + (d_hi - d_lo) * 0.5 * (1 + self._eval(self._waves['z'], t))
         # Normalized sweep (shrinks with the board's apparent size so it stays mostly
         # in view), then back to metres at distance z.
-        ax = self.cam_center[0] + m.sweep * self.half_fov[0] * self._eval(self._waves['x'], t)
-        ay = self.cam_center[1] + m.sweep * self.half_fov[1] * self._eval(self._waves['y'], t)
+        sx, sy = m.sweep_center
+        ax = self.cam_center[0] + self.half_fov[0] * (
+            sx + m.sweep * self._eval(self._waves['x'], t))
+        ay = self.cam_center[1] + self.half_fov[1] * (
+            sy + m.sweep * self._eval(self._waves['y'], t))
         tremor = np.array([m.tremor_m * self._eval(w, t) for w in self._tremor])
         center_cam = np.array([ax * z, ay * z, z]) + tremor
         tilt = np.radians(m.tilt_deg)
@@ -608,7 +721,7 @@ def render_intensity(spec: SimulationSpec, R: np.ndarray, T: np.ndarray,
     """
     cam = spec.camera
     if rays is None:
-        rays = cam.pixel_rays()
+        rays = scene_rays(cam)
     x0, y0, x1, y1 = roi if roi is not None else (0, 0, cam.width, cam.height)
     r = rays[y0:y1, x0:x1].astype(np.float32, copy=False)
     # Ray-plane intersection in board coordinates: q = R^T r, c = R^T T.
@@ -629,6 +742,24 @@ def render_intensity(spec: SimulationSpec, R: np.ndarray, T: np.ndarray,
     return refl.astype(np.float32, copy=False)
 
 
+def scene_rays(camera: CameraModel) -> np.ndarray:
+    """The viewing ray of every pixel, (H, W, 3) float64 unit vectors, NaN where the
+    model has none.
+
+    A fitted lens polynomial may turn back in the image's outermost corners (as OpenCV
+    fits of real lenses often do where their board never was); taken as the truth, no
+    ray reaches the pixels beyond the fold, so they see nothing and never fire (like the
+    dark corners outside a lens's image circle).
+    """
+    rays = camera.pixel_rays()
+    valid = camera.valid_mask(step_px=1)
+    if valid.all():
+        return rays
+    rays = rays.copy()
+    rays[~valid] = np.nan
+    return rays
+
+
 def _footprint(u: np.ndarray, v: np.ndarray) -> tuple[np.float32, np.float32]:
     """Typical extent of one pixel in board coordinates u and v (|d/dx| + |d/dy|).
 
@@ -642,7 +773,9 @@ def _footprint(u: np.ndarray, v: np.ndarray) -> tuple[np.float32, np.float32]:
     h = 1.0 / 4.0
     du = np.abs(np.diff(su, axis=1))[:-1, :] + np.abs(np.diff(su, axis=0))[:, :-1]
     dv = np.abs(np.diff(sv, axis=1))[:-1, :] + np.abs(np.diff(sv, axis=0))[:, :-1]
-    if du.size == 0:
+    # Pixels without a ray (beyond a lens model's fold) have no footprint.
+    du, dv = du[np.isfinite(du)], dv[np.isfinite(dv)]
+    if du.size == 0 or dv.size == 0:
         return np.float32(1e-3), np.float32(1e-3)
     return np.float32(np.median(du) * h), np.float32(np.median(dv) * h)
 
@@ -805,7 +938,7 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
     cam = spec.camera
     sensor = spec.sensor
     traj = Trajectory(spec, rng) if trajectory is None else trajectory
-    rays = cam.pixel_rays().astype(np.float32)
+    rays = scene_rays(cam).astype(np.float32)
     H, W = cam.height, cam.width
     c_on, c_off = pixel_thresholds(sensor, (H, W), rng)
 

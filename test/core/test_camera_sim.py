@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ibec3_ros.core import simulator as S
-from ibec3_ros.core.camera import ray_error
+from ibec3_ros.core.camera import CameraModel, ray_error
 from ibec3_ros.core.quality import measure_quality
 
 CAMERAS = [S.PRESETS[name].camera for name in sorted(S.PRESETS)]
@@ -28,7 +28,9 @@ def test_projection_matches_opencv_and_undistortion_inverts_it(cam):
 
 def test_ray_error_is_zero_for_the_truth_and_grows_with_focal_error():
     cam = CAMERAS[0]
-    assert ray_error(cam, cam, step_px=4).mean_px < 1e-6
+    # Identical rays: what is left is the rounding of the best rotation (about 1e-16 rad
+    # times the focal length), on any CPU; arccos of the dot product gave up to 1e-5 px.
+    assert ray_error(cam, cam, step_px=4).mean_px < 1e-9
     small = ray_error(cam, cam.with_K(cam.K * [[1.002], [1.002], [1]]), step_px=4)
     large = ray_error(cam, cam.with_K(cam.K * [[1.01], [1.01], [1]]), step_px=4)
     assert 0 < small.mean_px < large.mean_px
@@ -224,3 +226,85 @@ def test_a_person_the_colour_of_the_background_changes_no_event():
     a = simulate(plain).events
     b = simulate(dc_replace(plain, passers_by=(invisible,))).events
     assert len(a) == len(b) and np.array_equal(a.x, b.x) and np.array_equal(a.t, b.t)
+
+
+# The IBEC3 paper's own frame-based DAVIS346 calibration (k1 k2 p1 p2 k3): its fitted
+# polynomial turns back in the outermost corners of the image.
+FOLDING_LENS = CameraModel(346, 260, np.array([[291.95, 0, 163.41], [0, 292.73, 130.17],
+                                               [0, 0, 1]]),
+                           np.array([-0.427, 0.355, 0.000, 0.003, -0.233]), 'plumb_bob')
+
+
+def test_ray_error_leaves_out_pixels_outside_the_region_and_without_a_true_ray():
+    cam = CAMERAS[0]
+    other = CameraModel(cam.width, cam.height, cam.K, cam.D * 1.05, cam.model)
+    everywhere = ray_error(cam, other, step_px=2)
+    centre = np.zeros((cam.height, cam.width), bool)
+    centre[100:160, 140:200] = True
+    inside = ray_error(cam, other, step_px=2, region=centre)
+    assert inside.pixels == 30 * 30 and everywhere.pixels == 130 * 173
+    assert inside.mean_px < 0.5 * everywhere.mean_px     # distortion errors grow outwards
+    assert 0.99 < FOLDING_LENS.valid_fraction() < 0.995
+    assert ray_error(FOLDING_LENS, FOLDING_LENS).pixels == int(FOLDING_LENS.valid_mask(1).sum())
+    with pytest.raises(ValueError, match='region of shape'):
+        ray_error(cam, other, region=centre[:, :10])
+
+
+def test_a_folding_lens_sees_nothing_beyond_its_fold():
+    rays = S.scene_rays(FOLDING_LENS)
+    valid = FOLDING_LENS.valid_mask(step_px=1)
+    assert np.all(np.isnan(rays[~valid])) and np.all(np.isfinite(rays[valid]))
+    spec = S.camera_scene(FOLDING_LENS, duration_s=0.6, seed=2, fill=(0.6, 0.9),
+                          motion=S.MotionSpec(sweep=1.0))
+    events = S.simulate(spec).events
+    folded = ~valid[events.y, events.x]
+    # Only background activity and hot pixels fire there (0.2 Hz per pixel, 8 hot ones).
+    assert folded.sum() < 0.01 * len(events)
+    board = np.ones(len(events), bool)
+    assert np.count_nonzero(board & ~folded) > 100_000
+
+
+def test_camera_scene_sizes_the_board_to_the_image():
+    for cam in (CAMERAS[0], FOLDING_LENS,
+                CameraModel(1280, 720, np.array([[1050., 0, 640], [0, 1050, 360], [0, 0, 1]]),
+                            np.zeros(4), 'equidistant')):
+        spec = S.camera_scene(cam, fill=(0.3, 0.6))
+        near, far = spec.motion.distance_m
+        width_m = (spec.board.cols + 1) * spec.board.square_size_m
+        pinhole = CameraModel(cam.width, cam.height, cam.K, np.zeros(5), 'plumb_bob')
+        for distance, share in ((near, 0.6), (far, 0.3)):
+            edges = pinhole.project(np.array([[-width_m / 2, 0, distance],
+                                              [width_m / 2, 0, distance]]))
+            assert (edges[1, 0] - edges[0, 0]) / cam.width == pytest.approx(share, rel=0.02)
+    indoor = S.camera_scene(CAMERAS[0], sensor='indoor')
+    assert indoor.board.hand and indoor.sensor == S.replace(
+        S.SENSOR_PRESETS['indoor'], background=indoor.sensor.background)
+
+
+def test_load_lenses_reads_each_kind_of_published_calibration(tmp_path):
+    path = tmp_path / 'lenses.yaml'
+    path.write_text("""
+- {name: a, sensor: DAVIS346, width: 346, height: 260, model: radtan,
+   K: [250, 251, 170, 130], dist: [-0.38, 0.15, 0.001, -0.002]}
+- {name: b, sensor: Gen4, width: 1280, height: 720, model: kb4 (Kannala-Brandt),
+   K: [1050, 1050, 640, 260], dist: [-0.1, -0.06, 0.2, -0.2]}
+- {name: c, sensor: rectified, width: 640, height: 480, model: pinhole (no distortion),
+   K: [569, 569, 336, 222], dist: []}
+- {name: d, sensor: FLIR Blackfly S frame camera, width: 1440, height: 1080,
+   model: radtan, K: [1181, 1181, 731, 569], dist: [-0.42, 0.18, 0.0, 0.0]}
+- {name: e, sensor: DAVIS346 (paper), width: 346, height: 260, model: plumb_bob,
+   K: [291.95, 292.73, 163.41, 130.17], dist: [],
+   dist_as_printed_k1_k2_k3_p1_p2: [-0.427, 0.355, 0.000, 0.003, -0.233]}
+""")
+    lenses = {lens.name: lens.camera for lens in S.load_lenses(path)}
+    assert sorted(lenses) == ['a', 'b', 'c', 'e']          # the frame camera left out
+    assert lenses['a'].model == 'plumb_bob' and lenses['a'].D.tolist() == [
+        -0.38, 0.15, 0.001, -0.002, 0.0]
+    assert lenses['b'].model == 'equidistant' and lenses['b'].size == (1280, 720)
+    assert lenses['b'].cy == 260 and lenses['b'].D[3] == -0.2
+    assert lenses['c'].model == 'plumb_bob' and not lenses['c'].D.any()
+    np.testing.assert_array_equal(lenses['e'].D, FOLDING_LENS.D)
+    assert len(S.load_lenses(path, event_cameras_only=False)) == 5
+    path.write_text('- {name: f, width: 10, height: 10, model: division, K: [1, 1, 5, 5]}\n')
+    with pytest.raises(ValueError, match="unknown model 'division'"):
+        S.load_lenses(path)

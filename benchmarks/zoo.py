@@ -1,0 +1,330 @@
+"""Accuracy over real lenses: the lens zoo, and the recordings an outside check used.
+
+``python -m benchmarks.run zoo`` (``make bench zoo``): every event camera of
+``shared/data/lens_zoo/lenses.yaml`` (30 published calibrations of real event cameras,
+the frame cameras of their rigs left out) simulated at its own resolution with a board
+and distances that suit it (:func:`ibec3_ros.core.simulator.camera_scene`), with the
+``ideal`` and ``indoor`` sensors, ``IBEC3_BENCH_SEEDS`` seeds (3); calibrated fully
+automatically from events, and from rendered frames of the same motion beside.
+
+``python -m benchmarks.run scenarios``: four recordings of the kind an independent
+check found the package worse on than before (the paper's lens whose fitted polynomial
+turns back in the image corners with a 6x4 board; the same lens waved 2.5x faster; a
+long lens whose board is often cut by the image border; a fisheye whose board stays in
+a quarter of the image).
+
+Every error is against the simulator's truth: the mean ray error over the pixels the
+board reached (``covered``) and over every pixel where the true model has a ray
+(``whole``), focal length and principal point. Each run is written to
+``.cache/bench/zoo/<label>.jsonl`` (label: ``IBEC3_BENCH_LABEL``, default the git
+commit); ``IBEC3_BENCH_BASELINE=<label>`` prints a baseline run's figures beside.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+import hashlib
+import json
+import multiprocessing
+import os
+from pathlib import Path
+import subprocess
+import time
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+CACHE = ROOT / '.cache' / 'bench'
+RESULTS = CACHE / 'zoo'
+SHARED_DATA = Path(os.environ.get('IBEC3_SHARED_DATA', ROOT.parent / 'shared' / 'data'))
+ZOO = SHARED_DATA / 'lens_zoo' / 'lenses.yaml'
+ZOO_SECONDS = 10.0
+SCENARIO_SECONDS = 12.0
+SENSORS = ('ideal', 'indoor')
+# The DAVIS346's readout limit of the indoor sensor, scaled to larger sensors' pixel
+# counts (their data sheets give more: DVXplorer 165 M, Prophesee Gen4 over 1000 M
+# events/s); never below the DAVIS346's 12 M.
+_DAVIS346_PIXELS = 346 * 260
+
+
+def cached_simulation(spec):
+    """Simulate ``spec`` once: SimulationResult, cached in ``.cache/bench`` by the spec's
+    repr."""
+    from ibec3_ros.core.events import EventBatch
+    from ibec3_ros.core.simulator import SimulationResult, Trajectory, simulate
+    key = hashlib.sha1(repr(spec).encode()).hexdigest()[:10]
+    path = CACHE / f'{spec.name}_{spec.seed}_{spec.duration_s:g}s_{key}.npz'
+    if path.exists():
+        d = np.load(path)
+        ev = EventBatch(d['x'], d['y'], d['t'], d['p'], spec.t0_ns, spec.camera.width,
+                        spec.camera.height)
+        return SimulationResult(ev, spec, Trajectory(spec, np.random.default_rng(spec.seed)),
+                                int(d['renders']))
+    res = simulate(spec)
+    CACHE.mkdir(parents=True, exist_ok=True)
+    ev = res.events
+    tmp = path.with_name(path.name + f'.{os.getpid()}.tmp.npz')
+    np.savez(tmp, x=ev.x, y=ev.y, t=ev.t, p=ev.p, renders=res.renders)
+    os.replace(tmp, path)
+    return res
+
+
+def zoo_lenses():
+    """The lens zoo's event cameras (PublishedLens), or [] when the file is absent."""
+    from ibec3_ros.core.simulator import load_lenses
+    return load_lenses(ZOO) if ZOO.exists() else []
+
+
+def _scaled_sensor(spec):
+    sensor = spec.sensor
+    pixels = spec.camera.width * spec.camera.height
+    if sensor.max_rate_eps > 0 and pixels > _DAVIS346_PIXELS:
+        sensor = replace(sensor, max_rate_eps=sensor.max_rate_eps * pixels / _DAVIS346_PIXELS)
+    return replace(spec, sensor=sensor)
+
+
+def zoo_spec(lens, sensor: str, seed: int, seconds: float = ZOO_SECONDS):
+    """The simulation of one zoo lens (a PublishedLens) with a sensor preset and seed."""
+    from ibec3_ros.core.simulator import camera_scene
+    spec = camera_scene(lens.camera, name=f'zoo_{lens.name}', sensor=sensor,
+                        duration_s=seconds, seed=seed)
+    return _scaled_sensor(spec)
+
+
+def scenario_specs(seed: int, sensor: str, seconds: float = SCENARIO_SECONDS) -> dict:
+    """The four recordings of the outside check, by name: SimulationSpec each."""
+    from ibec3_ros.core.simulator import PRESETS, BoardSpec, MotionSpec, camera_scene
+    lenses = {lens.name: lens.camera for lens in zoo_lenses()}
+    paper = lenses.get('ibec3_paper_davis346_gt_frame', PRESETS['davis346_paper'].camera)
+    common = dict(sensor=sensor, duration_s=seconds, seed=seed)
+    fast = MotionSpec(sweep_hz=(1.25, 3.25))
+    return {
+        # The paper's own frame-based lens (k3 -0.233: folds in the outermost corners).
+        'paper lens, 6x4 board': camera_scene(
+            paper, name='scenario_paper_6x4',
+            board=BoardSpec(cols=6, rows=4, square_size_m=0.04), **common),
+        'paper lens, 2.5x faster': camera_scene(paper, name='scenario_paper_fast',
+                                                motion=fast, **common),
+        # A long lens; the board's centre sweeps past the image border.
+        'long lens, board cut': camera_scene(
+            PRESETS['davis346_narrow'].camera, name='scenario_long_cut', fill=(0.45, 0.8),
+            motion=MotionSpec(sweep=1.15), **common),
+        # A fisheye whose board stays in the lower right quarter of the image.
+        'fisheye, quarter': camera_scene(
+            PRESETS['davis346_fisheye'].camera, name='scenario_fisheye_quarter',
+            fill=(0.2, 0.32), motion=MotionSpec(sweep=0.35, sweep_center=(0.5, 0.45)),
+            **common),
+    }
+
+
+def board_reached(sim, step_s: float = 0.01) -> np.ndarray:
+    """Pixels the board's checkered area reached during the recording, (H, W) bool."""
+    from ibec3_ros.core.calibration import covered_region
+    spec = sim.spec
+    corners = []
+    for t in np.arange(0.0, spec.duration_s, step_s):
+        R, T = sim.trajectory.pose(float(t))
+        from ibec3_ros.core.simulator import board_object_points
+        pts = board_object_points(spec.board) @ R.T + T
+        if np.all(pts[:, 2] > 1e-3):
+            corners.append(spec.camera.project(pts))
+    return covered_region(corners, spec.board.cols, spec.board.rows, spec.camera.size)
+
+
+def _errors(truth, estimate, reached) -> dict:
+    from ibec3_ros.core.camera import ray_error
+    whole = ray_error(truth, estimate)
+    covered = ray_error(truth, estimate, region=reached)
+    return {'focal_pct': float(np.max(np.abs(whole.focal_error_pct))),
+            'pp_px': whole.principal_point_error_px, 'ray_covered_px': covered.mean_px,
+            'ray_whole_px': whole.mean_px, 'ray_whole_p95_px': whole.p95_px,
+            'valid_pct': 100 * estimate.valid_fraction()}
+
+
+def evaluate(task: tuple) -> list[dict]:
+    """Events and frames calibration of one simulated recording: a row per method."""
+    import cv2
+    from benchmarks.frames import frame_calibration
+    from ibec3_ros.config import Ibec3Config
+    from ibec3_ros.core import CalibrationSession, iter_windows
+    from ibec3_ros.errors import CalibrationError
+    cv2.setNumThreads(1)
+    group, label, sensor, seed, spec = task
+    start = time.perf_counter()
+    sim = cached_simulation(spec)
+    simulated = time.perf_counter() - start
+    reached = board_reached(sim)
+    model = spec.camera.model
+    base = dict(group=group, lens=label, sensor=sensor, seed=seed, model=model,
+                width=spec.camera.width, height=spec.camera.height,
+                reached_pct=100 * float(reached.mean()), events=len(sim.events))
+    rows = []
+    cfg = Ibec3Config(distortion_model=model, board_cols=spec.board.cols,
+                      board_rows=spec.board.rows, square_size_m=spec.board.square_size_m)
+    t0 = time.perf_counter()
+    session = CalibrationSession(cfg, spec.camera.width, spec.camera.height)
+    for window in iter_windows(sim.events, window_s=cfg.window_s, overlap=cfg.window_overlap):
+        session.process(window)
+    row = dict(base, method='events', windows=session.stats.windows_processed,
+               rejections=dict(session.stats.rejections))
+    try:
+        result = session.calibrate(require_ready=False)
+        row.update(_errors(spec.camera, result.camera, reached), views=len(result.views_used),
+                   fixed_terms=list(result.fixed_terms),
+                   leading=session.stats.leading_event_windows,
+                   support=result.support.as_dict() if getattr(result, 'support', None)
+                   else None)
+    except CalibrationError as err:
+        row.update(error=str(err), views=len(session.views))
+    row['seconds'] = time.perf_counter() - t0
+    rows.append(row)
+    t0 = time.perf_counter()
+    try:
+        frames, detected, used = frame_calibration(sim, exposure_s=0.005, noise=0.01,
+                                                   model=model)
+        rows.append(dict(base, method='frames', views=used, detected=detected,
+                         fixed_terms=list(frames.fixed_terms),
+                         seconds=time.perf_counter() - t0,
+                         **_errors(spec.camera, frames.camera, reached)))
+    except CalibrationError as err:
+        rows.append(dict(base, method='frames', error=str(err)))
+    rows[0]['simulated_s'] = simulated
+    return rows
+
+
+def _label() -> str:
+    label = os.environ.get('IBEC3_BENCH_LABEL')
+    if label:
+        return label
+    try:
+        out = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, check=True,
+                             capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--', 'ibec3_ros'], cwd=ROOT,
+                               capture_output=True, text=True).stdout.strip()
+        return out + ('-dirty' if dirty else '')
+    except (OSError, subprocess.CalledProcessError):
+        return 'run'
+
+
+def _run(tasks: list[tuple], name: str) -> list[dict]:
+    """Evaluate tasks in worker processes (``IBEC3_BENCH_JOBS``, default 2), appending
+    every row to the run's JSON-lines file as it comes."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f'{name}-{_label()}.jsonl'
+    done = {}
+    if path.exists():   # resume: tasks already in the file are not run again
+        for line in path.read_text().splitlines():
+            row = json.loads(line)
+            key = (row['group'], row['lens'], row['sensor'], row['seed'])
+            done.setdefault(key, []).append(row)
+    todo = [t for t in tasks if (t[0], t[1], t[2], t[3]) not in done]
+    print(f'  {len(tasks)} recordings, {len(tasks) - len(todo)} already in {path}', flush=True)
+    rows = [r for rows in done.values() for r in rows]
+    jobs = int(os.environ.get('IBEC3_BENCH_JOBS', '2'))
+    ctx = multiprocessing.get_context('spawn')
+    with ctx.Pool(jobs, maxtasksperchild=1) as pool, path.open('a') as out:
+        for result in pool.imap_unordered(evaluate, todo):
+            for row in result:
+                out.write(json.dumps(row) + '\n')
+            out.flush()
+            ev = result[0]
+            print(f'  {ev["lens"]} {ev["sensor"]} seed {ev["seed"]}: '
+                  + (f'{ev["views"]} views, ray {ev["ray_covered_px"]:.3f} / '
+                     f'{ev["ray_whole_px"]:.3f} px' if 'error' not in ev else ev['error'])
+                  + f' ({ev.get("simulated_s", 0):.0f} s simulating, {ev["seconds"]:.0f} s '
+                  'calibrating)', flush=True)
+            rows.extend(result)
+    return rows
+
+
+def _baseline(name: str) -> dict:
+    label = os.environ.get('IBEC3_BENCH_BASELINE')
+    if not label:
+        return {}
+    path = RESULTS / f'{name}-{label}.jsonl'
+    if not path.exists():
+        print(f'  (baseline {path} not found)')
+        return {}
+    out = {}
+    for line in path.read_text().splitlines():
+        row = json.loads(line)
+        out.setdefault((row['group'], row['lens'], row['sensor'], row['method']), []).append(row)
+    return out
+
+
+def _cell(rows: list[dict], key: str, fmt: str) -> str:
+    """Median and worst seed of ``key``: 'median / worst' (failures count as worst)."""
+    values = [r[key] for r in rows if key in r]
+    failed = len(rows) - len(values)
+    if not values:
+        return 'fails'
+    text = f'{fmt.format(np.median(values))} / {fmt.format(max(values))}'
+    return text + (f' ({failed} failed)' if failed else '')
+
+
+def print_table(rows: list[dict], baseline: dict, title: str) -> None:
+    """Per lens, sensor and method: views, focal %, principal point, ray error over the
+    reached pixels and the whole image; median / worst seed."""
+    print(f'\n{title}: median / worst seed of {max(r["seed"] for r in rows)} '
+          '(ray error in px at the true focal length)')
+    head = (f'{"lens":40s} {"sensor":7s} {"method":9s} {"views":>9s} {"focal %":>13s} '
+            f'{"pp px":>13s} {"ray covered":>15s} {"ray whole":>15s}')
+    print(head)
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r['group'], r['lens'], r['sensor'], r['method']), []).append(r)
+    order = sorted(groups, key=lambda k: (k[0], groups[k][0]['width'] * groups[k][0]['height'],
+                                          k[1], k[2], k[3]))
+    for key in order:
+        sel = groups[key]
+        print(_table_line(key[1], key[2], key[3], sel))
+        if key in baseline:
+            print(_table_line('', '', 'before', baseline[key]))
+
+
+def _table_line(lens: str, sensor: str, method: str, rows: list[dict]) -> str:
+    views = [r.get('views', 0) for r in rows]
+    return (f'{lens[:40]:40s} {sensor:7s} {method:9s} {int(np.median(views)):4d} '
+            f'({min(views):2d}) {_cell(rows, "focal_pct", "{:.2f}"):>13s} '
+            f'{_cell(rows, "pp_px", "{:.2f}"):>13s} '
+            f'{_cell(rows, "ray_covered_px", "{:.3f}"):>15s} '
+            f'{_cell(rows, "ray_whole_px", "{:.3f}"):>15s}')
+
+
+def _seeds() -> int:
+    return int(os.environ.get('IBEC3_BENCH_SEEDS', '3'))
+
+
+def bench_zoo() -> dict:
+    lenses = zoo_lenses()
+    print(f'\n== lens zoo: {len(lenses)} real event-camera lenses, simulated at their own '
+          f'resolutions, {ZOO_SECONDS:g} s each ==')
+    if not lenses:
+        print(f'{ZOO} is absent: skipped')
+        return {}
+    only = os.environ.get('IBEC3_ZOO_LENSES')
+    if only:
+        lenses = [lens for lens in lenses if lens.name in only.split(',')]
+    tasks = [('zoo', lens.name, sensor, seed, zoo_spec(lens, sensor, seed))
+             for lens in sorted(lenses, key=lambda le: le.camera.width * le.camera.height)
+             for seed in range(1, _seeds() + 1) for sensor in SENSORS]
+    rows = _run(tasks, 'zoo')
+    print_table(rows, _baseline('zoo'), 'lens zoo')
+    print('targets (indoor): median ray error <= 0.1 px and worst seed <= 0.3 px for every '
+          'plumb_bob lens, 0.3 / 0.6 px for every fisheye; focal <= 0.2 %; never worse than '
+          'the frames')
+    return {'rows': len(rows)}
+
+
+def bench_scenarios() -> dict:
+    print('\n== four recordings of an outside check (simulated): the paper\'s folding lens '
+          'with a 6x4 board, 2.5x faster waving, a long lens cut by the border, a fisheye '
+          'in a quarter of the image ==')
+    tasks = [('scenario', name, sensor, seed, spec)
+             for seed in range(1, _seeds() + 1) for sensor in SENSORS
+             for name, spec in scenario_specs(seed, sensor).items()]
+    rows = _run(tasks, 'scenarios')
+    print_table(rows, _baseline('scenarios'), 'outside-check recordings')
+    print('targets: <= 0.05 px covered on the paper\'s lens at both speeds; fisheye <= 0.15 '
+          'px covered and <= 1 px over the whole image')
+    return {'rows': len(rows)}
