@@ -38,7 +38,7 @@ CACHE = ROOT / '.cache' / 'bench'
 RESULTS = CACHE / 'zoo'
 SHARED_DATA = Path(os.environ.get('IBEC3_SHARED_DATA', ROOT.parent / 'shared' / 'data'))
 ZOO = SHARED_DATA / 'lens_zoo' / 'lenses.yaml'
-ZOO_SECONDS = 10.0
+ZOO_SECONDS = 8.0
 SCENARIO_SECONDS = 12.0
 SENSORS = ('ideal', 'indoor')
 # The DAVIS346's readout limit of the indoor sensor, scaled to larger sensors' pixel
