@@ -767,45 +767,64 @@ def bench_live(seconds: float = 20.0) -> dict:
 FLASHING_REFERENCE = {'fx': 91.16, 'fy': 91.25, 'cx': 66.96, 'cy': 67.58}
 
 
+def _recording_number(path: Path) -> int:
+    digits = ''.join(c for c in path.stem if c.isdigit())
+    return int(digits) if digits else 0
+
+
 def bench_flashing() -> dict:
+    """The real DVS128 recordings, fully automatic: all twelve, and the two halves the
+    thresholds were chosen on (the six lowest-numbered) and checked on (the others)."""
     from functools import partial
 
     from ibec3_ros.config import load_config
     from ibec3_ros.core import pipeline
     from ibec3_ros.offline import calibrate_run, process_inputs
     print('\n== flashing: twelve real DVS128 recordings of a flashing board, fully automatic ==')
-    files = sorted((SHARED_DATA / 'real_dvs128_flashing').glob('*.aedat'))
+    files = sorted((SHARED_DATA / 'real_dvs128_flashing').glob('*.aedat'), key=_recording_number)
     if not files:
         print(f'{SHARED_DATA / "real_dvs128_flashing"} is absent: skipped')
         return {}
     config = load_config(board_cols=8, board_rows=4, square_size_m=0.0055)
     from ibec3_ros.io.recordings import summarize_recording
-    duration = sum(summarize_recording(f).duration_s for f in files)
     ref = FLASHING_REFERENCE
     print(f'reference (the recordings\' own MATLAB calibration over 26 recordings): '
           f'fx {ref["fx"]} fy {ref["fy"]} cx {ref["cx"]} cy {ref["cy"]} (std 0.6 px in f, '
           '0.3-0.4 px in the principal point)')
-    print(f'{"corners":34s} {"views":>5s} {"RMS px":>7s} {"fx %":>7s} {"fy %":>7s} '
-          f'{"pp px":>6s} {"s":>5s} {"x real time":>11s}')
+    half = len(files) // 2
+    sets = {'all twelve': files, 'tuning half (' + ' '.join(
+        str(_recording_number(f)) for f in files[:half]) + ')': files[:half],
+        'held-out half (' + ' '.join(str(_recording_number(f)) for f in files[half:]) + ')':
+        files[half:]}
+    print(f'{"recordings":30s} {"corners":34s} {"views":>5s} {"RMS px":>7s} {"fx %":>7s} '
+          f'{"fy %":>7s} {"pp px":>6s} {"s":>5s} {"x real time":>11s}')
     out = {}
     original = pipeline.detect_flashing_board
-    for name, detector in (('symmetry-refined (ibec3_ros)', original),
-                           ('OpenCV findChessboardCornersSB', partial(original, refine=False))):
-        pipeline.detect_flashing_board = detector
-        try:
-            start = time.perf_counter()
-            run = calibrate_run(process_inputs(files, config), config)
-            wall = time.perf_counter() - start
-        finally:
-            pipeline.detect_flashing_board = original
-        cam, res = run.result.camera, run.result
-        fx, fy = 100 * (cam.fx / ref['fx'] - 1), 100 * (cam.fy / ref['fy'] - 1)
-        pp = float(np.hypot(cam.cx - ref['cx'], cam.cy - ref['cy']))
-        print(f'{name:34s} {len(run.session.views):5d} {res.rms_px:7.3f} {fx:+7.2f} {fy:+7.2f} '
-              f'{pp:6.2f} {wall:5.1f} {duration / wall:11.1f}')
-        out[name] = {'views': len(run.session.views), 'rms_px': res.rms_px, 'fx_pct': fx,
-                     'fy_pct': fy, 'pp_px': pp, 'wall_s': wall}
-    print('targets: >= 10 views, fx and fy within 1.5 %, principal point within 1.5 px')
+    for set_name, chosen in sets.items():
+        duration = sum(summarize_recording(f).duration_s for f in chosen)
+        # One still pose per recording: a half gives at most six views.
+        config = config.updated(min_views=min(10, len(chosen)))
+        for name, detector in (('symmetry-refined (ibec3_ros)', original),
+                               ('OpenCV findChessboardCornersSB',
+                                partial(original, refine=False))):
+            pipeline.detect_flashing_board = detector
+            try:
+                start = time.perf_counter()
+                run = calibrate_run(process_inputs(chosen, config), config)
+                wall = time.perf_counter() - start
+            finally:
+                pipeline.detect_flashing_board = original
+            cam, res = run.result.camera, run.result
+            fx, fy = 100 * (cam.fx / ref['fx'] - 1), 100 * (cam.fy / ref['fy'] - 1)
+            pp = float(np.hypot(cam.cx - ref['cx'], cam.cy - ref['cy']))
+            print(f'{set_name:30s} {name:34s} {len(run.session.views):5d} {res.rms_px:7.3f} '
+                  f'{fx:+7.2f} {fy:+7.2f} {pp:6.2f} {wall:5.1f} {duration / wall:11.1f}')
+            out[f'{set_name}/{name}'] = {'views': len(run.session.views), 'rms_px': res.rms_px,
+                                         'fx_pct': fx, 'fy_pct': fy, 'pp_px': pp,
+                                         'wall_s': wall}
+    print('targets: >= 10 views (one per recording: 6 of 6 for a half), fx and fy within '
+          '1.5 %, principal point within 1.5 px (a half has six views: its figures are '
+          'looser)')
     return out
 
 

@@ -112,7 +112,7 @@ def scenario_specs(seed: int, sensor: str, seconds: float = SCENARIO_SECONDS) ->
         # A fisheye whose board stays in the lower right quarter of the image.
         'fisheye, quarter': camera_scene(
             PRESETS['davis346_fisheye'].camera, name='scenario_fisheye_quarter',
-            fill=(0.2, 0.32), motion=MotionSpec(sweep=0.35, sweep_center=(0.5, 0.45)),
+            fill=(0.28, 0.38), motion=MotionSpec(sweep=0.25, sweep_center=(0.4, 0.4)),
             **common),
     }
 
@@ -128,7 +128,8 @@ def board_reached(sim, step_s: float = 0.01) -> np.ndarray:
         pts = board_object_points(spec.board) @ R.T + T
         if np.all(pts[:, 2] > 1e-3):
             corners.append(spec.camera.project(pts))
-    return covered_region(corners, spec.board.cols, spec.board.rows, spec.camera.size)
+    return covered_region(corners, spec.board.cols, spec.board.rows, spec.camera.size,
+                          squares=1)
 
 
 def _errors(truth, estimate, reached) -> dict:

@@ -51,6 +51,7 @@
     min_speed_px_s: 50.0              # paper: |v| < 50 px/s rejected
     min_motion_gain: 1.5              # IWE variance gain over zero motion needed
     max_edge_width_px: 4.0            # sharpness: mean IWE line width
+    max_acceleration_shift_px: 0.25   # shorter corner span where the acceleration would shift corners more
     max_axis_angle_deg: 10.0          # paper: +-10 degrees, here of the board's own axes
 
     # --- corners ---

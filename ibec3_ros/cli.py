@@ -284,9 +284,8 @@ def _calibrate(args) -> int:
     print(f'RMS reprojection error {result.rms_px:.3f} px')
     print(f'fx {cam.fx:.2f} ± {s.get("fx", 0):.2f}   fy {cam.fy:.2f} ± {s.get("fy", 0):.2f}')
     print(f'cx {cam.cx:.2f} ± {s.get("cx", 0):.2f}   cy {cam.cy:.2f} ± {s.get("cy", 0):.2f}')
-    print(f'{cam.model} ' + ' '.join(f'{d:.5f}' for d in cam.D) + (
-        f'  ({", ".join(result.fixed_terms)} held at 0)' if result.fixed_terms else ''))
-    print(f'model valid on {100 * result.valid_fraction:.1f} % of the image')
+    print(f'{cam.model} ' + ' '.join(f'{d:.5f}' for d in cam.D))
+    print(f'model: {result.model_note()}')
     written = [str(path)] + [summary[k] for k in ('report', 'archive') if summary.get(k)]
     print('wrote ' + ', '.join(written))
     return 0

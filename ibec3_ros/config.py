@@ -162,6 +162,9 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
        1e3, runtime=True),
     _P('max_edge_width_px', float, 'Widest mean IWE line of a sharp window, px.', 1.0, 50.0,
        runtime=True),
+    _P('max_acceleration_shift_px', float, 'Largest shift of the corners that the '
+       'acceleration within a window may cause (|a| span^2 / 24): the corner span is '
+       'shortened until it would not, px; 0 = never shortened.', 0.0, 100.0, runtime=True),
     _P('max_axis_angle_deg', float, "Motions closer than this to a board axis are rejected, "
        "degrees (paper: 10).", 0.0, 45.0, runtime=True),
     _P('corner_quality_level', float, 'Shi-Tomasi threshold relative to the strongest.',
@@ -269,6 +272,7 @@ class Ibec3Config:
     min_speed_px_s: float
     min_motion_gain: float
     max_edge_width_px: float
+    max_acceleration_shift_px: float
     max_axis_angle_deg: float
     corner_quality_level: float
     tau_spacing: float

@@ -377,9 +377,7 @@ class LiveFeeder:
             cam = result.camera
             message = (f'RMS {result.rms_px:.3f} px over {len(result.views_used)} views; '
                        f'fx {cam.fx:.2f} fy {cam.fy:.2f} cx {cam.cx:.2f} cy {cam.cy:.2f}; '
-                       f'model valid on {100 * result.valid_fraction:.1f} % of the image' + (
-                           f' ({", ".join(result.fixed_terms)} held at 0)'
-                           if result.fixed_terms else '') + f'; written to {path}')
+                       f'{result.model_note()}; written to {path}')
             note = coverage_note(session.coverage(), result)
             return CalibrationOutcome(True, message + (f'; {note}' if note else ''), info, path)
         finally:
@@ -468,6 +466,9 @@ class LiveFeeder:
                 last = session.last_result
                 values += [('last_rms_px', f'{last.rms_px:.3f}'),
                            ('model_valid_fraction', f'{last.valid_fraction:.3f}')]
+                if last.support is not None:
+                    values += [(f'image_{name}', f'{v:.1f}')
+                               for name, v in last.support.as_dict().items()]
             if cov.missing:
                 values.append(('missing', cov.missing))
             if ready:

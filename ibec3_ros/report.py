@@ -1,6 +1,7 @@
 """A one-page PNG report of a calibration (matplotlib, headless).
 
-Four panels: every corner used, coloured by view, over the image frame (coverage);
+Four panels: every corner used, coloured by view, over the image frame and its support
+(covered by the views, extrapolated, where the model folds);
 reprojection residuals as magnified arrows; the RMS of each view (dropped outliers
 marked); one IWE before and after undistortion with the estimated model.
 """
@@ -8,6 +9,7 @@ marked); one IWE before and after undistortion with the estimated model.
 from __future__ import annotations
 
 from pathlib import Path
+import textwrap
 
 import cv2
 import numpy as np
@@ -71,6 +73,14 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
     fig.suptitle(title or 'ibec3 calibration report', fontsize=13)
 
     ax = axes[0, 0]
+    support = result.support
+    if support is not None:
+        # The image's support behind the corners: covered, extrapolated, folding.
+        shades = np.array([[1.0, 1.0, 1.0], [1.0, 0.93, 0.75], [0.95, 0.55, 0.55]])
+        h, w = support.map.shape
+        ax.imshow(shades[support.map], extent=(-0.5, w * support.step_px - 0.5,
+                                               h * support.step_px - 0.5, -0.5),
+                  interpolation='nearest')
     colours = colormaps['turbo'](np.linspace(0, 1, max(len(used), 1)))
     for view, colour in zip(used, colours):
         c = view.corners
@@ -82,7 +92,9 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
     ax.set_xlim(-5, cam.width + 5)
     ax.set_ylim(cam.height + 5, -5)
     ax.set_aspect('equal')
-    ax.set_title(f'corners of {len(used)} views (coverage); x: dropped as outliers')
+    ax.set_title(f'corners of {len(used)} views; x: dropped as outliers'
+                 + ('\nwhite: covered, yellow: extrapolated, red: the model folds'
+                    if support is not None else ''))
 
     ax = axes[0, 1]
     res = np.concatenate(result.residuals) if result.residuals else np.zeros((0, 2))
@@ -150,9 +162,8 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
             f'fy {cam.fy:.2f}±{std.get("fy", float("nan")):.2f}\n'
             f'cx {cam.cx:.2f}±{std.get("cx", float("nan")):.2f}  '
             f'cy {cam.cy:.2f}±{std.get("cy", float("nan")):.2f}\n'
-            'D ' + ' '.join(f'{d:.4f}' for d in cam.D) +
-            f'\nvalid on {100 * result.valid_fraction:.1f} % of the image' +
-            (f' ({", ".join(result.fixed_terms)} held at 0)' if result.fixed_terms else ''))
+            'D ' + ' '.join(f'{d:.4f}' for d in cam.D) + '\n' +
+            textwrap.fill(result.model_note(), 90))
     if straight is not None and not np.all(np.isfinite(straight)):
         ax.text(0.5, 0.5, 'the model cannot undistort these corners', ha='center',
                 transform=ax.transAxes)

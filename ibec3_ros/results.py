@@ -84,6 +84,8 @@ def calibration_summary(session: CalibrationSession, result: CalibrationResult,
         'height': cam.height, 'fx': cam.fx, 'fy': cam.fy, 'cx': cam.cx, 'cy': cam.cy,
         'distortion': [float(v) for v in cam.D], 'std': result.std,
         'valid_fraction': result.valid_fraction, 'fixed_terms': list(result.fixed_terms),
+        'image_support': result.support.as_dict() if result.support is not None else None,
+        'model_candidates': [c.as_dict() for c in result.candidates],
         'per_view_rms_px': [float(v) for v in result.per_view_rms_px],
     }
 

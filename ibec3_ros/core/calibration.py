@@ -11,12 +11,17 @@ Views whose own reprojection error is an outlier among all views (above the medi
 more than ``outlier_mads`` robust standard deviations) are dropped one at a time and
 the calibration is repeated, so that one bad detection cannot bend the result.
 
-A model that folds inside the image (where the board never reached, a fitted
-polynomial may turn back: two rays for one pixel, an undistortion no one can use) is
-not returned as it is: the fit is repeated holding the highest terms at zero (k3, then
-k2; fisheye k4, then k3, k2), and of the fits, the one with the lowest error on views
-held out of it (k-fold) among those valid on the whole image is kept (else the one
-valid on most of it). ``valid_fraction`` tells how much of the image the result covers.
+How many distortion terms the views support is chosen from the views themselves
+(:func:`select_model`). The candidates are the full model and the fits with its highest
+terms held at zero (k3, then k2 as well; fisheye k4, then k3, k2). A candidate may fold
+(turn back: two rays for one pixel, an undistortion no one can use) only where no view
+ever reached: outside the region the views' corners covered plus a margin of half a
+corner spacing (:func:`covered_region`). Among those, each is judged by its error on views
+held out of its fit (k-fold), and the simplest whose held-out error is within one
+standard error of the best is kept: more terms must earn their place on data they were
+not fitted to. Real lenses' free-k3 fits often turn back in the outermost image corners
+where no board was; that is allowed, and said (:class:`ImageSupport`: covered,
+extrapolated and folding shares of the image).
 """
 
 from __future__ import annotations
@@ -29,11 +34,20 @@ import numpy as np
 from ..errors import CalibrationError
 from .camera import DISTORTION_MODELS, CameraModel
 
-__all__ = ['CalibrationResult', 'calibrate', 'reprojection_errors', 'orientation_diversity',
-           'MIN_ORIENTATION_DIVERSITY', 'held_out_rms', 'FULLY_VALID', 'covered_region']
+__all__ = ['CalibrationResult', 'ImageSupport', 'ModelCandidate', 'calibrate',
+           'reprojection_errors', 'orientation_diversity', 'MIN_ORIENTATION_DIVERSITY',
+           'held_out_rms', 'covered_region', 'image_support', 'select_model',
+           'SUPPORT_STEP_PX']
 
-# A model valid on this share of the image counts as valid everywhere (grid sampling).
-FULLY_VALID = 0.999
+# Grid spacing of the validity and support maps, pixels.
+SUPPORT_STEP_PX = 2.0
+# Share of the covered region's grid points a candidate may fold on (grid sampling at the
+# fold's edge; a fold through the views' region is far above it).
+_MAX_FOLD_IN_COVERED = 0.002
+# Difference in folding share of the image two candidates may have and still count as
+# equally valid (a fit folding in the outermost corners is no worse than one that does
+# not, where no view was).
+_FOLD_TOLERANCE = 0.01
 _PINHOLE_FIX = {'k1': cv2.CALIB_FIX_K1, 'k2': cv2.CALIB_FIX_K2, 'k3': cv2.CALIB_FIX_K3,
                 'k4': cv2.CALIB_FIX_K4, 'k5': cv2.CALIB_FIX_K5, 'k6': cv2.CALIB_FIX_K6}
 _FISHEYE_FIX = {'k1': cv2.fisheye.CALIB_FIX_K1, 'k2': cv2.fisheye.CALIB_FIX_K2,
@@ -65,6 +79,9 @@ class CalibrationResult:
         Indices (into the input lists) of the views in the final calibration.
     views_dropped : list[int]
         Indices of the views dropped as outliers, in the order they were dropped.
+    views_unrefined : list[int]
+        Indices of views left out because their refinement failed (see
+        :meth:`~ibec3_ros.core.pipeline.CalibrationSession.calibrate`).
     rvecs, tvecs : list[ndarray]
         Board poses of the views used.
     residuals : list[(K, 2) ndarray]
@@ -73,7 +90,12 @@ class CalibrationResult:
         Share of the image where the model is usable (one ray per pixel, no folding:
         :meth:`~ibec3_ros.core.camera.CameraModel.valid_fraction`).
     fixed_terms : tuple of str
-        Distortion coefficients held at zero (``fix_k3``, or to keep the model valid).
+        Distortion coefficients held at zero (``fix_k3``, or chosen by
+        :func:`select_model`).
+    support : ImageSupport or None
+        Where the views covered the image, where the model extrapolates, where it folds.
+    candidates : tuple of ModelCandidate
+        The models :func:`select_model` compared (empty when it had no choice to make).
     """
 
     camera: CameraModel
@@ -82,11 +104,99 @@ class CalibrationResult:
     std: dict[str, float]
     views_used: list[int]
     views_dropped: list[int] = field(default_factory=list)
+    views_unrefined: list[int] = field(default_factory=list)
     rvecs: list[np.ndarray] = field(default_factory=list)
     tvecs: list[np.ndarray] = field(default_factory=list)
     residuals: list[np.ndarray] = field(default_factory=list)
     valid_fraction: float = 1.0
     fixed_terms: tuple[str, ...] = ()
+    support: ImageSupport | None = None
+    candidates: tuple[ModelCandidate, ...] = ()
+
+    def model_note(self) -> str:
+        """What model was kept, why, and what share of the image it stands on (one line
+        for the CLI, ``~/calibrate``'s answer and the report)."""
+        held = f'{", ".join(self.fixed_terms)} held at 0' if self.fixed_terms else 'all terms'
+        compared = [c for c in self.candidates if np.isfinite(c.held_out_px)]
+        why = (f' (by held-out error among {len(compared)} models)' if len(compared) > 1
+               else '')
+        text = f'{self.camera.model} with {held}{why}'
+        if self.support is not None:
+            text += '; ' + self.support.describe()
+        return text
+
+
+@dataclass(frozen=True)
+class ImageSupport:
+    """Where a calibration stands on its views and where it does not.
+
+    Attributes
+    ----------
+    map : (ceil(H / step), ceil(W / step)) uint8 ndarray
+        Per grid point: :attr:`COVERED` (within the corners of a view, or half a corner
+        spacing from them), :attr:`EXTRAPOLATED` (no view reached it; the model is
+        valid there but says nothing it was measured on) or :attr:`FOLDING` (the model
+        turns back or does not invert there: undistorting points there is meaningless).
+    step_px : float
+        Grid spacing, pixels.
+    covered_fraction, extrapolated_fraction, folding_fraction : float
+        Shares of the image, summing to 1.
+    """
+
+    COVERED = 0
+    EXTRAPOLATED = 1
+    FOLDING = 2
+
+    map: np.ndarray
+    step_px: float
+    covered_fraction: float
+    extrapolated_fraction: float
+    folding_fraction: float
+
+    def describe(self) -> str:
+        """One sentence for people: what share of the image the calibration stands on."""
+        text = (f'views covered {100 * self.covered_fraction:.0f} % of the image; the model '
+                f'extrapolates on {100 * self.extrapolated_fraction:.0f} %')
+        if self.folding_fraction > 0:
+            text += (f' and folds on {100 * self.folding_fraction:.1f} % (where no view '
+                     'was: do not undistort points there)')
+        return text
+
+    def as_dict(self) -> dict[str, float]:
+        return {'covered_pct': round(100 * self.covered_fraction, 2),
+                'extrapolated_pct': round(100 * self.extrapolated_fraction, 2),
+                'folding_pct': round(100 * self.folding_fraction, 2)}
+
+
+@dataclass(frozen=True)
+class ModelCandidate:
+    """One distortion model :func:`select_model` compared.
+
+    Attributes
+    ----------
+    fixed_terms : tuple of str
+        Coefficients held at zero.
+    rms_px : float
+        RMS reprojection error of its fit to all views, pixels.
+    held_out_px : float
+        RMS error on views held out of its fit (k-fold), pixels; inf when not computed
+        (it folds where the views were) or when a fold failed.
+    folds_where_covered : bool
+        It turns back inside the covered region (plus margin): not admissible.
+    chosen : bool
+    """
+
+    fixed_terms: tuple[str, ...]
+    rms_px: float
+    held_out_px: float
+    folds_where_covered: bool
+    chosen: bool = False
+
+    def as_dict(self) -> dict:
+        return {'fixed_terms': list(self.fixed_terms), 'rms_px': round(self.rms_px, 5),
+                'held_out_px': (None if not np.isfinite(self.held_out_px)
+                                else round(self.held_out_px, 5)),
+                'folds_where_covered': self.folds_where_covered, 'chosen': self.chosen}
 
 
 def _project(camera: CameraModel, obj: np.ndarray, rvec: np.ndarray, tvec: np.ndarray):
@@ -107,15 +217,18 @@ def reprojection_errors(camera: CameraModel, object_points: np.ndarray,
 
 
 def _fisheye_std(camera: CameraModel, obj: np.ndarray, images: list[np.ndarray],
-                 rvecs, tvecs, rms: float) -> dict[str, float]:
-    """Standard deviations of fisheye intrinsics: Schur complement over board poses."""
+                 rvecs, tvecs, rms: float, fixed: tuple[str, ...] = ()) -> dict[str, float]:
+    """Standard deviations of fisheye intrinsics: Schur complement over board poses
+    (terms held at zero, ``fixed``, have none)."""
     # fisheye jacobian columns: fx fy cx cy k1..k4 rvec(3) tvec(3) alpha
-    n_int = 8
+    names = ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'k3', 'k4')
+    free = [k for k, n in enumerate(names) if n not in fixed]
+    n_int = len(free)
     info = np.zeros((n_int, n_int))
     dof = 0
     for img, r, t in zip(images, rvecs, tvecs):
         _, jac = _project(camera, obj, r, t)
-        j_int = jac[:, :n_int]
+        j_int = jac[:, free]
         j_ext = jac[:, 8:14]
         a = j_int.T @ j_int
         b = j_int.T @ j_ext
@@ -128,8 +241,7 @@ def _fisheye_std(camera: CameraModel, obj: np.ndarray, images: list[np.ndarray],
         cov = np.linalg.inv(info) * sigma2
     except np.linalg.LinAlgError:
         return {}
-    names = ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'k3', 'k4')
-    return {n: float(np.sqrt(max(cov[k, k], 0.0))) for k, n in enumerate(names)}
+    return {names[k]: float(np.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(free)}
 
 
 def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
@@ -153,7 +265,7 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
         rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
             objs, imgs, (width, height), K0, D0, flags=flags, criteria=criteria)
         camera = CameraModel(width, height, K, D.ravel(), model)
-        std = _fisheye_std(camera, object_points, image_points, rvecs, tvecs, rms)
+        std = _fisheye_std(camera, object_points, image_points, rvecs, tvecs, rms, fixed)
     else:
         flags = 0
         if model == 'rational_polynomial':
@@ -174,17 +286,19 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
         camera = CameraModel(width, height, K, np.asarray(D).ravel()[:n_dist], model)
         std_int = np.asarray(std_int).ravel()
         names = _PINHOLE_STD_NAMES[:4 + n_dist]
-        std = {n: float(std_int[k]) for k, n in enumerate(names) if k < std_int.size}
+        std = {n: float(std_int[k]) for k, n in enumerate(names)
+               if k < std_int.size and n not in fixed}
     residuals = reprojection_errors(camera, object_points, image_points, rvecs, tvecs)
     per_view = np.array([np.sqrt(np.mean(np.sum(r * r, axis=1))) for r in residuals])
     total = float(np.sqrt(np.mean(np.concatenate([np.sum(r * r, axis=1) for r in residuals]))))
     return camera, total, per_view, std, list(rvecs), list(tvecs), residuals
 
 
-def held_out_rms(object_points: np.ndarray, image_points: list[np.ndarray],
-                 image_size: tuple[int, int], model: str, fixed: tuple[str, ...] = (),
-                 folds: int = 5) -> float:
-    """RMS reprojection error of views held out of the calibration (k-fold), pixels.
+def _held_out_squares(object_points: np.ndarray, image_points: list[np.ndarray],
+                      image_size: tuple[int, int], model: str, fixed: tuple[str, ...],
+                      folds: int, initial: CameraModel | None = None) -> np.ndarray:
+    """Mean squared residual of each view held out of the calibration (k-fold), px^2,
+    (V,) float64 ndarray; inf for every view when a fold fails.
 
     Each fold is calibrated without its views; each held-out view's pose is then found
     from its corners with the fold's model, and its residuals measured. Unlike the RMS
@@ -192,36 +306,49 @@ def held_out_rms(object_points: np.ndarray, image_points: list[np.ndarray],
     """
     n = len(image_points)
     folds = max(2, min(folds, n))
-    squares = []
+    out = np.full(n, np.inf)
     obj = np.asarray(object_points, np.float64).reshape(-1, 3)
     for k in range(folds):
         test = list(range(k, n, folds))
         train = [image_points[j] for j in range(n) if j % folds != k]
         try:
-            camera = _calibrate_once(object_points, train, image_size, model, fixed, None)[0]
+            camera = _calibrate_once(object_points, train, image_size, model, fixed,
+                                     initial)[0]
         except cv2.error:
-            return float('inf')
+            return np.full(n, np.inf)
         for j in test:
             pts = np.asarray(image_points[j], np.float64).reshape(-1, 2)
             with np.errstate(all='ignore'):
                 xn, yn = camera.undistort_normalized(pts[:, 0], pts[:, 1])
             if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(yn))):
-                return float('inf')
+                return np.full(n, np.inf)
             ok, rvec, tvec = cv2.solvePnP(obj, np.stack([xn, yn], 1), np.eye(3), None)
             if not ok:
-                return float('inf')
+                return np.full(n, np.inf)
             residual = pts - _project(camera, obj, rvec, tvec)[0]
-            squares.append(np.sum(residual * residual, axis=1))
-    return float(np.sqrt(np.mean(np.concatenate(squares))))
+            out[j] = float(np.mean(np.sum(residual * residual, axis=1)))
+    return out
 
 
-def _board_outline(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
-    """Outline of a view's checkered area, (M, 2) pixels: its border corners, each moved
-    out by one square (extrapolated from its inner neighbour, which follows the lens's
-    curvature better than a straight quad)."""
+def held_out_rms(object_points: np.ndarray, image_points: list[np.ndarray],
+                 image_size: tuple[int, int], model: str, fixed: tuple[str, ...] = (),
+                 folds: int = 5) -> float:
+    """RMS reprojection error of views held out of the calibration (k-fold), pixels
+    (inf when a fold fails)."""
+    squares = _held_out_squares(object_points, image_points, image_size, model, fixed, folds)
+    return float(np.sqrt(np.mean(squares)))
+
+
+def _board_outline(corners: np.ndarray, cols: int, rows: int, squares: int) -> np.ndarray:
+    """Outline of a view's board, (M, 2) pixels: through its border corners
+    (``squares`` 0), or around its checkered area (1: each border corner moved out by one
+    square, extrapolated from its inner neighbour, which follows the lens's curvature
+    better than a straight quad)."""
     g = np.asarray(corners, np.float64).reshape(rows, cols, 2)
     if rows < 2 or cols < 2:
         return g.reshape(-1, 2)
+    if squares == 0:
+        return np.concatenate([g[0, :], g[1:, -1], g[-1, -2::-1], g[-2:0:-1, 0]])
     ext = np.empty((rows + 2, cols + 2, 2))
     ext[1:-1, 1:-1] = g
     ext[0, 1:-1] = 2 * g[0] - g[1]
@@ -232,8 +359,11 @@ def _board_outline(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
 
 
 def covered_region(image_points: list[np.ndarray], cols: int, rows: int,
-                   image_size: tuple[int, int], *, margin_px: float = 0.0) -> np.ndarray:
-    """Pixels the views' boards covered: the union of their checkered areas.
+                   image_size: tuple[int, int], *, margin_px: float = 0.0,
+                   squares: int = 0) -> np.ndarray:
+    """Pixels the views' boards covered: the union of the areas their corners span
+    (``squares`` 0), or of their checkered areas (1: one square beyond the outer
+    corners, all the board's squares reached).
 
     Parameters
     ----------
@@ -245,6 +375,8 @@ def covered_region(image_points: list[np.ndarray], cols: int, rows: int,
         (width, height).
     margin_px : float
         Grow the region by this many pixels.
+    squares : {0, 1}
+        Through the outer corners, or around the outer squares.
 
     Returns
     -------
@@ -254,7 +386,7 @@ def covered_region(image_points: list[np.ndarray], cols: int, rows: int,
     mask = np.zeros((height, width), np.uint8)
     shift = 4   # sub-pixel polygon vertices (fillPoly's fixed point)
     for pts in image_points:
-        outline = _board_outline(pts, cols, rows)
+        outline = _board_outline(pts, cols, rows, squares)
         if not np.all(np.isfinite(outline)):
             continue
         poly = np.round(outline * (1 << shift)).astype(np.int64)
@@ -265,6 +397,44 @@ def covered_region(image_points: list[np.ndarray], cols: int, rows: int,
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
         mask = cv2.dilate(mask, kernel)
     return mask.astype(bool)
+
+
+def _corner_spacing_px(image_points: list[np.ndarray], cols: int, rows: int) -> float:
+    """Median distance between neighbouring corners over all views, pixels."""
+    steps = []
+    for pts in image_points:
+        g = np.asarray(pts, np.float64).reshape(rows, cols, 2)
+        if cols > 1:
+            steps.append(np.hypot(*np.diff(g, axis=1).reshape(-1, 2).T))
+        if rows > 1:
+            steps.append(np.hypot(*np.diff(g, axis=0).reshape(-1, 2).T))
+    return float(np.median(np.concatenate(steps))) if steps else 0.0
+
+
+def _near_corners(image_points, cols, rows, image_size) -> np.ndarray:
+    """Where the views' corners were, plus half a corner spacing, on the support grid:
+    the region a model must not fold in."""
+    step = int(SUPPORT_STEP_PX)
+    margin = 0.5 * _corner_spacing_px(image_points, cols, rows)
+    return covered_region(image_points, cols, rows, image_size,
+                          margin_px=margin)[::step, ::step]
+
+
+def image_support(camera: CameraModel, image_points: list[np.ndarray], cols: int,
+                  rows: int) -> ImageSupport:
+    """Where ``camera`` stands on the views ``image_points`` (see :class:`ImageSupport`):
+    covered (within a view's corners, or half a corner spacing from them), extrapolated
+    (valid, never reached), folding (the model turns back or does not invert)."""
+    near = _near_corners(image_points, cols, rows, camera.size)
+    valid = camera.valid_mask(SUPPORT_STEP_PX)
+    grid = np.full(valid.shape, ImageSupport.EXTRAPOLATED, np.uint8)
+    grid[near] = ImageSupport.COVERED
+    grid[~valid] = ImageSupport.FOLDING
+    total = grid.size
+    return ImageSupport(grid, SUPPORT_STEP_PX,
+                        float(np.count_nonzero(grid == ImageSupport.COVERED)) / total,
+                        float(np.count_nonzero(grid == ImageSupport.EXTRAPOLATED)) / total,
+                        float(np.count_nonzero(grid == ImageSupport.FOLDING)) / total)
 
 
 # Below this, the views leave the focal length and principal point free (see
@@ -319,6 +489,7 @@ def calibrate(
     outlier_mads: float = 4.0,
     max_dropped_fraction: float = 0.25,
     initial: CameraModel | None = None,
+    selection: str = 'held_out',
 ) -> CalibrationResult:
     """Calibrate intrinsics from views of a planar board.
 
@@ -343,6 +514,10 @@ def calibrate(
         Never drop more than this fraction of the views.
     initial : CameraModel, optional
         Starting intrinsics (warm start), used when of the same model.
+    selection : {'held_out', 'valid'}
+        How many distortion terms to keep (:func:`select_model`): by held-out error, or
+        (cheaper, for interim estimates) the most terms that do not fold where the views
+        were.
 
     Returns
     -------
@@ -395,24 +570,70 @@ def calibrate(
         if per_view[worst] <= limit or len(used) <= min_views or len(dropped) >= max_drop:
             break
         dropped.append(used.pop(worst))
-    fit = (camera, rms, per_view, std, rvecs, tvecs, residuals)
-    valid = camera.valid_fraction()
-    if valid < FULLY_VALID:
-        fit, fixed, valid = _valid_fit(object_points, [image_points[k] for k in used],
-                                       (width, height), model, fixed, fit, valid)
+    views = [image_points[k] for k in used]
+    chosen, candidates = select_model(object_points, views, (width, height), model, fixed,
+                                      (camera, rms, per_view, std, rvecs, tvecs, residuals),
+                                      selection=selection)
+    fit, fixed = chosen
     camera, rms, per_view, std, rvecs, tvecs, residuals = fit
+    cols, rows = _board_shape(object_points)
     return CalibrationResult(camera=camera, rms_px=rms, per_view_rms_px=per_view, std=std,
                              views_used=used, views_dropped=dropped, rvecs=rvecs, tvecs=tvecs,
-                             residuals=residuals, valid_fraction=valid, fixed_terms=fixed)
+                             residuals=residuals, valid_fraction=camera.valid_fraction(),
+                             fixed_terms=fixed,
+                             support=image_support(camera, views, cols, rows),
+                             candidates=candidates)
 
 
-def _valid_fit(object_points, image_points, image_size, model, fixed, fit, valid):
-    """The fit to keep when ``fit`` folds inside the image (see the module's notes):
-    (fit, fixed terms, valid fraction)."""
-    candidates = [(fit, fixed, valid)]
+def _board_shape(object_points: np.ndarray) -> tuple[int, int]:
+    """(cols, rows) of row-major board corners (K, 3): the x of row 0 repeat every row."""
+    obj = np.asarray(object_points, np.float64).reshape(-1, 3)
+    next_row = np.flatnonzero(np.abs(obj[:, 1] - obj[0, 1]) > 1e-12)
+    cols = int(next_row[0]) if next_row.size else obj.shape[0]
+    return cols, obj.shape[0] // max(cols, 1)
+
+
+def _n_free(model: str, fixed: tuple[str, ...]) -> int:
+    return DISTORTION_MODELS[model] - len(fixed)
+
+
+def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
+                 image_size: tuple[int, int], model: str, fixed: tuple[str, ...], fit,
+                 *, selection: str = 'held_out', folds: int = 5):
+    """Choose how many distortion terms the views support (see the module's notes).
+
+    Parameters
+    ----------
+    object_points : (K, 3) ndarray
+        Row-major board corners, metres.
+    image_points : list of (K, 2) ndarray
+        The views, pixels.
+    image_size : (int, int)
+        (width, height).
+    model : str
+        Distortion model.
+    fixed : tuple of str
+        Terms held at zero whatever the data (``fix_k3``).
+    fit : tuple
+        The fit with only ``fixed`` held (as :func:`_calibrate_once` returns it).
+    selection : {'held_out', 'valid'}
+        'held_out': among the candidates that do not fold on the covered region plus one
+        corner spacing, the simplest within one standard error of the lowest held-out
+        error (k-fold over views). 'valid': the one with the most terms that does not
+        fold there (no held-out fits: for interim estimates).
+    folds : int
+        Folds of the held-out error.
+
+    Returns
+    -------
+    ((fit, fixed terms), tuple of ModelCandidate)
+    """
+    cols, rows = _board_shape(object_points)
+    near = _near_corners(image_points, cols, rows, image_size)
+    options = [(fit, fixed)]
     for extra in _REDUCTIONS[model]:
         terms = tuple(sorted(set(fixed) | set(extra)))
-        if terms == fixed or any(terms == c[1] for c in candidates):
+        if any(terms == o[1] for o in options):
             continue
         try:
             reduced = _calibrate_once(object_points, image_points, image_size, model, terms,
@@ -420,11 +641,55 @@ def _valid_fit(object_points, image_points, image_size, model, fixed, fit, valid
         except cv2.error:
             continue
         if np.all(np.isfinite(reduced[0].K)) and np.all(np.isfinite(reduced[0].D)):
-            candidates.append((reduced, terms, reduced[0].valid_fraction()))
-    usable = [c for c in candidates if c[2] >= FULLY_VALID]
-    if not usable:
-        return max(candidates, key=lambda c: c[2])
+            options.append((reduced, terms))
 
-    def held_out(candidate):
-        return held_out_rms(object_points, image_points, image_size, model, candidate[1])
-    return min(usable, key=held_out)
+    def folds_on_covered(option) -> float:
+        invalid = ~option[0][0].valid_mask(SUPPORT_STEP_PX)
+        return float(np.count_nonzero(invalid & near)) / max(np.count_nonzero(near), 1)
+
+    folding = [folds_on_covered(o) for o in options]
+    admissible = [k for k, f in enumerate(folding) if f <= _MAX_FOLD_IN_COVERED]
+    held = [np.full(len(image_points), np.inf) for _ in options]
+    if not admissible:
+        # Nothing is valid where the views were: the least folding (a warning case).
+        best = int(np.argmin(folding))
+    elif selection == 'valid' or len(admissible) == 1:
+        best = admissible[0]
+    else:
+        for k in admissible:
+            held[k] = _held_out_squares(object_points, image_points, image_size, model,
+                                        options[k][1], folds, options[k][0][0])
+        best = _one_standard_error(held, admissible, [_n_free(model, o[1]) for o in options],
+                                   [1.0 - o[0][0].valid_fraction(SUPPORT_STEP_PX)
+                                    for o in options])
+    candidates = tuple(
+        ModelCandidate(o[1], float(o[0][1]), float(np.sqrt(np.mean(held[k]))),
+                       folding[k] > _MAX_FOLD_IN_COVERED, k == best)
+        for k, o in enumerate(options))
+    return options[best], candidates
+
+
+def _one_standard_error(held: list[np.ndarray], admissible: list[int], n_free: list[int],
+                        folding: list[float]) -> int:
+    """Index of the candidate to keep among ``admissible`` ones.
+
+    Those whose mean held-out squared error is within one standard error of the lowest
+    are as good as the data can tell (the standard error is that of the per-view
+    differences to the lowest: the views are the same for every candidate, so the
+    comparison is paired). Of these, a model that folds on more of the image (the share
+    ``folding``) than another one does by over 1 % of the image is certainly wrong
+    there, where the other may be right, and is passed over; the simplest of the rest
+    is kept."""
+    finite = [k for k in admissible if np.all(np.isfinite(held[k]))]
+    if not finite:
+        return admissible[0]
+    lowest = min(finite, key=lambda k: float(np.mean(held[k])))
+    within = []
+    for k in finite:
+        diff = held[k] - held[lowest]
+        se = float(np.std(diff, ddof=1) / np.sqrt(diff.size)) if diff.size > 1 else 0.0
+        if float(np.mean(diff)) <= se:
+            within.append(k)
+    least_folding = min(folding[k] for k in within)
+    within = [k for k in within if folding[k] <= least_folding + _FOLD_TOLERANCE]
+    return min(within, key=lambda k: (n_free[k], float(np.mean(held[k]))))

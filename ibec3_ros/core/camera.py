@@ -407,9 +407,10 @@ class Rectifier:
                     max_angle_deg: float = 80.0) -> 'Rectifier':
         """Build the canvas and the per-pixel map of ``camera``.
 
-        Pixels whose rays are more than ``max_angle_deg`` off the optical axis (or where
-        the model does not invert) cannot be shown in a pinhole image; they map outside
-        the canvas and their events are left out.
+        Pixels whose rays are more than ``max_angle_deg`` off the optical axis, or where
+        the model does not invert or folds (:meth:`CameraModel.valid_mask`), cannot be
+        shown in a pinhole image; they map outside the canvas and their events are left
+        out.
         """
         rays = camera.pixel_rays()
         with np.errstate(divide='ignore', invalid='ignore'):
@@ -417,6 +418,7 @@ class Rectifier:
             yn = rays[..., 1] / rays[..., 2]
         limit = np.tan(np.radians(max_angle_deg))
         ok = np.isfinite(xn) & np.isfinite(yn) & (np.hypot(xn, yn) < limit) & (rays[..., 2] > 0)
+        ok &= camera.valid_mask(step_px=1)
         if not ok.any():
             raise ValueError('the camera model maps no pixel to a ray in front of it')
         f = 0.5 * (camera.fx + camera.fy)

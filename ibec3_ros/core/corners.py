@@ -48,6 +48,7 @@ from .camera import CameraModel
 __all__ = [
     'CornerParams', 'BoardDetection', 'DetectionResult', 'detect_board', 'object_points',
     'outer_corners', 'warn_if_square', 'refine_corners', 'homography_residual', 'order_grid',
+    'CurvedGrid', 'fit_curved_grid', 'curved_grid_residual',
     'spacing_stats',
 ]
 
@@ -104,7 +105,7 @@ class CornerParams:
     min_distance_px: float = 4.0
     response_smoothing_px: float = 2.0
     smoothing_px: float = 1.0
-    min_snapped_fraction: float = 0.9
+    min_snapped_fraction: float = 0.6
     detrend_spacing: bool = True
     symmetry_radius_fraction: float = 0.4
     min_symmetry: float = 0.5
@@ -607,6 +608,92 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, radius: float, *,
     return c, symmetry
 
 
+@dataclass(frozen=True)
+class CurvedGrid:
+    """A board's lattice seen through an unknown lens: a homography followed by one term
+    of radial distortion (the division model) about the image centre.
+
+    Without a calibration, a plain homography cannot follow a board that a strong lens
+    bends (a fisheye's periphery bends a small board's rows by more than a pixel); the
+    radial term can, while a corner out of place stays out of place. Lattice
+    coordinates (i, j) map to pixels as p = c + s d(H (i, j)), with d the inverse of
+    the division undistortion u = q / (1 + lambda |q|^2), q = (p - c) / s.
+
+    Attributes
+    ----------
+    H : (3, 3) ndarray
+        Lattice coordinates to undistorted pixels.
+    lam : float
+        Division-model coefficient (in units of the half image diagonal ``scale``).
+    centre : (2,) ndarray
+        Image centre, pixels.
+    scale : float
+        Half the image diagonal, pixels.
+    """
+
+    H: np.ndarray
+    lam: float
+    centre: np.ndarray
+    scale: float
+
+    def undistort(self, points: np.ndarray) -> np.ndarray:
+        q = (np.asarray(points, np.float64).reshape(-1, 2) - self.centre) / self.scale
+        return self.centre + self.scale * q / (1.0 + self.lam * np.sum(q * q, 1))[:, None]
+
+    def distort(self, points: np.ndarray) -> np.ndarray:
+        u = (np.asarray(points, np.float64).reshape(-1, 2) - self.centre) / self.scale
+        # |q| solves lam |u| |q|^2 - |q| + |u| = 0; the root that is |u| at lam = 0.
+        disc = np.maximum(1.0 - 4.0 * self.lam * np.sum(u * u, 1), 0.0)
+        return self.centre + self.scale * u * (2.0 / (1.0 + np.sqrt(disc)))[:, None]
+
+    def predict(self, lattice: np.ndarray) -> np.ndarray:
+        """Pixels of lattice points (..., 2) as (i, j), shape (..., 2)."""
+        shape = np.shape(lattice)
+        flat = np.asarray(lattice, np.float64).reshape(-1, 1, 2)
+        return self.distort(cv2.perspectiveTransform(flat, self.H).reshape(-1, 2)).reshape(shape)
+
+
+def fit_curved_grid(lattice: np.ndarray, points: np.ndarray, image_size: tuple[int, int]
+                    ) -> CurvedGrid | None:
+    """The :class:`CurvedGrid` through lattice points (N, 2) and their pixels (N, 2), by a
+    bounded search over the radial term (a homography at each); None if no homography
+    fits. ``image_size`` is (width, height)."""
+    src = np.asarray(lattice, np.float64).reshape(-1, 2)
+    dst = np.asarray(points, np.float64).reshape(-1, 2)
+    width, height = image_size
+    centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+    scale = 0.5 * float(np.hypot(width, height))
+
+    def model(lam: float) -> CurvedGrid | None:
+        grid = CurvedGrid(np.eye(3), lam, centre, scale)
+        H, _ = cv2.findHomography(src, grid.undistort(dst), 0)
+        return None if H is None else CurvedGrid(H, lam, centre, scale)
+
+    def cost(lam: float) -> float:
+        grid = model(lam)
+        if grid is None:
+            return float('inf')
+        return float(np.sum((grid.predict(src) - dst) ** 2))
+
+    from scipy.optimize import minimize_scalar
+    # A fisheye's edge at the half diagonal: lambda up to about 0.5 either way.
+    best = minimize_scalar(cost, bounds=(-0.6, 0.6), method='bounded',
+                           options={'xatol': 1e-4})
+    lam = float(best.x) if np.isfinite(best.fun) and best.fun <= cost(0.0) else 0.0
+    return model(lam)
+
+
+def curved_grid_residual(grid: np.ndarray, image_size: tuple[int, int]) -> float:
+    """Largest distance of a corner from the grid's best :class:`CurvedGrid`, pixels."""
+    rows, cols = grid.shape[:2]
+    j, i = np.mgrid[0:rows, 0:cols]
+    src = np.stack([i.ravel(), j.ravel()], 1).astype(np.float64)
+    fitted = fit_curved_grid(src, grid.reshape(-1, 2), image_size)
+    if fitted is None:
+        return float('inf')
+    return float(np.max(np.hypot(*(fitted.predict(src) - grid.reshape(-1, 2)).T)))
+
+
 def homography_residual(grid: np.ndarray, camera: CameraModel | None) -> float:
     """Largest distance of a corner from the grid's least-squares homography, pixels."""
     rows, cols = grid.shape[:2]
@@ -737,16 +824,18 @@ def detect_board(
             dst.append(p)
     if len(src) < max(4, 0.5 * n_corners):
         return fail('board_not_found')
-    H, _ = cv2.findHomography(np.array(src, float), np.array(dst, float), 0)
-    if H is None:
+    # In full-image coordinates: the lens's curvature is radial about the image centre.
+    model = fit_curved_grid(np.array(src, float), np.array(dst, float) + offset,
+                            (full_w, full_h))
+    if model is None:
         return fail('board_not_found')
     r_idx, c_idx = np.mgrid[0:rows, 0:cols]
     if transposed:
         lattice = np.stack([i0 + r_idx, j0 + c_idx], -1)
     else:
         lattice = np.stack([i0 + c_idx, j0 + r_idx], -1)
-    grid = cv2.perspectiveTransform(lattice.reshape(-1, 1, 2).astype(np.float64), H
-                                    ).reshape(rows, cols, 2)
+    grid = model.predict(lattice.reshape(-1, 2).astype(np.float64)).reshape(rows, cols, 2)
+    grid = grid - offset
     spacing, _, _ = spacing_stats(grid)
     if not np.isfinite(spacing) or spacing < params.min_spacing_px:
         return fail('board_too_small')
@@ -779,9 +868,15 @@ def detect_board(
     if np.any(symmetry < params.min_symmetry):
         return fail('grid_incomplete')
     refined = refined + offset
-    residual = homography_residual(refined, camera)
-    if residual > params.max_homography_residual * spacing and (
-            camera is not None or residual > 2 * params.max_homography_residual * spacing):
+    # With a calibration, undistorted corners must be one homography; without one, one
+    # radial term may bend it (a strong lens), and twice the tolerance is allowed.
+    if camera is not None:
+        residual = homography_residual(refined, camera)
+        limit = params.max_homography_residual * spacing
+    else:
+        residual = curved_grid_residual(refined, (full_w, full_h))
+        limit = 2 * params.max_homography_residual * spacing
+    if residual > limit:
         return fail('homography_inconsistent')
     ordered = order_grid(refined)
     col_dir = np.mean(ordered[:, 1:] - ordered[:, :-1], axis=(0, 1))

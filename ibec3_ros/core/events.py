@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import EventDataError
 
 __all__ = ['EventBatch', 'EventWindow', 'WindowCutter', 'iter_windows', 'concatenate',
-           'leading_events']
+           'Bursts', 'find_bursts', 'leading_events']
 
 
 @dataclass(frozen=True)
@@ -246,13 +246,34 @@ def _relative_ns(t: np.ndarray) -> np.ndarray:
 BURST_SPACING_FACTOR = 3.0
 
 
-def leading_events(batch: EventBatch, gap_s: float) -> EventBatch:
-    """The first event of each burst: a pixel's events of one polarity that follow the
-    previous one by the burst gap or less are left out.
+@dataclass(frozen=True)
+class Bursts:
+    """A batch's events grouped into bursts: a pixel's events of one polarity that follow
+    the previous one by the burst gap or less (see :func:`find_bursts`).
 
-    An edge passing a pixel fires several events of one polarity; a photoreceptor that
-    lags (dark pixels, dim light) spreads them over milliseconds, which the warp turns
-    into a smear behind the edge. The first of them lags least. The burst gap is
+    Attributes
+    ----------
+    leading : (N,) bool ndarray
+        True for the first event of each burst, in the batch's order.
+    gap_s : float
+        The burst gap used, seconds.
+    duration_s : float
+        Median duration (first to last event) of the bursts of two or more events,
+        seconds; 0 when there are none.
+    """
+
+    leading: np.ndarray
+    gap_s: float
+    duration_s: float
+
+
+def find_bursts(batch: EventBatch, gap_s: float) -> Bursts:
+    """Group each pixel's events of one polarity into bursts.
+
+    An edge passing a pixel fires several events of one polarity. An ideal pixel fires
+    them while the edge crosses it (under a pixel's travel); a photoreceptor that lags
+    (dark pixels, dim light) spreads them over milliseconds, which the warp turns into a
+    smear behind the edge, and the first of them lags least. The burst gap is
     ``gap_s``, or :data:`BURST_SPACING_FACTOR` times the median time between a pixel's
     consecutive events of one polarity in the batch if that is longer (the dimmer the
     light, the slower the photoreceptor and the sparser its bursts).
@@ -266,8 +287,7 @@ def leading_events(batch: EventBatch, gap_s: float) -> EventBatch:
 
     Returns
     -------
-    EventBatch
-        The leading events, in time order.
+    Bursts
     """
     key = (batch.y.astype(np.int64) * batch.width + batch.x) * 2 + (batch.p > 0)
     order = np.argsort(key, kind='stable')   # stable: time order within a pixel
@@ -278,9 +298,18 @@ def leading_events(batch: EventBatch, gap_s: float) -> EventBatch:
         gap_s = max(gap_s, BURST_SPACING_FACTOR * float(np.median(spacing[same_pixel])))
     first = np.ones(k.size, bool)
     first[1:] = ~same_pixel | (spacing > gap_s)
-    keep = np.empty(k.size, bool)
-    keep[order] = first
-    return batch.select(keep)
+    starts = np.flatnonzero(first)
+    ends = np.append(starts[1:], k.size) - 1
+    several = ends > starts
+    duration = float(np.median(t[ends[several]] - t[starts[several]])) if several.any() else 0.0
+    leading = np.empty(k.size, bool)
+    leading[order] = first
+    return Bursts(leading, float(gap_s), duration)
+
+
+def leading_events(batch: EventBatch, gap_s: float) -> EventBatch:
+    """The first event of each burst (:func:`find_bursts`), in time order."""
+    return batch.select(find_bursts(batch, gap_s).leading)
 
 
 def concatenate(batches: list[EventBatch]) -> EventBatch:

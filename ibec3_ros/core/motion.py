@@ -37,8 +37,9 @@ from scipy.optimize import minimize
 from .iwe import BilinearVotes, warp_events
 from .kernels import kernels
 
-__all__ = ['MotionFit', 'MotionParams', 'PlanarFlow', 'fit_velocity', 'refine_planar_flow',
-           'contrast', 'event_bounds', 'OBJECTIVES']
+__all__ = ['MotionFit', 'MotionParams', 'PlanarFlow', 'fit_velocity', 'fit_acceleration',
+           'acceleration_shift_px', 'refine_planar_flow', 'contrast', 'event_bounds',
+           'OBJECTIVES']
 
 OBJECTIVES = ('r1', 'variance')
 
@@ -324,6 +325,7 @@ def fit_velocity(
     initial_velocity_px_s: np.ndarray | None = None,
     signed: bool = True,
     ftol: float = 1e-6,
+    local_only: bool = False,
 ) -> MotionFit:
     """Fit one image-plane velocity to a window of events by contrast maximization.
 
@@ -345,6 +347,10 @@ def fit_velocity(
         it too when it lies away from the coarse grid's best point.
     signed : bool
         Polarity-weighted IWE (eq. 5) in the objective.
+    local_only : bool
+        Skip the coarse grids and start the local optimizer at
+        ``initial_velocity_px_s`` (which must be near the optimum, e.g. the fit of the
+        window this part of it belongs to).
 
     Returns
     -------
@@ -372,21 +378,24 @@ def fit_velocity(
                 y[sub].astype(np.float32) + np.float32(_GRID_OFFSET),
                 dt[sub].astype(np.float32))
 
-    step = _PYRAMID[0][0] / window_s
-    k = int(np.ceil(max_speed_px_s / step))
-    axis = step * np.arange(-k, k + 1)
-    grid = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
-    grid = grid[np.hypot(grid[:, 0], grid[:, 1]) <= max_speed_px_s + step]
-    best, _ = _grid_best(*level_events(0), grid, shape, _PYRAMID[0][0])
     warm = None if initial_velocity_px_s is None else np.asarray(initial_velocity_px_s, float)
-    for level, (scale, half_steps) in enumerate(_PYRAMID[1:], start=1):
-        step = scale / window_s
-        axis = step * np.arange(-half_steps, half_steps + 1)
-        local = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
-        near = warm is None or np.max(np.abs(warm - best)) <= half_steps * step
-        centres = [best] if near else [best, warm]
-        grid = np.concatenate([c + local for c in centres])
-        best, _ = _grid_best(*level_events(level), grid, shape, scale)
+    if local_only and warm is not None:
+        best = warm
+    else:
+        step = _PYRAMID[0][0] / window_s
+        k = int(np.ceil(max_speed_px_s / step))
+        axis = step * np.arange(-k, k + 1)
+        grid = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
+        grid = grid[np.hypot(grid[:, 0], grid[:, 1]) <= max_speed_px_s + step]
+        best, _ = _grid_best(*level_events(0), grid, shape, _PYRAMID[0][0])
+        for level, (scale, half_steps) in enumerate(_PYRAMID[1:], start=1):
+            step = scale / window_s
+            axis = step * np.arange(-half_steps, half_steps + 1)
+            local = np.stack(np.meshgrid(axis, axis), -1).reshape(-1, 2)
+            near = warm is None or np.max(np.abs(warm - best)) <= half_steps * step
+            centres = [best] if near else [best, warm]
+            grid = np.concatenate([c + local for c in centres])
+            best, _ = _grid_best(*level_events(level), grid, shape, scale)
 
     # 3: L-BFGS at full resolution on a subsample, velocity scaled to pixels of
     # displacement at the window's ends so that the problem is well conditioned.
@@ -421,6 +430,66 @@ def fit_velocity(
     return MotionFit(velocity_px_s=np.asarray(velocity, dtype=float), contrast=float(full),
                      contrast_zero_motion=float(zero_value), evaluations=evaluations,
                      events_used=int(xs.shape[0]))
+
+
+def fit_acceleration(
+    x: np.ndarray,
+    y: np.ndarray,
+    t: np.ndarray,
+    p: np.ndarray,
+    *,
+    t_ref: float,
+    span_s: float,
+    velocity_px_s: np.ndarray,
+    shape: tuple[int, int],
+    params: MotionParams,
+) -> np.ndarray:
+    """The image acceleration within a window, from the velocities of its two halves.
+
+    Each half (before and after ``t_ref``) gets its own velocity by the local optimizer
+    of :func:`fit_velocity`, started at the window's ``velocity_px_s``; a half's velocity
+    is the motion at its middle, a quarter of the span from ``t_ref``.
+
+    Parameters
+    ----------
+    x, y, t, p : (N,) ndarray
+        The window's events (times in seconds, time-sorted; signed weights).
+    t_ref : float
+        The window's middle, seconds.
+    span_s : float
+        The window's duration, seconds.
+    velocity_px_s : (2,) ndarray
+        The window's fitted velocity.
+    shape : (int, int)
+        Sensor (height, width).
+    params : MotionParams
+
+    Returns
+    -------
+    (2,) ndarray
+        Acceleration, pixels per second squared.
+    """
+    mid = int(np.searchsorted(t, t_ref))
+    quarter = 0.25 * span_s
+    halves = []
+    for part, centre in ((slice(0, mid), t_ref - quarter), (slice(mid, None), t_ref + quarter)):
+        fit = fit_velocity(x[part], y[part], t[part], p[part], t_ref=centre, shape=shape,
+                           params=params, initial_velocity_px_s=velocity_px_s,
+                           local_only=True)
+        halves.append(fit.velocity_px_s)
+    return (halves[1] - halves[0]) / (2 * quarter)
+
+
+def acceleration_shift_px(acceleration_px_s2: np.ndarray, span_s: float) -> float:
+    """How far a uniform acceleration moves the features of a one-velocity IWE, pixels.
+
+    Events spread evenly over ``span_s`` around the reference time and warped along one
+    velocity pile up at the board's mean position over the span, which an acceleration
+    a moves from its position at the reference time by |a| <dt^2> / 2 = |a| span^2 / 24.
+    The whole board moves alike, so no reprojection error shows it, but every corner is
+    off by that much.
+    """
+    return float(np.hypot(*acceleration_px_s2)) * span_s * span_s / 24.0
 
 
 @dataclass(frozen=True)

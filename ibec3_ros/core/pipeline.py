@@ -25,12 +25,14 @@ from ..config import Ibec3Config
 from ..errors import CalibrationError
 from .calibration import CalibrationResult, calibrate
 from .camera import CameraModel, Rectifier
-from .corners import BoardDetection, CornerParams, detect_board, object_points, warn_if_square
-from .events import EventBatch, EventWindow, leading_events
+from .corners import (BoardDetection, CornerParams, detect_board, object_points, refine_corners,
+                      warn_if_square)
+from .events import EventBatch, EventWindow, find_bursts
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .flicker import FlickerFilter, find_flicker
 from .iwe import balanced_polarity, compute_iwe, normalize_to_uint8
-from .motion import MotionFit, MotionParams, fit_velocity
+from .motion import (MotionFit, MotionParams, acceleration_shift_px, fit_acceleration,
+                     fit_velocity)
 from .quality import WindowQuality, measure_quality, motion_axis_angle_deg
 from .refine import refine_view
 from .views import Coverage, ViewDatabase
@@ -83,6 +85,10 @@ class WindowResult:
     leading_events : bool
         Accepted on a second try with the leading event of each burst only
         (``burst_retry_gap_s``).
+    burst_spread_px : float or None
+        How far a pixel's burst of events trails its edge: the median burst duration
+        times the fitted speed, pixels (computed for the windows the retry was
+        considered for).
     """
 
     index: int
@@ -103,6 +109,7 @@ class WindowResult:
     flicker_hz: float | None = None
     flicker_removed: int = 0
     leading_events: bool = False
+    burst_spread_px: float | None = None
 
     @property
     def accepted(self) -> bool:
@@ -136,6 +143,12 @@ def view_database(config: Ibec3Config, width: int, height: int) -> ViewDatabase:
 # events (see process_window).
 RETRY_REASONS = frozenset({'blurry', 'too_few_candidates', 'no_lattice', 'grid_incomplete',
                            'spacing_irregular', 'homography_inconsistent'})
+# Bursts that trail their edge by less than this (pixels) leave the leading events nothing
+# to sharpen. An ideal pixel's burst lasts while the edge crosses it (simulated DAVIS346:
+# 0.56-0.65 px, 10th-90th percentile of windows); a lit room's photoreceptor lag spreads
+# it over 1.1-2.7 px, dim light's over 3-9 px. The retry on windows that do not need it
+# accepted views biased by up to 0.35 % in focal length (a fast-waved board, ideal sensor).
+MIN_BURST_SPREAD_PX = 1.0
 
 
 def process_window(window: EventWindow, config: Ibec3Config, *,
@@ -145,12 +158,16 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
 
     With ``target_motion`` auto, a window that the motion stages reject as still
     (slow_motion, no_motion_gain) and whose event rate is periodic goes through the
-    flashing stages; their verdict stands then. Lamp flicker is removed first
-    (``flicker_filter``). A moving window whose lattice or sharpness checks fail
-    (:data:`RETRY_REASONS`) is tried once more on the leading event of each pixel's
-    bursts (:func:`~.events.leading_events`, ``burst_retry_gap_s``): a lagging
-    photoreceptor smears an edge's later events behind it, which costs small squares
-    their lattice; the retry's verdict stands only if it accepts.
+    flashing stages; their verdict stands then. Any other window the motion stages reject
+    goes through the flashing stages too if its event rate is periodic, and takes their
+    verdict if they accept it (a flashing screen's windows are often given a spurious
+    speed and called blurry). Lamp flicker is removed first (``flicker_filter``). A moving
+    window whose lattice or sharpness checks fail (:data:`RETRY_REASONS`) is tried once
+    more on the leading event of each pixel's bursts (:func:`~.events.find_bursts`,
+    ``burst_retry_gap_s``) when its bursts trail their edges by more than
+    :data:`MIN_BURST_SPREAD_PX`: a lagging photoreceptor smears an edge's later events
+    behind it, which costs small squares their lattice; the retry's verdict stands only
+    if it accepts.
 
     Parameters
     ----------
@@ -176,16 +193,19 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
             window = replace(window, events=ev.select(~flicker.flicker))
         timings['flicker'] = 1e3 * (time.perf_counter() - t0)
     result = _process_stages(window, config, previous_velocity_px_s, camera)
+    spread = None
     if (config.burst_retry_gap_s > 0 and result.target == 'moving'
-            and result.reason in RETRY_REASONS):
+            and result.reason in RETRY_REASONS and result.motion is not None):
         t0 = time.perf_counter()
-        leading = replace(window, events=leading_events(window.events,
-                                                        config.burst_retry_gap_s))
-        retry = _process_moving(leading, config, previous_velocity_px_s, camera)
+        bursts = find_bursts(window.events, config.burst_retry_gap_s)
+        spread = bursts.duration_s * result.motion.speed_px_s
+        if spread > MIN_BURST_SPREAD_PX:
+            leading = replace(window, events=window.events.select(bursts.leading))
+            retry = _process_moving(leading, config, previous_velocity_px_s, camera)
+            if retry.accepted:
+                result = replace(retry, leading_events=True)
         timings['retry'] = 1e3 * (time.perf_counter() - t0)
-        if retry.accepted:
-            result = replace(retry, leading_events=True)
-    return replace(result, n_events=n, flicker_hz=flicker.frequency_hz,
+    return replace(result, n_events=n, flicker_hz=flicker.frequency_hz, burst_spread_px=spread,
                    flicker_removed=flicker.removed,
                    timings_ms={**timings, **result.timings_ms})
 
@@ -203,9 +223,10 @@ def _process_stages(window: EventWindow, config: Ibec3Config,
     if config.target_motion == 'flashing':
         return _process_flashing(window, config)
     result = _process_moving(window, config, previous_velocity_px_s, camera)
-    if config.target_motion == 'auto' and result.reason in ('slow_motion', 'no_motion_gain'):
+    if config.target_motion == 'auto' and not result.accepted:
         flashing = _process_flashing(window, config)
-        if flashing.reason != 'not_flashing':
+        still = result.reason in ('slow_motion', 'no_motion_gain')
+        if flashing.accepted or (still and flashing.reason != 'not_flashing'):
             return replace(flashing, motion=result.motion,
                            timings_ms={**result.timings_ms, **flashing.timings_ms})
     return result
@@ -283,14 +304,69 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
         return done('blurry', motion, quality, iwe=iwe)
     result = detect_board(iwe, cols=config.board_cols, rows=config.board_rows,
                           params=corner_params(config), camera=camera)
-    timings['corners'] = 1e3 * (time.perf_counter() - t3)
+    t4 = time.perf_counter()
+    timings['corners'] = 1e3 * (t4 - t3)
     if not result.ok:
         return done(result.reason, motion, quality, iwe=iwe)
     det = result.detection
+    if config.max_acceleration_shift_px > 0:
+        shorter = _shorter_corner_span(window, weights, motion, det, half, config)
+        timings['acceleration'] = 1e3 * (time.perf_counter() - t4)
+        if shorter is None:
+            return done('accelerating', motion, quality, det, iwe)
+        if shorter is not True:
+            det, corner_events, iwe = shorter
     angle = motion_axis_angle_deg(motion.velocity_px_s, det.col_direction, det.row_direction)
     if angle < config.max_axis_angle_deg:
         return done('motion_along_board_axis', motion, quality, det, iwe, angle)
     return done(None, motion, quality, det, iwe, angle)
+
+
+# The shortened corner span's corners must still be X-junctions this clear (the
+# point-symmetry score of refine_corners, 1 = perfect; the accepted windows of a fast
+# hand score 0.88-1.0 where the shorter span finds the board, 0.3 where it loses it).
+_MIN_SHORT_SPAN_SYMMETRY = 0.8
+
+
+def _shorter_corner_span(window: EventWindow, weights: np.ndarray, motion: MotionFit,
+                         detection: BoardDetection, half_span_s: float, config: Ibec3Config):
+    """Corners on a span short enough that the window's acceleration cannot shift them.
+
+    The motion of the window's two halves gives its acceleration (:func:`fit_acceleration`);
+    if over the corner span it would move the corners by more than
+    ``max_acceleration_shift_px`` (:func:`acceleration_shift_px`: the shift grows with
+    the span squared), the span is shortened to where it would not, the IWE rebuilt from
+    those events and the corners re-located on it.
+
+    Returns
+    -------
+    True (the span is short enough as it is), None (the shorter span loses the
+    corners), or (detection, corner events, IWE) of the shorter span.
+    """
+    ev = window.events
+    shape = (ev.height, ev.width)
+    accel = fit_acceleration(ev.x, ev.y, ev.t, weights, t_ref=window.t_ref,
+                             span_s=window.t_end - window.t_start,
+                             velocity_px_s=motion.velocity_px_s, shape=shape,
+                             params=motion_params(config))
+    shift = acceleration_shift_px(accel, 2 * half_span_s)
+    limit = config.max_acceleration_shift_px
+    if shift <= limit:
+        return True
+    half = half_span_s * float(np.sqrt(limit / shift))
+    lo, hi = np.searchsorted(ev.t, [window.t_ref - half, window.t_ref + half])
+    if hi - lo < 0.1 * config.min_events:
+        return None
+    iwe = compute_iwe(ev.x[lo:hi], ev.y[lo:hi], ev.t[lo:hi], weights[lo:hi],
+                      velocity_px_s=motion.velocity_px_s, t_ref=window.t_ref, shape=shape)
+    params = corner_params(config)
+    smooth = cv2.GaussianBlur(iwe, (0, 0), params.smoothing_px)
+    refined, symmetry = refine_corners(
+        smooth, detection.corners,
+        params.symmetry_radius_fraction * detection.spacing_px)
+    if float(np.min(symmetry)) < _MIN_SHORT_SPAN_SYMMETRY:
+        return None
+    return replace(detection, corners=refined), ev.slice(int(lo), int(hi)), iwe
 
 
 def _light(result: WindowResult) -> WindowResult:
@@ -486,7 +562,7 @@ class CalibrationSession:
 
             def estimate():
                 try:
-                    camera = self._calibrate(corners, config).camera
+                    camera = self._calibrate(corners, config, selection='valid').camera
                 except CalibrationError:
                     return
                 with self._lock:
@@ -521,23 +597,43 @@ class CalibrationSession:
         self.last_result = None
         self.last_views = []
 
-    def _calibrate(self, corners: list[np.ndarray], cfg: Ibec3Config) -> CalibrationResult:
+    def _calibrate(self, corners: list[np.ndarray], cfg: Ibec3Config, *,
+                   selection: str = 'held_out') -> CalibrationResult:
+        """Calibrate ``corners``; ``selection`` 'valid' skips the held-out comparison of
+        models (interim estimates, the start of refinement)."""
         obj = object_points(cfg.board_cols, cfg.board_rows, cfg.square_size_m)
         return calibrate(corners, obj, (self.width, self.height),
                          model=cfg.distortion_model, fix_k3=cfg.fix_k3,
                          min_views=min(cfg.min_views, len(corners)) or 1,
-                         outlier_mads=cfg.outlier_mads)
+                         outlier_mads=cfg.outlier_mads, selection=selection)
 
     def _refine(self, result: CalibrationResult, views: list, cfg: Ibec3Config,
                 map_views: Callable = map) -> tuple[CalibrationResult, int]:
-        """Refinement passes (see :mod:`.refine`); return the result and views refined."""
+        """Refinement passes (see :mod:`.refine`); return the result and views refined.
+
+        A moving view whose refinement fails (its corners are no X-junctions, or not one
+        homography, on the planar-flow IWE) is left out of the calibration when at least
+        ``min_views`` others remain: its first corners are the ones one velocity could
+        not hold still (a fast, accelerating hand shifts them by pixels, all together,
+        which no reprojection error shows). Its index is in ``views_unrefined``.
+        """
         refined_count = 0
-        for _ in range(cfg.refine_passes):
+        for done in range(1, cfg.refine_passes + 1):
             rectifier = Rectifier.from_camera(result.camera)
             refined = list(map_views(_refine_one, [(view, rectifier, cfg) for view in views]))
             refined_count = sum(r is not None for r in refined)
             corners = [view.corners if r is None else r for view, r in zip(views, refined)]
-            result = self._calibrate(corners, cfg)
+            failed = [k for k, (view, r) in enumerate(zip(views, refined))
+                      if r is None and view.events is not None]
+            keep = [k for k in range(len(views)) if k not in set(failed)]
+            if not failed or len(keep) < cfg.min_views:
+                keep, failed = list(range(len(views))), []
+            last = done == cfg.refine_passes
+            result = self._calibrate([corners[k] for k in keep], cfg,
+                                     selection='held_out' if last else 'valid')
+            result = replace(result, views_used=[keep[k] for k in result.views_used],
+                             views_dropped=[keep[k] for k in result.views_dropped],
+                             views_unrefined=failed)
         return result, refined_count
 
     def calibrate(self, *, require_ready: bool = True, refine_passes: int | None = None,
@@ -570,7 +666,8 @@ class CalibrationSession:
             generation = self._generation
         if refine_passes is not None:
             cfg = cfg.updated(refine_passes=refine_passes)
-        result = self._calibrate([v.corners for v in views], cfg)
+        result = self._calibrate([v.corners for v in views], cfg,
+                                 selection='valid' if cfg.refine_passes > 0 else 'held_out')
         refined = 0
         if cfg.refine_passes > 0:
             result, refined = self._refine(result, views, cfg, map_views)

@@ -43,6 +43,8 @@ REJECTION_REASONS: dict[str, str] = {
     'spacing_irregular': 'corner spacing irregular (paper: std/mean > 0.1)',
     'not_orthogonal': 'rows and columns not orthogonal enough (paper: mean |cos| > 0.2)',
     'homography_inconsistent': 'corners are not one projective view of a plane',
+    'accelerating': 'the motion changes so fast within the window that the corners are '
+                    'lost on a corner span short enough for max_acceleration_shift_px',
     'motion_along_board_axis': "motion within max_axis_angle_deg of a board axis: one set "
                                "of edges fires no events",
     'not_flashing': 'flashing target: the event rate is not periodic (no flash period)',
@@ -73,6 +75,8 @@ REJECTION_HINTS: dict[str, str] = {
     'not_orthogonal': 'seen too obliquely: tilt the board less',
     'homography_inconsistent': 'with corners not of one flat board: keep it flat and its '
                                'motion steady',
+    'accelerating': 'with the board speeding up or slowing down sharply: wave it in '
+                    'smoother, wider sweeps',
     'motion_along_board_axis': 'moving along a board edge: move diagonally to its squares',
     'not_flashing': 'without a periodic flash: make the screen flash the board (ibec3 '
                     'pattern), or use --target-motion moving for a waved board',

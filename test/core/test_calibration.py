@@ -198,3 +198,63 @@ def test_projection_matrix_of_a_folding_fisheye_is_finite():
     assert wild.valid_fraction() < 0.1
     P = projection_matrix(wild)
     assert np.all(np.isfinite(P)) and np.allclose(P[:, :3], K)
+
+
+# The IBEC3 paper's own frame-based DAVIS346 calibration: its free-k3 polynomial turns back
+# in the outermost corners of the image (valid on 99.1 %).
+PAPER_LENS = CameraModel(346, 260, np.array([[291.95, 0, 163.41], [0, 292.73, 130.17],
+                                             [0, 0, 1]]),
+                         np.array([-0.427, 0.355, 0.000, 0.003, -0.233]), 'plumb_bob')
+
+
+def test_a_lens_that_folds_only_where_no_view_was_keeps_its_terms():
+    """The rule of the issue: a model may turn back outside the views' region (plus a
+    margin), and k3 stays free when the views need it."""
+    # The simulator's view of such a lens: no board is seen beyond the fold.
+    valid = PAPER_LENS.valid_mask(step_px=1)
+    views, obj = synthetic_views(PAPER_LENS, n=60, noise=0.05, seed=3)
+    views = [v for v in views if valid[np.round(v[:, 1]).astype(int),
+                                       np.round(v[:, 0]).astype(int)].all()][:40]
+    res = calibrate(views, obj, (346, 260))
+    assert res.fixed_terms == ()
+    assert 0.98 < res.valid_fraction < 0.999
+    assert ray_error(PAPER_LENS, res.camera).mean_px < 0.1
+    support = res.support
+    assert support.map.shape == (130, 173)
+    assert abs(support.covered_fraction + support.extrapolated_fraction
+               + support.folding_fraction - 1) < 1e-9
+    assert 0.001 < support.folding_fraction < 0.02 and support.covered_fraction > 0.5
+    chosen = [c for c in res.candidates if c.chosen]
+    assert len(chosen) == 1 and chosen[0].fixed_terms == ()
+    held = {c.fixed_terms: c.held_out_px for c in res.candidates}
+    assert held[()] < held[('k3',)]                        # k3 earns its place
+    assert 'folds on' in res.model_note() and 'held-out' in res.model_note()
+
+
+def test_terms_the_views_do_not_support_are_held_at_zero():
+    """A lens without k3, views of modest noise: a free k3 fits noise only, so the
+    held-out comparison keeps the simpler model."""
+    lens = CameraModel(346, 260, np.array([[260., 0, 171], [0, 261, 128], [0, 0, 1]]),
+                       np.array([-0.36, 0.13, 0.0004, -0.0003, 0.0]), 'plumb_bob')
+    views, obj = synthetic_views(lens, n=30, noise=0.15, seed=5)
+    res = calibrate(views, obj, (346, 260))
+    assert 'k3' in res.fixed_terms and res.camera.D[4] == 0.0
+    assert 'k3' not in res.std
+    assert ray_error(lens, res.camera).mean_px < 0.15
+
+
+def test_covered_region_is_the_union_of_the_boards():
+    from ibec3_ros.core.calibration import covered_region
+    j, i = np.mgrid[0:6, 0:8]
+    grid = np.stack([i * 10.0 + 50, j * 10.0 + 40], -1).reshape(-1, 2)
+    region = covered_region([grid], 8, 6, (346, 260), squares=1)
+    # The checkered area: one square beyond the outer corners on every side.
+    assert region[40, 50] and region[32, 42] and not region[25, 50] and not region[40, 135]
+    assert abs(region.sum() - 90 * 70) < 0.05 * 90 * 70
+    corners_only = covered_region([grid], 8, 6, (346, 260))
+    assert corners_only[45, 55] and not corners_only[35, 45]
+    assert abs(corners_only.sum() - 70 * 50) < 0.05 * 70 * 50
+    grown = covered_region([grid], 8, 6, (346, 260), margin_px=10, squares=1)
+    assert grown[25, 50] and grown.sum() > region.sum()
+    far = covered_region([grid + [240, 175]], 8, 6, (346, 260), squares=1)
+    assert far.sum() < region.sum()                        # clipped by the image border

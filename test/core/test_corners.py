@@ -128,3 +128,44 @@ def test_object_points_and_square_board_warning():
     with pytest.warns(UserWarning, match='square'):
         assert warn_if_square(7, 7)
     assert not warn_if_square(8, 6)
+
+
+def test_a_curved_grid_follows_radial_distortion_and_not_a_misplaced_corner():
+    from ibec3_ros.core.corners import CurvedGrid, curved_grid_residual, fit_curved_grid
+    j, i = np.mgrid[0:6, 0:8]
+    lattice = np.stack([i.ravel(), j.ravel()], 1).astype(float)
+    H = np.array([[9.0, 1.5, 250.0], [-1.0, 8.5, 170.0], [0.0005, 0.0008, 1.0]])
+    truth = CurvedGrid(H, -0.3, np.array([172.5, 129.5]), 0.5 * np.hypot(346, 260))
+    pts = truth.predict(lattice)
+    np.testing.assert_allclose(truth.undistort(truth.distort(pts)), pts, atol=1e-9)
+    fitted = fit_curved_grid(lattice, pts, (346, 260))
+    assert abs(fitted.lam + 0.3) < 0.02   # barrel distortion (a fisheye): lambda < 0
+    assert np.max(np.hypot(*(fitted.predict(lattice) - pts).T)) < 0.01
+    grid = pts.reshape(6, 8, 2)
+    assert curved_grid_residual(grid, (346, 260)) < 0.01
+    from ibec3_ros.core.corners import homography_residual
+    assert homography_residual(grid, None) > 0.4          # a plain homography cannot
+    moved = grid.copy()
+    moved[2, 3] += [1.5, -1.0]                             # one corner out of place
+    assert curved_grid_residual(moved, (346, 260)) > 1.0
+
+
+def test_a_small_board_in_a_fisheye_periphery_is_found():
+    """8 px squares in the corner of an equidistant lens (f 168 px on 346 px): a plain
+    homography misses its outer corners by more than the snap radius."""
+    from ibec3_ros.core.pipeline import process_window
+    fisheye = S.PRESETS['davis346_fisheye'].camera
+    spec = S.camera_scene(fisheye, duration_s=3.0, seed=1, fill=(0.28, 0.38),
+                          motion=S.MotionSpec(sweep=0.25, sweep_center=(0.4, 0.4)))
+    sim = S.simulate(spec)
+    from ibec3_ros.core import iter_windows
+    found, errors = 0, []
+    for window in iter_windows(sim.events, window_s=0.1, overlap=0.25):
+        result = process_window(window, CONFIG)
+        if result.accepted:
+            found += 1
+            truth = sim.trajectory.project_corners(window.t_ref)
+            err = _match(result.detection.corners, truth) - truth
+            errors.append(np.sqrt(np.mean(np.sum((err - err.mean(0)) ** 2, 1))))
+    assert found >= 4
+    assert np.median(errors) < 0.3

@@ -7,9 +7,9 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 
 from ibec3_ros.config import Ibec3Config
-from ibec3_ros.core.events import (BURST_SPACING_FACTOR, EventBatch, iter_windows,
-                                   leading_events)
-from ibec3_ros.core.pipeline import process_window
+from ibec3_ros.core.events import (BURST_SPACING_FACTOR, EventBatch, find_bursts,
+                                   iter_windows, leading_events)
+from ibec3_ros.core.pipeline import MIN_BURST_SPREAD_PX, process_window
 from ibec3_ros.core.simulator import preset, simulate
 
 
@@ -24,12 +24,20 @@ def plain_leading(x, y, t, p, gap):
         last[key] = ti
     if spacing:
         gap = max(gap, BURST_SPACING_FACTOR * statistics.median(spacing))
-    last, keep = {}, []
+    last, keep, first, durations = {}, [], {}, []
     for xi, yi, ti, pi in zip(x, y, t, p):
         key = (int(xi), int(yi), int(pi) > 0)
-        keep.append(key not in last or ti - last[key] > gap)
+        opens = key not in last or ti - last[key] > gap
+        keep.append(opens)
+        if opens:
+            first[key] = [ti, 1]
+            durations.append(first[key])
+        else:
+            first[key][1] += 1
+            first[key].append(ti)
         last[key] = ti
-    return np.array(keep, bool)
+    spans = [b[-1] - b[0] for b in durations if b[1] > 1]
+    return np.array(keep, bool), statistics.median(spans) if spans else 0.0
 
 
 @settings(max_examples=80, deadline=None)
@@ -42,8 +50,10 @@ def test_leading_events_equal_the_plain_walk(events, gap):
     y = np.array([e[1] for e in events], np.uint16)
     t = np.array([e[2] for e in events], float)
     p = np.array([e[3] for e in events], np.int8)
-    out = leading_events(EventBatch(x, y, t, p, 0, 4, 3), gap)
-    keep = plain_leading(x, y, t, p, gap)
+    batch = EventBatch(x, y, t, p, 0, 4, 3)
+    out = leading_events(batch, gap)
+    keep, duration = plain_leading(x, y, t, p, gap)
+    assert find_bursts(batch, gap).duration_s == duration
     np.testing.assert_array_equal(out.t, t[keep])
     np.testing.assert_array_equal(out.x, x[keep])
     np.testing.assert_array_equal(out.p, p[keep])
@@ -75,9 +85,26 @@ def test_the_second_try_recovers_windows_of_small_lagging_squares():
     with_retry = [process_window(w, cfg) for w in windows]
     n_without = sum(r.accepted for r in without)
     n_with = sum(r.accepted for r in with_retry)
-    assert sum(r.leading_events for r in with_retry) >= 3
-    assert n_with >= n_without + 3
+    # (The curved-grid detector keeps most of these windows on the first try already.)
+    assert sum(r.leading_events for r in with_retry) >= 2
+    assert n_with >= n_without + 2
+    spreads = [r.burst_spread_px for r in with_retry if r.burst_spread_px is not None]
+    assert np.median(spreads) > 1.0     # the lag trails the edges: the retry runs
     # The retry only adds: a window accepted on all its events keeps that verdict.
     for a, b in zip(without, with_retry):
         if a.accepted:
             assert b.accepted and not b.leading_events
+
+
+def test_no_second_try_where_the_bursts_do_not_trail_their_edges():
+    """An ideal sensor's bursts last while the edge crosses the pixel (under a pixel's
+    travel): leading events have nothing to sharpen there, and the retry's views were
+    biased (a fast-waved board: 0.35 % in focal length), so it is not run."""
+    sim = simulate(preset('davis346_paper', duration_s=1.5, seed=3))
+    cfg = Ibec3Config()
+    windows = iter_windows(sim.events, window_s=cfg.window_s, overlap=cfg.window_overlap)
+    results = [process_window(w, cfg) for w in windows]
+    spreads = [r.burst_spread_px for r in results if r.burst_spread_px is not None]
+    assert spreads and max(spreads) < MIN_BURST_SPREAD_PX
+    assert not any(r.leading_events for r in results)
+    assert all('retry' in r.timings_ms for r in results if r.burst_spread_px is not None)
