@@ -34,6 +34,7 @@
     flash_min_contrast: 0.5           # flashing: (toggling - still) / toggling square counts
 
     # --- windows ---
+    scale_to_sensor: true             # min_events and the speeds are for 346x260, scaled to the sensor
     burst_retry_gap_s: 0.005          # failed lattice: retry on each pixel's first event per burst (0 = off)
     window_s: 0.1                     # window duration (paper: fixed windows)
     window_overlap: 0.25              # fraction shared by consecutive windows

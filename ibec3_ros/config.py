@@ -141,6 +141,9 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
        'pixel and polarity this close after the previous are left out, or closer than 3x '
        'the window\'s median spacing of such events where that is longer); 0: no retry.',
        0.0, 0.1, runtime=True),
+    _P('scale_to_sensor', bool, 'min_events, min_speed_px_s and max_speed_px_s are for a '
+       '346x260 sensor (a DAVIS346) and scale with the sensor: event counts with its area, '
+       'speeds with its width.', runtime=True),
     _P('window_s', float, 'Duration of one event window, seconds.', 0.005, 2.0),
     _P('window_overlap', float, 'Fraction of a window shared with the next.', 0.0, 0.95),
     _P('min_events', int, 'Fewest events in a usable window.', 10, 1e8, runtime=True),
@@ -260,6 +263,7 @@ class Ibec3Config:
     flicker_filter: str
     flash_min_contrast: float
     burst_retry_gap_s: float
+    scale_to_sensor: bool
     window_s: float
     window_overlap: float
     min_events: int
@@ -307,12 +311,37 @@ class Ibec3Config:
             raise ConfigError(f'camera_info_url {self.camera_info_url!r}: expected file:// or '
                               'package://')
 
+    def for_sensor(self, width: int, height: int) -> 'Ibec3Config':
+        """The thresholds for a ``width`` x ``height`` sensor (``scale_to_sensor``): the
+        event floor scales with the pixel count, the speeds with the width (a board waved
+        alike in front of a larger sensor fills as much of its image, so its image
+        speeds grow with the width and its events with the area)."""
+        return _for_sensor(self, int(width), int(height))
+
     def updated(self, **changes: Any) -> 'Ibec3Config':
         """Return a copy with some parameters changed (validated)."""
         return Ibec3Config(**{**self.as_dict(), **changes})
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in PARAMETERS}
+
+
+# The sensor the event and speed thresholds are given for (scale_to_sensor).
+REFERENCE_SENSOR = (346, 260)
+
+
+@lru_cache(maxsize=64)
+def _for_sensor(config: Ibec3Config, width: int, height: int) -> Ibec3Config:
+    ref_w, ref_h = REFERENCE_SENSOR
+    if not config.scale_to_sensor or (width, height) == REFERENCE_SENSOR or width <= 0:
+        return config
+    area = width * height / (ref_w * ref_h)
+    linear = width / ref_w
+    spec = PARAMETERS['max_speed_px_s']
+    return config.updated(
+        min_events=max(10, int(round(config.min_events * area))),
+        min_speed_px_s=config.min_speed_px_s * linear,
+        max_speed_px_s=min(max(config.max_speed_px_s * linear, spec.low), spec.high))
 
 
 if set(f.name for f in fields(Ibec3Config)) != set(PARAMETERS):  # pragma: no cover

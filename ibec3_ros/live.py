@@ -36,11 +36,11 @@ from .config import Ibec3Config
 from .core.camera_info import CameraInfo, write_camera_info
 from .core.events import EventWindow, WindowCutter
 from .core.pipeline import CalibrationSession, WindowResult
-from .core.quality import rejection_hints
 from .errors import CalibrationError, CameraInfoError
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 from .io.decode import EventStreamDecoder
-from .results import ARCHIVE_NAME, calibration_summary, coverage_note, write_calibration_data
+from .results import (ARCHIVE_NAME, calibration_summary, coverage_note, session_hints,
+                      write_calibration_data)
 
 __all__ = ['LiveFeeder', 'FeederCounters', 'StatusReport', 'CalibrationOutcome', 'OK', 'WARN',
            'ERROR']
@@ -370,7 +370,7 @@ class LiveFeeder:
                 info = CameraInfo.from_camera(result.camera, camera_name)
                 path = write_camera_info(output_path, info)
             except CalibrationError as err:
-                hints = rejection_hints(dict(session.stats.rejections))
+                hints = session_hints(session)
                 return CalibrationOutcome(False, '; '.join([str(err), *hints]))
             except (CameraInfoError, OSError) as err:
                 return CalibrationOutcome(False, str(err))

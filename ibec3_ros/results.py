@@ -25,6 +25,7 @@ from .core.quality import rejection_hints
 from .core.views import Coverage, View
 
 __all__ = ['calibration_summary', 'window_counts', 'window_verdict', 'coverage_note',
+           'session_hints',
            'write_calibration_data', 'ARCHIVE_NAME']
 
 ARCHIVE_NAME = 'calibrationdata.tar.gz'
@@ -48,12 +49,22 @@ def window_counts(session: CalibrationSession) -> dict:
     coverage = session.coverage()
     rejections = dict(stats.rejections)
     return {'windows': stats.windows_processed, 'accepted': stats.windows_accepted,
-            'rejections': rejections, 'hints': rejection_hints(rejections),
+            'rejections': rejections, 'hints': session_hints(session),
             'views': len(session.views), 'coverage': coverage.as_dict(),
             'coverage_complete': coverage.ready,
             'flicker': {'windows': stats.flicker_windows,
                         'events_removed': stats.flicker_events_removed},
             'leading_event_windows': stats.leading_event_windows}
+
+
+def session_hints(session: CalibrationSession) -> list[str]:
+    """The two most frequent rejections of a session with what to do about them
+    (:func:`~ibec3_ros.core.quality.rejection_hints`, with the session's own event counts
+    and window length)."""
+    config = session.config.for_sensor(session.width, session.height)
+    return rejection_hints(dict(session.stats.rejections),
+                           median_events=session.stats.median_window_events(),
+                           window_s=config.window_s, min_events=config.min_events)
 
 
 def window_verdict(result: WindowResult, t0_ns: int = 0) -> dict:

@@ -1,5 +1,6 @@
 """One schema, one defaults file: the node and the command line agree."""
 
+import numpy as np
 import pytest
 import yaml
 
@@ -41,3 +42,36 @@ def test_params_file_overrides_and_typos(tmp_path):
     bad.write_text('ibec3:\n  ros__parameters:\n    bord_cols: 9\n')
     with pytest.raises(ConfigError, match='bord_cols'):
         load_config(bad)
+
+
+def test_thresholds_follow_the_sensor():
+    cfg = Ibec3Config()
+    assert cfg.for_sensor(346, 260) is cfg
+    small = cfg.for_sensor(128, 128)
+    assert small.min_events == round(cfg.min_events * 128 * 128 / (346 * 260))
+    assert small.min_speed_px_s == pytest.approx(cfg.min_speed_px_s * 128 / 346)
+    assert small.max_speed_px_s == pytest.approx(cfg.max_speed_px_s * 128 / 346)
+    hd = cfg.for_sensor(1280, 720)
+    assert hd.min_events > 10 * cfg.min_events and hd.max_speed_px_s > 3.5 * cfg.max_speed_px_s
+    fixed = cfg.updated(scale_to_sensor=False)
+    assert fixed.for_sensor(128, 128) is fixed
+
+
+def test_a_sparse_stream_is_told_which_window_would_hold_enough():
+    from ibec3_ros.core import CalibrationSession, iter_windows
+    from ibec3_ros.core.simulator import preset, simulate
+    from ibec3_ros.results import session_hints
+    events = simulate(preset('davis346_paper', duration_s=1.0, seed=2)).events
+    keep = np.arange(len(events)) % 400 == 0            # a very sparse stream
+    sparse = events.select(keep)
+    cfg = Ibec3Config()
+    session = CalibrationSession(cfg, 346, 260)
+    for window in iter_windows(sparse, window_s=cfg.window_s, overlap=cfg.window_overlap):
+        session.process(window)
+    assert session.stats.rejections['too_few_events'] == session.stats.windows_processed
+    hint = session_hints(session)[0]
+    median = session.stats.median_window_events()
+    import re
+    suggested = float(re.search(r'window_s ([0-9.e+-]+) would hold enough', hint).group(1))
+    assert suggested == pytest.approx(cfg.window_s * 1.5 * cfg.min_events / median, rel=0.05)
+    assert suggested > 10 * cfg.window_s

@@ -11,7 +11,7 @@ session; neither contains pipeline logic of its own.
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field, replace
 import logging
 import threading
@@ -169,6 +169,9 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     behind it, which costs small squares their lattice; the retry's verdict stands only
     if it accepts.
 
+    The event floor and the speed limits are the configuration's for a 346x260 sensor,
+    scaled to the window's (:meth:`~ibec3_ros.config.Ibec3Config.for_sensor`).
+
     Parameters
     ----------
     window : EventWindow
@@ -183,6 +186,7 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     WindowResult
     """
     n = len(window.events)
+    config = config.for_sensor(window.events.width, window.events.height)
     flicker = FlickerFilter(None)
     timings: dict[str, float] = {}
     if n >= config.min_events and config.flicker_filter == 'auto':
@@ -411,6 +415,11 @@ class SessionStats:
     flicker_windows: int = 0
     flicker_events_removed: int = 0
     leading_event_windows: int = 0
+    # Event counts of the latest windows (for the hint on too few events).
+    window_events: deque = field(default_factory=lambda: deque(maxlen=500))
+
+    def median_window_events(self) -> float | None:
+        return float(np.median(self.window_events)) if self.window_events else None
 
 
 class CalibrationSession:
@@ -494,6 +503,7 @@ class CalibrationSession:
             if self._results is not None:
                 self._results.append(_light(result))
             self.stats.windows_processed += 1
+            self.stats.window_events.append(result.n_events)
             if result.flicker_hz is not None:
                 self.stats.flicker_windows += 1
                 self.stats.flicker_events_removed += result.flicker_removed

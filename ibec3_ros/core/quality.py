@@ -85,14 +85,30 @@ REJECTION_HINTS: dict[str, str] = {
 }
 
 
-def rejection_hints(rejections: dict[str, int], top: int = 2) -> list[str]:
+def rejection_hints(rejections: dict[str, int], top: int = 2, *,
+                    median_events: float | None = None, window_s: float | None = None,
+                    min_events: int | None = None) -> list[str]:
     """The ``top`` most frequent rejection reasons, each as its count and a hint, e.g.
-    ``'218 windows too slow: move the board faster'``."""
+    ``'218 windows too slow: move the board faster'``.
+
+    With the windows' median event count, their duration and the event floor, a hint
+    about too few events says which ``window_s`` would hold enough of them at this
+    stream's rate.
+    """
     ranked = sorted(((n, reason) for reason, n in rejections.items() if n > 0),
                     key=lambda item: (-item[0], item[1]))
-    return [f'{n} window{"s" if n != 1 else ""} '
+    hints = []
+    for n, reason in ranked[:top]:
+        text = f'{n} window{"s" if n != 1 else ""} ' \
             f'{REJECTION_HINTS.get(reason, reason.replace("_", " "))}'
-            for n, reason in ranked[:top]]
+        if (reason == 'too_few_events' and median_events and window_s and min_events
+                and median_events < min_events):
+            longer = window_s * 1.5 * min_events / median_events
+            text += (f' (the windows hold a median of {median_events:.0f} events against '
+                     f'min_events {min_events}: window_s {longer:.2g} would hold enough at '
+                     'this event rate; or lower min_events)')
+        hints.append(text)
+    return hints
 
 
 @dataclass(frozen=True)
