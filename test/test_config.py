@@ -46,7 +46,7 @@ def test_params_file_overrides_and_typos(tmp_path):
 
 def test_thresholds_follow_the_sensor():
     cfg = Ibec3Config()
-    assert cfg.for_sensor(346, 260) is cfg
+    assert cfg.for_sensor(346, 260) == cfg
     small = cfg.for_sensor(128, 128)
     assert small.min_events == round(cfg.min_events * 128 * 128 / (346 * 260))
     assert small.min_speed_px_s == pytest.approx(cfg.min_speed_px_s * 128 / 346)
@@ -54,7 +54,7 @@ def test_thresholds_follow_the_sensor():
     hd = cfg.for_sensor(1280, 720)
     assert hd.min_events > 10 * cfg.min_events and hd.max_speed_px_s > 3.5 * cfg.max_speed_px_s
     fixed = cfg.updated(scale_to_sensor=False)
-    assert fixed.for_sensor(128, 128) is fixed
+    assert fixed.for_sensor(128, 128) == fixed
 
 
 def test_a_sparse_stream_is_told_which_window_would_hold_enough():

@@ -329,7 +329,7 @@ def test_an_estimate_that_fails_leaves_none(monkeypatch):
     from ibec3_ros.core.pipeline import CalibrationSession
     session = CalibrationSession(Ibec3Config(), 346, 260)
 
-    def fails(corners, config):
+    def fails(corners, config, **options):
         raise CalibrationError('no')
     monkeypatch.setattr(session, '_calibrate', fails)
     thread = session.update_estimate()

@@ -184,10 +184,10 @@ def test_reset_wins_over_an_estimate_started_before_it(stream, monkeypatch):
     started, release = threading.Event(), threading.Event()
     real = session._calibrate
 
-    def slow(corners, cfg):
+    def slow(corners, cfg, **options):
         started.set()
         release.wait(10)
-        return real(corners, cfg)
+        return real(corners, cfg, **options)
     monkeypatch.setattr(session, '_calibrate', slow)
     thread = session.update_estimate()
     assert started.wait(10)

@@ -664,7 +664,7 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
                                     for o in options])
     candidates = tuple(
         ModelCandidate(o[1], float(o[0][1]), float(np.sqrt(np.mean(held[k]))),
-                       folding[k] > _MAX_FOLD_IN_COVERED, k == best)
+                       bool(folding[k] > _MAX_FOLD_IN_COVERED), k == best)
         for k, o in enumerate(options))
     return options[best], candidates
 
