@@ -228,7 +228,7 @@ def _calibrate(args) -> int:
     with WorkerPool(jobs) as pool:
         try:
             run = process_inputs(args.inputs, config, topic=args.topic, progress=progress,
-                                 jobs=jobs, keep_results=args.verdicts)
+                                 pool=pool, keep_results=args.verdicts)
         finally:
             if bar is not None:
                 bar.close()

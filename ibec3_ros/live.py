@@ -34,8 +34,9 @@ import numpy as np
 
 from .config import Ibec3Config
 from .core.camera_info import CameraInfo, write_camera_info
-from .core.events import EventWindow, WindowCutter
+from .core.events import EventWindow
 from .core.pipeline import CalibrationSession, WindowResult
+from .driver import SessionDriver
 from .errors import CalibrationError, CameraInfoError
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 from .io.decode import EventStreamDecoder
@@ -154,8 +155,7 @@ class LiveFeeder:
         self._offsets_ns: deque[int] = deque(maxlen=256)
         self.decoder = EventStreamDecoder(msgtype, width=config.sensor_width,
                                           height=config.sensor_height)
-        self.cutter = WindowCutter(config.window_s, config.window_overlap)
-        self.session: CalibrationSession | None = None
+        self.driver = SessionDriver(config, background_estimate=True)
         self._lock = threading.Lock()
         self._drain_lock = threading.Lock()
         self._calibrate_lock = threading.Lock()
@@ -219,28 +219,24 @@ class LiveFeeder:
         arrived = chunk[-1][0]
         now_ros = self.ros_clock()
         windows: list[EventWindow] = []
+        driver = self.driver
         for batch in self.decoder.decode_many([data for _, data in chunk]):
             self._event_rate.add(len(batch))
             self._offsets_ns.append(now_ros - (batch.t0_ns + int(float(batch.t[-1]) * 1e9)))
-            session = self.session
-            if session is None or (batch.width, batch.height) != (session.width,
-                                                                  session.height):
-                if session is not None:
-                    log.warning('the sensor size changed from %dx%d to %dx%d: starting over '
-                                '(the views of the old sensor are dropped)', session.width,
-                                session.height, batch.width, batch.height)
-                    with self._lock:
-                        self._counters.sensor_changes += 1
-                        self._counters.windows_dropped += len(self._pending) + len(windows)
-                        self._pending.clear()
-                        self._pending_events = 0
-                    windows.clear()
-                self.session = CalibrationSession(cfg, batch.width, batch.height,
-                                                  background_estimate=True)
-            windows += self.cutter.push(batch)
-            if self.cutter.pending_events > cfg.buffer_max_events:
+            changes = driver.size_changes
+            cut = driver.push(batch)
+            if driver.size_changes != changes:
+                # Another camera: what waits for the old one is not processed.
+                with self._lock:
+                    self._counters.sensor_changes += 1
+                    self._counters.windows_dropped += len(self._pending) + len(windows)
+                    self._pending.clear()
+                    self._pending_events = 0
+                windows.clear()
+            windows += cut
+            if driver.cutter.pending_events > cfg.buffer_max_events:
                 last = batch.t0_ns + int(batch.t[-1] * 1e9)
-                dropped = self.cutter.drop_before(last - int(cfg.buffer_max_s * 1e9))
+                dropped = driver.cutter.drop_before(last - int(cfg.buffer_max_s * 1e9))
                 with self._lock:
                     self._counters.events_dropped += dropped
         with self._lock:
@@ -265,12 +261,10 @@ class LiveFeeder:
             more = bool(self._pending)
         if more:
             self._wake.set()   # another worker may take the next one
-        session = self.session
-        if session is None or (item.window.events.width, item.window.events.height) != (
-                session.width, session.height):
-            return None
         start = time.perf_counter()
-        result = session.process(item.window)
+        result = self.driver.process(item.window)
+        if result is None:
+            return None
         self._process_ms.append(1e3 * (time.perf_counter() - start))
         self._latencies_ms.append(1e3 * (self.clock() - item.arrived_s))
         return result, item.window
@@ -308,6 +302,11 @@ class LiveFeeder:
                     if on_error is not None:
                         on_error(err)
 
+    @property
+    def session(self) -> CalibrationSession | None:
+        """The current camera's session (None before the first events)."""
+        return self.driver.session
+
     def wake(self) -> None:
         self._wake.set()
 
@@ -326,13 +325,11 @@ class LiveFeeder:
     def reconfigure(self, config: Ibec3Config) -> None:
         """Apply run-time parameters (thresholds); start-up ones are the node's to refuse."""
         self.config = config
-        if self.session is not None:
-            self.session.reconfigure(config)
+        self.driver.reconfigure(config)
 
     def reset(self) -> None:
         """Forget the views (and the interim estimate); counters are kept."""
-        if self.session is not None:
-            self.session.reset()
+        self.driver.reset()
 
     def counters(self) -> FeederCounters:
         """A consistent copy of the counters."""
@@ -430,8 +427,8 @@ class LiveFeeder:
                    ('sensor_size_changes', str(dec.size_changes))]
         values += [(f'events_dropped.{reason}', str(n))
                    for reason, n in sorted(dec.dropped_events.items()) if n]
-        values += [('time_resets', str(self.cutter.time_resets)),
-                   ('time_jumps', str(self.cutter.time_jumps))]
+        values += [('time_resets', str(self.driver.cutter.time_resets)),
+                   ('time_jumps', str(self.driver.cutter.time_jumps))]
         latencies, process = list(self._latencies_ms), list(self._process_ms)
         if latencies:
             values.append(('latency_ms_median', f'{np.median(latencies):.0f}'))

@@ -13,8 +13,8 @@ from typing import Callable
 
 from .config import Ibec3Config
 from .core.calibration import CalibrationResult
-from .core.events import WindowCutter
 from .core.pipeline import CalibrationSession
+from .driver import SessionDriver
 from .errors import BagError, CalibrationError, RecordingError
 from .io.bag import find_event_topic, iter_event_batches, open_bag
 from .io.decode import EventStreamDecoder
@@ -62,74 +62,69 @@ class OfflineRun:
 
 
 def _process_range(path: str | Path, config: Ibec3Config, topic: str | None,
-                   start_ns: int | None, stop_ns: int | None, session_factory,
+                   start_ns: int | None, stop_ns: int | None, keep_results: bool,
                    on_messages: Callable):
     """Decode a bag's messages received in [start_ns, stop_ns), window and process them.
 
     ``on_messages(done, total, session)`` is called as messages are decoded. Returns
-    (topic info, decoder, session or None, read error or None).
+    (topic info, decoder, driver, read error or None).
     """
     reader = open_bag(path)
-    session: CalibrationSession | None = None
+    driver = SessionDriver(config, keep_results=keep_results)
     read_error = None
     try:
         info = find_event_topic(reader, topic)
         decoder = EventStreamDecoder(info.msgtype, width=config.sensor_width,
                                      height=config.sensor_height)
-        cutter = WindowCutter(config.window_s, config.window_overlap)
         try:
             for batch in iter_event_batches(reader, info, decoder=decoder, start_ns=start_ns,
                                             stop_ns=stop_ns):
-                if session is None:
-                    session = session_factory(batch.width, batch.height)
-                elif (batch.width, batch.height) != (session.width, session.height):
-                    raise BagError(
-                        f'the sensor size of {info.name} changes from {session.width}x'
-                        f'{session.height} to {batch.width}x{batch.height} after '
-                        f'{decoder.counters.messages} messages: one camera per calibration '
-                        '(split the bag, or set sensor_width and sensor_height)')
-                for window in cutter.push(batch):
-                    session.process(window)
-                on_messages(decoder.counters.messages, info.count, session)
+                driver.feed(batch)
+                on_messages(decoder.counters.messages, info.count, driver.session)
         except BagError as err:
-            if session is None or 'corrupt' not in str(err):
+            if driver.session is None or 'corrupt' not in str(err):
                 raise
             read_error = str(err)
             log.warning('%s; calibrating from what was read before', err)
     finally:
         reader.close()
-    return info, decoder, session, read_error
+    return info, decoder, driver, read_error
 
 
-# The worker processes of a parallel run: the pool, and messages decoded by each so far.
-_POOL = None
-_PROGRESS = None
+# Set in each worker process by WorkerPool: messages decoded so far, one slot per worker.
+_WORKER_PROGRESS = None
+_WORKER_SLOT = None
+
+
+def _init_worker(progress, slots) -> None:
+    global _WORKER_PROGRESS, _WORKER_SLOT
+    _WORKER_PROGRESS = progress
+    with slots.get_lock():
+        _WORKER_SLOT = slots.value
+        slots.value += 1
 
 
 def _share(task):
     """One worker's share: a time range of the bag, its windows as light results."""
-    path, config, topic, start_ns, stop_ns, k = task
+    path, config, topic, start_ns, stop_ns = task
 
     def on_messages(done, total, session):
-        _PROGRESS[k] = done
-    info, decoder, session, read_error = _process_range(
-        path, config, topic, start_ns, stop_ns,
-        lambda w, h: CalibrationSession(config, w, h, keep_results=True), on_messages)
-    results = [] if session is None else session.take_results()
-    size = None if session is None else (session.width, session.height)
-    return info, decoder.counters, size, results, read_error
+        if _WORKER_PROGRESS is not None:
+            _WORKER_PROGRESS[_WORKER_SLOT] = done
+    info, decoder, driver, read_error = _process_range(
+        path, config, topic, start_ns, stop_ns, True, on_messages)
+    sizes = [(size, s.take_results()) for size, s in driver.sessions.items()]
+    return info, decoder.counters, sizes, read_error
 
 
 def _recording_share(task):
-    """One recording (not a bag) decoded and processed: its windows as light results."""
+    """One recording (not a bag) decoded and processed: its sensor size and its windows
+    as light results (None, [] without events)."""
     path, config = task
-    session = None
-    cutter = WindowCutter(config.window_s, config.window_overlap)
+    driver = SessionDriver(config, keep_results=True)
     for batch in iter_recording(path, width=config.sensor_width, height=config.sensor_height):
-        if session is None:
-            session = CalibrationSession(config, batch.width, batch.height, keep_results=True)
-        for window in cutter.push(batch):
-            session.process(window)
+        driver.feed(batch)
+    session = driver.one_camera(str(path))
     if session is None:
         return None, []
     return (session.width, session.height), session.take_results()
@@ -137,13 +132,13 @@ def _recording_share(task):
 
 def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str | None = None,
                    progress: Callable[[int, int, CalibrationSession | None], None] | None = None,
-                   jobs: int = 1, keep_results: bool = False) -> OfflineRun:
+                   pool: 'WorkerPool | None' = None, keep_results: bool = False) -> OfflineRun:
     """Run every window of one or more recordings through one session.
 
     Each input is recognized by its content (:func:`~ibec3_ros.io.recordings.recording_kind`):
     a bag goes through :func:`process_bag`, any other recording through its reader. All
     must come from one camera (one sensor size). With several inputs, ``progress`` counts
-    inputs done; worker processes take one input each.
+    inputs done; the ``pool``'s workers take one input each.
 
     Raises
     ------
@@ -153,7 +148,7 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
     paths = [Path(p) for p in paths]
     kinds = [recording_kind(p) for p in paths]     # every input checked before any work
     if len(paths) == 1 and kinds[0] == 'rosbag2':
-        run = process_bag(paths[0], config, topic=topic, progress=progress, jobs=jobs,
+        run = process_bag(paths[0], config, topic=topic, progress=progress, pool=pool,
                           keep_results=keep_results)
         run.inputs = [{'path': str(paths[0]), 'kind': 'rosbag2',
                        'windows': run.session.stats.windows_processed,
@@ -170,7 +165,7 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
 
     recordings = [p for p, k in zip(paths, kinds) if k != 'rosbag2']
     tasks = [(p, config) for p in recordings]
-    shares = iter(_POOL.imap(_recording_share, tasks) if _POOL is not None and jobs > 1
+    shares = iter(pool.map(_recording_share, tasks) if pool is not None and pool.parallel
                   else map(_recording_share, tasks))
     session: CalibrationSession | None = None
     decoder = None
@@ -179,7 +174,7 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
     inputs = []
     for path, kind in zip(paths, kinds):
         if kind == 'rosbag2':
-            part = process_bag(path, config, topic=topic, jobs=1, keep_results=True)
+            part = process_bag(path, config, topic=topic, keep_results=True)
             size = (part.session.width, part.session.height)
             results = part.session.take_results()
             decoder, read_error = part.decoder, read_error or part.read_error
@@ -211,10 +206,10 @@ def default_jobs() -> int:
 
 def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = None,
                 progress: Callable[[int, int, CalibrationSession | None], None] | None = None,
-                jobs: int = 1, keep_results: bool = False) -> OfflineRun:
+                pool: 'WorkerPool | None' = None, keep_results: bool = False) -> OfflineRun:
     """Run every window of a bag's event topic through the pipeline.
 
-    With ``jobs`` > 1, worker processes take one time range of the bag each (decoding
+    With a parallel ``pool``, its workers take one time range of the bag each (decoding
     and processing it), and their views are merged in time order into one session; the
     window or two that would straddle a range's start are not made.
 
@@ -227,8 +222,8 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
         Event topic; found automatically when the bag has exactly one.
     progress : callable, optional
         Called with (messages done, messages total, session) as the work goes on.
-    jobs : int
-        Worker processes (1: all in this process).
+    pool : WorkerPool, optional
+        Worker processes (None or one job: all in this process).
     keep_results : bool
         Keep every window's (light) result in the session, for
         :meth:`~ibec3_ros.core.pipeline.CalibrationSession.take_results`.
@@ -237,13 +232,14 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
     ------
     BagError
         Unreadable bag, or no usable event topic.
+    RecordingError
+        The sensor size changes within the bag.
     """
     start = time.perf_counter()
-    if jobs <= 1 or _POOL is None:
-        info, decoder, session, read_error = _process_range(
-            path, config, topic, None, None,
-            lambda w, h: CalibrationSession(config, w, h, keep_results=keep_results),
-            progress or (lambda *_: None))
+    if pool is None or not pool.parallel:
+        info, decoder, driver, read_error = _process_range(
+            path, config, topic, None, None, keep_results, progress or (lambda *_: None))
+        session = driver.one_camera(info.name)
     else:
         reader = open_bag(path)
         try:
@@ -251,22 +247,19 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
             first, last = reader.start_time, reader.end_time
         finally:
             reader.close()
+        jobs = pool.jobs
         edges = [first + (last + 1 - first) * k // jobs for k in range(jobs + 1)]
-        tasks = [(path, config, topic, edges[k], edges[k + 1], k) for k in range(jobs)]
-        pending = _POOL.map_async(_share, tasks)
-        while not pending.ready():
-            pending.wait(0.2)
-            if progress is not None:
-                progress(int(sum(_PROGRESS[:jobs])), info.count, None)
-        shares = pending.get()
-        sizes = {size for _, _, size, _, _ in shares if size is not None}
+        tasks = [(path, config, info.name, edges[k], edges[k + 1]) for k in range(jobs)]
+        shares = pool.map(_share, tasks, on_wait=None if progress is None else
+                          lambda done: progress(done, info.count, None))
+        sizes = {size for _, _, parts, _ in shares for size, _ in parts}
         if len(sizes) > 1:
-            raise BagError(f'the sensor size of {info.name} changes within the bag '
-                           f'({", ".join(f"{w}x{h}" for w, h in sorted(sizes))}): one camera '
-                           'per calibration (split the bag, or set sensor_width and '
-                           'sensor_height)')
+            raise RecordingError(f'the sensor size changes within {info.name} '
+                                 f'({", ".join(f"{w}x{h}" for w, h in sorted(sizes))}): one '
+                                 'camera per calibration (split the recording, or set '
+                                 'sensor_width and sensor_height)')
         decoder = EventStreamDecoder(info.msgtype)
-        for _, counters, _, _, _ in shares:
+        for _, counters, _, _ in shares:
             decoder.counters.add(counters)
         read_error = next((e for *_, e in shares if e), None)
         if read_error is None and decoder.counters.messages < info.count:
@@ -276,7 +269,7 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
         session = None
         if sizes:
             session = CalibrationSession(config, *sizes.pop(), keep_results=keep_results)
-            results = sorted((r for _, _, _, rs, _ in shares for r in rs),
+            results = sorted((r for _, _, parts, _ in shares for _, rs in parts for r in rs),
                              key=lambda r: r.t_ref_ns)
             for r in results:
                 session.record(r, estimate=False)
@@ -292,33 +285,82 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
                       read_error=read_error)
 
 
+def _started(_) -> int:
+    return os.getpid()
+
+
 class WorkerPool:
-    """Worker processes for :func:`process_bag` and the views' refinement, as a context.
+    """Worker processes for :func:`process_inputs`, :func:`process_bag` and the views'
+    refinement, as a context; passed to them explicitly.
 
     The workers are forked when the context is entered, before this process starts
-    threads or reads anything, so they start at once (no imports) and safely.
+    threads or reads anything, so they start at once (no imports) and safely. A worker
+    that dies (a crash in a third-party decoder, the out-of-memory killer) fails the
+    run with a :class:`~ibec3_ros.errors.RecordingError`; nothing waits for it forever.
+
+    Parameters
+    ----------
+    jobs : int
+        Worker processes; 1 runs everything in this process.
     """
 
     def __init__(self, jobs: int) -> None:
-        self.jobs = jobs
+        self.jobs = max(1, int(jobs))
+        self._executor = None
+        self._progress = None
+
+    @property
+    def parallel(self) -> bool:
+        return self._executor is not None
 
     def __enter__(self) -> 'WorkerPool':
-        global _POOL, _PROGRESS
         if self.jobs > 1:
+            from concurrent.futures import ProcessPoolExecutor
             context = multiprocessing.get_context('fork')
-            _PROGRESS = context.Array('q', self.jobs, lock=False)
-            _POOL = context.Pool(self.jobs)
+            self._progress = context.Array('q', self.jobs, lock=False)
+            slots = context.Value('i', 0)
+            self._executor = ProcessPoolExecutor(self.jobs, mp_context=context,
+                                                 initializer=_init_worker,
+                                                 initargs=(self._progress, slots))
+            # Fork every worker now, while this process has no other thread.
+            list(self._executor.map(_started, range(self.jobs)))
         return self
 
-    def map(self, fn, items):
-        return _POOL.map(fn, items) if _POOL is not None else list(map(fn, items))
+    def map(self, fn, items, *, on_wait: Callable[[int], None] | None = None) -> list:
+        """``[fn(item) for item in items]`` in the workers (here without them);
+        ``on_wait(messages done by all workers)`` every 0.2 s meanwhile.
+
+        Raises
+        ------
+        RecordingError
+            A worker process died.
+        """
+        if self._executor is None:
+            return list(map(fn, items))
+        from concurrent.futures import FIRST_EXCEPTION, wait
+        from concurrent.futures.process import BrokenProcessPool
+        for k in range(self.jobs):
+            self._progress[k] = 0
+        futures = [self._executor.submit(fn, item) for item in items]
+        try:
+            while True:
+                done, pending = wait(futures, timeout=0.2, return_when=FIRST_EXCEPTION)
+                if on_wait is not None:
+                    on_wait(int(sum(self._progress[:self.jobs])))
+                if not pending or any(f.exception() is not None for f in done):
+                    break
+            return [f.result() for f in futures]
+        except BrokenProcessPool as err:
+            raise RecordingError('a worker process died (out of memory, or a crash in a '
+                                 'decoder); run with -j 1 to see where') from err
+        finally:
+            for f in futures:
+                f.cancel()
 
     def __exit__(self, *exc) -> None:
-        global _POOL
-        if _POOL is not None:
-            _POOL.close()
-            _POOL.join()
-            _POOL = None
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
 
 
 def calibrate_run(run: OfflineRun, config: Ibec3Config, pool: 'WorkerPool | None' = None
@@ -362,5 +404,5 @@ def calibrate_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = 
     BagError, CalibrationError
     """
     with WorkerPool(jobs) as pool:
-        run = process_bag(path, config, topic=topic, progress=progress, jobs=jobs)
+        run = process_bag(path, config, topic=topic, progress=progress, pool=pool)
         return calibrate_run(run, config, pool)

@@ -358,7 +358,7 @@ def test_calibration_and_save_to_an_unwritable_place(tmp_path, monkeypatch):
     result = calibrate(views, obj, (346, 260))
     session = CalibrationSession(Ibec3Config(), 346, 260)
     monkeypatch.setattr(session, 'calibrate', lambda **kwargs: result)
-    feeder.session = session
+    feeder.driver.session = session
     outcome = feeder.calibrate(blocker / 'cam.yaml', 'cam')
     assert not outcome.success and 'file' in outcome.message
     from ibec3_ros.core.views import View
