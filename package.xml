@@ -34,6 +34,9 @@
        key, install it with pip; only ibec3 calibrate/info/play of .aedat4 files need it). -->
   <exec_depend>python3-h5py</exec_depend>
   <exec_depend>aedat</exec_depend>
+  <!-- mcap reads damaged (cut) MCAP bags record by record; no rosdep key in Jazzy
+       (pip install mcap), only needed to salvage a damaged bag. -->
+  <exec_depend>mcap</exec_depend>
   <!-- The event message types the node consumes; optional at run time
        (ros-jazzy-event-camera-msgs, or msg/ of this repository). -->
   <exec_depend>event_camera_msgs</exec_depend>

@@ -279,6 +279,14 @@ def _calibrate(args) -> int:
     if summary['leading_event_windows']:
         print(f'{summary["leading_event_windows"]} windows accepted on their leading events '
               '(burst_retry_gap_s)')
+    for item in run.inputs:
+        for note in item.get('damage', []) + ([item['read_error']] if item.get('read_error')
+                                              else []):
+            print(f'warning: {item["path"]}: {note}')
+        dropped = item.get('dropped_events')
+        if dropped:
+            print(f'warning: {item["path"]}: events left out: ' +
+                  ', '.join(f'{n} {reason}' for reason, n in dropped.items()))
     if not coverage.ready:
         print(f'warning: coverage incomplete: {coverage.missing}')
     print(f'RMS reprojection error {result.rms_px:.3f} px')
@@ -335,7 +343,9 @@ def _info(args) -> int:
             report, status = _bag_info(path)
         else:
             summary = summarize_recording(path)
-            report, status = {'path': str(path), **summary.as_dict()}, 0
+            # A file that ends in a cut record could not be read to its end.
+            report, status = {'path': str(path), **summary.as_dict()}, \
+                2 if summary.report.cut else 0
         reports.append(report)
         code = max(code, status)
         if not args.json:
@@ -369,8 +379,14 @@ def _print_info(report: dict) -> None:
         print(f'  events          {report["events"]}  (ON {report["on_events"]}, OFF '
               f'{report["events"] - report["on_events"]})')
         print(f'  sensor          {report["width"]}x{report["height"]}')
-        print(f'  duration        {report["duration_s"]:.3f} s')
+        print(f'  duration        {report["duration_s"]:.3f} s' + (
+            f' (and {report["time_jumps"]} jumps of the clock, {report["jumped_s"]:.3g} s, '
+            'left out)' if report.get('time_jumps') else ''))
         print(f'  event rate      {report["event_rate_hz"] / 1e6:.3f} Mev/s')
+        for reason, n in report.get('dropped_events', {}).items():
+            print(f'  left out        {n} events: {reason.replace("_", " ")}')
+        for note in report.get('damage', []):
+            print(f'  damage          {note}')
         return
     if not report['event_topics']:
         listing = ', '.join(f'{t["name"]} [{t["type"]}]' for t in report['topics']) or 'none'

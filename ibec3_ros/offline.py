@@ -18,7 +18,7 @@ from .driver import SessionDriver
 from .errors import BagError, CalibrationError, RecordingError
 from .io.bag import find_event_topic, iter_event_batches, open_bag
 from .io.decode import EventStreamDecoder
-from .io.recordings import iter_recording, recording_kind
+from .io.recordings import ReadReport, iter_recording, recording_kind
 from .results import window_counts
 
 __all__ = ['OfflineRun', 'process_bag', 'process_inputs', 'calibrate_run', 'calibrate_bag',
@@ -118,16 +118,19 @@ def _share(task):
 
 
 def _recording_share(task):
-    """One recording (not a bag) decoded and processed: its sensor size and its windows
-    as light results (None, [] without events)."""
+    """One recording (not a bag) decoded and processed: its sensor size, its windows as
+    light results (None, [] without events) and what its reader left out
+    (:class:`~ibec3_ros.io.recordings.ReadReport`)."""
     path, config = task
     driver = SessionDriver(config, keep_results=True)
-    for batch in iter_recording(path, width=config.sensor_width, height=config.sensor_height):
+    report = ReadReport()
+    for batch in iter_recording(path, width=config.sensor_width, height=config.sensor_height,
+                                report=report):
         driver.feed(batch)
     session = driver.one_camera(str(path))
     if session is None:
-        return None, []
-    return (session.width, session.height), session.take_results()
+        return None, [], report
+    return (session.width, session.height), session.take_results(), report
 
 
 def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str | None = None,
@@ -152,7 +155,8 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
                           keep_results=keep_results)
         run.inputs = [{'path': str(paths[0]), 'kind': 'rosbag2',
                        'windows': run.session.stats.windows_processed,
-                       'views_added': run.session.stats.views_added}]
+                       'views_added': run.session.stats.views_added,
+                       **({'read_error': run.read_error} if run.read_error else {})}]
         return run
     start = time.perf_counter()
     done = 0
@@ -173,14 +177,17 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
     run_topic = run_type = None
     inputs = []
     for path, kind in zip(paths, kinds):
+        read = {}
         if kind == 'rosbag2':
             part = process_bag(path, config, topic=topic, keep_results=True)
             size = (part.session.width, part.session.height)
             results = part.session.take_results()
             decoder, read_error = part.decoder, read_error or part.read_error
             run_topic, run_type = part.topic, part.msgtype
+            read = {'read_error': part.read_error} if part.read_error else {}
         else:
-            size, results = next(shares)
+            size, results, report = next(shares)
+            read = report.as_dict()
         if size is None:
             raise RecordingError(f'{path} holds no events')
         if session is None:
@@ -193,7 +200,7 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
         for r in results:
             session.record(r, estimate=False)
         inputs.append({'path': str(path), 'kind': kind, 'windows': len(results),
-                       'views_added': session.stats.views_added - before})
+                       'views_added': session.stats.views_added - before, **read})
         step(session)
     return OfflineRun(session, decoder, run_topic, run_type, time.perf_counter() - start,
                       read_error=read_error, inputs=inputs)

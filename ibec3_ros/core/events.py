@@ -187,6 +187,7 @@ def iter_windows(
     overlap: float = 0.0,
     start_s: float | None = None,
     first_index: int = 0,
+    max_gap_s: float = 1.0,
 ) -> Iterator[EventWindow]:
     """Cut a batch into fixed windows, optionally overlapping (sliding windows).
 
@@ -204,6 +205,10 @@ def iter_windows(
         the first event's time.
     first_index : int
         Index given to the first window.
+    max_gap_s : float
+        A gap between events longer than this (and than a window) ends the windows
+        before it; the next ones start at the event after it (:class:`WindowCutter`'s
+        rule).
 
     Yields
     ------
@@ -221,17 +226,25 @@ def iter_windows(
     # window here and in WindowCutter, whatever the float rounding.
     window_ns = int(round(window_s * 1e9))
     step_ns = max(1, int(round(window_s * (1.0 - overlap) * 1e9)))
+    gap_ns = int(round(max_gap_s * 1e9))
     t_ns = _relative_ns(batch.t)
     first = int(t_ns[0]) if start_s is None else int(round(start_s * 1e9))
-    n_windows = (int(t_ns[-1]) - first - window_ns) // step_ns + 1
-    if n_windows <= 0:
-        return
-    starts = first + step_ns * np.arange(n_windows, dtype=np.int64)
-    lo = np.searchsorted(t_ns, starts, side='left')
-    hi = np.searchsorted(t_ns, starts + window_ns, side='left')
-    for k in range(n_windows):
-        yield EventWindow(first_index + k, starts[k] * 1e-9, (starts[k] + window_ns) * 1e-9,
-                          batch.slice(int(lo[k]), int(hi[k])))
+    # Gaps longer than max_gap_s (the clock jumped) start the windows over after them, as
+    # WindowCutter does: a stray time stamp never makes billions of empty windows.
+    breaks = np.flatnonzero(np.diff(t_ns) > max(gap_ns, window_ns))
+    index = first_index
+    for seg_lo, seg_hi in zip(np.r_[0, breaks + 1], np.r_[breaks + 1, len(t_ns)]):
+        seg_first = first if seg_lo == 0 else int(t_ns[seg_lo])
+        n_windows = (int(t_ns[seg_hi - 1]) - seg_first - window_ns) // step_ns + 1
+        if n_windows <= 0:
+            continue
+        starts = seg_first + step_ns * np.arange(n_windows, dtype=np.int64)
+        lo = np.searchsorted(t_ns, starts, side='left')
+        hi = np.searchsorted(t_ns, starts + window_ns, side='left')
+        for k in range(n_windows):
+            yield EventWindow(index, starts[k] * 1e-9, (starts[k] + window_ns) * 1e-9,
+                              batch.slice(int(lo[k]), int(hi[k])))
+            index += 1
 
 
 def _relative_ns(t: np.ndarray) -> np.ndarray:
@@ -456,6 +469,14 @@ class WindowCutter:
             hi_s = (self._start_ns + self.window_ns - buf.t0_ns) * 1e-9
             t = buf.t[self._first:self._n]
             lo, hi = (self._first + int(k) for k in np.searchsorted(t, [lo_s, hi_s]))
+            if lo == hi and hi < self._n:
+                # A gap inside the batch (the clock jumped): skip its empty windows.
+                next_ns = buf.t0_ns + int(round(float(buf.t[hi]) * 1e9))
+                if next_ns - (self._start_ns + self.window_ns) > self.max_gap_ns:
+                    self.time_jumps += 1
+                    self._start_ns = next_ns
+                    self._first = hi
+                    continue
             windows.append(EventWindow(self.next_index, lo_s, hi_s, buf.slice(lo, hi)))
             self.next_index += 1
             self._start_ns += self.step_ns

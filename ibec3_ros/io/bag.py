@@ -9,6 +9,7 @@ by :mod:`ibec3_ros.io.cdr`; no per-event Python objects are made.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import logging
 from pathlib import Path
 import shutil
 from typing import Iterator
@@ -23,6 +24,9 @@ from .cdr import DVS_EVENT_ARRAY, serialize_dvs_event_array, serialize_event_pac
 from .codecs import encode_evt3, encode_libcaer, encode_libcaer_cmp, encode_mono
 from .decode import EVENT_MESSAGE_TYPES, EventStreamDecoder, StreamCounters
 from .msgdefs import typestore
+from .salvage import salvage_bag
+
+log = logging.getLogger(__name__)
 
 __all__ = ['TopicInfo', 'open_bag', 'bag_topics', 'find_event_topic', 'iter_raw_messages',
            'iter_event_batches', 'summarize_topic', 'write_event_bag', 'TopicSummary']
@@ -63,6 +67,17 @@ def open_bag(path: str | Path) -> Reader:
             return reader
         except Exception as err:  # noqa: BLE001 - any failure of the parser: not a bag
             last_error = err
+    # Cut short (no MCAP summary, a database shorter than its header says): what comes
+    # before the damage can still be read.
+    storage = [c for c in candidates if c.is_file()] or (
+        _storage_files(p)[:1] if p.is_dir() else [])
+    for candidate in storage:
+        try:
+            bag = salvage_bag(candidate)
+        except (BagError, OSError):
+            continue
+        log.warning('%s', bag.damage)
+        return bag
     raise BagError(f'cannot read bag {p}: {_describe(last_error)}')
 
 
