@@ -260,64 +260,80 @@ def _baseline_fit(x, y, t, p, t_ref, shape, epsilon=0.5):
     return res.x
 
 
-def _window_times(name: str, rate_hz: float, seconds: float, cfg) -> tuple[dict, list]:
-    """Median ms per stage over the windows of a simulated recording thinned to a rate."""
-    from ibec3_ros.core import iter_windows, process_window
-    sim = simulation(name, seconds=seconds)
-    events = thin_to_rate(sim.events, rate_hz)
-    windows = [w for w in iter_windows(events, window_s=0.1)
-               if len(w.events) > 0.2 * rate_hz * 0.1]
-    times = {'motion': [], 'iwe': [], 'quality': [], 'corners': [], 'total': []}
-    prev = None
-    for w in windows:
+SPEED_SENSORS = ('ideal', 'indoor', 'dim', 'flicker', 'busy')
+STAGES = ('flicker', 'motion', 'iwe', 'quality', 'corners', 'acceleration', 'retry',
+          'flashing')
+
+
+def _window_times(events, cfg) -> dict:
+    """Milliseconds per window (median and mean of the whole process) and per stage (mean
+    over all windows: a stage that did not run costs 0) of a session fed every window of
+    ``events``, as an offline run or the node does."""
+    from ibec3_ros.core import CalibrationSession, iter_windows
+    session = CalibrationSession(cfg, events.width, events.height)
+    total, stages, sizes, accepted = [], {k: [] for k in STAGES}, [], 0
+    for w in iter_windows(events, window_s=cfg.window_s, overlap=cfg.window_overlap):
         start = time.perf_counter()
-        r = process_window(w, cfg, previous_velocity_px_s=prev)
-        times['total'].append(1e3 * (time.perf_counter() - start))
-        prev = r.motion.velocity_px_s if r.motion is not None else prev
-        for k in ('motion', 'iwe', 'quality', 'corners'):
-            if k in r.timings_ms:
-                times[k].append(r.timings_ms[k])
-    return {k: float(np.median(v)) for k, v in times.items() if v}, windows
+        r = session.process(w)
+        total.append(1e3 * (time.perf_counter() - start))
+        sizes.append(len(w.events))
+        accepted += r.accepted
+        for k in STAGES:
+            stages[k].append(r.timings_ms.get(k, 0.0))
+    return {'windows': len(total), 'events': float(np.median(sizes)),
+            'median_ms': float(np.median(total)), 'mean_ms': float(np.mean(total)),
+            'accepted': accepted, **{k: float(np.mean(v)) for k, v in stages.items()}}
 
 
 def bench_speed() -> dict:
+    """Time per window, one core, through every stage, on every sensor preset (the
+    DAVIS346 with the paper's lens) and the largest sensor."""
     from ibec3_ros.config import Ibec3Config
     from ibec3_ros.core.motion import _dithered_subsample
-    print('\n== speed: one 0.1 s window through motion fit, IWE, quality and corners, one core ==')
+    print('\n== speed: a session fed 0.1 s windows (0.25 overlap), one core, every stage ==')
     cv2.setNumThreads(1)
-    cfg = Ibec3Config(window_overlap=0.0)
-    median, windows = _window_times('davis346_paper', 1.0e6, SECONDS, cfg)
-    n_events = float(np.median([len(w.events) for w in windows]))
-    print(f'DAVIS346 at 1 M events/s: {len(windows)} windows, median {n_events:.0f} events: '
-          f'{median["total"]:.1f} ms median (motion {median["motion"]:.1f}, IWE '
-          f'{median["iwe"]:.1f}, quality {median.get("quality", 0):.1f}, corners '
-          f'{median.get("corners", 0):.1f}); target <= 15 ms')
+    cfg = Ibec3Config()
+    print(f'{"stream":36s} {"windows":>7s} {"events":>8s} {"median":>7s} {"mean":>6s}  '
+          'mean ms per window: ' + ' '.join(f'{k[:7]:>7s}' for k in STAGES))
+    out = {}
+    rows = [(f'DAVIS346 {sensor}, 1 M events/s', 'davis346_paper', sensor, 1.0e6, 6.0)
+            for sensor in SPEED_SENSORS]
+    rows += [(f'DAVIS346 {sensor}, as simulated', 'davis346_paper', sensor, None, 6.0)
+             for sensor in ('ideal', 'indoor')]
+    rows.append(('Prophesee HD indoor, 10 M events/s', 'prophesee_hd', 'indoor', 1.0e7, 2.0))
+    for label, name, sensor, rate, seconds in rows:
+        sim = simulation(name, seconds, 1, sensor)
+        events = thin_to_rate(sim.events, rate) if rate else sim.events
+        t = _window_times(events, cfg)
+        out[label] = t
+        print(f'{label:36s} {t["windows"]:7d} {t["events"]:8.0f} {t["median_ms"]:7.1f} '
+              f'{t["mean_ms"]:6.1f}  {"":20s}' + ' '.join(f'{t[k]:7.1f}' for k in STAGES))
+    print('targets: a realistic DAVIS346 window (indoor, 100 k events) <= 30 ms median; a '
+          'live DAVIS346 has 75 ms per window (0.1 s windows, 0.25 overlap)')
+    # The paper done plainly, on the motion fit and IWE alone.
+    sim = simulation('davis346_paper', 6.0, 1, 'ideal')
+    from ibec3_ros.core import iter_windows
+    windows = list(iter_windows(thin_to_rate(sim.events, 1.0e6), window_s=0.1))[5::8][:6]
     base_all, base_sub = [], []
-    for w in windows[::max(1, len(windows) // 6)][:6]:
+    for w in windows:
         e = w.events
         start = time.perf_counter()
         _baseline_fit(e.x.astype(float), e.y.astype(float), e.t, e.p.astype(float), w.t_ref,
                       (e.height, e.width))
         base_all.append(1e3 * (time.perf_counter() - start))
-        # The same events our optimizer uses (an even subsample of max_fit_events).
         sub, _, _ = _dithered_subsample(e.x, e.y, cfg.max_fit_events)
         start = time.perf_counter()
         _baseline_fit(e.x[sub].astype(float), e.y[sub].astype(float), e.t[sub],
                       e.p[sub].astype(float), w.t_ref, (e.height, e.width))
         base_sub.append(1e3 * (time.perf_counter() - start))
-    ours = median['motion'] + median['iwe']
+    ideal = out['DAVIS346 ideal, 1 M events/s']
+    ours = ideal['motion'] + ideal['iwe']
     print(f'straightforward paper implementation (np.add.at IWE, BFGS numeric gradients), '
           f'motion fit + IWE: {np.median(base_all):.0f} ms on all events '
           f'({np.median(base_all) / ours:.0f}x ours), {np.median(base_sub):.0f} ms on the '
           f'{cfg.max_fit_events} events our optimizer uses ({np.median(base_sub) / ours:.0f}x)')
-    hd_cfg = Ibec3Config(window_overlap=0.0, max_speed_px_s=10000.0)
-    hd, hd_windows = _window_times('prophesee_hd', 1.0e7, 2.048, hd_cfg)
-    print(f'Prophesee HD 1280x720 at 10 M events/s: {len(hd_windows)} windows, median '
-          f'{np.median([len(w.events) for w in hd_windows]):.0f} events: {hd["total"]:.1f} ms '
-          f'median (motion {hd["motion"]:.1f}, IWE {hd["iwe"]:.1f}, quality '
-          f'{hd.get("quality", 0):.1f}, corners {hd.get("corners", 0):.1f}); target <= 60 ms')
-    return {'total_ms': median['total'], 'baseline_ms': float(np.median(base_all)),
-            'baseline_same_events_ms': float(np.median(base_sub)), 'hd_total_ms': hd['total']}
+    out['baseline_ms'] = float(np.median(base_all))
+    return out
 
 
 # ----------------------------------------------------------------------------- decoders

@@ -267,7 +267,147 @@ static PyObject *grid_scores(PyObject *self, PyObject *args)
   return (PyObject *)out;
 }
 
+/* Bursts of each pixel's events of one polarity (ibec3_ros.core.events.find_bursts): one
+ * pass with the time of every (pixel, polarity) key's latest event. Events come in time
+ * order. burst_spacings: the time since the key's previous event, for every event that
+ * has one (in order). burst_leading: whether each event opens a burst (its key's previous
+ * event is more than gap seconds before, or there is none) and the duration (first to last
+ * event) of every burst of two or more events. */
+static int burst_args(PyObject *args, PyArrayObject **x, PyArrayObject **y, PyArrayObject **p,
+                      PyArrayObject **t, Py_ssize_t *width, Py_ssize_t *height, double *gap,
+                      int with_gap)
+{
+  int ok = with_gap ? PyArg_ParseTuple(args, "O!O!O!O!nnd", &PyArray_Type, x, &PyArray_Type, y,
+                                       &PyArray_Type, p, &PyArray_Type, t, width, height, gap)
+                    : PyArg_ParseTuple(args, "O!O!O!O!nn", &PyArray_Type, x, &PyArray_Type, y,
+                                       &PyArray_Type, p, &PyArray_Type, t, width, height);
+  if (!ok) return 0;
+  npy_intp n = PyArray_SIZE(*x);
+  if (PyArray_TYPE(*x) != NPY_UINT16 || PyArray_TYPE(*y) != NPY_UINT16 ||
+      PyArray_TYPE(*p) != NPY_INT8 || PyArray_TYPE(*t) != NPY_FLOAT64 ||
+      !PyArray_ISCARRAY(*x) || !PyArray_ISCARRAY(*y) || !PyArray_ISCARRAY(*p) ||
+      !PyArray_ISCARRAY(*t) || PyArray_SIZE(*y) != n || PyArray_SIZE(*p) != n ||
+      PyArray_SIZE(*t) != n) {
+    PyErr_SetString(PyExc_TypeError, "x, y (uint16), p (int8) and t (float64): contiguous "
+                                     "arrays of one length");
+    return 0;
+  }
+  if (*width <= 0 || *height <= 0 || *width > 65536 || *height > 65536) {
+    PyErr_SetString(PyExc_ValueError, "sensor size out of range");
+    return 0;
+  }
+  const uint16_t *xd = PyArray_DATA(*x), *yd = PyArray_DATA(*y);
+  for (npy_intp k = 0; k < n; k++) {
+    if (xd[k] >= *width || yd[k] >= *height) {
+      PyErr_SetString(PyExc_ValueError, "an event outside the sensor");
+      return 0;
+    }
+  }
+  return 1;
+}
+
+static inline npy_intp burst_key(const uint16_t *x, const uint16_t *y, const int8_t *p,
+                                 npy_intp k, npy_intp width)
+{
+  return ((npy_intp)y[k] * width + x[k]) * 2 + (p[k] > 0);
+}
+
+static PyObject *burst_spacings(PyObject *self, PyObject *args)
+{
+  PyArrayObject *x, *y, *p, *t;
+  Py_ssize_t width, height;
+  double gap;
+  if (!burst_args(args, &x, &y, &p, &t, &width, &height, &gap, 0)) return NULL;
+  npy_intp n = PyArray_SIZE(x), keys = (npy_intp)width * height * 2, m = 0;
+  double *last = PyMem_Malloc((size_t)keys * sizeof(double));
+  PyArrayObject *out = (PyArrayObject *)PyArray_EMPTY(1, &n, NPY_FLOAT64, 0);
+  if (last == NULL || out == NULL) {
+    PyMem_Free(last);
+    Py_XDECREF(out);
+    return PyErr_NoMemory();
+  }
+  for (npy_intp i = 0; i < keys; i++) last[i] = NAN;
+  const uint16_t *xd = PyArray_DATA(x), *yd = PyArray_DATA(y);
+  const int8_t *pd = PyArray_DATA(p);
+  const double *td = PyArray_DATA(t);
+  double *sd = PyArray_DATA(out);
+  for (npy_intp k = 0; k < n; k++) {
+    npy_intp key = burst_key(xd, yd, pd, k, width);
+    if (!isnan(last[key])) sd[m++] = td[k] - last[key];
+    last[key] = td[k];
+  }
+  PyMem_Free(last);
+  PyArray_Dims shape = {&m, 1};
+  PyObject *resized = PyArray_Resize(out, &shape, 0, NPY_CORDER);
+  if (resized == NULL) {
+    Py_DECREF(out);
+    return NULL;
+  }
+  Py_DECREF(resized);
+  return (PyObject *)out;
+}
+
+static PyObject *burst_leading(PyObject *self, PyObject *args)
+{
+  PyArrayObject *x, *y, *p, *t;
+  Py_ssize_t width, height;
+  double gap;
+  if (!burst_args(args, &x, &y, &p, &t, &width, &height, &gap, 1)) return NULL;
+  npy_intp n = PyArray_SIZE(x), keys = (npy_intp)width * height * 2, m = 0;
+  double *first = PyMem_Malloc((size_t)keys * sizeof(double));
+  double *last = PyMem_Malloc((size_t)keys * sizeof(double));
+  int32_t *count = PyMem_Calloc((size_t)keys, sizeof(int32_t));
+  PyArrayObject *leading = (PyArrayObject *)PyArray_EMPTY(1, &n, NPY_BOOL, 0);
+  PyArrayObject *durations = (PyArrayObject *)PyArray_EMPTY(1, &n, NPY_FLOAT64, 0);
+  if (first == NULL || last == NULL || count == NULL || leading == NULL || durations == NULL) {
+    PyMem_Free(first);
+    PyMem_Free(last);
+    PyMem_Free(count);
+    Py_XDECREF(leading);
+    Py_XDECREF(durations);
+    return PyErr_NoMemory();
+  }
+  const uint16_t *xd = PyArray_DATA(x), *yd = PyArray_DATA(y);
+  const int8_t *pd = PyArray_DATA(p);
+  const double *td = PyArray_DATA(t);
+  npy_bool *ld = PyArray_DATA(leading);
+  double *dd = PyArray_DATA(durations);
+  for (npy_intp k = 0; k < n; k++) {
+    npy_intp key = burst_key(xd, yd, pd, k, width);
+    int opens = count[key] == 0 || td[k] - last[key] > gap;
+    ld[k] = (npy_bool)opens;
+    if (opens) {
+      if (count[key] >= 2) dd[m++] = last[key] - first[key];
+      first[key] = td[k];
+      count[key] = 1;
+    } else {
+      count[key]++;
+    }
+    last[key] = td[k];
+  }
+  /* The bursts still open at the end, in key order (their durations' order does not
+   * matter: only their median is used). */
+  for (npy_intp key = 0; key < keys; key++)
+    if (count[key] >= 2) dd[m++] = last[key] - first[key];
+  PyMem_Free(first);
+  PyMem_Free(last);
+  PyMem_Free(count);
+  PyArray_Dims shape = {&m, 1};
+  PyObject *resized = PyArray_Resize(durations, &shape, 0, NPY_CORDER);
+  if (resized == NULL) {
+    Py_DECREF(leading);
+    Py_DECREF(durations);
+    return NULL;
+  }
+  Py_DECREF(resized);
+  return Py_BuildValue("NN", leading, durations);
+}
+
 static PyMethodDef METHODS[] = {
+  {"burst_spacings", burst_spacings, METH_VARARGS,
+   "Time since the previous event of each event's pixel and polarity."},
+  {"burst_leading", burst_leading, METH_VARARGS,
+   "Whether each event opens a burst, and the durations of the bursts."},
   {"grid_scores", grid_scores, METH_VARARGS, "Sharpness of a grid of velocities."},
   {"votes", votes, METH_VARARGS, "Bilinear votes of warped events into a padded image."},
   {"votes_velocity", votes_velocity, METH_VARARGS, "Votes of events warped by a velocity."},

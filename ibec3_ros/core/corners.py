@@ -675,12 +675,18 @@ def fit_curved_grid(lattice: np.ndarray, points: np.ndarray, image_size: tuple[i
             return float('inf')
         return float(np.sum((grid.predict(src) - dst) ** 2))
 
+    plain = model(0.0)
+    if plain is None:
+        return None
+    plain_cost = cost(0.0)
+    # Where a homography fits to a hundredth of a pixel, no lens bends the board.
+    if plain_cost <= 1e-4 * len(src):
+        return plain
     from scipy.optimize import minimize_scalar
     # A fisheye's edge at the half diagonal: lambda up to about 0.5 either way.
     best = minimize_scalar(cost, bounds=(-0.6, 0.6), method='bounded',
-                           options={'xatol': 1e-4})
-    lam = float(best.x) if np.isfinite(best.fun) and best.fun <= cost(0.0) else 0.0
-    return model(lam)
+                           options={'xatol': 1e-3})
+    return model(float(best.x)) if np.isfinite(best.fun) and best.fun < plain_cost else plain
 
 
 def curved_grid_residual(grid: np.ndarray, image_size: tuple[int, int]) -> float:

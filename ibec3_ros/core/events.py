@@ -14,6 +14,7 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import EventDataError
+from .kernels import kernels
 
 __all__ = ['EventBatch', 'EventWindow', 'WindowCutter', 'iter_windows', 'concatenate',
            'Bursts', 'find_bursts', 'leading_events']
@@ -302,8 +303,22 @@ def find_bursts(batch: EventBatch, gap_s: float) -> Bursts:
     -------
     Bursts
     """
+    compiled = kernels()
+    if compiled is not None and len(batch):
+        columns = (np.ascontiguousarray(batch.x, np.uint16),
+                   np.ascontiguousarray(batch.y, np.uint16),
+                   np.ascontiguousarray(batch.p, np.int8),
+                   np.ascontiguousarray(batch.t, np.float64), batch.width, batch.height)
+        spacings = compiled.burst_spacings(*columns)
+        if spacings.size:
+            gap_s = max(gap_s, BURST_SPACING_FACTOR * float(np.median(spacings)))
+        leading, durations = compiled.burst_leading(*columns, float(gap_s))
+        duration = float(np.median(durations)) if durations.size else 0.0
+        return Bursts(leading, float(gap_s), duration)
     key = (batch.y.astype(np.int64) * batch.width + batch.x) * 2 + (batch.p > 0)
-    order = np.argsort(key, kind='stable')   # stable: time order within a pixel
+    # Time order within a pixel: events are time-sorted, so their index breaks the ties
+    # (a unique key's quicksort is three times a stable sort's speed).
+    order = np.argsort(key * max(1, key.size) + np.arange(key.size))
     k, t = key[order], batch.t[order]
     same_pixel = k[1:] == k[:-1]
     spacing = t[1:] - t[:-1]

@@ -37,7 +37,7 @@ from .quality import WindowQuality, measure_quality, motion_axis_angle_deg
 from .refine import refine_view
 from .views import Coverage, ViewDatabase
 
-__all__ = ['WindowResult', 'process_window', 'CalibrationSession', 'corner_params',
+__all__ = ['WindowResult', 'MotionSample', 'process_window', 'CalibrationSession', 'corner_params',
            'motion_params', 'view_database']
 
 log = logging.getLogger(__name__)
@@ -151,8 +151,18 @@ RETRY_REASONS = frozenset({'blurry', 'too_few_candidates', 'no_lattice', 'grid_i
 MIN_BURST_SPREAD_PX = 1.0
 
 
+@dataclass(frozen=True)
+class MotionSample:
+    """The fitted velocity of a window whose IWE was sharp, and when (for the acceleration
+    between two windows)."""
+
+    velocity_px_s: np.ndarray
+    t_ref_ns: int
+
+
 def process_window(window: EventWindow, config: Ibec3Config, *,
                    previous_velocity_px_s: np.ndarray | None = None,
+                   previous_sharp: MotionSample | None = None,
                    camera: CameraModel | None = None) -> WindowResult:
     """Run one window through the IBEC3 stages (or the flashing-target ones).
 
@@ -178,6 +188,10 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     config : Ibec3Config
     previous_velocity_px_s : (2,) ndarray, optional
         Velocity of the previous window, a warm start for the motion fit.
+    previous_sharp : MotionSample, optional
+        The latest earlier window with a sharp IWE: within two window lengths, the
+        acceleration is the change of velocity since it (else the window's halves are
+        fitted for it).
     camera : CameraModel, optional
         Current camera estimate (stricter homography check on undistorted corners).
 
@@ -196,7 +210,8 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
         if flicker.flicker is not None:
             window = replace(window, events=ev.select(~flicker.flicker))
         timings['flicker'] = 1e3 * (time.perf_counter() - t0)
-    result = _process_stages(window, config, previous_velocity_px_s, camera)
+    result = _process_stages(window, config, previous_velocity_px_s, previous_sharp, camera,
+                             flickering=flicker.frequency_hz is not None)
     spread = None
     if (config.burst_retry_gap_s > 0 and result.target == 'moving'
             and result.reason in RETRY_REASONS and result.motion is not None):
@@ -205,7 +220,9 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
         spread = bursts.duration_s * result.motion.speed_px_s
         if spread > MIN_BURST_SPREAD_PX:
             leading = replace(window, events=window.events.select(bursts.leading))
-            retry = _process_moving(leading, config, previous_velocity_px_s, camera)
+            # The leading events move as all of them do: the fit starts where theirs ended.
+            retry = _process_moving(leading, config, result.motion.velocity_px_s,
+                                    previous_sharp, camera, local=True)
             if retry.accepted:
                 result = replace(retry, leading_events=True)
         timings['retry'] = 1e3 * (time.perf_counter() - t0)
@@ -216,8 +233,14 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
 
 def _process_stages(window: EventWindow, config: Ibec3Config,
                     previous_velocity_px_s: np.ndarray | None,
-                    camera: CameraModel | None) -> WindowResult:
-    """The moving or flashing stages of one window (see :func:`process_window`)."""
+                    previous_sharp: MotionSample | None,
+                    camera: CameraModel | None, *, flickering: bool = False) -> WindowResult:
+    """The moving or flashing stages of one window (see :func:`process_window`).
+
+    ``flickering``: lamp flicker was removed from the window. The notch leaves the rate
+    periodic, so a moving window it was found in is not taken for a flashing screen
+    (only a still one, as before a flashing stage was tried on any window).
+    """
     n = len(window.events)
     if n < config.min_events:
         return WindowResult(window.index, window.t_ref_ns, n, None, None, None,
@@ -226,13 +249,14 @@ def _process_stages(window: EventWindow, config: Ibec3Config,
                             'moving')
     if config.target_motion == 'flashing':
         return _process_flashing(window, config)
-    result = _process_moving(window, config, previous_velocity_px_s, camera)
-    if config.target_motion == 'auto' and not result.accepted:
+    result = _process_moving(window, config, previous_velocity_px_s, previous_sharp, camera)
+    still = result.reason in ('slow_motion', 'no_motion_gain')
+    if config.target_motion == 'auto' and not result.accepted and (still or not flickering):
         flashing = _process_flashing(window, config)
-        still = result.reason in ('slow_motion', 'no_motion_gain')
+        timings = {**result.timings_ms, **flashing.timings_ms}
         if flashing.accepted or (still and flashing.reason != 'not_flashing'):
-            return replace(flashing, motion=result.motion,
-                           timings_ms={**result.timings_ms, **flashing.timings_ms})
+            return replace(flashing, motion=result.motion, timings_ms=timings)
+        return replace(result, timings_ms=timings)
     return result
 
 
@@ -266,9 +290,11 @@ def _process_flashing(window: EventWindow, config: Ibec3Config) -> WindowResult:
 
 def _process_moving(window: EventWindow, config: Ibec3Config,
                     previous_velocity_px_s: np.ndarray | None,
-                    camera: CameraModel | None) -> WindowResult:
+                    previous_sharp: MotionSample | None,
+                    camera: CameraModel | None, *, local: bool = False) -> WindowResult:
     """The paper's stages: motion fit, IWE, speed, gain and sharpness checks, corners,
-    motion direction."""
+    motion direction. ``local``: the motion fit only refines ``previous_velocity_px_s``
+    (no coarse search)."""
     ev = window.events
     n = len(ev)
     shape = (ev.height, ev.width)
@@ -284,7 +310,7 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
     weights = balanced_polarity(ev.p)
     motion = fit_velocity(ev.x, ev.y, ev.t, weights, t_ref=window.t_ref, shape=shape,
                           params=motion_params(config),
-                          initial_velocity_px_s=previous_velocity_px_s)
+                          initial_velocity_px_s=previous_velocity_px_s, local_only=local)
     t1 = time.perf_counter()
     timings['motion'] = 1e3 * (t1 - t0)
     # Corners come from the window's central part: the fit needs the whole window to be
@@ -314,7 +340,8 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
         return done(result.reason, motion, quality, iwe=iwe)
     det = result.detection
     if config.max_acceleration_shift_px > 0:
-        shorter = _shorter_corner_span(window, weights, motion, det, half, config)
+        shorter = _shorter_corner_span(window, weights, motion, det, half, config,
+                                       previous_sharp)
         timings['acceleration'] = 1e3 * (time.perf_counter() - t4)
         if shorter is None:
             return done('accelerating', motion, quality, det, iwe)
@@ -333,11 +360,14 @@ _MIN_SHORT_SPAN_SYMMETRY = 0.8
 
 
 def _shorter_corner_span(window: EventWindow, weights: np.ndarray, motion: MotionFit,
-                         detection: BoardDetection, half_span_s: float, config: Ibec3Config):
+                         detection: BoardDetection, half_span_s: float, config: Ibec3Config,
+                         previous: MotionSample | None):
     """Corners on a span short enough that the window's acceleration cannot shift them.
 
-    The motion of the window's two halves gives its acceleration (:func:`fit_acceleration`);
-    if over the corner span it would move the corners by more than
+    The acceleration is the change of velocity since ``previous`` (a sharp window at most
+    two window lengths before), or else from the motion of the window's two halves
+    (:func:`fit_acceleration`, on a third of the events the window's fit used); if over
+    the corner span it would move the corners by more than
     ``max_acceleration_shift_px`` (:func:`acceleration_shift_px`: the shift grows with
     the span squared), the span is shortened to where it would not, the IWE rebuilt from
     those events and the corners re-located on it.
@@ -349,10 +379,15 @@ def _shorter_corner_span(window: EventWindow, weights: np.ndarray, motion: Motio
     """
     ev = window.events
     shape = (ev.height, ev.width)
-    accel = fit_acceleration(ev.x, ev.y, ev.t, weights, t_ref=window.t_ref,
-                             span_s=window.t_end - window.t_start,
-                             velocity_px_s=motion.velocity_px_s, shape=shape,
-                             params=motion_params(config))
+    span = window.t_end - window.t_start
+    elapsed = None if previous is None else (window.t_ref_ns - previous.t_ref_ns) * 1e-9
+    if elapsed is not None and 0 < elapsed <= 2 * span:
+        accel = (motion.velocity_px_s - previous.velocity_px_s) / elapsed
+    else:
+        params = replace(motion_params(config), max_events=max(1000, config.max_fit_events // 3))
+        accel = fit_acceleration(ev.x, ev.y, ev.t, weights, t_ref=window.t_ref, span_s=span,
+                                 velocity_px_s=motion.velocity_px_s, shape=shape,
+                                 params=params)
     shift = acceleration_shift_px(accel, 2 * half_span_s)
     limit = config.max_acceleration_shift_px
     if shift <= limit:
@@ -453,6 +488,7 @@ class CalibrationSession:
         self.estimate: CameraModel | None = None
         self._estimate_views = 0
         self._previous_velocity: np.ndarray | None = None
+        self._previous_sharp: MotionSample | None = None
         self.last_result: CalibrationResult | None = None
         self.last_views: list = []
         self.refined_views = 0
@@ -483,10 +519,11 @@ class CalibrationSession:
         with self._lock:
             config = self.config
             previous = self._previous_velocity
+            sharp = self._previous_sharp
             estimate = self.estimate
             generation = self._generation
         result = process_window(window, config, previous_velocity_px_s=previous,
-                                camera=estimate)
+                                previous_sharp=sharp, camera=estimate)
         self.record(result, generation)
         return result
 
@@ -513,6 +550,10 @@ class CalibrationSession:
                 return   # reset meanwhile: this window belongs to the old run
             if result.motion is not None and result.reason not in ('no_motion_gain',):
                 self._previous_velocity = result.motion.velocity_px_s
+            if (result.motion is not None and result.quality is not None
+                    and result.reason != 'blurry' and not result.leading_events):
+                self._previous_sharp = MotionSample(result.motion.velocity_px_s,
+                                                    result.t_ref_ns)
             if result.reason is not None:
                 return
             self.stats.windows_accepted += 1
@@ -604,6 +645,7 @@ class CalibrationSession:
         self.estimate = None
         self._estimate_views = 0
         self._previous_velocity = None
+        self._previous_sharp = None
         self.last_result = None
         self.last_views = []
 

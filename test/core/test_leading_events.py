@@ -43,8 +43,18 @@ def plain_leading(x, y, t, p, gap):
 @settings(max_examples=80, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 3), st.integers(0, 2), st.floats(0, 0.05),
                           st.sampled_from([-1, 1])), max_size=200),
-       st.sampled_from([0.0, 1e-3, 5e-3, 0.1]))
-def test_leading_events_equal_the_plain_walk(events, gap):
+       st.sampled_from([0.0, 1e-3, 5e-3, 0.1]), st.sampled_from(['1', '0']))
+def test_leading_events_equal_the_plain_walk(events, gap, native):
+    """The compiled kernel and numpy, each against the plain walk."""
+    import os
+    os.environ['IBEC3_NATIVE'] = native
+    try:
+        _check_against_plain_walk(events, gap)
+    finally:
+        os.environ.pop('IBEC3_NATIVE')
+
+
+def _check_against_plain_walk(events, gap):
     events = sorted(events, key=lambda e: e[2])
     x = np.array([e[0] for e in events], np.uint16)
     y = np.array([e[1] for e in events], np.uint16)
