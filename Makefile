@@ -4,6 +4,8 @@
 # Both set up .venv/ first when needed (scripts/setup_env.sh, idempotent).
 # DDS stays on loopback for everything started from here.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+# One OpenBLAS thread (see ibec3_ros/runtime.py); the console scripts set it themselves.
+export OPENBLAS_NUM_THREADS ?= 1
 PY := .venv/bin/python
 
 .PHONY: setup demo test bench lint coverage mutation clean

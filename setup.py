@@ -53,8 +53,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'ibec3_node = ibec3_ros.node:main',
-            'ibec3 = ibec3_ros.cli:main',
+            'ibec3_node = ibec3_ros.runtime:ibec3_node',
+            'ibec3 = ibec3_ros.runtime:ibec3',
         ],
     },
 )

@@ -13,7 +13,7 @@ import numpy as np
 
 from ibec3_ros.core.calibration import CalibrationResult, calibrate
 from ibec3_ros.core.corners import BoardDetection, order_grid, object_points
-from ibec3_ros.core.simulator import SimulationResult, render_intensity
+from ibec3_ros.sim import SimulationResult, render_intensity
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.pipeline import view_database
 

@@ -60,7 +60,7 @@ PAPER_ERRORS = {'IBEC3 automatic': (-7.4, 19.0, 11.0), 'E-Calib': (-2.7, 3.6, 2.
 def simulation(name: str, seconds: float = SECONDS, seed: int = 1, sensor: str | None = None):
     """A simulated recording (cached): SimulationResult with its trajectory."""
     from ibec3_ros.core.events import EventBatch
-    from ibec3_ros.core.simulator import SimulationResult, Trajectory, preset, simulate
+    from ibec3_ros.sim import SimulationResult, Trajectory, preset, simulate
     spec = preset(name, duration_s=seconds, seed=seed, sensor=sensor)
     key = hashlib.sha1(repr(spec).encode()).hexdigest()[:10]
     path = CACHE / f'{spec.name}_{seed}_{seconds:g}s_{key}.npz'
@@ -181,7 +181,7 @@ def bench_sensors(seeds: int | None = None, seconds: float = 16.0) -> dict:
     from ibec3_ros.errors import CalibrationError
     seeds = seeds or int(os.environ.get('IBEC3_BENCH_SEEDS', '3'))
     print(f'\n== accuracy by sensor: {seconds:g} s of waving, {seeds} seeds, simulated ==')
-    print('(the sensor presets of ibec3_ros.core.simulator.SENSOR_PRESETS: ideal DVS; indoor '
+    print('(the sensor presets of ibec3_ros.sim.SENSOR_PRESETS: ideal DVS; indoor '
           'and dim with v2e-like thresholds, photoreceptor lag, leak, shot noise, jitter, '
           'readout limit, a matte print held by hand; flicker: indoor under a 100 Hz lamp; '
           'busy: indoor with people walking past behind the board; '
@@ -859,7 +859,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = sorted(set(args.sections) - set(SECTIONS))
     if unknown:
         parser.error(f'unknown sections {unknown}')
-    from ibec3_ros.core.allocator import keep_freed_memory
+    from ibec3_ros.runtime import keep_freed_memory
     keep_freed_memory()
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     for name in args.sections or list(SECTIONS):

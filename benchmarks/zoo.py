@@ -3,7 +3,7 @@
 ``python -m benchmarks.run zoo`` (``make bench zoo``): every event camera of
 ``shared/data/lens_zoo/lenses.yaml`` (30 published calibrations of real event cameras,
 the frame cameras of their rigs left out) simulated at its own resolution with a board
-and distances that suit it (:func:`ibec3_ros.core.simulator.camera_scene`), with the
+and distances that suit it (:func:`ibec3_ros.sim.camera_scene`), with the
 ``ideal`` and ``indoor`` sensors, ``IBEC3_BENCH_SEEDS`` seeds (3); calibrated fully
 automatically from events, and from rendered frames of the same motion beside.
 
@@ -51,7 +51,7 @@ def cached_simulation(spec):
     """Simulate ``spec`` once: SimulationResult, cached in ``.cache/bench`` by the spec's
     repr."""
     from ibec3_ros.core.events import EventBatch
-    from ibec3_ros.core.simulator import SimulationResult, Trajectory, simulate
+    from ibec3_ros.sim import SimulationResult, Trajectory, simulate
     key = hashlib.sha1(repr(spec).encode()).hexdigest()[:10]
     path = CACHE / f'{spec.name}_{spec.seed}_{spec.duration_s:g}s_{key}.npz'
     if path.exists():
@@ -71,7 +71,7 @@ def cached_simulation(spec):
 
 def zoo_lenses():
     """The lens zoo's event cameras (PublishedLens), or [] when the file is absent."""
-    from ibec3_ros.core.simulator import load_lenses
+    from ibec3_ros.sim import load_lenses
     return load_lenses(ZOO) if ZOO.exists() else []
 
 
@@ -85,7 +85,7 @@ def _scaled_sensor(spec):
 
 def zoo_spec(lens, sensor: str, seed: int, seconds: float = ZOO_SECONDS):
     """The simulation of one zoo lens (a PublishedLens) with a sensor preset and seed."""
-    from ibec3_ros.core.simulator import camera_scene
+    from ibec3_ros.sim import camera_scene
     spec = camera_scene(lens.camera, name=f'zoo_{lens.name}', sensor=sensor,
                         duration_s=seconds, seed=seed)
     return _scaled_sensor(spec)
@@ -93,7 +93,7 @@ def zoo_spec(lens, sensor: str, seed: int, seconds: float = ZOO_SECONDS):
 
 def scenario_specs(seed: int, sensor: str, seconds: float = SCENARIO_SECONDS) -> dict:
     """The four recordings of the outside check, by name: SimulationSpec each."""
-    from ibec3_ros.core.simulator import PRESETS, BoardSpec, MotionSpec, camera_scene
+    from ibec3_ros.sim import PRESETS, BoardSpec, MotionSpec, camera_scene
     lenses = {lens.name: lens.camera for lens in zoo_lenses()}
     paper = lenses.get('ibec3_paper_davis346_gt_frame', PRESETS['davis346_paper'].camera)
     common = dict(sensor=sensor, duration_s=seconds, seed=seed)
@@ -124,7 +124,7 @@ def board_reached(sim, step_s: float = 0.01) -> np.ndarray:
     corners = []
     for t in np.arange(0.0, spec.duration_s, step_s):
         R, T = sim.trajectory.pose(float(t))
-        from ibec3_ros.core.simulator import board_object_points
+        from ibec3_ros.sim import board_object_points
         pts = board_object_points(spec.board) @ R.T + T
         if np.all(pts[:, 2] > 1e-3):
             corners.append(spec.camera.project(pts))

@@ -39,6 +39,7 @@
     window_s: 0.1                     # window duration (paper: fixed windows)
     window_overlap: 0.25              # fraction shared by consecutive windows
     min_events: 5000                  # fewer events: window rejected
+    max_window_events: 400000         # more events: thinned evenly to this many (0 = all)
     corner_window_fraction: 0.5       # central part of the window whose IWE corners are found on
 
     # --- motion fit (contrast maximization) ---

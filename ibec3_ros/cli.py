@@ -106,8 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description='Simulate a hand-waved checkerboard in front of a DAVIS346 '
                        'and write a ROS 2 bag plus ground_truth.yaml (camera_info format) in it.')
     p.add_argument('-o', '--output', type=Path, required=True, help='bag folder to create')
-    from .core.simulator import PRESETS
-    from .core.simulator import SENSOR_PRESETS
+    from .sim import PRESETS
+    from .sim import SENSOR_PRESETS
     p.add_argument('--preset', default='davis346_paper', choices=sorted(PRESETS))
     p.add_argument('--sensor', default='ideal', choices=sorted(SENSOR_PRESETS),
                    help='sensor behaviour: ideal DVS, or indoor / dim (thresholds, '
@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.debug else logging.INFO,
                         format='%(levelname)s %(name)s: %(message)s')
-    from .core.allocator import keep_freed_memory
+    from .runtime import keep_freed_memory
     keep_freed_memory()
     try:
         return {'calibrate': _calibrate, 'info': _info, 'simulate': _simulate,
@@ -421,32 +421,6 @@ def _print_info(report: dict) -> None:
 # ----------------------------------------------------------------------------- simulate
 
 
-def simulate_to_bag(output: Path, *, preset: str = 'davis346_paper', seconds: float = 12.0,
-                    seed: int = 1, sensor: str = 'ideal', msgtype: str = 'dvs',
-                    encoding: str = 'libcaer_cmp',
-                    topic: str = '/dvs/events', storage: str = 'sqlite3', rate_hz: float = 30.0,
-                    overwrite: bool = False, progress=None) -> tuple[Path, object]:
-    """Simulate a recording into a bag with ``ground_truth.yaml``; return (bag, result)."""
-    from .core.camera_info import CameraInfo, atomic_write_text, to_yaml
-    from .core.simulator import preset as make_preset, simulate
-    from .io.bag import write_event_bag
-    from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
-    spec = make_preset(preset, duration_s=seconds, seed=seed, sensor=sensor)
-    result = simulate(spec, progress=progress)
-    out = write_event_bag(output, result.events, topic=topic,
-                          msgtype=DVS_EVENT_ARRAY if msgtype == 'dvs' else EVENT_PACKET,
-                          encoding=encoding, rate_hz=rate_hz, storage=storage,
-                          overwrite=overwrite)
-    b = spec.board
-    truth = to_yaml(CameraInfo.from_camera(spec.camera, preset)) + (
-        f'# simulation\nsimulation:\n  preset: {preset}\n  sensor: {sensor}\n'
-        f'  seconds: {seconds}\n  seed: {seed}\n'
-        f'  board_cols: {b.cols}\n  board_rows: {b.rows}\n  square_size_m: {b.square_size_m}\n'
-        f'  events: {len(result.events)}\n')
-    atomic_write_text(out / 'ground_truth.yaml', truth, keep_backup=False)
-    return out, result
-
-
 def _simulate(args) -> int:
     from tqdm import tqdm
     bar = tqdm(total=100, unit='%', file=sys.stderr, desc='simulating', dynamic_ncols=True)
@@ -455,6 +429,7 @@ def _simulate(args) -> int:
         bar.n = int(100 * fraction)
         bar.refresh()
     try:
+        from .sim.bags import simulate_to_bag
         out, result = simulate_to_bag(args.output, preset=args.preset, seconds=args.seconds,
                                       seed=args.seed, sensor=args.sensor, msgtype=args.type,
                                       encoding=args.encoding,

@@ -147,6 +147,9 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
     _P('window_s', float, 'Duration of one event window, seconds.', 0.005, 2.0),
     _P('window_overlap', float, 'Fraction of a window shared with the next.', 0.0, 0.95),
     _P('min_events', int, 'Fewest events in a usable window.', 10, 1e8, runtime=True),
+    _P('max_window_events', int, 'A window with more events is thinned evenly to this many '
+       'before anything else (a large sensor\'s windows then cost what a DAVIS346\'s do); '
+       '0 = every event.', 0, 1e9, runtime=True),
     _P('corner_window_fraction', float, 'Central fraction of the window whose events make '
        'the IWE corners are found on (less blur from acceleration).', 0.1, 1.0, runtime=True),
     _P('objective', str, 'Contrast objective of the motion fit.', choices=('r1', 'variance'),
@@ -267,6 +270,7 @@ class Ibec3Config:
     window_s: float
     window_overlap: float
     min_events: int
+    max_window_events: int
     corner_window_fraction: float
     objective: str
     r1_epsilon: float

@@ -69,10 +69,10 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_HOME', 'ROS_LOG_DIR')})
     started = time.monotonic()
 
-    from .cli import simulate_to_bag
+    from .sim.bags import simulate_to_bag
     from .core.camera import ray_error
     from .core.camera_info import read_camera_info
-    from .core.simulator import preset
+    from .sim import preset
 
     import hashlib
     spec_key = hashlib.sha1(repr(preset(args.preset, duration_s=args.seconds, seed=args.seed))
@@ -90,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f'      {pct}%', flush=True)
         # As a DAVIS346 through libcaer_driver: event_camera_msgs/EventPacket, libcaer_cmp.
         simulate_to_bag(bag, preset=args.preset, seconds=args.seconds, seed=args.seed,
-                        msgtype='packet', encoding='libcaer_cmp', topic='/event_camera/events',
+                        sensor='ideal', msgtype='packet', encoding='libcaer_cmp',
+                        topic='/event_camera/events', storage='sqlite3', rate_hz=30.0,
                         overwrite=True, progress=progress)
     else:
         print(f'[1/4] using the cached recording {bag}', flush=True)

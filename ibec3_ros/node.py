@@ -32,9 +32,9 @@ from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
 from .config import PARAMETERS, Ibec3Config, load_defaults
-from .core.allocator import keep_freed_memory
+from .runtime import keep_freed_memory
 from .core.camera_info import resolve_url
-from .core.draw import draw_window
+from .draw import draw_window
 from .core.iwe import normalize_to_uint8
 from .errors import CameraInfoError, ConfigError
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET

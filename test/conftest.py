@@ -164,7 +164,7 @@ SIM_SECONDS = 8.0
 @pytest.fixture(scope='session')
 def sim_recording():
     """An 8 s simulated DAVIS346 recording of the paper's lens (one per test session)."""
-    from ibec3_ros.core.simulator import preset, simulate
+    from ibec3_ros.sim import preset, simulate
     return simulate(preset('davis346_paper', duration_s=SIM_SECONDS, seed=3))
 
 
@@ -227,7 +227,7 @@ def centre_only_views(camera, n=25, noise=0.15, seed=0):
     import numpy as np
 
     from ibec3_ros.core.corners import object_points
-    from ibec3_ros.core.simulator import rotation_matrix
+    from ibec3_ros.sim import rotation_matrix
     rng = np.random.default_rng(seed)
     obj = object_points(8, 6, 0.03)
     views = []

@@ -59,7 +59,7 @@ def test_thresholds_follow_the_sensor():
 
 def test_a_sparse_stream_is_told_which_window_would_hold_enough():
     from ibec3_ros.core import CalibrationSession, iter_windows
-    from ibec3_ros.core.simulator import preset, simulate
+    from ibec3_ros.sim import preset, simulate
     from ibec3_ros.results import session_hints
     events = simulate(preset('davis346_paper', duration_s=1.0, seed=2)).events
     keep = np.arange(len(events)) % 400 == 0            # a very sparse stream

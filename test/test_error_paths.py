@@ -338,7 +338,7 @@ def test_an_estimate_that_fails_leaves_none(monkeypatch):
 
 
 def test_an_unknown_simulation_preset():
-    from ibec3_ros.core.simulator import preset
+    from ibec3_ros.sim import preset
     with pytest.raises(ValueError, match='unknown simulation preset'):
         preset('davis999')
 

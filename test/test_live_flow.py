@@ -23,7 +23,7 @@ def waved_bag(tmp_path_factory):
     """14 s of hand-waving in front of a DAVIS346, as the libcaer driver records it: a
     person who keeps the board near the middle and tilts it little, so that the bars stay
     short of full (about 27 views; the default waving fills them within 14 s)."""
-    from ibec3_ros.core.simulator import MotionSpec, preset, simulate
+    from ibec3_ros.sim import MotionSpec, preset, simulate
     from ibec3_ros.io.bag import write_event_bag
     from ibec3_ros.io.cdr import EVENT_PACKET
     motion = MotionSpec(sweep=0.45, distance_m=(0.45, 0.6), tilt_deg=18.0)

@@ -9,7 +9,6 @@ One module per stage of the IBEC3 pipeline (paper Fig. 2):
 - :mod:`.views` and :mod:`.calibration`: view selection and OpenCV calibration;
 - :mod:`.camera_info`: the camera_info YAML;
 - :mod:`.camera`: camera models and the ray error metric;
-- :mod:`.simulator`: synthetic event data with ground truth;
 - :mod:`.pipeline`: all stages on one window, and a calibration session.
 """
 

@@ -17,11 +17,12 @@ terms held at zero (k3, then k2 as well; fisheye k4, then k3, k2). A candidate m
 (turn back: two rays for one pixel, an undistortion no one can use) only where no view
 ever reached: outside the region the views' corners covered plus a margin of half a
 corner spacing (:func:`covered_region`). Among those, each is judged by its error on views
-held out of its fit (k-fold), and the simplest whose held-out error is within one
-standard error of the best is kept: more terms must earn their place on data they were
-not fitted to. Real lenses' free-k3 fits often turn back in the outermost image corners
-where no board was; that is allowed, and said (:class:`ImageSupport`: covered,
-extrapolated and folding shares of the image).
+held out of its fit (k-fold) and by the significance of its terms: a term is held at
+zero only when its fitted value is within two standard deviations of zero and holding
+it does not make the held-out error worse (:func:`select_model`). Real lenses' free-k3
+fits often turn back in the outermost image corners where no board was; that is
+allowed, and said (:class:`ImageSupport`: covered, extrapolated and folding shares of
+the image).
 """
 
 from __future__ import annotations
@@ -617,10 +618,11 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
     fit : tuple
         The fit with only ``fixed`` held (as :func:`_calibrate_once` returns it).
     selection : {'held_out', 'valid'}
-        'held_out': among the candidates that do not fold on the covered region plus one
-        corner spacing, the simplest within one standard error of the lowest held-out
-        error (k-fold over views). 'valid': the one with the most terms that does not
-        fold there (no held-out fits: for interim estimates).
+        'held_out': among the candidates that do not fold on the covered region plus half
+        a corner spacing, the one whose terms the data support (:func:`_supported_terms`:
+        significant values, or a held-out error that holding them at zero makes worse).
+        'valid': the one with the most terms that does not fold there (no held-out fits:
+        for interim estimates).
     folds : int
         Folds of the held-out error.
 
@@ -659,9 +661,9 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
         for k in admissible:
             held[k] = _held_out_squares(object_points, image_points, image_size, model,
                                         options[k][1], folds, options[k][0][0])
-        best = _one_standard_error(held, admissible, [_n_free(model, o[1]) for o in options],
-                                   [1.0 - o[0][0].valid_fraction(SUPPORT_STEP_PX)
-                                    for o in options])
+        best = _supported_terms(options, held, admissible, model,
+                                [1.0 - o[0][0].valid_fraction(SUPPORT_STEP_PX)
+                                 for o in options])
     candidates = tuple(
         ModelCandidate(o[1], float(o[0][1]), float(np.sqrt(np.mean(held[k]))),
                        bool(folding[k] > _MAX_FOLD_IN_COVERED), k == best)
@@ -669,27 +671,55 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
     return options[best], candidates
 
 
-def _one_standard_error(held: list[np.ndarray], admissible: list[int], n_free: list[int],
-                        folding: list[float]) -> int:
+def _coefficient(camera: CameraModel, name: str) -> float:
+    """A distortion coefficient of ``camera`` by name (k1.., p1, p2)."""
+    if camera.model == 'equidistant':
+        return float(camera.D[int(name[1]) - 1])
+    return float(camera.D[_PINHOLE_STD_NAMES.index(name) - 4])
+
+
+def _paired_excess(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean of a - b (per-view held-out squared errors) and its standard error."""
+    diff = a - b
+    se = float(np.std(diff, ddof=1) / np.sqrt(diff.size)) if diff.size > 1 else 0.0
+    return float(np.mean(diff)), se
+
+
+def _supported_terms(options: list, held: list[np.ndarray], admissible: list[int],
+                     model: str, folding: list[float]) -> int:
     """Index of the candidate to keep among ``admissible`` ones.
 
-    Those whose mean held-out squared error is within one standard error of the lowest
-    are as good as the data can tell (the standard error is that of the per-view
-    differences to the lowest: the views are the same for every candidate, so the
-    comparison is paired). Of these, a model that folds on more of the image (the share
-    ``folding``) than another one does by over 1 % of the image is certainly wrong
-    there, where the other may be right, and is passed over; the simplest of the rest
-    is kept."""
+    From the most terms down, a candidate's highest terms are dropped (the next
+    candidate, which holds them at zero, is taken) only while the data do not support
+    them: their fitted values are within two standard deviations of zero, and the
+    simpler model's error on held-out views is not worse by more than one standard
+    error of the per-view differences (the views are the same for every candidate, so
+    the comparison is paired). A term can matter for the intrinsics while it hardly
+    changes the held-out error (a k3 of -0.04 costs 0.00006 px there and 0.2 % of focal
+    length when it is held at zero), so both must agree. Then a model that folds on over
+    1 % more of the image than a less folding candidate as good on held-out views is
+    certainly wrong there, where the other may be right, and gives way to it.
+    """
     finite = [k for k in admissible if np.all(np.isfinite(held[k]))]
     if not finite:
         return admissible[0]
-    lowest = min(finite, key=lambda k: float(np.mean(held[k])))
-    within = []
-    for k in finite:
-        diff = held[k] - held[lowest]
-        se = float(np.std(diff, ddof=1) / np.sqrt(diff.size)) if diff.size > 1 else 0.0
-        if float(np.mean(diff)) <= se:
-            within.append(k)
-    least_folding = min(folding[k] for k in within)
-    within = [k for k in within if folding[k] <= least_folding + _FOLD_TOLERANCE]
-    return min(within, key=lambda k: (n_free[k], float(np.mean(held[k]))))
+    order = sorted(finite, key=lambda k: -_n_free(model, options[k][1]))
+    chosen = order[0]
+    for simpler in order[1:]:
+        fit, fixed = options[chosen]
+        dropped = set(options[simpler][1]) - set(fixed)
+        std = fit[3]
+        significant = any(name not in std or abs(_coefficient(fit[0], name)) > 2 * std[name]
+                          for name in dropped)
+        excess, se = _paired_excess(held[simpler], held[chosen])
+        if significant or excess > se:
+            break
+        chosen = simpler
+    least = min(folding[k] for k in finite)
+    if folding[chosen] > least + _FOLD_TOLERANCE:
+        as_good = [k for k in finite if folding[k] <= least + _FOLD_TOLERANCE and
+                   _paired_excess(held[k], held[chosen])[0] <= _paired_excess(
+                       held[k], held[chosen])[1]]
+        if as_good:
+            chosen = max(as_good, key=lambda k: _n_free(model, options[k][1]))
+    return chosen

@@ -201,6 +201,10 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     """
     n = len(window.events)
     config = config.for_sensor(window.events.width, window.events.height)
+    if config.max_window_events and n > config.max_window_events:
+        # Every k-th event: the IWE keeps its shape, with fewer votes per edge.
+        stride = -(-n // config.max_window_events)
+        window = replace(window, events=window.events.select(slice(None, None, stride)))
     flicker = FlickerFilter(None)
     timings: dict[str, float] = {}
     if n >= config.min_events and config.flicker_filter == 'auto':

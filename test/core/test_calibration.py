@@ -10,7 +10,7 @@ from ibec3_ros.core.camera import CameraModel, ray_error
 from ibec3_ros.core.camera_info import (CameraInfo, from_yaml, read_camera_info, to_yaml,
                                         write_camera_info)
 from ibec3_ros.core.corners import object_points
-from ibec3_ros.core.simulator import rotation_matrix
+from ibec3_ros.sim import rotation_matrix
 from ibec3_ros.errors import CalibrationError, CameraInfoError
 
 CAMERAS = {

@@ -1,10 +1,12 @@
 """Camera models against OpenCV, the ray error metric, and the simulator."""
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
 
-from ibec3_ros.core import simulator as S
+from ibec3_ros import sim as S
 from ibec3_ros.core.camera import CameraModel, ray_error
 from ibec3_ros.core.quality import measure_quality
 
@@ -75,7 +77,7 @@ def test_sharp_iwe_has_narrow_lines_and_noise_does_not_matter_to_the_measure():
 def test_sensor_presets_reproduce_a_real_davis346():
     """indoor: ON thresholds above OFF ones give the real DAVIS346 recording's 37 % ON
     events; ideal stays symmetric."""
-    from ibec3_ros.core.simulator import preset, simulate
+    from ibec3_ros.sim import preset, simulate
     shares = {}
     for sensor in ('ideal', 'indoor'):
         events = simulate(preset('davis346_paper', sensor=sensor, duration_s=0.6, seed=4)).events
@@ -92,8 +94,8 @@ def test_photoreceptor_lag_grows_in_the_dark():
     events come later than an ideal pixel's, and later still in dim light."""
     from dataclasses import replace as dc_replace
 
-    from ibec3_ros.core.simulator import (SENSOR_PRESETS, LinearTrajectory, preset,
-                                          rotation_matrix, simulate)
+    from ibec3_ros.sim import (SENSOR_PRESETS, LinearTrajectory, preset, rotation_matrix,
+                               simulate)
     quiet = dict(noise_rate_hz=0.0, hot_pixels=0, refractory_s=0.0)
 
     def first_times(**sensor):
@@ -117,7 +119,7 @@ def test_photoreceptor_lag_grows_in_the_dark():
 def test_readout_limit_and_jitter():
     from dataclasses import replace as dc_replace
 
-    from ibec3_ros.core.simulator import SENSOR_PRESETS, preset, simulate
+    from ibec3_ros.sim import SENSOR_PRESETS, preset, simulate
     spec = preset('davis346_paper', duration_s=0.3, seed=5)
     limited = dc_replace(spec, sensor=dc_replace(SENSOR_PRESETS['ideal'], max_rate_eps=2e6,
                                                  jitter_s=1e-4))
@@ -133,7 +135,7 @@ def test_a_hand_holds_the_board():
     the card, moving with it; inner corners away from the thumb stay as they were."""
     from dataclasses import replace as dc_replace
 
-    from ibec3_ros.core.simulator import Trajectory, preset, render_intensity
+    from ibec3_ros.sim import Trajectory, preset, render_intensity
     held = preset('davis346_paper', sensor='indoor', duration_s=1.0, seed=1)
     assert held.board.hand
     bare = dc_replace(held, board=dc_replace(held.board, hand=False))
@@ -158,7 +160,7 @@ def test_people_walk_past_behind_the_board():
     elsewhere."""
     from dataclasses import replace as dc_replace
 
-    from ibec3_ros.core.simulator import PasserBy, preset, simulate
+    from ibec3_ros.sim import PasserBy, preset, simulate
     busy = preset('davis346_paper', sensor='busy', duration_s=16.0, seed=3)
     assert len(busy.passers_by) == 3 and busy.sensor == preset(
         'davis346_paper', sensor='indoor').sensor
@@ -189,7 +191,7 @@ def test_people_walk_past_behind_the_board():
 def test_the_board_hides_the_people_behind_it():
     from dataclasses import replace as dc_replace
 
-    from ibec3_ros.core.simulator import PasserBy, Trajectory, preset, render_intensity
+    from ibec3_ros.sim import PasserBy, Trajectory, preset, render_intensity
     plain = preset('davis346_paper', duration_s=1.0, seed=6)
     traj = Trajectory(plain, np.random.default_rng(6))
     R, T = traj.pose(0.25)
@@ -217,7 +219,7 @@ def test_a_person_the_colour_of_the_background_changes_no_event():
     rendering made them (each pixel is rendered once per step)."""
     from dataclasses import replace as dc_replace
 
-    from ibec3_ros.core.simulator import PasserBy, Trajectory, preset, simulate
+    from ibec3_ros.sim import PasserBy, Trajectory, preset, simulate
     plain = preset('davis346_paper', duration_s=0.5, seed=6)
     middle = Trajectory(plain, np.random.default_rng(6)).project_corners(0.25)[:, 0].mean()
     # Over the board for most of the half second (its left side at `middle` at 0.25 s).
@@ -277,7 +279,7 @@ def test_camera_scene_sizes_the_board_to_the_image():
                                               [width_m / 2, 0, distance]]))
             assert (edges[1, 0] - edges[0, 0]) / cam.width == pytest.approx(share, rel=0.02)
     indoor = S.camera_scene(CAMERAS[0], sensor='indoor')
-    assert indoor.board.hand and indoor.sensor == S.replace(
+    assert indoor.board.hand and indoor.sensor == replace(
         S.SENSOR_PRESETS['indoor'], background=indoor.sensor.background)
 
 

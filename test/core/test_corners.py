@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ibec3_ros.core import simulator as S
+from ibec3_ros import sim as S
 from ibec3_ros.core.camera import CameraModel
 from ibec3_ros.core.corners import order_grid, detect_board, object_points, warn_if_square
 from ibec3_ros.core.iwe import compute_iwe

@@ -11,7 +11,7 @@ from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.events import EventBatch, EventWindow, iter_windows
 from ibec3_ros.core.flicker import find_flicker, phase_notch
 from ibec3_ros.core.pipeline import CalibrationSession, process_window
-from ibec3_ros.core.simulator import SENSOR_PRESETS, _flicker_events, pixel_thresholds
+from ibec3_ros.sim.sensor import SENSOR_PRESETS, _flicker_events, pixel_thresholds
 
 SHAPE = (260, 346)
 

@@ -10,7 +10,7 @@ from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.events import (BURST_SPACING_FACTOR, EventBatch, find_bursts,
                                    iter_windows, leading_events)
 from ibec3_ros.core.pipeline import MIN_BURST_SPREAD_PX, process_window
-from ibec3_ros.core.simulator import preset, simulate
+from ibec3_ros.sim import preset, simulate
 
 
 def plain_leading(x, y, t, p, gap):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ibec3_ros.core import simulator as S
+from ibec3_ros import sim as S
 from ibec3_ros.core.camera import CameraModel
 from ibec3_ros.core.iwe import accumulate, compute_iwe
 from ibec3_ros.config import Ibec3Config

@@ -39,7 +39,7 @@ import atexit
 import numpy as np
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core import CalibrationSession
-from ibec3_ros.core.simulator import Trajectory, preset
+from ibec3_ros.sim import Trajectory, preset
 from ibec3_ros.core.views import View
 spec = preset('davis346_paper', duration_s=8.0, seed=1)
 traj = Trajectory(spec, np.random.default_rng(1))

@@ -8,7 +8,7 @@ import numpy as np
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core import iter_windows, process_window
 from ibec3_ros.core.iwe import balanced_polarity
-from ibec3_ros.core.simulator import SensorSpec, preset, simulate
+from ibec3_ros.sim import SensorSpec, preset, simulate
 
 
 def test_weights_balance_the_polarities():

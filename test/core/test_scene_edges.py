@@ -7,7 +7,7 @@ import numpy as np
 
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core import CalibrationSession, iter_windows
-from ibec3_ros.core.simulator import preset, simulate
+from ibec3_ros.sim import preset, simulate
 
 
 def test_a_board_leaving_the_image():

@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .iwe import normalize_to_uint8
-from .views import Coverage
+from .core.iwe import normalize_to_uint8
+from .core.views import Coverage
 
 __all__ = ['draw_window', 'draw_coverage', 'display_scale']
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ibec3_ros.core.draw import display_scale, draw_window
+from ibec3_ros.draw import display_scale, draw_window
 from ibec3_ros.core.views import Coverage
 
 

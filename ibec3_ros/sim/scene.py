@@ -1,0 +1,123 @@
+"""The scene of a simulated recording: a printed checkerboard on a card, the hand that
+holds it, and people walking past far behind it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.camera import CameraModel
+
+__all__ = ['BoardSpec', 'PasserBy', 'passers_by', 'board_object_points']
+
+
+@dataclass(frozen=True)
+class BoardSpec:
+    """A printed checkerboard.
+
+    Attributes
+    ----------
+    cols, rows : int
+        Inner corners per row and per column (OpenCV's pattern size is (cols, rows)).
+    square_size_m : float
+        Side of one square in metres.
+    margin_m : float
+        White border around the squares, metres.
+    black, white : float
+        Reflectances of the black squares and of the paper, in (0, 1].
+    hand : bool
+        A hand holds the card by its left edge: the thumb lies over the margin and part
+        of the outer column of squares, palm and arm reach out of the card (skin
+        reflectance 0.45; they move with the board).
+    """
+
+    cols: int = 8
+    rows: int = 6
+    square_size_m: float = 0.03
+    margin_m: float = 0.025
+    black: float = 0.12
+    white: float = 0.80
+    hand: bool = False
+
+
+_SKIN = 0.45
+_ARM_M = 0.15          # how far palm and arm reach out of the card, metres
+
+
+def _hand_boxes(board: BoardSpec) -> list[tuple[float, float, float, float]]:
+    """(u0, u1, v0, v1) boxes of the thumb and of palm and arm, board coordinates."""
+    s, m = board.square_size_m, board.margin_m
+    edge = -s - m
+    middle = 0.5 * (board.rows - 1) * s
+    return [(edge - 0.005, edge + m + 0.6 * s, middle - 0.011, middle + 0.011),
+            (edge - _ARM_M, edge, middle - 0.045, middle + 0.045)]
+
+
+@dataclass(frozen=True)
+class PasserBy:
+    """A person walking past far behind the board: a dark silhouette (torso and head)
+    crossing the image from one side to the other, hidden where the board is in front.
+
+    At a few metres behind the board, the silhouette is drawn in image coordinates
+    (its own perspective and the lens's distortion of it do not matter to a calibration).
+
+    Attributes
+    ----------
+    enter_s : float
+        When its leading side reaches the image border, seconds.
+    speed_px_s : float
+        Horizontal image speed, px/s; positive walks left to right.
+    width_px : float
+        Width of the torso (shoulders), pixels; the head is 0.45 of it.
+    reflectance : float
+        Of the clothes and hair (dark: 0.08-0.15).
+    """
+
+    enter_s: float
+    speed_px_s: float
+    width_px: float
+    reflectance: float = 0.10
+
+    def boxes(self, t: float, width: int, height: int
+              ) -> list[tuple[float, float, float, float]]:
+        """(x0, x1, y0, y1) pixel boxes of torso and head at time ``t`` (seconds)."""
+        start = -self.width_px if self.speed_px_s > 0 else float(width)
+        left = start + self.speed_px_s * (t - self.enter_s)
+        head = 0.45 * self.width_px
+        middle = left + 0.5 * self.width_px
+        return [(left, left + self.width_px, 0.36 * height, height + 1.0),
+                (middle - 0.5 * head, middle + 0.5 * head, 0.12 * height, 0.34 * height)]
+
+
+def passers_by(camera: CameraModel, duration_s: float, seed: int, *,
+               every_s: float = 5.0) -> tuple[PasserBy, ...]:
+    """People walking past 2-4 m behind the board, one every ``every_s`` on average
+    (their entries jittered), at 0.8-1.6 m/s in either direction, 0.45 m shoulders:
+    image speeds and widths follow from the camera's focal length."""
+    rng = np.random.default_rng([seed, 0x9A55])
+    count = max(1, int(round(duration_s / every_s)))
+    out = []
+    for k in range(count):
+        distance_m = rng.uniform(2.0, 4.0)
+        speed_px_s = rng.uniform(0.8, 1.6) * camera.fx / distance_m * rng.choice([-1, 1])
+        enter_s = (k + rng.uniform(0.0, 0.8)) * duration_s / count
+        out.append(PasserBy(float(enter_s), float(speed_px_s),
+                            float(0.45 * camera.fx / distance_m),
+                            float(rng.uniform(0.08, 0.15))))
+    return tuple(out)
+
+
+def board_object_points(board: BoardSpec) -> np.ndarray:
+    """Inner corners of the board in its own frame, row-major, metres.
+
+    Returns
+    -------
+    (rows * cols, 3) float64 ndarray
+        (i * square, j * square, 0) for row j, column i.
+    """
+    j, i = np.mgrid[0:board.rows, 0:board.cols]
+    pts = np.zeros((board.rows * board.cols, 3))
+    pts[:, 0] = i.ravel() * board.square_size_m
+    pts[:, 1] = j.ravel() * board.square_size_m
+    return pts
