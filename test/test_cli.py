@@ -175,8 +175,8 @@ def test_every_rejection_reason_has_a_hint():
     from ibec3_ros.core.quality import REJECTION_REASONS, rejection_hints
     assert set(REJECTION_HINTS) == set(REJECTION_REASONS)
     assert rejection_hints({'slow_motion': 218, 'blurry': 3, 'no_lattice': 40}) == [
-        '218 windows too slow: move the board faster, or use --target-motion flashing for a '
-        'static screen',
+        '218 windows too slow: move the board faster, or set target_motion to flashing for a '
+        'static screen (--target-motion flashing)',
         f'40 windows {REJECTION_HINTS["no_lattice"]}']
     assert rejection_hints({'blurry': 1, 'slow_motion': 0}) == [
         f'1 window {REJECTION_HINTS["blurry"]}']

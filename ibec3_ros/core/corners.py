@@ -44,6 +44,7 @@ from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
 from .camera import CameraModel
+from .quality import Verdict
 
 __all__ = [
     'CornerParams', 'BoardDetection', 'DetectionResult', 'detect_board', 'object_points',
@@ -795,21 +796,21 @@ def detect_board(
     cands = _candidates(smooth, params.candidates_factor * n_corners, params.quality_level,
                         params.min_distance_px, params.response_smoothing_px)
     if cands.shape[0] < 0.8 * n_corners:
-        return DetectionResult(None, 'too_few_candidates', cands + offset)
+        return DetectionResult(None, Verdict.too_few_candidates, cands + offset)
     tree = cKDTree(cands)
 
     def fail(reason: str) -> DetectionResult:
         return DetectionResult(None, reason, cands + offset)
     vectors = _lattice_vectors(cands, tree)
     if vectors is None:
-        return fail('no_lattice')
+        return fail(Verdict.no_lattice)
     a, b = vectors
     assigned = _grow_lattice(cands, tree, a, b, enough=n_corners)
     if len(assigned) < 0.7 * n_corners:
-        return fail('no_lattice')
+        return fail(Verdict.no_lattice)
     lattice_spacing = float(min(np.hypot(*a), np.hypot(*b)))
     if lattice_spacing < params.min_spacing_px:
-        return fail('board_too_small')
+        return fail(Verdict.board_too_small)
     radius = params.symmetry_radius_fraction * lattice_spacing
     keys = list(assigned.keys())
     refined_cands, symmetry = refine_corners(smooth, cands[[assigned[k] for k in keys]], radius,
@@ -818,7 +819,7 @@ def detect_board(
     scores = {k: float(s) if s > params.min_symmetry else 0.0 for k, s in zip(keys, symmetry)}
     window = _select_window(assigned, scores, cols, rows)
     if window is None:
-        return fail('board_not_found')
+        return fail(Verdict.board_not_found)
     i0, j0, transposed = window
     ni, nj = (rows, cols) if transposed else (cols, rows)
     # Initial grid: homography from lattice coordinates of the X-junctions in the window
@@ -829,12 +830,12 @@ def detect_board(
             src.append(key)
             dst.append(p)
     if len(src) < max(4, 0.5 * n_corners):
-        return fail('board_not_found')
+        return fail(Verdict.board_not_found)
     # In full-image coordinates: the lens's curvature is radial about the image centre.
     model = fit_curved_grid(np.array(src, float), np.array(dst, float) + offset,
                             (full_w, full_h))
     if model is None:
-        return fail('board_not_found')
+        return fail(Verdict.board_not_found)
     r_idx, c_idx = np.mgrid[0:rows, 0:cols]
     if transposed:
         lattice = np.stack([i0 + r_idx, j0 + c_idx], -1)
@@ -844,11 +845,11 @@ def detect_board(
     grid = grid - offset
     spacing, _, _ = spacing_stats(grid)
     if not np.isfinite(spacing) or spacing < params.min_spacing_px:
-        return fail('board_too_small')
+        return fail(Verdict.board_too_small)
     # Grid model and snapping (paper), against the refined X-junction candidates.
     good = symmetry > params.min_symmetry
     if good.sum() < 4:
-        return fail('board_not_found')
+        return fail(Verdict.board_not_found)
     snap_cands = refined_cands[good]
     snap_tree = cKDTree(snap_cands)
     max_snap = params.max_snap_fraction * spacing
@@ -856,23 +857,23 @@ def detect_board(
     grid, snapped = _snap(grid, snap_cands, snap_tree, max_snap)
     snapped_fraction = float(snapped.mean())
     if snapped_fraction < params.min_snapped_fraction:
-        return fail('grid_incomplete')
+        return fail(Verdict.grid_incomplete)
     margin = 1 + radius
     whole = grid + offset
     inside = ((whole[..., 0] >= margin) & (whole[..., 0] <= full_w - 1 - margin)
               & (whole[..., 1] >= margin) & (whole[..., 1] <= full_h - 1 - margin))
     if not inside.all():
-        return fail('grid_incomplete')
+        return fail(Verdict.grid_incomplete)
     spacing, spacing_cv, mean_cos = spacing_stats(grid, params.detrend_spacing)
     if spacing_cv > params.tau_spacing:
-        return fail('spacing_irregular')
+        return fail(Verdict.spacing_irregular)
     if mean_cos > params.tau_orthogonality:
-        return fail('not_orthogonal')
+        return fail(Verdict.not_orthogonal)
     radius = params.symmetry_radius_fraction * spacing
     refined, symmetry = refine_corners(smooth, grid.reshape(-1, 2), radius)
     refined = refined.reshape(rows, cols, 2)
     if np.any(symmetry < params.min_symmetry):
-        return fail('grid_incomplete')
+        return fail(Verdict.grid_incomplete)
     refined = refined + offset
     # With a calibration, undistorted corners must be one homography; without one, one
     # radial term may bend it (a strong lens), and twice the tolerance is allowed.
@@ -883,7 +884,7 @@ def detect_board(
         residual = curved_grid_residual(refined, (full_w, full_h))
         limit = 2 * params.max_homography_residual * spacing
     if residual > limit:
-        return fail('homography_inconsistent')
+        return fail(Verdict.homography_inconsistent)
     ordered = order_grid(refined)
     col_dir = np.mean(ordered[:, 1:] - ordered[:, :-1], axis=(0, 1))
     row_dir = np.mean(ordered[1:] - ordered[:-1], axis=(0, 1))

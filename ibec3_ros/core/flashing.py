@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .quality import Verdict
 from .corners import (BoardDetection, homography_residual, order_grid, refine_corners,
                       spacing_stats)
 
@@ -211,7 +212,7 @@ def detect_flashing_board(counts: np.ndarray, cols: int, rows: int, *,
     found, corners = cv2.findChessboardCornersSB(
         big, (cols, rows), flags=SB_FLAGS)
     if not found or corners is None:
-        return FlashDetection(None, 'board_not_found', float('nan'), picture)
+        return FlashDetection(None, Verdict.board_not_found, float('nan'), picture)
     # Pixel centres: pixel k of the original covers [k - 0.5, k + 0.5).
     pts = (corners.reshape(-1, 2).astype(np.float64) + 0.5) / up - 0.5
     grid = pts.reshape(rows, cols, 2)
@@ -226,7 +227,7 @@ def detect_flashing_board(counts: np.ndarray, cols: int, rows: int, *,
         grid = pts.reshape(rows, cols, 2)
     contrast = _square_contrast(counts, grid)
     if contrast < min_contrast:
-        return FlashDetection(None, 'low_flash_contrast', contrast, picture)
+        return FlashDetection(None, Verdict.low_flash_contrast, contrast, picture)
     ordered = order_grid(grid)
     col_dir = np.mean(ordered[:, 1:] - ordered[:, :-1], axis=(0, 1))
     row_dir = np.mean(ordered[1:] - ordered[:-1], axis=(0, 1))

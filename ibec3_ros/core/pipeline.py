@@ -33,9 +33,9 @@ from .flicker import FlickerFilter, find_flicker
 from .iwe import balanced_polarity, compute_iwe, normalize_to_uint8
 from .motion import (MotionFit, MotionParams, acceleration_shift_px, fit_acceleration,
                      fit_velocity)
-from .quality import WindowQuality, measure_quality, motion_axis_angle_deg
+from .quality import Verdict, WindowQuality, measure_quality, motion_axis_angle_deg
 from .refine import refine_view
-from .views import Coverage, ViewDatabase
+from .views import Coverage, ViewDatabase, ViewOutcome
 
 __all__ = ['WindowResult', 'MotionSample', 'process_window', 'CalibrationSession', 'corner_params',
            'motion_params', 'view_database']
@@ -141,8 +141,9 @@ def view_database(config: Ibec3Config, width: int, height: int) -> ViewDatabase:
 
 # Verdicts of the lattice and sharpness stages a window is tried again for on its leading
 # events (see process_window).
-RETRY_REASONS = frozenset({'blurry', 'too_few_candidates', 'no_lattice', 'grid_incomplete',
-                           'spacing_irregular', 'homography_inconsistent'})
+RETRY_REASONS = frozenset({Verdict.blurry, Verdict.too_few_candidates, Verdict.no_lattice,
+                           Verdict.grid_incomplete, Verdict.spacing_irregular,
+                           Verdict.homography_inconsistent})
 # Bursts that trail their edge by less than this (pixels) leave the leading events nothing
 # to sharpen. An ideal pixel's burst lasts while the edge crosses it (simulated DAVIS346:
 # 0.56-0.65 px, 10th-90th percentile of windows); a lit room's photoreceptor lag spreads
@@ -201,6 +202,7 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     """
     n = len(window.events)
     config = config.for_sensor(window.events.width, window.events.height)
+    stride = 1
     if config.max_window_events and n > config.max_window_events:
         # Every k-th event: the IWE keeps its shape, with fewer votes per edge.
         stride = -(-n // config.max_window_events)
@@ -231,7 +233,7 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
                 result = replace(retry, leading_events=True)
         timings['retry'] = 1e3 * (time.perf_counter() - t0)
     return replace(result, n_events=n, flicker_hz=flicker.frequency_hz, burst_spread_px=spread,
-                   flicker_removed=flicker.removed,
+                   flicker_removed=flicker.removed * stride,   # of the events received
                    timings_ms={**timings, **result.timings_ms})
 
 
@@ -248,17 +250,17 @@ def _process_stages(window: EventWindow, config: Ibec3Config,
     n = len(window.events)
     if n < config.min_events:
         return WindowResult(window.index, window.t_ref_ns, n, None, None, None,
-                            'too_few_events', None, None, {}, None, window.t_ref,
+                            Verdict.too_few_events, None, None, {}, None, window.t_ref,
                             target='flashing' if config.target_motion == 'flashing' else
                             'moving')
     if config.target_motion == 'flashing':
         return _process_flashing(window, config)
     result = _process_moving(window, config, previous_velocity_px_s, previous_sharp, camera)
-    still = result.reason in ('slow_motion', 'no_motion_gain')
+    still = result.reason in (Verdict.slow_motion, Verdict.no_motion_gain)
     if config.target_motion == 'auto' and not result.accepted and (still or not flickering):
         flashing = _process_flashing(window, config)
         timings = {**result.timings_ms, **flashing.timings_ms}
-        if flashing.accepted or (still and flashing.reason != 'not_flashing'):
+        if flashing.accepted or (still and flashing.reason != Verdict.not_flashing):
             return replace(flashing, motion=result.motion, timings_ms=timings)
         return replace(result, timings_ms=timings)
     return result
@@ -279,7 +281,7 @@ def _process_flashing(window: EventWindow, config: Ibec3Config) -> WindowResult:
 
     period = flash_period(ev.t, window.t_start, window.t_end)
     if not period.periodic:
-        return done('not_flashing', period)
+        return done(Verdict.not_flashing, period)
     span = window.t_end - window.t_start
     # Whole periods only: the refresh sweeps down the screen, so part of a period shows
     # part of the board. A period estimate a hair too long must not lose one of them.
@@ -289,7 +291,7 @@ def _process_flashing(window: EventWindow, config: Ibec3Config) -> WindowResult:
     found = detect_flashing_board(counts, config.board_cols, config.board_rows,
                                   min_contrast=config.flash_min_contrast)
     return done(found.reason, period, counts, found.detection,
-                None if found.reason == 'board_not_found' else found.contrast)
+                None if found.reason == Verdict.board_not_found else found.contrast)
 
 
 def _process_moving(window: EventWindow, config: Ibec3Config,
@@ -328,14 +330,14 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
     t2 = time.perf_counter()
     timings['iwe'] = 1e3 * (t2 - t1)
     if motion.speed_px_s < config.min_speed_px_s:
-        return done('slow_motion', motion, iwe=iwe)
+        return done(Verdict.slow_motion, motion, iwe=iwe)
     if motion.gain < config.min_motion_gain:
-        return done('no_motion_gain', motion, iwe=iwe)
+        return done(Verdict.no_motion_gain, motion, iwe=iwe)
     quality = measure_quality(iwe)
     t3 = time.perf_counter()
     timings['quality'] = 1e3 * (t3 - t2)
     if quality.edge_width_px > config.max_edge_width_px:
-        return done('blurry', motion, quality, iwe=iwe)
+        return done(Verdict.blurry, motion, quality, iwe=iwe)
     result = detect_board(iwe, cols=config.board_cols, rows=config.board_rows,
                           params=corner_params(config), camera=camera)
     t4 = time.perf_counter()
@@ -348,12 +350,12 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
                                        previous_sharp)
         timings['acceleration'] = 1e3 * (time.perf_counter() - t4)
         if shorter is None:
-            return done('accelerating', motion, quality, det, iwe)
+            return done(Verdict.accelerating, motion, quality, det, iwe)
         if shorter is not True:
             det, corner_events, iwe = shorter
     angle = motion_axis_angle_deg(motion.velocity_px_s, det.col_direction, det.row_direction)
     if angle < config.max_axis_angle_deg:
-        return done('motion_along_board_axis', motion, quality, det, iwe, angle)
+        return done(Verdict.motion_along_board_axis, motion, quality, det, iwe, angle)
     return done(None, motion, quality, det, iwe, angle)
 
 
@@ -552,10 +554,10 @@ class CalibrationSession:
                 self.stats.rejections[result.reason] += 1
             if generation is not None and generation != self._generation:
                 return   # reset meanwhile: this window belongs to the old run
-            if result.motion is not None and result.reason not in ('no_motion_gain',):
+            if result.motion is not None and result.reason not in (Verdict.no_motion_gain,):
                 self._previous_velocity = result.motion.velocity_px_s
             if (result.motion is not None and result.quality is not None
-                    and result.reason != 'blurry' and not result.leading_events):
+                    and result.reason != Verdict.blurry and not result.leading_events):
                 self._previous_sharp = MotionSample(result.motion.velocity_px_s,
                                                     result.t_ref_ns)
             if result.reason is not None:
@@ -574,11 +576,11 @@ class CalibrationSession:
                     t_ref_ns=result.t_ref_ns, window_index=result.index,
                     image=normalize_to_uint8(result.iwe), events=result.corner_events,
                     velocity_px_s=result.motion.velocity_px_s, t_ref=result.t_ref)
-            if outcome == 'added':
+            if outcome == ViewOutcome.added:
                 self.stats.views_added += 1
-            elif outcome == 'merged':
+            elif outcome == ViewOutcome.merged:
                 self.stats.views_merged += 1
-            elif outcome == 'replaced':
+            elif outcome == ViewOutcome.replaced:
                 self.stats.views_replaced += 1
             else:
                 self.stats.views_redundant += 1

@@ -22,67 +22,95 @@ them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import cv2
 import numpy as np
 
-__all__ = ['WindowQuality', 'measure_quality', 'gradient_energy', 'REJECTION_REASONS',
+__all__ = ['Verdict', 'WindowQuality', 'measure_quality', 'gradient_energy', 'REJECTION_REASONS',
            'REJECTION_HINTS', 'rejection_hints', 'motion_axis_angle_deg']
 
-# Name -> what it means; the order is the order of the checks.
-REJECTION_REASONS: dict[str, str] = {
-    'too_few_events': 'fewer events in the window than min_events',
-    'slow_motion': 'fitted speed below min_speed_px_s (paper: 50 px/s)',
-    'no_motion_gain': 'the fitted motion is no sharper than zero motion',
-    'blurry': 'IWE lines wider than max_edge_width_px (motion not one velocity)',
-    'too_few_candidates': 'too few Shi-Tomasi corner candidates',
-    'no_lattice': 'candidates do not form a lattice',
-    'board_not_found': 'no cols x rows block of X-junctions in the lattice',
-    'board_too_small': 'corner spacing below min_spacing_px',
-    'grid_incomplete': 'grid points without candidates, outside the image, or not X-junctions',
-    'spacing_irregular': 'corner spacing irregular (paper: std/mean > 0.1)',
-    'not_orthogonal': 'rows and columns not orthogonal enough (paper: mean |cos| > 0.2)',
-    'homography_inconsistent': 'corners are not one projective view of a plane',
-    'accelerating': 'the motion changes so fast within the window that the corners are '
-                    'lost on a corner span short enough for max_acceleration_shift_px',
-    'motion_along_board_axis': "motion within max_axis_angle_deg of a board axis: one set "
-                               "of edges fires no events",
-    'not_flashing': 'flashing target: the event rate is not periodic (no flash period)',
-    'low_flash_contrast': 'flashing target: toggling squares fire hardly more events than '
+
+class Verdict(StrEnum):
+    """Why a window was rejected, in the order of the checks. A ``str``: counters, JSON
+    and comparisons take a verdict for its name, and a misspelt one fails at once."""
+
+    too_few_events = 'too_few_events'
+    slow_motion = 'slow_motion'
+    no_motion_gain = 'no_motion_gain'
+    blurry = 'blurry'
+    too_few_candidates = 'too_few_candidates'
+    no_lattice = 'no_lattice'
+    board_not_found = 'board_not_found'
+    board_too_small = 'board_too_small'
+    grid_incomplete = 'grid_incomplete'
+    spacing_irregular = 'spacing_irregular'
+    not_orthogonal = 'not_orthogonal'
+    homography_inconsistent = 'homography_inconsistent'
+    accelerating = 'accelerating'
+    motion_along_board_axis = 'motion_along_board_axis'
+    not_flashing = 'not_flashing'
+    low_flash_contrast = 'low_flash_contrast'
+
+
+V = Verdict
+# What each verdict means; the order is the order of the checks.
+REJECTION_REASONS: dict[Verdict, str] = {
+    V.too_few_events: 'fewer events in the window than min_events',
+    V.slow_motion: 'fitted speed below min_speed_px_s (paper: 50 px/s)',
+    V.no_motion_gain: 'the fitted motion is no sharper than zero motion',
+    V.blurry: 'IWE lines wider than max_edge_width_px (motion not one velocity)',
+    V.too_few_candidates: 'too few Shi-Tomasi corner candidates',
+    V.no_lattice: 'candidates do not form a lattice',
+    V.board_not_found: 'no cols x rows block of X-junctions in the lattice',
+    V.board_too_small: 'corner spacing below min_spacing_px',
+    V.grid_incomplete: 'grid points without candidates, outside the image, or not X-junctions',
+    V.spacing_irregular: 'corner spacing irregular (paper: std/mean > 0.1)',
+    V.not_orthogonal: 'rows and columns not orthogonal enough (paper: mean |cos| > 0.2)',
+    V.homography_inconsistent: 'corners are not one projective view of a plane',
+    V.accelerating: 'the motion changes so fast within the window that the corners are lost '
+                    'on a corner span short enough for max_acceleration_shift_px',
+    V.motion_along_board_axis: 'motion within max_axis_angle_deg of a board axis: one set of '
+                               'edges fires no events',
+    V.not_flashing: 'flashing target: the event rate is not periodic (no flash period)',
+    V.low_flash_contrast: 'flashing target: toggling squares fire hardly more events than '
                           'the others (below flash_min_contrast)',
 }
 
-# Name -> what it looks like ("N windows ..."), and what the person holding the board can
-# do about it.
-_BOARD_SIZE = 'check the board size (inner corners: --board COLSxROWS, or board_cols and ' \
-    'board_rows)'
-REJECTION_HINTS: dict[str, str] = {
-    'too_few_events': 'with too few events: more light or contrast on the board, or a longer '
+# What each verdict looks like ("N windows ..."), and what the person holding the board
+# can do about it. Parameters by their names (node and configuration file), the command
+# line's option in parentheses where it has its own.
+_BOARD_SIZE = ('check the board size: board_cols x board_rows inner corners (--board '
+               'COLSxROWS)')
+REJECTION_HINTS: dict[Verdict, str] = {
+    V.too_few_events: 'with too few events: more light or contrast on the board, or a longer '
                       'window_s',
-    'slow_motion': 'too slow: move the board faster, or use --target-motion flashing for a '
-                   'static screen',
-    'no_motion_gain': 'no sharper with motion than without: move the board steadily, not '
+    V.slow_motion: 'too slow: move the board faster, or set target_motion to flashing for a '
+                   'static screen (--target-motion flashing)',
+    V.no_motion_gain: 'no sharper with motion than without: move the board steadily, not '
                       'shaking it',
-    'blurry': 'blurred: move in one direction without turning the board, or a shorter '
+    V.blurry: 'blurred: move in one direction without turning the board, or a shorter '
               'window_s',
-    'too_few_candidates': 'without a board in view: bring it into view, closer',
-    'no_lattice': f'without a board found: bring it closer; {_BOARD_SIZE}',
-    'board_not_found': f'without a board found: keep all of it in view; {_BOARD_SIZE}',
-    'board_too_small': 'with the board too small: bring it closer',
-    'grid_incomplete': 'with the board incomplete: keep all of it in view, fingers off the '
+    V.too_few_candidates: 'without a board in view: bring it into view, closer',
+    V.no_lattice: f'without a board found: bring it closer; {_BOARD_SIZE}',
+    V.board_not_found: f'without a board found: keep all of it in view; {_BOARD_SIZE}',
+    V.board_too_small: 'with the board too small: bring it closer',
+    V.grid_incomplete: 'with the board incomplete: keep all of it in view, fingers off the '
                        f'squares; {_BOARD_SIZE}',
-    'spacing_irregular': 'with irregular corner spacing: tilt the board less, keep it flat',
-    'not_orthogonal': 'seen too obliquely: tilt the board less',
-    'homography_inconsistent': 'with corners not of one flat board: keep it flat and its '
+    V.spacing_irregular: 'with irregular corner spacing: tilt the board less, keep it flat',
+    V.not_orthogonal: 'seen too obliquely: tilt the board less',
+    V.homography_inconsistent: 'with corners not of one flat board: keep it flat and its '
                                'motion steady',
-    'accelerating': 'with the board speeding up or slowing down sharply: wave it in '
-                    'smoother, wider sweeps',
-    'motion_along_board_axis': 'moving along a board edge: move diagonally to its squares',
-    'not_flashing': 'without a periodic flash: make the screen flash the board (ibec3 '
-                    'pattern), or use --target-motion moving for a waved board',
-    'low_flash_contrast': 'with a weak flash: turn the screen brightness up and the room '
+    V.accelerating: 'with the board speeding up or slowing down sharply: wave it in smoother, '
+                    'wider sweeps',
+    V.motion_along_board_axis: 'moving along a board edge: move diagonally to its squares',
+    V.not_flashing: 'without a periodic flash: make the screen flash the board (ibec3 '
+                    'pattern), or set target_motion to moving for a waved board '
+                    '(--target-motion moving)',
+    V.low_flash_contrast: 'with a weak flash: turn the screen brightness up and the room '
                           'light down, keep the whole board on the screen',
 }
+del V
 
 
 def rejection_hints(rejections: dict[str, int], top: int = 2, *,

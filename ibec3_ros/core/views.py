@@ -16,13 +16,14 @@ clustered in the image centre; these bars show the person what is missing.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
 from .corners import BoardDetection, outer_corners
 from .events import EventBatch
 
-__all__ = ['View', 'ViewDatabase', 'coverage_params', 'Coverage', 'COVERAGE_RANGES',
+__all__ = ['View', 'ViewOutcome', 'ViewDatabase', 'coverage_params', 'Coverage', 'COVERAGE_RANGES',
            'HELD_POSE_TOLERANCE_PX']
 
 # Range of each parameter that counts as full coverage (camera_calibration's values).
@@ -68,6 +69,15 @@ def coverage_params(corners: np.ndarray, cols: int, rows: int, width: int, heigh
     size = np.sqrt(area / (width * height))
     skew = min(1.0, 2.0 * abs(np.pi / 2 - _angle(quad[0], quad[1], quad[2])))
     return np.array([px, py, size, skew])
+
+
+class ViewOutcome(StrEnum):
+    """What became of a view offered to the database."""
+
+    added = 'added'
+    replaced = 'replaced'
+    merged = 'merged'
+    redundant = 'redundant'
 
 
 @dataclass(frozen=True)
@@ -167,7 +177,7 @@ class ViewDatabase:
               window_index: int, image: np.ndarray | None = None,
               events: EventBatch | None = None, velocity_px_s: np.ndarray | None = None,
               t_ref: float = 0.0) -> str:
-        """Consider a detected view; return 'added', 'replaced' or 'redundant'."""
+        """Consider a detected view; return ViewOutcome.added, 'replaced' or 'redundant'."""
         params = coverage_params(detection.corners, self.cols, self.rows, self.width,
                                  self.height)
         if events is not None:  # compact copy: a slice would keep the whole stream alive
@@ -177,20 +187,20 @@ class ViewDatabase:
                     int(window_index), image, events, velocity_px_s, float(t_ref))
         if not self.views:
             self.views.append(view)
-            return 'added'
+            return ViewOutcome.added
         dist = np.array([np.abs(params - v.params).sum() for v in self.views])
         nearest = int(np.argmin(dist))
         if dist[nearest] > self.min_distance and len(self.views) < self.max_views:
             self.views.append(view)
-            return 'added'
+            return ViewOutcome.added
         if view.sharpness_px < 0.9 * self.views[nearest].sharpness_px:
             self.views[nearest] = view
-            return 'replaced'
-        return 'redundant'
+            return ViewOutcome.replaced
+        return ViewOutcome.redundant
 
     def offer_held_pose(self, detection: BoardDetection, *, t_ref_ns: int, window_index: int,
                         image: np.ndarray | None = None) -> str:
-        """Consider a view of a still board (flashing on a screen); return 'merged',
+        """Consider a view of a still board (flashing on a screen); return ViewOutcome.merged,
         'added' or 'redundant'.
 
         Still windows of one pose are one view: a detection whose corners lie within
@@ -208,13 +218,13 @@ class ViewDatabase:
                 params = coverage_params(merged, self.cols, self.rows, self.width, self.height)
                 self.views[k] = View(merged, params, view.sharpness_px, view.t_ref_ns,
                                      view.window_index, view.image, windows=n + 1)
-                return 'merged'
+                return ViewOutcome.merged
         if len(self.views) >= self.max_views:
-            return 'redundant'
+            return ViewOutcome.redundant
         params = coverage_params(corners, self.cols, self.rows, self.width, self.height)
         self.views.append(View(corners.copy(), params, float('nan'), int(t_ref_ns),
                                int(window_index), image))
-        return 'added'
+        return ViewOutcome.added
 
     def clear(self) -> None:
         self.views.clear()

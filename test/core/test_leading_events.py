@@ -87,17 +87,20 @@ def test_the_burst_gap_follows_a_slow_photoreceptor():
 def test_the_second_try_recovers_windows_of_small_lagging_squares():
     """A fisheye lens (squares a few pixels wide) and the indoor sensor (a darkening
     pixel's events spread over milliseconds): the retry on leading events accepts windows
-    the full events lose."""
-    sim = simulate(preset('davis346_fisheye', duration_s=4.0, seed=1, sensor='indoor'))
+    the full events lose. Two recordings pooled: in one of them the curved-grid detector
+    keeps all but one or two such windows on the first try already."""
     cfg = Ibec3Config(distortion_model='equidistant')
-    windows = list(iter_windows(sim.events, window_s=cfg.window_s, overlap=cfg.window_overlap))
-    without = [process_window(w, cfg.updated(burst_retry_gap_s=0.0)) for w in windows]
-    with_retry = [process_window(w, cfg) for w in windows]
+    without, with_retry = [], []
+    for seed in (1, 2):
+        sim = simulate(preset('davis346_fisheye', duration_s=4.0, seed=seed, sensor='indoor'))
+        windows = list(iter_windows(sim.events, window_s=cfg.window_s,
+                                    overlap=cfg.window_overlap))
+        without += [process_window(w, cfg.updated(burst_retry_gap_s=0.0)) for w in windows]
+        with_retry += [process_window(w, cfg) for w in windows]
     n_without = sum(r.accepted for r in without)
     n_with = sum(r.accepted for r in with_retry)
-    # (The curved-grid detector keeps most of these windows on the first try already.)
-    assert sum(r.leading_events for r in with_retry) >= 2
-    assert n_with >= n_without + 2
+    assert sum(r.leading_events for r in with_retry) >= 3
+    assert n_with >= n_without + 3
     spreads = [r.burst_spread_px for r in with_retry if r.burst_spread_px is not None]
     assert np.median(spreads) > 1.0     # the lag trails the edges: the retry runs
     # The retry only adds: a window accepted on all its events keeps that verdict.
