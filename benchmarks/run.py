@@ -14,7 +14,9 @@ Sections (all by default):
   implementation of the paper (``np.add.at`` IWE, BFGS with numeric gradients).
 - ``decoders``: ingest throughput of every message type and payload encoding.
 - ``offline``: ``ibec3 calibrate`` wall time on a 14 s, 1 M events/s bag.
-- ``node``: the live node fed in real time at 1 M events/s: dropped windows, latency.
+- ``node``: live against offline: realistic DAVIS346 recordings played in real time into
+  the node and calibrated by ``~/calibrate``, beside ``ibec3 calibrate`` on the same bags
+  (views, errors, dropped windows, latency).
 - ``live``: the node fed 10 M events/s of evt3 in 1 ms packets from simulated
   Prophesee HD (1280x720) and GenX320 sensors: decoded share, drops, latency, memory.
 - ``flashing``: the twelve real DVS128 recordings of a flashing board
@@ -342,10 +344,10 @@ def bench_speed() -> dict:
 SHARED_DATA = Path(os.environ.get('IBEC3_SHARED_DATA', ROOT.parent / 'shared' / 'data'))
 
 
-def _spread(values) -> str:
+def _spread(values, digits: int = 1) -> str:
     """Median and range of repeated measurements."""
     v = np.asarray(values, float)
-    return f'{np.median(v):6.1f} ({v.min():.1f}-{v.max():.1f})'
+    return f'{np.median(v):.{digits}f} ({v.min():.{digits}f}-{v.max():.{digits}f})'
 
 
 def _packets_of(events, per_packet: int, encoding: str | None) -> list[bytes]:
@@ -511,46 +513,84 @@ def bench_baseline_per_window(events) -> float:
 # ----------------------------------------------------------------------------- node
 
 
-def bench_node() -> dict:
+def _offline_calibration(bag: Path, sim) -> dict:
+    """``ibec3 calibrate`` on a bag: views and errors against the simulator's truth."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'calibrate', str(bag),
+                              '-o', f'{tmp}/c.yaml', '--json'], capture_output=True, text=True)
+    if out.returncode:
+        return {'error': out.stderr.strip().splitlines()[-1:]}
+    summary = json.loads(out.stdout)
+    err = errors(sim.camera, _camera_from_summary(summary, sim.camera))
+    return {'views': summary['views'], 'focal_pct': err[0], 'pp_px': err[1], 'ray_px': err[2]}
+
+
+def _live_calibration(bag: Path, sim) -> dict:
+    """The bag played in real time into ``ibec3_node``, then ``~/calibrate``: views,
+    errors, dropped windows and latency from the node's last status."""
+    from ibec3_ros.core.camera_info import read_camera_info
+    run = _LiveRun(['-p', 'event_topic:=/event_camera/events'])
+    yaml_path = Path(run.env['ROS_HOME']) / 'c.yaml'
+    try:
+        play = subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag)],
+                              env=run.env, capture_output=True, text=True)
+        time.sleep(2.0)     # the last windows
+        call = subprocess.run([sys.executable, str(ROOT / 'test' / 'helpers' /
+                                                   'call_trigger.py'), '/ibec3/calibrate',
+                               '120'], env=run.env, capture_output=True, text=True)
+    finally:
+        rows = run.statuses()
+        run.close()
+    values = rows[-1]['values'] if rows else {}
+    out = {k: values.get(k) for k in ('windows_received', 'windows_processed',
+                                      'windows_dropped', 'latency_ms_median', 'views_kept')}
+    answer = next((json.loads(ln[len('RESULT '):]) for ln in call.stdout.splitlines()
+                   if ln.startswith('RESULT ')), None)
+    if play.returncode or answer is None or not answer['success']:
+        return dict(out, error=answer['message'] if answer else play.stderr[-300:])
+    err = errors(sim.camera, read_camera_info(yaml_path).camera)
+    return dict(out, views=int(answer['message'].split(' over ')[1].split()[0]),
+                focal_pct=err[0], pp_px=err[1], ray_px=err[2])
+
+
+def bench_node(seeds: int = 3, seconds: float = 12.0) -> dict:
+    """Live against offline: each seed's realistic (``indoor``) recording played in real
+    time into the node and calibrated by ``~/calibrate``, and the same bag through
+    ``ibec3 calibrate``."""
     from ibec3_ros.io.bag import write_event_bag
     from ibec3_ros.io.cdr import EVENT_PACKET
-    print('\n== node: live at 1 M events/s in real time (EventPacket libcaer_cmp) ==')
-    sim = simulation('davis346_paper')
-    bag = CACHE / 'offline_1Mevs_packet'
-    if not bag.exists():
-        write_event_bag(bag, thin_to_rate(sim.events, 1.0e6), msgtype=EVENT_PACKET,
-                        encoding='libcaer_cmp', topic='/event_camera/events')
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
-               ROS_HOME=tempfile.mkdtemp(prefix='ibec3-bench-'))
-    node = subprocess.Popen([executable('ibec3_node'), '--ros-args',
-                             '-p', 'event_topic:=/event_camera/events', '-p',
-                             f'camera_info_url:=file://{env["ROS_HOME"]}/c.yaml'],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        status = subprocess.Popen([sys.executable, str(ROOT / 'test' / 'helpers' /
-                                                       'echo_status.py'), '/ibec3/status'],
-                                  env=env, stdout=subprocess.PIPE, text=True)
-        time.sleep(3)
-        play = subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag)],
-                              env=env, capture_output=True, text=True)
-        time.sleep(2.5)
-        status.send_signal(signal.SIGINT)
-        lines = [ln for ln in status.communicate(timeout=10)[0].splitlines()
-                 if ln.startswith('STATUS ')]
-        values = json.loads(lines[-1][len('STATUS '):])['values'] if lines else {}
-    finally:
-        node.send_signal(signal.SIGINT)
-        node.wait(10)
-    if play.returncode:
-        print(play.stdout, play.stderr)
-    print(f'windows received {values.get("windows_received")}, processed '
-          f'{values.get("windows_processed")}, dropped {values.get("windows_dropped")} '
-          f'(target 0); median latency from the message completing a window to its result '
-          f'{values.get("latency_ms_median")} ms (target <= 200); views '
-          f'{values.get("views_kept")}; processing {values.get("process_ms_median")} ms '
-          'median per window')
-    return values
+    print(f'\n== node: live against offline, {seconds:g} s DAVIS346 indoor recordings '
+          'played in real time (EventPacket libcaer_cmp) ==')
+    rows = {}
+    for seed in range(1, seeds + 1):
+        sim = simulation('davis346_paper', seconds, seed, 'indoor')
+        bag = CACHE / f'node_indoor_{seed}_{seconds:g}s'
+        if not bag.exists():
+            write_event_bag(bag, sim.events, msgtype=EVENT_PACKET, encoding='libcaer_cmp',
+                            topic='/event_camera/events')
+        rows[seed] = {'offline': _offline_calibration(bag, sim),
+                      'live': _live_calibration(bag, sim)}
+        rate = len(sim.events) / sim.events.duration_s / 1e6
+        print(f'seed {seed} ({rate:.1f} M events/s):')
+        for mode in ('offline', 'live'):
+            r = rows[seed][mode]
+            if 'error' in r:
+                print(f'  {mode:8s} failed: {r["error"]}')
+                continue
+            line = (f'  {mode:8s} {r["views"]:3d} views, focal {r["focal_pct"]:.3f} %, '
+                    f'pp {r["pp_px"]:.2f} px, ray {r["ray_px"]:.3f} px')
+            if mode == 'live':
+                line += (f'; windows {r["windows_processed"]}/{r["windows_received"]} '
+                         f'processed, {r["windows_dropped"]} dropped (target 0), median '
+                         f'latency {r["latency_ms_median"]} ms (target <= 100)')
+            print(line)
+    for mode in ('offline', 'live'):
+        done = [r[mode] for r in rows.values() if 'error' not in r[mode]]
+        if done:
+            print(f'{mode:8s} over {len(done)} seeds: focal '
+                  f'{_spread([r["focal_pct"] for r in done], 3)} %, ray '
+                  f'{_spread([r["ray_px"] for r in done], 3)} px')
+    return rows
 
 
 # ----------------------------------------------------------------------------- overload

@@ -61,7 +61,7 @@
     tau_spacing: 0.1                  # paper: spacing std/mean per row/column
     tau_orthogonality: 0.2            # paper: mean |cos| between rows and columns
     max_snap_fraction: 0.3            # snap distance, fraction of the corner spacing
-    max_homography_residual: 0.06     # fraction of the spacing
+    max_homography_residual: 0.12     # fraction of the spacing
 
     # --- views and calibration ---
     coverage_min_distance: 0.2        # camera_calibration: L1 distance of new views

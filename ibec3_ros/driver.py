@@ -34,15 +34,11 @@ class SessionDriver:
     keep_results : bool
         Sessions keep a light copy of every window's result (for another process's
         session to :meth:`~CalibrationSession.record`, or ``--verbose``).
-    background_estimate : bool
-        Sessions compute their interim estimate in a thread (live streams).
     """
 
-    def __init__(self, config: Ibec3Config, *, keep_results: bool = False,
-                 background_estimate: bool = False) -> None:
+    def __init__(self, config: Ibec3Config, *, keep_results: bool = False) -> None:
         self.config = config
         self.keep_results = keep_results
-        self.background_estimate = background_estimate
         self.cutter = WindowCutter(config.window_s, config.window_overlap)
         self.sessions: dict[tuple[int, int], CalibrationSession] = {}
         self.session: CalibrationSession | None = None
@@ -58,9 +54,8 @@ class SessionDriver:
                             'going on with a session of its own', *self.session_size, *size)
             self.session = self.sessions.get(size)
             if self.session is None:
-                self.session = CalibrationSession(
-                    self.config, *size, keep_results=self.keep_results,
-                    background_estimate=self.background_estimate)
+                self.session = CalibrationSession(self.config, *size,
+                                                  keep_results=self.keep_results)
                 self.sessions[size] = self.session
         return self.cutter.push(batch)
 

@@ -155,7 +155,7 @@ class LiveFeeder:
         self._offsets_ns: deque[int] = deque(maxlen=256)
         self.decoder = EventStreamDecoder(msgtype, width=config.sensor_width,
                                           height=config.sensor_height)
-        self.driver = SessionDriver(config, background_estimate=True)
+        self.driver = SessionDriver(config)
         self._lock = threading.Lock()
         self._drain_lock = threading.Lock()
         self._calibrate_lock = threading.Lock()
@@ -328,7 +328,7 @@ class LiveFeeder:
         self.driver.reconfigure(config)
 
     def reset(self) -> None:
-        """Forget the views (and the interim estimate); counters are kept."""
+        """Forget the views; counters are kept."""
         self.driver.reset()
 
     def counters(self) -> FeederCounters:

@@ -198,7 +198,7 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
                 f'{session.width}x{session.height}: one camera per calibration')
         before = session.stats.views_added
         for r in results:
-            session.record(r, estimate=False)
+            session.record(r)
         inputs.append({'path': str(path), 'kind': kind, 'windows': len(results),
                        'views_added': session.stats.views_added - before, **read})
         step(session)
@@ -279,7 +279,7 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
             results = sorted((r for _, _, parts, _ in shares for _, rs in parts for r in rs),
                              key=lambda r: r.t_ref_ns)
             for r in results:
-                session.record(r, estimate=False)
+                session.record(r)
         if progress is not None:
             progress(info.count, info.count, session)
     if session is None:

@@ -325,18 +325,6 @@ def test_a_view_whose_refinement_fails_keeps_its_corners(monkeypatch, caplog):
     assert 'refinement of view 7 failed' in caplog.text
 
 
-def test_an_estimate_that_fails_leaves_none(monkeypatch):
-    from ibec3_ros.core.pipeline import CalibrationSession
-    session = CalibrationSession(Ibec3Config(), 346, 260)
-
-    def fails(corners, config, **options):
-        raise CalibrationError('no')
-    monkeypatch.setattr(session, '_calibrate', fails)
-    thread = session.update_estimate()
-    thread.join(10)
-    assert session.estimate is None
-
-
 def test_an_unknown_simulation_preset():
     from ibec3_ros.sim import preset
     with pytest.raises(ValueError, match='unknown simulation preset'):

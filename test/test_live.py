@@ -173,29 +173,37 @@ def test_a_failing_window_is_counted_and_the_worker_goes_on(stream, monkeypatch)
     assert len(results) == calls['n'] - 1 >= 10
 
 
-def test_reset_wins_over_an_estimate_started_before_it(stream, monkeypatch):
-    """A background estimate that finishes after ~/reset must not write its result."""
+def test_reset_wins_over_a_window_started_before_it(stream, monkeypatch):
+    """A window whose processing began before ~/reset is counted, but its view is not
+    kept and its velocity is not the next window's warm start."""
+    from ibec3_ros.core import pipeline
     feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock())
     for raw in stream:
         feeder.push(raw)
-    feeder.step()
-    session = feeder.session
-    assert len(session.views) > 0 and session._previous_velocity is not None
+    feeder.drain()
     started, release = threading.Event(), threading.Event()
-    real = session._calibrate
+    real = pipeline.process_window
 
-    def slow(corners, cfg, **options):
+    def slow(window, config, **options):
         started.set()
         release.wait(10)
-        return real(corners, cfg, **options)
-    monkeypatch.setattr(session, '_calibrate', slow)
-    thread = session.update_estimate()
+        return real(window, config, **options)
+    monkeypatch.setattr(pipeline, 'process_window', slow)
+    results = []
+    worker = threading.Thread(target=lambda: results.append(feeder.process_next()))
+    worker.start()
     assert started.wait(10)
     feeder.reset()
     release.set()
-    thread.join(20)
-    assert session.estimate is None
+    worker.join(20)
+    session = feeder.session
+    assert results and results[0] is not None
+    assert session.stats.windows_processed == 1
     assert session._previous_velocity is None and len(session.views) == 0
+    monkeypatch.setattr(pipeline, 'process_window', real)
+    while feeder.process_next() is not None and not len(session.views):
+        pass
+    assert len(session.views) == 1     # windows after the reset are kept again
 
 
 def test_one_calibration_at_a_time_and_nothing_written_on_failure(

@@ -517,8 +517,8 @@ def calibrate(
         Starting intrinsics (warm start), used when of the same model.
     selection : {'held_out', 'valid'}
         How many distortion terms to keep (:func:`select_model`): by held-out error, or
-        (cheaper, for interim estimates) the most terms that do not fold where the views
-        were.
+        (cheaper, for the passes before the last refinement) the most terms that do not
+        fold where the views were.
 
     Returns
     -------
@@ -622,7 +622,7 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
         a corner spacing, the one whose terms the data support (:func:`_supported_terms`:
         significant values, or a held-out error that holding them at zero makes worse).
         'valid': the one with the most terms that does not fold there (no held-out fits:
-        for interim estimates).
+        for the passes before the last refinement).
     folds : int
         Folds of the held-out error.
 

@@ -27,8 +27,8 @@ Pipeline:
    mean |cos| between row and column directions below ``tau_orthogonality``.
 7. **Sub-pixel refinement** of every corner on the smoothed signed IWE, by point
    antisymmetry about the crossing (the paper's corners are whole pixels).
-8. **Homography consistency**: the whole grid must be one projective image of the
-   board (after undistortion with the current camera estimate, when there is one).
+8. **Consistency**: the whole grid must be one projective image of the board bent by
+   at most one radial term (:func:`curved_grid_residual`).
 9. **Ordering**: row-major from a well-defined corner with fixed handedness, so every
    view maps to the same object points whatever the board's in-plane rotation.
 """
@@ -43,7 +43,6 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
-from .camera import CameraModel
 from .quality import Verdict
 
 __all__ = [
@@ -86,8 +85,8 @@ class CornerParams:
         Measure spacing regularity after removing each row's (column's) linear trend,
         which perspective and lens distortion cause; False is the paper's raw std/mean.
     max_homography_residual : float
-        Largest distance of a corner from the best homography of the grid, as a
-        fraction of the spacing.
+        Largest distance of a corner from the grid's best homography bent by one radial
+        term (a strong lens), as a fraction of the spacing.
     symmetry_radius_fraction : float
         Radius of the antisymmetry disk of the sub-pixel refinement, as a fraction of
         the spacing.
@@ -701,13 +700,11 @@ def curved_grid_residual(grid: np.ndarray, image_size: tuple[int, int]) -> float
     return float(np.max(np.hypot(*(fitted.predict(src) - grid.reshape(-1, 2)).T)))
 
 
-def homography_residual(grid: np.ndarray, camera: CameraModel | None) -> float:
-    """Largest distance of a corner from the grid's least-squares homography, pixels."""
+def homography_residual(grid: np.ndarray) -> float:
+    """Largest distance of a corner of a (rows, cols, 2) grid from the grid's
+    least-squares homography, pixels."""
     rows, cols = grid.shape[:2]
     pts = grid.reshape(-1, 2)
-    if camera is not None:
-        xn, yn = camera.undistort_normalized(pts[:, 0], pts[:, 1])
-        pts = np.stack([camera.fx * xn + camera.cx, camera.fy * yn + camera.cy], 1)
     j, i = np.mgrid[0:rows, 0:cols]
     src = np.stack([i.ravel(), j.ravel()], 1).astype(np.float64)
     H, _ = cv2.findHomography(src, pts, 0)
@@ -765,7 +762,6 @@ def detect_board(
     cols: int,
     rows: int,
     params: CornerParams,
-    camera: CameraModel | None = None,
 ) -> DetectionResult:
     """Find the inner corners of a cols x rows checkerboard on a signed IWE.
 
@@ -776,9 +772,6 @@ def detect_board(
     cols, rows : int
         Inner corners per row and per column.
     params : CornerParams
-    camera : CameraModel, optional
-        Current camera estimate; with it, the homography check runs on undistorted
-        corners and can be strict even for strong lenses.
 
     Returns
     -------
@@ -875,15 +868,8 @@ def detect_board(
     if np.any(symmetry < params.min_symmetry):
         return fail(Verdict.grid_incomplete)
     refined = refined + offset
-    # With a calibration, undistorted corners must be one homography; without one, one
-    # radial term may bend it (a strong lens), and twice the tolerance is allowed.
-    if camera is not None:
-        residual = homography_residual(refined, camera)
-        limit = params.max_homography_residual * spacing
-    else:
-        residual = curved_grid_residual(refined, (full_w, full_h))
-        limit = 2 * params.max_homography_residual * spacing
-    if residual > limit:
+    residual = curved_grid_residual(refined, (full_w, full_h))
+    if residual > params.max_homography_residual * spacing:
         return fail(Verdict.homography_inconsistent)
     ordered = order_grid(refined)
     col_dir = np.mean(ordered[:, 1:] - ordered[:, :-1], axis=(0, 1))

@@ -235,6 +235,6 @@ def detect_flashing_board(counts: np.ndarray, cols: int, rows: int, *,
     detection = BoardDetection(
         corners=ordered.reshape(-1, 2), cols=cols, rows=rows, spacing_px=spacing,
         spacing_cv=spacing_cv, mean_abs_cos=mean_cos,
-        homography_residual_px=homography_residual(ordered, None), snapped_fraction=1.0,
+        homography_residual_px=homography_residual(ordered), snapped_fraction=1.0,
         col_direction=col_dir / np.hypot(*col_dir), row_direction=row_dir / np.hypot(*row_dir))
     return FlashDetection(detection, None, contrast, picture)

@@ -24,7 +24,7 @@ import numpy as np
 from ..config import Ibec3Config
 from ..errors import CalibrationError
 from .calibration import CalibrationResult, calibrate
-from .camera import CameraModel, Rectifier
+from .camera import Rectifier
 from .corners import (BoardDetection, CornerParams, detect_board, object_points, refine_corners,
                       warn_if_square)
 from .events import EventBatch, EventWindow, find_bursts
@@ -163,8 +163,7 @@ class MotionSample:
 
 def process_window(window: EventWindow, config: Ibec3Config, *,
                    previous_velocity_px_s: np.ndarray | None = None,
-                   previous_sharp: MotionSample | None = None,
-                   camera: CameraModel | None = None) -> WindowResult:
+                   previous_sharp: MotionSample | None = None) -> WindowResult:
     """Run one window through the IBEC3 stages (or the flashing-target ones).
 
     With ``target_motion`` auto, a window that the motion stages reject as still
@@ -193,8 +192,6 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
         The latest earlier window with a sharp IWE: within two window lengths, the
         acceleration is the change of velocity since it (else the window's halves are
         fitted for it).
-    camera : CameraModel, optional
-        Current camera estimate (stricter homography check on undistorted corners).
 
     Returns
     -------
@@ -216,7 +213,7 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
         if flicker.flicker is not None:
             window = replace(window, events=ev.select(~flicker.flicker))
         timings['flicker'] = 1e3 * (time.perf_counter() - t0)
-    result = _process_stages(window, config, previous_velocity_px_s, previous_sharp, camera,
+    result = _process_stages(window, config, previous_velocity_px_s, previous_sharp,
                              flickering=flicker.frequency_hz is not None)
     spread = None
     if (config.burst_retry_gap_s > 0 and result.target == 'moving'
@@ -228,7 +225,7 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
             leading = replace(window, events=window.events.select(bursts.leading))
             # The leading events move as all of them do: the fit starts where theirs ended.
             retry = _process_moving(leading, config, result.motion.velocity_px_s,
-                                    previous_sharp, camera, local=True)
+                                    previous_sharp, local=True)
             if retry.accepted:
                 result = replace(retry, leading_events=True)
         timings['retry'] = 1e3 * (time.perf_counter() - t0)
@@ -239,8 +236,8 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
 
 def _process_stages(window: EventWindow, config: Ibec3Config,
                     previous_velocity_px_s: np.ndarray | None,
-                    previous_sharp: MotionSample | None,
-                    camera: CameraModel | None, *, flickering: bool = False) -> WindowResult:
+                    previous_sharp: MotionSample | None, *,
+                    flickering: bool = False) -> WindowResult:
     """The moving or flashing stages of one window (see :func:`process_window`).
 
     ``flickering``: lamp flicker was removed from the window. The notch leaves the rate
@@ -255,7 +252,7 @@ def _process_stages(window: EventWindow, config: Ibec3Config,
                             'moving')
     if config.target_motion == 'flashing':
         return _process_flashing(window, config)
-    result = _process_moving(window, config, previous_velocity_px_s, previous_sharp, camera)
+    result = _process_moving(window, config, previous_velocity_px_s, previous_sharp)
     still = result.reason in (Verdict.slow_motion, Verdict.no_motion_gain)
     if config.target_motion == 'auto' and not result.accepted and (still or not flickering):
         flashing = _process_flashing(window, config)
@@ -296,8 +293,8 @@ def _process_flashing(window: EventWindow, config: Ibec3Config) -> WindowResult:
 
 def _process_moving(window: EventWindow, config: Ibec3Config,
                     previous_velocity_px_s: np.ndarray | None,
-                    previous_sharp: MotionSample | None,
-                    camera: CameraModel | None, *, local: bool = False) -> WindowResult:
+                    previous_sharp: MotionSample | None, *,
+                    local: bool = False) -> WindowResult:
     """The paper's stages: motion fit, IWE, speed, gain and sharpness checks, corners,
     motion direction. ``local``: the motion fit only refines ``previous_velocity_px_s``
     (no coarse search)."""
@@ -339,7 +336,7 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
     if quality.edge_width_px > config.max_edge_width_px:
         return done(Verdict.blurry, motion, quality, iwe=iwe)
     result = detect_board(iwe, cols=config.board_cols, rows=config.board_rows,
-                          params=corner_params(config), camera=camera)
+                          params=corner_params(config))
     t4 = time.perf_counter()
     timings['corners'] = 1e3 * (t4 - t3)
     if not result.ok:
@@ -473,15 +470,10 @@ class CalibrationSession:
         Sensor size, pixels.
     keep_results : bool
         Keep a light copy of every window's result (:meth:`take_results`).
-    background_estimate : bool
-        Compute the interim estimate (every 20 new views) in a background thread, so a
-        live stream is not held up; windows then use whichever estimate is current, and
-        the outcome depends on timing. False (offline): wait for it, so that one
-        recording always gives the same calibration.
     """
 
     def __init__(self, config: Ibec3Config, width: int, height: int, *,
-                 keep_results: bool = False, background_estimate: bool = False) -> None:
+                 keep_results: bool = False) -> None:
         self._lock = threading.RLock()
         # Light copies of every processed window's result (see take_results).
         self._results: list[WindowResult] | None = [] if keep_results else None
@@ -491,15 +483,11 @@ class CalibrationSession:
         warn_if_square(config.board_cols, config.board_rows)
         self.views = view_database(config, self.width, self.height)
         self.stats = SessionStats()
-        self.estimate: CameraModel | None = None
-        self._estimate_views = 0
         self._previous_velocity: np.ndarray | None = None
         self._previous_sharp: MotionSample | None = None
         self.last_result: CalibrationResult | None = None
         self.last_views: list = []
         self.refined_views = 0
-        self._estimating: threading.Thread | None = None
-        self.background_estimate = background_estimate
         # Bumped by reset(): work started before a reset must not write its result after.
         self._generation = 0
 
@@ -526,21 +514,18 @@ class CalibrationSession:
             config = self.config
             previous = self._previous_velocity
             sharp = self._previous_sharp
-            estimate = self.estimate
             generation = self._generation
         result = process_window(window, config, previous_velocity_px_s=previous,
-                                previous_sharp=sharp, camera=estimate)
+                                previous_sharp=sharp)
         self.record(result, generation)
         return result
 
-    def record(self, result: WindowResult, generation: int | None = None, *,
-               estimate: bool = True) -> None:
+    def record(self, result: WindowResult, generation: int | None = None) -> None:
         """Count a processed window and offer its view (done by :meth:`process`; also for
         windows processed elsewhere, e.g. by :mod:`ibec3_ros.offline`'s worker processes).
 
         ``generation``: the session's generation when the window started (a window from
-        before a :meth:`reset` is counted but not kept). ``estimate``: refresh the interim
-        camera estimate as views accumulate.
+        before a :meth:`reset` is counted but not kept).
         """
         with self._lock:
             if self._results is not None:
@@ -584,8 +569,6 @@ class CalibrationSession:
                 self.stats.views_replaced += 1
             else:
                 self.stats.views_redundant += 1
-            if estimate:
-                self._maybe_update_estimate()
 
     def take_results(self) -> list[WindowResult]:
         """The light results kept since the last call (``keep_results``): what another
@@ -594,62 +577,18 @@ class CalibrationSession:
             out, self._results = self._results or [], [] if self._results is not None else None
         return out
 
-    def _maybe_update_estimate(self) -> None:
-        """Refresh the interim camera estimate every 20 new views (enables strict checks)."""
-        n = len(self.views)
-        if n < max(self.config.min_views, 20) or n < self._estimate_views + 20:
-            return
-        self.update_estimate(background=self.background_estimate)
-
-    def update_estimate(self, *, background: bool = True) -> threading.Thread | None:
-        """Start an interim calibration of the current views in a background thread
-        (``background``), or compute it now.
-
-        A live stream is not held up: windows use whichever estimate is current when
-        they start. An estimate that finishes after :meth:`reset` is discarded. Returns
-        the thread (None if one is already running, or not ``background``).
-        """
-        with self._lock:
-            if self._estimating is not None and self._estimating.is_alive():
-                return None
-            self._estimate_views = len(self.views)
-            corners = [v.corners for v in self.views.views]
-            generation = self._generation
-            config = self.config
-
-            def estimate():
-                try:
-                    camera = self._calibrate(corners, config, selection='valid').camera
-                except CalibrationError:
-                    return
-                with self._lock:
-                    if generation == self._generation:
-                        self.estimate = camera
-
-            if not background:
-                estimate()
-                return None
-            # Not a daemon: the interpreter waits for it at exit. A daemon thread still
-            # inside OpenCV when Python finalizes is torn down mid-C++ and aborts the
-            # process ("FATAL: exception not rethrown", exit 134).
-            self._estimating = threading.Thread(target=estimate, name='ibec3_estimate')
-            self._estimating.start()
-            return self._estimating
-
     def coverage(self) -> Coverage:
         with self._lock:
             return self.views.coverage()
 
     def reset(self) -> None:
-        """Forget all views, the interim estimate and the last velocity (counters are kept)."""
+        """Forget all views and the last velocity (counters are kept)."""
         with self._lock:
             self.views.clear()
             self._forget_locked()
 
     def _forget_locked(self) -> None:
         self._generation += 1
-        self.estimate = None
-        self._estimate_views = 0
         self._previous_velocity = None
         self._previous_sharp = None
         self.last_result = None
@@ -658,7 +597,7 @@ class CalibrationSession:
     def _calibrate(self, corners: list[np.ndarray], cfg: Ibec3Config, *,
                    selection: str = 'held_out') -> CalibrationResult:
         """Calibrate ``corners``; ``selection`` 'valid' skips the held-out comparison of
-        models (interim estimates, the start of refinement)."""
+        models (the start of refinement)."""
         obj = object_points(cfg.board_cols, cfg.board_rows, cfg.square_size_m)
         return calibrate(corners, obj, (self.width, self.height),
                          model=cfg.distortion_model, fix_k3=cfg.fix_k3,

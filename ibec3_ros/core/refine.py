@@ -126,7 +126,7 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
         return RefinedView(None, 'grid_incomplete', moved_px=moved)
     if moved > max_move_fraction * spacing:
         return RefinedView(None, 'corners_moved', moved_px=moved)
-    residual = homography_residual(refined.reshape(rows, cols, 2), None)
+    residual = homography_residual(refined.reshape(rows, cols, 2))
     if residual > max_homography_residual_px:
         return RefinedView(None, 'homography_inconsistent', residual, moved)
     return RefinedView(rectifier.to_sensor(refined + offset), None, residual, moved)

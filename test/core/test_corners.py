@@ -144,7 +144,7 @@ def test_a_curved_grid_follows_radial_distortion_and_not_a_misplaced_corner():
     grid = pts.reshape(6, 8, 2)
     assert curved_grid_residual(grid, (346, 260)) < 0.01
     from ibec3_ros.core.corners import homography_residual
-    assert homography_residual(grid, None) > 0.4          # a plain homography cannot
+    assert homography_residual(grid) > 0.4          # a plain homography cannot
     moved = grid.copy()
     moved[2, 3] += [1.5, -1.0]                             # one corner out of place
     assert curved_grid_residual(moved, (346, 260)) > 1.0
