@@ -34,12 +34,16 @@ class SessionDriver:
     keep_results : bool
         Sessions keep a light copy of every window's result (for another process's
         session to :meth:`~CalibrationSession.record`, or ``--verbose``).
+    origin_ns : int, optional
+        A window start of the stream (:class:`~ibec3_ros.core.events.WindowCutter`), for
+        a driver that starts within it.
     """
 
-    def __init__(self, config: Ibec3Config, *, keep_results: bool = False) -> None:
+    def __init__(self, config: Ibec3Config, *, keep_results: bool = False,
+                 origin_ns: int | None = None) -> None:
         self.config = config
         self.keep_results = keep_results
-        self.cutter = WindowCutter(config.window_s, config.window_overlap)
+        self.cutter = WindowCutter(config.window_s, config.window_overlap, origin_ns=origin_ns)
         self.sessions: dict[tuple[int, int], CalibrationSession] = {}
         self.session: CalibrationSession | None = None
         self.size_changes = 0

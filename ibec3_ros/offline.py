@@ -13,6 +13,7 @@ from typing import Callable
 
 from .config import Ibec3Config
 from .core.calibration import CalibrationResult
+from .core.events import WindowCutter
 from .core.pipeline import CalibrationSession
 from .driver import SessionDriver
 from .errors import BagError, CalibrationError, RecordingError
@@ -61,26 +62,64 @@ class OfflineRun:
     inputs: list = field(default_factory=list)
 
 
+# A worker starts this long before its share of a bag, so that its first windows are
+# cut and warmed up (the last velocity, the last sharp window) as in a single pass.
+LEAD_IN_S = 1.0
+
+
+@dataclass(frozen=True)
+class _Share:
+    """One worker's part of a bag: the messages received in [start_ns, stop_ns) are its
+    count, the windows of grid index [first_index, stop_index) its results (grid:
+    :class:`~ibec3_ros.core.events.WindowCutter`'s ``origin_ns``). It decodes from
+    :data:`LEAD_IN_S` earlier and on past ``stop_ns`` until window ``stop_index - 1`` is
+    made: the windows at its edges are those of one pass over the whole bag."""
+
+    start_ns: int
+    stop_ns: int
+    origin_ns: int
+    first_index: int
+    stop_index: int | None
+
+
 def _process_range(path: str | Path, config: Ibec3Config, topic: str | None,
-                   start_ns: int | None, stop_ns: int | None, keep_results: bool,
-                   on_messages: Callable):
-    """Decode a bag's messages received in [start_ns, stop_ns), window and process them.
+                   share: _Share | None, keep_results: bool, on_messages: Callable):
+    """Decode a bag's messages (all, or ``share``'s), window and process them.
 
     ``on_messages(done, total, session)`` is called as messages are decoded. Returns
-    (topic info, decoder, driver, read error or None).
+    (topic info, decoder, driver, read error or None); the decoder counted the share's
+    messages only.
     """
     reader = open_bag(path)
-    driver = SessionDriver(config, keep_results=keep_results)
+    driver = SessionDriver(config, keep_results=keep_results,
+                           origin_ns=None if share is None else share.origin_ns)
     read_error = None
     try:
         info = find_event_topic(reader, topic)
-        decoder = EventStreamDecoder(info.msgtype, width=config.sensor_width,
-                                     height=config.sensor_height)
+
+        def new_decoder():
+            return EventStreamDecoder(info.msgtype, width=config.sensor_width,
+                                      height=config.sensor_height)
+        decoder = new_decoder()
+        if share is None:
+            phases = [(None, None, decoder)]
+        else:
+            phases = [(share.start_ns - int(LEAD_IN_S * 1e9), share.start_ns, new_decoder()),
+                      (share.start_ns, share.stop_ns, decoder),
+                      (share.stop_ns, None, new_decoder())]
         try:
-            for batch in iter_event_batches(reader, info, decoder=decoder, start_ns=start_ns,
-                                            stop_ns=stop_ns):
-                driver.feed(batch)
-                on_messages(decoder.counters.messages, info.count, driver.session)
+            for start_ns, stop_ns, phase_decoder in phases:
+                for batch in iter_event_batches(reader, info, decoder=phase_decoder,
+                                                start_ns=start_ns, stop_ns=stop_ns):
+                    driver.feed(batch)
+                    if phase_decoder is decoder:
+                        on_messages(decoder.counters.messages, info.count, driver.session)
+                    if (share is not None and share.stop_index is not None
+                            and driver.cutter.next_index >= share.stop_index):
+                        break
+                else:
+                    continue
+                break
         except BagError as err:
             if driver.session is None or 'corrupt' not in str(err):
                 raise
@@ -89,6 +128,41 @@ def _process_range(path: str | Path, config: Ibec3Config, topic: str | None,
     finally:
         reader.close()
     return info, decoder, driver, read_error
+
+
+def _first_event_ns(reader, info, config: Ibec3Config, start_ns: int) -> int | None:
+    """Time (ns, the stream's clock) of the first event in the messages received from
+    ``start_ns`` on; None if there is none."""
+    for batch in iter_event_batches(reader, info, width=config.sensor_width,
+                                    height=config.sensor_height, start_ns=start_ns):
+        if len(batch):
+            return batch.t0_ns + int(round(float(batch.t.min()) * 1e9))
+    return None
+
+
+def _shares(path: str | Path, config: Ibec3Config, topic: str | None, jobs: int):
+    """The bag's topic and its time ranges for ``jobs`` workers (:class:`_Share`)."""
+    reader = open_bag(path)
+    try:
+        info = find_event_topic(reader, topic)
+        first, last = reader.start_time, reader.end_time
+        edges = [first + (last + 1 - first) * k // jobs for k in range(jobs + 1)]
+        starts = [_first_event_ns(reader, info, config, edge) for edge in edges[:-1]]
+    finally:
+        reader.close()
+    if starts[0] is None:
+        return info, []
+    origin = starts[0]
+    step_ns = WindowCutter(config.window_s, config.window_overlap).step_ns
+    first_index = [0] + [None if t is None else -(-(t - origin) // step_ns)
+                         for t in starts[1:]]
+    shares = []
+    for k in range(jobs):
+        if first_index[k] is None:
+            break
+        stop = first_index[k + 1] if k + 1 < jobs else None
+        shares.append(_Share(edges[k], edges[k + 1], origin, first_index[k], stop))
+    return info, shares
 
 
 # Set in each worker process by WorkerPool: messages decoded so far, one slot per worker.
@@ -105,15 +179,17 @@ def _init_worker(progress, slots) -> None:
 
 
 def _share(task):
-    """One worker's share: a time range of the bag, its windows as light results."""
-    path, config, topic, start_ns, stop_ns = task
+    """One worker's share of a bag (:class:`_Share`): its windows as light results."""
+    path, config, topic, share = task
 
     def on_messages(done, total, session):
         if _WORKER_PROGRESS is not None:
             _WORKER_PROGRESS[_WORKER_SLOT] = done
     info, decoder, driver, read_error = _process_range(
-        path, config, topic, start_ns, stop_ns, True, on_messages)
-    sizes = [(size, s.take_results()) for size, s in driver.sessions.items()]
+        path, config, topic, share, True, on_messages)
+    stop = share.stop_index if share.stop_index is not None else float('inf')
+    sizes = [(size, [r for r in s.take_results() if share.first_index <= r.index < stop])
+             for size, s in driver.sessions.items()]
     return info, decoder.counters, sizes, read_error
 
 
@@ -217,8 +293,8 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
     """Run every window of a bag's event topic through the pipeline.
 
     With a parallel ``pool``, its workers take one time range of the bag each (decoding
-    and processing it), and their views are merged in time order into one session; the
-    window or two that would straddle a range's start are not made.
+    and processing it, :class:`_Share`), and their windows are merged in time order into
+    one session: the same windows, cut and processed as in one pass.
 
     Parameters
     ----------
@@ -245,18 +321,11 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
     start = time.perf_counter()
     if pool is None or not pool.parallel:
         info, decoder, driver, read_error = _process_range(
-            path, config, topic, None, None, keep_results, progress or (lambda *_: None))
+            path, config, topic, None, keep_results, progress or (lambda *_: None))
         session = driver.one_camera(info.name)
     else:
-        reader = open_bag(path)
-        try:
-            info = find_event_topic(reader, topic)
-            first, last = reader.start_time, reader.end_time
-        finally:
-            reader.close()
-        jobs = pool.jobs
-        edges = [first + (last + 1 - first) * k // jobs for k in range(jobs + 1)]
-        tasks = [(path, config, info.name, edges[k], edges[k + 1]) for k in range(jobs)]
+        info, ranges = _shares(path, config, topic, pool.jobs)
+        tasks = [(path, config, info.name, share) for share in ranges]
         shares = pool.map(_share, tasks, on_wait=None if progress is None else
                           lambda done: progress(done, info.count, None))
         sizes = {size for _, _, parts, _ in shares for size, _ in parts}

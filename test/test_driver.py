@@ -57,3 +57,28 @@ def test_a_worker_that_dies_fails_the_run_instead_of_hanging():
             pool.map(_dies, [0, 1, 2])
     with WorkerPool(1) as single:
         assert not single.parallel and single.map(abs, [-4]) == [4]
+
+
+def test_two_workers_make_the_windows_of_one_pass(sim_bags):
+    """A bag split between two workers (each from a lead-in before its share) gives the
+    windows, verdicts, velocities and views of one pass over it: the same calibration."""
+    from ibec3_ros.offline import WorkerPool, process_bag
+    cfg = Ibec3Config()
+    runs = {}
+    for jobs in (1, 2):
+        with WorkerPool(jobs) as pool:
+            runs[jobs] = process_bag(sim_bags['packet'], cfg, pool=pool, keep_results=True)
+    one, two = ({r.index: r for r in runs[j].session.take_results()} for j in (1, 2))
+    assert one.keys() == two.keys() and len(one) > 50
+    for index, a in one.items():
+        b = two[index]
+        assert (a.reason, a.n_events, a.t_ref_ns) == (b.reason, b.n_events, b.t_ref_ns)
+        if a.motion is not None:
+            np.testing.assert_array_equal(a.motion.velocity_px_s, b.motion.velocity_px_s)
+    views = [[v.corners for v in runs[j].session.views.views] for j in (1, 2)]
+    assert len(views[0]) == len(views[1]) >= 10
+    for a, b in zip(*views):
+        np.testing.assert_array_equal(a, b)
+    counted = [runs[j].decoder.counters for j in (1, 2)]
+    assert counted[0].messages == counted[1].messages           # each message counted once
+    assert counted[0].events == counted[1].events

@@ -208,8 +208,8 @@ def iter_windows(
         Index given to the first window.
     max_gap_s : float
         A gap between events longer than this (and than a window) ends the windows
-        before it; the next ones start at the event after it (:class:`WindowCutter`'s
-        rule).
+        before it; the next ones go on at the grid's last start before the event after
+        it, with the index they have there (:class:`WindowCutter`'s rule).
 
     Yields
     ------
@@ -233,19 +233,22 @@ def iter_windows(
     # Gaps longer than max_gap_s (the clock jumped) start the windows over after them, as
     # WindowCutter does: a stray time stamp never makes billions of empty windows.
     breaks = np.flatnonzero(np.diff(t_ns) > max(gap_ns, window_ns))
-    index = first_index
     for seg_lo, seg_hi in zip(np.r_[0, breaks + 1], np.r_[breaks + 1, len(t_ns)]):
-        seg_first = first if seg_lo == 0 else int(t_ns[seg_lo])
-        n_windows = (int(t_ns[seg_hi - 1]) - seg_first - window_ns) // step_ns + 1
+        skipped = 0 if seg_lo == 0 else (int(t_ns[seg_lo]) - first) // step_ns
+        seg_first = first + skipped * step_ns
+        # Before a gap, every window with an event in it (time went past them); at the
+        # end, those that end by the last event (a live stream completes the rest).
+        reach = 0 if seg_hi == len(t_ns) else window_ns - 1
+        n_windows = (int(t_ns[seg_hi - 1]) - seg_first - window_ns + reach) // step_ns + 1
         if n_windows <= 0:
             continue
         starts = seg_first + step_ns * np.arange(n_windows, dtype=np.int64)
         lo = np.searchsorted(t_ns, starts, side='left')
         hi = np.searchsorted(t_ns, starts + window_ns, side='left')
         for k in range(n_windows):
-            yield EventWindow(index, starts[k] * 1e-9, (starts[k] + window_ns) * 1e-9,
+            yield EventWindow(first_index + skipped + k, starts[k] * 1e-9,
+                              (starts[k] + window_ns) * 1e-9,
                               batch.slice(int(lo[k]), int(hi[k])))
-            index += 1
 
 
 def _relative_ns(t: np.ndarray) -> np.ndarray:
@@ -374,6 +377,12 @@ class WindowCutter:
     - a gap longer than ``max_gap_s`` skips the empty windows it would make (counted in
       ``time_jumps``).
 
+    Windows start on a grid, ``origin_ns + k * step`` with index ``k``; the origin is
+    the first event's time unless given. Cutters that start anywhere in one stream with
+    its origin cut the same windows, with the same indices, from where they began (the
+    offline workers' time ranges of one bag). After a gap the windows go on at the grid's
+    last start before the next event.
+
     Parameters
     ----------
     window_s : float
@@ -384,21 +393,27 @@ class WindowCutter:
         Gaps longer than this restart the windows at the next event.
     backwards_tolerance_s : float
         Jitter tolerated between batches before time counts as going backwards.
+    origin_ns : int, optional
+        A window start of the stream (ns, the stream's clock), e.g. its first event's
+        time. A reset (time going back, another sensor) starts a grid of its own.
     """
 
     def __init__(self, window_s: float, overlap: float = 0.0, *, max_gap_s: float = 1.0,
-                 backwards_tolerance_s: float = 1e-3) -> None:
+                 backwards_tolerance_s: float = 1e-3, origin_ns: int | None = None) -> None:
         if window_s <= 0 or not 0.0 <= overlap < 1.0:
             raise ValueError('window_s must be positive and overlap in [0, 1)')
         self.window_ns = int(round(window_s * 1e9))
         self.step_ns = max(1, int(round(window_s * (1.0 - overlap) * 1e9)))
         self.max_gap_ns = int(max_gap_s * 1e9)
         self.tolerance_ns = int(backwards_tolerance_s * 1e9)
+        self.origin_ns = origin_ns
         self.next_index = 0
+        self._index_base = 0
         self.unsorted_batches = 0
         self.time_resets = 0
         self.time_jumps = 0
-        self._buffer: EventBatch | None = None   # capacity-sized arrays, t from buffer t0
+        self._buffer: EventBatch | None = None   # capacity-sized arrays, t from _t0_ns
+        self._t0_ns: int | None = None
         self._first = 0                          # buffer rows before this are done with
         self._n = 0                              # rows filled
         self._start_ns: int | None = None
@@ -407,6 +422,8 @@ class WindowCutter:
     def reset(self) -> None:
         """Forget pending events; the next batch starts new windows."""
         self._buffer = None
+        self._t0_ns: int | None = None
+        self.origin_ns = None       # another stream (or the same one over again)
         self._first = self._n = 0
         self._start_ns = None
         self._last_ns = None
@@ -414,6 +431,21 @@ class WindowCutter:
     @property
     def pending_events(self) -> int:
         return self._n - self._first
+
+    def _seconds(self, t_ns: int) -> float:
+        """``t_ns`` in the buffer's seconds, half a nanosecond early: an event exactly on
+        a bound is after it whatever the float rounding of the buffer's time base (which
+        depends on where a cutter started), as in :func:`iter_windows`' integer bounds."""
+        return (t_ns - self._buffer.t0_ns) * 1e-9 - 0.5e-9
+
+    def _start_at(self, t_ns: int) -> None:
+        """The next window is the grid's last start at or before event time ``t_ns``."""
+        if self.origin_ns is None or t_ns < self.origin_ns:
+            # A grid of its own; its indices go on from the last window's.
+            self.origin_ns, self._index_base = t_ns, self.next_index
+        k = (t_ns - self.origin_ns) // self.step_ns
+        self._start_ns = self.origin_ns + k * self.step_ns
+        self.next_index = self._index_base + int(k)
 
     def _append(self, batch: EventBatch) -> None:
         """Copy a batch into the buffer (a new, larger one when it is full)."""
@@ -425,22 +457,30 @@ class WindowCutter:
         if buf is None or self._n + n > len(buf):
             live = self.pending_events
             capacity = max(2 * (live + n), 1 << 16)
-            t0 = batch.t0_ns if buf is None or live == 0 else \
-                buf.t0_ns + int(round(float(buf.t[self._first]) * 1e9))
+            if self._t0_ns is None:
+                # One time base from the stream's start on (float64 seconds keep whole
+                # nanoseconds for 52 days): the same events get the same times wherever
+                # the cutter started and however its buffer grew.
+                self._t0_ns = (self.origin_ns if self.origin_ns is not None else
+                               batch.t0_ns + int(round(float(batch.t[0]) * 1e9)))
+            t0 = self._t0_ns
             new = EventBatch(np.empty(capacity, np.uint16), np.empty(capacity, np.uint16),
                              np.empty(capacity, np.float64), np.empty(capacity, np.int8),
                              t0, batch.width, batch.height)
             if live:
                 lo, hi = self._first, self._n
-                shift = (buf.t0_ns - t0) * 1e-9
                 new.x[:live], new.y[:live], new.p[:live] = buf.x[lo:hi], buf.y[lo:hi], \
                     buf.p[lo:hi]
-                np.add(buf.t[lo:hi], shift, out=new.t[:live])
+                new.t[:live] = buf.t[lo:hi]
             self._buffer, self._first, self._n = new, 0, live
             buf = new
         lo, hi = self._n, self._n + n
         buf.x[lo:hi], buf.y[lo:hi], buf.p[lo:hi] = batch.x, batch.y, batch.p
-        np.add(batch.t, (batch.t0_ns - buf.t0_ns) * 1e-9, out=buf.t[lo:hi])
+        # Through whole nanoseconds: a time gets one float whichever base its batch had
+        # (a decoder started mid-stream picks its own).
+        t_ns = _relative_ns(batch.t)
+        t_ns += batch.t0_ns - buf.t0_ns
+        np.multiply(t_ns, 1e-9, out=buf.t[lo:hi])
         if n and lo > self._first and buf.t[lo] < buf.t[lo - 1]:
             # Late events (within the tolerance): sort the overlap into place.
             at = self._first + int(np.searchsorted(buf.t[self._first:lo], buf.t[lo],
@@ -466,15 +506,11 @@ class WindowCutter:
         if self._last_ns is not None and first_ns < self._last_ns - self.tolerance_ns:
             self.time_resets += 1
             self.reset()
-        elif self._last_ns is not None and first_ns - self._last_ns > self.max_gap_ns:
-            self.time_jumps += 1
-            self._first = self._n
-            self._start_ns = None
         if self._start_ns is None:
-            self._start_ns = first_ns
+            self._start_at(first_ns)
         self._append(batch)
         if self._start_ns is None:      # the size changed: _append started over
-            self._start_ns = first_ns
+            self._start_at(first_ns)
         self._last_ns = max(last_ns, self._last_ns or last_ns)
         windows: list[EventWindow] = []
         buf = self._buffer
@@ -483,13 +519,15 @@ class WindowCutter:
             lo_s = (self._start_ns - buf.t0_ns) * 1e-9
             hi_s = (self._start_ns + self.window_ns - buf.t0_ns) * 1e-9
             t = buf.t[self._first:self._n]
-            lo, hi = (self._first + int(k) for k in np.searchsorted(t, [lo_s, hi_s]))
+            bounds = [self._seconds(self._start_ns),
+                      self._seconds(self._start_ns + self.window_ns)]
+            lo, hi = (self._first + int(k) for k in np.searchsorted(t, bounds))
             if lo == hi and hi < self._n:
                 # A gap inside the batch (the clock jumped): skip its empty windows.
                 next_ns = buf.t0_ns + int(round(float(buf.t[hi]) * 1e9))
                 if next_ns - (self._start_ns + self.window_ns) > self.max_gap_ns:
                     self.time_jumps += 1
-                    self._start_ns = next_ns
+                    self._start_at(next_ns)
                     self._first = hi
                     continue
             windows.append(EventWindow(self.next_index, lo_s, hi_s, buf.slice(lo, hi)))
@@ -497,7 +535,7 @@ class WindowCutter:
             self._start_ns += self.step_ns
             self._first = lo
         self._first += int(np.searchsorted(buf.t[self._first:self._n],
-                                           (self._start_ns - buf.t0_ns) * 1e-9))
+                                           self._seconds(self._start_ns)))
         return windows
 
     def drop_before(self, t_ns: int) -> int:
@@ -505,7 +543,7 @@ class WindowCutter:
         buf = self._buffer
         if buf is None or not self.pending_events:
             return 0
-        cut = int(np.searchsorted(buf.t[self._first:self._n], (t_ns - buf.t0_ns) * 1e-9))
+        cut = int(np.searchsorted(buf.t[self._first:self._n], self._seconds(t_ns)))
         self._first += cut
         if cut and self._start_ns is not None and self._start_ns < t_ns:
             steps = -(-(t_ns - self._start_ns) // self.step_ns)

@@ -1,3 +1,4 @@
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
@@ -110,6 +111,64 @@ def test_cutter_matches_offline_windows_across_batches():
     for a, b in zip(live, offline):
         assert a.t_ref_ns == b.t_ref_ns
         assert len(a.events) == len(b.events)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.integers(0, 3_000_000), min_size=2, max_size=400),
+       st.lists(st.integers(1, 60), min_size=1, max_size=30), st.floats(0.0, 1.0),
+       st.sampled_from([0.0, 0.25, 0.5]), st.integers(-2_000, 2_000),
+       st.lists(st.integers(0, 399), max_size=3))
+def test_a_cutter_started_mid_stream_cuts_the_same_windows(steps, splits, start, overlap,
+                                                           base_shift_ns, gaps):
+    """Given the stream's origin, a cutter that starts anywhere (an offline worker's
+    share) makes the windows of one pass from there on: same indices and bounds, the same
+    events with bit-identical times, whatever time base each batch was given, across
+    gaps too."""
+    step_ns = np.asarray(steps, np.int64) * 37
+    step_ns[[g for g in gaps if g < len(step_ns)]] += 80_000_000     # > max_gap_s
+    t = 1_700_000_000_000_000_000 + np.cumsum(step_ns)
+    window_s = 0.004
+
+    def cut(times, origin, shift):
+        cutter = WindowCutter(window_s, overlap, origin_ns=origin, max_gap_s=0.05)
+        out, k = [], 0
+        for size in splits * (len(times) // sum(splits) + 1):
+            chunk = times[k:k + size]
+            k += size
+            if len(chunk):
+                x = (chunk // 37 % 10).astype(np.uint16)      # one pixel per event
+                out += cutter.push(EventBatch.from_arrays(
+                    x, x, chunk, x % 2, width=10, height=10, t0_ns=int(chunk[0]) + shift))
+        return {w.index: w for w in out}
+
+    base = int(t[0])
+    whole = cut(t, None, 0)
+    begin = int(start * (len(t) - 1))
+    share = cut(t[begin:], base, base_shift_ns)
+
+    def starts_in_share(w):     # after every event the share did not get
+        return begin == 0 or base + round(w.t_start * 1e9) > int(t[begin - 1])
+    assert {i for i, w in whole.items() if starts_in_share(w)} == {
+        i for i, w in share.items() if starts_in_share(w)}
+    for index, w in share.items():
+        if starts_in_share(w):
+            ref = whole[index]
+            assert (w.t_start, w.t_end) == (ref.t_start, ref.t_end)
+            assert w.events.t0_ns == ref.events.t0_ns == base
+            np.testing.assert_array_equal(w.events.t, ref.events.t)
+            np.testing.assert_array_equal(w.events.x, ref.events.x)
+
+
+def test_windows_across_a_gap_are_the_cutters():
+    ms = 1_000_000
+    t = np.r_[np.arange(0, 130 * ms, ms), np.arange(3000 * ms, 3400 * ms, ms)]
+    whole = [(w.index, w.t_start, len(w.events)) for w in iter_windows(
+        batch(t), window_s=0.1, overlap=0.5, max_gap_s=1.0)]
+    cutter, live = WindowCutter(0.1, 0.5, max_gap_s=1.0), []
+    for chunk in np.array_split(t, 9):
+        live += [(w.index, w.t_start, len(w.events)) for w in cutter.push(batch(chunk))]
+    assert live == whole and cutter.time_jumps == 1
+    assert [i for i, *_ in whole][:4] == [0, 1, 2, 60]    # 0, 50, 100 ms; then 3 s
 
 
 def test_cutter_survives_backwards_time_and_jumps():
