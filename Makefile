@@ -19,10 +19,11 @@ demo: setup
 test: setup
 	$(PY) -m pytest test
 
-# make bench: every section; make bench accuracy flashing: those sections only.
-BENCH_SECTIONS := accuracy zoo scenarios speed decoders offline node live overload flashing
+# make bench: every section; make bench accuracy flashing: those sections only (the
+# sections are benchmarks/run.py's: it names them when given an unknown one).
+BENCH_SECTIONS := $(filter-out bench,$(MAKECMDGOALS))
 bench: setup
-	$(PY) -m benchmarks.run $(filter $(BENCH_SECTIONS),$(MAKECMDGOALS))
+	$(PY) -m benchmarks.run $(BENCH_SECTIONS)
 ifneq ($(filter bench,$(MAKECMDGOALS)),)
 $(BENCH_SECTIONS):
 	@:

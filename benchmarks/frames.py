@@ -15,7 +15,7 @@ from ibec3_ros.core.calibration import CalibrationResult, calibrate
 from ibec3_ros.core.corners import BoardDetection, order_grid, object_points
 from ibec3_ros.sim import SimulationResult, render_intensity
 from ibec3_ros.config import Ibec3Config
-from ibec3_ros.core.pipeline import view_database
+from ibec3_ros.core.pipeline import calibration_options, view_database
 
 __all__ = ['render_frame', 'frame_calibration']
 
@@ -61,5 +61,6 @@ def frame_calibration(sim: SimulationResult, *, rate_hz: float = 25.0, exposure_
         db.offer(det, sharpness_px=1.0, t_ref_ns=int((t - exposure_s / 2) * 1e9),
                  window_index=k)
     obj = object_points(board.cols, board.rows, board.square_size_m)
-    result = calibrate([v.corners for v in db.views], obj, (cam.width, cam.height), model=model)
+    result = calibrate([v.corners for v in db.views], obj, (cam.width, cam.height),
+                       **calibration_options(Ibec3Config(distortion_model=model)))
     return result, detected, len(db.views)

@@ -291,7 +291,7 @@ def bench_speed() -> dict:
     """Time per window, one core, through every stage, on every sensor preset (the
     DAVIS346 with the paper's lens) and the largest sensor."""
     from ibec3_ros.config import Ibec3Config
-    from ibec3_ros.core.motion import _dithered_subsample
+    from ibec3_ros.core.motion import dithered_subsample
     print('\n== speed: a session fed 0.1 s windows (0.25 overlap), one core, every stage ==')
     cv2.setNumThreads(1)
     cfg = Ibec3Config()
@@ -323,7 +323,7 @@ def bench_speed() -> dict:
         _baseline_fit(e.x.astype(float), e.y.astype(float), e.t, e.p.astype(float), w.t_ref,
                       (e.height, e.width))
         base_all.append(1e3 * (time.perf_counter() - start))
-        sub, _, _ = _dithered_subsample(e.x, e.y, cfg.max_fit_events)
+        sub, _, _ = dithered_subsample(e.x, e.y, cfg.max_fit_events)
         start = time.perf_counter()
         _baseline_fit(e.x[sub].astype(float), e.y[sub].astype(float), e.t[sub],
                       e.p[sub].astype(float), w.t_ref, (e.height, e.width))
@@ -831,10 +831,7 @@ def _recording_number(path: Path) -> int:
 def bench_flashing() -> dict:
     """The real DVS128 recordings, fully automatic: all twelve, and the two halves the
     thresholds were chosen on (the six lowest-numbered) and checked on (the others)."""
-    from functools import partial
-
     from ibec3_ros.config import load_config
-    from ibec3_ros.core import pipeline
     from ibec3_ros.offline import calibrate_run, process_inputs
     print('\n== flashing: twelve real DVS128 recordings of a flashing board, fully automatic ==')
     files = sorted((SHARED_DATA / 'real_dvs128_flashing').glob('*.aedat'), key=_recording_number)
@@ -855,21 +852,16 @@ def bench_flashing() -> dict:
     print(f'{"recordings":30s} {"corners":34s} {"views":>5s} {"RMS px":>7s} {"fx %":>7s} '
           f'{"fy %":>7s} {"pp px":>6s} {"s":>5s} {"x real time":>11s}')
     out = {}
-    original = pipeline.detect_flashing_board
     for set_name, chosen in sets.items():
         duration = sum(summarize_recording(f).duration_s for f in chosen)
         # One still pose per recording: a half gives at most six views.
         config = config.updated(min_views=min(10, len(chosen)))
-        for name, detector in (('symmetry-refined (ibec3_ros)', original),
-                               ('OpenCV findChessboardCornersSB',
-                                partial(original, refine=False))):
-            pipeline.detect_flashing_board = detector
-            try:
-                start = time.perf_counter()
-                run = calibrate_run(process_inputs(chosen, config), config)
-                wall = time.perf_counter() - start
-            finally:
-                pipeline.detect_flashing_board = original
+        for name, refine in (('symmetry-refined (ibec3_ros)', True),
+                             ('OpenCV findChessboardCornersSB', False)):
+            chosen_config = config.updated(flash_refine_corners=refine)
+            start = time.perf_counter()
+            run = calibrate_run(process_inputs(chosen, chosen_config), chosen_config)
+            wall = time.perf_counter() - start
             cam, res = run.result.camera, run.result
             fx, fy = 100 * (cam.fx / ref['fx'] - 1), 100 * (cam.fy / ref['fy'] - 1)
             pp = float(np.hypot(cam.cx - ref['cx'], cam.cy - ref['cy']))

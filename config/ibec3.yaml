@@ -31,6 +31,7 @@
     # --- target ---
     target_motion: auto               # auto | moving (a waved board) | flashing (a screen)
     flicker_filter: auto              # auto (remove 100/120 Hz lamp flicker events) | off
+    flash_refine_corners: true        # point-symmetry refinement of the flashing corners
     flash_min_contrast: 0.5           # flashing: (toggling - still) / toggling square counts
 
     # --- windows ---

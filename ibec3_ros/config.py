@@ -2,14 +2,15 @@
 
 The YAML file (ROS 2 params-file form) holds every default; this module holds what a
 YAML file cannot: each parameter's type, description, allowed range and whether it may
-change while the node runs. The node declares its ROS parameters from
+change while the node runs, declared once as a field of :class:`Ibec3Config`
+(:data:`PARAMETERS` is made from them). The node declares its ROS parameters from
 :data:`PARAMETERS`; the command line builds an :class:`Ibec3Config` from the same file
 and its flags. Neither repeats a default.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from pathlib import Path
 import re
@@ -97,111 +98,6 @@ class Parameter:
         return converted
 
 
-_P = Parameter
-PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
-    _P('event_topic', str, 'Event stream topic (relative names follow the namespace).'),
-    _P('event_type', str, 'Message type of event_topic; auto picks it from the publisher.',
-       choices=('auto', 'dvs_msgs/msg/EventArray', 'event_camera_msgs/msg/EventPacket')),
-    _P('event_qos', str, 'Reliability of the event subscription; auto is best effort unless '
-       'every publisher is reliable.', choices=('auto', 'best_effort', 'reliable')),
-    _P('sensor_width', int, 'Sensor width in pixels; 0 takes it from the messages.', 0,
-       MAX_SENSOR_SIDE),
-    _P('sensor_height', int, 'Sensor height in pixels; 0 takes it from the messages.', 0,
-       MAX_SENSOR_SIDE),
-    _P('buffer_max_events', int, 'Events buffered before the oldest are dropped.', 1e5, 5e8),
-    _P('buffer_max_s', float, 'Seconds of events buffered before the oldest are dropped.',
-       0.2, 60.0),
-    _P('max_pending_windows', int, 'Windows waiting for the worker before the oldest are '
-       'dropped.', 1, 1000),
-    _P('worker_threads', int, 'Threads processing windows in parallel.', 1, 16),
-    _P('camera_name', str, 'Camera name written into the camera_info file (letters, digits, '
-       '_: as camera_info_manager).'),
-    _P('camera_info_url', str, 'Where to write the camera_info YAML, as camera_info_manager '
-       'reads it: file:// or package://, with ${NAME} and ${ROS_HOME}.'),
-    _P('frame_id', str, 'frame_id of every published message.'),
-    _P('set_camera_info_service', str, "Also send the result to this "
-       "sensor_msgs/srv/SetCameraInfo service ('' = do not)."),
-    _P('status_period_s', float, 'Period of ~/status, seconds.', 0.05, 60.0),
-    _P('publish_detections', bool, 'Publish ~/detections for every processed window.',
-       runtime=True),
-    _P('board_cols', int, 'Inner corners per board row.', 3, 100),
-    _P('board_rows', int, 'Inner corners per board column.', 3, 100),
-    _P('square_size_m', float, 'Side of one board square, metres.', 1e-4, 10.0),
-    _P('target_motion', str, 'How the board shows itself: moving (waved), flashing (a still '
-       'board flashing on a screen), or auto (decided per window: a still target with a '
-       'periodic event rate is flashing).', choices=('auto', 'moving', 'flashing'),
-       runtime=True),
-    _P('flicker_filter', str, 'auto: find the events of a lamp flickering at 100 or 120 Hz '
-       'in each window (pixels firing at one phase of every period) and remove them; off: '
-       'keep every event.', choices=('auto', 'off'), runtime=True),
-    _P('flash_min_contrast', float, 'Flashing: smallest (toggling - still) / toggling ratio '
-       'of the squares\' event counts.', 0.0, 1.0, runtime=True),
-    _P('burst_retry_gap_s', float, 'A moving window whose lattice or sharpness checks '
-       'fail is tried once more on the first event of each pixel\'s bursts (events of one '
-       'pixel and polarity this close after the previous are left out, or closer than 3x '
-       'the window\'s median spacing of such events where that is longer); 0: no retry.',
-       0.0, 0.1, runtime=True),
-    _P('scale_to_sensor', bool, 'min_events, min_speed_px_s and max_speed_px_s are for a '
-       '346x260 sensor (a DAVIS346) and scale with the sensor: event counts with its area, '
-       'speeds with its width.', runtime=True),
-    _P('window_s', float, 'Duration of one event window, seconds.', 0.005, 2.0),
-    _P('window_overlap', float, 'Fraction of a window shared with the next.', 0.0, 0.95),
-    _P('min_events', int, 'Fewest events in a usable window.', 10, 1e8, runtime=True),
-    _P('max_window_events', int, 'A window with more events is thinned evenly to this many '
-       'before anything else (a large sensor\'s windows then cost what a DAVIS346\'s do); '
-       '0 = every event.', 0, 1e9, runtime=True),
-    _P('corner_window_fraction', float, 'Central fraction of the window whose events make '
-       'the IWE corners are found on (less blur from acceleration).', 0.1, 1.0, runtime=True),
-    _P('objective', str, 'Contrast objective of the motion fit.', choices=('r1', 'variance'),
-       runtime=True),
-    _P('r1_epsilon', float, "Constant of R1's second term (eq. 6).", 1e-6, 0.999999,
-       runtime=True),
-    _P('objective_sigma_px', float, 'Gaussian smoothing of the IWE in the objective, px.',
-       0.0, 5.0, runtime=True),
-    _P('max_speed_px_s', float, 'Fastest image motion the fit searches, px/s.', 100.0, 1e5,
-       runtime=True),
-    _P('max_fit_events', int, 'Events the motion optimizer uses (subsampled above).', 1000,
-       1e7, runtime=True),
-    _P('min_speed_px_s', float, 'Slowest usable motion, px/s (paper: 50).', 0.0, 1e5,
-       runtime=True),
-    _P('min_motion_gain', float, 'IWE variance gain over zero motion a window needs.', 1.0,
-       1e3, runtime=True),
-    _P('max_edge_width_px', float, 'Widest mean IWE line of a sharp window, px.', 1.0, 50.0,
-       runtime=True),
-    _P('max_acceleration_shift_px', float, 'Largest shift of the corners that the '
-       'acceleration within a window may cause (|a| span^2 / 24): the corner span is '
-       'shortened until it would not, px; 0 = never shortened.', 0.0, 100.0, runtime=True),
-    _P('max_axis_angle_deg', float, "Motions closer than this to a board axis are rejected, "
-       "degrees (paper: 10).", 0.0, 45.0, runtime=True),
-    _P('corner_quality_level', float, 'Shi-Tomasi threshold relative to the strongest.',
-       1e-5, 0.5, runtime=True),
-    _P('tau_spacing', float, 'Largest spacing std/mean along a row or column (paper: 0.1).',
-       0.0, 1.0, runtime=True),
-    _P('tau_orthogonality', float, 'Largest mean |cos| of row and column directions '
-       '(paper: 0.2).', 0.0, 1.0, runtime=True),
-    _P('max_snap_fraction', float, 'Largest snap distance, fraction of the spacing.', 0.05,
-       0.5, runtime=True),
-    _P('max_homography_residual', float, 'Largest homography residual, fraction of the '
-       'spacing.', 0.0, 1.0, runtime=True),
-    _P('coverage_min_distance', float, 'L1 coverage distance a new view needs (ROS: 0.2).',
-       0.0, 4.0, runtime=True),
-    _P('min_views', int, 'Fewest views to calibrate from.', 4, 10000, runtime=True),
-    _P('require_full_coverage', bool, 'Calibrate only with full coverage bars (or ready_views '
-       'views), as camera_calibration does; else from min_views views on.', runtime=True),
-    _P('ready_views', int, 'Views after which calibration runs whatever the coverage '
-       '(ROS: 40).', 4, 10000, runtime=True),
-    _P('max_views', int, 'Most views kept.', 4, 10000, runtime=True),
-    _P('distortion_model', str, 'Lens model to calibrate.',
-       choices=('plumb_bob', 'rational_polynomial', 'equidistant'), runtime=True),
-    _P('fix_k3', bool, 'Hold k3 at zero (plumb_bob, rational_polynomial).', runtime=True),
-    _P('outlier_mads', float, 'Views whose RMS exceeds the median by this many robust '
-       'standard deviations are dropped.', 1.0, 100.0, runtime=True),
-    _P('refine_passes', int, 'Passes that re-locate every view\'s corners on an IWE '
-       'compensated by planar flow in undistorted coordinates, then calibrate again '
-       '(0 = the paper\'s single-velocity corners only).', 0, 5, runtime=True),
-]}
-
-
 def _read_params_file(path: Path) -> dict[str, Any]:
     """Parameters of the ibec3 node (keys /**, /**/ibec3, ibec3, /ibec3) from a ROS 2 params
     file."""
@@ -235,67 +131,142 @@ def load_defaults() -> dict[str, Any]:
     return dict(_defaults())
 
 
+def _param(description: str, low: float | None = None, high: float | None = None, *,
+           choices: tuple[str, ...] = (), runtime: bool = False):
+    """A field of :class:`Ibec3Config` with its schema (see :class:`Parameter`)."""
+    return field(metadata={'schema': dict(description=description, low=low, high=high,
+                                          choices=choices, runtime=runtime)})
+
+
 @dataclass(frozen=True, init=False)
 class Ibec3Config:
-    """Every parameter of ibec3_ros, validated.
+    """Every parameter of ibec3_ros, validated: each declared here once, with its type,
+    description, range and whether it may change at run time (:data:`PARAMETERS`).
 
     ``Ibec3Config(**values)`` takes any parameters by name; the rest are the defaults of
     ``config/ibec3.yaml``, which is read the first time a configuration is made (not at
     import).
     """
 
-    event_topic: str
-    event_type: str
-    event_qos: str
-    sensor_width: int
-    sensor_height: int
-    buffer_max_events: int
-    buffer_max_s: float
-    max_pending_windows: int
-    worker_threads: int
-    camera_name: str
-    camera_info_url: str
-    frame_id: str
-    set_camera_info_service: str
-    status_period_s: float
-    publish_detections: bool
-    board_cols: int
-    board_rows: int
-    square_size_m: float
-    target_motion: str
-    flicker_filter: str
-    flash_min_contrast: float
-    burst_retry_gap_s: float
-    scale_to_sensor: bool
-    window_s: float
-    window_overlap: float
-    min_events: int
-    max_window_events: int
-    corner_window_fraction: float
-    objective: str
-    r1_epsilon: float
-    objective_sigma_px: float
-    max_speed_px_s: float
-    max_fit_events: int
-    min_speed_px_s: float
-    min_motion_gain: float
-    max_edge_width_px: float
-    max_acceleration_shift_px: float
-    max_axis_angle_deg: float
-    corner_quality_level: float
-    tau_spacing: float
-    tau_orthogonality: float
-    max_snap_fraction: float
-    max_homography_residual: float
-    coverage_min_distance: float
-    min_views: int
-    require_full_coverage: bool
-    ready_views: int
-    max_views: int
-    distortion_model: str
-    fix_k3: bool
-    outlier_mads: float
-    refine_passes: int
+    event_topic: str = _param('Event stream topic (relative names follow the namespace).')
+    event_type: str = _param(
+        'Message type of event_topic; auto picks it from the publisher.',
+        choices=('auto', 'dvs_msgs/msg/EventArray', 'event_camera_msgs/msg/EventPacket'))
+    event_qos: str = _param(
+        'Reliability of the event subscription; auto is best effort unless every publisher is '
+        'reliable.', choices=('auto', 'best_effort', 'reliable'))
+    sensor_width: int = _param(
+        'Sensor width in pixels; 0 takes it from the messages.', 0, MAX_SENSOR_SIDE)
+    sensor_height: int = _param(
+        'Sensor height in pixels; 0 takes it from the messages.', 0, MAX_SENSOR_SIDE)
+    buffer_max_events: int = _param('Events buffered before the oldest are dropped.', 1e5, 5e8)
+    buffer_max_s: float = _param(
+        'Seconds of events buffered before the oldest are dropped.', 0.2, 60.0)
+    max_pending_windows: int = _param(
+        'Windows waiting for the worker before the oldest are dropped.', 1, 1000)
+    worker_threads: int = _param('Threads processing windows in parallel.', 1, 16)
+    camera_name: str = _param(
+        'Camera name written into the camera_info file (letters, digits, _: as '
+        'camera_info_manager).')
+    camera_info_url: str = _param(
+        'Where to write the camera_info YAML, as camera_info_manager reads it: file:// or '
+        'package://, with ${NAME} and ${ROS_HOME}.')
+    frame_id: str = _param('frame_id of every published message.')
+    set_camera_info_service: str = _param(
+        "Also send the result to this sensor_msgs/srv/SetCameraInfo service ('' = do not).")
+    status_period_s: float = _param('Period of ~/status, seconds.', 0.05, 60.0)
+    publish_detections: bool = _param(
+        'Publish ~/detections for every processed window.', runtime=True)
+    board_cols: int = _param('Inner corners per board row.', 3, 100)
+    board_rows: int = _param('Inner corners per board column.', 3, 100)
+    square_size_m: float = _param('Side of one board square, metres.', 0.0001, 10.0)
+    target_motion: str = _param(
+        'How the board shows itself: moving (waved), flashing (a still board flashing on a '
+        'screen), or auto (decided per window: a window with a periodic event rate that the '
+        'motion stages find still or reject takes the flashing stages).',
+        choices=('auto', 'moving', 'flashing'), runtime=True)
+    flicker_filter: str = _param(
+        'auto: find the events of a lamp flickering at 100 or 120 Hz in each window (pixels '
+        'firing at one phase of every period) and remove them; off: keep every event.',
+        choices=('auto', 'off'), runtime=True)
+    flash_min_contrast: float = _param(
+        "Flashing: smallest (toggling - still) / toggling ratio of the squares' event counts.",
+        0.0, 1.0, runtime=True)
+    flash_refine_corners: bool = _param(
+        "Flashing: refine the corners by point symmetry (opposite squares of a corner fire "
+        "alike); false keeps OpenCV's findChessboardCornersSB corners.", runtime=True)
+    burst_retry_gap_s: float = _param(
+        'A moving window whose lattice or sharpness checks fail is tried once more on the first '
+        "event of each pixel's bursts (events of one pixel and polarity this close after the "
+        "previous are left out, or closer than 3x the window's median spacing of such events "
+        'where that is longer); 0: no retry.', 0.0, 0.1, runtime=True)
+    scale_to_sensor: bool = _param(
+        'min_events, min_speed_px_s and max_speed_px_s are for a 346x260 sensor (a DAVIS346) and '
+        'scale with the sensor: event counts with its area, speeds with its width.', runtime=True)
+    window_s: float = _param('Duration of one event window, seconds.', 0.005, 2.0)
+    window_overlap: float = _param('Fraction of a window shared with the next.', 0.0, 0.95)
+    min_events: int = _param('Fewest events in a usable window.', 10, 1e8, runtime=True)
+    max_window_events: int = _param(
+        'A window with more events is thinned evenly to this many before anything else (a large '
+        "sensor's windows then cost what a DAVIS346's do); 0 = every event.", 0, 1e9, runtime=True)
+    corner_window_fraction: float = _param(
+        'Central fraction of the window whose events make the IWE corners are found on (less blur'
+        ' from acceleration).', 0.1, 1.0, runtime=True)
+    objective: str = _param(
+        'Contrast objective of the motion fit.', choices=('r1', 'variance'), runtime=True)
+    r1_epsilon: float = _param(
+        "Constant of R1's second term (eq. 6).", 1e-06, 0.999999, runtime=True)
+    objective_sigma_px: float = _param(
+        'Gaussian smoothing of the IWE in the objective, px.', 0.0, 5.0, runtime=True)
+    max_speed_px_s: float = _param(
+        'Fastest image motion the fit searches, px/s.', 100.0, 1e5, runtime=True)
+    max_fit_events: int = _param(
+        'Events the motion optimizer uses (subsampled above).', 1000, 1e7, runtime=True)
+    min_speed_px_s: float = _param(
+        'Slowest usable motion, px/s (paper: 50).', 0.0, 1e5, runtime=True)
+    min_motion_gain: float = _param(
+        'IWE variance gain over zero motion a window needs.', 1.0, 1000.0, runtime=True)
+    max_edge_width_px: float = _param(
+        'Widest mean IWE line of a sharp window, px.', 1.0, 50.0, runtime=True)
+    max_acceleration_shift_px: float = _param(
+        'Largest shift of the corners that the acceleration within a window may cause (|a| span^2'
+        ' / 24): the corner span is shortened until it would not, px; 0 = never shortened.',
+        0.0, 100.0, runtime=True)
+    max_axis_angle_deg: float = _param(
+        'Motions closer than this to a board axis are rejected, degrees (paper: 10).',
+        0.0, 45.0, runtime=True)
+    corner_quality_level: float = _param(
+        'Shi-Tomasi threshold relative to the strongest.', 1e-05, 0.5, runtime=True)
+    tau_spacing: float = _param(
+        'Largest spacing std/mean along a row or column (paper: 0.1).', 0.0, 1.0, runtime=True)
+    tau_orthogonality: float = _param(
+        'Largest mean |cos| of row and column directions (paper: 0.2).', 0.0, 1.0, runtime=True)
+    max_snap_fraction: float = _param(
+        'Largest snap distance, fraction of the spacing.', 0.05, 0.5, runtime=True)
+    max_homography_residual: float = _param(
+        "Largest distance of a corner from the grid's homography bent by one radial term, "
+        'fraction of the spacing.', 0.0, 1.0, runtime=True)
+    coverage_min_distance: float = _param(
+        'L1 coverage distance a new view needs (ROS: 0.2).', 0.0, 4.0, runtime=True)
+    min_views: int = _param('Fewest views to calibrate from.', 4, 10000, runtime=True)
+    require_full_coverage: bool = _param(
+        'Calibrate only with full coverage bars (or ready_views views), as camera_calibration '
+        'does; else from min_views views on.', runtime=True)
+    ready_views: int = _param(
+        'Views after which calibration runs whatever the coverage (ROS: 40).',
+        4, 10000, runtime=True)
+    max_views: int = _param('Most views kept.', 4, 10000, runtime=True)
+    distortion_model: str = _param(
+        'Lens model to calibrate.',
+        choices=('plumb_bob', 'rational_polynomial', 'equidistant'), runtime=True)
+    fix_k3: bool = _param('Hold k3 at zero (plumb_bob, rational_polynomial).', runtime=True)
+    outlier_mads: float = _param(
+        'Views whose RMS exceeds the median by this many robust standard deviations are dropped.',
+        1.0, 100.0, runtime=True)
+    refine_passes: int = _param(
+        "Passes that re-locate every view's corners on an IWE compensated by planar flow in "
+        "undistorted coordinates, then calibrate again (0 = the paper's single-velocity corners "
+        'only).', 0, 5, runtime=True)
 
     def __init__(self, **values: Any) -> None:
         unknown = sorted(set(values) - set(PARAMETERS))
@@ -348,8 +319,10 @@ def _for_sensor(config: Ibec3Config, width: int, height: int) -> Ibec3Config:
         max_speed_px_s=min(max(config.max_speed_px_s * linear, spec.low), spec.high))
 
 
-if set(f.name for f in fields(Ibec3Config)) != set(PARAMETERS):  # pragma: no cover
-    raise RuntimeError('Ibec3Config and PARAMETERS disagree')
+_KINDS = {'bool': bool, 'int': int, 'float': float, 'str': str}
+PARAMETERS: dict[str, Parameter] = {
+    f.name: Parameter(f.name, _KINDS[f.type], **f.metadata['schema'])
+    for f in fields(Ibec3Config)}
 
 
 def load_config(path: str | Path | None = None, **overrides: Any) -> Ibec3Config:

@@ -7,6 +7,11 @@ class Ibec3Error(Exception):
     """Base class of every error ibec3_ros raises on purpose."""
 
 
+class ArgumentError(Ibec3Error, ValueError):
+    """An argument outside what a function accepts: an unknown model, preset or objective,
+    a window length that is not positive, cameras of different sizes."""
+
+
 class EventDataError(Ibec3Error, ValueError):
     """Event data that cannot be used: wrong shapes, bad timestamps, out-of-sensor pixels."""
 

@@ -21,6 +21,7 @@ import json
 from pathlib import Path
 
 from .core.camera_info import atomic_write_bytes
+from .errors import ArgumentError
 
 __all__ = ['pattern_html', 'write_pattern']
 
@@ -143,9 +144,9 @@ def pattern_html(*, cols: int, rows: int, rate_hz: float) -> str:
     """The page's text: a ``cols`` x ``rows`` inner-corner board flashing at ``rate_hz``
     full on/off cycles per second."""
     if cols < 2 or rows < 2:
-        raise ValueError(f'a board needs at least 2x2 inner corners, got {cols}x{rows}')
+        raise ArgumentError(f'a board needs at least 2x2 inner corners, got {cols}x{rows}')
     if not 0 < rate_hz <= 60:
-        raise ValueError(f'rate must be in (0, 60] Hz, got {rate_hz}')
+        raise ArgumentError(f'rate must be in (0, 60] Hz, got {rate_hz}')
     settings = json.dumps({'cols': int(cols), 'rows': int(rows), 'rate_hz': float(rate_hz)})
     return _PAGE.replace('__SETTINGS__', settings)
 

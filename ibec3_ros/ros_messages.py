@@ -7,6 +7,7 @@ from sensor_msgs.msg import CameraInfo as CameraInfoMsg
 from sensor_msgs.msg import Image
 
 from .core.camera_info import CameraInfo
+from .errors import ArgumentError
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 
 __all__ = ['message_class', 'image_message', 'camera_info_message']
@@ -28,7 +29,7 @@ def message_class(type_name: str):
     if type_name == EVENT_PACKET:
         from event_camera_msgs.msg import EventPacket
         return EventPacket
-    raise ValueError(f'unsupported event type {type_name}')
+    raise ArgumentError(f'unsupported event type {type_name}')
 
 
 def image_message(array: np.ndarray, encoding: str, stamp, frame_id: str) -> Image:

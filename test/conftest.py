@@ -145,6 +145,16 @@ def helper(name: str, *args) -> list[str]:
     return python(HELPERS / name, *args)
 
 
+def fit(image_points, object_points, image_size, **options):
+    """``core.calibration.calibrate`` with the configuration's options (model, fix_k3,
+    outlier_mads from config/ibec3.yaml) unless given."""
+    from ibec3_ros.config import Ibec3Config
+    from ibec3_ros.core.calibration import calibrate
+    from ibec3_ros.core.pipeline import calibration_options
+    return calibrate(image_points, object_points, image_size,
+                     **{**calibration_options(Ibec3Config()), **options})
+
+
 @pytest.fixture(scope='session')
 def shared_data() -> Path:
     if not SHARED_DATA.is_dir():

@@ -9,6 +9,7 @@ from pathlib import Path
 import sys
 import time
 
+from conftest import fit
 import numpy as np
 import pytest
 
@@ -71,17 +72,16 @@ def test_opencv_failing_is_a_calibration_error(monkeypatch):
         raise cv2.error('simulated OpenCV failure')
     monkeypatch.setattr(calibration, '_calibrate_once', fails)
     with pytest.raises(CalibrationError, match='OpenCV could not calibrate'):
-        calibration.calibrate(views, obj, (346, 260))
+        fit(views, obj, (346, 260))
 
 
 def test_non_finite_corners_are_refused():
-    from ibec3_ros.core.calibration import calibrate
     cameras, synthetic_views = _views()
     views, obj = synthetic_views(cameras['plumb_bob'], n=8)
     views[3] = views[3].copy()
     views[3][5] = np.nan
     with pytest.raises(CalibrationError, match='view 3 has non-finite corners'):
-        calibrate(views, obj, (346, 260))
+        fit(views, obj, (346, 260))
 
 
 def test_a_singular_fisheye_information_matrix_gives_no_std(monkeypatch):
@@ -92,7 +92,7 @@ def test_a_singular_fisheye_information_matrix_gives_no_std(monkeypatch):
     def singular(matrix):
         raise np.linalg.LinAlgError('singular')
     monkeypatch.setattr(calibration.np.linalg, 'inv', singular)
-    result = calibration.calibrate(views, obj, (346, 260), model='equidistant')
+    result = fit(views, obj, (346, 260), model='equidistant')
     assert result.std == {} and np.isfinite(result.camera.fx)
 
 
@@ -341,9 +341,8 @@ def test_calibration_and_save_to_an_unwritable_place(tmp_path, monkeypatch):
     blocker = tmp_path / 'file'
     blocker.write_text('x')
     cameras, synthetic_views = _views()
-    from ibec3_ros.core.calibration import calibrate
     views, obj = synthetic_views(cameras['plumb_bob'], n=8)
-    result = calibrate(views, obj, (346, 260))
+    result = fit(views, obj, (346, 260))
     session = CalibrationSession(Ibec3Config(), 346, 260)
     monkeypatch.setattr(session, 'calibrate', lambda **kwargs: result)
     feeder.driver.session = session
@@ -421,7 +420,7 @@ def test_a_reduced_fit_opencv_cannot_compute_is_skipped(monkeypatch):
             raise cv2.error('no convergence')
         return real(object_points, image_points, size, model, fixed, initial)
     monkeypatch.setattr(calibration, '_calibrate_once', failing)
-    result = calibration.calibrate(views, obj, (346, 260), model='plumb_bob')
+    result = fit(views, obj, (346, 260), model='plumb_bob')
     assert result.fixed_terms == () and result.valid_fraction < 0.999   # the best there is
     assert calibration.held_out_rms(obj, views, (346, 260), 'plumb_bob', ('k3',)) == \
         float('inf')

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ArgumentError
+
 __all__ = ['CameraModel', 'DISTORTION_MODELS', 'Rectifier', 'ray_error', 'RayError']
 
 DISTORTION_MODELS: dict[str, int] = {'plumb_bob': 5, 'rational_polynomial': 8, 'equidistant': 4}
@@ -49,14 +51,14 @@ class CameraModel:
 
     def __post_init__(self) -> None:
         if self.model not in DISTORTION_MODELS:
-            raise ValueError(f'unknown distortion model {self.model!r}; '
-                             f'expected one of {sorted(DISTORTION_MODELS)}')
+            raise ArgumentError(f'unknown distortion model {self.model!r}; '
+                                f'expected one of {sorted(DISTORTION_MODELS)}')
         K = np.asarray(self.K, dtype=np.float64).reshape(3, 3)
         D = np.zeros(DISTORTION_MODELS[self.model])
         given = np.asarray(self.D, dtype=np.float64).ravel()
         if given.size > D.size:
-            raise ValueError(f'{self.model} takes {D.size} distortion coefficients, '
-                             f'got {given.size}')
+            raise ArgumentError(f'{self.model} takes {D.size} distortion coefficients, '
+                                f'got {given.size}')
         D[:given.size] = given
         object.__setattr__(self, 'K', K)
         object.__setattr__(self, 'D', D)
@@ -334,14 +336,14 @@ def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1,
     RayError
     """
     if (truth.width, truth.height) != (estimate.width, estimate.height):
-        raise ValueError('camera models of different image sizes')
+        raise ArgumentError('camera models of different image sizes')
     vv, uu = np.mgrid[0:truth.height:step_px, 0:truth.width:step_px]
     keep = truth.valid_mask(step_px=1)[vv, uu]
     if region is not None:
         region = np.asarray(region, bool)
         if region.shape != (truth.height, truth.width):
-            raise ValueError(f'region of shape {region.shape}; expected '
-                             f'{(truth.height, truth.width)}')
+            raise ArgumentError(f'region of shape {region.shape}; expected '
+                                f'{(truth.height, truth.width)}')
         keep &= region[vv, uu]
     uu, vv = uu[keep].astype(np.float64), vv[keep].astype(np.float64)
     rt = truth.pixel_rays(uu, vv).reshape(-1, 3)
@@ -350,7 +352,7 @@ def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1,
     finite = np.all(np.isfinite(re), axis=1) & np.all(np.isfinite(rt), axis=1)
     rt, re = rt[finite], re[finite]
     if rt.shape[0] < 3:
-        raise ValueError('fewer than three pixels to compare')
+        raise ArgumentError('fewer than three pixels to compare')
     rotation = _best_rotation(re, rt)
     angle = _angles(re @ rotation.T, rt)
     # Kabsch minimizes squared chord length; two Weiszfeld-like reweighting passes move it
@@ -420,7 +422,7 @@ class Rectifier:
         ok = np.isfinite(xn) & np.isfinite(yn) & (np.hypot(xn, yn) < limit) & (rays[..., 2] > 0)
         ok &= camera.valid_mask(step_px=1)
         if not ok.any():
-            raise ValueError('the camera model maps no pixel to a ray in front of it')
+            raise ArgumentError('the camera model maps no pixel to a ray in front of it')
         f = 0.5 * (camera.fx + camera.fy)
         x_lo, x_hi = float(xn[ok].min()), float(xn[ok].max())
         y_lo, y_hi = float(yn[ok].min()), float(yn[ok].max())

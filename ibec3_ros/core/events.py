@@ -13,7 +13,7 @@ from typing import Iterator
 
 import numpy as np
 
-from ..errors import EventDataError
+from ..errors import ArgumentError, EventDataError
 from .kernels import kernels
 
 __all__ = ['EventBatch', 'EventWindow', 'WindowCutter', 'iter_windows', 'concatenate',
@@ -218,9 +218,9 @@ def iter_windows(
         not yielded (a live stream completes it later).
     """
     if window_s <= 0:
-        raise ValueError(f'window_s must be positive, got {window_s}')
+        raise ArgumentError(f'window_s must be positive, got {window_s}')
     if not 0.0 <= overlap < 1.0:
-        raise ValueError(f'overlap must be in [0, 1), got {overlap}')
+        raise ArgumentError(f'overlap must be in [0, 1), got {overlap}')
     if len(batch) == 0:
         return
     # Bounds in integer nanoseconds, so that an event on a boundary falls in the same
@@ -401,7 +401,7 @@ class WindowCutter:
     def __init__(self, window_s: float, overlap: float = 0.0, *, max_gap_s: float = 1.0,
                  backwards_tolerance_s: float = 1e-3, origin_ns: int | None = None) -> None:
         if window_s <= 0 or not 0.0 <= overlap < 1.0:
-            raise ValueError('window_s must be positive and overlap in [0, 1)')
+            raise ArgumentError('window_s must be positive and overlap in [0, 1)')
         self.window_ns = int(round(window_s * 1e9))
         self.step_ns = max(1, int(round(window_s * (1.0 - overlap) * 1e9)))
         self.max_gap_ns = int(max_gap_s * 1e9)

@@ -189,7 +189,7 @@ def _square_contrast(counts: np.ndarray, grid: np.ndarray) -> float:
 
 
 def detect_flashing_board(counts: np.ndarray, cols: int, rows: int, *,
-                          min_contrast: float = 0.5, refine: bool = True) -> FlashDetection:
+                          min_contrast: float, refine: bool) -> FlashDetection:
     """Find a filled checkerboard of ``cols`` x ``rows`` inner corners in a flash image.
 
     Parameters

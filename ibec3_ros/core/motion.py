@@ -34,12 +34,13 @@ import cv2
 import numpy as np
 from scipy.optimize import minimize
 
+from ..errors import ArgumentError
 from .iwe import BilinearVotes, warp_events
 from .kernels import kernels
 
 __all__ = ['MotionFit', 'MotionParams', 'PlanarFlow', 'fit_velocity', 'fit_acceleration',
-           'acceleration_shift_px', 'refine_planar_flow', 'contrast', 'event_bounds',
-           'OBJECTIVES']
+           'dithered_subsample', 'acceleration_shift_px', 'refine_planar_flow', 'contrast',
+           'event_bounds', 'OBJECTIVES']
 
 OBJECTIVES = ('r1', 'variance')
 
@@ -73,10 +74,10 @@ class MotionParams:
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
-            raise ValueError(f'unknown objective {self.objective!r}; expected one of '
-                             f'{OBJECTIVES}')
+            raise ArgumentError(f'unknown objective {self.objective!r}; expected one of '
+                                f'{OBJECTIVES}')
         if not 0 < self.epsilon < 1:
-            raise ValueError(f'epsilon must be in (0, 1), got {self.epsilon}')
+            raise ArgumentError(f'epsilon must be in (0, 1), got {self.epsilon}')
 
     @property
     def contrast_options(self) -> dict:
@@ -145,7 +146,7 @@ def _objective(image: np.ndarray, kind: str, epsilon: float, size: int | None = 
         centred = image - np.float32(mean)
         value = float((np.dot(centred.ravel(), centred.ravel()) + outside * mean * mean) / n)
         return value, (2.0 / n) * centred
-    raise ValueError(f'unknown objective {kind!r}; expected one of {OBJECTIVES}')
+    raise ArgumentError(f'unknown objective {kind!r}; expected one of {OBJECTIVES}')
 
 
 def event_bounds(x: np.ndarray, y: np.ndarray, dt_s: np.ndarray, *, outliers: float = 0.0
@@ -292,7 +293,7 @@ _PYRAMID = ((32, 0), (8, 4), (2, 2))
 _PYRAMID_EVENTS = (0.4, 0.7, 1.0)
 
 
-def _dithered_subsample(x, y, limit: int):
+def dithered_subsample(x, y, limit: int):
     """Indices of an even subsample, and its coordinates with a fixed sub-pixel dither.
 
     Without the dither every event sits on a pixel centre at v = 0, which makes each
@@ -399,7 +400,7 @@ def fit_velocity(
 
     # 3: L-BFGS at full resolution on a subsample, velocity scaled to pixels of
     # displacement at the window's ends so that the problem is well conditioned.
-    sub, xs, ys = _dithered_subsample(x, y, params.max_events)
+    sub, xs, ys = dithered_subsample(x, y, params.max_events)
     dts = dt[sub].astype(np.float32)
     ws = None if weights_all is None else weights_all[sub]
     # Noise outside the board's box is left out of the objective (0.5 % each side).
@@ -596,7 +597,7 @@ def refine_planar_flow(
     PlanarFlow
     """
     sigma_px = params.sigma_px
-    sub, xs, ys = _dithered_subsample(x, y, max_events)
+    sub, xs, ys = dithered_subsample(x, y, max_events)
     dt = (t_ref - t[sub]).astype(np.float32)
     ws = p[sub].astype(np.float32)
     radius = max(float(radius_px), 1.0)

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from ..config import Ibec3Config
-from ..errors import CalibrationError
+from ..errors import ArgumentError, CalibrationError
 from .calibration import CalibrationResult, calibrate
 from .camera import Rectifier
 from .corners import (BoardDetection, CornerParams, detect_board, object_points, refine_corners,
@@ -43,7 +43,7 @@ __all__ = ['WindowResult', 'MotionSample', 'process_window', 'CalibrationSession
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class WindowResult:
     """What happened to one window.
 
@@ -58,9 +58,9 @@ class WindowResult:
     quality : WindowQuality or None
     detection : BoardDetection or None
         Present when the board was found (even if a later check rejected the window).
-    reason : str or None
-        Rejection reason (a key of :data:`~ibec3_ros.core.quality.REJECTION_REASONS`), or
-        None when accepted.
+    reason : Verdict or None
+        Rejection reason (:class:`~ibec3_ros.core.quality.Verdict`), or None when
+        accepted.
     iwe : (H, W) float32 ndarray or None
         Signed IWE at the fitted motion; for a flashing target, the event counts over
         whole flash periods.
@@ -94,13 +94,13 @@ class WindowResult:
     index: int
     t_ref_ns: int
     n_events: int
-    motion: MotionFit | None
-    quality: WindowQuality | None
-    detection: BoardDetection | None
-    reason: str | None
-    iwe: np.ndarray | None
-    axis_angle_deg: float | None
-    timings_ms: dict[str, float]
+    motion: MotionFit | None = None
+    quality: WindowQuality | None = None
+    detection: BoardDetection | None = None
+    reason: Verdict | None = None
+    iwe: np.ndarray | None = None
+    axis_angle_deg: float | None = None
+    timings_ms: dict[str, float] = field(default_factory=dict)
     corner_events: EventBatch | None = None
     t_ref: float = 0.0
     target: str = 'moving'
@@ -132,11 +132,22 @@ def motion_params(config: Ibec3Config) -> MotionParams:
                         max_speed_px_s=config.max_speed_px_s, max_events=config.max_fit_events)
 
 
+def coverage_rules(config: Ibec3Config) -> dict:
+    """The configuration's rules for keeping views (:class:`ViewDatabase` options)."""
+    return dict(min_distance=config.coverage_min_distance, min_views=config.min_views,
+                ready_views=config.ready_views, max_views=config.max_views)
+
+
+def calibration_options(config: Ibec3Config) -> dict:
+    """The configuration's options of :func:`~.calibration.calibrate`."""
+    return dict(model=config.distortion_model, fix_k3=config.fix_k3,
+                outlier_mads=config.outlier_mads)
+
+
 def view_database(config: Ibec3Config, width: int, height: int) -> ViewDatabase:
     """An empty view database with the configuration's coverage rules."""
     return ViewDatabase(config.board_cols, config.board_rows, width, height,
-                        min_distance=config.coverage_min_distance, min_views=config.min_views,
-                        ready_views=config.ready_views, max_views=config.max_views)
+                        **coverage_rules(config))
 
 
 # Verdicts of the lattice and sharpness stages a window is tried again for on its leading
@@ -246,8 +257,8 @@ def _process_stages(window: EventWindow, config: Ibec3Config,
     """
     n = len(window.events)
     if n < config.min_events:
-        return WindowResult(window.index, window.t_ref_ns, n, None, None, None,
-                            Verdict.too_few_events, None, None, {}, None, window.t_ref,
+        return WindowResult(index=window.index, t_ref_ns=window.t_ref_ns, n_events=n,
+                            reason=Verdict.too_few_events, t_ref=window.t_ref,
                             target='flashing' if config.target_motion == 'flashing' else
                             'moving')
     if config.target_motion == 'flashing':
@@ -272,9 +283,10 @@ def _process_flashing(window: EventWindow, config: Ibec3Config) -> WindowResult:
 
     def done(reason, period, counts=None, detection=None, contrast=None):
         timings['flashing'] = 1e3 * (time.perf_counter() - t0)
-        return WindowResult(window.index, window.t_ref_ns, len(ev), None, None, detection,
-                            reason, counts, None, timings, None, window.t_ref,
-                            target='flashing', flash=period, flash_contrast=contrast)
+        return WindowResult(index=window.index, t_ref_ns=window.t_ref_ns, n_events=len(ev),
+                            detection=detection, reason=reason, iwe=counts,
+                            timings_ms=timings, t_ref=window.t_ref, target='flashing',
+                            flash=period, flash_contrast=contrast)
 
     period = flash_period(ev.t, window.t_start, window.t_end)
     if not period.periodic:
@@ -286,7 +298,8 @@ def _process_flashing(window: EventWindow, config: Ibec3Config) -> WindowResult:
     counts = flash_image(ev.x, ev.y, ev.t, window.t_start, period.period_s, n_periods,
                          (ev.height, ev.width))
     found = detect_flashing_board(counts, config.board_cols, config.board_rows,
-                                  min_contrast=config.flash_min_contrast)
+                                  min_contrast=config.flash_min_contrast,
+                                  refine=config.flash_refine_corners)
     return done(found.reason, period, counts, found.detection,
                 None if found.reason == Verdict.board_not_found else found.contrast)
 
@@ -306,8 +319,10 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
     corner_events = None
 
     def done(reason, motion=None, quality=None, detection=None, iwe=None, angle=None):
-        return WindowResult(window.index, window.t_ref_ns, n, motion, quality, detection,
-                            reason, iwe, angle, timings, corner_events, window.t_ref)
+        return WindowResult(index=window.index, t_ref_ns=window.t_ref_ns, n_events=n,
+                            motion=motion, quality=quality, detection=detection,
+                            reason=reason, iwe=iwe, axis_angle_deg=angle, timings_ms=timings,
+                            corner_events=corner_events, t_ref=window.t_ref)
 
     t0 = time.perf_counter()
     weights = balanced_polarity(ev.p)
@@ -497,10 +512,8 @@ class CalibrationSession:
             board_changed = (config.board_cols, config.board_rows) != (
                 self.config.board_cols, self.config.board_rows)
             self.config = config
-            self.views.min_distance = config.coverage_min_distance
-            self.views.min_views = config.min_views
-            self.views.ready_views = config.ready_views
-            self.views.max_views = config.max_views
+            for name, value in coverage_rules(config).items():
+                setattr(self.views, name, value)
             if board_changed:
                 self.views = view_database(config, self.width, self.height)
                 self._forget_locked()
@@ -508,8 +521,8 @@ class CalibrationSession:
     def process(self, window: EventWindow) -> WindowResult:
         """Process one window and update views and counters."""
         if (window.events.width, window.events.height) != (self.width, self.height):
-            raise ValueError(f'window from a {window.events.width}x{window.events.height} '
-                             f'sensor in a {self.width}x{self.height} session')
+            raise ArgumentError(f'window from a {window.events.width}x{window.events.height} '
+                                f'sensor in a {self.width}x{self.height} session')
         with self._lock:
             config = self.config
             previous = self._previous_velocity
@@ -599,10 +612,8 @@ class CalibrationSession:
         """Calibrate ``corners``; ``selection`` 'valid' skips the held-out comparison of
         models (the start of refinement)."""
         obj = object_points(cfg.board_cols, cfg.board_rows, cfg.square_size_m)
-        return calibrate(corners, obj, (self.width, self.height),
-                         model=cfg.distortion_model, fix_k3=cfg.fix_k3,
-                         min_views=min(cfg.min_views, len(corners)) or 1,
-                         outlier_mads=cfg.outlier_mads, selection=selection)
+        return calibrate(corners, obj, (self.width, self.height), **calibration_options(cfg),
+                         min_views=min(cfg.min_views, len(corners)) or 1, selection=selection)
 
     def _refine(self, result: CalibrationResult, views: list, cfg: Ibec3Config,
                 map_views: Callable = map) -> tuple[CalibrationResult, int]:

@@ -39,7 +39,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import DecodeError
+from ..errors import ArgumentError, DecodeError
 
 __all__ = ['DecodedEvents', 'DecodedBatch', 'make_decoder', 'ENCODINGS', 'COORDINATE_LIMITS',
            'INT64_MAX',
@@ -704,7 +704,7 @@ def encode_libcaer_cmp(x: np.ndarray, y: np.ndarray, t_ns: np.ndarray, polarity:
         return b''
     t_us = (np.asarray(t_ns, np.int64) - int(time_base)) // 1000
     if t_us.min() < 0 or t_us.max() >= (1 << 24):
-        raise ValueError('libcaer_cmp times must lie within 2^24 us after time_base')
+        raise ArgumentError('libcaer_cmp times must lie within 2^24 us after time_base')
     event = (np.asarray(polarity, np.int64) << 11) | (np.asarray(y, np.int64) & 0x7FF)
     return _encode_words(t_us, np.asarray(x, np.int64) & 0x7FF, event, codes=(0, 1, 2, 3),
                          address_after_time=True)
@@ -739,7 +739,7 @@ def encode_evt3(x, y, t_ns, polarity) -> bytes:
         return b''
     t_us = np.asarray(t_ns, np.int64) // 1000
     if t_us.max() >= (1 << 24):
-        raise ValueError('this evt3 encoder writes times below 2^24 us only')
+        raise ArgumentError('this evt3 encoder writes times below 2^24 us only')
     event = (np.asarray(polarity, np.int64) << 11) | (np.asarray(x, np.int64) & 0x7FF)
     return _encode_words(t_us, np.asarray(y, np.int64) & 0x7FF, event, codes=(8, 6, 0, 2),
                          address_after_time=False)

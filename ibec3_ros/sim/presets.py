@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..core.camera import CameraModel
+from ..errors import ArgumentError
 from .motion import MotionSpec
 from .scene import BoardSpec, passers_by
 from .sensor import SENSOR_PRESETS
@@ -60,7 +61,7 @@ def preset(name: str, *, sensor: str | None = None, **overrides) -> SimulationSp
     try:
         spec = PRESETS[name]
     except KeyError:
-        raise ValueError(f'unknown simulation preset {name!r}; choose one of {sorted(PRESETS)}')
+        raise ArgumentError(f'unknown simulation preset {name!r}; choose one of {sorted(PRESETS)}')
     return _with_sensor(spec, sensor, overrides)
 
 
@@ -69,8 +70,8 @@ def _with_sensor(spec: SimulationSpec, sensor: str | None, overrides: dict) -> S
     :data:`SENSOR_PRESETS` name, or None to keep the spec's own)."""
     if sensor is not None:
         if sensor not in SENSOR_PRESETS:
-            raise ValueError(f'unknown sensor preset {sensor!r}; choose one of '
-                             f'{sorted(SENSOR_PRESETS)}')
+            raise ArgumentError(f'unknown sensor preset {sensor!r}; choose one of '
+                                f'{sorted(SENSOR_PRESETS)}')
         background = spec.sensor.background
         overrides.setdefault('sensor', replace(SENSOR_PRESETS[sensor], background=background))
         if sensor != 'ideal':
@@ -155,7 +156,7 @@ def _published_model(entry: dict) -> tuple[str, list[float]]:
         return 'equidistant', dist
     if model.startswith(('plumb_bob', 'radtan', 'pinhole')):
         return 'plumb_bob', dist
-    raise ValueError(f'lens {entry.get("name")!r}: unknown model {entry["model"]!r}')
+    raise ArgumentError(f'lens {entry.get("name")!r}: unknown model {entry["model"]!r}')
 
 
 def load_lenses(path, *, event_cameras_only: bool = True) -> list[PublishedLens]:

@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from conftest import centre_only_views
-from ibec3_ros.core.calibration import (MIN_ORIENTATION_DIVERSITY, calibrate,
-                                        orientation_diversity)
+from conftest import centre_only_views, fit
+from ibec3_ros.core.calibration import MIN_ORIENTATION_DIVERSITY, orientation_diversity
 from ibec3_ros.core.camera import CameraModel, ray_error
 from ibec3_ros.core.camera_info import (CameraInfo, from_yaml, read_camera_info, to_yaml,
                                         write_camera_info)
@@ -44,7 +43,7 @@ def synthetic_views(camera, n=30, noise=0.05, seed=0):
 def test_recovers_the_camera(model):
     cam = CAMERAS[model]
     views, obj = synthetic_views(cam)
-    res = calibrate(views, obj, (346, 260), model=model)
+    res = fit(views, obj, (346, 260), model=model)
     err = ray_error(cam, res.camera)
     assert res.rms_px < 0.1
     assert np.all(np.abs(err.focal_error_pct) < 0.3)
@@ -57,7 +56,7 @@ def test_outlier_view_is_dropped():
     cam = CAMERAS['plumb_bob']
     views, obj = synthetic_views(cam, n=20)
     views[7] = views[7] + np.random.default_rng(1).normal(0, 2.0, views[7].shape)
-    res = calibrate(views, obj, (346, 260))
+    res = fit(views, obj, (346, 260))
     assert 7 in res.views_dropped
     assert 7 not in res.views_used
     assert res.rms_px < 0.1
@@ -67,11 +66,11 @@ def test_too_few_views_and_bad_input_raise():
     cam = CAMERAS['plumb_bob']
     views, obj = synthetic_views(cam, n=3)
     with pytest.raises(CalibrationError, match='at least'):
-        calibrate(views, obj, (346, 260), min_views=4)
+        fit(views, obj, (346, 260), min_views=4)
     with pytest.raises(CalibrationError, match='corners'):
-        calibrate([v[:10] for v in views] * 2, obj, (346, 260))
+        fit([v[:10] for v in views] * 2, obj, (346, 260))
     with pytest.raises(CalibrationError, match='model'):
-        calibrate(views, obj, (346, 260), model='pinhole')
+        fit(views, obj, (346, 260), model='pinhole')
 
 
 @pytest.mark.parametrize('model', sorted(CAMERAS))
@@ -84,13 +83,13 @@ def test_views_of_one_orientation_are_refused(model):
     rng = np.random.default_rng(1)
     repeated = [view + rng.normal(0, 0.1, view.shape) for _ in range(8)]
     with pytest.raises(CalibrationError, match='one orientation'):
-        calibrate(repeated, obj, (346, 260), min_views=4, model=model)
+        fit(repeated, obj, (346, 260), min_views=4, model=model)
     R = rotation_matrix(0.0, 0.0, np.radians(5))
     parallel = [cam.project((obj - [0.105, 0.075, 0]) @ R.T + [dx, dy, z])
                 for dx, dy, z in [(0, 0, .5), (.05, 0, .5), (0, .05, .6), (-.05, .03, .45),
                                   (.03, -.04, .55)]]
     with pytest.raises(CalibrationError, match='one orientation'):
-        calibrate(parallel, obj, (346, 260), min_views=4, model=model)
+        fit(parallel, obj, (346, 260), min_views=4, model=model)
 
 
 def test_orientation_diversity_separates_waved_from_held_boards():
@@ -102,7 +101,7 @@ def test_orientation_diversity_separates_waved_from_held_boards():
     three = orientation_diversity(tilted, obj, (346, 260))
     assert waved > 0.05 and three > 3 * MIN_ORIENTATION_DIVERSITY
     assert orientation_diversity(views[:1] * 6, obj, (346, 260)) < 1e-9
-    calibrate(tilted * 2, obj, (346, 260), min_views=4)      # three orientations are enough
+    fit(tilted * 2, obj, (346, 260), min_views=4)      # three orientations are enough
 
 
 @pytest.mark.parametrize('model', sorted(CAMERAS))
@@ -164,7 +163,7 @@ def test_a_model_that_folds_is_not_returned():
     from ibec3_ros.core.calibration import _calibrate_once, held_out_rms
     full = _calibrate_once(obj, views, (346, 260), 'plumb_bob', (), None)[0]
     assert full.valid_fraction() < 0.5          # the situation of the issue
-    result = calibrate(views, obj, (346, 260), model='plumb_bob')
+    result = fit(views, obj, (346, 260), model='plumb_bob')
     assert result.valid_fraction >= 0.999 and 'k3' in result.fixed_terms
     assert result.camera.D[4] == 0.0
     assert abs(result.camera.fx / 150 - 1) < 0.02
@@ -215,7 +214,7 @@ def test_a_lens_that_folds_only_where_no_view_was_keeps_its_terms():
     views, obj = synthetic_views(PAPER_LENS, n=60, noise=0.05, seed=3)
     views = [v for v in views if valid[np.round(v[:, 1]).astype(int),
                                        np.round(v[:, 0]).astype(int)].all()][:40]
-    res = calibrate(views, obj, (346, 260))
+    res = fit(views, obj, (346, 260))
     assert res.fixed_terms == ()
     assert 0.98 < res.valid_fraction < 0.999
     assert ray_error(PAPER_LENS, res.camera).mean_px < 0.1
@@ -237,7 +236,7 @@ def test_terms_the_views_do_not_support_are_held_at_zero():
     lens = CameraModel(346, 260, np.array([[260., 0, 171], [0, 261, 128], [0, 0, 1]]),
                        np.array([-0.36, 0.13, 0.0004, -0.0003, 0.0]), 'plumb_bob')
     views, obj = synthetic_views(lens, n=30, noise=0.15, seed=5)
-    res = calibrate(views, obj, (346, 260))
+    res = fit(views, obj, (346, 260))
     assert 'k3' in res.fixed_terms and res.camera.D[4] == 0.0
     assert 'k3' not in res.std
     assert ray_error(lens, res.camera).mean_px < 0.15

@@ -12,6 +12,9 @@ from ibec3_ros.core.pipeline import CalibrationSession, process_window
 from ibec3_ros.core.views import ViewDatabase
 
 COLS, ROWS = 8, 5
+# The flashing detector's options as the configuration sets them.
+FLASH = dict(min_contrast=Ibec3Config().flash_min_contrast,
+             refine=Ibec3Config().flash_refine_corners)
 SHAPE = (180, 240)
 
 
@@ -105,14 +108,14 @@ def test_filled_board_corners_are_sub_pixel(angle_deg, scale):
     period = flash_period(batch.t, 0.0, 0.2)
     n = int(0.2 / period.period_s + 0.02)
     counts = flash_image(batch.x, batch.y, batch.t, 0.0, period.period_s, n, SHAPE)
-    found = detect_flashing_board(counts, COLS, ROWS)
+    found = detect_flashing_board(counts, COLS, ROWS, **FLASH)
     assert found.reason is None and found.contrast > 0.8
     got = found.detection.corners
     truth = true_corners(H)
     # The same points, in some order (the board's handedness fixes it up to a turn).
     err = np.hypot(*(got[:, None] - truth[None]).transpose(2, 0, 1)).min(1)
     assert np.mean(err) < 0.1 and np.max(err) < 0.3, err
-    plain = detect_flashing_board(counts, COLS, ROWS, refine=False)
+    plain = detect_flashing_board(counts, COLS, ROWS, **{**FLASH, 'refine': False})
     err_plain = np.hypot(*(plain.detection.corners[:, None] - truth[None]).transpose(
         2, 0, 1)).min(1)
     assert np.mean(err) <= np.mean(err_plain) + 0.01   # the symmetry fit does not hurt
@@ -124,13 +127,13 @@ def test_weak_flash_and_no_board_are_rejected_by_name():
     counts = flash_image(batch.x, batch.y, batch.t, 0.0, 1 / 30, 6, SHAPE)
     # The still squares fire nearly as much (a board under flickering light, say).
     weak = detect_flashing_board(counts + 0.8 * counts.max() * (counts < counts.max() / 4),
-                                 COLS, ROWS)
+                                 COLS, ROWS, **FLASH)
     assert weak.reason in ('low_flash_contrast', 'board_not_found')
     if weak.reason == 'low_flash_contrast':
         assert weak.contrast < 0.5
-    wrong_size = detect_flashing_board(counts, COLS + 2, ROWS)
+    wrong_size = detect_flashing_board(counts, COLS + 2, ROWS, **FLASH)
     assert wrong_size.reason == 'board_not_found' and wrong_size.detection is None
-    blank = detect_flashing_board(np.zeros(SHAPE, np.float32), COLS, ROWS)
+    blank = detect_flashing_board(np.zeros(SHAPE, np.float32), COLS, ROWS, **FLASH)
     assert blank.reason == 'board_not_found'
 
 
