@@ -15,10 +15,15 @@ def _native_extensions() -> list[Extension]:
         import numpy
     except ImportError:
         return []
-    return [Extension(name, sources=[name.replace('.', '/') + '.c'],
-                      include_dirs=[numpy.get_include()],
+    # The decoders: the module and the CDR parsing in native.c, one file per encoding.
+    decoders = ['ibec3_ros/io/csrc/' + name + '.c'
+                for name in ('native', 'libcaer_cmp', 'evt3', 'libcaer', 'mono')]
+    sources = {'ibec3_ros.io._native': decoders,
+               'ibec3_ros.core._kernels': ['ibec3_ros/core/_kernels.c']}
+    return [Extension(name, sources=files, include_dirs=[numpy.get_include()],
+                      depends=['ibec3_ros/io/csrc/native.h'],
                       extra_compile_args=['-O3', '-std=c99', '-Wall'], optional=True)
-            for name in ('ibec3_ros.io._native', 'ibec3_ros.core._kernels')]
+            for name, files in sources.items()]
 
 
 def _msg_files(package: str) -> list[tuple[str, list[str]]]:

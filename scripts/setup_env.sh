@@ -98,7 +98,9 @@ done
 
 # 4. This package, editable (its C kernels are compiled here, in place).
 stamp="$venv/.stamp-package"
-want="$(fingerprint setup.py setup.cfg package.xml ibec3_ros/io/_native.c ibec3_ros/core/_kernels.c)"
+want="$(fingerprint setup.py setup.cfg package.xml ibec3_ros/io/csrc/native.h \
+  ibec3_ros/io/csrc/native.c ibec3_ros/io/csrc/libcaer_cmp.c ibec3_ros/io/csrc/evt3.c \
+  ibec3_ros/io/csrc/libcaer.c ibec3_ros/io/csrc/mono.c ibec3_ros/core/_kernels.c)"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ] || ! "$py" -c 'import ibec3_ros' >/dev/null 2>&1; then
   say "installing ibec3_ros (editable)"
   "$py" -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e "$root" \

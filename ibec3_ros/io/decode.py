@@ -253,20 +253,23 @@ class EventStreamDecoder:
             known = self._fixed or ((self.width, self.height) if self.width and
                                     self._candidate is None else None)
             w, h = known or _DVS_LIMIT
-            status, width, height, counts, x, y, t, p, n, outside, t0, on, t_min, t_max = \
-                self._kernels.parse_dvs(messages, w, h, known is not None)
+            status, width, height, counts, run = self._kernels.parse_dvs(
+                messages, w, h, known is not None)
             good = status == 0
             if known is not None and self._size_in_use(width[good], height[good]) == known:
                 self._count_bad(status, PARSE_REASONS.__getitem__)
-                batch = DecodedBatch(x[:n], y[:n], t[:n], p[:n], t0, on, t_min, t_max,
-                                     outside, counts[good], np.zeros(0, np.int64),
-                                     np.zeros(0, np.uint8))
+                n = run.n
+                batch = DecodedBatch(run.x[:n], run.y[:n], run.t[:n], run.p[:n], run.t0,
+                                     run.on, run.t_min, run.t_max, run.outside, counts[good],
+                                     np.zeros(0, np.int64), np.zeros(0, np.uint8))
                 if good.any():
                     self._emit(_Segment(batch, width[good], height[good], _DVS_LIMIT), out)
                 return
             if known is not None:   # a message declares another size: judge each one
-                status, width, height, counts, x, y, t, p = self._kernels.parse_dvs(
-                    messages, *_DVS_LIMIT, False)[:8]
+                status, width, height, counts, run = self._kernels.parse_dvs(
+                    messages, *_DVS_LIMIT, False)
+            # Nothing is outside the largest size: every event came out.
+            x, y, t, p = run.x[:run.n], run.y[:run.n], run.t[:run.n], run.p[:run.n]
         else:
             status, width, height, counts = (np.zeros(len(messages), t) for t in (
                 np.int8, np.int64, np.int64, np.int64))

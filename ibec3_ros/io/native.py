@@ -1,4 +1,5 @@
-"""The decoders' compiled kernels (``_native.c``), when they were built.
+"""The decoders' compiled kernels (``io/csrc/``: ``native.c`` and one file per encoding), when
+they were built.
 
 The package's build compiles them (``setup.py``; ``make setup`` or ``colcon build``); on a
 platform without a C compiler the build goes on without them and every decoder uses

@@ -1,24 +1,6 @@
-"""Vectorized decoders (and encoders) of event_camera_msgs payload encodings.
-
-Bit layouts follow the public headers of ros-event-camera/event_camera_codecs
-(``libcaer_cmp_types.h``, ``libcaer_decoder.h``, ``evt3_types.h``, ``mono_decoder.h``);
-the implementation is numpy only. State that the reference decoders carry from one
-word to the next (current address, vector base, time high bits) is forward-filled over
-word indices with ``np.maximum.accumulate``; vector words are expanded bit by bit.
-
-- ``libcaer_cmp`` (libcaer_driver's default): 16-bit words, code in the top 4 bits:
-  TIME_HIGH (t << 12), TIME_LOW, ADDR_X, ADDR_Y (emits an event, polarity bit 11),
-  VECT_BASE_Y, VECT_8 (8 events at y = base .. base+7, base += 8 after). Time in us
-  from the packet's ``time_base`` (ns); time state restarts with every packet, x and
-  the vector base carry over.
-- ``libcaer``: 8-byte libcaer polarity events {uint32 data, int32 timestamp us}; x bits
-  17-31, y bits 2-16, polarity bit 1; timestamps roll over at 2^31 us within a packet.
-- ``evt3`` (Prophesee): 16-bit words: ADDR_Y, ADDR_X (emits), VECT_BASE_X, VECT_12,
-  VECT_8, TIME_LOW, TIME_HIGH (24-bit rollover detection), EXT_TRIGGER, OTHERS,
-  CONTINUED. Sensor time in us; ``time_base`` is undefined. All state carries across
-  packets; nothing is emitted before a TIME_HIGH then a TIME_LOW in one packet.
-- ``mono``: 64-bit words: dt (ns) bits 0-31, x bits 32-47, y bits 48-62, polarity bit
-  63; t = time_base + dt.
+"""What every payload decoder shares: the decoded events, the word-stream registers
+and their vectorized expansion, the codec base class (numpy per payload, or the compiled
+kernels of ``io/csrc/`` on whole runs), and the 16-bit word encoder.
 
 Where the reference decoders have undefined or overflowing behaviour on malformed
 input, these are defined and bounded: the vector base saturates at 65535 instead of
@@ -27,9 +9,6 @@ put an event time beyond int64 nanoseconds is a :class:`~ibec3_ros.errors.Decode
 Words with codes a decoder does not know are counted in ``unknown_words``, not fatal.
 Events outside ``width`` x ``height`` are dropped and counted in ``outside``, as the
 reference decoders drop them.
-
-Decoders are stateful objects (one per stream) because libcaer_cmp and evt3 carry state
-from packet to packet. The only exception they raise is DecodeError.
 """
 
 from __future__ import annotations
@@ -39,13 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import ArgumentError, DecodeError
-
-__all__ = ['DecodedEvents', 'DecodedBatch', 'make_decoder', 'ENCODINGS', 'COORDINATE_LIMITS',
-           'INT64_MAX',
-           'PAYLOAD_REASONS', 'EVT3_ROLLOVER_LIMIT',
-           'encode_libcaer_cmp', 'encode_libcaer', 'encode_evt3', 'encode_mono',
-           'LibcaerCmpDecoder', 'LibcaerDecoder', 'Evt3Decoder', 'MonoDecoder']
+from ...errors import DecodeError
 
 INT64_MAX = (1 << 63) - 1
 
@@ -55,9 +28,6 @@ COORDINATE_LIMITS: dict[str, tuple[int, int]] = {
     'mono': (65536, 32768)}
 
 _BASE_LIMIT = 0xFFFF   # the vector base saturates here (the reference wraps at 16 bits)
-# Most 24-bit rollovers of evt3's time that keep (rollovers << 24 | 0xFFFFFF) us an int64
-# in nanoseconds.
-EVT3_ROLLOVER_LIMIT = (INT64_MAX // 1000) >> 24
 
 
 @dataclass(frozen=True)
@@ -262,7 +232,7 @@ class _Codec:
     _state_names: tuple[str, ...] = ()
 
     def __init__(self, native: bool | None = None) -> None:
-        from .native import native as _kernels
+        from ..native import native as _kernels
         self.unknown_words = 0
         kernels = _kernels()
         if native and kernels is None:
@@ -351,14 +321,14 @@ class _Codec:
         finally:
             for name, value in zip(self._state_names, state.tolist()):
                 self._set_state(name, value)
-        x, y, t, p, trig_t, trig_edge, counts, n, n_trig, outside, unknown = result[:11]
-        self.unknown_words += unknown
+        self.unknown_words += result.unknown
+        n, n_trig = result.n, result.n_triggers
+        x, y, t, p = result.x[:n], result.y[:n], result.t[:n], result.p[:n]
+        triggers = result.trigger_t[:n_trig], result.trigger_edge[:n_trig]
         if batch:
-            t0, on, t_min, t_max = result[11:]
-            return DecodedBatch(x[:n], y[:n], t[:n], p[:n], t0, on, t_min, t_max, outside,
-                                counts, trig_t[:n_trig], trig_edge[:n_trig])
-        return DecodedEvents(x[:n], y[:n], t[:n], p[:n], trig_t[:n_trig], trig_edge[:n_trig],
-                             outside, counts)
+            return DecodedBatch(x, y, t, p, result.t0, result.on, result.t_min, result.t_max,
+                                result.outside, result.packet_counts, *triggers)
+        return DecodedEvents(x, y, t, p, *triggers, result.outside, result.packet_counts)
 
     def _numpy_packets(self, payloads: list[np.ndarray], time_bases: list[int], width: int,
                        height: int) -> DecodedEvents:
@@ -425,245 +395,6 @@ class _WordStateCodec(_Codec):
             super()._set_state(name, value)
 
 
-class LibcaerCmpDecoder(_WordStateCodec):
-    """Decoder of the ``libcaer_cmp`` encoding (x and vector base carried across packets)."""
-
-    encoding = 'libcaer_cmp'
-    max_offset_ns = ((1 << 24) - 1) * 1000
-    _codes = _WordCodes(address=2, event=3, base=4, vectors=((5, 8),))
-    _state_names = ('state.address', 'state.base', 'state.polarity')
-
-    def _numpy_one(self, payload: np.ndarray, time_base: int, width: int, height: int
-                   ) -> DecodedEvents:
-        code, rest = _split16(payload, self.encoding)
-        if code.shape[0] == 0:
-            return DecodedEvents.empty()
-        self.unknown_words += int(np.count_nonzero(code >= 6))
-        word, x, y, pol = _expand_words(code, rest, self._codes, self.state)
-        keep, outside = _keep_inside(x, y, width, height)
-        if outside:
-            word, x, y, pol = word[keep], x[keep], y[keep], pol[keep]
-        # Time restarts at zero in every packet.
-        index = np.arange(code.shape[0], dtype=np.int64)
-        lh = _last_index(code == 0, index)[word]
-        ll = _last_index(code == 1, index)[word]
-        t_high = np.where(lh >= 0, rest[lh], 0).astype(np.int64)
-        t_low = np.where(ll >= 0, rest[ll], 0).astype(np.int64)
-        t_ns = ((t_high << 12) | t_low) * 1000 + int(time_base)
-        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t_ns, pol.astype(bool),
-                             *_no_triggers(), outside)
-
-
-class LibcaerDecoder(_Codec):
-    """Decoder of the ``libcaer`` encoding (8-byte polarity events)."""
-
-    encoding = 'libcaer'
-    word_bytes = 8
-    _dtype = np.dtype([('data', '<u4'), ('ts', '<i4')])
-
-    def _time_base_ok(self, length: np.ndarray, time_base: np.ndarray) -> np.ndarray:
-        # Times reach 2^31 us per record at most (one rollover each), a bound the data
-        # cannot exceed whatever its timestamps: (records + 1) 2^31 us after time_base.
-        unit = np.uint64((1 << 31) * 1000)
-        headroom = np.where(time_base <= np.uint64(INT64_MAX),
-                            (np.uint64(INT64_MAX) - np.minimum(time_base, np.uint64(INT64_MAX)))
-                            // unit, np.uint64(0))
-        return (time_base <= np.uint64(INT64_MAX)) & (
-            (length // self.word_bytes + 1).astype(np.uint64) <= headroom)
-
-    def _numpy_one(self, payload: np.ndarray, time_base: int, width: int, height: int
-                   ) -> DecodedEvents:
-        rec = _records(payload, self._dtype, self.encoding)
-        if rec.size == 0:
-            return DecodedEvents.empty()
-        ts = rec['ts'].astype(np.int64)
-        rollovers = np.zeros(ts.shape[0], np.int64)
-        np.cumsum(ts[1:] < ts[:-1], out=rollovers[1:])
-        offset_us = ts + rollovers * (1 << 31)
-        data = rec['data']
-        x = (data >> 17) & 0x7FFF
-        y = (data >> 2) & 0x7FFF
-        keep, outside = _keep_inside(x, y, width, height)
-        t = int(time_base) + offset_us * 1000
-        p = ((data >> 1) & 1).astype(bool)
-        if outside:
-            x, y, t, p = x[keep], y[keep], t[keep], p[keep]
-        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t, p, *_no_triggers(),
-                             outside)
-
-
-class MonoDecoder(_Codec):
-    """Decoder of the ``mono`` encoding (64-bit words)."""
-
-    encoding = 'mono'
-    word_bytes = 8
-    max_offset_ns = (1 << 32) - 1
-
-    def _numpy_one(self, payload: np.ndarray, time_base: int, width: int, height: int
-                   ) -> DecodedEvents:
-        w = _records(payload, '<u8', self.encoding)
-        if w.size == 0:
-            return DecodedEvents.empty()
-        x = ((w >> np.uint64(32)) & np.uint64(0xFFFF)).astype(np.int64)
-        y = ((w >> np.uint64(48)) & np.uint64(0x7FFF)).astype(np.int64)
-        keep, outside = _keep_inside(x, y, width, height)
-        if outside:
-            w, x, y = w[keep], x[keep], y[keep]
-        t = int(time_base) + (w & np.uint64(0xFFFFFFFF)).astype(np.int64)
-        p = (w >> np.uint64(63)) != 0
-        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t, p, *_no_triggers(),
-                             outside)
-
-
-class Evt3Decoder(_WordStateCodec):
-    """Decoder of Prophesee's ``evt3`` (all state carried from packet to packet)."""
-
-    encoding = 'evt3'
-    _codes = _WordCodes(address=0, event=2, base=3, vectors=((4, 12), (5, 8)))
-    _unknown_codes = (1, 9, 11, 12, 13)   # the reference decoder throws on these
-    _state_names = ('state.address', 'state.base', 'state.polarity', 'time_high',
-                    'rollovers', 'time_low', 'valid_time')
-
-    def __init__(self, native: bool | None = None) -> None:
-        super().__init__(native)
-        self.time_high = 0        # last TIME_HIGH value (12 bits)
-        self.rollovers = 0        # 24-bit rollovers of the high time
-        self.time_low = 0
-        self.valid_time = False   # a TIME_HIGH then a TIME_LOW have been seen
-
-    def _time_base_ok(self, length: np.ndarray, time_base: np.ndarray) -> np.ndarray:
-        return np.ones(length.shape, bool)   # evt3 times are the sensor's: no time base
-
-    def _set_state(self, name: str, value: int) -> None:
-        if name == 'valid_time':
-            self.valid_time = bool(value)
-        else:
-            super()._set_state(name, value)
-
-    def _numpy_packets(self, payloads: list[np.ndarray], time_bases: list[int], width: int,
-                       height: int) -> DecodedEvents:
-        """Once time is valid, all the rest in one pass.
-
-        Evt3 state and time run on from packet to packet and do not depend on the
-        packet, so consecutive payloads are one word stream: decoding them together
-        costs the per-call overhead once (real packets hold a few hundred events).
-        """
-        parts = []
-        k = 0
-        while k < len(payloads) and not self.valid_time:
-            parts.append(self._decode_words(*self._gate(payloads[k]), width, height))
-            k += 1
-        if k < len(payloads):
-            rest_payloads = payloads[k:]
-            words = np.array([p.size // 2 for p in rest_payloads], np.int64)
-            joined = rest_payloads[0] if len(rest_payloads) == 1 else np.concatenate(
-                rest_payloads)
-            code, rest = _split16(joined, self.encoding)
-            parts.append(self._decode_words(code, rest, width, height, words))
-        return _join(parts)
-
-    def _gate(self, payload: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Words after the first TIME_HIGH then TIME_LOW of a packet (as the reference)."""
-        code, rest = _split16(payload, self.encoding)
-        highs = np.flatnonzero(code == 8)
-        lows = np.flatnonzero(code == 6)
-        after = lows[lows > highs[0]] if highs.size else lows[:0]
-        if after.size == 0:
-            self._update_high(rest[highs])
-            if lows.size:
-                self.time_low = int(rest[lows[-1]])
-            return code[:0], rest[:0]
-        start = int(after[0]) + 1
-        self._update_high(rest[highs[highs < start]])
-        self.time_low = int(rest[start - 1])
-        self.valid_time = True
-        return code[start:], rest[start:]
-
-    def _decode_words(self, code: np.ndarray, rest: np.ndarray, width: int, height: int,
-                      packet_words: np.ndarray | None = None) -> DecodedEvents:
-        """Events and triggers of a valid-time word stream of one packet, or of several
-        with ``packet_words`` words each."""
-        n = code.shape[0]
-        packets = 1 if packet_words is None else len(packet_words)
-        if n == 0:
-            return _empty_with_counts(packets)
-        counts = np.bincount(code, minlength=16)
-        self.unknown_words += int(counts[list(self._unknown_codes)].sum())
-        index = np.arange(n, dtype=np.int64)
-        # High time with rollovers: a drop of more than 10 (of 4096) is a rollover.
-        high_at = np.flatnonzero(code == 8)
-        highs = rest[high_at].astype(np.int64)
-        prev = np.empty_like(highs)
-        if highs.size:
-            prev[0] = self.time_high
-            prev[1:] = highs[:-1]
-        roll = self.rollovers + np.cumsum((highs < prev) & (prev - highs > 10))
-        full_high = (roll << 24) | (highs << 12)
-        if highs.size and int(roll[-1]) > EVT3_ROLLOVER_LIMIT:
-            raise DecodeError('evt3: sensor time beyond int64 nanoseconds',
-                              'evt3: sensor time beyond int64 nanoseconds')
-        carried_high = (self.rollovers << 24) | (self.time_high << 12)
-        last_low = _last_index(code == 6, index)
-
-        def time_ns(at: np.ndarray) -> np.ndarray:
-            k = np.searchsorted(high_at, at, side='right') - 1
-            high = np.where(k >= 0, full_high[np.maximum(k, 0)] if highs.size else 0,
-                            carried_high)
-            ll = last_low[at]
-            low = np.where(ll >= 0, rest[ll], self.time_low).astype(np.int64)
-            return (high | low) * 1000
-
-        word, y, x, pol = _expand_words(code, rest, self._codes, self.state)
-        keep, outside = _keep_inside(x, y, width, height)
-        if outside:
-            word, x, y, pol = word[keep], x[keep], y[keep], pol[keep]
-        t_ns = time_ns(word)
-        trig = np.flatnonzero(code == 10)
-        trig_t = time_ns(trig) if trig.size else np.zeros(0, np.int64)
-        trig_edge = (rest[trig] & 1).astype(np.uint8)
-        if highs.size:
-            self.time_high = int(highs[-1])
-            self.rollovers = int(roll[-1])
-        if last_low[-1] >= 0:
-            self.time_low = int(rest[last_low[-1]])
-        if packet_words is None:
-            packet_counts = np.array([word.shape[0]])
-        else:
-            packet_counts = np.diff(np.searchsorted(word, np.concatenate(
-                [[0], np.cumsum(packet_words)]), side='left'))
-        return DecodedEvents(x.astype(np.uint16), y.astype(np.uint16), t_ns, pol.astype(bool),
-                             trig_t, trig_edge, outside, packet_counts.astype(np.int64))
-
-    def _update_high(self, highs: np.ndarray) -> None:
-        for h in highs.tolist():
-            if h < self.time_high and self.time_high - h > 10:
-                self.rollovers += 1
-            self.time_high = int(h)
-
-
-_DECODERS = {'libcaer_cmp': LibcaerCmpDecoder, 'libcaer': LibcaerDecoder, 'evt3': Evt3Decoder,
-             'mono': MonoDecoder}
-ENCODINGS = tuple(_DECODERS)
-
-
-def make_decoder(encoding: str, *, native: bool | None = None) -> _Codec:
-    """A new decoder for ``encoding``; raises DecodeError for unknown encodings.
-
-    ``native``: use the compiled kernels (True), numpy (False), or the kernels where
-    they are available (None).
-    """
-    try:
-        cls = _DECODERS[encoding]
-    except KeyError:
-        raise DecodeError(f'unknown event encoding {encoding!r}; supported: {list(ENCODINGS)}'
-                          ) from None
-    return cls(native)
-
-
-# ----------------------------------------------------------------------------- encoders
-# Used by the simulator to write realistic bags, and by tests to exercise every path.
-
-
 def _encode_words(t_us: np.ndarray, address: np.ndarray, event: np.ndarray, *,
                   codes: tuple[int, int, int, int], address_after_time: bool) -> bytes:
     """16-bit word stream shared by libcaer_cmp and evt3.
@@ -692,54 +423,3 @@ def _encode_words(t_us: np.ndarray, address: np.ndarray, event: np.ndarray, *,
     pos = pos + new_addr
     out[pos] = (c_event << 12) | event
     return out.astype('<u2').tobytes()
-
-
-def encode_libcaer_cmp(x: np.ndarray, y: np.ndarray, t_ns: np.ndarray, polarity: np.ndarray,
-                       *, time_base: int) -> bytes:
-    """Encode one packet as libcaer_cmp: TIME_HIGH/TIME_LOW on change, ADDR_X on change, ADDR_Y.
-
-    Times must be at or after ``time_base`` and within 2^24 us of it.
-    """
-    if len(x) == 0:
-        return b''
-    t_us = (np.asarray(t_ns, np.int64) - int(time_base)) // 1000
-    if t_us.min() < 0 or t_us.max() >= (1 << 24):
-        raise ArgumentError('libcaer_cmp times must lie within 2^24 us after time_base')
-    event = (np.asarray(polarity, np.int64) << 11) | (np.asarray(y, np.int64) & 0x7FF)
-    return _encode_words(t_us, np.asarray(x, np.int64) & 0x7FF, event, codes=(0, 1, 2, 3),
-                         address_after_time=True)
-
-
-def encode_libcaer(x, y, t_ns, polarity, *, time_base: int) -> bytes:
-    """Encode one packet as libcaer polarity events (valid bit set)."""
-    t_us = (np.asarray(t_ns, np.int64) - int(time_base)) // 1000
-    rec = np.zeros(len(x), dtype=[('data', '<u4'), ('ts', '<i4')])
-    rec['data'] = ((np.asarray(x, np.uint32) << 17) | (np.asarray(y, np.uint32) << 2)
-                   | (np.asarray(polarity, np.uint32) << 1) | 1)
-    rec['ts'] = (t_us % (1 << 31)).astype(np.int32)
-    return rec.tobytes()
-
-
-def encode_mono(x, y, t_ns, polarity, *, time_base: int) -> bytes:
-    """Encode one packet as mono 64-bit words (dt in ns from time_base)."""
-    dt = (np.asarray(t_ns, np.int64) - int(time_base)).astype(np.uint64)
-    w = ((dt & np.uint64(0xFFFFFFFF)) | (np.asarray(x, np.uint64) << np.uint64(32))
-         | (np.asarray(y, np.uint64) << np.uint64(48))
-         | (np.asarray(polarity, np.uint64) << np.uint64(63)))
-    return w.astype('<u8').tobytes()
-
-
-def encode_evt3(x, y, t_ns, polarity) -> bytes:
-    """Encode one packet as evt3 (sensor time = t_ns / 1000 us, below 2^24 us).
-
-    Writes TIME_HIGH and TIME_LOW on change (so every packet starts with both), ADDR_Y on
-    change, then ADDR_X per event.
-    """
-    if len(x) == 0:
-        return b''
-    t_us = np.asarray(t_ns, np.int64) // 1000
-    if t_us.max() >= (1 << 24):
-        raise ArgumentError('this evt3 encoder writes times below 2^24 us only')
-    event = (np.asarray(polarity, np.int64) << 11) | (np.asarray(x, np.int64) & 0x7FF)
-    return _encode_words(t_us, np.asarray(y, np.int64) & 0x7FF, event, codes=(8, 6, 0, 2),
-                         address_after_time=False)
