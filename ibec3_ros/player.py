@@ -63,11 +63,11 @@ def recording_messages(path: str | Path, *, rate_hz: float = 30.0, frame_id: str
                 batch.y[lo:hi], t_ns[lo:hi], batch.p[lo:hi] > 0)
 
 
-def play_inputs(paths: list[str | Path], *, topic: str | None = None, remap: str | None = None,
-                rate: float = 1.0, keep_stamps: bool = False, wait_subscriber_s: float = 10.0,
-                gap_s: float = 0.5, message_rate_hz: float = 30.0) -> int:
+def play_inputs(paths: list[str | Path], *, topic: str | None, remap: str | None,
+                rate: float, keep_stamps: bool, wait_subscriber_s: float, gap_s: float,
+                message_rate_hz: float) -> int:
     """Publish recordings in real time (times ``1 / rate``), one after the other; return an
-    exit code.
+    exit code. Every choice is the caller's (``ibec3 play``'s options hold the defaults).
 
     Bags publish their event topic's messages as recorded; other recordings publish
     dvs_msgs/EventArray messages on ``remap`` (default ``/dvs/events``).
