@@ -178,14 +178,9 @@ def main(argv: list[str] | None = None) -> int:
 # ----------------------------------------------------------------------------- calibrate
 
 
-def _calibrate(args) -> int:
+def _calibration_config(args):
+    """The configuration file, with the command line's board, model and targets."""
     from .config import load_config
-    from .core.camera_info import CameraInfo, write_camera_info
-    from .errors import CalibrationError
-    from .offline import WorkerPool, calibrate_run, default_jobs, process_inputs
-    from .results import ARCHIVE_NAME, calibration_summary, window_verdict, \
-        write_calibration_data
-
     overrides = {}
     if args.board:
         overrides['board_cols'], overrides['board_rows'] = args.board
@@ -202,6 +197,12 @@ def _calibrate(args) -> int:
         log.warning('using the board from the configuration: %dx%d inner corners, %.4f m '
                     'squares (set --board and --square)', config.board_cols, config.board_rows,
                     config.square_size_m)
+    return config
+
+
+def _progress_bar(args):
+    """A tqdm bar on stderr (None with --no-progress or --json), and the progress
+    callback of :func:`~ibec3_ros.offline.process_inputs` that moves it."""
     bar = None
     if not args.no_progress and not args.json:
         from tqdm import tqdm
@@ -223,9 +224,20 @@ def _calibrate(args) -> int:
             bar.set_postfix(accepted=session.stats.windows_accepted, views=len(session.views),
                             refresh=False)
         bar.refresh()
-    jobs = args.jobs or default_jobs()
+    return bar, progress
+
+
+def _calibrate(args) -> int:
+    from .core.camera_info import CameraInfo, write_camera_info
+    from .errors import CalibrationError
+    from .offline import WorkerPool, calibrate_run, default_jobs, process_inputs
+    from .results import ARCHIVE_NAME, calibration_summary, window_verdict, \
+        write_calibration_data
+
+    config = _calibration_config(args)
+    bar, progress = _progress_bar(args)
     verdicts = None
-    with WorkerPool(jobs) as pool:
+    with WorkerPool(args.jobs or default_jobs()) as pool:
         try:
             run = process_inputs(args.inputs, config, topic=args.topic, progress=progress,
                                  pool=pool, keep_results=args.verdicts)
@@ -246,7 +258,6 @@ def _calibrate(args) -> int:
     session = run.session
     info = CameraInfo.from_camera(result.camera, config.camera_name)
     path = write_camera_info(args.output, info)
-    coverage = session.coverage()
     names = ', '.join(p.name for p in args.inputs[:3]) + (
         f' and {len(args.inputs) - 3} more' if len(args.inputs) > 3 else '')
     title = f'{names}: {config.distortion_model}'
@@ -267,7 +278,14 @@ def _calibrate(args) -> int:
         summary['verdicts'] = verdicts
     if args.json:
         print(json.dumps(summary, indent=2))
-        return 0
+    else:
+        _print_calibration(summary, run, session.coverage())
+    return 0
+
+
+def _print_calibration(summary: dict, run, coverage) -> None:
+    """The human-readable summary of a calibration (``--json`` prints ``summary``)."""
+    result = run.result
     cam = result.camera
     s = result.std
     print(f'{summary["windows"]} windows, {summary["accepted"]} accepted, '
@@ -294,9 +312,8 @@ def _calibrate(args) -> int:
     print(f'cx {cam.cx:.2f} ± {s.get("cx", 0):.2f}   cy {cam.cy:.2f} ± {s.get("cy", 0):.2f}')
     print(f'{cam.model} ' + ' '.join(f'{d:.5f}' for d in cam.D))
     print(f'model: {result.model_note()}')
-    written = [str(path)] + [summary[k] for k in ('report', 'archive') if summary.get(k)]
+    written = [summary['output']] + [summary[k] for k in ('report', 'archive') if summary.get(k)]
     print('wrote ' + ', '.join(written))
-    return 0
 
 
 def _print_verdicts(verdicts: list[dict]) -> None:

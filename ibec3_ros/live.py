@@ -416,8 +416,37 @@ class LiveFeeder:
         """
         counters = asdict(self.counters())
         dec = self.decoder.counters
-        values: list[tuple[str, str]] = [('event_type', self.msgtype),
-                                         ('event_rate_hz', f'{self._event_rate.rate():.0f}')]
+        values = self._stream_values(counters)
+        watched = {**{k: counters[k] for k in ('messages_dropped', 'events_dropped',
+                                               'windows_dropped', 'worker_errors')},
+                   'bad_messages': dec.bad_messages, 'lost_packets': dec.lost_packets}
+        problems = [k for k, v in watched.items() if v > self._last_status.get(k, 0)]
+        self._last_status = watched
+        session = self.session
+        ready = False
+        if session is None:
+            message = 'waiting for events'
+        else:
+            cov = session.coverage()
+            ready = cov.views >= self.config.min_views and (
+                cov.ready or not self.config.require_full_coverage)
+            values += _session_values(session, cov, ready)
+            if ready:
+                message = f'ready to calibrate ({cov.views} views): call ~/calibrate'
+                if not cov.ready:
+                    message += f'; more coverage would help: {cov.missing}'
+            else:
+                message = f'collecting views ({cov.views} kept): {cov.missing}'
+        if problems:
+            message += ' (dropping: ' + ', '.join(p.replace('_', ' ') for p in problems) + ')'
+        return StatusReport(WARN if problems else OK, message, values, ready)
+
+    def _stream_values(self, counters: dict) -> list[tuple[str, str]]:
+        """Status values of the stream: rates, the feeder's and the decoder's counters,
+        the cutter's time resets and jumps, latency and processing time."""
+        dec = self.decoder.counters
+        values = [('event_type', self.msgtype),
+                  ('event_rate_hz', f'{self._event_rate.rate():.0f}')]
         values += [(k if k != 'events_dropped' else 'events_dropped.buffer_full', str(v))
                    for k, v in counters.items()]
         values += [('windows_pending', str(self.pending_windows)),
@@ -434,46 +463,29 @@ class LiveFeeder:
             values.append(('latency_ms_median', f'{np.median(latencies):.0f}'))
         if process:
             values.append(('process_ms_median', f'{np.median(process):.1f}'))
-        watched = {**{k: counters[k] for k in ('messages_dropped', 'events_dropped',
-                                               'windows_dropped', 'worker_errors')},
-                   'bad_messages': dec.bad_messages, 'lost_packets': dec.lost_packets}
-        problems = [k for k, v in watched.items() if v > self._last_status.get(k, 0)]
-        self._last_status = watched
-        session = self.session
-        ready = False
-        if session is None:
-            message = 'waiting for events'
-        else:
-            st = session.stats
-            cov = session.coverage()
-            ready = cov.views >= self.config.min_views and (
-                cov.ready or not self.config.require_full_coverage)
-            values += [('sensor', f'{session.width}x{session.height}'),
-                       ('windows_processed', str(st.windows_processed)),
-                       ('windows_accepted', str(st.windows_accepted)),
-                       ('views_kept', str(cov.views)),
-                       ('flicker_windows', str(st.flicker_windows)),
-                       ('flicker_events_removed', str(st.flicker_events_removed)),
-                       ('leading_event_windows', str(st.leading_event_windows))]
-            values += [(f'rejected.{reason}', str(n)) for reason, n in
-                       sorted(st.rejections.items())]
-            values += [(f'coverage.{name}', f'{v:.2f}') for name, v in cov.as_dict().items()]
-            values.append(('calibration_ready', str(ready).lower()))
-            if session.last_result is not None:
-                last = session.last_result
-                values += [('last_rms_px', f'{last.rms_px:.3f}'),
-                           ('model_valid_fraction', f'{last.valid_fraction:.3f}')]
-                if last.support is not None:
-                    values += [(f'image_{name}', f'{v:.1f}')
-                               for name, v in last.support.as_dict().items()]
-            if cov.missing:
-                values.append(('missing', cov.missing))
-            if ready:
-                message = f'ready to calibrate ({cov.views} views): call ~/calibrate'
-                if not cov.ready:
-                    message += f'; more coverage would help: {cov.missing}'
-            else:
-                message = f'collecting views ({cov.views} kept): {cov.missing}'
-        if problems:
-            message += ' (dropping: ' + ', '.join(p.replace('_', ' ') for p in problems) + ')'
-        return StatusReport(WARN if problems else OK, message, values, ready)
+        return values
+
+
+def _session_values(session: CalibrationSession, cov, ready: bool) -> list[tuple[str, str]]:
+    """Status values of a session: windows, views, rejections by reason, coverage, and
+    the last calibration's error and image support."""
+    st = session.stats
+    values = [('sensor', f'{session.width}x{session.height}'),
+              ('windows_processed', str(st.windows_processed)),
+              ('windows_accepted', str(st.windows_accepted)),
+              ('views_kept', str(cov.views)),
+              ('flicker_windows', str(st.flicker_windows)),
+              ('flicker_events_removed', str(st.flicker_events_removed)),
+              ('leading_event_windows', str(st.leading_event_windows))]
+    values += [(f'rejected.{reason}', str(n)) for reason, n in sorted(st.rejections.items())]
+    values += [(f'coverage.{name}', f'{v:.2f}') for name, v in cov.as_dict().items()]
+    values.append(('calibration_ready', str(ready).lower()))
+    last = session.last_result
+    if last is not None:
+        values += [('last_rms_px', f'{last.rms_px:.3f}'),
+                   ('model_valid_fraction', f'{last.valid_fraction:.3f}')]
+        if last.support is not None:
+            values += [(f'image_{name}', f'{v:.1f}') for name, v in last.support.as_dict().items()]
+    if cov.missing:
+        values.append(('missing', cov.missing))
+    return values

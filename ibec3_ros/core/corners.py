@@ -714,6 +714,63 @@ def homography_residual(grid: np.ndarray) -> float:
     return float(np.max(np.hypot(*(proj - pts).T)))
 
 
+def _grid_directions(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean step along the columns and along the rows of a (rows, cols, 2) grid, px."""
+    return (np.mean(grid[:, 1:] - grid[:, :-1], axis=(0, 1)),
+            np.mean(grid[1:] - grid[:-1], axis=(0, 1)))
+
+
+def _initial_grid(keys: list, points: np.ndarray, symmetry: np.ndarray, window: tuple,
+                  cols: int, rows: int, offset: np.ndarray, image_size: tuple[int, int],
+                  min_symmetry: float) -> np.ndarray | None:
+    """Every corner of the board window predicted from its X-junctions (step 4).
+
+    ``keys`` are the lattice coordinates of the candidates, ``points`` their refined
+    positions (crop coordinates) and ``symmetry`` their X-junction scores; ``window`` is
+    :func:`_select_window`'s (i0, j0, transposed). The curved grid (homography and one
+    radial term about the image centre, hence fitted in full-image coordinates) from the
+    window's X-junctions is evaluated at every grid point. Returns the (rows, cols, 2)
+    grid in crop coordinates, or None with too few X-junctions.
+    """
+    i0, j0, transposed = window
+    ni, nj = (rows, cols) if transposed else (cols, rows)
+    src, dst = [], []
+    for key, p, s in zip(keys, points, symmetry):
+        if i0 <= key[0] < i0 + ni and j0 <= key[1] < j0 + nj and s > min_symmetry:
+            src.append(key)
+            dst.append(p)
+    if len(src) < max(4, 0.5 * cols * rows):
+        return None
+    model = fit_curved_grid(np.array(src, float), np.array(dst, float) + offset, image_size)
+    if model is None:
+        return None
+    r_idx, c_idx = np.mgrid[0:rows, 0:cols]
+    lattice = (np.stack([i0 + r_idx, j0 + c_idx], -1) if transposed else
+               np.stack([i0 + c_idx, j0 + r_idx], -1))
+    grid = model.predict(lattice.reshape(-1, 2).astype(np.float64)).reshape(rows, cols, 2)
+    return grid - offset
+
+
+def _snapped_grid(grid: np.ndarray, junctions: np.ndarray, spacing: float,
+                  max_snap_fraction: float) -> tuple[np.ndarray, float] | None:
+    """The paper's grid model and snapping against the X-junctions (step 5): the grid
+    and the fraction of its points that snapped, or None with fewer than 4 junctions."""
+    if len(junctions) < 4:
+        return None
+    tree = cKDTree(junctions)
+    max_snap = max_snap_fraction * spacing
+    grid = _fit_grid_model(grid, junctions, tree, spacing, max_snap)
+    grid, snapped = _snap(grid, junctions, tree, max_snap)
+    return grid, float(snapped.mean())
+
+
+def _inside(points: np.ndarray, image_size: tuple[int, int], margin: float) -> bool:
+    """Every point at least ``margin`` px inside a (width, height) image."""
+    w, h = image_size
+    return bool(np.all((points[..., 0] >= margin) & (points[..., 0] <= w - 1 - margin)
+                       & (points[..., 1] >= margin) & (points[..., 1] <= h - 1 - margin)))
+
+
 def order_grid(grid: np.ndarray) -> np.ndarray:
     """Re-index a (rows, cols, 2) grid: fixed handedness, first corner well defined.
 
@@ -723,8 +780,7 @@ def order_grid(grid: np.ndarray) -> np.ndarray:
     y > 0), so the first corner is the board's top-left in any in-plane rotation of less
     than 90 degrees and a fixed corner otherwise.
     """
-    col_dir = np.mean(grid[:, 1:] - grid[:, :-1], axis=(0, 1))
-    row_dir = np.mean(grid[1:] - grid[:-1], axis=(0, 1))
+    col_dir, row_dir = _grid_directions(grid)
     if col_dir[0] * row_dir[1] - col_dir[1] * row_dir[0] < 0:
         grid = grid[:, ::-1]
         col_dir = -col_dir
@@ -813,49 +869,20 @@ def detect_board(
     window = _select_window(assigned, scores, cols, rows)
     if window is None:
         return fail(Verdict.board_not_found)
-    i0, j0, transposed = window
-    ni, nj = (rows, cols) if transposed else (cols, rows)
-    # Initial grid: homography from lattice coordinates of the X-junctions in the window
-    # to their image positions, evaluated at every grid point.
-    src, dst = [], []
-    for key, p, s in zip(keys, refined_cands, symmetry):
-        if i0 <= key[0] < i0 + ni and j0 <= key[1] < j0 + nj and s > params.min_symmetry:
-            src.append(key)
-            dst.append(p)
-    if len(src) < max(4, 0.5 * n_corners):
+    grid = _initial_grid(keys, refined_cands, symmetry, window, cols, rows, offset,
+                         (full_w, full_h), params.min_symmetry)
+    if grid is None:
         return fail(Verdict.board_not_found)
-    # In full-image coordinates: the lens's curvature is radial about the image centre.
-    model = fit_curved_grid(np.array(src, float), np.array(dst, float) + offset,
-                            (full_w, full_h))
-    if model is None:
-        return fail(Verdict.board_not_found)
-    r_idx, c_idx = np.mgrid[0:rows, 0:cols]
-    if transposed:
-        lattice = np.stack([i0 + r_idx, j0 + c_idx], -1)
-    else:
-        lattice = np.stack([i0 + c_idx, j0 + r_idx], -1)
-    grid = model.predict(lattice.reshape(-1, 2).astype(np.float64)).reshape(rows, cols, 2)
-    grid = grid - offset
     spacing, _, _ = spacing_stats(grid)
     if not np.isfinite(spacing) or spacing < params.min_spacing_px:
         return fail(Verdict.board_too_small)
-    # Grid model and snapping (paper), against the refined X-junction candidates.
-    good = symmetry > params.min_symmetry
-    if good.sum() < 4:
+    snapped = _snapped_grid(grid, refined_cands[symmetry > params.min_symmetry], spacing,
+                            params.max_snap_fraction)
+    if snapped is None:
         return fail(Verdict.board_not_found)
-    snap_cands = refined_cands[good]
-    snap_tree = cKDTree(snap_cands)
-    max_snap = params.max_snap_fraction * spacing
-    grid = _fit_grid_model(grid, snap_cands, snap_tree, spacing, max_snap)
-    grid, snapped = _snap(grid, snap_cands, snap_tree, max_snap)
-    snapped_fraction = float(snapped.mean())
-    if snapped_fraction < params.min_snapped_fraction:
-        return fail(Verdict.grid_incomplete)
-    margin = 1 + radius
-    whole = grid + offset
-    inside = ((whole[..., 0] >= margin) & (whole[..., 0] <= full_w - 1 - margin)
-              & (whole[..., 1] >= margin) & (whole[..., 1] <= full_h - 1 - margin))
-    if not inside.all():
+    grid, snapped_fraction = snapped
+    if (snapped_fraction < params.min_snapped_fraction
+            or not _inside(grid + offset, (full_w, full_h), 1 + radius)):
         return fail(Verdict.grid_incomplete)
     spacing, spacing_cv, mean_cos = spacing_stats(grid, params.detrend_spacing)
     if spacing_cv > params.tau_spacing:
@@ -872,8 +899,7 @@ def detect_board(
     if residual > params.max_homography_residual * spacing:
         return fail(Verdict.homography_inconsistent)
     ordered = order_grid(refined)
-    col_dir = np.mean(ordered[:, 1:] - ordered[:, :-1], axis=(0, 1))
-    row_dir = np.mean(ordered[1:] - ordered[:-1], axis=(0, 1))
+    col_dir, row_dir = _grid_directions(ordered)
     detection = BoardDetection(
         corners=ordered.reshape(-1, 2), cols=cols, rows=rows, spacing_px=spacing,
         spacing_cv=spacing_cv, mean_abs_cos=mean_cos, homography_residual_px=residual,
