@@ -210,11 +210,8 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     """
     n = len(window.events)
     config = config.for_sensor(window.events.width, window.events.height)
-    stride = 1
-    if config.max_window_events and n > config.max_window_events:
-        # Every k-th event: the IWE keeps its shape, with fewer votes per edge.
-        stride = -(-n // config.max_window_events)
-        window = replace(window, events=window.events.select(slice(None, None, stride)))
+    received = window
+    window, stride = _thinned(window, config.max_window_events)
     flicker = FlickerFilter(None)
     timings: dict[str, float] = {}
     if n >= config.min_events and config.flicker_filter == 'auto':
@@ -230,10 +227,15 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     if (config.burst_retry_gap_s > 0 and result.target == 'moving'
             and result.reason in RETRY_REASONS and result.motion is not None):
         t0 = time.perf_counter()
-        bursts = find_bursts(window.events, config.burst_retry_gap_s)
+        # The bursts of every event received (thinning would cut into them, and a later
+        # event of a burst would pass for its leading one); of those the notch kept where
+        # there was flicker (its mask is of the thinned window's events).
+        source = received if flicker.flicker is None else window
+        bursts = find_bursts(source.events, config.burst_retry_gap_s)
         spread = bursts.duration_s * result.motion.speed_px_s
         if spread > MIN_BURST_SPREAD_PX:
-            leading = replace(window, events=window.events.select(bursts.leading))
+            leading, _ = _thinned(replace(source, events=source.events.select(bursts.leading)),
+                                  config.max_window_events)
             # The leading events move as all of them do: the fit starts where theirs ended.
             retry = _process_moving(leading, config, result.motion.velocity_px_s,
                                     previous_sharp, local=True)
@@ -243,6 +245,16 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     return replace(result, n_events=n, flicker_hz=flicker.frequency_hz, burst_spread_px=spread,
                    flicker_removed=flicker.removed * stride,   # of the events received
                    timings_ms={**timings, **result.timings_ms})
+
+
+def _thinned(window: EventWindow, max_events: int) -> tuple[EventWindow, int]:
+    """The window with every k-th event only when it holds more than ``max_events``
+    (0: no limit), and k. The IWE keeps its shape, with fewer votes per edge."""
+    n = len(window.events)
+    if not max_events or n <= max_events:
+        return window, 1
+    stride = -(-n // max_events)
+    return replace(window, events=window.events.select(slice(None, None, stride))), stride
 
 
 def _process_stages(window: EventWindow, config: Ibec3Config,

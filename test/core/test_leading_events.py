@@ -121,3 +121,26 @@ def test_no_second_try_where_the_bursts_do_not_trail_their_edges():
     assert spreads and max(spreads) < MIN_BURST_SPREAD_PX
     assert not any(r.leading_events for r in results)
     assert all('retry' in r.timings_ms for r in results if r.burst_spread_px is not None)
+
+
+def test_the_retry_reads_the_bursts_of_every_event_received(monkeypatch):
+    """A window thinned to max_window_events is fitted on every k-th event, but its
+    bursts are found among all its events: thinning cuts into bursts, and a later event
+    of a burst would pass for its leading one (on fast waving with the indoor sensor,
+    half the windows the retry recovers were lost so)."""
+    from ibec3_ros.core import pipeline
+    sim = simulate(preset('davis346_fisheye', duration_s=1.5, seed=1, sensor='indoor'))
+    cfg = Ibec3Config(distortion_model='equidistant')
+    windows = list(iter_windows(sim.events, window_s=cfg.window_s, overlap=cfg.window_overlap))
+    retried = next(w for w in windows if process_window(w, cfg).burst_spread_px is not None)
+    seen = []
+    real = pipeline.find_bursts
+
+    def spy(events, gap_s):
+        seen.append(len(events))
+        return real(events, gap_s)
+    monkeypatch.setattr(pipeline, 'find_bursts', spy)
+    thin = cfg.updated(max_window_events=len(retried.events) // 3)
+    result = process_window(retried, thin)
+    assert result.burst_spread_px is not None and result.n_events == len(retried.events)
+    assert seen == [len(retried.events)]
