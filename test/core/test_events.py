@@ -146,8 +146,12 @@ def test_a_cutter_started_mid_stream_cuts_the_same_windows(steps, splits, start,
     begin = int(start * (len(t) - 1))
     share = cut(t[begin:], base, base_shift_ns)
 
-    def starts_in_share(w):     # after every event the share did not get
-        return begin == 0 or base + round(w.t_start * 1e9) > int(t[begin - 1])
+    def starts_in_share(w):
+        # At or after the share's first event, and after every event it did not get (the
+        # windows an offline worker keeps).
+        start = base + round(w.t_start * 1e9)
+        return begin == 0 or (start >= int(t[begin]) and start > int(t[begin - 1]))
+
     assert {i for i, w in whole.items() if starts_in_share(w)} == {
         i for i, w in share.items() if starts_in_share(w)}
     for index, w in share.items():
