@@ -100,6 +100,10 @@ def _process_range(path: str | Path, config: Ibec3Config, topic: str | None,
         def new_decoder():
             return EventStreamDecoder(info.msgtype, width=config.sensor_width,
                                       height=config.sensor_height)
+
+        def share_done() -> bool:
+            return (share is not None and share.stop_index is not None
+                    and driver.cutter.next_index >= share.stop_index)
         decoder = new_decoder()
         if share is None:
             phases = [(None, None, decoder)]
@@ -114,12 +118,10 @@ def _process_range(path: str | Path, config: Ibec3Config, topic: str | None,
                     driver.feed(batch)
                     if phase_decoder is decoder:
                         on_messages(decoder.counters.messages, info.count, driver.session)
-                    if (share is not None and share.stop_index is not None
-                            and driver.cutter.next_index >= share.stop_index):
+                    if share_done():
                         break
-                else:
-                    continue
-                break
+                if share_done():
+                    break
         except BagError as err:
             if driver.session is None or 'corrupt' not in str(err):
                 raise
