@@ -74,3 +74,6 @@
     fix_k3: false                     # hold k3 at 0 (plumb_bob, rational_polynomial)
     outlier_mads: 4.0                 # drop views whose RMS is an outlier by this much
     refine_passes: 1                  # re-locate corners in undistorted space (0 = paper only)
+
+    # --- rigs (several cameras) ---
+    estimate_time_offset: true        # fit each camera's clock offset to the first camera's

@@ -23,7 +23,7 @@ from pathlib import Path
 import sys
 
 from . import __version__
-from .errors import Ibec3Error
+from .errors import ArgumentError, Ibec3Error
 
 __all__ = ['main', 'build_parser']
 
@@ -70,19 +70,31 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('calibrate', help='calibrate from recordings',
                        description='Calibrate intrinsics from one or more recordings of one '
                        'camera (all together: e.g. one still pose of a flashing board per '
-                       'recording) and write a camera_info YAML.')
+                       'recording) and write a camera_info YAML. With --rig (or several '
+                       '--topic): the cameras of a rig, each one input or one event topic of '
+                       'a bag; every camera\'s intrinsics, the extrinsics relative to the '
+                       'first camera and the clock offsets, written as camera_info YAMLs '
+                       '(R and P of the stereo rectification for a pair) and a Kalibr '
+                       'camchain.yaml.')
     p.add_argument('inputs', type=Path, nargs='+', metavar='INPUT', help=inputs_help)
     p.add_argument('--board', type=_board, help='inner corners as COLSxROWS (e.g. 8x6)')
     p.add_argument('--square', type=float, metavar='METRES', help='square size in metres')
-    p.add_argument('--topic', help='event topic (default: the only event topic)')
+    p.add_argument('--topic', action='append', metavar='TOPIC',
+                   help='event topic (default: the only event topic); repeated: the cameras '
+                   'of a rig, in order (the first is the reference)')
+    p.add_argument('--rig', action='store_true',
+                   help='the inputs (or the bag\'s event topics) are the cameras of a rig')
     p.add_argument('--model', choices=('plumb_bob', 'rational_polynomial', 'equidistant'),
                    help='distortion model (default: plumb_bob)')
     p.add_argument('--target-motion', choices=('auto', 'moving', 'flashing'),
                    help='a waved board (moving), a still board flashing on a screen '
                    '(flashing), or decided per window (auto, the default)')
-    p.add_argument('-o', '--output', type=Path, default=Path('camera.yaml'),
-                   help='camera_info YAML to write (default: camera.yaml)')
-    p.add_argument('--camera-name', default=None, help='camera_name in the YAML')
+    p.add_argument('-o', '--output', type=Path, default=None,
+                   help='camera_info YAML to write (default: camera.yaml); with a rig, the '
+                   'folder for every camera\'s YAML and camchain.yaml (default: rig)')
+    p.add_argument('--camera-name', action='append', default=None,
+                   help='camera_name in the YAML; with a rig, once per camera (default: the '
+                   'topics\' namespaces, or cam0, cam1, ...)')
     p.add_argument('--report', type=Path, help='also write a PNG report here')
     p.add_argument('--save', type=Path, metavar='DIR', help='also write calibrationdata.tar.gz '
                    '(every view\'s IWE and corners, ost.yaml, report, summary) into DIR')
@@ -188,8 +200,8 @@ def _calibration_config(args):
         overrides['square_size_m'] = args.square
     if args.model:
         overrides['distortion_model'] = args.model
-    if args.camera_name:
-        overrides['camera_name'] = args.camera_name
+    if args.camera_name and len(args.camera_name) == 1:
+        overrides['camera_name'] = args.camera_name[0]
     if args.target_motion:
         overrides['target_motion'] = args.target_motion
     config = load_config(args.config, **overrides)
@@ -234,12 +246,17 @@ def _calibrate(args) -> int:
     from .results import ARCHIVE_NAME, calibration_summary, window_verdict, \
         write_calibration_data
 
+    if args.rig or len(args.topic or []) > 1:
+        return _calibrate_rig(args)
+    if args.camera_name and len(args.camera_name) > 1:
+        raise ArgumentError('several --camera-name for one camera (a rig needs --rig)')
     config = _calibration_config(args)
     bar, progress = _progress_bar(args)
     verdicts = None
     with WorkerPool(args.jobs or default_jobs()) as pool:
         try:
-            run = process_inputs(args.inputs, config, topic=args.topic, progress=progress,
+            run = process_inputs(args.inputs, config, topic=(args.topic or [None])[0],
+                                 progress=progress,
                                  pool=pool, keep_results=args.verdicts)
         finally:
             if bar is not None:
@@ -257,7 +274,7 @@ def _calibrate(args) -> int:
     result = run.result
     session = run.session
     info = CameraInfo.from_camera(result.camera, config.camera_name)
-    path = write_camera_info(args.output, info)
+    path = write_camera_info(args.output or Path('camera.yaml'), info)
     names = ', '.join(p.name for p in args.inputs[:3]) + (
         f' and {len(args.inputs) - 3} more' if len(args.inputs) > 3 else '')
     title = f'{names}: {config.distortion_model}'
@@ -281,6 +298,144 @@ def _calibrate(args) -> int:
     else:
         _print_calibration(summary, run, session.coverage())
     return 0
+
+
+def _rig_inputs(args) -> list:
+    """The cameras of a rig: one bag's event topics (the --topic ones in order, else
+    every event topic), or one input each."""
+    from .io.bag import bag_topics, open_bag
+    from .io.decode import EVENT_MESSAGE_TYPES
+    from .io.recordings import recording_kind
+    from .offline_rig import RigInput
+    topics = args.topic or []
+    if len(args.inputs) == 1:
+        path = args.inputs[0]
+        if recording_kind(path) != 'rosbag2':
+            raise ArgumentError(f'a rig from one input needs a bag with an event topic per '
+                                f'camera; {path} is not a bag (give one recording per camera)')
+        if not topics:
+            reader = open_bag(path)
+            try:
+                topics = [t.name for t in bag_topics(reader) if t.msgtype in EVENT_MESSAGE_TYPES]
+            finally:
+                reader.close()
+        return [RigInput(path, topic) for topic in topics]
+    if len(topics) > 1 and len(topics) != len(args.inputs):
+        raise ArgumentError(f'{len(topics)} topics for {len(args.inputs)} inputs: give one '
+                            'topic for all, or one per input')
+    return [RigInput(path, topics[k] if len(topics) > 1 else (topics or [None])[0])
+            for k, path in enumerate(args.inputs)]
+
+
+def _calibrate_rig(args) -> int:
+    """``ibec3 calibrate --rig``: every camera's YAML, camchain.yaml and a summary."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from .core.camera_info import CameraInfo, atomic_write_text, write_camera_info
+    from .core.rig import camchain_yaml, epipolar_errors, stereo_rectification
+    from .errors import CalibrationError
+    from .offline import WorkerPool, default_jobs
+    from .offline_rig import calibrate_rig_run, process_rig
+    from .results import calibration_summary
+
+    config = _calibration_config(args)
+    inputs = _rig_inputs(args)
+    out_dir = args.output or Path('rig')
+    if out_dir.suffix in ('.yaml', '.yml'):
+        raise ArgumentError(f'-o {out_dir}: a rig writes a folder (one YAML per camera and '
+                            'camchain.yaml)')
+    bar, progress = _progress_bar(args)
+
+    def rig_progress(camera, done, total, session):
+        progress(camera * total + done, len(inputs) * total, session)
+    with WorkerPool(args.jobs or default_jobs()) as pool:
+        try:
+            run = process_rig(inputs, config, names=args.camera_name, pool=pool,
+                              progress=rig_progress)
+        finally:
+            if bar is not None:
+                bar.close()
+        try:
+            calibrate_rig_run(run, config, pool)
+        except CalibrationError as err:
+            return _calibration_failed(args, err, None)
+    rig = run.rig
+    out_dir.mkdir(parents=True, exist_ok=True)
+    infos = [CameraInfo.from_camera(r.result.camera, name) for r, name in zip(run.runs, run.names)]
+    pairs = {}
+    if len(run.runs) == 2:
+        # A pair: R and P of its rectification, as camera_calibration's stereo mode writes.
+        R1, R2, P1, P2 = stereo_rectification(rig.cameras[0], rig.cameras[1], *rig.relative(0, 1))
+        infos = [replace(infos[0], R=R1, P=P1), replace(infos[1], R=R2, P=P2)]
+    for k in range(1, len(run.runs)):
+        errors = epipolar_errors(rig, 0, k)
+        pairs[f'{run.names[0]}-{run.names[k]}'] = {
+            'corners': int(errors.size),
+            'epipolar_median_px': float(np.median(errors)) if errors.size else None,
+            'epipolar_p95_px': float(np.percentile(errors, 95)) if errors.size else None}
+    cameras = []
+    for k, (cam_run, info, item) in enumerate(zip(run.runs, infos, inputs)):
+        path = write_camera_info(out_dir / f'{info.camera_name}.yaml', info)
+        summary = calibration_summary(cam_run.session, cam_run.result, cam_run.session.last_views,
+                                      inputs=cam_run.inputs, topic=cam_run.topic,
+                                      type=cam_run.msgtype)
+        R = rig.rotations[k]
+        summary.update(name=info.camera_name, output=str(path), rig={
+            'R_cn_c0': R.tolist(), 't_cn_c0_m': rig.translations[k].tolist(),
+            'rotation_deg': float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))),
+            'std_rotation_deg': rig.std_rotation_deg[k].tolist(),
+            'std_translation_m': rig.std_translation_m[k].tolist(),
+            'baseline_m': float(np.linalg.norm(np.linalg.inv(rig.transform(k))[:3, 3])),
+            'time_offset_s': float(rig.time_offsets_s[k]),
+            'std_time_offset_s': float(rig.std_time_offset_s[k]),
+            'rms_px': float(rig.rms_px[k])})
+        cameras.append(summary)
+    try:
+        chain = camchain_yaml(rig, [item.topic or str(item.path) for item in inputs])
+        camchain, camchain_note = str(atomic_write_text(out_dir / 'camchain.yaml', chain,
+                                                        keep_backup=False)), None
+    except ArgumentError as err:
+        camchain, camchain_note = None, f'camchain.yaml not written: {err}'
+    summary = {'cameras': cameras, 'pairs': pairs, 'instants': len(rig.instants),
+               'instants_shared': len(run.shared_instants),
+               'instants_dropped': len(rig.instants_dropped), 'unrefined': run.unrefined,
+               'time_offsets_estimated': config.estimate_time_offset,
+               'camchain': camchain, 'camchain_note': camchain_note, 'seconds': run.seconds}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        _print_rig(summary)
+    return 0
+
+
+def _print_rig(summary: dict) -> None:
+    """The human-readable summary of a rig (``--json`` prints ``summary``)."""
+    for cam in summary['cameras']:
+        rig = cam['rig']
+        line = (f'{cam["name"]}: {cam["views"]} views, RMS {cam["rms_px"]:.3f} px, '
+                f'fx {cam["fx"]:.2f} fy {cam["fy"]:.2f} cx {cam["cx"]:.2f} cy {cam["cy"]:.2f}')
+        print(line)
+        if rig['baseline_m'] > 0:
+            sr, st = max(rig['std_rotation_deg']), max(rig['std_translation_m'])
+            print(f'  from {summary["cameras"][0]["name"]}: baseline {rig["baseline_m"]:.4f} m, '
+                  f'rotation {rig["rotation_deg"]:.3f} deg (± {sr:.3f}), t ' +
+                  ' '.join(f'{v:.4f}' for v in rig['t_cn_c0_m']) + f' m (± {1e3 * st:.2f} mm), '
+                  f'clock offset {1e3 * rig["time_offset_s"]:.3f} ms '
+                  f'(± {1e3 * rig["std_time_offset_s"]:.3f}), rig RMS {rig["rms_px"]:.3f} px')
+    for name, pair in summary['pairs'].items():
+        if pair['corners']:
+            print(f'{name}: epipolar error after rectification, median '
+                  f'{pair["epipolar_median_px"]:.3f} px, p95 {pair["epipolar_p95_px"]:.3f} px '
+                  f'({pair["corners"]} corners)')
+    print(f'{summary["instants"]} instants seen by the first camera and another '
+          f'({summary["instants_dropped"]} dropped as outliers) in {summary["seconds"]:.1f} s')
+    if summary['camchain_note']:
+        print(f'warning: {summary["camchain_note"]}')
+    written = [c['output'] for c in summary['cameras']] + (
+        [summary['camchain']] if summary['camchain'] else [])
+    print('wrote ' + ', '.join(written))
 
 
 def _print_calibration(summary: dict, run, coverage) -> None:

@@ -267,6 +267,9 @@ class Ibec3Config:
         "Passes that re-locate every view's corners on an IWE compensated by planar flow in "
         "undistorted coordinates, then calibrate again (0 = the paper's single-velocity corners "
         'only).', 0, 5, runtime=True)
+    estimate_time_offset: bool = _param(
+        "Rigs: fit every camera's clock offset to the first camera's (off: the clocks are "
+        'one).', runtime=True)
 
     def __init__(self, **values: Any) -> None:
         unknown = sorted(set(values) - set(PARAMETERS))

@@ -23,7 +23,7 @@ from .io.recordings import ReadReport, iter_recording, recording_kind
 from .results import window_counts
 
 __all__ = ['OfflineRun', 'process_bag', 'process_inputs', 'calibrate_run', 'calibrate_bag',
-           'WorkerPool', 'default_jobs']
+           'WorkerPool', 'default_jobs', 'first_event_ns']
 
 log = logging.getLogger(__name__)
 
@@ -83,16 +83,17 @@ class _Share:
 
 
 def _process_range(path: str | Path, config: Ibec3Config, topic: str | None,
-                   share: _Share | None, keep_results: bool, on_messages: Callable):
+                   share: _Share | None, keep_results: bool, on_messages: Callable,
+                   origin_ns: int | None = None):
     """Decode a bag's messages (all, or ``share``'s), window and process them.
 
     ``on_messages(done, total, session)`` is called as messages are decoded. Returns
     (topic info, decoder, driver, read error or None); the decoder counted the share's
-    messages only.
+    messages only. ``origin_ns``: the window grid of a whole pass (without a share).
     """
     reader = open_bag(path)
     driver = SessionDriver(config, keep_results=keep_results,
-                           origin_ns=None if share is None else share.origin_ns)
+                           origin_ns=origin_ns if share is None else share.origin_ns)
     read_error = None
     try:
         info = find_event_topic(reader, topic)
@@ -142,8 +143,28 @@ def _first_event_ns(reader, info, config: Ibec3Config, start_ns: int) -> int | N
     return None
 
 
-def _shares(path: str | Path, config: Ibec3Config, topic: str | None, jobs: int):
-    """The bag's topic and its time ranges for ``jobs`` workers (:class:`_Share`)."""
+def first_event_ns(path: str | Path, config: Ibec3Config, topic: str | None = None
+                   ) -> int | None:
+    """Time (ns, the recording's clock) of a recording's first event (a bag's: of its
+    event topic ``topic``); None if it has none."""
+    if recording_kind(path) != 'rosbag2':
+        for batch in iter_recording(path, width=config.sensor_width,
+                                    height=config.sensor_height):
+            if len(batch):
+                return batch.t0_ns + int(round(float(batch.t.min()) * 1e9))
+        return None
+    reader = open_bag(path)
+    try:
+        return _first_event_ns(reader, find_event_topic(reader, topic), config,
+                               reader.start_time)
+    finally:
+        reader.close()
+
+
+def _shares(path: str | Path, config: Ibec3Config, topic: str | None, jobs: int,
+            origin_ns: int | None = None):
+    """The bag's topic and its time ranges for ``jobs`` workers (:class:`_Share`), on
+    the grid of ``origin_ns`` (default: the first event)."""
     reader = open_bag(path)
     try:
         info = find_event_topic(reader, topic)
@@ -154,10 +175,12 @@ def _shares(path: str | Path, config: Ibec3Config, topic: str | None, jobs: int)
         reader.close()
     if starts[0] is None:
         return info, []
-    origin = starts[0]
+    origin = starts[0] if origin_ns is None else min(origin_ns, starts[0])
     step_ns = WindowCutter(config.window_s, config.window_overlap).step_ns
-    first_index = [0] + [None if t is None else -(-(t - origin) // step_ns)
-                         for t in starts[1:]]
+    # The first share's first window starts at or before its first event; the others'
+    # first windows are those a single pass would make first from their start on.
+    first_index = [(starts[0] - origin) // step_ns] + [
+        None if t is None else -(-(t - origin) // step_ns) for t in starts[1:]]
     shares = []
     for k in range(jobs):
         if first_index[k] is None:
@@ -199,8 +222,8 @@ def _recording_share(task):
     """One recording (not a bag) decoded and processed: its sensor size, its windows as
     light results (None, [] without events) and what its reader left out
     (:class:`~ibec3_ros.io.recordings.ReadReport`)."""
-    path, config = task
-    driver = SessionDriver(config, keep_results=True)
+    path, config, origin_ns = task
+    driver = SessionDriver(config, keep_results=True, origin_ns=origin_ns)
     report = ReadReport()
     for batch in iter_recording(path, width=config.sensor_width, height=config.sensor_height,
                                 report=report):
@@ -213,13 +236,15 @@ def _recording_share(task):
 
 def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str | None = None,
                    progress: Callable[[int, int, CalibrationSession | None], None] | None = None,
-                   pool: 'WorkerPool | None' = None, keep_results: bool = False) -> OfflineRun:
+                   pool: 'WorkerPool | None' = None, keep_results: bool = False,
+                   origin_ns: int | None = None) -> OfflineRun:
     """Run every window of one or more recordings through one session.
 
     Each input is recognized by its content (:func:`~ibec3_ros.io.recordings.recording_kind`):
     a bag goes through :func:`process_bag`, any other recording through its reader. All
     must come from one camera (one sensor size). With several inputs, ``progress`` counts
-    inputs done; the ``pool``'s workers take one input each.
+    inputs done; the ``pool``'s workers take one input each. ``origin_ns``: a window
+    start on every input's clock (the cameras of a rig cut windows on one grid).
 
     Raises
     ------
@@ -230,7 +255,7 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
     kinds = [recording_kind(p) for p in paths]     # every input checked before any work
     if len(paths) == 1 and kinds[0] == 'rosbag2':
         run = process_bag(paths[0], config, topic=topic, progress=progress, pool=pool,
-                          keep_results=keep_results)
+                          keep_results=keep_results, origin_ns=origin_ns)
         run.inputs = [{'path': str(paths[0]), 'kind': 'rosbag2',
                        'windows': run.session.stats.windows_processed,
                        'views_added': run.session.stats.views_added,
@@ -246,7 +271,7 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
             progress(done, len(paths), session)
 
     recordings = [p for p, k in zip(paths, kinds) if k != 'rosbag2']
-    tasks = [(p, config) for p in recordings]
+    tasks = [(p, config, origin_ns) for p in recordings]
     shares = iter(pool.map(_recording_share, tasks) if pool is not None and pool.parallel
                   else map(_recording_share, tasks))
     session: CalibrationSession | None = None
@@ -257,7 +282,8 @@ def process_inputs(paths: list[str | Path], config: Ibec3Config, *, topic: str |
     for path, kind in zip(paths, kinds):
         read = {}
         if kind == 'rosbag2':
-            part = process_bag(path, config, topic=topic, keep_results=True)
+            part = process_bag(path, config, topic=topic, keep_results=True,
+                               origin_ns=origin_ns)
             size = (part.session.width, part.session.height)
             results = part.session.take_results()
             decoder, read_error = part.decoder, read_error or part.read_error
@@ -291,7 +317,8 @@ def default_jobs() -> int:
 
 def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = None,
                 progress: Callable[[int, int, CalibrationSession | None], None] | None = None,
-                pool: 'WorkerPool | None' = None, keep_results: bool = False) -> OfflineRun:
+                pool: 'WorkerPool | None' = None, keep_results: bool = False,
+                origin_ns: int | None = None) -> OfflineRun:
     """Run every window of a bag's event topic through the pipeline.
 
     With a parallel ``pool``, its workers take one time range of the bag each (decoding
@@ -312,6 +339,9 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
     keep_results : bool
         Keep every window's (light) result in the session, for
         :meth:`~ibec3_ros.core.pipeline.CalibrationSession.take_results`.
+    origin_ns : int, optional
+        A window start (ns, the bag's clock): windows on the grid of another stream
+        (default: the first event's).
 
     Raises
     ------
@@ -323,10 +353,10 @@ def process_bag(path: str | Path, config: Ibec3Config, *, topic: str | None = No
     start = time.perf_counter()
     if pool is None or not pool.parallel:
         info, decoder, driver, read_error = _process_range(
-            path, config, topic, None, keep_results, progress or (lambda *_: None))
+            path, config, topic, None, keep_results, progress or (lambda *_: None), origin_ns)
         session = driver.one_camera(info.name)
     else:
-        info, ranges = _shares(path, config, topic, pool.jobs)
+        info, ranges = _shares(path, config, topic, pool.jobs, origin_ns)
         tasks = [(path, config, info.name, share) for share in ranges]
         shares = pool.map(_share, tasks, on_wait=None if progress is None else
                           lambda done: progress(done, info.count, None))

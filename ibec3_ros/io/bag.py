@@ -8,7 +8,9 @@ by :mod:`ibec3_ros.io.cdr`; no per-event Python objects are made.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+import heapq
 import logging
 from pathlib import Path
 import shutil
@@ -249,9 +251,10 @@ def _packets(events: EventBatch, rate_hz: float) -> Iterator[tuple[int, int, int
         start = stop
 
 
-def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/events',
-                    msgtype: str = DVS_EVENT_ARRAY, encoding: str = 'libcaer_cmp',
-                    rate_hz: float = 30.0, frame_id: str = 'camera', storage: str = 'sqlite3',
+def write_event_bag(path: str | Path, events: EventBatch | Mapping[str, EventBatch], *,
+                    topic: str = '/dvs/events', msgtype: str = DVS_EVENT_ARRAY,
+                    encoding: str = 'libcaer_cmp', rate_hz: float = 30.0,
+                    frame_id: str = 'camera', storage: str = 'sqlite3',
                     overwrite: bool = False) -> Path:
     """Write events as a ROS 2 bag of event messages, one message every 1 / rate_hz s.
 
@@ -259,13 +262,18 @@ def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/
     ----------
     path : path
         Bag folder to create.
-    events : EventBatch
+    events : EventBatch, or mapping of topic to EventBatch
+        One stream on ``topic``, or several (the cameras of a rig), their messages
+        written in time order.
     topic : str
     msgtype : {'dvs_msgs/msg/EventArray', 'event_camera_msgs/msg/EventPacket'}
     encoding : {'libcaer_cmp', 'libcaer', 'mono', 'evt3'}
         Payload encoding of EventPacket messages.
     rate_hz : float
         Messages per second (receive time stamps = end of each packet).
+    frame_id : str
+        Of every message; with several streams, each topic's first name part (``/left/events``:
+        ``left``) when it has one.
     storage : {'sqlite3', 'mcap'}
     """
     out = Path(path)
@@ -275,6 +283,7 @@ def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/
         shutil.rmtree(out)
     if msgtype not in EVENT_MESSAGE_TYPES:
         raise BagError(f'unsupported message type {msgtype}')
+    streams = dict(events) if isinstance(events, Mapping) else {topic: events}
     store = typestore()
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     try:
@@ -283,26 +292,38 @@ def write_event_bag(path: str | Path, events: EventBatch, *, topic: str = '/dvs/
     except (WriterError, OSError) as err:
         raise BagError(f'cannot create bag {out}: {err}') from err
     try:
-        conn = writer.add_connection(topic, msgtype, typestore=store)
-        t_abs = events.t0_ns + np.round(events.t * 1e9).astype(np.int64)
-        seq = 0
-        for start, stop, stamp in _packets(events, rate_hz):
-            x, y = events.x[start:stop], events.y[start:stop]
-            t, p = t_abs[start:stop], events.p[start:stop] > 0
-            if msgtype == DVS_EVENT_ARRAY:
-                raw = serialize_dvs_event_array(stamp, frame_id, events.width, events.height,
-                                                x, y, t, p)
-            else:
-                if encoding == 'evt3':
-                    time_base = 0
-                    payload = encode_evt3(x, y, t - events.t0_ns, p)
-                else:
-                    time_base = int(t[0]) // 1000 * 1000
-                    payload = _ENCODERS[encoding](x, y, t, p, time_base=time_base)
-                raw = serialize_event_packet(stamp, frame_id, events.width, events.height,
-                                             seq, time_base, encoding, payload)
-                seq += 1
+        messages = []
+        for name, batch in streams.items():
+            conn = writer.add_connection(name, msgtype, typestore=store)
+            parts = [p for p in name.split('/') if p]
+            frame = parts[0] if len(streams) > 1 and len(parts) > 1 else frame_id
+            messages.append(_stream_messages(conn, batch, msgtype, encoding, rate_hz, frame))
+        for stamp, conn, raw in heapq.merge(*messages, key=lambda m: m[0]):
             writer.write(conn, stamp, raw)
     finally:
         writer.close()
     return out
+
+
+def _stream_messages(conn, events: EventBatch, msgtype: str, encoding: str, rate_hz: float,
+                     frame_id: str) -> Iterator[tuple[int, object, bytes]]:
+    """(receive stamp ns, connection, serialized message) of one stream, in time order."""
+    t_abs = events.t0_ns + np.round(events.t * 1e9).astype(np.int64)
+    seq = 0
+    for start, stop, stamp in _packets(events, rate_hz):
+        x, y = events.x[start:stop], events.y[start:stop]
+        t, p = t_abs[start:stop], events.p[start:stop] > 0
+        if msgtype == DVS_EVENT_ARRAY:
+            raw = serialize_dvs_event_array(stamp, frame_id, events.width, events.height,
+                                            x, y, t, p)
+        else:
+            if encoding == 'evt3':
+                time_base = 0
+                payload = encode_evt3(x, y, t - events.t0_ns, p)
+            else:
+                time_base = int(t[0]) // 1000 * 1000
+                payload = _ENCODERS[encoding](x, y, t, p, time_base=time_base)
+            raw = serialize_event_packet(stamp, frame_id, events.width, events.height,
+                                         seq, time_base, encoding, payload)
+            seq += 1
+        yield stamp, conn, raw

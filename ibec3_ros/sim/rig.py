@@ -1,0 +1,145 @@
+"""Simulated camera rigs: one board waved in front of several event cameras.
+
+The first camera's simulation draws the hand's motion; every other camera sees the same
+board from its own pose (``R_cn_c0``, ``t_cn_c0``), through its own lens and pixels
+(its own seed), and stamps its events on a clock that may run ``clock_offset_s`` ahead
+of the first camera's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..core.camera import CameraModel
+from ..errors import ArgumentError
+from .motion import _TrajectoryBase, rotation_matrix
+from .presets import _with_sensor
+from .simulate import SimulationResult, SimulationSpec, simulate
+
+__all__ = ['RigCamera', 'RigSpec', 'SeenFrom', 'simulate_rig', 'RIG_PRESETS', 'rig_preset']
+
+
+@dataclass(frozen=True)
+class RigCamera:
+    """A camera of a rig beside the first one.
+
+    Attributes
+    ----------
+    camera : CameraModel
+    rotation_deg : (float, float, float)
+        ``R_cn_c0`` as angles about x, y, z (Rz @ Ry @ Rx), degrees.
+    translation_m : (float, float, float)
+        ``t_cn_c0``: the first camera's origin in this camera's frame, metres (a camera
+        10 cm to the right of the first has (-0.1, 0, 0)).
+    clock_offset_s : float
+        This camera's clock minus the first's, seconds.
+    seed : int
+        Its pixels' own randomness (thresholds, noise).
+    """
+
+    camera: CameraModel
+    rotation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    translation_m: tuple[float, float, float] = (-0.1, 0.0, 0.0)
+    clock_offset_s: float = 0.0
+    seed: int = 1
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return rotation_matrix(*np.radians(self.rotation_deg))
+
+    @property
+    def translation(self) -> np.ndarray:
+        return np.asarray(self.translation_m, dtype=float)
+
+
+@dataclass(frozen=True)
+class RigSpec:
+    """The first camera's simulation (board, motion, sensor, duration, seed) and the
+    other cameras of the rig."""
+
+    first: SimulationSpec
+    others: tuple[RigCamera, ...]
+
+    def specs(self) -> list[SimulationSpec]:
+        """Every camera's simulation spec (the others: the first's, with their camera,
+        seed and clock)."""
+        out = [self.first]
+        for k, cam in enumerate(self.others, start=1):
+            out.append(replace(self.first, camera=cam.camera,
+                               seed=int(self.first.seed * 1000 + cam.seed),
+                               t0_ns=self.first.t0_ns + int(round(cam.clock_offset_s * 1e9)),
+                               name=f'{self.first.name}_cam{k}'))
+        return out
+
+
+class SeenFrom(_TrajectoryBase):
+    """Another camera's view of a trajectory: poses in the frame of a camera at
+    ``R_cn_c0``, ``t_cn_c0`` from the trajectory's own camera."""
+
+    def __init__(self, trajectory: _TrajectoryBase, spec: SimulationSpec,
+                 rotation: np.ndarray, translation: np.ndarray) -> None:
+        self.trajectory = trajectory
+        self.spec = spec
+        self.rotation = np.asarray(rotation, dtype=float)
+        self.translation = np.asarray(translation, dtype=float)
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        R, T = self.trajectory.pose(t)
+        return self.rotation @ R, self.rotation @ T + self.translation
+
+
+def simulate_rig(rig: RigSpec, *, progress=None) -> list[SimulationResult]:
+    """Simulate every camera of a rig; results in the rig's order (the first's
+    trajectory is the hand's; the others' are :class:`SeenFrom` it).
+
+    ``progress(fraction)`` is called now and then with the share of the whole rig done.
+    """
+    specs = rig.specs()
+    results: list[SimulationResult] = []
+
+    def part(k):
+        return None if progress is None else (lambda f: progress((k + f) / len(specs)))
+    results.append(simulate(specs[0], progress=part(0)))
+    for k, (spec, cam) in enumerate(zip(specs[1:], rig.others), start=1):
+        seen = SeenFrom(results[0].trajectory, spec, cam.rotation, cam.translation)
+        results.append(simulate(spec, trajectory=seen, progress=part(k)))
+    return results
+
+
+def _davis346(fx, fy, cx, cy, *dist) -> CameraModel:
+    return CameraModel(346, 260, np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]),
+                       np.array(dist, dtype=float), 'plumb_bob')
+
+
+# The first camera of every rig is the paper's DAVIS346 lens (sim.PRESETS['davis346_paper'],
+# but with k3 at zero: a camchain for Kalibr holds k1 k2 p1 p2 only).
+_LEFT = _davis346(292.0, 293.0, 163.0, 130.0, -0.43, 0.21, 0.0012, -0.0008, 0.0)
+_RIGHT = _davis346(288.5, 289.0, 176.0, 124.5, -0.41, 0.19, -0.0006, 0.0009, 0.0)
+
+RIG_PRESETS: dict[str, RigSpec] = {
+    # Two DAVIS346 10 cm apart, the right one turned 3 degrees towards the left one
+    # (their fields of view overlap from 0.35 m on), one clock.
+    'davis346_stereo': RigSpec(
+        first=SimulationSpec(camera=_LEFT, name='davis346_stereo'),
+        others=(RigCamera(_RIGHT, rotation_deg=(0.3, -3.0, 0.4),
+                          translation_m=(-0.1, 0.001, 0.002)),)),
+}
+
+
+def rig_preset(name: str, *, sensor: str | None = None, clock_offset_s: float | None = None,
+               **overrides) -> RigSpec:
+    """A named rig (:data:`RIG_PRESETS`) with the first camera's spec fields replaced by
+    ``overrides`` (duration_s, seed, ...), a sensor behaviour for all cameras (a
+    :data:`~ibec3_ros.sim.SENSOR_PRESETS` name) and optionally every other camera's
+    clock offset."""
+    try:
+        rig = RIG_PRESETS[name]
+    except KeyError:
+        raise ArgumentError(f'unknown rig preset {name!r}; choose one of {sorted(RIG_PRESETS)}')
+    overrides.setdefault('name', name if sensor in (None, 'ideal') else f'{name}_{sensor}')
+    first = _with_sensor(rig.first, sensor, overrides)
+    others = rig.others if clock_offset_s is None else tuple(
+        replace(cam, clock_offset_s=float(clock_offset_s)) for cam in rig.others)
+    return RigSpec(first, others)
