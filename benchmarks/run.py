@@ -23,6 +23,8 @@ Sections (all by default):
   (``../shared/data/real_dvs128_flashing``) calibrated fully automatically, against the
   recordings' own reference calibration, beside OpenCV's corners without the symmetry
   refinement.
+- ``rig``: two event cameras calibrated together (:mod:`benchmarks.rig`): extrinsics,
+  clock offset and rectification against the simulator's truth.
 - ``overload``: the node flooded with ten times the rate it sustains for a minute:
   memory, counted drops, recovery, shutdown under load.
 
@@ -46,6 +48,7 @@ import time
 import cv2
 import numpy as np
 
+from benchmarks.rig import bench_rig
 from benchmarks.zoo import bench_scenarios, bench_zoo
 from ibec3_ros.resources import executable
 
@@ -879,7 +882,7 @@ def bench_flashing() -> dict:
 SECTIONS = {'accuracy': bench_accuracy, 'zoo': bench_zoo, 'scenarios': bench_scenarios,
             'speed': bench_speed, 'decoders': bench_decoders,
             'offline': bench_offline, 'node': bench_node, 'live': bench_live,
-            'overload': bench_overload, 'flashing': bench_flashing}
+            'overload': bench_overload, 'flashing': bench_flashing, 'rig': bench_rig}
 
 
 def main(argv: list[str] | None = None) -> int:

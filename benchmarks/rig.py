@@ -1,0 +1,227 @@
+"""Rigs: two event cameras calibrated together (``make bench rig``).
+
+Simulated pairs of real lenses from the lens zoo (``shared/data/lens_zoo``; without it,
+the built-in ``davis346_stereo`` preset's): the HKUST DAVIS346 stereo pair (plumb_bob)
+and the MVSEC DAVIS346 pair (equidistant), 10 cm apart, the right camera turned by 3
+degrees, one board waved 12 s in front of both (``IBEC3_BENCH_SEEDS`` seeds, 3). The
+HKUST pair is run again with the right camera's clock 5 ms ahead (its events' stamps
+shifted; the same events otherwise), the offset fitted.
+
+Each rig goes through ``ibec3 calibrate --rig --json`` on a bag with both event topics,
+as a user runs it, and each camera through ``ibec3 calibrate --topic`` alone beside it.
+Against the simulator's truth: rotation error (degrees), translation error (% of the
+baseline), clock offset error (ms), the epipolar error after rectifying with the
+estimate (median over the corners both cameras saw: of the observed corners, and of the
+true corners at those instants), and each camera's mean ray error in the rig and alone.
+Rows are appended to ``.cache/bench/zoo/rig-<label>.jsonl``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+import hashlib
+import json
+import multiprocessing
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+from benchmarks.zoo import CACHE, RESULTS, ZOO, _label, _seeds
+
+SECONDS = 12.0
+OFFSET_S = 0.005
+RIG_POSE = dict(rotation_deg=(0.3, -3.0, 0.4), translation_m=(-0.1, 0.001, 0.002))
+
+
+def rig_specs(sensor: str, seed: int) -> dict:
+    """name -> RigSpec of the benchmark's rigs."""
+    from ibec3_ros.sim import camera_scene, load_lenses
+    from ibec3_ros.sim.rig import RigCamera, RigSpec, rig_preset
+    if not ZOO.exists():
+        return {'davis346_stereo': rig_preset('davis346_stereo', sensor=sensor, seed=seed,
+                                              duration_s=SECONDS)}
+    lenses = {lens.name: lens.camera for lens in load_lenses(ZOO)}
+    out = {}
+    for name, (left, right) in {'hkust_davis346': ('hkust_davis346_left', 'hkust_davis346_right'),
+                                'mvsec_davis346': ('mvsec_indoor_flying_davis346_left',
+                                                   'mvsec_indoor_flying_davis346_right')}.items():
+        first = camera_scene(lenses[left], name=f'rig_{name}_{sensor}', sensor=sensor,
+                             seed=seed, duration_s=SECONDS)
+        out[name] = RigSpec(first, (RigCamera(lenses[right], **RIG_POSE),))
+    return out
+
+
+def cached_rig(rig) -> list:
+    """Every camera's SimulationResult, simulated once (cached by the rig's repr with
+    the clocks' offsets left out: they only shift the stamps)."""
+    from ibec3_ros.core.events import EventBatch
+    from ibec3_ros.sim import SimulationResult, Trajectory
+    from ibec3_ros.sim.rig import SeenFrom, simulate_rig
+    same_clock = replace(rig, others=tuple(replace(c, clock_offset_s=0.0) for c in rig.others))
+    key = hashlib.sha1(repr(same_clock).encode()).hexdigest()[:10]
+    specs = rig.specs()
+    paths = [CACHE / f'{rig.first.name}_{rig.first.seed}_cam{k}_{key}.npz'
+             for k in range(len(specs))]
+    if not all(p.exists() for p in paths):
+        CACHE.mkdir(parents=True, exist_ok=True)
+        for path, res in zip(paths, simulate_rig(same_clock)):
+            ev = res.events
+            np.savez(path, x=ev.x, y=ev.y, t=ev.t, p=ev.p, renders=res.renders)
+    first = Trajectory(specs[0], np.random.default_rng(specs[0].seed))
+    out = []
+    for k, (path, spec) in enumerate(zip(paths, specs)):
+        d = np.load(path)
+        ev = EventBatch(d['x'], d['y'], d['t'], d['p'], spec.t0_ns, spec.camera.width,
+                        spec.camera.height)
+        traj = first if k == 0 else SeenFrom(first, spec, rig.others[k - 1].rotation,
+                                             rig.others[k - 1].translation)
+        out.append(SimulationResult(ev, spec, traj, int(d['renders'])))
+    return out
+
+
+def _simulate(task):
+    name, sensor, seed = task
+    cached_rig(rig_specs(sensor, seed)[name])
+    return task
+
+
+def _ibec3(*args) -> dict:
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', OPENBLAS_NUM_THREADS='1')
+    out = subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', *map(str, args), '--json',
+                          '--no-progress', '--board', '8x6', '--square', '0.03'],
+                         capture_output=True, text=True, env=env)
+    try:
+        return json.loads(out.stdout)
+    except json.JSONDecodeError:
+        return {'error': (out.stderr or out.stdout).strip().splitlines()[-1:]}
+
+
+def _camera(summary: dict, like):
+    from ibec3_ros.core.camera import CameraModel
+    K = np.array([[summary['fx'], 0, summary['cx']], [0, summary['fy'], summary['cy']],
+                  [0, 0, 1.0]])
+    return CameraModel(like.width, like.height, K, np.array(summary['distortion']),
+                       summary['model'])
+
+
+def _true_epipolar(sims, rig_summary, cameras) -> float:
+    """Median |y_left - y_right| of the true corners at the rig's instants (every 75 ms
+    the board was in both images), rectified with the estimated calibration."""
+    from ibec3_ros.core.rig import _rectified, stereo_rectification
+    cams = rig_summary['cameras']
+    R = np.array(cams[1]['rig']['R_cn_c0'])
+    t = np.array(cams[1]['rig']['t_cn_c0_m'])
+    R1, R2, P1, P2 = stereo_rectification(cameras[0], cameras[1], R, t)
+    errors = []
+    for time_s in np.arange(0.05, sims[0].spec.duration_s, 0.075):
+        a = sims[0].trajectory.project_corners(float(time_s))
+        b = sims[1].trajectory.project_corners(float(time_s))
+        if not all(np.all((c > 0) & (c < [s.spec.camera.width - 1, s.spec.camera.height - 1]))
+                   for c, s in zip((a, b), sims)):
+            continue
+        errors.append(np.abs(_rectified(cameras[0], a, R1, P1)[:, 1]
+                             - _rectified(cameras[1], b, R2, P2)[:, 1]))
+    return float(np.median(np.concatenate(errors)))
+
+
+def evaluate(task) -> dict:
+    """One rig: ``ibec3 calibrate --rig`` and each camera alone, against the truth."""
+    from scipy.spatial.transform import Rotation
+    from ibec3_ros.core.camera import ray_error
+    from ibec3_ros.io.bag import write_event_bag
+    from ibec3_ros.io.cdr import EVENT_PACKET
+    name, sensor, seed, offset_s = task
+    rig = rig_specs(sensor, seed)[name]
+    sims = cached_rig(rig)
+    shift_ns = int(round(offset_s * 1e9))
+    streams = {'/left/events': sims[0].events,
+               '/right/events': replace(sims[1].events, t0_ns=sims[1].events.t0_ns + shift_ns)}
+    row = dict(rig=name, sensor=sensor, seed=seed, offset_ms=1e3 * offset_s,
+               events=[len(s.events) for s in sims])
+    with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
+        bag = write_event_bag(Path(tmp) / 'rig', streams, msgtype=EVENT_PACKET, storage='mcap')
+        summary = _ibec3('calibrate', bag, '--rig', '-o', Path(tmp) / 'out')
+        alone = [_ibec3('calibrate', bag, '--topic', topic, '-o', Path(tmp) / f'{k}.yaml')
+                 for k, topic in enumerate(streams)]
+    if 'error' in summary:
+        return dict(row, error=summary['error'])
+    truth = rig.others[0]
+    cams = summary['cameras']
+    cameras = [_camera(c, s.spec.camera) for c, s in zip(cams, sims)]
+    R = np.array(cams[1]['rig']['R_cn_c0'])
+    t = np.array(cams[1]['rig']['t_cn_c0_m'])
+    pair = next(iter(summary['pairs'].values()))
+    row.update(
+        rotation_err_deg=float(np.degrees(Rotation.from_matrix(R @ truth.rotation.T).magnitude())),
+        translation_err_pct=float(100 * np.linalg.norm(t - truth.translation)
+                                  / np.linalg.norm(truth.translation)),
+        offset_err_ms=float(1e3 * (cams[1]['rig']['time_offset_s'] - offset_s)),
+        std_rotation_deg=max(cams[1]['rig']['std_rotation_deg']),
+        std_offset_ms=1e3 * cams[1]['rig']['std_time_offset_s'],
+        epipolar_px=pair['epipolar_median_px'],
+        epipolar_true_px=_true_epipolar(sims, summary, cameras),
+        instants=summary['instants'], views=[c['views'] for c in cams],
+        ray_rig_px=[ray_error(s.spec.camera, c).mean_px for s, c in zip(sims, cameras)],
+        ray_alone_px=[None if 'error' in a else
+                      ray_error(s.spec.camera, _camera(a, s.spec.camera)).mean_px
+                      for s, a in zip(sims, alone)],
+        seconds=summary['seconds'])
+    return row
+
+
+def _cell(rows, key, fmt='.3f') -> str:
+    values = [abs(r[key]) for r in rows if r.get(key) is not None]
+    if not values:
+        return 'failed'
+    failed = len(rows) - len(values)
+    return f'{np.median(values):{fmt}} / {max(values):{fmt}}' + (f' ({failed} failed)'
+                                                                  if failed else '')
+
+
+def bench_rig() -> dict:
+    seeds = _seeds()
+    names = list(rig_specs('ideal', 1))
+    runs = [(names[0], 'ideal', 0.0), (names[0], 'indoor', 0.0), (names[0], 'indoor', OFFSET_S)]
+    runs += [(n, 'indoor', 0.0) for n in names[1:]]
+    print(f'\n== rig: {", ".join(names)}; {seeds} seeds of {SECONDS:g} s ==', flush=True)
+    sims = sorted({(n, s, seed) for n, s, _ in runs for seed in range(1, seeds + 1)})
+    jobs = int(os.environ.get('IBEC3_BENCH_JOBS', '2'))
+    with multiprocessing.get_context('spawn').Pool(jobs, maxtasksperchild=1) as pool:
+        for done in pool.imap_unordered(_simulate, sims):
+            print(f'  simulated {done}', flush=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f'rig-{_label()}.jsonl'
+    rows = []
+    with path.open('a') as out:
+        for name, sensor, offset in runs:
+            for seed in range(1, seeds + 1):
+                row = evaluate((name, sensor, seed, offset))
+                out.write(json.dumps(row) + '\n')
+                out.flush()
+                print('  ' + ' '.join(f'{k}={v}' for k, v in row.items()), flush=True)
+                rows.append(row)
+    print('\nmedian / worst seed; targets: rotation <= 0.05 deg, translation <= 0.5 % of the '
+          'baseline, epipolar <= 0.2 px, offset within 0.2 ms')
+    print('| rig | sensor | clock offset | rotation deg | translation % | offset error ms '
+          '| epipolar px (observed / true corners) | ray px in the rig (cam0, cam1) | alone |')
+    print('|---|---|---|---|---|---|---|---|---|')
+    out_table = {}
+    for name, sensor, offset in runs:
+        group = [r for r in rows if (r['rig'], r['sensor'], r['offset_ms']) ==
+                 (name, sensor, 1e3 * offset)]
+        ok = [r for r in group if 'error' not in r]
+        ray = ' , '.join(f'{np.median([r["ray_rig_px"][k] for r in ok]):.3f}'
+                         for k in range(2)) if ok else '-'
+        alone = ' , '.join(f'{np.median([r["ray_alone_px"][k] for r in ok if r["ray_alone_px"][k] is not None]):.3f}'
+                           for k in range(2)) if ok else '-'
+        print(f'| {name} | {sensor} | {1e3 * offset:g} ms | {_cell(group, "rotation_err_deg")} | '
+              f'{_cell(group, "translation_err_pct", ".2f")} | '
+              f'{_cell(group, "offset_err_ms") if offset else "(estimated, 0)"} | '
+              f'{_cell(group, "epipolar_px")} / {_cell(group, "epipolar_true_px")} | {ray} | '
+              f'{alone} |')
+        out_table[f'{name}/{sensor}/{1e3 * offset:g}ms'] = group
+    return out_table
