@@ -178,8 +178,15 @@ def _cell(rows, key, fmt='.3f') -> str:
     if not values:
         return 'failed'
     failed = len(rows) - len(values)
-    return f'{np.median(values):{fmt}} / {max(values):{fmt}}' + (f' ({failed} failed)'
-                                                                  if failed else '')
+    note = f' ({failed} failed)' if failed else ''
+    return f'{np.median(values):{fmt}} / {max(values):{fmt}}{note}'
+
+
+def _per_camera(rows, key) -> str:
+    """Median over seeds of ``key`` (a value per camera), 'cam0, cam1'."""
+    values = [[r[key][k] for r in rows if 'error' not in r and r[key][k] is not None]
+              for k in range(2)]
+    return ', '.join(f'{np.median(v):.3f}' if v else '-' for v in values)
 
 
 def bench_rig() -> dict:
@@ -213,11 +220,7 @@ def bench_rig() -> dict:
     for name, sensor, offset in runs:
         group = [r for r in rows if (r['rig'], r['sensor'], r['offset_ms']) ==
                  (name, sensor, 1e3 * offset)]
-        ok = [r for r in group if 'error' not in r]
-        ray = ' , '.join(f'{np.median([r["ray_rig_px"][k] for r in ok]):.3f}'
-                         for k in range(2)) if ok else '-'
-        alone = ' , '.join(f'{np.median([r["ray_alone_px"][k] for r in ok if r["ray_alone_px"][k] is not None]):.3f}'
-                           for k in range(2)) if ok else '-'
+        ray, alone = _per_camera(group, 'ray_rig_px'), _per_camera(group, 'ray_alone_px')
         print(f'| {name} | {sensor} | {1e3 * offset:g} ms | {_cell(group, "rotation_err_deg")} | '
               f'{_cell(group, "translation_err_pct", ".2f")} | '
               f'{_cell(group, "offset_err_ms") if offset else "(estimated, 0)"} | '

@@ -126,6 +126,13 @@ def build_parser() -> argparse.ArgumentParser:
                    'photoreceptor lag, leak, shot noise, jitter, readout limit, a hand '
                    'holding a matte print); flicker: indoor under a 100 Hz lamp; busy: '
                    'indoor with people walking past behind the board')
+    from .sim.rig import RIG_PRESETS
+    p.add_argument('--rig', choices=sorted(RIG_PRESETS),
+                   help='simulate a rig instead (one board, several cameras): one topic '
+                   '/<camera>/events per camera, ground_truth_<camera>.yaml each')
+    p.add_argument('--clock-offset', type=float, metavar='S',
+                   help='with --rig: the other cameras\' clocks this many seconds ahead of '
+                   "the first's (default: the rig's own, 0)")
     p.add_argument('--seconds', type=float, default=12.0)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--type', choices=('dvs', 'packet'), default='dvs',
@@ -601,6 +608,16 @@ def _simulate(args) -> int:
         bar.n = int(100 * fraction)
         bar.refresh()
     try:
+        if args.rig:
+            from .sim.bags import simulate_rig_to_bag
+            out, results = simulate_rig_to_bag(
+                args.output, rig=args.rig, seconds=args.seconds, seed=args.seed,
+                sensor=args.sensor, msgtype=args.type, encoding=args.encoding,
+                storage=args.storage, rate_hz=args.rate, clock_offset_s=args.clock_offset,
+                overwrite=args.force, progress=progress)
+            print(f'wrote {out}: ' + ', '.join(f'{len(r.events)} events' for r in results)
+                  + f' over {args.seconds:.1f} s, ground truth in {out}/ground_truth_*.yaml')
+            return 0
         from .sim.bags import simulate_to_bag
         out, result = simulate_to_bag(args.output, preset=args.preset, seconds=args.seconds,
                                       seed=args.seed, sensor=args.sensor, msgtype=args.type,

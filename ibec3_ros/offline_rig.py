@@ -92,6 +92,7 @@ def process_rig(inputs: list[RigInput], config: Ibec3Config, *, names: list[str]
     """
     if len(inputs) < 2:
         raise ArgumentError('a rig needs at least two cameras (inputs or topics)')
+    names = camera_names(inputs, names)
     start = time.perf_counter()
     firsts = [first_event_ns(item.path, config, item.topic) for item in inputs]
     for item, first in zip(inputs, firsts):
@@ -109,7 +110,7 @@ def process_rig(inputs: list[RigInput], config: Ibec3Config, *, names: list[str]
         runs.append(run)
         accepted.append([r for r in run.session.take_results()
                          if r.accepted and r.target == 'moving'])
-    return RigRun(list(inputs), camera_names(inputs, names), runs, accepted, origin,
+    return RigRun(list(inputs), names, runs, accepted, origin,
                   time.perf_counter() - start)
 
 

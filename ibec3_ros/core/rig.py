@@ -12,7 +12,8 @@ seconds). A window of camera n stamped T shows the board as it was at camera 0's
 T - dt_n; its corners sit ``dt_n * v`` behind where the board is at T, v being the
 window's fitted image velocity (px/s). So the prediction of a corner is
 ``project_n(R_n (R_b X + t_b) + t_n) - dt_n * v`` and all of it is one sparse robust
-least-squares problem with the intrinsics held (:func:`calibrate_rig`). Initial values
+least-squares problem with the intrinsics held (:func:`calibrate_rig`); an instant
+whose residual is an outlier is dropped and the fit repeated. Initial values
 come from each observation's own board pose (PnP on undistorted rays) and a consensus
 over the instants, which also settles the board's 180-degree ambiguity: a checkerboard
 with even times odd squares looks the same turned round, so two cameras may number its
@@ -43,8 +44,6 @@ __all__ = ['RigObservation', 'RigCalibration', 'calibrate_rig', 'stereo_rectific
 # Relative rotations of one instant may differ from the consensus by this much and still
 # count as agreeing with it (a wrong numbering is off by about 180 degrees).
 CONSENSUS_DEG = 5.0
-# Robust loss scale of the rig fit, pixels (Huber: quadratic below, linear above).
-HUBER_PX = 1.0
 # An instant whose rms residual after the fit exceeds this many times the median
 # instant's (and 1 px) is dropped and the fit repeated once.
 OUTLIER_FACTOR = 4.0
@@ -384,8 +383,7 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
         problem = _RigProblem(cameras, used, obj, offset_cameras)
         x0 = problem.pack(rotations, translations, np.zeros(n), board_poses)
         fit = least_squares(problem.residuals, x0, jac_sparsity=problem.sparsity(),
-                            loss='huber', f_scale=HUBER_PX, x_scale='jac', method='trf',
-                            tr_solver='lsmr')
+                            x_scale='jac', method='trf', tr_solver='lsmr')
         if not np.all(np.isfinite(fit.x)):
             raise CalibrationError('the rig fit diverged')
         rms = problem.instant_rms(fit.x)
@@ -444,8 +442,8 @@ def stereo_rectification(left: CameraModel, right: CameraModel, R: np.ndarray, t
         raise ArgumentError('a pair of an equidistant and a pinhole lens has no common '
                             'rectification in OpenCV')
     size = (left.width, left.height)
-    R = np.asarray(R, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64).reshape(3, 1)
+    R = np.ascontiguousarray(R, dtype=np.float64)
+    t = np.ascontiguousarray(t, dtype=np.float64).reshape(3, 1)
     if left.model == 'equidistant':
         R1, R2, P1, P2, _ = cv2.fisheye.stereoRectify(
             left.K, left.D.reshape(4, 1), right.K, right.D.reshape(4, 1), size, R, t,
@@ -458,12 +456,13 @@ def stereo_rectification(left: CameraModel, right: CameraModel, R: np.ndarray, t
 
 def _rectified(camera: CameraModel, points: np.ndarray, R: np.ndarray, P: np.ndarray
                ) -> np.ndarray:
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 1, 2)
-    if camera.model == 'equidistant':
-        out = cv2.fisheye.undistortPoints(pts, camera.K, camera.D.reshape(4, 1), R=R, P=P)
-    else:
-        out = cv2.undistortPoints(pts, camera.K, camera.D, R=R, P=P)
-    return out.reshape(-1, 2)
+    """Pixels of the rectified image (rotation ``R``, projection ``P``) of ``points``
+    (N, 2), undistorted by the camera's own iterative inverse (OpenCV's undistortPoints
+    stops after 5 steps: hundredths of a pixel off in a strongly distorted corner)."""
+    xn, yn = camera.undistort_normalized(points[:, 0], points[:, 1])
+    rays = np.stack([xn, yn, np.ones_like(xn)], 1) @ np.asarray(R).T
+    x, y = rays[:, 0] / rays[:, 2], rays[:, 1] / rays[:, 2]
+    return np.stack([P[0, 0] * x + P[0, 1] * y + P[0, 2], P[1, 1] * y + P[1, 2]], 1)
 
 
 def epipolar_errors(rig: RigCalibration, a: int = 0, b: int = 1) -> np.ndarray:

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ..core.camera_info import CameraInfo, atomic_write_text, to_yaml
 from ..io.bag import write_event_bag
 from ..io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 from .presets import preset as make_preset
+from .rig import rig_preset, simulate_rig
 from .simulate import simulate
 
-__all__ = ['simulate_to_bag']
+__all__ = ['simulate_to_bag', 'simulate_rig_to_bag', 'rig_camera_names']
 
 
 def simulate_to_bag(output: str | Path, *, preset: str, seconds: float, seed: int, sensor: str,
@@ -29,11 +32,49 @@ def simulate_to_bag(output: str | Path, *, preset: str, seconds: float, seed: in
                           msgtype=DVS_EVENT_ARRAY if msgtype == 'dvs' else EVENT_PACKET,
                           encoding=encoding, rate_hz=rate_hz, storage=storage,
                           overwrite=overwrite)
-    b = spec.board
-    truth = to_yaml(CameraInfo.from_camera(spec.camera, preset)) + (
-        f'# simulation\nsimulation:\n  preset: {preset}\n  sensor: {sensor}\n'
-        f'  seconds: {seconds}\n  seed: {seed}\n'
-        f'  board_cols: {b.cols}\n  board_rows: {b.rows}\n  square_size_m: {b.square_size_m}\n'
-        f'  events: {len(result.events)}\n')
-    atomic_write_text(out / 'ground_truth.yaml', truth, keep_backup=False)
+    atomic_write_text(out / 'ground_truth.yaml',
+                      _truth(spec, preset, preset, sensor, len(result.events)),
+                      keep_backup=False)
     return out, result
+
+
+def _truth(spec, name: str, preset: str, sensor: str, events: int, rig: str = '') -> str:
+    """camera_info YAML of a simulated camera, and how it was simulated."""
+    b = spec.board
+    return to_yaml(CameraInfo.from_camera(spec.camera, name)) + (
+        f'# simulation\nsimulation:\n  preset: {preset}\n  sensor: {sensor}\n'
+        f'  seconds: {spec.duration_s}\n  seed: {spec.seed}\n'
+        f'  board_cols: {b.cols}\n  board_rows: {b.rows}\n  square_size_m: {b.square_size_m}\n'
+        f'  events: {events}\n{rig}')
+
+
+def rig_camera_names(count: int) -> list[str]:
+    """Names of a simulated rig's cameras: left and right for a pair, else cam0, cam1, ..."""
+    return ['left', 'right'] if count == 2 else [f'cam{k}' for k in range(count)]
+
+
+def simulate_rig_to_bag(output: str | Path, *, rig: str, seconds: float, seed: int, sensor: str,
+                        msgtype: str, encoding: str, storage: str, rate_hz: float,
+                        clock_offset_s: float | None = None, overwrite: bool = False,
+                        progress=None) -> tuple[Path, list]:
+    """Simulate a rig (:data:`~ibec3_ros.sim.rig.RIG_PRESETS`) into one bag, a topic
+    ``/<name>/events`` per camera (:func:`rig_camera_names`), with
+    ``ground_truth_<name>.yaml`` per camera (camera_info, and ``R_cn_c0``, ``t_cn_c0``
+    and the clock offset relative to the first camera); return (bag, results)."""
+    spec = rig_preset(rig, sensor=sensor, duration_s=seconds, seed=seed,
+                      clock_offset_s=clock_offset_s)
+    results = simulate_rig(spec, progress=progress)
+    names = rig_camera_names(len(results))
+    out = write_event_bag(output, {f'/{n}/events': r.events for n, r in zip(names, results)},
+                          msgtype=DVS_EVENT_ARRAY if msgtype == 'dvs' else EVENT_PACKET,
+                          encoding=encoding, rate_hz=rate_hz, storage=storage,
+                          overwrite=overwrite)
+    poses = [(np.eye(3), np.zeros(3), 0.0)] + [(c.rotation, c.translation, c.clock_offset_s)
+                                               for c in spec.others]
+    for name, result, (R, t, offset) in zip(names, results, poses):
+        extra = (f'  R_cn_c0: {[float(v) for v in R.ravel()]}\n'
+                 f'  t_cn_c0_m: {[float(v) for v in t]}\n  clock_offset_s: {offset}\n')
+        atomic_write_text(out / f'ground_truth_{name}.yaml',
+                          _truth(result.spec, name, rig, sensor, len(result.events), extra),
+                          keep_backup=False)
+    return out, results

@@ -15,7 +15,7 @@ import numpy as np
 from ..core.camera import CameraModel
 from ..errors import ArgumentError
 from .motion import _TrajectoryBase, rotation_matrix
-from .presets import _with_sensor
+from .presets import _with_sensor, camera_scene
 from .simulate import SimulationResult, SimulationSpec, simulate
 
 __all__ = ['RigCamera', 'RigSpec', 'SeenFrom', 'simulate_rig', 'RIG_PRESETS', 'rig_preset']
@@ -108,15 +108,18 @@ def simulate_rig(rig: RigSpec, *, progress=None) -> list[SimulationResult]:
     return results
 
 
-def _davis346(fx, fy, cx, cy, *dist) -> CameraModel:
-    return CameraModel(346, 260, np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]),
+def _pinhole(size, fx, fy, cx, cy, *dist) -> CameraModel:
+    return CameraModel(*size, np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]),
                        np.array(dist, dtype=float), 'plumb_bob')
 
 
 # The first camera of every rig is the paper's DAVIS346 lens (sim.PRESETS['davis346_paper'],
 # but with k3 at zero: a camchain for Kalibr holds k1 k2 p1 p2 only).
-_LEFT = _davis346(292.0, 293.0, 163.0, 130.0, -0.43, 0.21, 0.0012, -0.0008, 0.0)
-_RIGHT = _davis346(288.5, 289.0, 176.0, 124.5, -0.41, 0.19, -0.0006, 0.0009, 0.0)
+_LEFT = _pinhole((346, 260), 292.0, 293.0, 163.0, 130.0, -0.43, 0.21, 0.0012, -0.0008, 0.0)
+_RIGHT = _pinhole((346, 260), 288.5, 289.0, 176.0, 124.5, -0.41, 0.19, -0.0006, 0.0009, 0.0)
+# A DAVIS240 pair (240 x 180, 18.5 um pixels, lenses like the 2.5 mm ones sold with it).
+_LEFT240 = _pinhole((240, 180), 199.1, 198.9, 121.5, 89.0, -0.35, 0.14, 0.0005, -0.0003, 0.0)
+_RIGHT240 = _pinhole((240, 180), 200.3, 200.0, 118.7, 91.2, -0.34, 0.13, -0.0004, 0.0006, 0.0)
 
 RIG_PRESETS: dict[str, RigSpec] = {
     # Two DAVIS346 10 cm apart, the right one turned 3 degrees towards the left one
@@ -124,6 +127,11 @@ RIG_PRESETS: dict[str, RigSpec] = {
     'davis346_stereo': RigSpec(
         first=SimulationSpec(camera=_LEFT, name='davis346_stereo'),
         others=(RigCamera(_RIGHT, rotation_deg=(0.3, -3.0, 0.4),
+                          translation_m=(-0.1, 0.001, 0.002)),)),
+    # The same geometry with two DAVIS240 (the smallest sensors: quick to simulate).
+    'davis240_stereo': RigSpec(
+        first=camera_scene(_LEFT240, name='davis240_stereo'),
+        others=(RigCamera(_RIGHT240, rotation_deg=(0.3, -3.0, 0.4),
                           translation_m=(-0.1, 0.001, 0.002)),)),
 }
 

@@ -1,0 +1,141 @@
+"""Rigs: extrinsics and clock offsets from shared instants, rectification, camchain."""
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings, strategies as st
+from scipy.spatial.transform import Rotation
+
+from ibec3_ros.core.camera import CameraModel
+from ibec3_ros.core.corners import object_points
+from ibec3_ros.core.rig import (RigObservation, board_numberings, calibrate_rig, camchain_yaml,
+                                epipolar_errors, stereo_rectification)
+from ibec3_ros.errors import ArgumentError, CalibrationError
+from ibec3_ros.sim import rotation_matrix
+
+OBJ = object_points(8, 6, 0.03)
+LEFT = CameraModel(346, 260, np.array([[292.0, 0, 163.0], [0, 293.0, 130.0], [0, 0, 1]]),
+                   np.array([-0.43, 0.21, 0.0012, -0.0008, 0.0]), 'plumb_bob')
+RIGHT = CameraModel(346, 260, np.array([[288.5, 0, 176.0], [0, 289.0, 124.5], [0, 0, 1]]),
+                    np.array([-0.41, 0.19, -0.0006, 0.0009, 0.0]), 'plumb_bob')
+FISHEYE = [CameraModel(346, 260, np.array([[226.4, 0, 173.6], [0, 226.2, 133.7], [0, 0, 1]]),
+                       np.array([-0.048, 0.011, -0.055, 0.0215]), 'equidistant'),
+           CameraModel(346, 260, np.array([[226.0, 0, 174.5], [0, 225.8, 124.2], [0, 0, 1]]),
+                       np.array([-0.048, 0.010, -0.043, 0.0052]), 'equidistant')]
+R_TRUE = rotation_matrix(*np.radians([0.3, -3.0, 0.4]))
+T_TRUE = np.array([-0.1, 0.001, 0.002])
+
+
+def observations(cameras, *, instants=120, noise_px=0.1, offset_s=0.0, flipped=0.0, seed=0):
+    """Views of a board in random poses by two cameras; camera 1's clock ``offset_s`` ahead
+    (its corners ``offset_s * v`` behind), a share ``flipped`` of its views numbered
+    from the other end. Only views with the whole board inside an image are kept."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(instants):
+        R = rotation_matrix(*rng.uniform(-0.45, 0.45, 3))
+        t = np.array([rng.uniform(-0.16, 0.08), rng.uniform(-0.12, 0.08), rng.uniform(0.35, 0.7)])
+        x0 = OBJ @ R.T + t
+        for c, cam in enumerate(cameras):
+            pts = x0 if c == 0 else x0 @ R_TRUE.T + T_TRUE
+            v = rng.normal(0.0, 400.0, 2)
+            uv = cam.project(pts) - (offset_s * v if c == 1 else 0.0)
+            uv = uv + rng.normal(0.0, noise_px, uv.shape)
+            if np.all((uv > 1) & (uv < [cam.width - 2, cam.height - 2])):
+                if c == 1 and rng.random() < flipped:
+                    uv = uv[::-1]
+                out.append(RigObservation(c, k, uv, v))
+    return out
+
+
+def rotation_error_deg(R):
+    return float(np.degrees(Rotation.from_matrix(R @ R_TRUE.T).magnitude()))
+
+
+def test_extrinsics_and_clock_offset_are_recovered_through_flipped_numberings():
+    obs = observations([LEFT, RIGHT], offset_s=0.005, flipped=0.3)
+    rig = calibrate_rig([LEFT, RIGHT], obs, OBJ, cols=8, rows=6, estimate_time_offsets=True)
+    # 0.1 px noise on ~50 shared instants of 48 corners: hundredths of a degree, tenths of
+    # a millimetre, microseconds; the fit's own standard deviations say as much.
+    assert len(rig.instants) >= 30 and not rig.instants_dropped
+    assert rotation_error_deg(rig.rotations[1]) < 0.03
+    assert np.linalg.norm(rig.translations[1] - T_TRUE) < 3e-4
+    assert abs(rig.time_offsets_s[1] - 0.005) < 5e-5
+    assert rig.time_offsets_s[0] == 0.0
+    assert np.all(rig.std_rotation_deg[1] < 0.03) and np.all(rig.std_rotation_deg[1] > 0)
+    assert 0 < rig.std_time_offset_s[1] < 5e-5
+    assert np.allclose(rig.rms_px, 0.1 * np.sqrt(2), rtol=0.25)
+    # The flipped views were renumbered (none dropped, and the residual is the noise's).
+    assert len({o.instant for o in rig.observations if o.camera == 1}) == len(rig.instants)
+
+
+def test_held_offsets_stay_zero_and_a_wrong_view_is_dropped():
+    obs = observations([LEFT, RIGHT], seed=1)
+    shared = sorted({o.instant for o in obs if o.camera == 1} & {o.instant for o in obs
+                                                                 if o.camera == 0})
+    bad = shared[3]
+    # One view whose corners are shifted by 4 px (a mis-detection that stays a board).
+    obs = [RigObservation(o.camera, o.instant, o.corners + 4.0, o.velocity_px_s)
+           if (o.camera, o.instant) == (1, bad) else o for o in obs]
+    rig = calibrate_rig([LEFT, RIGHT], obs, OBJ, cols=8, rows=6)
+    assert np.all(rig.time_offsets_s == 0) and np.all(rig.std_time_offset_s == 0)
+    assert bad in rig.instants_dropped and bad not in rig.instants
+    assert rotation_error_deg(rig.rotations[1]) < 0.03
+
+
+def test_too_few_shared_instants_is_a_clear_error():
+    obs = observations([LEFT, RIGHT], instants=8, seed=2)
+    with pytest.raises(CalibrationError, match='instants'):
+        calibrate_rig([LEFT, RIGHT], obs, OBJ, cols=8, rows=6, min_instants=20)
+    with pytest.raises(CalibrationError, match='camera 1'):
+        calibrate_rig([LEFT, RIGHT], [o for o in obs if o.camera == 0], OBJ, cols=8, rows=6)
+    with pytest.raises(ArgumentError):
+        calibrate_rig([LEFT], obs, OBJ, cols=8, rows=6)
+
+
+@pytest.mark.parametrize('cameras', [[LEFT, RIGHT], FISHEYE], ids=['plumb_bob', 'equidistant'])
+def test_rectified_true_corners_lie_on_one_row(cameras):
+    obs = observations(cameras, noise_px=0.0, seed=3)
+    rig = calibrate_rig(cameras, obs, OBJ, cols=8, rows=6)
+    errors = epipolar_errors(rig)
+    assert errors.size > 500 and np.median(errors) < 1e-3 and errors.max() < 0.02
+    R1, R2, P1, P2 = stereo_rectification(*cameras, R_TRUE, T_TRUE)
+    # camera_calibration's convention: the right camera's P holds -fx' * baseline.
+    assert P2[0, 3] == pytest.approx(-P2[0, 0] * np.linalg.norm(T_TRUE), rel=1e-6)
+    # Both rectified frames have one orientation.
+    assert np.allclose(R2 @ R_TRUE, R1, atol=1e-9)
+    assert np.allclose(R1 @ R1.T, np.eye(3)) and np.allclose(R2 @ R2.T, np.eye(3))
+
+
+def test_camchain_is_kalibrs_and_refuses_what_kalibr_cannot_hold():
+    obs = observations([LEFT, RIGHT], noise_px=0.0, seed=4)
+    rig = calibrate_rig([LEFT, RIGHT], obs, OBJ, cols=8, rows=6)
+    chain = yaml.safe_load(camchain_yaml(rig, ['/left/events', '/right/events']))
+    assert set(chain) == {'cam0', 'cam1'} and 'T_cn_cnm1' not in chain['cam0']
+    T = np.array(chain['cam1']['T_cn_cnm1'])
+    assert np.allclose(T[:3, :3], R_TRUE, atol=1e-6) and np.allclose(T[:3, 3], T_TRUE, atol=1e-6)
+    assert chain['cam1']['distortion_model'] == 'radtan'
+    assert chain['cam1']['distortion_coeffs'] == pytest.approx(list(RIGHT.D[:4]))
+    assert chain['cam0']['intrinsics'] == pytest.approx([292.0, 293.0, 163.0, 130.0])
+    assert chain['cam0']['resolution'] == [346, 260] and chain['cam1']['cam_overlaps'] == [0]
+    assert chain['cam0']['rostopic'] == '/left/events'
+    rig.cameras[1] = CameraModel(346, 260, RIGHT.K, np.r_[RIGHT.D[:4], 0.01], 'plumb_bob')
+    with pytest.raises(ArgumentError, match='Kalibr'):
+        camchain_yaml(rig, ['/a', '/b'])
+
+
+@settings(max_examples=30, deadline=None)
+@given(cols=st.integers(3, 9), rows=st.integers(3, 9))
+def test_board_numberings_are_the_board_turned(cols, rows):
+    grid = np.stack(np.meshgrid(np.arange(cols), np.arange(rows)), -1).reshape(-1, 2)
+    perms = board_numberings(cols, rows)
+    assert len(perms) == (4 if cols == rows else 2)
+    assert np.array_equal(perms[0], np.arange(cols * rows))
+    centre = np.array([(cols - 1) / 2, (rows - 1) / 2])
+    for perm in perms:
+        assert sorted(perm) == list(range(cols * rows))
+        # Renumbered corners are the grid turned about its centre by a multiple of 90 deg.
+        turned = grid[perm] - centre
+        ok = [np.allclose(turned, (grid - centre) @ rotation_matrix(0, 0, a)[:2, :2].T)
+              for a in np.radians([0, 90, 180, 270])]
+        assert any(ok)
