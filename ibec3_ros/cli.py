@@ -84,6 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
                    'of a rig, in order (the first is the reference)')
     p.add_argument('--rig', action='store_true',
                    help='the inputs (or the bag\'s event topics) are the cameras of a rig')
+    p.add_argument('--image-topic', action='append', metavar='TOPIC',
+                   help='a frame camera of the rig: a sensor_msgs/Image topic of a bag input '
+                   '(repeated: several); its intrinsics from its frames, its extrinsics and '
+                   'clock offset from windows of the first camera\'s events centred on its '
+                   'frames')
     p.add_argument('--model', choices=('plumb_bob', 'rational_polynomial', 'equidistant'),
                    help='distortion model (default: plumb_bob)')
     p.add_argument('--target-motion', choices=('auto', 'moving', 'flashing'),
@@ -253,7 +258,7 @@ def _calibrate(args) -> int:
     from .results import ARCHIVE_NAME, calibration_summary, window_verdict, \
         write_calibration_data
 
-    if args.rig or len(args.topic or []) > 1:
+    if args.rig or len(args.topic or []) > 1 or args.image_topic:
         return _calibrate_rig(args)
     if args.camera_name and len(args.camera_name) > 1:
         raise ArgumentError('several --camera-name for one camera (a rig needs --rig)')
@@ -315,23 +320,32 @@ def _rig_inputs(args) -> list:
     from .io.recordings import recording_kind
     from .offline_rig import RigInput
     topics = args.topic or []
+    bags = {path: None for path in args.inputs if recording_kind(path) == 'rosbag2'}
+    for path in bags:
+        reader = open_bag(path)
+        try:
+            bags[path] = bag_topics(reader)
+        finally:
+            reader.close()
+    frames = []
+    for topic in args.image_topic or []:
+        path = next((p for p, listed in bags.items() if topic in {t.name for t in listed}), None)
+        if path is None:
+            raise ArgumentError(f'no bag input has the image topic {topic}')
+        frames.append(RigInput(path, topic, images=True))
     if len(args.inputs) == 1:
         path = args.inputs[0]
-        if recording_kind(path) != 'rosbag2':
+        if path not in bags:
             raise ArgumentError(f'a rig from one input needs a bag with an event topic per '
                                 f'camera; {path} is not a bag (give one recording per camera)')
         if not topics:
-            reader = open_bag(path)
-            try:
-                topics = [t.name for t in bag_topics(reader) if t.msgtype in EVENT_MESSAGE_TYPES]
-            finally:
-                reader.close()
-        return [RigInput(path, topic) for topic in topics]
+            topics = [t.name for t in bags[path] if t.msgtype in EVENT_MESSAGE_TYPES]
+        return [RigInput(path, topic) for topic in topics] + frames
     if len(topics) > 1 and len(topics) != len(args.inputs):
         raise ArgumentError(f'{len(topics)} topics for {len(args.inputs)} inputs: give one '
                             'topic for all, or one per input')
     return [RigInput(path, topics[k] if len(topics) > 1 else (topics or [None])[0])
-            for k, path in enumerate(args.inputs)]
+            for k, path in enumerate(args.inputs)] + frames
 
 
 def _calibrate_rig(args) -> int:
@@ -372,12 +386,16 @@ def _calibrate_rig(args) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     infos = [CameraInfo.from_camera(r.result.camera, name) for r, name in zip(run.runs, run.names)]
     pairs = {}
-    if len(run.runs) == 2:
-        # A pair: R and P of its rectification, as camera_calibration's stereo mode writes.
+    if len(run.runs) == 2 and rig.cameras[0].size == rig.cameras[1].size:
+        # A pair: R and P of its rectification, as camera_calibration's stereo mode writes
+        # (which a pair of different image sizes has none of).
         R1, R2, P1, P2 = stereo_rectification(rig.cameras[0], rig.cameras[1], *rig.relative(0, 1))
         infos = [replace(infos[0], R=R1, P=P1), replace(infos[1], R=R2, P=P2)]
     for k in range(1, len(run.runs)):
-        errors = epipolar_errors(rig, 0, k)
+        try:
+            errors = epipolar_errors(rig, 0, k)
+        except ArgumentError:       # an equidistant lens beside a pinhole one
+            errors = np.empty(0)
         pairs[f'{run.names[0]}-{run.names[k]}'] = {
             'corners': int(errors.size),
             'epipolar_median_px': float(np.median(errors)) if errors.size else None,
@@ -395,7 +413,7 @@ def _calibrate_rig(args) -> int:
             'std_rotation_deg': rig.std_rotation_deg[k].tolist(),
             'std_translation_m': rig.std_translation_m[k].tolist(),
             'baseline_m': float(np.linalg.norm(np.linalg.inv(rig.transform(k))[:3, 3])),
-            'time_offset_s': float(rig.time_offsets_s[k]),
+            'time_offset_s': float(rig.clock_offsets_s[k]),
             'std_time_offset_s': float(rig.std_time_offset_s[k]),
             'rms_px': float(rig.rms_px[k])})
         cameras.append(summary)

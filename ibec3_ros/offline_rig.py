@@ -1,14 +1,21 @@
-"""Calibrating a rig from recordings: several event cameras on one clock (or clocks whose
-offsets are fitted).
+"""Calibrating a rig from recordings: several event cameras, and frame cameras, on one
+clock or on clocks whose offsets are fitted.
 
-Every camera is one input: an event topic of a bag, or a recording of its own. Each goes
-through :mod:`ibec3_ros.offline` as if it were alone, but on one window grid (the
-earliest first event of all cameras), so that a window index is one instant in every
-camera; each camera is calibrated from its own views (the same calibration as alone,
-but for where its windows start). The windows that camera 0 and another camera
+Every event camera is one input: an event topic of a bag, or a recording of its own.
+Each goes through :mod:`ibec3_ros.offline` as if it were alone, but on one window grid
+(the earliest first event of all cameras), so that a window index is one instant in
+every camera; each camera is calibrated from its own views (the same calibration as
+alone, but for where its windows start). The windows that camera 0 and another camera
 accepted at one instant have their corners re-located with the cameras' calibrations
 (as views are, :mod:`ibec3_ros.core.refine`) and give the rig
 (:func:`~ibec3_ros.core.rig.calibrate_rig`).
+
+A frame camera (a sensor_msgs/Image topic) is calibrated from its frames' corners
+(:func:`~ibec3_ros.core.frames.find_frame_corners`, the same view selection). Its
+instants are its frames: camera 0's events are cut into a window centred on each
+frame's stamp (the IWE shows the board at any chosen time, so at the frame's
+mid-exposure), and each corner's image velocity from the neighbouring frames carries
+the clock offset.
 """
 
 from __future__ import annotations
@@ -21,23 +28,35 @@ import numpy as np
 
 from .config import Ibec3Config, valid_camera_name
 from .core.camera import Rectifier
-from .core.corners import object_points
-from .core.pipeline import WindowResult, _refine_one
+from .core.corners import BoardDetection, object_points
+from .core.events import EventWindow, concatenate
+from .core.frames import find_frame_corners, frame_velocities
+from .core.pipeline import CalibrationSession, WindowResult, _light, _refine_one, \
+    process_window
 from .core.rig import RigCalibration, RigObservation, calibrate_rig
 from .core.views import View
 from .errors import ArgumentError, CalibrationError, RecordingError
+from .io.bag import IMAGE, find_event_topic, iter_event_batches, iter_images, open_bag
+from .io.recordings import iter_recording, recording_kind
 from .offline import OfflineRun, WorkerPool, calibrate_run, first_event_ns, process_inputs
 
 __all__ = ['RigInput', 'RigRun', 'process_rig', 'calibrate_rig_run', 'camera_names']
 
 
+# Instant keys of frame camera j's frame k: FRAME_INSTANTS * (j + 1) + k (the event
+# cameras' instants are window indices, far below).
+FRAME_INSTANTS = 10 ** 9
+
+
 @dataclass(frozen=True)
 class RigInput:
     """One camera of a rig: a recording, and the bag's event topic (None: the only one,
-    or a recording that is not a bag)."""
+    or a recording that is not a bag), or with ``images`` a bag's sensor_msgs/Image topic
+    (a frame camera)."""
 
     path: Path
     topic: str | None = None
+    images: bool = False
 
 
 @dataclass
@@ -52,9 +71,12 @@ class RigRun:
     accepted: list[list[WindowResult]]
     origin_ns: int
     seconds: float
+    frames: dict[int, '_Frames'] = field(default_factory=dict)
     rig: RigCalibration | None = None
     shared_instants: list[int] = field(default_factory=list)
     unrefined: int = 0
+    # Refined corners (None: refinement failed) by (camera, window reference time, ns).
+    refined: dict = field(default_factory=dict)
 
 
 def camera_names(inputs: list[RigInput], names: list[str] | None) -> list[str]:
@@ -92,26 +114,154 @@ def process_rig(inputs: list[RigInput], config: Ibec3Config, *, names: list[str]
     """
     if len(inputs) < 2:
         raise ArgumentError('a rig needs at least two cameras (inputs or topics)')
+    if inputs[0].images:
+        raise ArgumentError('the first camera of a rig must be an event camera')
     names = camera_names(inputs, names)
     start = time.perf_counter()
-    firsts = [first_event_ns(item.path, config, item.topic) for item in inputs]
-    for item, first in zip(inputs, firsts):
+    events = [item for item in inputs if not item.images]
+    firsts = [first_event_ns(item.path, config, item.topic) for item in events]
+    for item, first in zip(events, firsts):
         if first is None:
             raise RecordingError(f'{item.path}{" " + item.topic if item.topic else ""} holds '
                                  'no events')
     origin = min(firsts)
-    runs, accepted = [], []
+    runs, accepted, frames = [], [], {}
     for k, item in enumerate(inputs):
         def step(done, total, session, k=k):
             if progress is not None:
                 progress(k, done, total, session)
+        if item.images:
+            frames[k] = _frame_camera(item, config, pool)
+            runs.append(frames[k].run)
+            accepted.append([])
+            step(1, 1, frames[k].run.session)
+            continue
         run = process_inputs([item.path], config, topic=item.topic, pool=pool,
                              keep_results=True, origin_ns=origin, progress=step)
         runs.append(run)
         accepted.append([r for r in run.session.take_results()
                          if r.accepted and r.target == 'moving'])
-    return RigRun(list(inputs), names, runs, accepted, origin,
-                  time.perf_counter() - start)
+    _frame_windows(inputs[0], frames, config, pool)
+    return RigRun(list(inputs), names, runs, accepted, origin, time.perf_counter() - start,
+                  frames=frames)
+
+
+def _frame_windows(first: RigInput, frames: dict, config: Ibec3Config,
+                   pool: WorkerPool | None) -> None:
+    """Set every frame camera's ``event_views``: the first camera's windows centred on
+    its frames' stamps, moved to the first camera's clock by its ``shift_s``."""
+    times = sorted({s - int(round(f.shift_s * 1e9)) for f in frames.values()
+                    for s in f.stamps_ns})
+    if not times:
+        return
+    results = mapper(pool)(_window_result, [(w, config) for w in _windows_at(first, config,
+                                                                             times)])
+    at = {int(times[r.index]): r for r in results if r.accepted and r.target == 'moving'}
+    for f in frames.values():
+        shift = int(round(f.shift_s * 1e9))
+        f.event_views = {k: at[s - shift] for k, s in enumerate(f.stamps_ns) if s - shift in at}
+
+
+def mapper(pool: WorkerPool | None):
+    """``map`` in the pool's workers, or here."""
+    return pool.map if pool is not None else (lambda fn, items: list(map(fn, items)))
+
+
+@dataclass
+class _Frames:
+    """A frame camera's detected frames: stamps (ns, its clock), corners, each corner's
+    velocity (px/s, None without a neighbouring frame), its run (views, calibration),
+    and camera 0's accepted windows centred on its stamps less ``shift_s`` (by frame)."""
+
+    run: OfflineRun
+    stamps_ns: list[int]
+    corners: list[np.ndarray]
+    velocities: list[np.ndarray | None]
+    event_views: dict[int, WindowResult] = field(default_factory=dict)
+    shift_s: float = 0.0
+
+
+def _corners_of(task) -> np.ndarray | None:
+    image, cols, rows = task
+    return find_frame_corners(image, cols, rows)
+
+
+def _frame_camera(item: RigInput, config: Ibec3Config, pool: WorkerPool | None) -> _Frames:
+    """Read a frame camera's frames, find the board on each, keep its views."""
+    start = time.perf_counter()
+    reader = open_bag(item.path)
+    try:
+        frames = list(iter_images(reader, item.topic))
+    finally:
+        reader.close()
+    if not frames:
+        raise RecordingError(f'{item.topic} in {item.path} holds no frames')
+    sizes = {image.shape for _, image in frames}
+    if len(sizes) > 1:
+        raise RecordingError(f'the frames of {item.topic} change size: {sorted(sizes)}')
+    height, width = sizes.pop()
+    found = mapper(pool)(_corners_of, [(image, config.board_cols, config.board_rows)
+                                       for _, image in frames])
+    detected = [(stamp, c) for (stamp, _), c in zip(frames, found) if c is not None]
+    session = CalibrationSession(config, width, height)
+    session.stats.windows_processed = len(frames)
+    session.stats.windows_accepted = len(detected)
+    for k, (stamp, corners) in enumerate(detected):
+        detection = BoardDetection(corners, config.board_cols, config.board_rows, 0.0, 0.0,
+                                   0.0, 0.0, 1.0, np.zeros(2), np.zeros(2))
+        session.views.offer(detection, sharpness_px=1.0, t_ref_ns=stamp, window_index=k)
+    stamps = [s for s, _ in detected]
+    run = OfflineRun(session, None, item.topic, IMAGE, time.perf_counter() - start,
+                     inputs=[{'path': str(item.path), 'kind': 'rosbag2',
+                              'frames': len(frames), 'detected': len(detected)}])
+    return _Frames(run, stamps, [c for _, c in detected],
+                   frame_velocities(np.array(stamps, dtype=np.int64), [c for _, c in detected]))
+
+
+def _event_batches(item: RigInput, config: Ibec3Config):
+    """The event batches of an event camera's input, in time order."""
+    if recording_kind(item.path) != 'rosbag2':
+        yield from iter_recording(item.path, width=config.sensor_width,
+                                  height=config.sensor_height)
+        return
+    reader = open_bag(item.path)
+    try:
+        yield from iter_event_batches(reader, find_event_topic(reader, item.topic),
+                                      width=config.sensor_width, height=config.sensor_height)
+    finally:
+        reader.close()
+
+
+def _windows_at(item: RigInput, config: Ibec3Config, stamps_ns: list[int]):
+    """Windows of ``window_s`` centred on each stamp (sorted, ns): EventWindow ``index`` k
+    for ``stamps_ns[k]``, times from its start. Stamps without events around are left
+    out."""
+    half_ns = int(round(config.window_s * 1e9 / 2))
+    batches = _event_batches(item, config)
+    pending: list = []          # batches that may still hold events of a coming window
+    end_ns = None               # time of the last event read
+    for k, stamp in enumerate(stamps_ns):
+        lo, hi = stamp - half_ns, stamp + half_ns
+        while end_ns is None or end_ns < hi:
+            batch = next(batches, None)
+            if batch is None:
+                break
+            if len(batch):
+                pending.append(batch)
+                end_ns = batch.t0_ns + int(round(float(batch.t[-1]) * 1e9))
+        pending = [b for b in pending if b.t0_ns + int(round(float(b.t[-1]) * 1e9)) >= lo]
+        if not pending:
+            continue
+        joined = concatenate(pending).rebased(lo)
+        first, last = np.searchsorted(joined.t, [-0.5e-9, 2 * half_ns * 1e-9 - 0.5e-9])
+        if last > first:
+            yield EventWindow(k, 0.0, 2 * half_ns * 1e-9, joined.slice(int(first), int(last)))
+
+
+def _window_result(task) -> WindowResult:
+    """One window through the pipeline, as a light result (a pool's task)."""
+    window, config = task
+    return _light(process_window(window, config))
 
 
 def _as_view(result: WindowResult) -> View:
@@ -139,25 +289,64 @@ def calibrate_rig_run(run: RigRun, config: Ibec3Config, pool: WorkerPool | None 
             calibrate_run(cam_run, config, pool)
         except CalibrationError as err:
             raise CalibrationError(f'camera {name}: {err}', err.details) from err
+    run.rig = _fit_rig(run, config, pool)
+    if run.frames and config.estimate_time_offset:
+        # Once more with the first camera's windows cut where each frame camera's clock
+        # offset puts its frames: what is left of the offset is small, and so is what
+        # the frames' velocities (central differences) carry of it.
+        for k, frames in run.frames.items():
+            frames.shift_s = float(run.rig.clock_offsets_s[k])
+        _frame_windows(run.inputs[0], run.frames, config, pool)
+        run.rig = _fit_rig(run, config, pool)
+    run.seconds += time.perf_counter() - start
+    return run
+
+
+def _fit_rig(run: RigRun, config: Ibec3Config, pool: WorkerPool | None) -> RigCalibration:
+    """The rig from the windows camera 0 and another camera accepted at one instant."""
+    run.unrefined = 0
     seen_by_first = {r.index for r in run.accepted[0]}
     shared = set()
     for results in run.accepted[1:]:
         shared |= seen_by_first & {r.index for r in results}
     run.shared_instants = sorted(shared)
+    # Per camera: (instant, window result) of the windows to refine; frame cameras'
+    # observations as they are.
+    windows: list[list] = [[] for _ in run.runs]
     observations = []
-    mapper = pool.map if pool is not None else (lambda fn, items: list(map(fn, items)))
-    for k, (results, cam_run) in enumerate(zip(run.accepted, run.runs)):
-        picked = [r for r in results if r.index in shared]
-        rectifier = Rectifier.from_camera(cam_run.result.camera)
-        refined = mapper(_refine_one, [(_as_view(r), rectifier, config) for r in picked])
-        for r, corners in zip(picked, refined):
+    for k, results in enumerate(run.accepted):
+        windows[k] += [(r.index, r) for r in results if r.index in shared]
+    for j, (k, frames) in enumerate(sorted(run.frames.items())):
+        for f, window in frames.event_views.items():
+            instant = FRAME_INSTANTS * (j + 1) + f
+            if frames.velocities[f] is None:
+                continue
+            windows[0].append((instant, window))
+            observations.append(RigObservation(k, instant, frames.corners[f],
+                                               frames.velocities[f]))
+            run.shared_instants.append(instant)
+    for k, (picked, cam_run) in enumerate(zip(windows, run.runs)):
+        todo = [(instant, r) for instant, r in picked if (k, r.t_ref_ns) not in run.refined]
+        if todo:
+            rectifier = Rectifier.from_camera(cam_run.result.camera)
+            refined = mapper(pool)(_refine_one, [(_as_view(r), rectifier, config)
+                                                 for _, r in todo])
+            run.refined.update({(k, r.t_ref_ns): c for (_, r), c in zip(todo, refined)})
+        for instant, r in picked:
+            corners = run.refined[(k, r.t_ref_ns)]
             if corners is None:
                 run.unrefined += 1
                 continue
-            observations.append(RigObservation(k, r.index, corners, r.motion.velocity_px_s))
+            observations.append(RigObservation(k, instant, corners, r.motion.velocity_px_s))
     obj = object_points(config.board_cols, config.board_rows, config.square_size_m)
-    run.rig = calibrate_rig([cam_run.result.camera for cam_run in run.runs], observations, obj,
-                            cols=config.board_cols, rows=config.board_rows,
-                            estimate_time_offsets=config.estimate_time_offset)
-    run.seconds += time.perf_counter() - start
-    return run
+    shifts = np.zeros(len(run.runs))
+    for k, frames in run.frames.items():
+        shifts[k] = frames.shift_s
+    # Beside frame cameras, the event cameras' lags are seen (two event cameras share
+    # theirs: what they see of it is the difference, about nothing).
+    lags = [bool(run.frames) and config.estimate_time_offset and k not in run.frames
+            for k in range(len(run.runs))]
+    return calibrate_rig([cam_run.result.camera for cam_run in run.runs], observations, obj,
+                         cols=config.board_cols, rows=config.board_rows,
+                         estimate_time_offsets=config.estimate_time_offset, time_shifts_s=shifts,
+                         estimate_event_lags=lags)

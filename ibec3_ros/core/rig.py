@@ -61,8 +61,9 @@ class RigObservation:
         Key of the instant (the window's grid index): equal keys, one instant.
     corners : (rows * cols, 2) ndarray
         Row-major corners, pixels (the camera's own numbering of the board).
-    velocity_px_s : (2,) ndarray or None
-        The window's fitted image velocity, px/s (for the clock offset); None: still.
+    velocity_px_s : (2,) or (rows * cols, 2) ndarray, or None
+        Image velocity, px/s (for the clock offset): an event window's fitted one, or
+        each corner's (a frame camera's, from its neighbouring frames); None: still.
     """
 
     camera: int
@@ -84,7 +85,17 @@ class RigCalibration:
     translations : (N, 3) ndarray
         ``t_cn_c0``, metres (camera 0's origin in camera n's frame).
     time_offsets_s : (N,) ndarray
-        Camera n's clock minus camera 0's, seconds (0 where not estimated).
+        Camera n's clock offset fitted from the velocities, seconds (0 where not
+        estimated): what is left of it after ``time_shifts_s``.
+    time_shifts_s : (N,) ndarray
+        Offsets the instants were taken with already (camera 0's windows cut that much
+        earlier than camera n's stamps), seconds.
+    event_lags_px, std_event_lags_px : (N,) ndarray
+        How far each camera's corners trail the board along their image motion, pixels,
+        and its standard deviation (0 where not fitted). An event fires once the edge
+        has crossed part of its pixel: the IWE's corners trail by a few tenths of a
+        pixel whatever the speed, which a clock offset (a shift growing with the speed)
+        cannot stand for.
     std_rotation_deg, std_translation_m : (N, 3) ndarray
         Standard deviations of the rotation vector's and the translation's components,
         from the fit's Jacobian (views' errors taken as independent: a lower bound).
@@ -111,6 +122,15 @@ class RigCalibration:
     instants: list[int]
     instants_dropped: list[int] = field(default_factory=list)
     observations: list[RigObservation] = field(default_factory=list)
+    time_shifts_s: np.ndarray | None = None
+    event_lags_px: np.ndarray | None = None
+    std_event_lags_px: np.ndarray | None = None
+
+    @property
+    def clock_offsets_s(self) -> np.ndarray:
+        """(N,) camera n's clock minus camera 0's, seconds."""
+        shifts = 0.0 if self.time_shifts_s is None else self.time_shifts_s
+        return self.time_offsets_s + shifts
 
     def transform(self, n: int) -> np.ndarray:
         """(4, 4) ``T_cn_c0``."""
@@ -197,11 +217,12 @@ class _RigProblem:
     """The rig's unknowns packed in one vector and its residuals (see module doc).
 
     Layout: for cameras 1..N-1 a rotation vector and a translation (6 each), then the
-    clock offsets of the cameras in ``offset_cameras``, then for every instant the
-    board's rotation vector and translation in camera 0 (6 each).
+    clock offsets of the cameras in ``offset_cameras``, the event lags of those in
+    ``lag_cameras``, then for every instant the board's rotation vector and translation
+    in camera 0 (6 each).
     """
 
-    def __init__(self, cameras, observations, object_points, offset_cameras):
+    def __init__(self, cameras, observations, object_points, offset_cameras, lag_cameras=()):
         self.cameras = cameras
         self.n = len(cameras)
         self.obj = np.asarray(object_points, dtype=np.float64)
@@ -210,18 +231,25 @@ class _RigProblem:
         self.slot = {k: i for i, k in enumerate(self.instants)}
         self.offset_cameras = list(offset_cameras)
         self.offset_slot = {c: 6 * (self.n - 1) + k for k, c in enumerate(self.offset_cameras)}
-        self.board0 = 6 * (self.n - 1) + len(self.offset_cameras)
+        self.lag_slot = {c: 6 * (self.n - 1) + len(self.offset_cameras) + k
+                         for k, c in enumerate(lag_cameras)}
+        self.board0 = 6 * (self.n - 1) + len(self.offset_cameras) + len(self.lag_slot)
         self.size = self.board0 + 6 * len(self.instants)
-        # Per camera: its observations' instant slots, corners and velocities, stacked.
+        # Per camera: its observations' instant slots, corners and corner velocities.
         self.groups = []
+        K = len(self.obj)
         for c in range(self.n):
             obs = [o for o in observations if o.camera == c]
             if not obs:
                 continue
+            velocity = np.concatenate([np.zeros((K, 2)) if o.velocity_px_s is None
+                                       else np.broadcast_to(o.velocity_px_s, (K, 2))
+                                       for o in obs])
+            speed = np.linalg.norm(velocity, axis=1, keepdims=True)
+            direction = np.divide(velocity, speed, out=np.zeros_like(velocity),
+                                  where=speed > 0)
             self.groups.append((c, obs, np.array([self.slot[o.instant] for o in obs]),
-                                np.concatenate([o.corners for o in obs]),
-                                np.array([np.zeros(2) if o.velocity_px_s is None
-                                          else o.velocity_px_s for o in obs])))
+                                np.concatenate([o.corners for o in obs]), velocity, direction))
 
     def pack(self, rotations, translations, offsets, board_poses) -> np.ndarray:
         x = np.zeros(self.size)
@@ -247,19 +275,25 @@ class _RigProblem:
             offsets[c] = x[slot]
         return rotations, translations, offsets
 
+    def lags(self, x: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.n)
+        for c, slot in self.lag_slot.items():
+            out[c] = x[slot]
+        return out
+
     def residuals(self, x: np.ndarray) -> np.ndarray:
         rotations, translations, offsets = self.unpack(x)
+        lags = self.lags(x)
         boards = x[self.board0:].reshape(-1, 6)
         R_b = Rotation.from_rotvec(boards[:, :3]).as_matrix()
-        K = len(self.obj)
         out = []
-        for c, obs, slots, corners, velocity in self.groups:
+        for c, obs, slots, corners, velocity, direction in self.groups:
             # Board corners in camera 0 for every observation, then in camera c.
             pts = np.einsum('nij,kj->nki', R_b[slots], self.obj) + boards[slots, None, 3:]
             pts = pts.reshape(-1, 3) @ rotations[c].T + translations[c]
             if np.any(pts[:, 2] <= 1e-6):
                 pts[:, 2] = np.maximum(pts[:, 2], 1e-6)
-            uv = self.cameras[c].project(pts) - offsets[c] * np.repeat(velocity, K, axis=0)
+            uv = self.cameras[c].project(pts) - offsets[c] * velocity - lags[c] * direction
             out.append((uv - corners).ravel())
         return np.concatenate(out)
 
@@ -269,7 +303,7 @@ class _RigProblem:
         rows = sum(2 * K * len(obs) for _, obs, *_ in self.groups)
         J = lil_matrix((rows, self.size), dtype=np.int8)
         r = 0
-        for c, obs, slots, _, _ in self.groups:
+        for c, obs, slots, *_ in self.groups:
             for slot in slots:
                 block = slice(r, r + 2 * K)
                 J[block, self.board0 + 6 * slot:self.board0 + 6 * slot + 6] = 1
@@ -277,6 +311,8 @@ class _RigProblem:
                     J[block, 6 * (c - 1):6 * c] = 1
                 if c in self.offset_slot:
                     J[block, self.offset_slot[c]] = 1
+                if c in self.lag_slot:
+                    J[block, self.lag_slot[c]] = 1
                 r += 2 * K
         return J
 
@@ -337,8 +373,9 @@ def _consistent_observations(cameras, observations, object_points, cols, rows):
 
 def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation],
                   object_points: np.ndarray, *, cols: int, rows: int,
-                  estimate_time_offsets: bool | list[bool] = False, min_instants: int = 5
-                  ) -> RigCalibration:
+                  estimate_time_offsets: bool | list[bool] = False, min_instants: int = 5,
+                  time_shifts_s: np.ndarray | None = None,
+                  estimate_event_lags: list[bool] | None = None) -> RigCalibration:
     """Extrinsics (and clock offsets) of a rig from views of one board at shared instants.
 
     Parameters
@@ -357,6 +394,13 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
         Needs the observations' velocities.
     min_instants : int
         Fewest shared instants per camera.
+    time_shifts_s : (N,) ndarray, optional
+        Clock offsets the observations were taken with already (see
+        :class:`RigCalibration`); kept in the result.
+    estimate_event_lags : list of bool, optional
+        Per camera: fit how far its corners trail the board along their image motion,
+        pixels (an event camera's, :class:`RigCalibration`), observable beside a frame
+        camera's (whose blur is symmetric); default none.
 
     Raises
     ------
@@ -379,8 +423,9 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
             raise CalibrationError(f'camera {c} saw the board at {shared} instants camera 0 '
                                    f'saw it too; at least {min_instants} are needed')
     offset_cameras = [c for c in range(1, n) if estimate_time_offsets[c]]
+    lag_cameras = [c for c in range(n) if estimate_event_lags and estimate_event_lags[c]]
     for attempt in range(2):
-        problem = _RigProblem(cameras, used, obj, offset_cameras)
+        problem = _RigProblem(cameras, used, obj, offset_cameras, lag_cameras)
         x0 = problem.pack(rotations, translations, np.zeros(n), board_poses)
         fit = least_squares(problem.residuals, x0, jac_sparsity=problem.sparsity(),
                             x_scale='jac', method='trf', tr_solver='lsmr')
@@ -398,14 +443,16 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
         board_poses = {k: (Rotation.from_rotvec(b[:3]).as_matrix(), b[3:])
                        for k, b in zip(problem.instants, boards) if k not in set(bad)}
     rotations, translations, offsets = problem.unpack(fit.x)
-    std_r, std_t, std_dt = _standard_deviations(problem, fit)
+    std_r, std_t, std_dt, std_lag = _standard_deviations(problem, fit)
     residuals = problem.residuals(fit.x).reshape(-1, len(obj), 2)
     cams = np.array([o.camera for _, obs, *_ in problem.groups for o in obs])
     squares = np.sum(residuals ** 2, axis=2)
     rms_px = np.array([float(np.sqrt(np.mean(squares[cams == c]))) if np.any(cams == c)
                        else np.nan for c in range(n)])
     return RigCalibration(list(cameras), rotations, translations, offsets, std_r, std_t,
-                          std_dt, rms_px, problem.instants, dropped, used)
+                          std_dt, rms_px, problem.instants, dropped, used,
+                          None if time_shifts_s is None else np.asarray(time_shifts_s, float),
+                          problem.lags(fit.x), std_lag)
 
 
 def _standard_deviations(problem: _RigProblem, fit):
@@ -430,7 +477,10 @@ def _standard_deviations(problem: _RigProblem, fit):
         std_t[c] = var[6 * (c - 1) + 3:6 * c]
     for c, slot in problem.offset_slot.items():
         std_dt[c] = var[slot]
-    return std_r, std_t, std_dt
+    std_lag = np.zeros(n)
+    for c, slot in problem.lag_slot.items():
+        std_lag[c] = var[slot]
+    return std_r, std_t, std_dt, std_lag
 
 
 def stereo_rectification(left: CameraModel, right: CameraModel, R: np.ndarray, t: np.ndarray
@@ -466,11 +516,16 @@ def _rectified(camera: CameraModel, points: np.ndarray, R: np.ndarray, P: np.nda
 
 
 def epipolar_errors(rig: RigCalibration, a: int = 0, b: int = 1) -> np.ndarray:
-    """|y_a - y_b| of every corner both cameras saw at one instant, after rectifying the
-    pair (:func:`stereo_rectification`), pixels; camera b's corners moved to camera a's
-    clock by its offset and velocity first."""
+    """|y_a - y_b| of every corner both cameras saw at one instant, after rotating both
+    into the pair's rectified frame (:func:`stereo_rectification`), in pixels of camera
+    a's focal length; camera b's corners moved to camera a's clock by its fitted offset
+    and velocity first."""
     R, t = rig.relative(a, b)
-    R1, R2, P1, P2 = stereo_rectification(rig.cameras[a], rig.cameras[b], R, t)
+    R1, R2, _, _ = stereo_rectification(rig.cameras[a], rig.cameras[b], R, t)
+    # Rows in camera a's pixels (the rectified images' own P may be scaled: a pair of
+    # different image sizes gets one of a far larger focal length).
+    fa = 0.5 * (rig.cameras[a].fx + rig.cameras[a].fy)
+    P1 = P2 = np.array([[fa, 0.0, 0.0, 0.0], [0.0, fa, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
     by = {(o.camera, o.instant): o for o in rig.observations}
     dt = rig.time_offsets_s[b] - rig.time_offsets_s[a]
     out = []

@@ -14,7 +14,7 @@ import heapq
 import logging
 from pathlib import Path
 import shutil
-from typing import Iterator
+from typing import Iterable, Iterator
 
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -31,7 +31,10 @@ from .salvage import salvage_bag
 log = logging.getLogger(__name__)
 
 __all__ = ['TopicInfo', 'open_bag', 'bag_topics', 'find_event_topic', 'iter_raw_messages',
-           'iter_event_batches', 'summarize_topic', 'write_event_bag', 'TopicSummary']
+           'iter_event_batches', 'summarize_topic', 'write_event_bag', 'TopicSummary',
+           'IMAGE', 'iter_images', 'grey_image']
+
+IMAGE = 'sensor_msgs/msg/Image'
 
 
 @dataclass(frozen=True)
@@ -255,7 +258,9 @@ def write_event_bag(path: str | Path, events: EventBatch | Mapping[str, EventBat
                     topic: str = '/dvs/events', msgtype: str = DVS_EVENT_ARRAY,
                     encoding: str = 'libcaer_cmp', rate_hz: float = 30.0,
                     frame_id: str = 'camera', storage: str = 'sqlite3',
-                    overwrite: bool = False) -> Path:
+                    overwrite: bool = False,
+                    images: Mapping[str, Iterable[tuple[int, np.ndarray]]] | None = None
+                    ) -> Path:
     """Write events as a ROS 2 bag of event messages, one message every 1 / rate_hz s.
 
     Parameters
@@ -275,6 +280,9 @@ def write_event_bag(path: str | Path, events: EventBatch | Mapping[str, EventBat
         Of every message; with several streams, each topic's first name part (``/left/events``:
         ``left``) when it has one.
     storage : {'sqlite3', 'mcap'}
+    images : mapping of topic to iterable of (stamp ns, (H, W) uint8 frame), optional
+        Frames of frame cameras, as sensor_msgs/Image (mono8, header and receive stamps
+        the frame's), in time order.
     """
     out = Path(path)
     if out.exists():
@@ -298,11 +306,87 @@ def write_event_bag(path: str | Path, events: EventBatch | Mapping[str, EventBat
             parts = [p for p in name.split('/') if p]
             frame = parts[0] if len(streams) > 1 and len(parts) > 1 else frame_id
             messages.append(_stream_messages(conn, batch, msgtype, encoding, rate_hz, frame))
+        for name, frames in (images or {}).items():
+            conn = writer.add_connection(name, IMAGE, typestore=store)
+            parts = [p for p in name.split('/') if p]
+            messages.append(_image_messages(conn, frames, parts[0] if len(parts) > 1
+                                            else frame_id))
         for stamp, conn, raw in heapq.merge(*messages, key=lambda m: m[0]):
             writer.write(conn, stamp, raw)
     finally:
         writer.close()
     return out
+
+
+def _image_messages(conn, frames: Iterable[tuple[int, np.ndarray]], frame_id: str
+                    ) -> Iterator[tuple[int, object, bytes]]:
+    """(stamp ns, connection, serialized sensor_msgs/Image) of grey frames."""
+    store = typestore()
+    Image = store.types[IMAGE]
+    Header = store.types['std_msgs/msg/Header']
+    Time = store.types['builtin_interfaces/msg/Time']
+    for stamp, frame in frames:
+        frame = np.ascontiguousarray(frame, dtype=np.uint8)
+        msg = Image(header=Header(stamp=Time(sec=int(stamp // 10**9),
+                                             nanosec=int(stamp % 10**9)), frame_id=frame_id),
+                    height=frame.shape[0], width=frame.shape[1], encoding='mono8',
+                    is_bigendian=0, step=frame.shape[1], data=frame.ravel())
+        yield int(stamp), conn, bytes(store.serialize_cdr(msg, IMAGE))
+
+
+def iter_images(reader: Reader, topic: str) -> Iterator[tuple[int, np.ndarray]]:
+    """(header stamp ns, (H, W) uint8 grey frame) of a sensor_msgs/Image topic; frames of
+    an encoding that is not grey or colour of 8 or 16 bits are counted and skipped
+    (a warning names them).
+
+    Raises
+    ------
+    BagError
+        No such topic, or not of type sensor_msgs/msg/Image.
+    """
+    info = next((t for t in bag_topics(reader) if t.name == topic), None)
+    if info is None or info.msgtype != IMAGE:
+        listing = ', '.join(f'{t.name} [{t.msgtype}]' for t in bag_topics(reader)
+                            if t.msgtype == IMAGE) or 'none'
+        raise BagError(f'no {IMAGE} topic {topic} in the bag; image topics: {listing}')
+    store = typestore()
+    skipped = 0
+    for _, raw in iter_raw_messages(reader, topic, expected=info.count):
+        msg = store.deserialize_cdr(raw, IMAGE)
+        grey = grey_image(msg.encoding, msg.height, msg.width, msg.step,
+                          bool(msg.is_bigendian), np.asarray(msg.data, dtype=np.uint8))
+        if grey is None:
+            skipped += 1
+            continue
+        yield msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, grey
+    if skipped:
+        log.warning('%s: %d frames of an unsupported encoding skipped', topic, skipped)
+
+
+_CHANNELS = {'mono8': 1, '8UC1': 1, 'mono16': 1, '16UC1': 1, 'rgb8': 3, 'bgr8': 3,
+             'rgba8': 4, 'bgra8': 4, '8UC3': 3}
+
+
+def grey_image(encoding: str, height: int, width: int, step: int, bigendian: bool,
+               data: np.ndarray) -> np.ndarray | None:
+    """An Image message's pixels as (height, width) uint8 grey, or None for an encoding
+    not handled here (Bayer, floats) or a buffer too short for its size."""
+    channels = _CHANNELS.get(encoding)
+    wide = encoding in ('mono16', '16UC1')
+    depth = 2 if wide else 1
+    if channels is None or step < width * channels * depth or data.size < step * height:
+        return None
+    rows = data[:step * height].reshape(height, step)[:, :width * channels * depth]
+    if wide:
+        values = rows.view('>u2' if bigendian else '<u2').reshape(height, width)
+        return (values >> 8).astype(np.uint8)
+    pixels = rows.reshape(height, width, channels)
+    if channels == 1:
+        return np.ascontiguousarray(pixels[:, :, 0])
+    order = (2, 1, 0) if encoding.startswith('rgb') else (0, 1, 2)   # to b, g, r
+    bgr = pixels[:, :, list(order)].astype(np.float32)
+    return np.clip(bgr @ np.array([0.114, 0.587, 0.299], np.float32) + 0.5, 0,
+                   255).astype(np.uint8)
 
 
 def _stream_messages(conn, events: EventBatch, msgtype: str, encoding: str, rate_hz: float,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ from ..core.camera_info import CameraInfo, atomic_write_text, to_yaml
 from ..io.bag import write_event_bag
 from ..io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 from .presets import preset as make_preset
-from .rig import rig_preset, simulate_rig
+from .rig import rig_frames, rig_preset, simulate_rig
 from .simulate import simulate
 
 __all__ = ['simulate_to_bag', 'simulate_rig_to_bag', 'rig_camera_names']
@@ -48,9 +49,11 @@ def _truth(spec, name: str, preset: str, sensor: str, events: int, rig: str = ''
         f'  events: {events}\n{rig}')
 
 
-def rig_camera_names(count: int) -> list[str]:
-    """Names of a simulated rig's cameras: left and right for a pair, else cam0, cam1, ..."""
-    return ['left', 'right'] if count == 2 else [f'cam{k}' for k in range(count)]
+def rig_camera_names(events: int, frames: int = 0) -> list[str]:
+    """Names of a simulated rig's cameras: left and right for a pair of event cameras,
+    else cam0, cam1, ...; then frame0, frame1, ... for its frame cameras."""
+    names = ['left', 'right'] if (events, frames) == (2, 0) else [f'cam{k}' for k in range(events)]
+    return names + [f'frame{k}' for k in range(frames)]
 
 
 def simulate_rig_to_bag(output: str | Path, *, rig: str, seconds: float, seed: int, sensor: str,
@@ -58,23 +61,28 @@ def simulate_rig_to_bag(output: str | Path, *, rig: str, seconds: float, seed: i
                         clock_offset_s: float | None = None, overwrite: bool = False,
                         progress=None) -> tuple[Path, list]:
     """Simulate a rig (:data:`~ibec3_ros.sim.rig.RIG_PRESETS`) into one bag, a topic
-    ``/<name>/events`` per camera (:func:`rig_camera_names`), with
-    ``ground_truth_<name>.yaml`` per camera (camera_info, and ``R_cn_c0``, ``t_cn_c0``
-    and the clock offset relative to the first camera); return (bag, results)."""
+    ``/<name>/events`` per event camera and ``/<name>/image_raw`` (sensor_msgs/Image)
+    per frame camera (:func:`rig_camera_names`), with ``ground_truth_<name>.yaml`` per
+    camera (camera_info, and ``R_cn_c0``, ``t_cn_c0`` and the clock offset relative to
+    the first camera); return (bag, event cameras' results)."""
     spec = rig_preset(rig, sensor=sensor, duration_s=seconds, seed=seed,
                       clock_offset_s=clock_offset_s)
     results = simulate_rig(spec, progress=progress)
-    names = rig_camera_names(len(results))
+    names = rig_camera_names(len(results), len(spec.frames))
+    frame_names = names[len(results):]
+    images = {f'/{n}/image_raw': rig_frames(spec, results[0].trajectory, k)
+              for k, n in enumerate(frame_names)}
     out = write_event_bag(output, {f'/{n}/events': r.events for n, r in zip(names, results)},
                           msgtype=DVS_EVENT_ARRAY if msgtype == 'dvs' else EVENT_PACKET,
                           encoding=encoding, rate_hz=rate_hz, storage=storage,
-                          overwrite=overwrite)
+                          overwrite=overwrite, images=images)
+    cameras = [(r.spec, len(r.events)) for r in results] + [
+        (replace(spec.first, camera=fc.camera), 0) for fc in spec.frames]
     poses = [(np.eye(3), np.zeros(3), 0.0)] + [(c.rotation, c.translation, c.clock_offset_s)
-                                               for c in spec.others]
-    for name, result, (R, t, offset) in zip(names, results, poses):
+                                               for c in spec.others + spec.frames]
+    for name, (cam_spec, events), (R, t, offset) in zip(names, cameras, poses):
         extra = (f'  R_cn_c0: {[float(v) for v in R.ravel()]}\n'
                  f'  t_cn_c0_m: {[float(v) for v in t]}\n  clock_offset_s: {offset}\n')
         atomic_write_text(out / f'ground_truth_{name}.yaml',
-                          _truth(result.spec, name, rig, sensor, len(result.events), extra),
-                          keep_backup=False)
+                          _truth(cam_spec, name, rig, sensor, events, extra), keep_backup=False)
     return out, results

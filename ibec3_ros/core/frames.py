@@ -1,0 +1,59 @@
+"""Checkerboard corners on intensity frames (a frame camera of a rig, a DAVIS's APS):
+OpenCV's sector-based detector, numbered as the IWE's corners are."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .corners import order_grid
+
+__all__ = ['find_frame_corners', 'frame_velocities']
+
+_FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+
+
+def find_frame_corners(image: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
+    """Inner corners of a whole board on an 8-bit grey frame, or None.
+
+    Returns
+    -------
+    (rows * cols, 2) float64 ndarray or None
+        Row-major corners, pixels, numbered by :func:`~ibec3_ros.core.corners.order_grid`.
+    """
+    found, corners = cv2.findChessboardCornersSB(image, (cols, rows), flags=_FLAGS)
+    if not found:
+        return None
+    grid = order_grid(corners.reshape(rows, cols, 2).astype(np.float64))
+    return grid.reshape(-1, 2)
+
+
+def frame_velocities(stamps_ns: np.ndarray, corners: list[np.ndarray], *,
+                     max_gap_s: float = 0.1) -> list[np.ndarray | None]:
+    """Each frame's corner velocities, px/s, from the frames before and after it
+    (central differences; one side at the ends of a run), or None for a frame with no
+    detected neighbour within ``max_gap_s``.
+
+    ``corners``: per frame, (K, 2) corners in one numbering (a neighbour whose numbering
+    is the board turned round is matched by reversing it).
+
+    Returns
+    -------
+    list of (K, 2) ndarray or None
+    """
+    out: list[np.ndarray | None] = []
+    t = np.asarray(stamps_ns, dtype=np.int64)
+
+    def aligned(ref, other):
+        return other if (np.linalg.norm(other - ref, axis=1).mean()
+                         <= np.linalg.norm(other[::-1] - ref, axis=1).mean()) else other[::-1]
+    for k, here in enumerate(corners):
+        a = k - 1 if k > 0 and (t[k] - t[k - 1]) * 1e-9 <= max_gap_s else k
+        b = k + 1 if k + 1 < len(corners) and (t[k + 1] - t[k]) * 1e-9 <= max_gap_s else k
+        if a == b:
+            out.append(None)
+            continue
+        ca = here if a == k else aligned(here, corners[a])
+        cb = here if b == k else aligned(here, corners[b])
+        out.append((cb - ca) / ((t[b] - t[a]) * 1e-9))
+    return out
