@@ -315,7 +315,7 @@ def _calibrate(args) -> int:
 def _rig_inputs(args) -> list:
     """The cameras of a rig: one bag's event topics (the --topic ones in order, else
     every event topic), or one input each."""
-    from .io.bag import bag_topics, open_bag
+    from .io.bag import IMAGE, bag_topics, open_bag
     from .io.decode import EVENT_MESSAGE_TYPES
     from .io.recordings import recording_kind
     from .offline_rig import RigInput
@@ -329,9 +329,10 @@ def _rig_inputs(args) -> list:
             reader.close()
     frames = []
     for topic in args.image_topic or []:
-        path = next((p for p, listed in bags.items() if topic in {t.name for t in listed}), None)
+        path = next((p for p, listed in bags.items()
+                     if (topic, IMAGE) in {(t.name, t.msgtype) for t in listed}), None)
         if path is None:
-            raise ArgumentError(f'no bag input has the image topic {topic}')
+            raise ArgumentError(f'no bag input has a {IMAGE} topic {topic}')
         frames.append(RigInput(path, topic, images=True))
     if len(args.inputs) == 1:
         path = args.inputs[0]
@@ -386,11 +387,14 @@ def _calibrate_rig(args) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     infos = [CameraInfo.from_camera(r.result.camera, name) for r, name in zip(run.runs, run.names)]
     pairs = {}
-    if len(run.runs) == 2 and rig.cameras[0].size == rig.cameras[1].size:
-        # A pair: R and P of its rectification, as camera_calibration's stereo mode writes
-        # (which a pair of different image sizes has none of).
+    first, second = rig.cameras[:2]
+    one_kind = (first.model == 'equidistant') == (second.model == 'equidistant')
+    if first.size == second.size and one_kind:
+        # The first two cameras are a stereo pair: R and P of its rectification, as
+        # camera_calibration's stereo mode writes them (a pair of different image sizes
+        # has none); any other camera keeps the monocular ones.
         R1, R2, P1, P2 = stereo_rectification(rig.cameras[0], rig.cameras[1], *rig.relative(0, 1))
-        infos = [replace(infos[0], R=R1, P=P1), replace(infos[1], R=R2, P=P2)]
+        infos[:2] = [replace(infos[0], R=R1, P=P1), replace(infos[1], R=R2, P=P2)]
     for k in range(1, len(run.runs)):
         try:
             errors = epipolar_errors(rig, 0, k)

@@ -25,9 +25,10 @@ def run(*args, timeout=600):
 
 @pytest.fixture(scope='module')
 def rig_bag(tmp_path_factory):
-    """3 s of a DAVIS240 pair (10 cm, 3 degrees), the right clock 4 ms ahead."""
-    out = tmp_path_factory.mktemp('rig') / 'stereo'
-    done = run('simulate', '--rig', 'davis240_stereo', '--seconds', 3, '--seed', 2,
+    """3 s of a DAVIS240 pair (10 cm, 3 degrees) and a QVGA frame camera between them,
+    the clocks of the right camera and of the frame camera 4 ms ahead of the left's."""
+    out = tmp_path_factory.mktemp('rig') / 'rig'
+    done = run('simulate', '--rig', 'davis240_rig', '--seconds', 3, '--seed', 2,
                '--clock-offset', 0.004, '--type', 'packet', '--storage', 'mcap', '-o', out)
     assert done.returncode == 0, done.stderr
     return out
@@ -37,46 +38,62 @@ def truth(bag, name):
     return yaml.safe_load((bag / f'ground_truth_{name}.yaml').read_text())['simulation']
 
 
-def test_a_simulated_rig_calibrates_with_its_extrinsics_and_clock_offset(rig_bag, tmp_path):
-    out = run('calibrate', rig_bag, '--rig', '--board', '8x6', '--square', '0.03', '-o',
-              tmp_path / 'rig', '--json', '--no-progress')
+def test_a_simulated_rig_calibrates_with_its_extrinsics_and_clock_offsets(rig_bag, tmp_path):
+    out = run('calibrate', rig_bag, '--rig', '--image-topic', '/frame0/image_raw',
+              '--board', '8x6', '--square', '0.03', '-o', tmp_path / 'rig', '--json',
+              '--no-progress')
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
-    left, right = summary['cameras']
-    assert (left['name'], right['name']) == ('left', 'right')
-    expected = truth(rig_bag, 'right')
-    R_true = np.array(expected['R_cn_c0']).reshape(3, 3)
-    R = np.array(right['rig']['R_cn_c0'])
-    # Loose bounds (3 s, a dozen shared instants): a broken fit is off by degrees,
-    # centimetres and milliseconds; the benchmark measures the real figures.
-    assert np.degrees(Rotation.from_matrix(R @ R_true.T).magnitude()) < 0.5
-    assert np.linalg.norm(np.array(right['rig']['t_cn_c0_m']) - expected['t_cn_c0_m']) < 0.005
-    assert abs(right['rig']['time_offset_s'] - 0.004) < 0.001
-    assert right['rig']['std_time_offset_s'] > 0 and max(right['rig']['std_rotation_deg']) > 0
-    pair = summary['pairs']['left-right']
-    assert pair['corners'] > 100 and pair['epipolar_median_px'] < 0.3
-    # The YAMLs: each camera's intrinsics, and the pair's rectification as
-    # camera_calibration's stereo mode writes it (P of the right camera holds -fx' B).
-    infos = [read_camera_info(tmp_path / 'rig' / f'{n}.yaml') for n in ('left', 'right')]
-    assert [i.camera_name for i in infos] == ['left', 'right']
-    baseline = right['rig']['baseline_m']
+    assert [c['name'] for c in summary['cameras']] == ['cam0', 'cam1', 'frame0']
+    for camera in summary['cameras'][1:]:
+        expected = truth(rig_bag, camera['name'])
+        R_true = np.array(expected['R_cn_c0']).reshape(3, 3)
+        R = np.array(camera['rig']['R_cn_c0'])
+        # Loose bounds (3 s, a dozen shared instants, small sensors): a broken fit is off
+        # by degrees, centimetres and milliseconds; the benchmark measures the figures.
+        assert np.degrees(Rotation.from_matrix(R @ R_true.T).magnitude()) < 0.5
+        assert np.linalg.norm(np.array(camera['rig']['t_cn_c0_m'])
+                              - expected['t_cn_c0_m']) < 0.01
+        assert abs(camera['rig']['time_offset_s'] - 0.004) < 0.001
+        assert camera['rig']['std_time_offset_s'] > 0
+        assert max(camera['rig']['std_rotation_deg']) > 0
+    for pair in summary['pairs'].values():
+        assert pair['corners'] > 100 and pair['epipolar_median_px'] < 0.4
+    # The first two cameras are a stereo pair: R and P of its rectification in their
+    # YAMLs as camera_calibration's stereo mode writes them (P of the second holds
+    # -fx' B); the frame camera keeps monocular ones; camchain.yaml has every camera
+    # (T_cn_cnm1: each camera from the one before it).
+    infos = [read_camera_info(tmp_path / 'rig' / f'{c["name"]}.yaml')
+             for c in summary['cameras']]
+    assert [i.camera.size for i in infos] == [(240, 180), (240, 180), (320, 240)]
+    assert infos[0].camera.fx == pytest.approx(summary['cameras'][0]['fx'])
+    R1 = np.array(summary['cameras'][1]['rig']['R_cn_c0'])
+    baseline = summary['cameras'][1]['rig']['baseline_m']
     assert baseline == pytest.approx(0.1, rel=0.05)
     assert infos[1].P[0, 3] == pytest.approx(-infos[1].P[0, 0] * baseline, rel=1e-3)
-    assert infos[0].P[0, 3] == 0 and np.allclose(infos[1].R @ R, infos[0].R, atol=1e-6)
-    assert infos[0].camera.fx == pytest.approx(left['fx'])
+    assert infos[0].P[0, 3] == 0 and np.allclose(infos[1].R @ R1, infos[0].R, atol=1e-6)
+    assert np.array_equal(infos[2].R, np.eye(3))
     chain = yaml.safe_load((tmp_path / 'rig' / 'camchain.yaml').read_text())
-    assert chain['cam1']['rostopic'] == '/right/events'
-    assert np.allclose(np.array(chain['cam1']['T_cn_cnm1'])[:3, :3], R)
+    assert [chain[f'cam{k}']['rostopic'] for k in range(3)] == [
+        '/cam0/events', '/cam1/events', '/frame0/image_raw']
+    T = [np.eye(4)] + [np.vstack([np.hstack([np.array(c['rig']['R_cn_c0']),
+                                             np.array(c['rig']['t_cn_c0_m'])[:, None]]),
+                                  [0, 0, 0, 1]]) for c in summary['cameras'][1:]]
+    assert np.allclose(np.array(chain['cam2']['T_cn_cnm1']), T[2] @ np.linalg.inv(T[1]),
+                       atol=1e-9)
 
 
 def test_rig_inputs_are_checked(rig_bag, tmp_path):
     out = run('calibrate', rig_bag, '--rig', '--camera-name', 'only_one', '-o', tmp_path / 'r')
     assert out.returncode == 2 and 'camera names' in out.stderr
-    out = run('calibrate', rig_bag, '--topic', '/left/events', '--topic', '/nowhere',
+    out = run('calibrate', rig_bag, '--topic', '/cam0/events', '--topic', '/nowhere',
               '-o', tmp_path / 'r')
     assert out.returncode == 2 and '/nowhere' in out.stderr
     out = run('calibrate', rig_bag, '--rig', '-o', tmp_path / 'cam.yaml')
     assert out.returncode == 2 and 'folder' in out.stderr
+    out = run('calibrate', rig_bag, '--rig', '--image-topic', '/cam0/events', '-o',
+              tmp_path / 'r')
+    assert out.returncode == 2 and 'sensor_msgs/msg/Image' in out.stderr
     # One camera from the rig's bag needs its topic named.
     out = run('calibrate', rig_bag, '-o', tmp_path / 'cam.yaml')
     assert out.returncode == 2 and '--topic' in out.stderr

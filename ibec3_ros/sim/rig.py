@@ -160,6 +160,7 @@ _RIGHT = _pinhole((346, 260), 288.5, 289.0, 176.0, 124.5, -0.41, 0.19, -0.0006, 
 _LEFT240 = _pinhole((240, 180), 199.1, 198.9, 121.5, 89.0, -0.35, 0.14, 0.0005, -0.0003, 0.0)
 # A VGA frame camera (6 um pixels) with a 3.1 mm lens.
 _VGA = _pinhole((640, 480), 521.0, 520.4, 322.5, 238.0, -0.12, 0.08, 0.0005, -0.0003, 0.0)
+_QVGA = _pinhole((320, 240), 265.0, 264.6, 161.5, 119.0, -0.15, 0.09, 0.0004, -0.0002, 0.0)
 _RIGHT240 = _pinhole((240, 180), 200.3, 200.0, 118.7, 91.2, -0.34, 0.13, -0.0004, 0.0006, 0.0)
 
 RIG_PRESETS: dict[str, RigSpec] = {
@@ -179,6 +180,13 @@ RIG_PRESETS: dict[str, RigSpec] = {
         first=camera_scene(_LEFT240, name='davis240_stereo'),
         others=(RigCamera(_RIGHT240, rotation_deg=(0.3, -3.0, 0.4),
                           translation_m=(-0.1, 0.001, 0.002)),)),
+    # Both, and a QVGA frame camera between them.
+    'davis240_rig': RigSpec(
+        first=camera_scene(_LEFT240, name='davis240_rig'),
+        others=(RigCamera(_RIGHT240, rotation_deg=(0.3, -3.0, 0.4),
+                          translation_m=(-0.1, 0.001, 0.002)),),
+        frames=(FrameCamera(_QVGA, rotation_deg=(0.5, -1.5, 0.3),
+                            translation_m=(-0.05, 0.002, 0.001)),)),
 }
 
 

@@ -139,3 +139,38 @@ def test_board_numberings_are_the_board_turned(cols, rows):
         ok = [np.allclose(turned, (grid - centre) @ rotation_matrix(0, 0, a)[:2, :2].T)
               for a in np.radians([0, 90, 180, 270])]
         assert any(ok)
+
+
+def test_an_event_cameras_lag_and_a_frame_cameras_offset_are_told_apart():
+    """Camera 0 (events) trails the board by 0.25 px along its motion at any speed;
+    camera 1 (frames) runs 5 ms ahead, its corners moving each at their own velocity."""
+    rng = np.random.default_rng(5)
+    obs = []
+    for k in range(100):
+        R = rotation_matrix(*rng.uniform(-0.45, 0.45, 3))
+        t = np.array([rng.uniform(-0.16, 0.08), rng.uniform(-0.12, 0.08), rng.uniform(0.35, 0.7)])
+        spin = rotation_matrix(*rng.normal(0.0, 0.3, 3))   # rad/s: corners move unequally
+        move = rng.normal(0.0, 0.3, 3)                      # m/s
+        dt = 1e-4
+
+        def corners(cam, pose_R, pose_t, seen=False):
+            pts = OBJ @ pose_R.T + pose_t
+            return cam.project(pts @ R_TRUE.T + T_TRUE if seen else pts)
+        later_t = t + dt * move
+        later_R = Rotation.from_rotvec(dt * Rotation.from_matrix(spin).as_rotvec()).as_matrix() @ R
+        v0 = (corners(LEFT, later_R, later_t) - corners(LEFT, R, t)) / dt
+        v1 = (corners(RIGHT, later_R, later_t, True) - corners(RIGHT, R, t, True)) / dt
+        mean_v0 = v0.mean(axis=0)
+        u0 = corners(LEFT, R, t) - 0.25 * mean_v0 / np.linalg.norm(mean_v0)
+        u1 = corners(RIGHT, R, t, True) - 0.005 * v1
+        if all(np.all((u > 1) & (u < [345, 259])) for u in (u0, u1)):
+            obs += [RigObservation(0, k, u0 + rng.normal(0, 0.05, u0.shape), mean_v0),
+                    RigObservation(1, k, u1 + rng.normal(0, 0.05, u1.shape), v1)]
+    rig = calibrate_rig([LEFT, RIGHT], obs, OBJ, cols=8, rows=6, estimate_time_offsets=True,
+                        estimate_event_lags=[True, False])
+    assert abs(rig.event_lags_px[0] - 0.25) < 0.02 and rig.event_lags_px[1] == 0
+    assert abs(rig.clock_offsets_s[1] - 0.005) < 5e-5
+    assert rotation_error_deg(rig.rotations[1]) < 0.03
+    # Without the lag, it would pass for a clock offset and bend the rest.
+    blind = calibrate_rig([LEFT, RIGHT], obs, OBJ, cols=8, rows=6, estimate_time_offsets=True)
+    assert abs(blind.clock_offsets_s[1] - 0.005) > 2e-4
