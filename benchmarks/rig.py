@@ -5,7 +5,8 @@ the built-in ``davis346_stereo`` preset's): the HKUST DAVIS346 stereo pair (plum
 and the MVSEC DAVIS346 pair (equidistant), 10 cm apart, the right camera turned by 3
 degrees, one board waved 12 s in front of both (``IBEC3_BENCH_SEEDS`` seeds, 3). The
 HKUST pair is run again with the right camera's clock 5 ms ahead (its events' stamps
-shifted; the same events otherwise), the offset fitted.
+shifted; the same events otherwise), the offset fitted. And the HKUST left camera with
+a VGA frame camera 8 cm beside it (20 Hz, 5 ms exposure, its clock 5 ms ahead).
 
 Each rig goes through ``ibec3 calibrate --rig --json`` on a bag with both event topics,
 as a user runs it, and each camera through ``ibec3 calibrate --topic`` alone beside it.
@@ -52,20 +53,27 @@ def rig_specs(sensor: str, seed: int) -> dict:
         first = camera_scene(lenses[left], name=f'rig_{name}_{sensor}', sensor=sensor,
                              seed=seed, duration_s=SECONDS)
         out[name] = RigSpec(first, (RigCamera(lenses[right], **RIG_POSE),))
+    # The HKUST left camera with the davis346_frame preset's VGA frame camera (20 Hz,
+    # 5 ms exposure) 8 cm beside it.
+    frame = rig_preset('davis346_frame').frames[0]
+    out['hkust_davis346+vga'] = RigSpec(out['hkust_davis346'].first, (),
+                                        (replace(frame, clock_offset_s=0.0),))
     return out
 
 
 def cached_rig(rig) -> list:
-    """Every camera's SimulationResult, simulated once (cached by the rig's repr with
-    the clocks' offsets left out: they only shift the stamps)."""
+    """Every event camera's SimulationResult, simulated once: each cached by its own
+    spec (the first camera's by the first spec alone, so that rigs sharing it share its
+    events; the clocks' offsets left out, they only shift the stamps)."""
     from ibec3_ros.core.events import EventBatch
     from ibec3_ros.sim import SimulationResult, Trajectory
     from ibec3_ros.sim.rig import SeenFrom, simulate_rig
-    same_clock = replace(rig, others=tuple(replace(c, clock_offset_s=0.0) for c in rig.others))
-    key = hashlib.sha1(repr(same_clock).encode()).hexdigest()[:10]
+    same_clock = replace(rig, others=tuple(replace(c, clock_offset_s=0.0) for c in rig.others),
+                         frames=())
+    keys = [repr(rig.first)] + [repr((rig.first, c)) for c in same_clock.others]
     specs = rig.specs()
-    paths = [CACHE / f'{rig.first.name}_{rig.first.seed}_cam{k}_{key}.npz'
-             for k in range(len(specs))]
+    paths = [CACHE / f'{rig.first.name}_{rig.first.seed}_cam{k}_'
+             f'{hashlib.sha1(key.encode()).hexdigest()[:10]}.npz' for k, key in enumerate(keys)]
     if not all(p.exists() for p in paths):
         CACHE.mkdir(parents=True, exist_ok=True)
         for path, res in zip(paths, simulate_rig(same_clock)):
@@ -108,50 +116,59 @@ def _camera(summary: dict, like):
                        summary['model'])
 
 
-def _true_epipolar(sims, rig_summary, cameras) -> float:
-    """Median |y_left - y_right| of the true corners at the rig's instants (every 75 ms
-    the board was in both images), rectified with the estimated calibration."""
-    from ibec3_ros.core.rig import _rectified, stereo_rectification
-    cams = rig_summary['cameras']
-    R = np.array(cams[1]['rig']['R_cn_c0'])
-    t = np.array(cams[1]['rig']['t_cn_c0_m'])
-    R1, R2, P1, P2 = stereo_rectification(cameras[0], cameras[1], R, t)
+def _true_epipolar(trajectories, cameras_true, estimates, R, t) -> float:
+    """Median |row_0 - row_1| of the true corners every 75 ms the board was in both
+    images, in the pair's rectified frame from the estimate, camera 0's pixels."""
+    from ibec3_ros.core.rig import rectified_rows, stereo_rectification
+    R1, R2, _, _ = stereo_rectification(estimates[0], estimates[1], R, t)
+    focal = 0.5 * (estimates[0].fx + estimates[0].fy)
     errors = []
-    for time_s in np.arange(0.05, sims[0].spec.duration_s, 0.075):
-        a = sims[0].trajectory.project_corners(float(time_s))
-        b = sims[1].trajectory.project_corners(float(time_s))
-        if not all(np.all((c > 0) & (c < [s.spec.camera.width - 1, s.spec.camera.height - 1]))
-                   for c, s in zip((a, b), sims)):
-            continue
-        errors.append(np.abs(_rectified(cameras[0], a, R1, P1)[:, 1]
-                             - _rectified(cameras[1], b, R2, P2)[:, 1]))
+    for time_s in np.arange(0.05, SECONDS, 0.075):
+        corners = [traj.project_corners(float(time_s)) for traj in trajectories]
+        if all(np.all((c > 0) & (c < [cam.width - 1, cam.height - 1]))
+               for c, cam in zip(corners, cameras_true)):
+            errors.append(np.abs(rectified_rows(estimates[0], corners[0], R1, focal)
+                                 - rectified_rows(estimates[1], corners[1], R2, focal)))
     return float(np.median(np.concatenate(errors)))
 
 
 def evaluate(task) -> dict:
-    """One rig: ``ibec3 calibrate --rig`` and each camera alone, against the truth."""
+    """One rig: ``ibec3 calibrate --rig`` and each event camera alone, against the truth."""
     from scipy.spatial.transform import Rotation
     from ibec3_ros.core.camera import ray_error
     from ibec3_ros.io.bag import write_event_bag
     from ibec3_ros.io.cdr import EVENT_PACKET
+    from ibec3_ros.sim.rig import SeenFrom, rig_frames
     name, sensor, seed, offset_s = task
     rig = rig_specs(sensor, seed)[name]
     sims = cached_rig(rig)
     shift_ns = int(round(offset_s * 1e9))
-    streams = {'/left/events': sims[0].events,
-               '/right/events': replace(sims[1].events, t0_ns=sims[1].events.t0_ns + shift_ns)}
+    topics = ['/left/events', '/right/events'][:len(sims)]
+    streams = {topic: replace(s.events, t0_ns=s.events.t0_ns + (shift_ns if k else 0))
+               for k, (topic, s) in enumerate(zip(topics, sims))}
+    frame_rig = replace(rig, frames=tuple(replace(f, clock_offset_s=offset_s)
+                                          for f in rig.frames))
+    images = {f'/frame{k}/image_raw': rig_frames(frame_rig, sims[0].trajectory, k)
+              for k in range(len(rig.frames))}
     row = dict(rig=name, sensor=sensor, seed=seed, offset_ms=1e3 * offset_s,
                events=[len(s.events) for s in sims])
     with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
-        bag = write_event_bag(Path(tmp) / 'rig', streams, msgtype=EVENT_PACKET, storage='mcap')
-        summary = _ibec3('calibrate', bag, '--rig', '-o', Path(tmp) / 'out')
+        bag = write_event_bag(Path(tmp) / 'rig', streams, msgtype=EVENT_PACKET, storage='mcap',
+                              images=images)
+        summary = _ibec3('calibrate', bag, '--rig', *[a for t in images
+                                                      for a in ('--image-topic', t)],
+                         '-o', Path(tmp) / 'out')
         alone = [_ibec3('calibrate', bag, '--topic', topic, '-o', Path(tmp) / f'{k}.yaml')
                  for k, topic in enumerate(streams)]
     if 'error' in summary:
         return dict(row, error=summary['error'])
-    truth = rig.others[0]
+    truth = (rig.others + rig.frames)[0]
+    cameras_true = [s.spec.camera for s in sims] + [f.camera for f in rig.frames]
+    trajectories = [s.trajectory for s in sims] + [
+        SeenFrom(sims[0].trajectory, replace(rig.first, camera=f.camera), f.rotation,
+                 f.translation) for f in rig.frames]
     cams = summary['cameras']
-    cameras = [_camera(c, s.spec.camera) for c, s in zip(cams, sims)]
+    estimates = [_camera(c, cam) for c, cam in zip(cams, cameras_true)]
     R = np.array(cams[1]['rig']['R_cn_c0'])
     t = np.array(cams[1]['rig']['t_cn_c0_m'])
     pair = next(iter(summary['pairs'].values()))
@@ -163,12 +180,13 @@ def evaluate(task) -> dict:
         std_rotation_deg=max(cams[1]['rig']['std_rotation_deg']),
         std_offset_ms=1e3 * cams[1]['rig']['std_time_offset_s'],
         epipolar_px=pair['epipolar_median_px'],
-        epipolar_true_px=_true_epipolar(sims, summary, cameras),
+        epipolar_true_px=_true_epipolar(trajectories, cameras_true, estimates, R, t),
         instants=summary['instants'], views=[c['views'] for c in cams],
-        ray_rig_px=[ray_error(s.spec.camera, c).mean_px for s, c in zip(sims, cameras)],
+        ray_rig_px=[ray_error(truth_cam, c).mean_px
+                    for truth_cam, c in zip(cameras_true, estimates)],
         ray_alone_px=[None if 'error' in a else
                       ray_error(s.spec.camera, _camera(a, s.spec.camera)).mean_px
-                      for s, a in zip(sims, alone)],
+                      for s, a in zip(sims, alone)] + [None] * len(rig.frames),
         seconds=summary['seconds'])
     return row
 
@@ -193,9 +211,11 @@ def bench_rig() -> dict:
     seeds = _seeds()
     names = list(rig_specs('ideal', 1))
     runs = [(names[0], 'ideal', 0.0), (names[0], 'indoor', 0.0), (names[0], 'indoor', OFFSET_S)]
-    runs += [(n, 'indoor', 0.0) for n in names[1:]]
+    runs += [(n, 'indoor', 0.0) for n in names[1:] if '+' not in n]
+    runs += [(n, 'indoor', OFFSET_S) for n in names if '+' in n]
     print(f'\n== rig: {", ".join(names)}; {seeds} seeds of {SECONDS:g} s ==', flush=True)
-    sims = sorted({(n, s, seed) for n, s, _ in runs for seed in range(1, seeds + 1)})
+    sims = sorted({(n.split('+')[0], s, seed) for n, s, _ in runs
+                   for seed in range(1, seeds + 1)})
     jobs = int(os.environ.get('IBEC3_BENCH_JOBS', '2'))
     with multiprocessing.get_context('spawn').Pool(jobs, maxtasksperchild=1) as pool:
         for done in pool.imap_unordered(_simulate, sims):

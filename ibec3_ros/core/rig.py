@@ -39,7 +39,7 @@ from ..errors import ArgumentError, CalibrationError
 from .camera import CameraModel
 
 __all__ = ['RigObservation', 'RigCalibration', 'calibrate_rig', 'stereo_rectification',
-           'epipolar_errors', 'camchain_yaml', 'board_numberings']
+           'epipolar_errors', 'rectified_rows', 'camchain_yaml', 'board_numberings']
 
 # Relative rotations of one instant may differ from the consensus by this much and still
 # count as agreeing with it (a wrong numbering is off by about 180 degrees).
@@ -504,15 +504,15 @@ def stereo_rectification(left: CameraModel, right: CameraModel, R: np.ndarray, t
     return R1, R2, P1, P2
 
 
-def _rectified(camera: CameraModel, points: np.ndarray, R: np.ndarray, P: np.ndarray
-               ) -> np.ndarray:
-    """Pixels of the rectified image (rotation ``R``, projection ``P``) of ``points``
-    (N, 2), undistorted by the camera's own iterative inverse (OpenCV's undistortPoints
-    stops after 5 steps: hundredths of a pixel off in a strongly distorted corner)."""
+def rectified_rows(camera: CameraModel, points: np.ndarray, R: np.ndarray,
+                   focal_px: float) -> np.ndarray:
+    """Rows (N,) of ``points`` (N, 2) in the rectified frame rotated by ``R`` from the
+    camera's, in pixels of a focal length ``focal_px`` (undistorted by the camera's own
+    converged inverse: OpenCV's undistortPoints stops after 5 steps, hundredths of a
+    pixel off in a strongly distorted corner)."""
     xn, yn = camera.undistort_normalized(points[:, 0], points[:, 1])
     rays = np.stack([xn, yn, np.ones_like(xn)], 1) @ np.asarray(R).T
-    x, y = rays[:, 0] / rays[:, 2], rays[:, 1] / rays[:, 2]
-    return np.stack([P[0, 0] * x + P[0, 1] * y + P[0, 2], P[1, 1] * y + P[1, 2]], 1)
+    return focal_px * rays[:, 1] / rays[:, 2]
 
 
 def epipolar_errors(rig: RigCalibration, a: int = 0, b: int = 1) -> np.ndarray:
@@ -524,8 +524,7 @@ def epipolar_errors(rig: RigCalibration, a: int = 0, b: int = 1) -> np.ndarray:
     R1, R2, _, _ = stereo_rectification(rig.cameras[a], rig.cameras[b], R, t)
     # Rows in camera a's pixels (the rectified images' own P may be scaled: a pair of
     # different image sizes gets one of a far larger focal length).
-    fa = 0.5 * (rig.cameras[a].fx + rig.cameras[a].fy)
-    P1 = P2 = np.array([[fa, 0.0, 0.0, 0.0], [0.0, fa, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    focal = 0.5 * (rig.cameras[a].fx + rig.cameras[a].fy)
     by = {(o.camera, o.instant): o for o in rig.observations}
     dt = rig.time_offsets_s[b] - rig.time_offsets_s[a]
     out = []
@@ -534,10 +533,8 @@ def epipolar_errors(rig: RigCalibration, a: int = 0, b: int = 1) -> np.ndarray:
         if oa is None or ob is None:
             continue
         cb = ob.corners if ob.velocity_px_s is None else ob.corners + dt * ob.velocity_px_s
-        ca = oa.corners if oa.velocity_px_s is None else oa.corners
-        ya = _rectified(rig.cameras[a], ca, R1, P1)[:, 1]
-        yb = _rectified(rig.cameras[b], cb, R2, P2)[:, 1]
-        out.append(np.abs(ya - yb))
+        out.append(np.abs(rectified_rows(rig.cameras[a], oa.corners, R1, focal)
+                          - rectified_rows(rig.cameras[b], cb, R2, focal)))
     return np.concatenate(out) if out else np.empty(0)
 
 
