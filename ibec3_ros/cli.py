@@ -100,9 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--camera-name', action='append', default=None,
                    help='camera_name in the YAML; with a rig, once per camera (default: the '
                    'topics\' namespaces, or cam0, cam1, ...)')
-    p.add_argument('--report', type=Path, help='also write a PNG report here')
+    p.add_argument('--report', type=Path, help='also write a PNG report here (a rig: one per '
+                   'camera, REPORT_<camera>.png)')
     p.add_argument('--save', type=Path, metavar='DIR', help='also write calibrationdata.tar.gz '
-                   '(every view\'s IWE and corners, ost.yaml, report, summary) into DIR')
+                   '(every view\'s IWE and corners, ost.yaml, report, summary) into DIR (a '
+                   'rig: DIR/<camera>/)')
     p.add_argument('-v', '--verbose', action='store_true', dest='verdicts',
                    help="print every window's verdict (accepted, or why not)")
     p.add_argument('--config', type=Path, help='ROS 2 params file (default: the installed '
@@ -360,8 +362,12 @@ def _calibrate_rig(args) -> int:
     from .errors import CalibrationError
     from .offline import WorkerPool, default_jobs
     from .offline_rig import calibrate_rig_run, process_rig
-    from .results import calibration_summary
+    from .report import write_report
+    from .results import ARCHIVE_NAME, calibration_summary, write_calibration_data
 
+    if args.verdicts:
+        raise ArgumentError("-v prints one camera's windows: calibrate a rig's camera alone "
+                            '(--topic) to see them')
     config = _calibration_config(args)
     inputs = _rig_inputs(args)
     out_dir = args.output or Path('rig')
@@ -420,6 +426,17 @@ def _calibrate_rig(args) -> int:
             'time_offset_s': float(rig.clock_offsets_s[k]),
             'std_time_offset_s': float(rig.std_time_offset_s[k]),
             'rms_px': float(rig.rms_px[k])})
+        title = f'{info.camera_name}: {cam_run.result.camera.model}'
+        if args.report:
+            report = args.report.with_name(f'{args.report.stem}_{info.camera_name}'
+                                           f'{args.report.suffix or ".png"}')
+            summary['report'] = str(write_report(report, cam_run.session.last_views,
+                                                 cam_run.result, cols=config.board_cols,
+                                                 title=title))
+        if args.save:
+            summary['archive'] = str(write_calibration_data(
+                args.save / info.camera_name / ARCHIVE_NAME, cam_run.session.last_views,
+                cam_run.result, info, summary, cols=config.board_cols, title=title))
         cameras.append(summary)
     try:
         chain = camchain_yaml(rig, [item.topic or str(item.path) for item in inputs])
@@ -462,8 +479,8 @@ def _print_rig(summary: dict) -> None:
           f'({summary["instants_dropped"]} dropped as outliers) in {summary["seconds"]:.1f} s')
     if summary['camchain_note']:
         print(f'warning: {summary["camchain_note"]}')
-    written = [c['output'] for c in summary['cameras']] + (
-        [summary['camchain']] if summary['camchain'] else [])
+    written = [c[key] for c in summary['cameras'] for key in ('output', 'report', 'archive')
+               if c.get(key)] + ([summary['camchain']] if summary['camchain'] else [])
     print('wrote ' + ', '.join(written))
 
 

@@ -206,10 +206,12 @@ def _frame_camera(item: RigInput, config: Ibec3Config, pool: WorkerPool | None) 
     session = CalibrationSession(config, width, height)
     session.stats.windows_processed = len(frames)
     session.stats.windows_accepted = len(detected)
-    for k, (stamp, corners) in enumerate(detected):
+    detected_frames = [image for (_, image), c in zip(frames, found) if c is not None]
+    for k, ((stamp, corners), image) in enumerate(zip(detected, detected_frames)):
         detection = BoardDetection(corners, config.board_cols, config.board_rows, 0.0, 0.0,
                                    0.0, 0.0, 1.0, np.zeros(2), np.zeros(2))
-        session.views.offer(detection, sharpness_px=1.0, t_ref_ns=stamp, window_index=k)
+        session.views.offer(detection, sharpness_px=1.0, t_ref_ns=stamp, window_index=k,
+                            image=image)
     stamps = [s for s, _ in detected]
     run = OfflineRun(session, None, item.topic, IMAGE, time.perf_counter() - start,
                      inputs=[{'path': str(item.path), 'kind': 'rosbag2',

@@ -8,6 +8,7 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
+from conftest import check_calibration_archive
 from ibec3_ros.core.camera_info import read_camera_info
 from ibec3_ros.core.events import EventBatch
 from ibec3_ros.io.bag import iter_event_batches, open_bag, bag_topics, find_event_topic, \
@@ -41,10 +42,16 @@ def truth(bag, name):
 def test_a_simulated_rig_calibrates_with_its_extrinsics_and_clock_offsets(rig_bag, tmp_path):
     out = run('calibrate', rig_bag, '--rig', '--image-topic', '/frame0/image_raw',
               '--board', '8x6', '--square', '0.03', '-o', tmp_path / 'rig', '--json',
-              '--no-progress')
+              '--no-progress', '--report', tmp_path / 'report.png', '--save', tmp_path / 'data')
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
     assert [c['name'] for c in summary['cameras']] == ['cam0', 'cam1', 'frame0']
+    for camera in summary['cameras']:
+        archived = check_calibration_archive(tmp_path / 'data' / camera['name']
+                                             / 'calibrationdata.tar.gz',
+                                             tmp_path / 'rig' / f'{camera["name"]}.yaml')
+        assert archived['views'] == camera['views'] >= 10
+        assert (tmp_path / f'report_{camera["name"]}.png').read_bytes()[:4] == b'\x89PNG'
     for camera in summary['cameras'][1:]:
         expected = truth(rig_bag, camera['name'])
         R_true = np.array(expected['R_cn_c0']).reshape(3, 3)
