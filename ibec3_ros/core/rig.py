@@ -206,11 +206,18 @@ def _initial_extrinsic(poses0: dict, posesn: dict) -> tuple[np.ndarray, np.ndarr
             candidates.append((instant, R, pose[1] - R @ t0))
     if not candidates:
         return None
-    counts = [len({i for i, R, _ in candidates if _angle_deg(R, Rc) < CONSENSUS_DEG})
-              for _, Rc, _ in candidates]
-    best = candidates[int(np.argmax(counts))][1]
-    agree = [(R, t) for _, R, t in candidates if _angle_deg(R, best) < CONSENSUS_DEG]
-    return _mean_rotation([R for R, _ in agree]), np.median([t for _, t in agree], axis=0)
+    rotations = np.array([R for _, R, _ in candidates])
+    # cos(angle between two rotations) = (trace(Ra^T Rb) - 1) / 2, for all pairs.
+    cos = 0.5 * (np.einsum('aij,bij->ab', rotations, rotations) - 1.0)
+    close = cos > np.cos(np.radians(CONSENSUS_DEG))
+    _, instant = np.unique([i for i, _, _ in candidates], return_inverse=True)
+    per_instant = np.zeros((len(candidates), instant.max() + 1), bool)
+    for k in range(instant.max() + 1):
+        per_instant[:, k] = close[:, instant == k].any(axis=1)
+    best = int(np.argmax(per_instant.sum(axis=1)))   # agreed with by the most instants
+    agree = np.flatnonzero(close[best])
+    return (_mean_rotation(list(rotations[agree])),
+            np.median([candidates[k][2] for k in agree], axis=0))
 
 
 class _RigProblem:
