@@ -155,11 +155,13 @@ def evaluate(task) -> dict:
     with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
         bag = write_event_bag(Path(tmp) / 'rig', streams, msgtype=EVENT_PACKET, storage='mcap',
                               images=images)
+        # The lens model of the rig's cameras (one kind for all of them here).
+        model = ('--model', rig.first.camera.model)
         summary = _ibec3('calibrate', bag, '--rig', *[a for t in images
                                                       for a in ('--image-topic', t)],
-                         '-o', Path(tmp) / 'out')
-        alone = [_ibec3('calibrate', bag, '--topic', topic, '-o', Path(tmp) / f'{k}.yaml')
-                 for k, topic in enumerate(streams)]
+                         *model, '-o', Path(tmp) / 'out')
+        alone = [_ibec3('calibrate', bag, '--topic', topic, *model, '-o',
+                        Path(tmp) / f'{k}.yaml') for k, topic in enumerate(streams)]
     if 'error' in summary:
         return dict(row, error=summary['error'])
     truth = (rig.others + rig.frames)[0]
