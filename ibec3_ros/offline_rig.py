@@ -29,7 +29,7 @@ import numpy as np
 from .config import Ibec3Config, valid_camera_name
 from .core.camera import Rectifier
 from .core.corners import BoardDetection, object_points
-from .core.events import EventWindow, concatenate
+from .core.events import EventBatch, EventWindow, concatenate
 from .core.frames import find_frame_corners, frame_velocities
 from .core.pipeline import CalibrationSession, WindowResult, _light, _refine_one, \
     process_window
@@ -43,6 +43,11 @@ from .offline import OfflineRun, WorkerPool, calibrate_run, first_event_ns, proc
 __all__ = ['RigInput', 'RigRun', 'process_rig', 'calibrate_rig_run', 'camera_names']
 
 
+# Windows at frame times processed at once (memory: one window's events each).
+_CHUNK_WINDOWS = 16
+# A clock offset larger than this is no offset but a mistake (another recording, a
+# stamp in another unit): the windows are not cut again for it.
+MAX_CLOCK_OFFSET_S = 1.0
 # Instant keys of frame camera j's frame k: FRAME_INSTANTS * (j + 1) + k (the event
 # cameras' instants are window indices, far below).
 FRAME_INSTANTS = 10 ** 9
@@ -154,8 +159,12 @@ def _frame_windows(first: RigInput, frames: dict, config: Ibec3Config,
                     for s in f.stamps_ns})
     if not times:
         return
-    results = mapper(pool)(_window_result, [(w, config) for w in _windows_at(first, config,
-                                                                             times)])
+    # A few windows at a time: each holds its own events (a compact copy), and only the
+    # light results are kept.
+    windows = _windows_at(first, config, times)
+    results = []
+    while chunk := [(w, config) for _, w in zip(range(_CHUNK_WINDOWS), windows)]:
+        results += mapper(pool)(_window_result, chunk)
     at = {int(times[r.index]): r for r in results if r.accepted and r.target == 'moving'}
     for f in frames.values():
         shift = int(round(f.shift_s * 1e9))
@@ -257,7 +266,11 @@ def _windows_at(item: RigInput, config: Ibec3Config, stamps_ns: list[int]):
         joined = concatenate(pending).rebased(lo)
         first, last = np.searchsorted(joined.t, [-0.5e-9, 2 * half_ns * 1e-9 - 0.5e-9])
         if last > first:
-            yield EventWindow(k, 0.0, 2 * half_ns * 1e-9, joined.slice(int(first), int(last)))
+            part = joined.slice(int(first), int(last))
+            # A copy: the joined batches stay behind with the stream, not with the window.
+            part = EventBatch(part.x.copy(), part.y.copy(), part.t.copy(), part.p.copy(),
+                              part.t0_ns, part.width, part.height)
+            yield EventWindow(k, 0.0, 2 * half_ns * 1e-9, part)
 
 
 def _window_result(task) -> WindowResult:
@@ -296,8 +309,15 @@ def calibrate_rig_run(run: RigRun, config: Ibec3Config, pool: WorkerPool | None 
         # Once more with the first camera's windows cut where each frame camera's clock
         # offset puts its frames: what is left of the offset is small, and so is what
         # the frames' velocities (central differences) carry of it.
+        offsets = {k: float(run.rig.clock_offsets_s[k]) for k in run.frames}
+        wild = {run.names[k]: v for k, v in offsets.items() if abs(v) > MAX_CLOCK_OFFSET_S}
+        if wild:
+            raise CalibrationError(
+                'clock offsets of ' + ', '.join(f'{n} {v:.3f} s' for n, v in wild.items())
+                + f' (more than {MAX_CLOCK_OFFSET_S:g} s): not one rig\'s recording, or '
+                'stamps in another unit')
         for k, frames in run.frames.items():
-            frames.shift_s = float(run.rig.clock_offsets_s[k])
+            frames.shift_s = offsets[k]
         _frame_windows(run.inputs[0], run.frames, config, pool)
         run.rig = _fit_rig(run, config, pool)
     run.seconds += time.perf_counter() - start
