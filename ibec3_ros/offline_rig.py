@@ -29,7 +29,7 @@ import numpy as np
 from .config import Ibec3Config, valid_camera_name
 from .core.camera import Rectifier
 from .core.corners import BoardDetection, object_points
-from .core.events import EventBatch, EventWindow, concatenate
+from .core.events import EventWindow, concatenate
 from .core.frames import find_frame_corners, frame_velocities
 from .core.pipeline import CalibrationSession, WindowResult, _light, _refine_one, \
     process_window
@@ -263,14 +263,16 @@ def _windows_at(item: RigInput, config: Ibec3Config, stamps_ns: list[int]):
         pending = [b for b in pending if b.t0_ns + int(round(float(b.t[-1]) * 1e9)) >= lo]
         if not pending:
             continue
-        joined = concatenate(pending).rebased(lo)
-        first, last = np.searchsorted(joined.t, [-0.5e-9, 2 * half_ns * 1e-9 - 0.5e-9])
-        if last > first:
-            part = joined.slice(int(first), int(last))
-            # A copy: the joined batches stay behind with the stream, not with the window.
-            part = EventBatch(part.x.copy(), part.y.copy(), part.t.copy(), part.p.copy(),
-                              part.t0_ns, part.width, part.height)
-            yield EventWindow(k, 0.0, 2 * half_ns * 1e-9, part)
+        # Each batch's part in the window (a batch may hold seconds of events), joined.
+        parts = []
+        for b in pending:
+            start, stop = np.searchsorted(b.t, [(lo - b.t0_ns) * 1e-9 - 0.5e-9,
+                                                (hi - b.t0_ns) * 1e-9 - 0.5e-9])
+            if stop > start:
+                parts.append(b.slice(int(start), int(stop)).rebased(lo))
+        if parts:
+            # Copies: the window holds its own events, not the stream's batches.
+            yield EventWindow(k, 0.0, 2 * half_ns * 1e-9, concatenate(parts))
 
 
 def _window_result(task) -> WindowResult:
