@@ -36,7 +36,8 @@ from .core.pipeline import CalibrationSession, WindowResult, _light, _refine_one
 from .core.rig import RigCalibration, RigObservation, calibrate_rig
 from .core.views import View
 from .errors import ArgumentError, CalibrationError, RecordingError
-from .io.bag import IMAGE, find_event_topic, iter_event_batches, iter_images, open_bag
+from .io.bag import IMAGE, find_event_topic, iter_event_batches, iter_images, open_bag, \
+    topic_namespace
 from .io.recordings import iter_recording, recording_kind
 from .offline import OfflineRun, WorkerPool, calibrate_run, first_event_ns, process_inputs
 
@@ -97,9 +98,8 @@ def camera_names(inputs: list[RigInput], names: list[str] | None) -> list[str]:
         return list(names)
     out = []
     for k, item in enumerate(inputs):
-        parts = [p for p in (item.topic or '').split('/') if p]
-        name = ''.join(ch if ch.isalnum() or ch == '_' else '_' for ch in parts[0]) \
-            if len(parts) > 1 else ''
+        namespace = topic_namespace(item.topic or '') or ''
+        name = ''.join(ch if ch.isalnum() or ch == '_' else '_' for ch in namespace)
         out.append(name or f'cam{k}')
     if len(set(out)) < len(out):
         out = [f'cam{k}' for k in range(len(inputs))]

@@ -32,7 +32,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ['TopicInfo', 'open_bag', 'bag_topics', 'find_event_topic', 'iter_raw_messages',
            'iter_event_batches', 'summarize_topic', 'write_event_bag', 'TopicSummary',
-           'IMAGE', 'iter_images', 'grey_image']
+           'IMAGE', 'iter_images', 'grey_image', 'topic_namespace']
 
 IMAGE = 'sensor_msgs/msg/Image'
 
@@ -303,19 +303,22 @@ def write_event_bag(path: str | Path, events: EventBatch | Mapping[str, EventBat
         messages = []
         for name, batch in streams.items():
             conn = writer.add_connection(name, msgtype, typestore=store)
-            parts = [p for p in name.split('/') if p]
-            frame = parts[0] if len(streams) > 1 and len(parts) > 1 else frame_id
+            frame = (topic_namespace(name) if len(streams) > 1 else None) or frame_id
             messages.append(_stream_messages(conn, batch, msgtype, encoding, rate_hz, frame))
         for name, frames in (images or {}).items():
             conn = writer.add_connection(name, IMAGE, typestore=store)
-            parts = [p for p in name.split('/') if p]
-            messages.append(_image_messages(conn, frames, parts[0] if len(parts) > 1
-                                            else frame_id))
+            messages.append(_image_messages(conn, frames, topic_namespace(name) or frame_id))
         for stamp, conn, raw in heapq.merge(*messages, key=lambda m: m[0]):
             writer.write(conn, stamp, raw)
     finally:
         writer.close()
     return out
+
+
+def topic_namespace(topic: str) -> str | None:
+    """The first name of a topic that has more than one (``/left/events``: ``left``)."""
+    parts = [p for p in topic.split('/') if p]
+    return parts[0] if len(parts) > 1 else None
 
 
 def _image_messages(conn, frames: Iterable[tuple[int, np.ndarray]], frame_id: str
