@@ -32,7 +32,10 @@ SHARED_DATA = Path(os.environ.get('IBEC3_SHARED_DATA', (
 _SESSION_HOME = tempfile.mkdtemp(prefix='ibec3-test-ros-home-')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('IBEC3_TEST_DOMAIN', str(random.SystemRandom().randint(1, 100)))
-os.environ['ROS_DOMAIN_ID'] = os.environ['IBEC3_TEST_DOMAIN']
+# Under pytest-xdist (make test: two workers) each worker gets a domain of its own: two
+# tests of the same topics (/event_camera/events) in two workers must not hear each other.
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
+os.environ['ROS_DOMAIN_ID'] = str(int(os.environ['IBEC3_TEST_DOMAIN']) + 101 * _WORKER)
 os.environ['ROS_HOME'] = _SESSION_HOME
 os.environ['ROS_LOG_DIR'] = os.path.join(_SESSION_HOME, 'log')
 os.environ.setdefault('PYTHONUNBUFFERED', '1')
@@ -143,6 +146,18 @@ def python(*args: str | Path) -> list[str]:
 
 def helper(name: str, *args) -> list[str]:
     return python(HELPERS / name, *args)
+
+
+# The node tests check what the node does with a stream, not how fast it does it (that
+# is `make bench node` / `live`): bags are replayed at half speed, so that a machine two
+# or three times slower than ours, or one whose other core runs another test, still
+# processes most windows instead of dropping them as a live node must.
+PLAY_RATE = 0.5
+
+
+def play(*args: str | Path) -> list[str]:
+    """Command line of ``ibec3 play`` at :data:`PLAY_RATE` of real time."""
+    return python('-m', 'ibec3_ros.cli', 'play', *args, '--rate', str(PLAY_RATE))
 
 
 def fit(image_points, object_points, image_size, **options):

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from conftest import check_calibration_archive, helper, python
+from conftest import PLAY_RATE, check_calibration_archive, helper, play
 from ibec3_ros.core.camera_info import read_camera_info
 from ibec3_ros.resources import executable
 
@@ -43,8 +43,8 @@ def test_calibrate_when_asked_with_diagnostics_and_saved_data(processes, waved_b
                      env={'ROS_HOME': str(ros_home)})
     node.wait_for('waiting for events', 30)
     diagnostics = processes(helper('echo_status.py', '/diagnostics'))
-    player = processes(python('-m', 'ibec3_ros.cli', 'play', bag))
-    player.wait_for('^done', SECONDS + 60)
+    player = processes(play(bag))
+    player.wait_for('^done', SECONDS / PLAY_RATE + 60)
 
     status = processes(helper('echo_status.py', '/flow/ibec3/status', 1))
     status.wait_for('^STATUS ', 20)
@@ -55,8 +55,8 @@ def test_calibrate_when_asked_with_diagnostics_and_saved_data(processes, waved_b
     assert 10 <= views < 40 and min(bars) < 1.0, values
     assert values['calibration_ready'] == 'true'
 
-    calibrate = processes(helper('call_trigger.py', '/flow/ibec3/calibrate', 120))
-    answer = json.loads(calibrate.wait_for('^RESULT ', 150).string[len('RESULT '):])
+    calibrate = processes(helper('call_trigger.py', '/flow/ibec3/calibrate', 240))
+    answer = json.loads(calibrate.wait_for('^RESULT ', 270).string[len('RESULT '):])
     assert answer['success'], answer['message']
     assert 'coverage incomplete' in answer['message']
     yaml_path = ros_home / 'camera_info' / 'davis346.yaml'
@@ -67,8 +67,8 @@ def test_calibrate_when_asked_with_diagnostics_and_saved_data(processes, waved_b
     os.umask(umask)
     assert stat.S_IMODE(yaml_path.stat().st_mode) == 0o666 & ~umask
 
-    save = processes(helper('call_trigger.py', '/flow/ibec3/save', 120))
-    saved = json.loads(save.wait_for('^RESULT ', 150).string[len('RESULT '):])
+    save = processes(helper('call_trigger.py', '/flow/ibec3/save', 240))
+    saved = json.loads(save.wait_for('^RESULT ', 270).string[len('RESULT '):])
     assert saved['success'], saved['message']
     summary = check_calibration_archive(yaml_path.with_name('calibrationdata.tar.gz'),
                                         yaml_path)

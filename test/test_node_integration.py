@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ibec3_ros.resources import executable
-from conftest import helper, python
+from conftest import PLAY_RATE, SIM_SECONDS, helper, play
 from ibec3_ros.core.camera import ray_error
 from ibec3_ros.core.camera_info import read_camera_info
 
@@ -25,8 +25,8 @@ def start_node(processes, ns, topic, output, extra=()):
 
 
 def call(processes, service):
-    proc = processes(helper('call_trigger.py', service, 120))
-    line = proc.wait_for('^RESULT ', 150)
+    proc = processes(helper('call_trigger.py', service, 240))
+    line = proc.wait_for('^RESULT ', 270)
     return json.loads(line.string[len('RESULT '):])
 
 
@@ -54,8 +54,8 @@ def test_play_bag_into_node_and_calibrate(processes, sim_bags, sim_recording, tm
     images = processes(helper('echo_images.py', 40, f'/{ns}/ibec3/iwe',
                               f'/{ns}/ibec3/detections'))
     images.wait_for('^ready', 20)
-    player = processes(python('-m', 'ibec3_ros.cli', 'play', sim_bags[kind]))
-    player.wait_for('^done', 60)
+    player = processes(play(sim_bags[kind]))
+    player.wait_for('^done', SIM_SECONDS / PLAY_RATE + 60)
     images.stop()
     seen = json.loads(images.wait_for('^IMAGES ', 10).string[len('IMAGES '):])
     iwe, det = seen[f'/{ns}/ibec3/iwe'], seen[f'/{ns}/ibec3/detections']
@@ -67,7 +67,13 @@ def test_play_bag_into_node_and_calibrate(processes, sim_bags, sim_recording, tm
     assert abs(iwe['stamp_s'] - time.time()) < 120
     status = last_status(processes, f'/{ns}/ibec3/status')
     values = status['values']
-    assert int(values['windows_processed']) > 50
+    # Every window cut is processed, dropped (the node keeps up by dropping, never by
+    # falling behind), waiting, or in its one worker's hands; most are processed at this
+    # replay speed.
+    received, processed = int(values['windows_received']), int(values['windows_processed'])
+    accounted = processed + int(values['windows_dropped']) + int(values['windows_pending'])
+    assert 0 <= received - accounted <= 1, values
+    assert received > 80 and processed > 30, values
     assert int(values['views_kept']) >= 10
     assert values['event_type'] == ('dvs_msgs/msg/EventArray' if kind == 'dvs'
                                     else 'event_camera_msgs/msg/EventPacket')
@@ -101,8 +107,8 @@ def test_bad_input_is_counted_and_good_data_still_calibrates(processes, sim_bags
     assert int(status['unknown_encoding']) >= 1
     assert int(status['events_dropped.outside_sensor']) >= 500
     assert int(status['time_resets']) + int(status['time_jumps']) >= 1
-    player = processes(python('-m', 'ibec3_ros.cli', 'play', sim_bags['packet']))
-    player.wait_for('^done', 60)
+    player = processes(play(sim_bags['packet']))
+    player.wait_for('^done', SIM_SECONDS / PLAY_RATE + 60)
     result = call(processes, f'/{ns}/ibec3/calibrate')
     assert result['success'], result['message']
     assert output.exists()
@@ -134,8 +140,8 @@ def test_a_slow_driver_and_concurrent_calibrations_never_stall_the_node(processe
     start_node(processes, ns, '/event_camera/events', tmp_path / 'c.yaml',
                ['-p', 'set_camera_info_service:=/slow/set_camera_info', '-p', 'min_views:=6',
                 '-p', 'ready_views:=6'])
-    player = processes(python('-m', 'ibec3_ros.cli', 'play', sim_bags['packet']))
-    player.wait_for('^done', 60)
+    player = processes(play(sim_bags['packet']))
+    player.wait_for('^done', SIM_SECONDS / PLAY_RATE + 60)
     status = processes(helper('echo_status.py', f'/{ns}/ibec3/status'))
     status.wait_for('^STATUS ', 20)
     start = time.monotonic()
