@@ -141,11 +141,17 @@ def test_parallel_and_sequential_calibrations_agree(sim_bags, tmp_path):
         assert out[2][key] == pytest.approx(out[1][key], rel=0.01)
 
 
-def test_a_failed_calibration_says_why_and_what_to_do(sim_bags, tmp_path):
+def test_a_failed_calibration_says_why_and_what_to_do(sim_recording, tmp_path):
     """A board size that is not the recording's: every window rejected, the counts and the
     two most frequent reasons as hints; --json gives the same as an object; -v every
-    window's verdict. Exit code 2, no file written."""
-    args = ['calibrate', sim_bags['dvs'], '--board', '9x7', '--square', '0.03', '-o',
+    window's verdict. Exit code 2, no file written. (The first 3 s of the recording: every
+    window is processed twice here.)"""
+    from ibec3_ros.io.bag import write_event_bag
+    from ibec3_ros.io.cdr import DVS_EVENT_ARRAY
+    ev = sim_recording.events
+    bag = write_event_bag(tmp_path / 'first_3s', ev.slice(0, int(np.searchsorted(ev.t, 3.0))),
+                          msgtype=DVS_EVENT_ARRAY, topic='/dvs/events')
+    args = ['calibrate', bag, '--board', '9x7', '--square', '0.03', '-o',
             tmp_path / 'x.yaml', '--no-progress']
     text = run(*args, '-v')
     assert text.returncode == 2
@@ -156,7 +162,7 @@ def test_a_failed_calibration_says_why_and_what_to_do(sim_bags, tmp_path):
     failure = json.loads(structured.stdout)
     assert 'views' in failure['error']
     rejections = failure['rejections']
-    assert failure['windows'] == len(verdict_lines) == len(failure['verdicts']) > 50
+    assert failure['windows'] == len(verdict_lines) == len(failure['verdicts']) > 30
     assert failure['accepted'] == 0 and sum(rejections.values()) == failure['windows']
     assert [v['verdict'] for v in failure['verdicts']].count('accepted') == 0
     for reason, n in rejections.items():
