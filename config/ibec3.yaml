@@ -77,3 +77,8 @@
 
     # --- rigs (several cameras) ---
     estimate_time_offset: true        # fit each camera's clock offset to the first camera's
+    # A rig live (node only; string arrays, empty by default, which a params file cannot
+    # write as []): one entry per camera, e.g.
+    # event_topics: [/left/events, /right/events]   # replaces event_topic
+    # camera_names: [left, right]                    # default: each topic's namespace
+    # set_camera_info_services: ['', /right/set_camera_info]   # '' = not that camera

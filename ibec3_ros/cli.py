@@ -158,7 +158,9 @@ def build_parser() -> argparse.ArgumentParser:
                        'other recordings as dvs_msgs/EventArray messages. Several inputs play '
                        'one after the other, --gap apart.')
     p.add_argument('inputs', type=Path, nargs='+', metavar='INPUT', help=inputs_help)
-    p.add_argument('--topic', help='event topic of the bag (default: the only one)')
+    p.add_argument('--topic', action='append',
+                   help='event topic of the bag (default: the only one); repeated: several '
+                   'topics together, in the order they were recorded (a rig)')
     p.add_argument('--remap', metavar='TOPIC', help='publish on this topic instead')
     p.add_argument('--rate', type=_positive, default=1.0, help='speed factor (default 1.0)')
     p.add_argument('--keep-stamps', action='store_true',
@@ -353,17 +355,13 @@ def _rig_inputs(args) -> list:
 
 def _calibrate_rig(args) -> int:
     """``ibec3 calibrate --rig``: every camera's YAML, camchain.yaml and a summary."""
-    from dataclasses import replace
-
-    import numpy as np
-
-    from .core.camera_info import CameraInfo, atomic_write_text, write_camera_info
-    from .core.rig import camchain_yaml, epipolar_errors, stereo_rectification
+    from .core.camera_info import write_camera_info
     from .errors import CalibrationError
     from .offline import WorkerPool, default_jobs
     from .offline_rig import calibrate_rig_run, process_rig
     from .report import write_report
-    from .results import ARCHIVE_NAME, calibration_summary, write_calibration_data
+    from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, calibration_summary, rig_camera_infos,
+                          rig_pairs, rig_values, write_calibration_data, write_camchain)
 
     if args.verdicts:
         raise ArgumentError("-v prints one camera's windows: calibrate a rig's camera alone "
@@ -391,41 +389,14 @@ def _calibrate_rig(args) -> int:
             return _calibration_failed(args, err, None)
     rig = run.rig
     out_dir.mkdir(parents=True, exist_ok=True)
-    infos = [CameraInfo.from_camera(r.result.camera, name) for r, name in zip(run.runs, run.names)]
-    pairs = {}
-    first, second = rig.cameras[:2]
-    one_kind = (first.model == 'equidistant') == (second.model == 'equidistant')
-    if first.size == second.size and one_kind:
-        # The first two cameras are a stereo pair: R and P of its rectification, as
-        # camera_calibration's stereo mode writes them (a pair of different image sizes
-        # has none); any other camera keeps the monocular ones.
-        R1, R2, P1, P2 = stereo_rectification(rig.cameras[0], rig.cameras[1], *rig.relative(0, 1))
-        infos[:2] = [replace(infos[0], R=R1, P=P1), replace(infos[1], R=R2, P=P2)]
-    for k in range(1, len(run.runs)):
-        try:
-            errors = epipolar_errors(rig, 0, k)
-        except ArgumentError:       # an equidistant lens beside a pinhole one
-            errors = np.empty(0)
-        pairs[f'{run.names[0]}-{run.names[k]}'] = {
-            'corners': int(errors.size),
-            'epipolar_median_px': float(np.median(errors)) if errors.size else None,
-            'epipolar_p95_px': float(np.percentile(errors, 95)) if errors.size else None}
+    infos = rig_camera_infos(rig, run.names)
     cameras = []
     for k, (cam_run, info, item) in enumerate(zip(run.runs, infos, inputs)):
         path = write_camera_info(out_dir / f'{info.camera_name}.yaml', info)
         summary = calibration_summary(cam_run.session, cam_run.result, cam_run.session.last_views,
                                       inputs=cam_run.inputs, topic=cam_run.topic,
                                       type=cam_run.msgtype)
-        R = rig.rotations[k]
-        summary.update(name=info.camera_name, output=str(path), rig={
-            'R_cn_c0': R.tolist(), 't_cn_c0_m': rig.translations[k].tolist(),
-            'rotation_deg': float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))),
-            'std_rotation_deg': rig.std_rotation_deg[k].tolist(),
-            'std_translation_m': rig.std_translation_m[k].tolist(),
-            'baseline_m': float(np.linalg.norm(np.linalg.inv(rig.transform(k))[:3, 3])),
-            'time_offset_s': float(rig.clock_offsets_s[k]),
-            'std_time_offset_s': float(rig.std_time_offset_s[k]),
-            'rms_px': float(rig.rms_px[k])})
+        summary.update(name=info.camera_name, output=str(path), rig=rig_values(rig, k))
         title = f'{info.camera_name}: {cam_run.result.camera.model}'
         if args.report:
             report = args.report.with_name(f'{args.report.stem}_{info.camera_name}'
@@ -438,14 +409,10 @@ def _calibrate_rig(args) -> int:
                 args.save / info.camera_name / ARCHIVE_NAME, cam_run.session.last_views,
                 cam_run.result, info, summary, cols=config.board_cols, title=title))
         cameras.append(summary)
-    try:
-        chain = camchain_yaml(rig, [item.topic or str(item.path) for item in inputs])
-        camchain, camchain_note = str(atomic_write_text(out_dir / 'camchain.yaml', chain,
-                                                        keep_backup=False)), None
-    except ArgumentError as err:
-        camchain, camchain_note = None, f'camchain.yaml not written: {err}'
-    summary = {'cameras': cameras, 'pairs': pairs, 'instants': len(rig.instants),
-               'instants_shared': len(run.shared_instants),
+    camchain, camchain_note = write_camchain(out_dir / CAMCHAIN_NAME, rig,
+                                             [item.topic or str(item.path) for item in inputs])
+    summary = {'cameras': cameras, 'pairs': rig_pairs(rig, run.names),
+               'instants': len(rig.instants), 'instants_shared': len(run.shared_instants),
                'instants_dropped': len(rig.instants_dropped), 'unrefined': run.unrefined,
                'time_offsets_estimated': config.estimate_time_offset,
                'camchain': camchain, 'camchain_note': camchain_note, 'seconds': run.seconds}
@@ -678,7 +645,7 @@ def _simulate(args) -> int:
 
 def _play(args) -> int:
     from .player import play_inputs
-    return play_inputs(args.inputs, topic=args.topic, remap=args.remap, rate=args.rate,
+    return play_inputs(args.inputs, topics=args.topic, remap=args.remap, rate=args.rate,
                        keep_stamps=args.keep_stamps, wait_subscriber_s=args.wait_subscriber,
                        gap_s=args.gap, message_rate_hz=args.message_rate)
 

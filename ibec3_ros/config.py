@@ -52,7 +52,8 @@ class Parameter:
     ----------
     name : str
     kind : type
-        bool, int, float or str.
+        bool, int, float, str, or tuple (of strings: a ROS string array; an empty one is
+        left out of the defaults file, where ROS's YAML parser cannot type it).
     description : str
     low, high : float or None
         Inclusive numeric range.
@@ -70,6 +71,10 @@ class Parameter:
     choices: tuple[str, ...] = ()
     runtime: bool = False
 
+    @property
+    def type_name(self) -> str:
+        return 'a list of strings' if self.kind is tuple else self.kind.__name__
+
     def check(self, value: Any) -> Any:
         """Return ``value`` converted to this parameter's type, or raise ConfigError."""
         try:
@@ -85,10 +90,16 @@ class Parameter:
                 if isinstance(value, bool):
                     raise TypeError
                 converted = float(value)
+            elif self.kind is tuple:
+                if value is None:           # a ROS string array declared without a value
+                    value = ()
+                if isinstance(value, str) or not all(isinstance(v, str) for v in value):
+                    raise TypeError
+                converted = tuple(value)
             else:
                 converted = str(value)
         except (TypeError, ValueError):
-            raise ConfigError(f'{self.name} must be {self.kind.__name__}, got {value!r}') from None
+            raise ConfigError(f'{self.name} must be {self.type_name}, got {value!r}') from None
         if self.low is not None and converted < self.low:
             raise ConfigError(f'{self.name} = {converted} is below its minimum {self.low}')
         if self.high is not None and converted > self.high:
@@ -120,6 +131,7 @@ def _read_params_file(path: Path) -> dict[str, Any]:
 @lru_cache(maxsize=1)
 def _defaults() -> dict[str, Any]:
     values = _read_params_file(config_path())
+    values = {**{name: () for name, spec in PARAMETERS.items() if spec.kind is tuple}, **values}
     missing = sorted(set(PARAMETERS) - set(values))
     if missing:
         raise ConfigError(f'{config_path()} lacks defaults for {missing}')
@@ -270,6 +282,15 @@ class Ibec3Config:
     estimate_time_offset: bool = _param(
         "Rigs: fit every camera's clock offset to the first camera's (off: the clocks are "
         'one).', runtime=True)
+    event_topics: tuple = _param(
+        'Rigs (node): one event topic per camera, the first the reference of the rig; '
+        'replaces event_topic. Empty: one camera, on event_topic.')
+    camera_names: tuple = _param(
+        "Rigs (node): a camera name per event_topics entry (default: each topic's namespace, "
+        '/left/events -> left).')
+    set_camera_info_services: tuple = _param(
+        'Rigs (node): a sensor_msgs/srv/SetCameraInfo service per camera to send its result '
+        "to ('' = not that camera). Empty: none.")
 
     def __init__(self, **values: Any) -> None:
         unknown = sorted(set(values) - set(PARAMETERS))
@@ -284,10 +305,29 @@ class Ibec3Config:
         if not valid_camera_name(self.camera_name):
             raise ConfigError(f'camera_name {self.camera_name!r}: camera_info_manager accepts '
                               'letters, digits and _ only')
+        self._check_rig()
         if self.camera_info_url and not self.camera_info_url.startswith(('file://',
                                                                          'package://')):
             raise ConfigError(f'camera_info_url {self.camera_info_url!r}: expected file:// or '
                               'package://')
+
+    def _check_rig(self) -> None:
+        topics, names = self.event_topics, self.camera_names
+        if len(topics) == 1:
+            raise ConfigError(f'event_topics {list(topics)}: a rig has two cameras or more '
+                              '(one camera: event_topic)')
+        if len(set(topics)) < len(topics) or any(not t for t in topics):
+            raise ConfigError(f'event_topics {list(topics)}: each camera a topic of its own')
+        if names and len(names) != len(topics):
+            raise ConfigError(f'camera_names {list(names)}: one name per event_topics entry '
+                              f'({len(topics)})')
+        if any(not valid_camera_name(n) for n in names) or len(set(names)) < len(names):
+            raise ConfigError(f'camera_names {list(names)}: each one different, of letters, '
+                              'digits and _ only (camera_info_manager)')
+        services = self.set_camera_info_services
+        if services and len(services) != len(topics):
+            raise ConfigError(f'set_camera_info_services {list(services)}: one per '
+                              f'event_topics entry ({len(topics)}), \'\' for none')
 
     def for_sensor(self, width: int, height: int) -> 'Ibec3Config':
         """The thresholds for a ``width`` x ``height`` sensor (``scale_to_sensor``): the
@@ -322,7 +362,7 @@ def _for_sensor(config: Ibec3Config, width: int, height: int) -> Ibec3Config:
         max_speed_px_s=min(max(config.max_speed_px_s * linear, spec.low), spec.high))
 
 
-_KINDS = {'bool': bool, 'int': int, 'float': float, 'str': str}
+_KINDS = {'bool': bool, 'int': int, 'float': float, 'str': str, 'tuple': tuple}
 PARAMETERS: dict[str, Parameter] = {
     f.name: Parameter(f.name, _KINDS[f.type], **f.metadata['schema'])
     for f in fields(Ibec3Config)}

@@ -137,6 +137,10 @@ class LiveFeeder:
     ros_clock : callable
         ROS time in nanoseconds (the node's clock), to stamp results in ROS time when
         the stream's clock is the sensor's own (evt3).
+    grid_origin : callable, optional
+        The window grid's origin (ns) for a stream whose first event is at the time
+        given (ns): the cameras of a rig share one, so that a window index is one
+        instant in every camera (:mod:`ibec3_ros.live_rig`). Default: the first event.
 
     Thread safety: :meth:`push` may be called from any thread while workers run;
     one worker at a time decodes (decoder and window cutter are sequential), any number
@@ -145,8 +149,10 @@ class LiveFeeder:
 
     def __init__(self, config: Ibec3Config, msgtype: str, *,
                  clock: Callable[[], float] = time.monotonic,
-                 ros_clock: Callable[[], int] = time.time_ns) -> None:
+                 ros_clock: Callable[[], int] = time.time_ns,
+                 grid_origin: Callable[[int], int] | None = None) -> None:
         self.config = config
+        self.grid_origin = grid_origin
         self.msgtype = msgtype
         self.clock = clock
         self.ros_clock = ros_clock
@@ -223,6 +229,9 @@ class LiveFeeder:
         for batch in self.decoder.decode_many([data for _, data in chunk]):
             self._event_rate.add(len(batch))
             self._offsets_ns.append(now_ros - (batch.t0_ns + int(float(batch.t[-1]) * 1e9)))
+            if self.grid_origin is not None and driver.cutter.origin_ns is None and len(batch):
+                driver.cutter.origin_ns = self.grid_origin(batch.t0_ns +
+                                                           int(round(float(batch.t[0]) * 1e9)))
             changes = driver.size_changes
             cut = driver.push(batch)
             if driver.size_changes != changes:
@@ -371,18 +380,15 @@ class LiveFeeder:
                 return CalibrationOutcome(False, '; '.join([str(err), *hints]))
             except (CameraInfoError, OSError) as err:
                 return CalibrationOutcome(False, str(err))
-            cam = result.camera
-            message = (f'RMS {result.rms_px:.3f} px over {len(result.views_used)} views; '
-                       f'fx {cam.fx:.2f} fy {cam.fy:.2f} cx {cam.cx:.2f} cy {cam.cy:.2f}; '
-                       f'{result.model_note()}; written to {path}')
-            note = coverage_note(session.coverage(), result)
-            return CalibrationOutcome(True, message + (f'; {note}' if note else ''), info, path)
+            message = result_message(session, result) + f'; written to {path}'
+            return CalibrationOutcome(True, message, info, path)
         finally:
             self._calibrate_lock.release()
 
-    def save(self, output_path: Path, camera_name: str) -> CalibrationOutcome:
-        """Write ``calibrationdata.tar.gz`` beside the YAML (calibrating first if there
-        is no calibration yet), as camera_calibration's SAVE."""
+    def save(self, output_path: Path, camera_name: str, archive_name: str = ARCHIVE_NAME
+             ) -> CalibrationOutcome:
+        """Write ``archive_name`` (``calibrationdata.tar.gz``) beside the YAML (calibrating
+        first if there is no calibration yet), as camera_calibration's SAVE."""
         session = self.session
         if session is None:
             return CalibrationOutcome(False, 'no events received yet')
@@ -398,7 +404,7 @@ class LiveFeeder:
             summary = calibration_summary(session, result, views, camera_name=camera_name,
                                           event_type=self.msgtype)
             try:
-                path = write_calibration_data(output_path.with_name(ARCHIVE_NAME), views,
+                path = write_calibration_data(output_path.with_name(archive_name), views,
                                               result, info, summary,
                                               cols=self.config.board_cols, title=camera_name)
             except OSError as err:
@@ -464,6 +470,17 @@ class LiveFeeder:
         if process:
             values.append(('process_ms_median', f'{np.median(process):.1f}'))
         return values
+
+
+def result_message(session: CalibrationSession, result) -> str:
+    """One line of a camera's calibration: RMS, views, intrinsics, the model, and what
+    the coverage still lacks."""
+    cam = result.camera
+    message = (f'RMS {result.rms_px:.3f} px over {len(result.views_used)} views; '
+               f'fx {cam.fx:.2f} fy {cam.fy:.2f} cx {cam.cx:.2f} cy {cam.cy:.2f}; '
+               f'{result.model_note()}')
+    note = coverage_note(session.coverage(), result)
+    return message + (f'; {note}' if note else '')
 
 
 def _session_values(session: CalibrationSession, cov, ready: bool) -> list[tuple[str, str]]:

@@ -5,10 +5,19 @@ subscription hands it serialized messages, its worker threads decode, window and
 process them, and the node publishes what they produce (``~/iwe``, ``~/detections``),
 reports ``~/status`` and serves ``~/calibrate`` and ``~/reset``. Every name is relative,
 so namespaces and remapping work as usual.
+
+With ``event_topics`` (two or more), the node calibrates a rig: one feeder per camera
+on one window grid (:class:`~ibec3_ros.live_rig.LiveRig`), each camera's images on
+``~/<name>/iwe`` and ``~/<name>/detections``, its result on ``~/<name>/camera_info``,
+one ``/diagnostics`` status per camera and one for the rig; ``~/calibrate`` writes every
+camera's YAML (the first pair's with its rectification, as camera_calibration's stereo
+mode) and camchain.yaml, and sends each camera's result to its SetCameraInfo service.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
 import signal
 import sys
 import threading
@@ -18,7 +27,7 @@ import cv2
 import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter as RosParameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -39,6 +48,8 @@ from .core.iwe import normalize_to_uint8
 from .errors import CameraInfoError, ConfigError
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 from .live import LiveFeeder
+from .live_rig import LiveRig
+from .offline_rig import camera_names
 from .ros_messages import camera_info_message, image_message, message_class
 
 __all__ = ['Ibec3Node', 'main']
@@ -47,6 +58,27 @@ __all__ = ['Ibec3Node', 'main']
 _EVENT_QOS_DEPTH = 1000
 # How long ~/calibrate waits for the driver's SetCameraInfo answer.
 _SET_CAMERA_INFO_TIMEOUT_S = 2.0
+
+
+@dataclass(eq=False)
+class _Camera:
+    """One event stream of the node: where it comes from, where its results go, and
+    its feeder once a publisher's type is known."""
+
+    index: int
+    topic: str
+    name: str
+    output: Path
+    frame_id: str
+    prefix: str                      # of its topics: '~/' alone, '~/<name>/' in a rig
+    set_info_service: str
+    feeder: LiveFeeder | None = None
+    subscription: object = None
+    resolve_timer: object = None
+    pub_iwe: object = None
+    pub_det: object = None
+    pub_info: object = None
+    set_info_client: object = None
 
 
 def _descriptor(name: str) -> ParameterDescriptor:
@@ -77,32 +109,50 @@ class Ibec3Node(Node):
         super().__init__('ibec3', **kwargs)
         defaults = load_defaults()
         for name in PARAMETERS:
+            # An empty string array is declared by its type (rclpy takes [] for bytes).
+            value = defaults[name] if defaults[name] != () else RosParameter.Type.STRING_ARRAY
             try:
-                self.declare_parameter(name, defaults[name], _descriptor(name))
+                self.declare_parameter(name, value, _descriptor(name))
             except ParameterException as err:   # a wrong type or range given at start-up
                 spec = PARAMETERS[name]
-                raise ConfigError(f'{name} must be {spec.kind.__name__} ({err})') from None
-        values = {name: self.get_parameter(name).value for name in PARAMETERS}
+                raise ConfigError(f'{name} must be {spec.type_name} ({err})') from None
+        values = {name: self._start_value(name) for name in PARAMETERS}
         self.config = Ibec3Config(**values)
-        self._output = resolve_url(self.config.camera_info_url, self.config.camera_name)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.feeder: LiveFeeder | None = None
-        self._subscription = None
         self._stop = threading.Event()
         self._workers: list[threading.Thread] = []
         self._last_warning: dict[str, float] = {}
+        cfg = self.config
+        ros_clock = self._ros_time_ns
+        if cfg.event_topics:
+            names = camera_names(list(cfg.event_topics), list(cfg.camera_names) or None)
+            services = cfg.set_camera_info_services or ('',) * len(names)
+            self.cameras = [_Camera(k, topic, name, resolve_url(cfg.camera_info_url, name),
+                                    name, f'~/{name}/', service)
+                            for k, (topic, name, service) in
+                            enumerate(zip(cfg.event_topics, names, services))]
+            self.rig: LiveRig | None = LiveRig(
+                cfg, names, [self.resolve_topic_name(t) for t in cfg.event_topics],
+                ros_clock=ros_clock)
+        else:
+            self.cameras = [_Camera(0, cfg.event_topic, cfg.camera_name,
+                                    resolve_url(cfg.camera_info_url, cfg.camera_name),
+                                    cfg.frame_id, '~/', cfg.set_camera_info_service)]
+            self.rig = None
 
         # Reliable, shallow: rqt_image_view (reliable) and best-effort viewers both match.
         qos_img = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
-        self._pub_iwe = self.create_publisher(Image, '~/iwe', qos_img)
-        self._pub_det = self.create_publisher(Image, '~/detections', qos_img)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        for camera in self.cameras:
+            camera.pub_iwe = self.create_publisher(Image, camera.prefix + 'iwe', qos_img)
+            camera.pub_det = self.create_publisher(Image, camera.prefix + 'detections', qos_img)
+            camera.pub_info = self.create_publisher(CameraInfoMsg, camera.prefix + 'camera_info',
+                                                    latched)
         self._pub_status = self.create_publisher(DiagnosticArray, '~/status', 10)
         # Where rqt's Runtime Monitor and the diagnostic aggregators look.
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                             reliability=ReliabilityPolicy.RELIABLE)
-        self._pub_info = self.create_publisher(CameraInfoMsg, '~/camera_info', latched)
         # One executor thread does everything (see main); what takes long (calibrating,
         # waiting for the driver) runs in threads the service callbacks await. A callback
         # in progress holds its group: the services and the wake-up of the executor have
@@ -115,40 +165,55 @@ class Ibec3Node(Node):
         self.create_service(Trigger, '~/calibrate', self._on_calibrate, callback_group=services)
         self.create_service(Trigger, '~/reset', self._on_reset, callback_group=services)
         self.create_service(Trigger, '~/save', self._on_save, callback_group=services)
-        self._set_info_client = None
-        if self.config.set_camera_info_service:
-            from sensor_msgs.srv import SetCameraInfo
-            self._set_info_client = self.create_client(
-                SetCameraInfo, self.config.set_camera_info_service,
-                callback_group=ReentrantCallbackGroup())
-        self.create_timer(self.config.status_period_s, self._publish_status)
-        self._resolve_timer = None
-        self._setup_subscription()
+        for camera in self.cameras:
+            if camera.set_info_service:
+                from sensor_msgs.srv import SetCameraInfo
+                camera.set_info_client = self.create_client(
+                    SetCameraInfo, camera.set_info_service,
+                    callback_group=ReentrantCallbackGroup())
+        self.create_timer(cfg.status_period_s, self._publish_status)
+        for camera in self.cameras:
+            self._setup_subscription(camera)
+        topics = ', '.join(f'{self.resolve_topic_name(c.topic)}' + (
+            f' ({c.name})' if self.rig else '') for c in self.cameras)
         self.get_logger().info(
-            f'waiting for events on {self.resolve_topic_name(self.config.event_topic)} '
-            f'({self.config.event_type}); board {self.config.board_cols}x'
-            f'{self.config.board_rows} inner corners, {self.config.square_size_m} m squares')
+            f'waiting for events on {topics} ({cfg.event_type}); board {cfg.board_cols}x'
+            f'{cfg.board_rows} inner corners, {cfg.square_size_m} m squares')
+
+    def _start_value(self, name: str):
+        try:
+            return self.get_parameter(name).value
+        except ParameterUninitializedException:    # a string array declared by its type
+            return ()
+
+    @property
+    def feeder(self) -> LiveFeeder | None:
+        """The first (or only) camera's feeder; None before its first publisher."""
+        return self.cameras[0].feeder
+
+    def _ros_time_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
 
     # ------------------------------------------------------------------ subscription
 
-    def _setup_subscription(self) -> None:
+    def _setup_subscription(self, camera: _Camera) -> None:
         wanted = self.config.event_type
         if wanted != 'auto' and self.config.event_qos != 'auto':
-            self._subscribe(wanted, self.config.event_qos == 'reliable')
+            self._subscribe(wanted, self.config.event_qos == 'reliable', camera)
             return
-        self._resolve_timer = self.create_timer(0.5, self._resolve_publisher)
-        self._resolve_publisher()
+        camera.resolve_timer = self.create_timer(0.5, lambda: self._resolve_publisher(camera))
+        self._resolve_publisher(camera)
 
-    def _resolve_publisher(self) -> None:
+    def _resolve_publisher(self, camera: _Camera) -> None:
         """Subscribe once a publisher appears: its type (``auto``) and its reliability.
 
         Like ROS's camera_calibration, the QoS follows the publishers: best effort (which
         matches everyone) unless every publisher is reliable, so that a reliable source
         such as a bag replay loses nothing.
         """
-        if self._subscription is not None:
+        if camera.subscription is not None:
             return
-        topic = self.resolve_topic_name(self.config.event_topic)
+        topic = self.resolve_topic_name(camera.topic)
         infos = self.get_publishers_info_by_topic(topic)
         types = {info.topic_type for info in infos}
         wanted = self.config.event_type
@@ -156,7 +221,7 @@ class Ibec3Node(Node):
                      if t in types and wanted in ('auto', t)]
         if not supported:
             if types:
-                self._warn('type', f'{topic} has type {sorted(types)}; expected '
+                self._warn(f'type{camera.index}', f'{topic} has type {sorted(types)}; expected '
                            f'{wanted if wanted != "auto" else [DVS_EVENT_ARRAY, EVENT_PACKET]}')
             return
         if self.config.event_qos == 'auto':
@@ -164,10 +229,11 @@ class Ibec3Node(Node):
                            for info in infos if info.topic_type == supported[0])
         else:
             reliable = self.config.event_qos == 'reliable'
-        if self._subscribe(supported[0], reliable) and self._resolve_timer is not None:
-            self._resolve_timer.cancel()
+        if self._subscribe(supported[0], reliable, camera) and camera.resolve_timer is not None:
+            camera.resolve_timer.cancel()
 
-    def _subscribe(self, type_name: str, reliable: bool) -> bool:
+    def _subscribe(self, type_name: str, reliable: bool, camera: _Camera | None = None) -> bool:
+        camera = camera or self.cameras[0]
         try:
             cls = message_class(type_name)
         except ImportError:
@@ -177,31 +243,42 @@ class Ibec3Node(Node):
         qos = QoSProfile(depth=_EVENT_QOS_DEPTH, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE if reliable else
                          ReliabilityPolicy.BEST_EFFORT)
-        self.feeder = LiveFeeder(self.config, type_name,
-                                 ros_clock=lambda: self.get_clock().now().nanoseconds)
-        self._workers = [threading.Thread(target=self.feeder.work, name=f'ibec3_worker{k}',
-                                          args=(self._stop, self._publish_result,
-                                                self._on_worker_error), daemon=True)
-                         for k in range(self.config.worker_threads)]
-        for worker in self._workers:
+        if self.rig is not None:
+            feeder = self.rig.start(camera.index, type_name)
+        else:
+            feeder = LiveFeeder(self.config, type_name, ros_clock=self._ros_time_ns)
+        camera.feeder = feeder
+
+        def on_result(result, window, camera=camera):
+            self._publish_result(camera, result, window)
+        workers = [threading.Thread(target=feeder.work,
+                                    name=f'ibec3_worker{camera.index}_{k}',
+                                    args=(self._stop, on_result, self._on_worker_error),
+                                    daemon=True)
+                   for k in range(self.config.worker_threads)]
+        for worker in workers:
             worker.start()
-        self._subscription = self.create_subscription(cls, self.config.event_topic,
-                                                      self.feeder.push, qos, raw=True)
-        self.get_logger().info(f'subscribed to {self._subscription.topic_name} as {type_name} '
+        self._workers += workers
+        camera.subscription = self.create_subscription(cls, camera.topic, feeder.push, qos,
+                                                       raw=True)
+        self.get_logger().info(f'subscribed to {camera.subscription.topic_name} as {type_name} '
                                f'({"reliable" if reliable else "best effort"})')
         return True
 
     # ------------------------------------------------------------------ outputs
 
-    def _publish_result(self, result, window) -> None:
-        stamp = rclpy.time.Time(nanoseconds=self.feeder.ros_time_ns(window.t_ref_ns)).to_msg()
-        frame = self.config.frame_id
+    def _publish_result(self, camera: _Camera, result, window) -> None:
+        if self.rig is not None:
+            self.rig.on_result(camera.index, result)
+        feeder = camera.feeder
+        stamp = rclpy.time.Time(nanoseconds=feeder.ros_time_ns(window.t_ref_ns)).to_msg()
+        frame = camera.frame_id
         if result.accepted and result.iwe is not None:
-            self._pub_iwe.publish(image_message(normalize_to_uint8(result.iwe), 'mono8', stamp,
-                                                frame))
-        if self.config.publish_detections and self._pub_det.get_subscription_count() > 0:
+            camera.pub_iwe.publish(image_message(normalize_to_uint8(result.iwe), 'mono8',
+                                                 stamp, frame))
+        if self.config.publish_detections and camera.pub_det.get_subscription_count() > 0:
             det = result.detection
-            session = self.feeder.session
+            session = feeder.session
             events = window.events
             image = draw_window(result.iwe, shape=(events.height, events.width),
                                 corners=None if det is None else det.corners,
@@ -210,30 +287,40 @@ class Ibec3Node(Node):
                                 result.motion.velocity_px_s, window_s=self.config.window_s,
                                 reason=result.reason,
                                 coverage=session.coverage() if session else None)
-            self._pub_det.publish(image_message(image, 'bgr8', stamp, frame))
+            camera.pub_det.publish(image_message(image, 'bgr8', stamp, frame))
 
     def _on_worker_error(self, err: Exception) -> None:
         self._warn('worker', f'worker error (counted, continuing): {err!r}')
 
     def _publish_status(self) -> None:
         """~/status and /diagnostics, as diagnostic_updater publishes: name, hardware id,
-        level, message and values."""
-        status = DiagnosticStatus()
-        status.name = f'{self.get_fully_qualified_name().lstrip("/")}: event camera calibration'
-        status.hardware_id = self.config.camera_name
-        if self.feeder is None:
-            status.level = DiagnosticStatus.OK
-            status.message = 'waiting for events'
-            status.values = [KeyValue(key='event_type', value='waiting for a publisher')]
-        else:
-            report = self.feeder.status()
-            status.level = bytes([report.level])
-            status.message = report.message
-            status.values = [KeyValue(key=k, value=v) for k, v in report.values]
+        level, message and values; a rig: one status per camera, then the rig's."""
+        node_name = self.get_fully_qualified_name().lstrip('/')
+        reports = ([c.feeder.status() if c.feeder else None for c in self.cameras]
+                   if self.rig is None else self.rig.status())
         msg = DiagnosticArray()
+        for k, report in enumerate(reports):
+            status = DiagnosticStatus()
+            status.name = f'{node_name}: event camera calibration'
+            if k < len(self.cameras):
+                camera = self.cameras[k]
+                status.hardware_id = camera.name
+                if self.rig is not None:
+                    status.name += f' ({camera.name})'
+            else:
+                status.name += ' (rig)'
+                status.hardware_id = ' '.join(c.name for c in self.cameras)
+            if report is None:
+                status.level = DiagnosticStatus.OK
+                status.message = 'waiting for events'
+                status.values = [KeyValue(key='event_type', value='waiting for a publisher')]
+            else:
+                status.level = bytes([report.level])
+                status.message = report.message
+                status.values = [KeyValue(key=k, value=v) for k, v in report.values]
+            msg.status.append(status)
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = self.config.frame_id
-        msg.status = [status]
+        msg.header.frame_id = self.cameras[0].frame_id
         self._pub_status.publish(msg)
         self._pub_diagnostics.publish(msg)
 
@@ -242,7 +329,7 @@ class Ibec3Node(Node):
     async def _on_calibrate(self, request, response):
         """Calibrate in a thread of its own: the executor (one thread, which the event
         subscription needs every millisecond) goes on meanwhile."""
-        if self.feeder is None:
+        if self.feeder is None and self.rig is None:
             response.success, response.message = False, 'no events received yet'
             return response
         if self._calibrating:   # one call at a time, until the driver has answered too
@@ -251,18 +338,25 @@ class Ibec3Node(Node):
             return response
         self._calibrating = True
         try:
-            outcome = await self._in_thread(self.feeder.calibrate, self._output,
-                                            self.config.camera_name)
+            if self.rig is None:
+                camera = self.cameras[0]
+                outcome = await self._in_thread(self.feeder.calibrate, camera.output,
+                                                camera.name)
+                infos = [outcome.info]
+            else:
+                outcome = await self._in_thread(self.rig.calibrate,
+                                                [c.output for c in self.cameras])
+                infos = outcome.infos
             response.success, response.message = outcome.success, outcome.message
             if not outcome.success:
                 self.get_logger().warn(f'calibration refused: {outcome.message}')
                 return response
             stamp = self.get_clock().now().to_msg()
-            self._pub_info.publish(camera_info_message(outcome.info, stamp,
-                                                       self.config.frame_id))
-            if self._set_info_client is not None:
-                response.message += '; ' + await self._in_thread(self._send_camera_info,
-                                                                 outcome.info)
+            for camera, info in zip(self.cameras, infos):
+                camera.pub_info.publish(camera_info_message(info, stamp, camera.frame_id))
+                if camera.set_info_client is not None:
+                    response.message += '; ' + await self._in_thread(self._send_camera_info,
+                                                                     camera, info)
             self.get_logger().info('calibrated: ' + response.message)
             return response
         finally:
@@ -281,20 +375,21 @@ class Ibec3Node(Node):
         threading.Thread(target=run, name='ibec3_service', daemon=True).start()
         return future
 
-    def _send_camera_info(self, info) -> str:
-        """Send the result to the driver; wait a little for its answer (never for long).
+    def _send_camera_info(self, camera: _Camera, info) -> str:
+        """Send a camera's result to its driver; wait a little for the answer (never for
+        long).
 
         Runs in a thread of its own (:meth:`_in_thread`): the answer arrives through the
         executor, which is free meanwhile.
         """
         from sensor_msgs.srv import SetCameraInfo
-        client = self._set_info_client
-        name = self.config.set_camera_info_service
+        client = camera.set_info_client
+        name = camera.set_info_service
         if not client.service_is_ready():
             return f'{name} not available'
         req = SetCameraInfo.Request()
         req.camera_info = camera_info_message(info, self.get_clock().now().to_msg(),
-                                              self.config.frame_id)
+                                              camera.frame_id)
         future = client.call_async(req)
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
@@ -307,18 +402,25 @@ class Ibec3Node(Node):
         return f'{name}: ' + ('accepted' if res.success else f'refused ({res.status_message})')
 
     async def _on_save(self, request, response):
-        """Write calibrationdata.tar.gz beside the YAML (as camera_calibration's SAVE)."""
-        if self.feeder is None:
+        """Write calibrationdata.tar.gz beside the YAML (as camera_calibration's SAVE); a
+        rig: calibrationdata_<name>.tar.gz per camera."""
+        if self.feeder is None and self.rig is None:
             response.success, response.message = False, 'no events received yet'
             return response
-        outcome = await self._in_thread(self.feeder.save, self._output, self.config.camera_name)
+        if self.rig is None:
+            camera = self.cameras[0]
+            outcome = await self._in_thread(self.feeder.save, camera.output, camera.name)
+        else:
+            outcome = await self._in_thread(self.rig.save, [c.output for c in self.cameras])
         response.success, response.message = outcome.success, outcome.message
         (self.get_logger().info if outcome.success else self.get_logger().warn)(
             'save: ' + outcome.message)
         return response
 
     def _on_reset(self, request, response):
-        if self.feeder is not None:
+        if self.rig is not None:
+            self.rig.reset()
+        elif self.feeder is not None:
             self.feeder.reset()
         response.success = True
         response.message = 'views cleared'
@@ -332,16 +434,19 @@ class Ibec3Node(Node):
             spec = PARAMETERS.get(p.name)
             if spec is None:
                 continue
-            if not spec.runtime and p.value != getattr(self.config, p.name):
+            value = tuple(p.value or ()) if spec.kind is tuple else p.value
+            if not spec.runtime and value != getattr(self.config, p.name):
                 return SetParametersResult(successful=False,
                                            reason=f'{p.name} takes effect at start-up only')
-            changes[p.name] = p.value
+            changes[p.name] = value
         try:
             config = self.config.updated(**changes)
         except ConfigError as err:
             return SetParametersResult(successful=False, reason=str(err))
         self.config = config
-        if self.feeder is not None:
+        if self.rig is not None:
+            self.rig.reconfigure(config)
+        elif self.feeder is not None:
             self.feeder.reconfigure(config)
         return SetParametersResult(successful=True)
 
@@ -355,8 +460,9 @@ class Ibec3Node(Node):
 
     def stop_worker(self, timeout_s: float = 1.5) -> None:
         self._stop.set()
-        if self.feeder is not None:
-            self.feeder.wake()
+        for camera in self.cameras:
+            if camera.feeder is not None:
+                camera.feeder.wake()
         deadline = time.monotonic() + timeout_s
         for worker in self._workers:
             worker.join(max(0.0, deadline - time.monotonic()))

@@ -41,7 +41,8 @@ from .io.bag import IMAGE, find_event_topic, iter_event_batches, iter_images, op
 from .io.recordings import iter_recording, recording_kind
 from .offline import OfflineRun, WorkerPool, calibrate_run, first_event_ns, process_inputs
 
-__all__ = ['RigInput', 'RigRun', 'process_rig', 'calibrate_rig_run', 'camera_names']
+__all__ = ['RigInput', 'RigRun', 'RigFit', 'process_rig', 'calibrate_rig_run', 'fit_rig',
+           'camera_names']
 
 
 # Windows at frame times processed at once (memory: one window's events each).
@@ -85,24 +86,25 @@ class RigRun:
     refined: dict = field(default_factory=dict)
 
 
-def camera_names(inputs: list[RigInput], names: list[str] | None) -> list[str]:
-    """Camera names: the given ones, else each topic's namespace (``/left/events`` ->
-    ``left``), else cam0, cam1, ... (camera_info_manager's characters only)."""
+def camera_names(topics: list[str | None], names: list[str] | None) -> list[str]:
+    """Camera names of a rig's cameras, by topic (None: a recording of its own): the
+    given ones, else each topic's namespace (``/left/events`` -> ``left``), else cam0,
+    cam1, ... (camera_info_manager's characters only)."""
     if names:
-        if len(names) != len(inputs):
-            raise ArgumentError(f'{len(names)} camera names for {len(inputs)} cameras')
+        if len(names) != len(topics):
+            raise ArgumentError(f'{len(names)} camera names for {len(topics)} cameras')
         bad = [n for n in names if not valid_camera_name(n)]
         if bad or len(set(names)) < len(names):
             raise ArgumentError(f'camera names {names}: each one different, of letters, '
                                 'digits and _ only (camera_info_manager)')
         return list(names)
     out = []
-    for k, item in enumerate(inputs):
-        namespace = topic_namespace(item.topic or '') or ''
+    for k, topic in enumerate(topics):
+        namespace = topic_namespace(topic or '') or ''
         name = ''.join(ch if ch.isalnum() or ch == '_' else '_' for ch in namespace)
         out.append(name or f'cam{k}')
     if len(set(out)) < len(out):
-        out = [f'cam{k}' for k in range(len(inputs))]
+        out = [f'cam{k}' for k in range(len(topics))]
     return out
 
 
@@ -121,7 +123,7 @@ def process_rig(inputs: list[RigInput], config: Ibec3Config, *, names: list[str]
         raise ArgumentError('a rig needs at least two cameras (inputs or topics)')
     if inputs[0].images:
         raise ArgumentError('the first camera of a rig must be an event camera')
-    names = camera_names(inputs, names)
+    names = camera_names([item.topic for item in inputs], names)
     start = time.perf_counter()
     events = [item for item in inputs if not item.images]
     firsts = [first_event_ns(item.path, config, item.topic) for item in events]
@@ -328,49 +330,82 @@ def calibrate_rig_run(run: RigRun, config: Ibec3Config, pool: WorkerPool | None 
 
 def _fit_rig(run: RigRun, config: Ibec3Config, pool: WorkerPool | None) -> RigCalibration:
     """The rig from the windows camera 0 and another camera accepted at one instant."""
-    run.unrefined = 0
-    seen_by_first = {r.index for r in run.accepted[0]}
+    fit = fit_rig([cam_run.result.camera for cam_run in run.runs], run.accepted, config,
+                  frames=run.frames, refined=run.refined, pool=pool)
+    run.shared_instants, run.unrefined = fit.shared_instants, fit.unrefined
+    return fit.rig
+
+
+@dataclass(frozen=True)
+class RigFit:
+    """A rig fitted from its cameras' windows: the calibration, the instants camera 0
+    shared with another camera, and how many of their windows could not be refined."""
+
+    rig: RigCalibration
+    shared_instants: list[int]
+    unrefined: int
+
+
+def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Config, *,
+            frames: dict | None = None, refined: dict | None = None,
+            pool: WorkerPool | None = None) -> RigFit:
+    """Fit a rig from each camera's accepted windows (light results, ``index`` the
+    instant on the rig's one window grid) and its calibration (``cameras``, each a
+    :class:`~ibec3_ros.core.camera.Camera`): the windows camera 0 and another camera
+    accepted at one instant have their corners re-located with the cameras'
+    calibrations (cached in ``refined``, by camera and window reference time), frame
+    cameras' observations (``frames``) are taken as they are.
+
+    Raises
+    ------
+    CalibrationError
+        Too few shared instants (:func:`~ibec3_ros.core.rig.calibrate_rig`).
+    """
+    frames = frames or {}
+    refined = {} if refined is None else refined
+    unrefined = 0
+    seen_by_first = {r.index for r in accepted[0]}
     shared = set()
-    for results in run.accepted[1:]:
+    for results in accepted[1:]:
         shared |= seen_by_first & {r.index for r in results}
-    run.shared_instants = sorted(shared)
+    shared_instants = sorted(shared)
     # Per camera: (instant, window result) of the windows to refine; frame cameras'
     # observations as they are.
-    windows: list[list] = [[] for _ in run.runs]
+    windows: list[list] = [[] for _ in cameras]
     observations = []
-    for k, results in enumerate(run.accepted):
+    for k, results in enumerate(accepted):
         windows[k] += [(r.index, r) for r in results if r.index in shared]
-    for j, (k, frames) in enumerate(sorted(run.frames.items())):
-        for f, window in frames.event_views.items():
+    for j, (k, camera_frames) in enumerate(sorted(frames.items())):
+        for f, window in camera_frames.event_views.items():
             instant = FRAME_INSTANTS * (j + 1) + f
-            if frames.velocities[f] is None:
+            if camera_frames.velocities[f] is None:
                 continue
             windows[0].append((instant, window))
-            observations.append(RigObservation(k, instant, frames.corners[f],
-                                               frames.velocities[f]))
-            run.shared_instants.append(instant)
-    for k, (picked, cam_run) in enumerate(zip(windows, run.runs)):
-        todo = [(instant, r) for instant, r in picked if (k, r.t_ref_ns) not in run.refined]
+            observations.append(RigObservation(k, instant, camera_frames.corners[f],
+                                               camera_frames.velocities[f]))
+            shared_instants.append(instant)
+    for k, (picked, camera) in enumerate(zip(windows, cameras)):
+        todo = [(instant, r) for instant, r in picked if (k, r.t_ref_ns) not in refined]
         if todo:
-            rectifier = Rectifier.from_camera(cam_run.result.camera)
-            refined = mapper(pool)(_refine_one, [(_as_view(r), rectifier, config)
+            rectifier = Rectifier.from_camera(camera)
+            corners = mapper(pool)(_refine_one, [(_as_view(r), rectifier, config)
                                                  for _, r in todo])
-            run.refined.update({(k, r.t_ref_ns): c for (_, r), c in zip(todo, refined)})
+            refined.update({(k, r.t_ref_ns): c for (_, r), c in zip(todo, corners)})
         for instant, r in picked:
-            corners = run.refined[(k, r.t_ref_ns)]
+            corners = refined[(k, r.t_ref_ns)]
             if corners is None:
-                run.unrefined += 1
+                unrefined += 1
                 continue
             observations.append(RigObservation(k, instant, corners, r.motion.velocity_px_s))
     obj = object_points(config.board_cols, config.board_rows, config.square_size_m)
-    shifts = np.zeros(len(run.runs))
-    for k, frames in run.frames.items():
-        shifts[k] = frames.shift_s
+    shifts = np.zeros(len(cameras))
+    for k, camera_frames in frames.items():
+        shifts[k] = camera_frames.shift_s
     # Beside frame cameras, the event cameras' lags are seen (two event cameras share
     # theirs: what they see of it is the difference, about nothing).
-    lags = [bool(run.frames) and config.estimate_time_offset and k not in run.frames
-            for k in range(len(run.runs))]
-    return calibrate_rig([cam_run.result.camera for cam_run in run.runs], observations, obj,
-                         cols=config.board_cols, rows=config.board_rows,
-                         estimate_time_offsets=config.estimate_time_offset, time_shifts_s=shifts,
-                         estimate_event_lags=lags)
+    lags = [bool(frames) and config.estimate_time_offset and k not in frames
+            for k in range(len(cameras))]
+    rig = calibrate_rig(list(cameras), observations, obj, cols=config.board_cols,
+                        rows=config.board_rows, estimate_time_offsets=config.estimate_time_offset,
+                        time_shifts_s=shifts, estimate_event_lags=lags)
+    return RigFit(rig, shared_instants, unrefined)

@@ -21,7 +21,7 @@ from typing import Iterator
 import numpy as np
 
 from .errors import ConfigError
-from .io.bag import find_event_topic, iter_raw_messages, open_bag
+from .io.bag import find_event_topic, iter_topics_messages, open_bag
 from .io.cdr import (DVS_EVENT_ARRAY, parse_dvs_event_array, parse_event_packet,
                      serialize_dvs_event_array, serialize_event_packet)
 from .io.recordings import iter_recording, recording_kind
@@ -63,14 +63,16 @@ def recording_messages(path: str | Path, *, rate_hz: float = 30.0, frame_id: str
                 batch.y[lo:hi], t_ns[lo:hi], batch.p[lo:hi] > 0)
 
 
-def play_inputs(paths: list[str | Path], *, topic: str | None, remap: str | None,
+def play_inputs(paths: list[str | Path], *, topics: list[str] | None, remap: str | None,
                 rate: float, keep_stamps: bool, wait_subscriber_s: float, gap_s: float,
                 message_rate_hz: float) -> int:
     """Publish recordings in real time (times ``1 / rate``), one after the other; return an
     exit code. Every choice is the caller's (``ibec3 play``'s options hold the defaults).
 
-    Bags publish their event topic's messages as recorded; other recordings publish
-    dvs_msgs/EventArray messages on ``remap`` (default ``/dvs/events``).
+    Bags publish their event topic's messages as recorded, or those of several event
+    topics (``topics``: a rig's cameras) in the order they were received, every time
+    shifted by one offset; other recordings publish dvs_msgs/EventArray messages on
+    ``remap`` (default ``/dvs/events``).
     """
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -79,14 +81,17 @@ def play_inputs(paths: list[str | Path], *, topic: str | None, remap: str | None
 
     if not (rate > 0 and message_rate_hz > 0 and gap_s >= 0):
         raise ConfigError('--rate and --message-rate must be positive, --gap not negative')
-    sources = []
+    if remap and topics and len(topics) > 1:
+        raise ConfigError('--remap renames one topic: give one --topic with it')
+    sources = []     # per input: {topic: type}, message count (None: not a bag), source
     for path in paths:   # every input opened (and checked) before anything is sent
         if recording_kind(path) == 'rosbag2':
             reader = open_bag(path)
-            info = find_event_topic(reader, topic)
-            sources.append((info.name, info.msgtype, info.count, reader))
+            infos = [find_event_topic(reader, t) for t in (topics or [None])]
+            types = {i.name: i.msgtype for i in infos}
+            sources.append((types, sum(i.count for i in infos), reader))
         else:
-            sources.append(('/dvs/events', DVS_EVENT_ARRAY, None, path))
+            sources.append(({'/dvs/events': DVS_EVENT_ARRAY}, None, path))
     from rclpy.signals import SignalHandlerOptions
     # Python's own SIGINT handling only: rclpy's would shut the context down under a
     # publish in progress (an error, exit 1) before any KeyboardInterrupt, and none comes
@@ -98,10 +103,12 @@ def play_inputs(paths: list[str | Path], *, topic: str | None, remap: str | None
     publishers = {}
     try:
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        for name, msgtype, _, _ in sources:
-            key = (remap or name, msgtype)
-            if key not in publishers:
-                publishers[key] = node.create_publisher(message_class(msgtype), key[0], qos)
+        for types, _, _ in sources:
+            for name, msgtype in types.items():
+                key = (remap or name, msgtype)
+                if key not in publishers:
+                    publishers[key] = node.create_publisher(message_class(msgtype), key[0],
+                                                            qos)
         deadline = time.monotonic() + wait_subscriber_s
         while any(p.get_subscription_count() == 0 for p in publishers.values()) and \
                 time.monotonic() < deadline:
@@ -109,16 +116,20 @@ def play_inputs(paths: list[str | Path], *, topic: str | None, remap: str | None
         sent = 0
         wall_start = time.monotonic()
         next_start = None
-        for (name, msgtype, count, source), path in zip(sources, paths):
-            pub = publishers[(remap or name, msgtype)]
-            print(f'playing {path}: {count if count is not None else "the"} messages of '
-                  f'{name} [{msgtype}] on {pub.topic_name} ({pub.get_subscription_count()} '
-                  'subscribers)', flush=True)
-            messages = (iter_raw_messages(source, name, expected=count) if count is not None
-                        else recording_messages(source, rate_hz=message_rate_hz))
+        for (types, count, source), path in zip(sources, paths):
+            pubs = {name: publishers[(remap or name, msgtype)] for name, msgtype in types.items()}
+            print(f'playing {path}: {count if count is not None else "the"} messages of ' +
+                  ', '.join(f'{name} [{types[name]}] on {pub.topic_name} '
+                            f'({pub.get_subscription_count()} subscribers)'
+                            for name, pub in pubs.items()), flush=True)
+            if count is not None:
+                messages = iter_topics_messages(source, list(types), expected=count)
+            else:
+                messages = (('/dvs/events', stamp, raw) for stamp, raw in
+                            recording_messages(source, rate_hz=message_rate_hz))
             start_wall = start_stamp = None
             offset = 0
-            for k, (stamp, raw) in enumerate(messages, 1):
+            for k, (name, stamp, raw) in enumerate(messages, 1):
                 if start_wall is None:
                     start_wall = max(time.monotonic(), next_start or 0.0)
                     start_stamp = stamp
@@ -128,7 +139,7 @@ def play_inputs(paths: list[str | Path], *, topic: str | None, remap: str | None
                 delay = due - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-                pub.publish(restamp(msgtype, bytes(raw), offset))
+                pubs[name].publish(restamp(types[name], bytes(raw), offset))
                 sent += 1
                 if k % 100 == 0:
                     print(f'played {k}' + (f'/{count}' if count is not None else ''),
@@ -140,7 +151,7 @@ def play_inputs(paths: list[str | Path], *, topic: str | None, remap: str | None
         print('interrupted', file=sys.stderr)
         return 130
     finally:
-        for _, _, count, source in sources:
+        for _, count, source in sources:
             if count is not None:
                 source.close()
         node.destroy_node()

@@ -19,16 +19,22 @@ import cv2
 import numpy as np
 
 from .core.calibration import CalibrationResult
-from .core.camera_info import CameraInfo, atomic_write_bytes, to_yaml
+from dataclasses import replace
+
+from .core.camera_info import CameraInfo, atomic_write_bytes, atomic_write_text, to_yaml
 from .core.pipeline import CalibrationSession, WindowResult
 from .core.quality import rejection_hints
+from .core.rig import (RigCalibration, angle_deg, camchain_yaml, epipolar_errors,
+                       stereo_rectification)
 from .core.views import Coverage, View
+from .errors import ArgumentError
 
 __all__ = ['calibration_summary', 'window_counts', 'window_verdict', 'coverage_note',
-           'session_hints',
-           'write_calibration_data', 'ARCHIVE_NAME']
+           'session_hints', 'rig_camera_infos', 'rig_pairs', 'rig_values', 'write_camchain',
+           'write_calibration_data', 'ARCHIVE_NAME', 'CAMCHAIN_NAME']
 
 ARCHIVE_NAME = 'calibrationdata.tar.gz'
+CAMCHAIN_NAME = 'camchain.yaml'
 
 
 def coverage_note(coverage: Coverage, result: CalibrationResult) -> str:
@@ -133,3 +139,61 @@ def write_calibration_data(path: str | Path, views: list[View], result: Calibrat
         _add(tar, 'report.png', render_report(views, result, cols=cols, title=title))
         _add(tar, 'summary.json', json.dumps(summary, indent=2).encode())
     return atomic_write_bytes(Path(path), buffer.getvalue(), keep_backup=False)
+
+
+# ----------------------------------------------------------------------------- rigs
+
+
+def rig_camera_infos(rig: RigCalibration, names: list[str]) -> list[CameraInfo]:
+    """Every camera's camera_info; the first two cameras, when they are a stereo pair
+    (one image size, one kind of lens), with R and P of the pair's rectification, as
+    camera_calibration's stereo mode writes them (a pair of different image sizes has
+    none); any other camera keeps the monocular ones."""
+    infos = [CameraInfo.from_camera(camera, name) for camera, name in zip(rig.cameras, names)]
+    first, second = rig.cameras[:2]
+    one_kind = (first.model == 'equidistant') == (second.model == 'equidistant')
+    if first.size == second.size and one_kind:
+        R1, R2, P1, P2 = stereo_rectification(first, second, *rig.relative(0, 1))
+        infos[:2] = [replace(infos[0], R=R1, P=P1), replace(infos[1], R=R2, P=P2)]
+    return infos
+
+
+def rig_pairs(rig: RigCalibration, names: list[str]) -> dict:
+    """The epipolar error after rectification of the first camera with each other one
+    (px; None where it is not defined: an equidistant lens beside a pinhole one)."""
+    pairs = {}
+    for k in range(1, len(rig.cameras)):
+        try:
+            errors = epipolar_errors(rig, 0, k)
+        except ArgumentError:
+            errors = np.empty(0)
+        pairs[f'{names[0]}-{names[k]}'] = {
+            'corners': int(errors.size),
+            'epipolar_median_px': float(np.median(errors)) if errors.size else None,
+            'epipolar_p95_px': float(np.percentile(errors, 95)) if errors.size else None}
+    return pairs
+
+
+def rig_values(rig: RigCalibration, k: int) -> dict:
+    """Camera ``k``'s place in the rig (JSON-ready): rotation and translation from the
+    first camera, baseline, clock offset, their standard deviations, the rig's RMS."""
+    R = rig.rotations[k]
+    return {'R_cn_c0': R.tolist(), 't_cn_c0_m': rig.translations[k].tolist(),
+            'rotation_deg': angle_deg(np.eye(3), R),
+            'std_rotation_deg': rig.std_rotation_deg[k].tolist(),
+            'std_translation_m': rig.std_translation_m[k].tolist(),
+            'baseline_m': float(np.linalg.norm(np.linalg.inv(rig.transform(k))[:3, 3])),
+            'time_offset_s': float(rig.clock_offsets_s[k]),
+            'std_time_offset_s': float(rig.std_time_offset_s[k]),
+            'rms_px': float(rig.rms_px[k])}
+
+
+def write_camchain(path: str | Path, rig: RigCalibration, topics: list[str]
+                   ) -> tuple[str | None, str | None]:
+    """Write Kalibr's camchain YAML atomically: (the path written, None), or (None, why
+    not: a lens Kalibr has no model for)."""
+    try:
+        text = camchain_yaml(rig, topics)
+    except ArgumentError as err:
+        return None, f'{Path(path).name} not written: {err}'
+    return str(atomic_write_text(path, text, keep_backup=False)), None

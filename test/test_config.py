@@ -12,7 +12,11 @@ from ibec3_ros.resources import config_path
 def test_every_parameter_has_a_default_and_a_description():
     doc = yaml.safe_load(config_path().read_text())
     params = doc['/**/ibec3']['ros__parameters']
-    assert set(params) == set(PARAMETERS)
+    # Empty string arrays are left out (ROS's YAML parser cannot type []): the rig's.
+    arrays = {name for name, spec in PARAMETERS.items() if spec.kind is tuple}
+    assert arrays == {'event_topics', 'camera_names', 'set_camera_info_services'}
+    assert set(params) == set(PARAMETERS) - arrays
+    assert all(load_defaults()[name] == () for name in arrays)
     assert all(p.description for p in PARAMETERS.values())
     assert Ibec3Config().as_dict() == load_defaults()
 
@@ -31,6 +35,21 @@ def test_readme_documents_every_parameter():
 def test_invalid_values_are_refused(change, match):
     with pytest.raises(ConfigError, match=match):
         Ibec3Config().updated(**change)
+
+
+def test_rig_parameters_are_lists_of_one_entry_per_camera():
+    rig = Ibec3Config(event_topics=['/left/events', '/right/events'],
+                      set_camera_info_services=['', '/right/set_camera_info'])
+    assert rig.event_topics == ('/left/events', '/right/events') and rig.camera_names == ()
+    for change, match in [(dict(event_topics=['/left/events']), 'two cameras'),
+                          (dict(event_topics=['/a', '/a']), 'of its own'),
+                          (dict(event_topics=['/a', '/b'], camera_names=['a']), 'one name per'),
+                          (dict(event_topics=['/a', '/b'], camera_names=['a', 'a']), 'different'),
+                          (dict(event_topics=['/a', '/b'], set_camera_info_services=['/s']),
+                           'one per'),
+                          (dict(event_topics='/a /b'), 'a list of strings')]:
+        with pytest.raises(ConfigError, match=match):
+            Ibec3Config(**change)
 
 
 def test_params_file_overrides_and_typos(tmp_path):

@@ -304,3 +304,33 @@ def test_calibrates_from_min_views_whatever_the_coverage_unless_strict(stream, t
     assert summary['views'] == len(feeders[False].session.last_views)
     # ~/save before any ~/calibrate calibrates first; the strict feeder cannot.
     assert not feeders[True].save(tmp_path / 'strict' / 'cam.yaml', 'cam').success
+
+
+def test_a_rigs_windows_wait_for_another_camera_and_the_shared_ones_are_bounded(monkeypatch):
+    """A window one camera accepted waits SHARE_HORIZON_S for another camera to accept
+    its instant; instants two cameras accepted are kept up to MAX_SHARED_INSTANTS."""
+    from ibec3_ros import live_rig
+    from ibec3_ros.core.pipeline import WindowResult
+    from ibec3_ros.core.quality import Verdict
+    monkeypatch.setattr(live_rig, 'MAX_SHARED_INSTANTS', 3)
+    rig = live_rig.LiveRig(Ibec3Config(), ['a', 'b', 'c'], ['/a', '/b', '/c'])
+    moving = object()    # any motion: only its presence matters here
+
+    def result(index, reason=None):
+        return WindowResult(index=index, t_ref_ns=index, n_events=1, motion=moving,
+                            reason=reason)
+    step_s = rig.config.window_s * (1 - rig.config.window_overlap)
+    horizon = int(live_rig.SHARE_HORIZON_S / step_s) + 1
+    rig.on_result(0, result(10))
+    rig.on_result(1, result(10))
+    rig.on_result(2, result(10))            # a third camera joins the shared instant
+    rig.on_result(1, result(11, Verdict.blurry))   # rejected: never kept
+    rig.on_result(1, result(12))
+    assert rig.shared_instants() == 1 and set(rig._shared[10]) == {0, 1, 2}
+    rig.on_result(0, result(12 + horizon + 1))      # camera 1's window 12 has waited too long
+    rig.on_result(0, result(12))
+    assert rig.shared_instants() == 1
+    for index in range(100, 104):
+        rig.on_result(1, result(index))
+        rig.on_result(0, result(index))
+    assert list(rig._shared) == [101, 102, 103] and rig.instants_forgotten == 2

@@ -1,14 +1,17 @@
-"""A rig through the command line: ``ibec3 simulate --rig`` and ``ibec3 calibrate --rig``."""
+"""A rig through the command line (``ibec3 simulate --rig``, ``ibec3 calibrate --rig``)
+and live: the rig's event streams pushed into a :class:`~ibec3_ros.live_rig.LiveRig`, and
+played into the node (``event_topics``) over DDS on loopback."""
 
 import json
 import subprocess
+import time
 
 import numpy as np
 import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from conftest import check_calibration_archive
+from conftest import PLAY_RATE, check_calibration_archive, helper, play
 from ibec3_ros.core.camera_info import read_camera_info
 from ibec3_ros.core.events import EventBatch
 from ibec3_ros.io.bag import iter_event_batches, open_bag, bag_topics, find_event_topic, \
@@ -132,3 +135,116 @@ def test_a_bag_of_several_streams_keeps_each_stream(tmp_path):
             assert {(b.width, b.height) for b in batches} == {(events.width, events.height)}
     finally:
         reader.close()
+
+
+EVENT_TOPICS = ['/cam0/events', '/cam1/events']
+
+
+def check_live_rig(paths, truth_of):
+    """The live rig's YAMLs: the pair's rectification (P of the second holds -fx' B), its
+    pose loosely (3 s of a DAVIS240 pair), camchain.yaml beside the first."""
+    infos = [read_camera_info(path) for path in paths]
+    assert [i.camera.size for i in infos] == [(240, 180), (240, 180)]
+    chain = yaml.safe_load((paths[0].parent / 'camchain.yaml').read_text())
+    assert [chain[f'cam{k}']['rostopic'] for k in range(2)] == EVENT_TOPICS
+    T = np.array(chain['cam1']['T_cn_cnm1'])
+    expected = truth_of('cam1')
+    R_true = np.array(expected['R_cn_c0']).reshape(3, 3)
+    assert np.degrees(Rotation.from_matrix(T[:3, :3] @ R_true.T).magnitude()) < 0.5
+    assert np.linalg.norm(T[:3, 3] - expected['t_cn_c0_m']) < 0.01
+    baseline = np.linalg.norm(T[:3, 3])
+    assert infos[1].P[0, 3] == pytest.approx(-infos[1].P[0, 0] * baseline, rel=0.01)
+    assert infos[0].P[0, 3] == 0
+
+
+def test_a_rig_calibrated_live_from_its_messages(rig_bag, tmp_path):
+    """Both event streams handed to a LiveRig message by message in the order they were
+    recorded, as two subscriptions would: the same windows, one grid, the rig."""
+    from ibec3_ros.config import Ibec3Config
+    from ibec3_ros.io.bag import iter_topics_messages
+    from ibec3_ros.live_rig import LiveRig
+    rig = LiveRig(Ibec3Config(), ['cam0', 'cam1'], EVENT_TOPICS)
+    reader = open_bag(rig_bag)
+    try:
+        feeders = [rig.start(k, find_event_topic(reader, t).msgtype)
+                   for k, t in enumerate(EVENT_TOPICS)]
+        for topic, _, raw in iter_topics_messages(reader, EVENT_TOPICS):
+            k = EVENT_TOPICS.index(topic)
+            feeders[k].push(bytes(raw))
+            for result, _ in feeders[k].step():
+                rig.on_result(k, result)
+    finally:
+        reader.close()
+    assert all(f.counters().windows_dropped == 0 for f in feeders)
+    # One grid: the windows of both cameras start at the same times.
+    cut = [f.driver.cutter for f in feeders]
+    assert cut[0].origin_ns == cut[1].origin_ns is not None
+    reports = rig.status()
+    assert len(reports) == 3 and reports[2].ready, reports[2]
+    assert int(dict(reports[2].values)['instants_shared']) == rig.shared_instants() >= 5
+    paths = [tmp_path / 'camera_info' / f'cam{k}.yaml' for k in range(2)]
+    outcome = rig.calibrate(paths)
+    assert outcome.success, outcome.message
+    assert 'cam1 from cam0: baseline' in outcome.message and 'camchain.yaml' in outcome.message
+    check_live_rig(paths, lambda name: truth(rig_bag, name))
+    saved = rig.save(paths)
+    assert saved.success, saved.message
+    for k in range(2):
+        check_calibration_archive(tmp_path / 'camera_info' / f'calibrationdata_cam{k}.tar.gz')
+    rig.reset()
+    assert rig.shared_instants() == 0
+
+
+def wait_until_processed(diagnostics, names, timeout_s=300.0):
+    """Wait until every camera's status says no window waits and no new one came."""
+    deadline = time.monotonic() + timeout_s
+    last = None
+    while time.monotonic() < deadline:
+        statuses = {}
+        for line in diagnostics.lines:
+            if line.startswith('STATUS '):
+                status = json.loads(line[len('STATUS '):])
+                statuses[status['hardware_id']] = status['values']
+        now = [(statuses.get(n, {}).get('windows_received'),
+                statuses.get(n, {}).get('windows_pending')) for n in names]
+        if all(r not in (None, '0') and p == '0' for r, p in now) and now == last:
+            return
+        last = now
+        time.sleep(2.0)
+    raise AssertionError(f'windows still waiting after {timeout_s} s: {last}')
+
+
+def test_a_rig_through_the_node(processes, rig_bag, tmp_path):
+    """``ros2 run ibec3_ros ibec3_node --ros-args -p event_topics:=[...]``, the bag's two
+    event topics played together, ~/calibrate: both YAMLs where camera_info_manager
+    looks, the second camera's result sent to its driver, /diagnostics per camera."""
+    ros_home = tmp_path / 'ros_home'
+    driver = processes(helper('set_camera_info_server.py', '/cam1/set_camera_info'))
+    driver.wait_for('^ready', 30)
+    node = processes([executable('ibec3_node'), '--ros-args', '-r', '__ns:=/rig',
+                      '-p', f'event_topics:=[{", ".join(EVENT_TOPICS)}]',
+                      '-p', "set_camera_info_services:=['', /cam1/set_camera_info]",
+                      # 3 s of waving: fewer views than a person would wait for;
+                      # every window processed, however late (what is checked here is
+                      # the rig, not how fast this machine is: the benchmarks are).
+                      '-p', 'min_views:=6', '-p', 'ready_views:=6',
+                      '-p', 'max_pending_windows:=1000'],
+                     env={'ROS_HOME': str(ros_home)})
+    node.wait_for('waiting for events', 30)
+    diagnostics = processes(helper('echo_status.py', '/diagnostics'))
+    player = processes(play(rig_bag, '--topic', EVENT_TOPICS[0], '--topic', EVENT_TOPICS[1]))
+    player.wait_for('^done', 3 / PLAY_RATE + 60)
+    wait_until_processed(diagnostics, ['cam0', 'cam1'])
+    calibrate = processes(helper('call_trigger.py', '/rig/ibec3/calibrate', 240))
+    answer = json.loads(calibrate.wait_for('^RESULT ', 270).string[len('RESULT '):])
+    assert answer['success'], answer['message'] + node.output[-3000:]
+    assert '/cam1/set_camera_info: accepted' in answer['message']
+    sent = json.loads(driver.wait_for('^CAMERA_INFO ', 10).string[len('CAMERA_INFO '):])
+    assert sent['width'] == 240
+    paths = [ros_home / 'camera_info' / f'cam{k}.yaml' for k in range(2)]
+    check_live_rig(paths, lambda name: truth(rig_bag, name))
+    statuses = {json.loads(line[len('STATUS '):])['name'] for line in diagnostics.lines
+                if line.startswith('STATUS ')}
+    assert {f'rig/ibec3: event camera calibration ({name})'
+            for name in ('cam0', 'cam1', 'rig')} <= statuses
+    assert 'Traceback' not in node.output

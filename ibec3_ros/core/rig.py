@@ -39,7 +39,7 @@ from ..errors import ArgumentError, CalibrationError
 from .camera import CameraModel
 
 __all__ = ['RigObservation', 'RigCalibration', 'calibrate_rig', 'stereo_rectification',
-           'epipolar_errors', 'rectified_rows', 'camchain_yaml', 'board_numberings']
+           'epipolar_errors', 'rectified_rows', 'camchain_yaml', 'board_numberings', 'angle_deg']
 
 # Relative rotations of one instant may differ from the consensus by this much and still
 # count as agreeing with it (a wrong numbering is off by about 180 degrees).
@@ -174,7 +174,8 @@ def _board_pose(camera: CameraModel, corners: np.ndarray, object_points: np.ndar
     return cv2.Rodrigues(rvec)[0], tvec.ravel()
 
 
-def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+def angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """The angle of the rotation from ``Ra`` to ``Rb`` (each (3, 3)), degrees."""
     cos = 0.5 * (np.trace(Ra.T @ Rb) - 1.0)
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
@@ -365,7 +366,7 @@ def _consistent_observations(cameras, observations, object_points, cols, rows):
         translations.append(t)
         for instant, per_numbering in per_instant.items():
             R0, _ = poses0[instant]
-            angles = [np.inf if pose is None else _angle_deg(pose[0] @ R0.T, R)
+            angles = [np.inf if pose is None else angle_deg(pose[0] @ R0.T, R)
                       for pose in per_numbering]
             best = int(np.argmin(angles))
             if angles[best] < CONSENSUS_DEG:

@@ -31,6 +31,7 @@ from .salvage import salvage_bag
 log = logging.getLogger(__name__)
 
 __all__ = ['TopicInfo', 'open_bag', 'bag_topics', 'find_event_topic', 'iter_raw_messages',
+           'iter_topics_messages',
            'iter_event_batches', 'summarize_topic', 'write_event_bag', 'TopicSummary',
            'IMAGE', 'iter_images', 'grey_image', 'topic_namespace']
 
@@ -142,18 +143,30 @@ def iter_raw_messages(reader: Reader, topic: str, *, start_ns: int | None = None
     BagError
         The bag is corrupt (after the messages already yielded).
     """
-    conns = [c for c in reader.connections if c.topic == topic]
+    for _, timestamp, raw in iter_topics_messages(reader, [topic], start_ns=start_ns,
+                                                  stop_ns=stop_ns, expected=expected):
+        yield timestamp, raw
+
+
+def iter_topics_messages(reader: Reader, topics: list[str], *, start_ns: int | None = None,
+                         stop_ns: int | None = None, expected: int | None = None
+                         ) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, receive time ns, CDR bytes) of several topics together, in bag order (as
+    ``ros2 bag play`` sends them); as :func:`iter_raw_messages`, ``expected`` the
+    number of messages of them all."""
+    conns = [c for c in reader.connections if c.topic in topics]
+    names = ', '.join(topics)
     count = 0
     try:
-        for _, timestamp, raw in reader.messages(connections=conns, start=start_ns,
-                                                 stop=stop_ns):
-            yield int(timestamp), raw
+        for conn, timestamp, raw in reader.messages(connections=conns, start=start_ns,
+                                                    stop=stop_ns):
+            yield conn.topic, int(timestamp), raw
             count += 1
     except Exception as err:  # noqa: BLE001 - whatever the parser hits in a corrupt file
-        raise BagError(f'the bag is corrupt after {count} messages of {topic}: '
+        raise BagError(f'the bag is corrupt after {count} messages of {names}: '
                        f'{_describe(err)}') from err
     if expected is not None and count < expected:
-        raise BagError(f'the bag is corrupt: {count} of the {expected} messages of {topic} '
+        raise BagError(f'the bag is corrupt: {count} of the {expected} messages of {names} '
                        'it declares could be read')
 
 
