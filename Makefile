@@ -17,7 +17,7 @@ demo: setup
 	$(PY) -m ibec3_ros.demo
 
 test: setup
-	$(PY) -m pytest -n 2 --dist loadfile test
+	$(PY) -m pytest -n 2 --dist loadfile --durations=15 test
 
 # make bench: every section; make bench accuracy flashing: those sections only (the
 # sections are benchmarks/run.py's: it names them when given an unknown one).

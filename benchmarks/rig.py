@@ -15,6 +15,12 @@ baseline), clock offset error (ms), the epipolar error after rectifying with the
 estimate (median over the corners both cameras saw: of the observed corners, and of the
 true corners at those instants), and each camera's mean ray error in the rig and alone.
 Rows are appended to ``.cache/bench/zoo/rig-<label>.jsonl``.
+
+``make bench rig_live``: the HKUST pair's bag played in real time into one ``ibec3_node``
+with ``event_topics`` and calibrated by ``~/calibrate``, beside ``ibec3 calibrate --rig``
+on the same bag (``ideal`` and ``indoor``, ``IBEC3_BENCH_SEEDS`` seeds): pose and ray
+errors, windows dropped, latency, and how long ``~/calibrate`` took to answer
+(``.cache/bench/zoo/rig-live-<label>.jsonl``).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from pathlib import Path
 import subprocess
 import sys
 import tempfile
+import time
 
 import numpy as np
 
@@ -250,3 +257,130 @@ def bench_rig() -> dict:
               f'{alone} |')
         out_table[f'{name}/{sensor}/{1e3 * offset:g}ms'] = group
     return out_table
+
+
+# ----------------------------------------------------------------------------- live
+
+
+def _pose_errors(rig, R, t) -> dict:
+    """Rotation (degrees) and translation (% of the baseline) errors of camera 1's pose."""
+    from scipy.spatial.transform import Rotation
+    truth = rig.others[0]
+    return {'rotation_err_deg': float(np.degrees(Rotation.from_matrix(
+                R @ truth.rotation.T).magnitude())),
+            'translation_err_pct': float(100 * np.linalg.norm(t - truth.translation)
+                                         / np.linalg.norm(truth.translation))}
+
+
+def evaluate_live(task) -> dict:
+    """One rig's bag (both event topics) played in real time into ``ibec3_node`` with
+    ``event_topics``, ``~/calibrate`` called once it is played; beside it the same bag
+    through ``ibec3 calibrate --rig``. Pose and ray errors, windows dropped, latency,
+    how long ``~/calibrate`` took to answer."""
+    from benchmarks.run import ROOT, _LiveRun
+    from ibec3_ros.core.camera import ray_error
+    from ibec3_ros.core.camera_info import read_camera_info
+    from ibec3_ros.io.bag import write_event_bag
+    from ibec3_ros.io.cdr import EVENT_PACKET
+    import yaml
+    name, sensor, seed = task
+    rig = rig_specs(sensor, seed)[name]
+    sims = cached_rig(rig)
+    topics = ['/left/events', '/right/events']
+    truth = [s.spec.camera for s in sims]
+    model = rig.first.camera.model
+    row = dict(rig=name, sensor=sensor, seed=seed,
+               rate_mev_s=[round(len(s.events) / SECONDS / 1e6, 2) for s in sims])
+    with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
+        bag = write_event_bag(Path(tmp) / 'rig', {t: s.events for t, s in zip(topics, sims)},
+                              msgtype=EVENT_PACKET, storage='mcap')
+        offline = _ibec3('calibrate', bag, '--rig', '--model', model, '-o', Path(tmp) / 'out')
+        run = _LiveRun(['-p', f'event_topics:=[{", ".join(topics)}]',
+                        '-p', 'camera_info_url:=file://${ROS_HOME}/${NAME}.yaml',
+                        '-p', f'distortion_model:={model}'])
+        home = Path(run.env['ROS_HOME'])
+        try:
+            subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag),
+                            '--topic', topics[0], '--topic', topics[1]], env=run.env,
+                           capture_output=True, text=True)
+            time.sleep(2.0)     # the last windows
+            start = time.monotonic()
+            call = subprocess.run([sys.executable, str(ROOT / 'test' / 'helpers' /
+                                                       'call_trigger.py'), '/ibec3/calibrate',
+                                   '300'], env=run.env, capture_output=True, text=True)
+            row['calibrate_s'] = time.monotonic() - start
+        finally:
+            statuses = run.statuses()
+            run.close()
+        last = {}
+        for status in statuses:
+            last[status['hardware_id']] = status['values']
+        for camera in ('left', 'right'):
+            values = last.get(camera, {})
+            row[camera] = {k: values.get(k) for k in ('windows_received', 'windows_dropped',
+                                                      'latency_ms_median', 'views_kept')}
+        answer = next((json.loads(ln[len('RESULT '):]) for ln in call.stdout.splitlines()
+                       if ln.startswith('RESULT ')), None)
+        if answer is None or not answer['success']:
+            row['live_error'] = answer['message'] if answer else call.stderr[-300:]
+        else:
+            T = np.array(yaml.safe_load((home / 'camchain.yaml').read_text())['cam1'][
+                'T_cn_cnm1'])
+            cams = [read_camera_info(home / f'{n}.yaml').camera for n in ('left', 'right')]
+            row['live'] = dict(_pose_errors(rig, T[:3, :3], T[:3, 3]),
+                               ray_px=[ray_error(c0, c).mean_px for c0, c in zip(truth, cams)])
+    if 'error' in offline:
+        row['offline_error'] = offline['error']
+    else:
+        cams = offline['cameras']
+        row['offline'] = dict(_pose_errors(rig, np.array(cams[1]['rig']['R_cn_c0']),
+                                           np.array(cams[1]['rig']['t_cn_c0_m'])),
+                              ray_px=[ray_error(c0, _camera(c, c0)).mean_px
+                                      for c0, c in zip(truth, cams)])
+    return row
+
+
+def bench_rig_live() -> dict:
+    """``make bench rig_live``: the HKUST pair live against offline (module doc)."""
+    seeds = _seeds()
+    name = next(iter(rig_specs('ideal', 1)))
+    print(f'\n== rig live: {name}, {seeds} seeds of {SECONDS:g} s played in real time into '
+          'one ibec3_node (event_topics) against ibec3 calibrate --rig ==', flush=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    rows = []
+    with (RESULTS / f'rig-live-{_label()}.jsonl').open('a') as out:
+        for sensor in ('ideal', 'indoor'):
+            for seed in range(1, seeds + 1):
+                row = evaluate_live((name, sensor, seed))
+                out.write(json.dumps(row) + '\n')
+                out.flush()
+                print('  ' + json.dumps(row), flush=True)
+                rows.append(row)
+    print('\nmedian / worst seed; targets: no window dropped, ~/calibrate within 30 s, the '
+          'live rig as the offline one')
+    print('| sensor | M events/s per camera | mode | rotation deg | translation % | ray px '
+          '(left, right) | windows dropped (left, right) | latency ms | ~/calibrate s |')
+    print('|---|---|---|---|---|---|---|---|---|')
+    for sensor in ('ideal', 'indoor'):
+        group = [r for r in rows if r['sensor'] == sensor]
+        rate = np.median([np.mean(r['rate_mev_s']) for r in group])
+        for mode in ('offline', 'live'):
+            done = [dict(r[mode], ray0=r[mode]['ray_px'][0], ray1=r[mode]['ray_px'][1])
+                    for r in group if mode in r]
+            failed = len(group) - len(done)
+            cells = (f'{_cell(done, "rotation_err_deg")} | '
+                     f'{_cell(done, "translation_err_pct", ".2f")} | '
+                     f'{_cell(done, "ray0")}, {_cell(done, "ray1")}') if done else \
+                'failed | | '
+            extra = ' | | |'
+            if mode == 'live':
+                dropped = ', '.join(str(int(np.median([int(r[c]['windows_dropped'] or 0)
+                                                       for r in group])))
+                                    for c in ('left', 'right'))
+                latency = np.median([float(r['left']['latency_ms_median'] or 'nan')
+                                     for r in group])
+                took = np.median([r['calibrate_s'] for r in group])
+                extra = f' | {dropped} | {latency:.0f} | {took:.1f} |'
+            print(f'| {sensor} | {rate:.2f} | {mode}{f" ({failed} failed)" if failed else ""} '
+                  f'| {cells}{extra}')
+    return {'rows': rows}

@@ -48,7 +48,7 @@ import time
 import cv2
 import numpy as np
 
-from benchmarks.rig import bench_rig
+from benchmarks.rig import bench_rig, bench_rig_live
 from benchmarks.zoo import bench_scenarios, bench_zoo
 from ibec3_ros.resources import executable
 
@@ -882,7 +882,8 @@ def bench_flashing() -> dict:
 SECTIONS = {'accuracy': bench_accuracy, 'zoo': bench_zoo, 'scenarios': bench_scenarios,
             'speed': bench_speed, 'decoders': bench_decoders,
             'offline': bench_offline, 'node': bench_node, 'live': bench_live,
-            'overload': bench_overload, 'flashing': bench_flashing, 'rig': bench_rig}
+            'overload': bench_overload, 'flashing': bench_flashing, 'rig': bench_rig,
+            'rig_live': bench_rig_live}
 
 
 def main(argv: list[str] | None = None) -> int:

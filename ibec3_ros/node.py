@@ -131,6 +131,9 @@ class Ibec3Node(Node):
                                     name, f'~/{name}/', service)
                             for k, (topic, name, service) in
                             enumerate(zip(cfg.event_topics, names, services))]
+            if len({c.output for c in self.cameras}) < len(self.cameras):
+                raise ConfigError(f'camera_info_url {cfg.camera_info_url!r} is one file for '
+                                  'every camera of the rig: put ${NAME} in it')
             self.rig: LiveRig | None = LiveRig(
                 cfg, names, [self.resolve_topic_name(t) for t in cfg.event_topics],
                 ros_clock=ros_clock)

@@ -40,9 +40,13 @@ def test_node_reports_status_and_exits_cleanly(processes, sig):
     ('camera_name:=my-cam', 'camera_name'),         # camera_info_manager's rule
     ('camera_info_url:=http://x/c.yaml', 'camera_info_url'),
     ('camera_info_url:=file://relative.yaml', 'absolute'),
-    ('sensor_width:=346', 'sensor_width')])         # one of the pair alone
+    ('sensor_width:=346', 'sensor_width'),          # one of the pair alone
+    ('event_topics:=[/left/events]', 'event_topics'),             # a rig of one
+    (('event_topics:=[/l/events, /r/events]', 'camera_info_url:=file:///tmp/c.yaml'),
+     '${NAME}')])                                   # one file for both cameras
 def test_invalid_parameter_is_one_clear_line_and_exit_code_2(processes, param, named):
-    node = processes(NODE + ['--ros-args', '-p', param])
+    params = param if isinstance(param, tuple) else (param,)
+    node = processes(NODE + ['--ros-args', *[a for p in params for a in ('-p', p)]])
     code = node.wait(30)
     assert code == 2, node.output
     assert named in node.output
