@@ -361,7 +361,8 @@ def _calibrate_rig(args) -> int:
     from .offline_rig import calibrate_rig_run, process_rig
     from .report import write_report
     from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, calibration_summary, rig_camera_infos,
-                          rig_pairs, rig_values, write_calibration_data, write_camchain)
+                          rig_pairs, rig_values, stereo_pair, write_calibration_data,
+                          write_camchain)
 
     if args.verdicts:
         raise ArgumentError("-v prints one camera's windows: calibrate a rig's camera alone "
@@ -411,7 +412,13 @@ def _calibrate_rig(args) -> int:
         cameras.append(summary)
     camchain, camchain_note = write_camchain(out_dir / CAMCHAIN_NAME, rig,
                                              [item.topic or str(item.path) for item in inputs])
-    summary = {'cameras': cameras, 'pairs': rig_pairs(rig, run.names),
+    pairs = rig_pairs(rig, run.names)
+    if args.report and stereo_pair(rig):
+        name = f'{run.names[0]}-{run.names[1]}'
+        pairs[name]['rectified'] = str(_rectified_report(
+            args.report.with_name(f'{args.report.stem}_{name}_rectified.png'), run, infos,
+            pairs[name]))
+    summary = {'cameras': cameras, 'pairs': pairs,
                'instants': len(rig.instants), 'instants_shared': len(run.shared_instants),
                'instants_dropped': len(rig.instants_dropped), 'unrefined': run.unrefined,
                'time_offsets_estimated': config.estimate_time_offset,
@@ -421,6 +428,26 @@ def _calibrate_rig(args) -> int:
     else:
         _print_rig(summary)
     return 0
+
+
+def _rectified_report(path: Path, run, infos, pair: dict, most: int = 4) -> Path:
+    """The first pair's IWEs at up to ``most`` of the instants the rig was fitted from,
+    rectified by their camera_info's R and P, side by side (report.write_rectified_pairs)."""
+    import numpy as np
+
+    from .report import write_rectified_pairs
+    rig = run.rig
+    by_index = [{r.index: r for r in results} for results in run.accepted[:2]]
+    corners = {(o.camera, o.instant): o.corners for o in rig.observations if o.camera < 2}
+    shared = [i for i in rig.instants if all(i in b and b[i].iwe is not None for b in by_index)]
+    picked = [shared[int(k)] for k in np.linspace(0, len(shared) - 1, min(most, len(shared)))]
+    pairs = [(by_index[0][i].iwe, by_index[1][i].iwe, corners.get((0, i)), corners.get((1, i)))
+             for i in picked]
+    title = (f'{run.names[0]} | {run.names[1]} rectified (R, P of their camera_info): '
+             f'epipolar error median {pair["epipolar_median_px"]:.3f} px, p95 '
+             f'{pair["epipolar_p95_px"]:.3f} px over {pair["corners"]} corners')
+    return write_rectified_pairs(path, pairs, rig.cameras[:2],
+                                 (infos[0].R, infos[1].R, infos[0].P, infos[1].P), title=title)
 
 
 def _print_rig(summary: dict) -> None:

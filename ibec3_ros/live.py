@@ -67,6 +67,7 @@ class FeederCounters:
     messages_dropped: int = 0
     events_dropped: int = 0
     windows_received: int = 0
+    windows_skipped: int = 0
     windows_dropped: int = 0
     worker_errors: int = 0
     sensor_changes: int = 0
@@ -141,6 +142,10 @@ class LiveFeeder:
         The window grid's origin (ns) for a stream whose first event is at the time
         given (ns): the cameras of a rig share one, so that a window index is one
         instant in every camera (:mod:`ibec3_ros.live_rig`). Default: the first event.
+    keep_window : callable, optional
+        Whether to process the window of an index; the others are counted
+        (``windows_skipped``) and let go at once. A rig's cameras skip the same
+        instants (:mod:`ibec3_ros.live_rig`) rather than each dropping its own.
 
     Thread safety: :meth:`push` may be called from any thread while workers run;
     one worker at a time decodes (decoder and window cutter are sequential), any number
@@ -150,9 +155,11 @@ class LiveFeeder:
     def __init__(self, config: Ibec3Config, msgtype: str, *,
                  clock: Callable[[], float] = time.monotonic,
                  ros_clock: Callable[[], int] = time.time_ns,
-                 grid_origin: Callable[[int], int] | None = None) -> None:
+                 grid_origin: Callable[[int], int] | None = None,
+                 keep_window: Callable[[int], bool] | None = None) -> None:
         self.config = config
         self.grid_origin = grid_origin
+        self.keep_window = keep_window
         self.msgtype = msgtype
         self.clock = clock
         self.ros_clock = ros_clock
@@ -248,8 +255,12 @@ class LiveFeeder:
                 dropped = driver.cutter.drop_before(last - int(cfg.buffer_max_s * 1e9))
                 with self._lock:
                     self._counters.events_dropped += dropped
+        received = len(windows)
+        if self.keep_window is not None:
+            windows = [w for w in windows if self.keep_window(w.index)]
         with self._lock:
-            self._counters.windows_received += len(windows)
+            self._counters.windows_received += received
+            self._counters.windows_skipped += received - len(windows)
             self._pending.extend(_Pending(w, arrived) for w in windows)
             self._pending_events += sum(len(w.events) for w in windows)
             while len(self._pending) > cfg.max_pending_windows or (
@@ -344,6 +355,12 @@ class LiveFeeder:
         """A consistent copy of the counters."""
         with self._lock:
             return FeederCounters(**asdict(self._counters))
+
+    @property
+    def process_ms_median(self) -> float | None:
+        """Median time to process one window lately, ms (None before the first)."""
+        process = list(self._process_ms)
+        return float(np.median(process)) if process else None
 
     @property
     def pending_windows(self) -> int:
@@ -464,11 +481,11 @@ class LiveFeeder:
                    for reason, n in sorted(dec.dropped_events.items()) if n]
         values += [('time_resets', str(self.driver.cutter.time_resets)),
                    ('time_jumps', str(self.driver.cutter.time_jumps))]
-        latencies, process = list(self._latencies_ms), list(self._process_ms)
+        latencies, process = list(self._latencies_ms), self.process_ms_median
         if latencies:
             values.append(('latency_ms_median', f'{np.median(latencies):.0f}'))
-        if process:
-            values.append(('process_ms_median', f'{np.median(process):.1f}'))
+        if process is not None:
+            values.append(('process_ms_median', f'{process:.1f}'))
         return values
 
 

@@ -6,7 +6,10 @@ feeders share the window grid's origin (the first event any camera sent, less
 :data:`GRID_LEAD_S`), so that on one clock a window index is one instant in every
 camera. Each camera's accepted windows are kept (light: corners, velocity and the events
 near the corners) as long as another camera may still accept the same instant; those
-that two cameras accepted are kept up to :data:`MAX_SHARED_INSTANTS`. ``~/calibrate``
+that two cameras accepted are kept up to :data:`MAX_SHARED_INSTANTS`. Where the
+cameras cannot process every window, they process the same ones: every
+``decimation``-th instant, raised while a camera's queue is full (each camera dropping
+windows of its own would leave few instants two cameras saw). ``~/calibrate``
 calibrates every camera from its views, then the rig from the shared instants, as
 ``ibec3 calibrate --rig`` does (:func:`~ibec3_ros.offline_rig.fit_rig`).
 """
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, replace
+import math
 from pathlib import Path
 import threading
 import time
@@ -45,6 +49,11 @@ MAX_SHARED_INSTANTS = 400
 # corners re-located with each new calibration (tens of ms per camera), and the rig's
 # six parameters per camera are settled long before.
 RIG_INSTANTS = 60
+# The instants processed are every decimation-th: raised while a camera's queue is
+# full, lowered while the slowest camera's time per window, times this margin, would
+# fit in the time it has for one.
+DECIMATION_MARGIN = 1.3
+MAX_DECIMATION = 50
 
 
 @dataclass(frozen=True)
@@ -96,13 +105,14 @@ class LiveRig:
         self._waiting: list[OrderedDict[int, WindowResult]] = [OrderedDict() for _ in names]
         self._shared: OrderedDict[int, dict[int, WindowResult]] = OrderedDict()
         self.instants_forgotten = 0
+        self.decimation = 1
 
     # ------------------------------------------------------------------ input
 
     def start(self, k: int, msgtype: str) -> LiveFeeder:
         """Camera ``k``'s feeder, for its message type."""
         feeder = LiveFeeder(self.config, msgtype, clock=self.clock, ros_clock=self.ros_clock,
-                            grid_origin=self._grid_origin)
+                            grid_origin=self._grid_origin, keep_window=self._keep_window)
         self.feeders[k] = feeder
         return feeder
 
@@ -112,8 +122,27 @@ class LiveRig:
                 self._origin_ns = first_event_ns - int(GRID_LEAD_S * 1e9)
             return self._origin_ns
 
+    def _keep_window(self, index: int) -> bool:
+        return index % self.decimation == 0
+
+    def _update_decimation(self) -> None:
+        """One more instant skipped while a camera's queue of windows is full (it is about
+        to drop windows of its own); one fewer once every queue is empty and the slowest
+        camera's time per window says the cameras would keep up."""
+        cfg = self.config
+        feeders = [f for f in self.feeders if f is not None]
+        if any(f.pending_windows >= cfg.max_pending_windows for f in feeders):
+            self.decimation = min(self.decimation + 1, MAX_DECIMATION)
+            return
+        step_ms = 1e3 * cfg.window_s * (1.0 - cfg.window_overlap) * cfg.worker_threads
+        times = [t for t in (f.process_ms_median for f in feeders) if t is not None]
+        fits = math.ceil(DECIMATION_MARGIN * max(times) / step_ms) if times else 1
+        if self.decimation > max(1, fits) and all(f.pending_windows == 0 for f in feeders):
+            self.decimation -= 1
+
     def on_result(self, k: int, result: WindowResult) -> None:
         """Keep camera ``k``'s window result if it can be part of a shared instant."""
+        self._update_decimation()
         if not (result.accepted and result.target == 'moving' and result.motion is not None):
             return
         kept = replace(_light(result), iwe=None)
@@ -262,6 +291,7 @@ class LiveRig:
             message = (f'collecting: {shared} instants seen by {self.names[0]} and another '
                        'camera' + (f'; {", ".join(lacking)} not ready' if lacking else ''))
         values = [('cameras', ' '.join(self.names)), ('instants_shared', str(shared)),
+                  ('instants_processed', f'every {self.decimation}'),
                   ('instants_forgotten', str(self.instants_forgotten)),
                   ('calibration_ready', str(ready).lower())]
         level = WARN if any(r is not None and r.level != OK for r in reports) else OK

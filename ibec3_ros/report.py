@@ -4,6 +4,10 @@ Four panels: every corner used, coloured by view, over the image frame and its s
 (covered by the views, extrapolated, where the model folds);
 reprojection residuals as magnified arrows; the RMS of each view (dropped outliers
 marked); one IWE before and after undistortion with the estimated model.
+
+For a stereo pair, :func:`write_rectified_pairs`: IWEs of both cameras at shared
+instants, rectified as the camera_info files say (``R``, ``P``), side by side on common
+rows, with the corners and the epipolar error.
 """
 
 from __future__ import annotations
@@ -18,7 +22,8 @@ from .core.calibration import CalibrationResult
 from .core.camera_info import atomic_write_bytes, projection_matrix
 from .core.views import View
 
-__all__ = ['write_report', 'render_report', 'undistort_image', 'undistort_points']
+__all__ = ['write_report', 'render_report', 'undistort_image', 'undistort_points',
+           'rectify_image', 'rectify_points', 'render_rectified_pairs', 'write_rectified_pairs']
 
 
 def undistort_points(points: np.ndarray, result: CalibrationResult) -> np.ndarray:
@@ -175,3 +180,76 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
     buffer = io.BytesIO()
     fig.savefig(buffer, format='png', dpi=100)
     return buffer.getvalue()
+
+
+# ----------------------------------------------------------------------------- stereo
+
+
+def rectify_image(image: np.ndarray, camera, R: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """An image of ``camera`` in its rectified frame (``R`` (3, 3), ``P`` (3, 4): as its
+    camera_info holds them), the same size."""
+    size = (camera.width, camera.height)
+    if camera.model == 'equidistant':
+        maps = cv2.fisheye.initUndistortRectifyMap(camera.K, camera.D.reshape(4, 1), R,
+                                                   P[:, :3], size, cv2.CV_32FC1)
+    else:
+        maps = cv2.initUndistortRectifyMap(camera.K, camera.D, R, P[:, :3], size,
+                                           cv2.CV_32FC1)
+    return cv2.remap(image, *maps, cv2.INTER_LINEAR)
+
+
+def rectify_points(points: np.ndarray, camera, R: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Sensor points (N, 2) in the rectified image (:func:`rectify_image`), (N, 2)."""
+    xn, yn = camera.undistort_normalized(points[:, 0], points[:, 1])
+    rays = np.stack([xn, yn, np.ones_like(xn)], 1) @ np.asarray(R).T
+    uvw = rays @ np.asarray(P)[:, :3].T
+    return uvw[:, :2] / uvw[:, 2:]
+
+
+def render_rectified_pairs(pairs: list, cameras: list, rectification: tuple, *,
+                           title: str = '', line_step_px: int = 20) -> np.ndarray:
+    """A BGR image: per instant, both cameras' IWEs rectified side by side (``pairs``:
+    (iwe_a, iwe_b, corners_a, corners_b), IWEs (H, W) float, corners (N, 2) sensor
+    pixels or None), lines on common rows every ``line_step_px``, each camera's corners
+    as dots; ``rectification`` (R1, R2, P1, P2), ``title`` above."""
+    from .core.iwe import normalize_to_uint8
+    R1, R2, P1, P2 = rectification
+    rows = []
+    for iwe_a, iwe_b, corners_a, corners_b in pairs:
+        halves = []
+        for iwe, corners, camera, R, P, colour in ((iwe_a, corners_a, cameras[0], R1, P1,
+                                                    (0, 0, 255)),
+                                                   (iwe_b, corners_b, cameras[1], R2, P2,
+                                                    (255, 128, 0))):
+            image = cv2.cvtColor(rectify_image(normalize_to_uint8(iwe), camera, R, P),
+                                 cv2.COLOR_GRAY2BGR)
+            for y in range(line_step_px // 2, image.shape[0], line_step_px):
+                cv2.line(image, (0, y), (image.shape[1] - 1, y), (0, 160, 0), 1)
+            if corners is not None:
+                for u, v in rectify_points(np.asarray(corners, float), camera, R, P):
+                    if np.isfinite(u) and np.isfinite(v):
+                        cv2.circle(image, (int(round(u)), int(round(v))), 2, colour, -1)
+            halves.append(image)
+        height = max(h.shape[0] for h in halves)
+        halves = [cv2.copyMakeBorder(h, 0, height - h.shape[0], 0, 0, cv2.BORDER_CONSTANT)
+                  for h in halves]
+        rows.append(np.hstack(halves))
+    width = max(r.shape[1] for r in rows)
+    body = np.vstack([cv2.copyMakeBorder(r, 0, 4, 0, width - r.shape[1], cv2.BORDER_CONSTANT)
+                      for r in rows])
+    lines = textwrap.wrap(title, max(20, width // 8)) if title else []
+    header = np.full((6 + 18 * len(lines), width, 3), 255, np.uint8)
+    for k, line in enumerate(lines):
+        cv2.putText(header, line, (4, 17 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    (0, 0, 0), 1, cv2.LINE_AA)
+    return np.vstack([header, body])
+
+
+def write_rectified_pairs(path: str | Path, pairs: list, cameras: list, rectification: tuple,
+                          *, title: str = '') -> Path:
+    """Write :func:`render_rectified_pairs` as a PNG, atomically; return its path."""
+    ok, png = cv2.imencode('.png', render_rectified_pairs(pairs, cameras, rectification,
+                                                          title=title))
+    if not ok:
+        raise ValueError('the rectified pairs could not be encoded as PNG')
+    return atomic_write_bytes(Path(path), png.tobytes())

@@ -30,8 +30,8 @@ from .core.views import Coverage, View
 from .errors import ArgumentError
 
 __all__ = ['calibration_summary', 'window_counts', 'window_verdict', 'coverage_note',
-           'session_hints', 'rig_camera_infos', 'rig_pairs', 'rig_values', 'write_camchain',
-           'write_calibration_data', 'ARCHIVE_NAME', 'CAMCHAIN_NAME']
+           'session_hints', 'stereo_pair', 'rig_camera_infos', 'rig_pairs', 'rig_values',
+           'write_camchain', 'write_calibration_data', 'ARCHIVE_NAME', 'CAMCHAIN_NAME']
 
 ARCHIVE_NAME = 'calibrationdata.tar.gz'
 CAMCHAIN_NAME = 'camchain.yaml'
@@ -144,16 +144,22 @@ def write_calibration_data(path: str | Path, views: list[View], result: Calibrat
 # ----------------------------------------------------------------------------- rigs
 
 
+def stereo_pair(rig: RigCalibration) -> bool:
+    """Whether the rig's first two cameras are a stereo pair: one image size, one kind
+    of lens (what camera_calibration's stereo mode rectifies)."""
+    first, second = rig.cameras[:2]
+    return first.size == second.size and (
+        (first.model == 'equidistant') == (second.model == 'equidistant'))
+
+
 def rig_camera_infos(rig: RigCalibration, names: list[str]) -> list[CameraInfo]:
     """Every camera's camera_info; the first two cameras, when they are a stereo pair
     (one image size, one kind of lens), with R and P of the pair's rectification, as
     camera_calibration's stereo mode writes them (a pair of different image sizes has
     none); any other camera keeps the monocular ones."""
     infos = [CameraInfo.from_camera(camera, name) for camera, name in zip(rig.cameras, names)]
-    first, second = rig.cameras[:2]
-    one_kind = (first.model == 'equidistant') == (second.model == 'equidistant')
-    if first.size == second.size and one_kind:
-        R1, R2, P1, P2 = stereo_rectification(first, second, *rig.relative(0, 1))
+    if stereo_pair(rig):
+        R1, R2, P1, P2 = stereo_rectification(*rig.cameras[:2], *rig.relative(0, 1))
         infos[:2] = [replace(infos[0], R=R1, P=P1), replace(infos[1], R=R2, P=P2)]
     return infos
 

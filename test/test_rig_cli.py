@@ -6,6 +6,7 @@ import json
 import subprocess
 import time
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -69,6 +70,10 @@ def test_a_simulated_rig_calibrates_with_its_extrinsics_and_clock_offsets(rig_ba
         assert max(camera['rig']['std_rotation_deg']) > 0
     for pair in summary['pairs'].values():
         assert pair['corners'] > 100 and pair['epipolar_median_px'] < 0.4
+    # The pair's IWEs rectified side by side (one row of two 240x180 images per instant).
+    rectified = cv2.imread(summary['pairs']['cam0-cam1']['rectified'])
+    assert rectified.shape[1] == 480 and rectified.shape[0] > 180
+    assert 'rectified' not in summary['pairs']['cam0-frame0']   # not a stereo pair
     # The first two cameras are a stereo pair: R and P of its rectification in their
     # YAMLs as camera_calibration's stereo mode writes them (P of the second holds
     # -fx' B); the frame camera keeps monocular ones; camchain.yaml has every camera
