@@ -8,8 +8,8 @@ camera. Each camera's accepted windows are kept (light: corners, velocity and th
 near the corners) as long as another camera may still accept the same instant; those
 that two cameras accepted are kept up to :data:`MAX_SHARED_INSTANTS`. Where the
 cameras cannot process every window, they process the same ones: every
-``decimation``-th instant, raised while a camera's queue is full (each camera dropping
-windows of its own would leave few instants two cameras saw). ``~/calibrate``
+``decimation``-th instant, raised whenever a camera has dropped windows (each camera
+dropping windows of its own would leave few instants two cameras saw). ``~/calibrate``
 calibrates every camera from its views, then the rig from the shared instants, as
 ``ibec3 calibrate --rig`` does (:func:`~ibec3_ros.offline_rig.fit_rig`).
 """
@@ -49,8 +49,8 @@ MAX_SHARED_INSTANTS = 400
 # corners re-located with each new calibration (tens of ms per camera), and the rig's
 # six parameters per camera are settled long before.
 RIG_INSTANTS = 60
-# The instants processed are every decimation-th: raised while a camera's queue is
-# full, lowered while the slowest camera's time per window, times this margin, would
+# The instants processed are every decimation-th: raised whenever a camera has dropped
+# windows, lowered while the slowest camera's time per window, times this margin, would
 # fit in the time it has for one.
 DECIMATION_MARGIN = 1.3
 MAX_DECIMATION = 50
@@ -106,6 +106,7 @@ class LiveRig:
         self._shared: OrderedDict[int, dict[int, WindowResult]] = OrderedDict()
         self.instants_forgotten = 0
         self.decimation = 1
+        self._dropped_seen: list[int] = []
 
     # ------------------------------------------------------------------ input
 
@@ -126,12 +127,15 @@ class LiveRig:
         return index % self.decimation == 0
 
     def _update_decimation(self) -> None:
-        """One more instant skipped while a camera's queue of windows is full (it is about
-        to drop windows of its own); one fewer once every queue is empty and the slowest
+        """One more instant skipped each time a camera has dropped windows since the last
+        look (its queue overflowed); one fewer once every queue is empty and the slowest
         camera's time per window says the cameras would keep up."""
         cfg = self.config
         feeders = [f for f in self.feeders if f is not None]
-        if any(f.pending_windows >= cfg.max_pending_windows for f in feeders):
+        dropped = [f.counters().windows_dropped for f in feeders]
+        grew = any(now > before for now, before in zip(dropped, self._dropped_seen))
+        self._dropped_seen = dropped
+        if grew:
             self.decimation = min(self.decimation + 1, MAX_DECIMATION)
             return
         step_ms = 1e3 * cfg.window_s * (1.0 - cfg.window_overlap) * cfg.worker_threads

@@ -337,20 +337,30 @@ def test_a_rigs_windows_wait_for_another_camera_and_the_shared_ones_are_bounded(
 
 
 def test_a_rigs_cameras_skip_the_same_instants_when_they_cannot_keep_up():
-    """A full queue of windows in any camera: one more instant skipped by all of them;
-    empty queues and a time per window that fits: one fewer, down to what fits."""
+    """A camera that dropped windows since the last look: one more instant skipped by
+    all of them; empty queues and a time per window that fits: one fewer, down to what
+    fits."""
     from types import SimpleNamespace
     from ibec3_ros import live_rig
+    from ibec3_ros.live import FeederCounters
     rig = live_rig.LiveRig(Ibec3Config(), ['a', 'b'], ['/a', '/b'])
     step_ms = 1e3 * rig.config.window_s * (1 - rig.config.window_overlap)
-    slow = SimpleNamespace(pending_windows=rig.config.max_pending_windows,
-                           process_ms_median=2.5 * step_ms)
-    fast = SimpleNamespace(pending_windows=0, process_ms_median=0.5 * step_ms)
+
+    def feeder(process_ms):
+        counts = FeederCounters()
+        return SimpleNamespace(pending_windows=0, process_ms_median=process_ms,
+                               counts=counts, counters=lambda: FeederCounters(**vars(counts)))
+    slow, fast = feeder(2.5 * step_ms), feeder(0.5 * step_ms)
     rig.feeders = [slow, fast]
+    rig._update_decimation()                # the first look: nothing dropped before it
     for _ in range(5):
+        slow.counts.windows_dropped += 2
         rig._update_decimation()
     assert rig.decimation == 6
     assert [i for i in range(13) if rig._keep_window(i)] == [0, 6, 12]
+    slow.pending_windows = 1                # a window waiting: not lowered yet
+    rig._update_decimation()
+    assert rig.decimation == 6
     slow.pending_windows = 0
     for _ in range(10):
         rig._update_decimation()
