@@ -283,14 +283,14 @@ def evaluate_live(task) -> dict:
     from ibec3_ros.io.bag import write_event_bag
     from ibec3_ros.io.cdr import EVENT_PACKET
     import yaml
-    name, sensor, seed = task
+    name, sensor, seed, rate = task
     rig = rig_specs(sensor, seed)[name]
     sims = cached_rig(rig)
     topics = ['/left/events', '/right/events']
     truth = [s.spec.camera for s in sims]
     model = rig.first.camera.model
-    row = dict(rig=name, sensor=sensor, seed=seed,
-               rate_mev_s=[round(len(s.events) / SECONDS / 1e6, 2) for s in sims])
+    row = dict(rig=name, sensor=sensor, seed=seed, play_rate=rate,
+               rate_mev_s=[round(rate * len(s.events) / SECONDS / 1e6, 2) for s in sims])
     with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
         bag = write_event_bag(Path(tmp) / 'rig', {t: s.events for t, s in zip(topics, sims)},
                               msgtype=EVENT_PACKET, storage='mcap')
@@ -301,8 +301,8 @@ def evaluate_live(task) -> dict:
         home = Path(run.env['ROS_HOME'])
         try:
             subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag),
-                            '--topic', topics[0], '--topic', topics[1]], env=run.env,
-                           capture_output=True, text=True)
+                            '--topic', topics[0], '--topic', topics[1], '--rate', str(rate)],
+                           env=run.env, capture_output=True, text=True)
             time.sleep(2.0)     # the last windows
             start = time.monotonic()
             call = subprocess.run([sys.executable, str(ROOT / 'test' / 'helpers' /
@@ -341,29 +341,31 @@ def evaluate_live(task) -> dict:
 
 
 def bench_rig_live() -> dict:
-    """``make bench rig_live``: the HKUST pair live against offline (module doc)."""
+    """``make bench rig_live``: the HKUST pair live against offline (module doc); also
+    played at half speed (half the event rate: where this machine's ceiling is)."""
     seeds = _seeds()
     name = next(iter(rig_specs('ideal', 1)))
-    print(f'\n== rig live: {name}, {seeds} seeds of {SECONDS:g} s played in real time into '
-          'one ibec3_node (event_topics) against ibec3 calibrate --rig ==', flush=True)
+    print(f'\n== rig live: {name}, {seeds} seeds of {SECONDS:g} s played into one ibec3_node '
+          '(event_topics) against ibec3 calibrate --rig ==', flush=True)
     RESULTS.mkdir(parents=True, exist_ok=True)
+    runs = [('ideal', 1.0), ('indoor', 1.0), ('ideal', 0.5)]
     rows = []
     with (RESULTS / f'rig-live-{_label()}.jsonl').open('a') as out:
-        for sensor in ('ideal', 'indoor'):
+        for sensor, rate in runs:
             for seed in range(1, seeds + 1):
-                row = evaluate_live((name, sensor, seed))
+                row = evaluate_live((name, sensor, seed, rate))
                 out.write(json.dumps(row) + '\n')
                 out.flush()
                 print('  ' + json.dumps(row), flush=True)
                 rows.append(row)
     print('\nmedian / worst seed; targets: no window dropped, ~/calibrate within 30 s, the '
           'live rig as the offline one')
-    print('| sensor | M events/s per camera | mode | rotation deg | translation % | ray px '
-          '(left, right) | windows dropped (left, right) | latency ms | ~/calibrate s |')
-    print('|---|---|---|---|---|---|---|---|---|')
-    for sensor in ('ideal', 'indoor'):
-        group = [r for r in rows if r['sensor'] == sensor]
-        rate = np.median([np.mean(r['rate_mev_s']) for r in group])
+    print('| sensor | played at | M events/s per camera | mode | rotation deg | translation % '
+          '| ray px (left, right) | windows dropped (left, right) | latency ms | ~/calibrate s |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
+    for sensor, rate in runs:
+        group = [r for r in rows if (r['sensor'], r['play_rate']) == (sensor, rate)]
+        events = np.median([np.mean(r['rate_mev_s']) for r in group])
         for mode in ('offline', 'live'):
             done = [dict(r[mode], ray0=r[mode]['ray_px'][0], ray1=r[mode]['ray_px'][1])
                     for r in group if mode in r]
@@ -372,7 +374,7 @@ def bench_rig_live() -> dict:
                      f'{_cell(done, "translation_err_pct", ".2f")} | '
                      f'{_cell(done, "ray0")}, {_cell(done, "ray1")}') if done else \
                 'failed | | '
-            extra = ' | | |'
+            extra = ' | | | |'
             if mode == 'live':
                 dropped = ', '.join(str(int(np.median([int(r[c]['windows_dropped'] or 0)
                                                        for r in group])))
@@ -381,6 +383,6 @@ def bench_rig_live() -> dict:
                                      for r in group])
                 took = np.median([r['calibrate_s'] for r in group])
                 extra = f' | {dropped} | {latency:.0f} | {took:.1f} |'
-            print(f'| {sensor} | {rate:.2f} | {mode}{f" ({failed} failed)" if failed else ""} '
-                  f'| {cells}{extra}')
+            print(f'| {sensor} | {rate:g}x | {events:.2f} | {mode}'
+                  f'{f" ({failed} failed)" if failed else ""} | {cells}{extra}')
     return {'rows': rows}
