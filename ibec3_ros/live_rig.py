@@ -146,7 +146,8 @@ class LiveRig:
 
     def on_result(self, k: int, result: WindowResult) -> None:
         """Keep camera ``k``'s window result if it can be part of a shared instant."""
-        self._update_decimation()
+        with self._lock:        # every camera's worker calls this
+            self._update_decimation()
         if not (result.accepted and result.target == 'moving' and result.motion is not None):
             return
         kept = replace(_light(result), iwe=None)
