@@ -58,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seconds', type=float, default=14.0, help='length of the recording')
     parser.add_argument('--preset', default='davis346_paper')
     parser.add_argument('--seed', type=int, default=1)
+    parser.add_argument('--rate', type=float, default=1.0,
+                        help='replay speed (1: real time, as a camera sends)')
     parser.add_argument('--cache', type=Path, default=ROOT / '.cache' / 'demo')
     parser.add_argument('--output', type=Path, default=ROOT / 'demo_output')
     args = parser.parse_args(argv)
@@ -130,8 +132,10 @@ def main(argv: list[str] | None = None) -> int:
         if not status:
             print('the node did not start:\n' + '\n'.join(node_lines[-30:]), file=sys.stderr)
             return 1
-        print('[3/4] playing the recording into the node in real time', flush=True)
-        player = subprocess.Popen([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag)],
+        speed = 'in real time' if args.rate == 1 else f'at {args.rate:g}x real time'
+        print(f'[3/4] playing the recording into the node {speed}', flush=True)
+        player = subprocess.Popen([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag),
+                                   '--rate', str(args.rate)],
                                   env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   text=True, start_new_session=True)
         player_lines: list[str] = []

@@ -55,19 +55,6 @@ if ROOT.name == 'mutants':
     settings.load_profile('mutation')
 
 
-# The files that take longest (minutes each, on 2 cores), started first: make test's two
-# workers take whole files (--dist loadfile), and a long file begun last would run alone
-# while the other worker idles. Longest first; the others keep their order.
-LONG_FILES = ('test_rig_cli.py', 'test_cli.py', 'test_leading_events.py',
-              'test_node_integration.py', 'test_live_flow.py', 'test_camera_sim.py',
-              'test_demo.py', 'test_flashing_inputs.py')
-
-
-def pytest_collection_modifyitems(items) -> None:
-    rank = {name: k for k, name in enumerate(LONG_FILES)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
-
-
 class Proc:
     """A child process whose output is collected line by line."""
 

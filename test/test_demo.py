@@ -5,12 +5,13 @@ leaves no process behind."""
 import json
 import re
 
-from conftest import python
+from conftest import PLAY_RATE, python
 
 
 def test_the_demo_calibrates_and_reports_the_error(processes, tmp_path):
     demo = processes(python('-m', 'ibec3_ros.demo', '--seconds', '6', '--seed', '2',
-                            '--cache', tmp_path / 'cache', '--output', tmp_path / 'out'))
+                            '--rate', PLAY_RATE, '--cache', tmp_path / 'cache',
+                            '--output', tmp_path / 'out'))
     assert demo.wait(300) == 0, demo.output[-3000:]
     out = demo.output
     for step in ('[1/4] simulating', '[2/4] starting ibec3_node', '[3/4] playing',
