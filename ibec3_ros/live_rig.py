@@ -27,7 +27,7 @@ from typing import Callable
 from .config import Ibec3Config
 from .core.camera_info import CameraInfo, write_camera_info
 from .core.pipeline import WindowResult, _light
-from .core.rig import RigCalibration
+from .core.rig import MIN_INSTANTS, RigCalibration
 from .errors import CalibrationError, CameraInfoError
 from .live import OK, WARN, CalibrationOutcome, LiveFeeder, StatusReport, result_message
 from .offline_rig import fit_rig
@@ -288,7 +288,7 @@ class LiveRig:
         """One diagnostic status per camera (None: no publisher yet), then the rig's."""
         reports = [None if f is None else f.status() for f in self.feeders]
         shared = self.shared_instants()
-        ready = all(r is not None and r.ready for r in reports) and shared >= 5
+        ready = all(r is not None and r.ready for r in reports) and shared >= MIN_INSTANTS
         if ready:
             message = f'ready to calibrate the rig ({shared} shared instants): call ~/calibrate'
         else:

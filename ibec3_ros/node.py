@@ -123,7 +123,6 @@ class Ibec3Node(Node):
         self._workers: list[threading.Thread] = []
         self._last_warning: dict[str, float] = {}
         cfg = self.config
-        ros_clock = self._ros_time_ns
         if cfg.event_topics:
             names = camera_names(list(cfg.event_topics), list(cfg.camera_names) or None)
             services = cfg.set_camera_info_services or ('',) * len(names)
@@ -136,7 +135,7 @@ class Ibec3Node(Node):
                                   'every camera of the rig: put ${NAME} in it')
             self.rig: LiveRig | None = LiveRig(
                 cfg, names, [self.resolve_topic_name(t) for t in cfg.event_topics],
-                ros_clock=ros_clock)
+                ros_clock=self._ros_time_ns)
         else:
             self.cameras = [_Camera(0, cfg.event_topic, cfg.camera_name,
                                     resolve_url(cfg.camera_info_url, cfg.camera_name),

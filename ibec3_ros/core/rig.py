@@ -39,8 +39,11 @@ from ..errors import ArgumentError, CalibrationError
 from .camera import CameraModel
 
 __all__ = ['RigObservation', 'RigCalibration', 'calibrate_rig', 'stereo_rectification',
-           'epipolar_errors', 'rectified_rows', 'camchain_yaml', 'board_numberings', 'angle_deg']
+           'epipolar_errors', 'rectified_rows', 'camchain_yaml', 'board_numberings', 'angle_deg',
+           'MIN_INSTANTS']
 
+# Fewest instants seen by camera 0 and another camera that a rig is fitted from.
+MIN_INSTANTS = 5
 # Relative rotations of one instant may differ from the consensus by this much and still
 # count as agreeing with it (a wrong numbering is off by about 180 degrees).
 CONSENSUS_DEG = 5.0
@@ -381,7 +384,8 @@ def _consistent_observations(cameras, observations, object_points, cols, rows):
 
 def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation],
                   object_points: np.ndarray, *, cols: int, rows: int,
-                  estimate_time_offsets: bool | list[bool] = False, min_instants: int = 5,
+                  estimate_time_offsets: bool | list[bool] = False,
+                  min_instants: int = MIN_INSTANTS,
                   time_shifts_s: np.ndarray | None = None,
                   estimate_event_lags: list[bool] | None = None) -> RigCalibration:
     """Extrinsics (and clock offsets) of a rig from views of one board at shared instants.
