@@ -161,6 +161,16 @@ RETRY_REASONS = frozenset({Verdict.blurry, Verdict.too_few_candidates, Verdict.n
 # it over 1.1-2.7 px, dim light's over 3-9 px. The retry on windows that do not need it
 # accepted views biased by up to 0.35 % in focal length (a fast-waved board, ideal sensor).
 MIN_BURST_SPREAD_PX = 1.0
+# Verdicts the moving stages give only once a lattice of the board's size was found on a
+# sharp IWE: the events are a moving board's, and a periodic event rate is its squares
+# passing by (motion along a board axis makes it so), not a screen flashing. Such windows
+# skip the flashing stages (findChessboardCornersSB on a flash image costs ~0.3 s where
+# it fails). Chosen on the tuning half of the real flashing recordings: every window the
+# flashing stages accepted there was rejected by the moving stages as blurry,
+# no_motion_gain, slow_motion or too_few_candidates.
+MOVING_BOARD_SEEN = frozenset({Verdict.grid_incomplete, Verdict.spacing_irregular,
+                               Verdict.not_orthogonal, Verdict.homography_inconsistent,
+                               Verdict.accelerating, Verdict.motion_along_board_axis})
 
 
 @dataclass(frozen=True)
@@ -180,6 +190,7 @@ def process_window(window: EventWindow, config: Ibec3Config, *,
     With ``target_motion`` auto, a window that the motion stages reject as still
     (slow_motion, no_motion_gain) and whose event rate is periodic goes through the
     flashing stages; their verdict stands then. Any other window the motion stages reject
+    before a board's lattice was found on a sharp IWE (not :data:`MOVING_BOARD_SEEN`)
     goes through the flashing stages too if its event rate is periodic, and takes their
     verdict if they accept it (a flashing screen's windows are often given a spurious
     speed and called blurry). Lamp flicker is removed first (``flicker_filter``). A moving
@@ -277,7 +288,8 @@ def _process_stages(window: EventWindow, config: Ibec3Config,
         return _process_flashing(window, config)
     result = _process_moving(window, config, previous_velocity_px_s, previous_sharp)
     still = result.reason in (Verdict.slow_motion, Verdict.no_motion_gain)
-    if config.target_motion == 'auto' and not result.accepted and (still or not flickering):
+    if config.target_motion == 'auto' and not result.accepted and (
+            still or not (flickering or result.reason in MOVING_BOARD_SEEN)):
         flashing = _process_flashing(window, config)
         timings = {**result.timings_ms, **flashing.timings_ms}
         if flashing.accepted or (still and flashing.reason != Verdict.not_flashing):

@@ -156,13 +156,29 @@ def test_pipeline_takes_the_flashing_stages_when_the_target_is_still():
         'not_flashing'
 
 
-def test_moving_board_stays_on_the_moving_stages_in_auto(sim_recording):
+def test_moving_board_stays_on_the_moving_stages_in_auto(sim_recording, monkeypatch):
+    from ibec3_ros.core import pipeline
     from ibec3_ros.core.events import iter_windows
+    tried = []
+
+    def spy(window, config):
+        tried.append(window.index)
+        return flashing_stages(window, config)
+    flashing_stages = pipeline._process_flashing
+    monkeypatch.setattr(pipeline, '_process_flashing', spy)
     cfg = Ibec3Config(target_motion='auto')
-    accepted = [process_window(w, cfg) for k, w in zip(range(60), iter_windows(
+    windows = [w for _, w in zip(range(60), iter_windows(
         sim_recording.events, window_s=cfg.window_s, overlap=cfg.window_overlap))]
-    assert any(r.accepted for r in accepted)
-    assert all(r.target == 'moving' for r in accepted if r.accepted)
+    results = [process_window(w, cfg) for w in windows]
+    assert any(r.accepted for r in results)
+    assert all(r.target == 'moving' for r in results if r.accepted)
+    # A board's lattice found on a sharp IWE: its squares passing by make the event rate
+    # periodic, which is no flashing screen's (such windows exist here, or this proves
+    # nothing), and the flashing stages are not tried on them.
+    seen = {w.index for w, r in zip(windows, results)
+            if r.reason in pipeline.MOVING_BOARD_SEEN
+            and flash_period(w.events.t, w.t_start, w.t_end).periodic}
+    assert seen and not seen & set(tried)
 
 
 def test_one_view_per_held_pose():
