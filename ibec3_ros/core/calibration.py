@@ -34,6 +34,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from .camera import DISTORTION_MODELS, CameraModel
+from .corners import seen_block
 
 __all__ = ['CalibrationResult', 'ImageSupport', 'ModelCandidate', 'calibrate',
            'reprojection_errors', 'orientation_diversity', 'MIN_ORIENTATION_DIVERSITY',
@@ -210,24 +211,36 @@ def _project(camera: CameraModel, obj: np.ndarray, rvec: np.ndarray, tvec: np.nd
     return pts.reshape(-1, 2), jac
 
 
+def seen(image_points: np.ndarray) -> np.ndarray:
+    """(K,) bool: the corners of a view that were seen (a partial view's others are NaN,
+    :func:`~.corners.seen_block`)."""
+    return np.isfinite(np.asarray(image_points, np.float64).reshape(-1, 2)).all(axis=1)
+
+
 def reprojection_errors(camera: CameraModel, object_points: np.ndarray,
                         image_points: list[np.ndarray], rvecs, tvecs) -> list[np.ndarray]:
-    """Residuals (observed - projected) of each view, pixels."""
-    return [np.asarray(img, float).reshape(-1, 2) - _project(camera, object_points, r, t)[0]
-            for img, r, t in zip(image_points, rvecs, tvecs)]
+    """Residuals (observed - projected) of each view's corners seen, pixels, (K_v, 2)."""
+    obj = np.asarray(object_points).reshape(-1, 3)
+    out = []
+    for img, r, t in zip(image_points, rvecs, tvecs):
+        pts = np.asarray(img, float).reshape(-1, 2)
+        mask = seen(pts)
+        out.append(pts[mask] - _project(camera, obj[mask], r, t)[0])
+    return out
 
 
-def _fisheye_std(camera: CameraModel, obj: np.ndarray, images: list[np.ndarray],
+def _fisheye_std(camera: CameraModel, objs: list[np.ndarray], images: list[np.ndarray],
                  rvecs, tvecs, rms: float, fixed: tuple[str, ...] = ()) -> dict[str, float]:
     """Standard deviations of fisheye intrinsics: Schur complement over board poses
-    (terms held at zero, ``fixed``, have none)."""
+    (terms held at zero, ``fixed``, have none); ``objs`` and ``images`` are each view's
+    corners seen."""
     # fisheye jacobian columns: fx fy cx cy k1..k4 rvec(3) tvec(3) alpha
     names = ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'k3', 'k4')
     free = [k for k, n in enumerate(names) if n not in fixed]
     n_int = len(free)
     info = np.zeros((n_int, n_int))
     dof = 0
-    for img, r, t in zip(images, rvecs, tvecs):
+    for obj, r, t in zip(objs, rvecs, tvecs):
         _, jac = _project(camera, obj, r, t)
         j_int = jac[:, free]
         j_ext = jac[:, 8:14]
@@ -249,7 +262,10 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
                     image_size: tuple[int, int], model: str, fixed: tuple[str, ...],
                     initial: CameraModel | None):
     width, height = image_size
-    obj = [object_points.astype(np.float32).reshape(-1, 3)] * len(image_points)
+    board = object_points.astype(np.float32).reshape(-1, 3)
+    masks = [seen(i) for i in image_points]
+    obj = [board[m] for m in masks]
+    image_points = [np.asarray(i).reshape(-1, 2)[m] for i, m in zip(image_points, masks)]
     criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     if model == 'equidistant':
         flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
@@ -266,7 +282,7 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
         rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
             objs, imgs, (width, height), K0, D0, flags=flags, criteria=criteria)
         camera = CameraModel(width, height, K, D.ravel(), model)
-        std = _fisheye_std(camera, object_points, image_points, rvecs, tvecs, rms, fixed)
+        std = _fisheye_std(camera, objs, imgs, rvecs, tvecs, rms, fixed)
     else:
         flags = 0
         if model == 'rational_polynomial':
@@ -289,7 +305,8 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
         names = _PINHOLE_STD_NAMES[:4 + n_dist]
         std = {n: float(std_int[k]) for k, n in enumerate(names)
                if k < std_int.size and n not in fixed}
-    residuals = reprojection_errors(camera, object_points, image_points, rvecs, tvecs)
+    residuals = [np.asarray(i, float) - _project(camera, o, r, t)[0]
+                 for i, o, r, t in zip(image_points, obj, rvecs, tvecs)]
     per_view = np.array([np.sqrt(np.mean(np.sum(r * r, axis=1))) for r in residuals])
     total = float(np.sqrt(np.mean(np.concatenate([np.sum(r * r, axis=1) for r in residuals]))))
     return camera, total, per_view, std, list(rvecs), list(tvecs), residuals
@@ -319,14 +336,16 @@ def _held_out_squares(object_points: np.ndarray, image_points: list[np.ndarray],
             return np.full(n, np.inf)
         for j in test:
             pts = np.asarray(image_points[j], np.float64).reshape(-1, 2)
+            mask = seen(pts)
+            pts, view_obj = pts[mask], obj[mask]
             with np.errstate(all='ignore'):
                 xn, yn = camera.undistort_normalized(pts[:, 0], pts[:, 1])
             if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(yn))):
                 return np.full(n, np.inf)
-            ok, rvec, tvec = cv2.solvePnP(obj, np.stack([xn, yn], 1), np.eye(3), None)
+            ok, rvec, tvec = cv2.solvePnP(view_obj, np.stack([xn, yn], 1), np.eye(3), None)
             if not ok:
                 return np.full(n, np.inf)
-            residual = pts - _project(camera, obj, rvec, tvec)[0]
+            residual = pts - _project(camera, view_obj, rvec, tvec)[0]
             out[j] = float(np.mean(np.sum(residual * residual, axis=1)))
     return out
 
@@ -345,7 +364,8 @@ def _board_outline(corners: np.ndarray, cols: int, rows: int, squares: int) -> n
     (``squares`` 0), or around its checkered area (1: each border corner moved out by one
     square, extrapolated from its inner neighbour, which follows the lens's curvature
     better than a straight quad)."""
-    g = np.asarray(corners, np.float64).reshape(rows, cols, 2)
+    g = seen_block(corners, cols, rows)
+    rows, cols = g.shape[:2]
     if rows < 2 or cols < 2:
         return g.reshape(-1, 2)
     if squares == 0:
@@ -404,10 +424,10 @@ def _corner_spacing_px(image_points: list[np.ndarray], cols: int, rows: int) -> 
     """Median distance between neighbouring corners over all views, pixels."""
     steps = []
     for pts in image_points:
-        g = np.asarray(pts, np.float64).reshape(rows, cols, 2)
-        if cols > 1:
+        g = seen_block(pts, cols, rows)
+        if g.shape[1] > 1:
             steps.append(np.hypot(*np.diff(g, axis=1).reshape(-1, 2).T))
-        if rows > 1:
+        if g.shape[0] > 1:
             steps.append(np.hypot(*np.diff(g, axis=0).reshape(-1, 2).T))
     return float(np.median(np.concatenate(steps))) if steps else 0.0
 
@@ -442,6 +462,8 @@ def image_support(camera: CameraModel, image_points: list[np.ndarray], cols: int
 # orientation_diversity): one pose repeated, or boards all parallel to the image, measure
 # 0.000-0.002 with 0.1 px of noise; three views tilted 15 degrees apart measure 0.012.
 MIN_ORIENTATION_DIVERSITY = 0.003
+# Fewest corners of a view (a partial one) a board pose is found from.
+MIN_VIEW_CORNERS = 4
 
 
 def orientation_diversity(image_points: list[np.ndarray], object_points: np.ndarray,
@@ -461,7 +483,8 @@ def orientation_diversity(image_points: list[np.ndarray], object_points: np.ndar
     rows = [np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])]        # zero skew
     for pts in image_points:
         uv = (np.asarray(pts, np.float64).reshape(-1, 2) - [width / 2.0, height / 2.0]) / scale
-        H, _ = cv2.findHomography(plane, uv, 0)
+        mask = seen(uv)
+        H, _ = cv2.findHomography(plane[mask], uv[mask], 0)
         if H is None:
             continue
         h1, h2 = H[:, 0], H[:, 1]
@@ -497,7 +520,8 @@ def calibrate(
     Parameters
     ----------
     image_points : list of (K, 2) ndarray
-        Corners of each view, pixels, in the order of ``object_points``.
+        Corners of each view, pixels, in the order of ``object_points``; a partial view's
+        corners that were not seen are NaN (at least :data:`MIN_VIEW_CORNERS` seen).
     object_points : (K, 3) ndarray
         Board corners in the board frame, metres.
     image_size : (int, int)
@@ -543,8 +567,12 @@ def calibrate(
         if np.asarray(pts).reshape(-1, 2).shape[0] != n_points:
             raise CalibrationError(f'view {k} has {np.asarray(pts).size // 2} corners, '
                                    f'the board {n_points}')
-        if not np.all(np.isfinite(pts)):
+        mask = seen(pts)
+        if np.any(np.isinf(pts)) or np.any(np.isfinite(np.asarray(pts).reshape(-1, 2)[~mask])):
             raise CalibrationError(f'view {k} has non-finite corners')
+        if np.count_nonzero(mask) < MIN_VIEW_CORNERS:
+            raise CalibrationError(f'view {k} has {np.count_nonzero(mask)} corners seen; at '
+                                   f'least {MIN_VIEW_CORNERS} are needed')
     diversity = orientation_diversity(image_points, object_points, (width, height))
     if diversity < MIN_ORIENTATION_DIVERSITY:
         raise CalibrationError(

@@ -47,8 +47,8 @@ from .quality import Verdict
 
 __all__ = [
     'CornerParams', 'BoardDetection', 'DetectionResult', 'detect_board', 'object_points',
-    'outer_corners', 'warn_if_square', 'refine_corners', 'homography_residual', 'order_grid',
-    'CurvedGrid', 'fit_curved_grid', 'curved_grid_residual',
+    'outer_corners', 'seen_block', 'warn_if_square', 'refine_corners', 'homography_residual',
+    'order_grid', 'CurvedGrid', 'fit_curved_grid', 'curved_grid_residual',
     'spacing_stats',
 ]
 
@@ -152,6 +152,11 @@ class BoardDetection:
         """Corners as a (rows, cols, 2) array."""
         return self.corners.reshape(self.rows, self.cols, 2)
 
+    @property
+    def partial(self) -> bool:
+        """Whether only a block of the board was seen (:func:`seen_block`)."""
+        return not bool(np.all(np.isfinite(self.corners)))
+
 
 @dataclass(frozen=True)
 class DetectionResult:
@@ -185,9 +190,24 @@ def object_points(cols: int, rows: int, square_size_m: float) -> np.ndarray:
     return pts
 
 
+def seen_block(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
+    """The block of a view's corners that was seen, (r, c, 2): the whole (rows, cols, 2)
+    grid, or a partial view's rectangle of corners (NaN elsewhere: a corner's index in
+    the board is its ID, as in :func:`object_points`)."""
+    g = np.asarray(corners, np.float64).reshape(rows, cols, 2)
+    seen = np.isfinite(g).all(axis=-1)
+    if seen.all():
+        return g
+    r, c = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
+    if not r.size:
+        return g[:0, :0]
+    return g[r[0]:r[-1] + 1, c[0]:c[-1] + 1]
+
+
 def outer_corners(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
-    """The four outer corners (up-left, up-right, down-right, down-left), (4, 2)."""
-    g = np.asarray(corners).reshape(rows, cols, 2)
+    """The four outer corners (up-left, up-right, down-right, down-left) of the block
+    seen (:func:`seen_block`), (4, 2)."""
+    g = seen_block(corners, cols, rows)
     return np.array([g[0, 0], g[0, -1], g[-1, -1], g[-1, 0]])
 
 

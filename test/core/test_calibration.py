@@ -257,3 +257,38 @@ def test_covered_region_is_the_union_of_the_boards():
     assert grown[25, 50] and grown.sum() > region.sum()
     far = covered_region([grid + [240, 175]], 8, 6, (346, 260), squares=1)
     assert far.sum() < region.sum()                        # clipped by the image border
+
+
+def partial(view, cols, rows, rng):
+    """A random block of at least 3 x 3 of a view's corners, renumbered from the board's
+    first corner (as the detector places a block it cannot place otherwise); NaN
+    elsewhere."""
+    g = np.asarray(view).reshape(rows, cols, 2)
+    h, w = rng.integers(3, rows + 1), rng.integers(3, cols)
+    r0, c0 = rng.integers(0, rows - h + 1), rng.integers(0, cols - w + 1)
+    out = np.full_like(g, np.nan)
+    out[:h, :w] = g[r0:r0 + h, c0:c0 + w]
+    return out.reshape(-1, 2)
+
+
+@pytest.mark.parametrize('model', ['plumb_bob', 'equidistant'])
+def test_partial_views_calibrate_wherever_their_block_lies_on_the_board(model):
+    # Each view has a pose of its own: a block of the board is the same plane whichever
+    # corner it is numbered from, so a partial view needs no place on the board.
+    cam = CAMERAS[model]
+    views, obj = synthetic_views(cam)
+    rng = np.random.default_rng(3)
+    mixed = [partial(v, 8, 6, rng) if k % 2 else v for k, v in enumerate(views)]
+    res = fit(mixed, obj, (346, 260), model=model)
+    err = ray_error(cam, res.camera)
+    assert res.views_dropped == [] and res.rms_px < 0.1
+    assert np.all(np.abs(err.focal_error_pct) < 0.3) and err.mean_px < 0.2
+    assert sum(len(r) for r in res.residuals) == sum(
+        int(np.isfinite(v).all(1).sum()) for v in mixed)
+    # A corner half-seen, an infinite one, or too few corners: refused by name.
+    for bad, match in ((np.where(np.arange(48)[:, None] == [[5, 99]], np.nan, views[0]),
+                        'non-finite'),
+                       (np.where(np.arange(48)[:, None] < 45, np.nan, views[0]),
+                        'corners seen')):
+        with pytest.raises(CalibrationError, match=match):
+            fit([bad] + views[1:], obj, (346, 260), model=model)
