@@ -63,6 +63,7 @@
     tau_orthogonality: 0.2            # paper: mean |cos| between rows and columns
     max_snap_fraction: 0.3            # snap distance, fraction of the corner spacing
     max_homography_residual: 0.12     # fraction of the spacing
+    partial_boards: false             # keep a block of a board partly out of view
 
     # --- views and calibration ---
     coverage_min_distance: 0.2        # camera_calibration: L1 distance of new views

@@ -258,6 +258,10 @@ class Ibec3Config:
     max_homography_residual: float = _param(
         "Largest distance of a corner from the grid's homography bent by one radial term, "
         'fraction of the spacing.', 0.0, 1.0, runtime=True)
+    partial_boards: bool = _param(
+        'Where the whole board is not in view, keep its largest block of corners (at least '
+        '3 a side, a quarter of the board) as a partial view; not used for rigs.',
+        runtime=True)
     coverage_min_distance: float = _param(
         'L1 coverage distance a new view needs (ROS: 0.2).', 0.0, 4.0, runtime=True)
     min_views: int = _param('Fewest views to calibrate from.', 4, 10000, runtime=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .core.corners import seen_block
 from .core.iwe import normalize_to_uint8
 from .core.views import Coverage
 
@@ -65,9 +66,11 @@ def draw_window(iwe: np.ndarray | None, *, shape: tuple[int, int],
                      cv2.INTER_AREA)
     accepted = reason is None
     if corners is not None:
-        pts = (np.asarray(corners).reshape(-1, 2) * scale + (scale - 1) / 2.0)
+        # A partial view's block as a board of its own.
+        block = seen_block(corners, cols, rows)
+        pts = block.reshape(-1, 2) * scale + (scale - 1) / 2.0
         colour = _GREEN if accepted else _YELLOW
-        cv2.drawChessboardCorners(img, (cols, rows),
+        cv2.drawChessboardCorners(img, (block.shape[1], block.shape[0]),
                                   pts.reshape(-1, 1, 2).astype(np.float32), accepted)
         if not accepted:
             for p in pts:

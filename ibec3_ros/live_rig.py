@@ -30,7 +30,7 @@ from .core.pipeline import WindowResult, _light
 from .core.rig import MIN_INSTANTS, RigCalibration
 from .errors import CalibrationError, CameraInfoError
 from .live import OK, WARN, CalibrationOutcome, LiveFeeder, StatusReport, result_message
-from .offline_rig import fit_rig
+from .offline_rig import fit_rig, rig_window
 from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, rig_camera_infos, rig_pairs, rig_values,
                       session_hints, write_camchain)
 
@@ -148,7 +148,7 @@ class LiveRig:
         """Keep camera ``k``'s window result if it can be part of a shared instant."""
         with self._lock:        # every camera's worker calls this
             self._update_decimation()
-        if not (result.accepted and result.target == 'moving' and result.motion is not None):
+        if not rig_window(result):
             return
         kept = replace(_light(result), iwe=None)
         step_s = self.config.window_s * (1.0 - self.config.window_overlap)

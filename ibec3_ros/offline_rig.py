@@ -42,7 +42,7 @@ from .io.recordings import iter_recording, recording_kind
 from .offline import OfflineRun, WorkerPool, calibrate_run, first_event_ns, process_inputs
 
 __all__ = ['RigInput', 'RigRun', 'RigFit', 'process_rig', 'calibrate_rig_run', 'fit_rig',
-           'camera_names']
+           'camera_names', 'rig_window']
 
 
 # Windows at frame times processed at once (memory: one window's events each).
@@ -146,8 +146,7 @@ def process_rig(inputs: list[RigInput], config: Ibec3Config, *, names: list[str]
         run = process_inputs([item.path], config, topic=item.topic, pool=pool,
                              keep_results=True, origin_ns=origin, progress=step)
         runs.append(run)
-        accepted.append([r for r in run.session.take_results()
-                         if r.accepted and r.target == 'moving'])
+        accepted.append([r for r in run.session.take_results() if rig_window(r)])
     _frame_windows(inputs[0], frames, config, pool)
     return RigRun(list(inputs), names, runs, accepted, origin, time.perf_counter() - start,
                   frames=frames)
@@ -167,10 +166,18 @@ def _frame_windows(first: RigInput, frames: dict, config: Ibec3Config,
     results = []
     while chunk := [(w, config) for _, w in zip(range(_CHUNK_WINDOWS), windows)]:
         results += mapper(pool)(_window_result, chunk)
-    at = {int(times[r.index]): r for r in results if r.accepted and r.target == 'moving'}
+    at = {int(times[r.index]): r for r in results if rig_window(r)}
     for f in frames.values():
         shift = int(round(f.shift_s * 1e9))
         f.event_views = {k: at[s - shift] for k, s in enumerate(f.stamps_ns) if s - shift in at}
+
+
+def rig_window(result: WindowResult) -> bool:
+    """Whether a window can be a rig's view: accepted, of a moving board, the whole
+    board (a partial view's block has no known place on the board, which the cameras'
+    views of one instant must share)."""
+    return (result.accepted and result.target == 'moving' and result.motion is not None
+            and not result.detection.partial)
 
 
 def mapper(pool: WorkerPool | None):

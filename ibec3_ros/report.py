@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from .core.calibration import CalibrationResult
+from .core.corners import seen
 from .core.camera_info import atomic_write_bytes, projection_matrix
 from .core.views import View
 
@@ -87,9 +88,12 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
                                                h * support.step_px - 0.5, -0.5),
                   interpolation='nearest')
     colours = colormaps['turbo'](np.linspace(0, 1, max(len(used), 1)))
+    partial = 0
     for view, colour in zip(used, colours):
         c = view.corners
-        ax.plot(c[:, 0], c[:, 1], '.', ms=3, color=colour)
+        whole = bool(seen(c).all())
+        partial += not whole
+        ax.plot(c[:, 0], c[:, 1], '.' if whole else '+', ms=3 if whole else 4, color=colour)
     for k in result.views_dropped:
         c = views[k].corners
         ax.plot(c[:, 0], c[:, 1], 'x', ms=3, color='0.5')
@@ -97,13 +101,15 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
     ax.set_xlim(-5, cam.width + 5)
     ax.set_ylim(cam.height + 5, -5)
     ax.set_aspect('equal')
-    ax.set_title(f'corners of {len(used)} views; x: dropped as outliers'
+    ax.set_title(f'corners of {len(used)} views'
+                 + (f' (+: {partial} partial)' if partial else '') + '; x: dropped as outliers'
                  + ('\nwhite: covered, yellow: extrapolated, red: the model folds'
                     if support is not None else ''))
 
     ax = axes[0, 1]
     res = np.concatenate(result.residuals) if result.residuals else np.zeros((0, 2))
-    pts = np.concatenate([v.corners for v in used]) if used else np.zeros((0, 2))
+    pts = np.concatenate([v.corners[seen(v.corners)] for v in used]) if used else \
+        np.zeros((0, 2))
     # Mean residual per image cell: systematic patterns stand out from the noise.
     cell = 24
     gx = np.clip((pts[:, 0] // cell).astype(int), 0, cam.width // cell)
@@ -141,8 +147,8 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
     # The view farthest from the image centre shows the lens distortion best: its rows of
     # corners bend before undistortion and are straight after.
     centre = np.array([cam.cx, cam.cy])
-    sample = max(used, key=lambda v: float(np.hypot(*(v.corners.mean(0) - centre))),
-                 default=None)
+    sample = max((v for v in used if seen(v.corners).all()),
+                 key=lambda v: float(np.hypot(*(v.corners.mean(0) - centre))), default=None)
     straight = None
     if sample is not None and sample.image is not None:
         with np.errstate(all='ignore'):

@@ -60,7 +60,9 @@ def window_counts(session: CalibrationSession) -> dict:
             'coverage_complete': coverage.ready,
             'flicker': {'windows': stats.flicker_windows,
                         'events_removed': stats.flicker_events_removed},
-            'leading_event_windows': stats.leading_event_windows}
+            'leading_event_windows': stats.leading_event_windows,
+            'partial_windows': stats.partial_windows,
+            'partial_views': session.views.partial_views}
 
 
 def session_hints(session: CalibrationSession) -> list[str]:
@@ -121,7 +123,8 @@ def write_calibration_data(path: str | Path, views: list[View], result: Calibrat
     """Write ``calibrationdata.tar.gz`` (atomically); return its path.
 
     Holds ``iwe-NNN.png`` (each view's IWE, mono8, zero is mid-grey) and
-    ``corners-NNN.csv`` (x, y in pixels, row-major as the object points) for every view,
+    ``corners-NNN.csv`` (x, y in pixels, row-major as the object points: a row's index
+    is its corner's ID; ``nan`` where a partial view did not see the corner) for every view,
     ``ost.yaml``, ``report.png`` and ``summary.json``.
     """
     from .report import render_report

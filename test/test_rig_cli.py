@@ -253,3 +253,20 @@ def test_a_rig_through_the_node(processes, rig_bag, tmp_path):
     assert {f'rig/ibec3: event camera calibration ({name})'
             for name in ('cam0', 'cam1', 'rig')} <= statuses
     assert 'Traceback' not in node.output
+
+
+def test_a_partial_view_is_no_rig_view():
+    from dataclasses import replace
+    from ibec3_ros.core.corners import BoardDetection
+    from ibec3_ros.core.motion import MotionFit
+    from ibec3_ros.core.pipeline import WindowResult
+    from ibec3_ros.offline_rig import rig_window
+    corners = np.arange(96, dtype=float).reshape(48, 2)
+    whole = BoardDetection(corners, 8, 6, 10.0, 0.0, 0.0, 0.0, 1.0, np.array([1.0, 0.0]),
+                           np.array([0.0, 1.0]))
+    motion = MotionFit(np.array([300.0, 200.0]), 2.0, 1.0, 10, 1000)
+    result = WindowResult(index=3, t_ref_ns=0, n_events=1000, detection=whole, motion=motion)
+    assert rig_window(result)
+    part = replace(whole, corners=np.where(np.arange(48)[:, None] < 24, corners, np.nan))
+    assert not rig_window(replace(result, detection=part))
+    assert not rig_window(replace(result, reason='blurry'))

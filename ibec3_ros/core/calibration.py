@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from .camera import DISTORTION_MODELS, CameraModel
-from .corners import seen_block
+from .corners import seen, seen_block
 
 __all__ = ['CalibrationResult', 'ImageSupport', 'ModelCandidate', 'calibrate',
            'reprojection_errors', 'orientation_diversity', 'MIN_ORIENTATION_DIVERSITY',
@@ -209,12 +209,6 @@ def _project(camera: CameraModel, obj: np.ndarray, rvec: np.ndarray, tvec: np.nd
         return pts.reshape(-1, 2), jac
     pts, jac = cv2.projectPoints(obj.astype(np.float64), rvec, tvec, camera.K, camera.D)
     return pts.reshape(-1, 2), jac
-
-
-def seen(image_points: np.ndarray) -> np.ndarray:
-    """(K,) bool: the corners of a view that were seen (a partial view's others are NaN,
-    :func:`~.corners.seen_block`)."""
-    return np.isfinite(np.asarray(image_points, np.float64).reshape(-1, 2)).all(axis=1)
 
 
 def reprojection_errors(camera: CameraModel, object_points: np.ndarray,

@@ -35,7 +35,7 @@ Pipeline:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import warnings
 
 import cv2
@@ -47,9 +47,9 @@ from .quality import Verdict
 
 __all__ = [
     'CornerParams', 'BoardDetection', 'DetectionResult', 'detect_board', 'object_points',
-    'outer_corners', 'seen_block', 'warn_if_square', 'refine_corners', 'homography_residual',
-    'order_grid', 'CurvedGrid', 'fit_curved_grid', 'curved_grid_residual',
-    'spacing_stats',
+    'outer_corners', 'seen', 'seen_block', 'warn_if_square', 'refine_corners',
+    'homography_residual', 'order_grid', 'CurvedGrid', 'fit_curved_grid',
+    'curved_grid_residual', 'spacing_stats',
 ]
 
 
@@ -57,7 +57,7 @@ __all__ = [
 class CornerParams:
     """Options of :func:`detect_board`.
 
-    The first five come from the configuration and have no defaults here
+    The first six come from the configuration and have no defaults here
     (``config/ibec3.yaml`` is their one source; :func:`ibec3_ros.core.pipeline.corner_params`
     builds them); the others are this detector's own constants.
 
@@ -87,6 +87,9 @@ class CornerParams:
     max_homography_residual : float
         Largest distance of a corner from the grid's best homography bent by one radial
         term (a strong lens), as a fraction of the spacing.
+    partial : bool
+        Where the whole board is not found, accept its largest block of X-junctions as a
+        partial view (``partial_boards``).
     symmetry_radius_fraction : float
         Radius of the antisymmetry disk of the sub-pixel refinement, as a fraction of
         the spacing.
@@ -101,6 +104,7 @@ class CornerParams:
     tau_spacing: float
     tau_orthogonality: float
     max_homography_residual: float
+    partial: bool
     candidates_factor: float = 3.0
     min_distance_px: float = 4.0
     response_smoothing_px: float = 2.0
@@ -155,7 +159,7 @@ class BoardDetection:
     @property
     def partial(self) -> bool:
         """Whether only a block of the board was seen (:func:`seen_block`)."""
-        return not bool(np.all(np.isfinite(self.corners)))
+        return not bool(seen(self.corners).all())
 
 
 @dataclass(frozen=True)
@@ -188,6 +192,12 @@ def object_points(cols: int, rows: int, square_size_m: float) -> np.ndarray:
     pts[:, 0] = i.ravel() * square_size_m
     pts[:, 1] = j.ravel() * square_size_m
     return pts
+
+
+def seen(corners: np.ndarray) -> np.ndarray:
+    """(K,) bool: the corners of a view that were seen (a partial view's others are NaN,
+    :func:`seen_block`)."""
+    return np.isfinite(np.asarray(corners, np.float64).reshape(-1, 2)).all(axis=1)
 
 
 def seen_block(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
@@ -832,6 +842,68 @@ def _busy_region(iwe: np.ndarray, smoothing_px: float, *, block: int = 16,
             min(w, int((xs.max() + 1) * sx) + pad), min(h, int((ys.max() + 1) * sy) + pad))
 
 
+# A partial view's block: at least this many corners along each side, and this share of
+# the board's corners (fewer fix a pose poorly, and a small block of a background's
+# regular texture could pass for one).
+PARTIAL_MIN_SIDE = 3
+PARTIAL_MIN_FRACTION = 0.25
+
+
+def _largest_block(scores: dict[tuple[int, int], float], cols: int, rows: int
+                   ) -> tuple[int, int, int, int] | None:
+    """The largest rectangle of X-junctions (score > 0) in the lattice that fits the
+    board in either orientation, (i0, j0, n_i, n_j) (ties: the highest total score), or
+    None when none has :data:`PARTIAL_MIN_SIDE` corners a side and
+    :data:`PARTIAL_MIN_FRACTION` of the board's."""
+    keys = np.array(list(scores.keys()))
+    i_min, j_min = keys.min(axis=0)
+    ni, nj = keys.max(axis=0) - keys.min(axis=0) + 1
+    table = np.zeros((ni, nj))
+    for (i, j), score in scores.items():
+        table[i - i_min, j - j_min] = score
+    junction = np.zeros((ni + 1, nj + 1))
+    junction[1:, 1:] = (table > 0).cumsum(0).cumsum(1)
+    total = np.zeros((ni + 1, nj + 1))
+    total[1:, 1:] = table.cumsum(0).cumsum(1)
+
+    def sums(integral, si, sj):
+        return (integral[si:, sj:] - integral[:-si, sj:] - integral[si:, :-sj]
+                + integral[:-si, :-sj])
+    best = None
+    need = PARTIAL_MIN_FRACTION * cols * rows
+    for si in range(PARTIAL_MIN_SIDE, ni + 1):
+        for sj in range(PARTIAL_MIN_SIDE, nj + 1):
+            fits = (si <= cols and sj <= rows) or (si <= rows and sj <= cols)
+            if not fits or si * sj < need or (best is not None and si * sj < best[0]):
+                continue
+            full = sums(junction, si, sj) >= si * sj - 0.5
+            if not full.any():
+                continue
+            score = np.where(full, sums(total, si, sj), -np.inf)
+            k = np.unravel_index(np.argmax(score), score.shape)
+            key = (si * sj, float(score[k]))
+            if best is None or key > best[:2]:
+                best = (*key, int(k[0]) + int(i_min), int(k[1]) + int(j_min), si, sj)
+    return None if best is None else best[2:]
+
+
+def _placed(block: BoardDetection, cols: int, rows: int) -> BoardDetection:
+    """A block's detection as a partial view of the cols x rows board: its corners put
+    in the board's first rows and columns (turned a quarter if it fits only so; a turn
+    keeps the grid's handedness), NaN elsewhere. Where on the board the block lies is
+    unknown and, for one camera's intrinsics, does not matter: each view has its own
+    pose, and a block is the same plane whichever corner it is numbered from."""
+    grid = block.grid
+    if not (grid.shape[0] <= rows and grid.shape[1] <= cols):
+        grid = np.rot90(grid)
+    corners = np.full((rows, cols, 2), np.nan)
+    corners[:grid.shape[0], :grid.shape[1]] = grid
+    col_dir, row_dir = _grid_directions(grid)
+    return replace(block, corners=corners.reshape(-1, 2), cols=cols, rows=rows,
+                   col_direction=col_dir / np.hypot(*col_dir),
+                   row_direction=row_dir / np.hypot(*row_dir))
+
+
 def detect_board(
     iwe: np.ndarray,
     *,
@@ -864,7 +936,10 @@ def detect_board(
     smooth = cv2.GaussianBlur(image, (0, 0), params.smoothing_px)
     cands = _candidates(smooth, params.candidates_factor * n_corners, params.quality_level,
                         params.min_distance_px, params.response_smoothing_px)
-    if cands.shape[0] < 0.8 * n_corners:
+    # Corners the smallest view accepted has: the board's, or a partial view's block's.
+    least = (max(PARTIAL_MIN_SIDE ** 2, PARTIAL_MIN_FRACTION * n_corners) if params.partial
+             else n_corners)
+    if cands.shape[0] < 0.8 * least:
         return DetectionResult(None, Verdict.too_few_candidates, cands + offset)
     tree = cKDTree(cands)
 
@@ -875,7 +950,7 @@ def detect_board(
         return fail(Verdict.no_lattice)
     a, b = vectors
     assigned = _grow_lattice(cands, tree, a, b, enough=n_corners)
-    if len(assigned) < 0.7 * n_corners:
+    if len(assigned) < 0.7 * least:
         return fail(Verdict.no_lattice)
     lattice_spacing = float(min(np.hypot(*a), np.hypot(*b)))
     if lattice_spacing < params.min_spacing_px:
@@ -886,43 +961,63 @@ def detect_board(
                                              iterations=4)
     # Outer-ring line ends get no credit: only X-junctions make the board window.
     scores = {k: float(s) if s > params.min_symmetry else 0.0 for k, s in zip(keys, symmetry)}
+
+    def grid_at(window: tuple, n_cols: int, n_rows: int) -> DetectionResult:
+        """Steps 4-6 on an n_cols x n_rows block of the lattice (:func:`_select_window`'s
+        window): the grid predicted, snapped, checked and refined."""
+        grid = _initial_grid(keys, refined_cands, symmetry, window, n_cols, n_rows, offset,
+                             (full_w, full_h), params.min_symmetry)
+        if grid is None:
+            return fail(Verdict.board_not_found)
+        spacing, _, _ = spacing_stats(grid)
+        if not np.isfinite(spacing) or spacing < params.min_spacing_px:
+            return fail(Verdict.board_too_small)
+        snapped = _snapped_grid(grid, refined_cands[symmetry > params.min_symmetry], spacing,
+                                params.max_snap_fraction)
+        if snapped is None:
+            return fail(Verdict.board_not_found)
+        grid, snapped_fraction = snapped
+        if (snapped_fraction < params.min_snapped_fraction
+                or not _inside(grid + offset, (full_w, full_h), 1 + radius)):
+            return fail(Verdict.grid_incomplete)
+        spacing, spacing_cv, mean_cos = spacing_stats(grid, params.detrend_spacing)
+        if spacing_cv > params.tau_spacing:
+            return fail(Verdict.spacing_irregular)
+        if mean_cos > params.tau_orthogonality:
+            return fail(Verdict.not_orthogonal)
+        refined, corner_symmetry = refine_corners(
+            smooth, grid.reshape(-1, 2), params.symmetry_radius_fraction * spacing)
+        refined = refined.reshape(n_rows, n_cols, 2)
+        if np.any(corner_symmetry < params.min_symmetry):
+            return fail(Verdict.grid_incomplete)
+        refined = refined + offset
+        residual = curved_grid_residual(refined, (full_w, full_h))
+        if residual > params.max_homography_residual * spacing:
+            return fail(Verdict.homography_inconsistent)
+        ordered = order_grid(refined)
+        col_dir, row_dir = _grid_directions(ordered)
+        detection = BoardDetection(
+            corners=ordered.reshape(-1, 2), cols=n_cols, rows=n_rows, spacing_px=spacing,
+            spacing_cv=spacing_cv, mean_abs_cos=mean_cos, homography_residual_px=residual,
+            snapped_fraction=snapped_fraction, col_direction=col_dir / np.hypot(*col_dir),
+            row_direction=row_dir / np.hypot(*row_dir))
+        return DetectionResult(detection, None, cands + offset)
+
     window = _select_window(assigned, scores, cols, rows)
-    if window is None:
-        return fail(Verdict.board_not_found)
-    grid = _initial_grid(keys, refined_cands, symmetry, window, cols, rows, offset,
-                         (full_w, full_h), params.min_symmetry)
-    if grid is None:
-        return fail(Verdict.board_not_found)
-    spacing, _, _ = spacing_stats(grid)
-    if not np.isfinite(spacing) or spacing < params.min_spacing_px:
-        return fail(Verdict.board_too_small)
-    snapped = _snapped_grid(grid, refined_cands[symmetry > params.min_symmetry], spacing,
-                            params.max_snap_fraction)
-    if snapped is None:
-        return fail(Verdict.board_not_found)
-    grid, snapped_fraction = snapped
-    if (snapped_fraction < params.min_snapped_fraction
-            or not _inside(grid + offset, (full_w, full_h), 1 + radius)):
-        return fail(Verdict.grid_incomplete)
-    spacing, spacing_cv, mean_cos = spacing_stats(grid, params.detrend_spacing)
-    if spacing_cv > params.tau_spacing:
-        return fail(Verdict.spacing_irregular)
-    if mean_cos > params.tau_orthogonality:
-        return fail(Verdict.not_orthogonal)
-    radius = params.symmetry_radius_fraction * spacing
-    refined, symmetry = refine_corners(smooth, grid.reshape(-1, 2), radius)
-    refined = refined.reshape(rows, cols, 2)
-    if np.any(symmetry < params.min_symmetry):
-        return fail(Verdict.grid_incomplete)
-    refined = refined + offset
-    residual = curved_grid_residual(refined, (full_w, full_h))
-    if residual > params.max_homography_residual * spacing:
-        return fail(Verdict.homography_inconsistent)
-    ordered = order_grid(refined)
-    col_dir, row_dir = _grid_directions(ordered)
-    detection = BoardDetection(
-        corners=ordered.reshape(-1, 2), cols=cols, rows=rows, spacing_px=spacing,
-        spacing_cv=spacing_cv, mean_abs_cos=mean_cos, homography_residual_px=residual,
-        snapped_fraction=snapped_fraction,
-        col_direction=col_dir / np.hypot(*col_dir), row_direction=row_dir / np.hypot(*row_dir))
-    return DetectionResult(detection, None, cands + offset)
+    found = fail(Verdict.board_not_found) if window is None else grid_at(window, cols, rows)
+    if found.ok or not params.partial or found.reason not in (Verdict.board_not_found,
+                                                              Verdict.grid_incomplete):
+        return found
+    # The whole board is not in view (or not all of it is clear): its largest block of
+    # X-junctions, checked as a board of its own, is a partial view.
+    # Of the X-junctions, those the refinement's disk around them keeps inside the image.
+    clear = [_inside(p + offset, (full_w, full_h), 1 + radius) for p in refined_cands]
+    block = _largest_block({k: v if ok else 0.0 for (k, v), ok in zip(scores.items(), clear)},
+                           cols, rows)
+    if block is None:
+        return found
+    i0, j0, n_cols, n_rows = block
+    part = grid_at((i0, j0, False), n_cols, n_rows)
+    if not part.ok:
+        return found
+    return DetectionResult(_placed(part.detection, cols, rows), None, cands + offset)

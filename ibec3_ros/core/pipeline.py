@@ -26,7 +26,7 @@ from ..errors import ArgumentError, CalibrationError
 from .calibration import CalibrationResult, calibrate
 from .camera import Rectifier
 from .corners import (BoardDetection, CornerParams, detect_board, object_points, refine_corners,
-                      warn_if_square)
+                      seen, warn_if_square)
 from .events import EventBatch, EventWindow, find_bursts
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .flicker import FlickerFilter, find_flicker
@@ -122,7 +122,8 @@ def corner_params(config: Ibec3Config) -> CornerParams:
                         max_snap_fraction=config.max_snap_fraction,
                         tau_spacing=config.tau_spacing,
                         tau_orthogonality=config.tau_orthogonality,
-                        max_homography_residual=config.max_homography_residual)
+                        max_homography_residual=config.max_homography_residual,
+                        partial=config.partial_boards)
 
 
 def motion_params(config: Ibec3Config) -> MotionParams:
@@ -442,12 +443,15 @@ def _shorter_corner_span(window: EventWindow, weights: np.ndarray, motion: Motio
                       velocity_px_s=motion.velocity_px_s, t_ref=window.t_ref, shape=shape)
     params = corner_params(config)
     smooth = cv2.GaussianBlur(iwe, (0, 0), params.smoothing_px)
+    seen_here = seen(detection.corners)
     refined, symmetry = refine_corners(
-        smooth, detection.corners,
+        smooth, detection.corners[seen_here],
         params.symmetry_radius_fraction * detection.spacing_px)
     if float(np.min(symmetry)) < _MIN_SHORT_SPAN_SYMMETRY:
         return None
-    return replace(detection, corners=refined), ev.slice(int(lo), int(hi)), iwe
+    corners = np.full_like(detection.corners, np.nan)
+    corners[seen_here] = refined
+    return replace(detection, corners=corners), ev.slice(int(lo), int(hi)), iwe
 
 
 def _light(result: WindowResult) -> WindowResult:
@@ -492,6 +496,7 @@ class SessionStats:
     flicker_windows: int = 0
     flicker_events_removed: int = 0
     leading_event_windows: int = 0
+    partial_windows: int = 0
     # Event counts of the latest windows (for the hint on too few events).
     window_events: deque = field(default_factory=lambda: deque(maxlen=500))
 
@@ -587,6 +592,8 @@ class CalibrationSession:
             self.stats.windows_accepted += 1
             if result.leading_events:
                 self.stats.leading_event_windows += 1
+            if result.detection.partial:
+                self.stats.partial_windows += 1
             if result.target == 'flashing':
                 # A still board: every window of one held pose is one view (averaged).
                 outcome = self.views.offer_held_pose(

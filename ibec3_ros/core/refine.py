@@ -15,13 +15,13 @@ enter them, only its help in sharpening the image.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
 from .camera import Rectifier
-from .corners import CornerParams, homography_residual, refine_corners
+from .corners import CornerParams, homography_residual, refine_corners, seen_block
 from .events import EventBatch
 from .iwe import accumulate, balanced_polarity
 from .motion import MotionParams, refine_planar_flow
@@ -68,7 +68,8 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
     t_ref : float
         Reference time of the view, seconds (same base as ``events.t``).
     corners : (rows * cols, 2) ndarray
-        Current corners, sensor pixels, row-major.
+        Current corners, sensor pixels, row-major; a partial view's block of corners
+        seen (NaN elsewhere) is refined as a board of its own.
     cols, rows : int
     velocity_px_s : (2,) ndarray
         Fitted velocity of the window in sensor pixels per second (starting point).
@@ -85,6 +86,21 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
     -------
     RefinedView
     """
+    block = seen_block(corners, cols, rows)
+    if block.shape[:2] != (rows, cols):
+        if not np.all(np.isfinite(block)):
+            return RefinedView(None, 'grid_incomplete')
+        part = refine_view(events, t_ref, block.reshape(-1, 2), block.shape[1], block.shape[0],
+                           velocity_px_s, rectifier, motion=motion, corner=corner,
+                           max_events=max_events,
+                           max_homography_residual_px=max_homography_residual_px,
+                           max_move_fraction=max_move_fraction)
+        if part.corners is None:
+            return part
+        out = np.full((rows * cols, 2), np.nan)
+        out[np.isfinite(np.asarray(corners, np.float64).reshape(-1, 2)).all(axis=1)] = \
+            part.corners
+        return replace(part, corners=out)
     if len(events) < 100:
         return RefinedView(None, 'too_few_events')
     ux, uy = rectifier.events(events.x, events.y)

@@ -20,7 +20,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from .corners import BoardDetection, outer_corners
+from .corners import BoardDetection, outer_corners, seen, seen_block
 from .events import EventBatch
 
 __all__ = ['View', 'ViewOutcome', 'ViewDatabase', 'coverage_params', 'Coverage', 'COVERAGE_RANGES',
@@ -54,7 +54,8 @@ def coverage_params(corners: np.ndarray, cols: int, rows: int, width: int, heigh
     Parameters
     ----------
     corners : (rows * cols, 2) ndarray
-        Row-major corners, pixels.
+        Row-major corners, pixels (a partial view's block, NaN elsewhere: its (X, Y,
+        Size, Skew) are the block's).
     cols, rows : int
         Board inner corners per row and per column.
     width, height : int
@@ -63,7 +64,7 @@ def coverage_params(corners: np.ndarray, cols: int, rows: int, width: int, heigh
     quad = outer_corners(corners, cols, rows)
     area = _quad_area(quad)
     border = np.sqrt(area)
-    mean = np.asarray(corners).reshape(-1, 2).mean(axis=0)
+    mean = seen_block(corners, cols, rows).reshape(-1, 2).mean(axis=0)
     px = min(1.0, max(0.0, (mean[0] - border / 2) / max(width - border, 1e-9)))
     py = min(1.0, max(0.0, (mean[1] - border / 2) / max(height - border, 1e-9)))
     size = np.sqrt(area / (width * height))
@@ -228,6 +229,11 @@ class ViewDatabase:
 
     def clear(self) -> None:
         self.views.clear()
+
+    @property
+    def partial_views(self) -> int:
+        """Views of a block of the board only."""
+        return sum(not seen(v.corners).all() for v in self.views)
 
     def __len__(self) -> int:
         return len(self.views)

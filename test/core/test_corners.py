@@ -5,7 +5,7 @@ import pytest
 
 from ibec3_ros import sim as S
 from ibec3_ros.core.camera import CameraModel
-from ibec3_ros.core.corners import order_grid, detect_board, object_points, warn_if_square
+from ibec3_ros.core.corners import order_grid, detect_board, object_points, seen, warn_if_square
 from ibec3_ros.core.iwe import compute_iwe
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.motion import fit_velocity
@@ -169,3 +169,50 @@ def test_a_small_board_in_a_fisheye_periphery_is_found():
             errors.append(np.sqrt(np.mean(np.sum((err - err.mean(0)) ** 2, 1))))
     assert found >= 4
     assert np.median(errors) < 0.3
+
+
+@pytest.mark.parametrize('position, roll', [((0.0, 0.2), -30), ((-0.3, 0.1), 70),
+                                            ((0.25, 0.15), 10)])
+def test_a_board_partly_out_of_view_is_a_partial_view(position, roll):
+    from dataclasses import replace
+    iwe, truth = _view(roll, (0.3, 0.2), position=position)
+    assert detect_board(iwe, cols=8, rows=6, params=CORNERS).reason == 'grid_incomplete'
+    result = detect_board(iwe, cols=8, rows=6, params=replace(CORNERS, partial=True))
+    assert result.ok and result.detection.partial, result.reason
+    corners = result.detection.corners
+    mask = seen(corners)
+    assert 12 <= mask.sum() < 48
+    # Every corner seen is a true corner, each a different one, to a fraction of a pixel.
+    dist = np.hypot(*(corners[mask][:, None] - truth[None]).transpose(2, 0, 1))
+    nearest = dist.argmin(axis=1)
+    assert dist.min(axis=1).max() < 0.6 and len(set(nearest)) == mask.sum()
+    # Its numbering is the board's, moved and turned in the board's plane (a lattice
+    # rotation: the same handedness, so one pose explains it), never mirrored.
+    ids = np.argwhere(mask.reshape(6, 8))
+    true_ids = np.stack([nearest // 8, nearest % 8], axis=1)
+    affine, *_ = np.linalg.lstsq(np.c_[ids, np.ones(len(ids))], true_ids, rcond=None)
+    assert np.allclose(affine, np.round(affine), atol=1e-6)
+    assert round(np.linalg.det(affine[:2])) == 1
+
+
+def test_partial_boards_leave_a_whole_board_as_it_was():
+    from dataclasses import replace
+    iwe, _ = _view(25, (0.3, 0.2))
+    whole = detect_board(iwe, cols=8, rows=6, params=CORNERS)
+    also = detect_board(iwe, cols=8, rows=6, params=replace(CORNERS, partial=True))
+    assert whole.ok and also.ok and not also.detection.partial
+    assert np.array_equal(whole.detection.corners, also.detection.corners)
+
+
+def test_a_block_that_fits_the_board_only_turned_keeps_its_handedness():
+    from ibec3_ros.core.corners import BoardDetection, _placed, seen_block
+    # 7 rows of 4: on an 8 x 6 board only as 4 rows of 7.
+    grid = np.stack(np.mgrid[0:7, 0:4][::-1], axis=-1) * 10.0 + [50.0, 40.0]
+    block = BoardDetection(grid.reshape(-1, 2), 4, 7, 10.0, 0.0, 0.0, 0.0, 1.0,
+                           np.array([1.0, 0.0]), np.array([0.0, 1.0]))
+    placed = _placed(block, 8, 6)
+    seen_grid = seen_block(placed.corners, 8, 6)
+    assert placed.partial and seen_grid.shape == (4, 7, 2)
+    assert sorted(map(tuple, seen_grid.reshape(-1, 2))) == sorted(map(tuple, grid.reshape(-1, 2)))
+    col, row = placed.col_direction, placed.row_direction
+    assert col[0] * row[1] - col[1] * row[0] > 0

@@ -1,5 +1,6 @@
 """A board waved past the edges of the image: windows where part of it is outside are
-rejected by name, and no kept view has a corner outside the image."""
+rejected by name, or with partial boards give views of the part inside; no kept view has
+a corner outside the image."""
 
 from dataclasses import replace
 
@@ -7,6 +8,7 @@ import numpy as np
 
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core import CalibrationSession, iter_windows
+from ibec3_ros.core.corners import seen
 from ibec3_ros.sim import preset, simulate
 
 
@@ -32,3 +34,17 @@ def test_a_board_leaving_the_image():
     for view in session.views.views:
         c = view.corners
         assert np.all((c >= 0) & (c < [cam.width, cam.height]))
+    assert session.stats.partial_windows == session.views.partial_views == 0
+    # With partial boards, windows where part of the board is outside give views of the
+    # part inside (its corners inside the image too), and nothing else changes.
+    partial = CalibrationSession(cfg.updated(partial_boards=True), cam.width, cam.height)
+    again = [partial.process(w) for w in
+             iter_windows(sim.events, window_s=cfg.window_s, overlap=cfg.window_overlap)]
+    assert partial.stats.partial_windows >= 3 and partial.views.partial_views >= 1
+    assert partial.stats.windows_accepted > session.stats.windows_accepted
+    for first, second in zip(results, again):
+        if first.accepted:
+            assert np.array_equal(first.detection.corners, second.detection.corners)
+    for view in partial.views.views:
+        c = view.corners[seen(view.corners)]
+        assert len(c) >= 12 and np.all((c >= 0) & (c < [cam.width, cam.height]))
