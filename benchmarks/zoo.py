@@ -143,14 +143,19 @@ def _errors(truth, estimate, reached) -> dict:
 
 
 def evaluate(task: tuple) -> list[dict]:
-    """Events and frames calibration of one simulated recording: a row per method."""
+    """Events and frames calibration of one simulated recording: a row per method.
+
+    ``task``: (group, label, sensor, seed, spec), then optionally the configuration's
+    options (a dict) and whether to calibrate from frames too (default True)."""
     import cv2
     from benchmarks.frames import frame_calibration
     from ibec3_ros.config import Ibec3Config
     from ibec3_ros.core import CalibrationSession, iter_windows
     from ibec3_ros.errors import CalibrationError
     cv2.setNumThreads(1)
-    group, label, sensor, seed, spec = task
+    group, label, sensor, seed, spec, *more = task
+    options = more[0] if more else {}
+    with_frames = more[1] if len(more) > 1 else True
     start = time.perf_counter()
     sim = cached_simulation(spec)
     simulated = time.perf_counter() - start
@@ -161,7 +166,8 @@ def evaluate(task: tuple) -> list[dict]:
                 reached_pct=100 * float(reached.mean()), events=len(sim.events))
     rows = []
     cfg = Ibec3Config(distortion_model=model, board_cols=spec.board.cols,
-                      board_rows=spec.board.rows, square_size_m=spec.board.square_size_m)
+                      board_rows=spec.board.rows, square_size_m=spec.board.square_size_m,
+                      **options)
     t0 = time.perf_counter()
     session = CalibrationSession(cfg, spec.camera.width, spec.camera.height)
     for window in iter_windows(sim.events, window_s=cfg.window_s, overlap=cfg.window_overlap):
@@ -173,12 +179,17 @@ def evaluate(task: tuple) -> list[dict]:
         row.update(_errors(spec.camera, result.camera, reached), views=len(result.views_used),
                    fixed_terms=list(result.fixed_terms),
                    leading=session.stats.leading_event_windows,
+                   partial_views=sum(not np.isfinite(session.views.views[k].corners).all()
+                                     for k in result.views_used),
                    support=result.support.as_dict() if getattr(result, 'support', None)
                    else None)
     except CalibrationError as err:
         row.update(error=str(err), views=len(session.views))
     row['seconds'] = time.perf_counter() - t0
     rows.append(row)
+    if not with_frames:
+        rows[0]['simulated_s'] = simulated
+        return rows
     t0 = time.perf_counter()
     try:
         frames, detected, used = frame_calibration(sim, exposure_s=0.005, noise=0.01,
@@ -328,4 +339,31 @@ def bench_scenarios() -> dict:
     print_table(rows, _baseline('scenarios'), 'outside-check recordings')
     print('targets: <= 0.05 px covered on the paper\'s lens at both speeds; fisheye <= 0.15 '
           'px covered and <= 1 px over the whole image')
+    return {'rows': len(rows)}
+
+
+# The outside check's recordings a whole board rarely fits: the border cuts it, or it
+# stays in a corner of a fisheye's image.
+PARTIAL_SCENARIOS = ('long lens, board cut', 'fisheye, quarter')
+
+
+def bench_partial() -> dict:
+    print('\n== partial boards: the outside check\'s recordings where the board leaves the '
+          'image or stays in a fisheye\'s corner, partial_boards off and on ==')
+    tasks = [(f'partial {state}', name, sensor, seed, spec, {'partial_boards': state == 'on'},
+              state == 'off')
+             for seed in range(1, _seeds() + 1) for sensor in SENSORS
+             for name, spec in scenario_specs(seed, sensor).items() if name in PARTIAL_SCENARIOS
+             for state in ('off', 'on')]
+    rows = _run(tasks, 'partial')
+    print_table(rows, {}, 'partial boards (frames: of the same motion, whole boards only)')
+    for name in PARTIAL_SCENARIOS:
+        for sensor in SENSORS:
+            used = [r.get('partial_views', 0) for r in rows if r['lens'] == name
+                    and r['sensor'] == sensor and r['group'] == 'partial on'
+                    and r['method'] == 'events']
+            if used:
+                print(f'  {name}, {sensor}: partial views used {int(np.median(used))} '
+                      f'(median of {len(used)} seeds, {min(used)}-{max(used)})')
+    print('targets (#22): long lens at least 3x the views with ray error no worse')
     return {'rows': len(rows)}
