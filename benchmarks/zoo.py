@@ -350,11 +350,12 @@ PARTIAL_SCENARIOS = ('long lens, board cut', 'fisheye, quarter')
 def bench_partial() -> dict:
     print('\n== partial boards: the outside check\'s recordings where the board leaves the '
           'image or stays in a fisheye\'s corner, partial_boards off and on ==')
+    # 'off' first: two workers never simulate one recording at once (the second finds it
+    # cached).
     tasks = [(f'partial {state}', name, sensor, seed, spec, {'partial_boards': state == 'on'},
               state == 'off')
-             for seed in range(1, _seeds() + 1) for sensor in SENSORS
-             for name, spec in scenario_specs(seed, sensor).items() if name in PARTIAL_SCENARIOS
-             for state in ('off', 'on')]
+             for state in ('off', 'on') for seed in range(1, _seeds() + 1) for sensor in SENSORS
+             for name, spec in scenario_specs(seed, sensor).items() if name in PARTIAL_SCENARIOS]
     rows = _run(tasks, 'partial')
     print_table(rows, {}, 'partial boards (frames: of the same motion, whole boards only)')
     for name in PARTIAL_SCENARIOS:

@@ -94,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--target-motion', choices=('auto', 'moving', 'flashing'),
                    help='a waved board (moving), a still board flashing on a screen '
                    '(flashing), or decided per window (auto, the default)')
+    p.add_argument('--partial-boards', action='store_true', default=None,
+                   help='keep views of part of the board where the whole is not in view '
+                   '(partial_boards)')
     p.add_argument('-o', '--output', type=Path, default=None,
                    help='camera_info YAML to write (default: camera.yaml); with a rig, the '
                    'folder for every camera\'s YAML and camchain.yaml (default: rig)')
@@ -220,6 +223,8 @@ def _calibration_config(args):
         overrides['camera_name'] = args.camera_name[0]
     if args.target_motion:
         overrides['target_motion'] = args.target_motion
+    if args.partial_boards:
+        overrides['partial_boards'] = True
     config = load_config(args.config, **overrides)
     if not args.board or not args.square:
         log.warning('using the board from the configuration: %dx%d inner corners, %.4f m '

@@ -244,3 +244,10 @@ def test_info_reports_bad_messages_and_no_event_topic(tmp_path):
     assert json.loads(as_json.stdout)['inputs'][0]['event_topics'] == []
     text = run('info', strings)
     assert text.returncode == 1 and '/chatter [std_msgs/msg/String]' in text.stderr
+
+
+def test_partial_boards_from_the_command_line():
+    from ibec3_ros.cli import _calibration_config, build_parser
+    parse = build_parser().parse_args
+    assert _calibration_config(parse(['calibrate', 'a.bag', '--partial-boards'])).partial_boards
+    assert not _calibration_config(parse(['calibrate', 'a.bag'])).partial_boards
