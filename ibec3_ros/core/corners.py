@@ -205,10 +205,10 @@ def seen_block(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
     grid, or a partial view's rectangle of corners (NaN elsewhere: a corner's index in
     the board is its ID, as in :func:`object_points`)."""
     g = np.asarray(corners, np.float64).reshape(rows, cols, 2)
-    seen = np.isfinite(g).all(axis=-1)
-    if seen.all():
+    mask = np.isfinite(g).all(axis=-1)
+    if mask.all():
         return g
-    r, c = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
+    r, c = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if not r.size:
         return g[:0, :0]
     return g[r[0]:r[-1] + 1, c[0]:c[-1] + 1]
