@@ -349,32 +349,51 @@ def _grow_lattice(cands: np.ndarray, tree: cKDTree, a: np.ndarray, b: np.ndarray
     return best
 
 
-def _select_window(assigned: dict[tuple[int, int], int], scores: dict[tuple[int, int], float],
-                   cols: int, rows: int) -> tuple[int, int, bool] | None:
+def _score_table(scores: dict[tuple[int, int], float]) -> tuple[np.ndarray, int, int]:
+    """The lattice's X scores as a table, and the lattice coordinates of its first cell:
+    (table (n_i, n_j), i_min, j_min)."""
+    keys = np.array(list(scores.keys()))
+    i_min, j_min = keys.min(axis=0)
+    ni, nj = keys.max(axis=0) - keys.min(axis=0) + 1
+    table = np.zeros((ni, nj))
+    for (i, j), s in scores.items():
+        table[i - i_min, j - j_min] = s
+    return table, int(i_min), int(j_min)
+
+
+def _integral(table: np.ndarray) -> np.ndarray:
+    """Summed-area table of ``table``, one row and column of zeros before it."""
+    out = np.zeros((table.shape[0] + 1, table.shape[1] + 1))
+    out[1:, 1:] = table.cumsum(0).cumsum(1)
+    return out
+
+
+def _block_sums(integral: np.ndarray, si: int, sj: int) -> np.ndarray:
+    """Sums over every si x sj block of a table, from its :func:`_integral`, by the
+    block's first cell."""
+    return (integral[si:, sj:] - integral[:-si, sj:] - integral[si:, :-sj]
+            + integral[:-si, :-sj])
+
+
+def _select_window(scores: dict[tuple[int, int], float], cols: int, rows: int
+                   ) -> tuple[int, int, bool] | None:
     """Lattice block of cols x rows (or rows x cols) with the largest total X score.
 
     Returns (i0, j0, transposed): lattice axis i runs along the board's columns unless
     transposed.
     """
-    keys = np.array(list(assigned.keys()))
-    i_min, j_min = keys.min(axis=0)
-    i_max, j_max = keys.max(axis=0)
-    ni, nj = i_max - i_min + 1, j_max - j_min + 1
-    table = np.zeros((ni, nj))
-    for (i, j), s in scores.items():
-        table[i - i_min, j - j_min] = s
-    integral = np.zeros((ni + 1, nj + 1))
-    integral[1:, 1:] = table.cumsum(0).cumsum(1)
+    table, i_min, j_min = _score_table(scores)
+    ni, nj = table.shape
+    integral = _integral(table)
     best = None
     for transposed, (si, sj) in ((False, (cols, rows)), (True, (rows, cols))):
         if si > ni or sj > nj:
             continue
-        total = (integral[si:, sj:] - integral[:-si, sj:] - integral[si:, :-sj]
-                 + integral[:-si, :-sj])
+        total = _block_sums(integral, si, sj)
         k = np.unravel_index(np.argmax(total), total.shape)
         value = float(total[k])
         if best is None or value > best[0]:
-            best = (value, int(k[0]) + int(i_min), int(k[1]) + int(j_min), transposed)
+            best = (value, int(k[0]) + i_min, int(k[1]) + j_min, transposed)
         if cols == rows:
             break
     if best is None:
@@ -855,20 +874,9 @@ def _largest_block(scores: dict[tuple[int, int], float], cols: int, rows: int
     board in either orientation, (i0, j0, n_i, n_j) (ties: the highest total score), or
     None when none has :data:`PARTIAL_MIN_SIDE` corners a side and
     :data:`PARTIAL_MIN_FRACTION` of the board's."""
-    keys = np.array(list(scores.keys()))
-    i_min, j_min = keys.min(axis=0)
-    ni, nj = keys.max(axis=0) - keys.min(axis=0) + 1
-    table = np.zeros((ni, nj))
-    for (i, j), score in scores.items():
-        table[i - i_min, j - j_min] = score
-    junction = np.zeros((ni + 1, nj + 1))
-    junction[1:, 1:] = (table > 0).cumsum(0).cumsum(1)
-    total = np.zeros((ni + 1, nj + 1))
-    total[1:, 1:] = table.cumsum(0).cumsum(1)
-
-    def sums(integral, si, sj):
-        return (integral[si:, sj:] - integral[:-si, sj:] - integral[si:, :-sj]
-                + integral[:-si, :-sj])
+    table, i_min, j_min = _score_table(scores)
+    ni, nj = table.shape
+    junction, total = _integral(table > 0), _integral(table)
     best = None
     need = PARTIAL_MIN_FRACTION * cols * rows
     for si in range(PARTIAL_MIN_SIDE, ni + 1):
@@ -876,14 +884,14 @@ def _largest_block(scores: dict[tuple[int, int], float], cols: int, rows: int
             fits = (si <= cols and sj <= rows) or (si <= rows and sj <= cols)
             if not fits or si * sj < need or (best is not None and si * sj < best[0]):
                 continue
-            full = sums(junction, si, sj) >= si * sj - 0.5
+            full = _block_sums(junction, si, sj) >= si * sj - 0.5
             if not full.any():
                 continue
-            score = np.where(full, sums(total, si, sj), -np.inf)
+            score = np.where(full, _block_sums(total, si, sj), -np.inf)
             k = np.unravel_index(np.argmax(score), score.shape)
             key = (si * sj, float(score[k]))
             if best is None or key > best[:2]:
-                best = (*key, int(k[0]) + int(i_min), int(k[1]) + int(j_min), si, sj)
+                best = (*key, int(k[0]) + i_min, int(k[1]) + j_min, si, sj)
     return None if best is None else best[2:]
 
 
@@ -1003,7 +1011,7 @@ def detect_board(
             row_direction=row_dir / np.hypot(*row_dir))
         return DetectionResult(detection, None, cands + offset)
 
-    window = _select_window(assigned, scores, cols, rows)
+    window = _select_window(scores, cols, rows)
     found = fail(Verdict.board_not_found) if window is None else grid_at(window, cols, rows)
     if found.ok or not params.partial or found.reason not in (Verdict.board_not_found,
                                                               Verdict.grid_incomplete):
