@@ -357,12 +357,15 @@ def bench_partial() -> dict:
              for state in ('off', 'on') for seed in range(1, _seeds() + 1) for sensor in SENSORS
              for name, spec in scenario_specs(seed, sensor).items() if name in PARTIAL_SCENARIOS]
     rows = _run(tasks, 'partial')
-    print_table(rows, {}, 'partial boards (frames: of the same motion, whole boards only)')
+    for row in rows:
+        if row['group'] == 'partial on':
+            row['method'] = 'partial'
+    print_table(rows, {}, 'partial boards (events: whole boards only; partial: partial_boards '
+                'on; frames: of the same motion, whole boards)')
     for name in PARTIAL_SCENARIOS:
         for sensor in SENSORS:
             used = [r.get('partial_views', 0) for r in rows if r['lens'] == name
-                    and r['sensor'] == sensor and r['group'] == 'partial on'
-                    and r['method'] == 'events']
+                    and r['sensor'] == sensor and r['method'] == 'partial']
             if used:
                 print(f'  {name}, {sensor}: partial views used {int(np.median(used))} '
                       f'(median of {len(used)} seeds, {min(used)}-{max(used)})')
