@@ -177,7 +177,7 @@ def rig_window(result: WindowResult) -> bool:
     board (a partial view's block has no known place on the board, which the cameras'
     views of one instant must share)."""
     return (result.accepted and result.target == 'moving' and result.motion is not None
-            and not result.detection.partial)
+            and not (result.detection is not None and result.detection.partial))
 
 
 def mapper(pool: WorkerPool | None):

@@ -557,13 +557,18 @@ def calibrate(
     if width <= 0 or height <= 0:
         raise CalibrationError(f'invalid image size {image_size}; expected (width, height)')
     n_points = object_points.shape[0]
+    cols, rows = _board_shape(object_points)
     for k, pts in enumerate(image_points):
         if np.asarray(pts).reshape(-1, 2).shape[0] != n_points:
             raise CalibrationError(f'view {k} has {np.asarray(pts).size // 2} corners, '
                                    f'the board {n_points}')
         mask = seen(pts)
-        if np.any(np.isinf(pts)) or np.any(np.isfinite(np.asarray(pts).reshape(-1, 2)[~mask])):
-            raise CalibrationError(f'view {k} has non-finite corners')
+        # Unseen corners (NaN) only around one block of the board, as a partial view has
+        # them: anything else is a broken view.
+        if (np.any(np.isinf(pts)) or np.any(np.isfinite(np.asarray(pts).reshape(-1, 2)[~mask]))
+                or not np.all(np.isfinite(seen_block(pts, cols, rows)))):
+            raise CalibrationError(f'view {k} has non-finite corners (other than a partial '
+                                   'view\'s unseen ones around its block of the board)')
         if np.count_nonzero(mask) < MIN_VIEW_CORNERS:
             raise CalibrationError(f'view {k} has {np.count_nonzero(mask)} corners seen; at '
                                    f'least {MIN_VIEW_CORNERS} are needed')
@@ -599,7 +604,6 @@ def calibrate(
                                       selection=selection)
     fit, fixed = chosen
     camera, rms, per_view, std, rvecs, tvecs, residuals = fit
-    cols, rows = _board_shape(object_points)
     return CalibrationResult(camera=camera, rms_px=rms, per_view_rms_px=per_view, std=std,
                              views_used=used, views_dropped=dropped, rvecs=rvecs, tvecs=tvecs,
                              residuals=residuals, valid_fraction=camera.valid_fraction(),

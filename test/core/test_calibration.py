@@ -285,8 +285,10 @@ def test_partial_views_calibrate_wherever_their_block_lies_on_the_board(model):
     assert np.all(np.abs(err.focal_error_pct) < 0.3) and err.mean_px < 0.2
     assert sum(len(r) for r in res.residuals) == sum(
         int(np.isfinite(v).all(1).sum()) for v in mixed)
-    # A corner half-seen, an infinite one, or too few corners: refused by name.
+    # A corner half-seen, a hole in the block seen, or too few corners: refused by name.
     for bad, match in ((np.where(np.arange(48)[:, None] == [[5, 99]], np.nan, views[0]),
+                        'non-finite'),
+                       (np.where(np.arange(48)[:, None] == 20, np.nan, views[0]),
                         'non-finite'),
                        (np.where(np.arange(48)[:, None] < 45, np.nan, views[0]),
                         'corners seen')):
