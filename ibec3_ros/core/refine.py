@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from .camera import Rectifier
-from .corners import CornerParams, homography_residual, refine_corners, seen_block
+from .corners import CornerParams, homography_residual, refine_corners, seen, seen_block
 from .events import EventBatch
 from .iwe import accumulate, balanced_polarity
 from .motion import MotionParams, refine_planar_flow
@@ -98,8 +98,7 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
         if part.corners is None:
             return part
         out = np.full((rows * cols, 2), np.nan)
-        out[np.isfinite(np.asarray(corners, np.float64).reshape(-1, 2)).all(axis=1)] = \
-            part.corners
+        out[seen(corners)] = part.corners
         return replace(part, corners=out)
     if len(events) < 100:
         return RefinedView(None, 'too_few_events')

@@ -48,3 +48,23 @@ def test_a_board_leaving_the_image():
     for view in partial.views.views:
         c = view.corners[seen(view.corners)]
         assert len(c) >= 12 and np.all((c >= 0) & (c < [cam.width, cam.height]))
+    # A partial view's block is refined as a board of its own (the true lens's rectifier
+    # here), and keeps its unseen corners unseen.
+    from ibec3_ros.core.camera import Rectifier
+    from ibec3_ros.core.pipeline import _refine_one
+    rectifier = Rectifier.from_camera(cam)
+    refined = [(view, _refine_one((view, rectifier, partial.config)))
+               for view in partial.views.views if not seen(view.corners).all()]
+    refined = [(view, r) for view, r in refined if r is not None]
+    assert refined
+    before, after = [], []
+    for view, corners in refined:
+        assert np.array_equal(seen(corners), seen(view.corners))
+        mask = seen(corners)
+        truth = sim.trajectory.project_corners((view.t_ref_ns - spec.t0_ns) * 1e-9)
+        for points, errors in ((view.corners[mask], before), (corners[mask], after)):
+            distance = np.hypot(*(points[:, None] - truth[None]).transpose(2, 0, 1))
+            errors.append(float(np.mean(distance.min(axis=1))))
+    # Each block's corners near the true ones (here 0.17-0.31 px), nearer than before
+    # on the whole (0.13-0.79 px).
+    assert max(after) < 0.4 and np.mean(after) < np.mean(before)
