@@ -343,27 +343,22 @@ def bench_scenarios() -> dict:
     return {'rows': len(rows)}
 
 
-# The outside check's recordings a whole board rarely fits: the border cuts it, or it
-# stays in a corner of a fisheye's image.
-PARTIAL_SCENARIOS = ('long lens, board cut', 'fisheye, quarter')
-
-
 def bench_partial() -> dict:
-    print('\n== partial boards: the outside check\'s recordings where the board leaves the '
-          'image or stays in a fisheye\'s corner, partial_boards off and on ==')
+    print('\n== partial boards: the four outside-check recordings (the long lens\'s board '
+          'leaves the image, the fisheye\'s stays in a corner), partial_boards off and on ==')
     # 'off' first: two workers never simulate one recording at once (the second finds it
     # cached).
     tasks = [(f'partial {state}', name, sensor, seed, spec, {'partial_boards': state == 'on'},
               state == 'off')
              for state in ('off', 'on') for seed in range(1, _seeds() + 1) for sensor in SENSORS
-             for name, spec in scenario_specs(seed, sensor).items() if name in PARTIAL_SCENARIOS]
+             for name, spec in scenario_specs(seed, sensor).items()]
     rows = _run(tasks, 'partial')
     for row in rows:
         if row['group'] == 'partial on':
             row['method'] = 'partial'
     print_table(rows, {}, 'partial boards (events: whole boards only; partial: partial_boards '
                 'on; frames: of the same motion, whole boards)')
-    for name in PARTIAL_SCENARIOS:
+    for name in scenario_specs(1, SENSORS[0]):
         for sensor in SENSORS:
             used = [r.get('partial_views', 0) for r in rows if r['lens'] == name
                     and r['sensor'] == sensor and r['method'] == 'partial']
