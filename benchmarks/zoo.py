@@ -151,7 +151,6 @@ def evaluate(task: tuple) -> list[dict]:
     from benchmarks.frames import frame_calibration
     from ibec3_ros.config import Ibec3Config
     from ibec3_ros.core import CalibrationSession, iter_windows
-    from ibec3_ros.core.corners import seen
     from ibec3_ros.errors import CalibrationError
     cv2.setNumThreads(1)
     group, label, sensor, seed, spec, *more = task
@@ -180,7 +179,7 @@ def evaluate(task: tuple) -> list[dict]:
         row.update(_errors(spec.camera, result.camera, reached), views=len(result.views_used),
                    fixed_terms=list(result.fixed_terms),
                    leading=session.stats.leading_event_windows,
-                   partial_views=sum(not seen(session.views.views[k].corners).all()
+                   partial_views=sum(session.views.views[k].partial
                                      for k in result.views_used),
                    support=result.support.as_dict() if getattr(result, 'support', None)
                    else None)

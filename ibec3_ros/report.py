@@ -91,9 +91,9 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
     partial = 0
     for view, colour in zip(used, colours):
         c = view.corners
-        whole = bool(seen(c).all())
-        partial += not whole
-        ax.plot(c[:, 0], c[:, 1], '.' if whole else '+', ms=3 if whole else 4, color=colour)
+        partial += view.partial
+        ax.plot(c[:, 0], c[:, 1], '+' if view.partial else '.', ms=4 if view.partial else 3,
+                color=colour)
     for k in result.views_dropped:
         c = views[k].corners
         ax.plot(c[:, 0], c[:, 1], 'x', ms=3, color='0.5')
@@ -147,7 +147,7 @@ def render_report(views: list[View], result: CalibrationResult, *, cols: int, ti
     # The view farthest from the image centre shows the lens distortion best: its rows of
     # corners bend before undistortion and are straight after.
     centre = np.array([cam.cx, cam.cy])
-    sample = max((v for v in used if seen(v.corners).all()),
+    sample = max((v for v in used if not v.partial),
                  key=lambda v: float(np.hypot(*(v.corners.mean(0) - centre))), default=None)
     straight = None
     if sample is not None and sample.image is not None:

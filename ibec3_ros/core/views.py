@@ -120,6 +120,11 @@ class View:
     t_ref: float = 0.0
     windows: int = 1
 
+    @property
+    def partial(self) -> bool:
+        """Whether only a block of the board was seen."""
+        return not bool(seen(self.corners).all())
+
 
 # Mean corner displacement (px) below which a still board's window shows the same pose.
 HELD_POSE_TOLERANCE_PX = 1.0
@@ -233,7 +238,7 @@ class ViewDatabase:
     @property
     def partial_views(self) -> int:
         """Views of a block of the board only."""
-        return sum(not seen(v.corners).all() for v in self.views)
+        return sum(v.partial for v in self.views)
 
     def __len__(self) -> int:
         return len(self.views)
