@@ -95,16 +95,21 @@ def scenario_specs(seed: int, sensor: str, seconds: float = SCENARIO_SECONDS) ->
     """The four recordings of the outside check, by name: SimulationSpec each."""
     from ibec3_ros.sim import PRESETS, BoardSpec, MotionSpec, camera_scene
     lenses = {lens.name: lens.camera for lens in zoo_lenses()}
-    paper = lenses.get('ibec3_paper_davis346_gt_frame', PRESETS['davis346_paper'].camera)
+    # The paper's own frame-based lens (k3 -0.233: folds in the outermost corners). Without
+    # the lens zoo the preset's lens (which does not fold) stands in, under another name:
+    # its rows must never be read as, or resumed into, the paper lens's.
+    paper = lenses.get('ibec3_paper_davis346_gt_frame')
+    lens = 'paper lens'
+    if paper is None:
+        paper, lens = PRESETS['davis346_paper'].camera, 'preset lens (no lens zoo)'
     common = dict(sensor=sensor, duration_s=seconds, seed=seed)
     fast = MotionSpec(sweep_hz=(1.25, 3.25))
     return {
-        # The paper's own frame-based lens (k3 -0.233: folds in the outermost corners).
-        'paper lens, 6x4 board': camera_scene(
+        f'{lens}, 6x4 board': camera_scene(
             paper, name='scenario_paper_6x4',
             board=BoardSpec(cols=6, rows=4, square_size_m=0.04), **common),
-        'paper lens, 2.5x faster': camera_scene(paper, name='scenario_paper_fast',
-                                                motion=fast, **common),
+        f'{lens}, 2.5x faster': camera_scene(paper, name='scenario_paper_fast',
+                                             motion=fast, **common),
         # A long lens; the board's centre sweeps past the image border.
         'long lens, board cut': camera_scene(
             PRESETS['davis346_narrow'].camera, name='scenario_long_cut', fill=(0.45, 0.8),
