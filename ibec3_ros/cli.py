@@ -496,7 +496,8 @@ def _print_calibration(summary: dict, run, coverage) -> None:
               f'{summary["flicker"]["events_removed"]} events removed')
     if summary['partial_views']:
         print(f'{summary["partial_views"]} views of part of the board (partial_boards; '
-              f'{summary["partial_windows"]} windows accepted so)')
+              f'{summary["partial_windows"]} windows accepted so, '
+              f'{summary["partial_placed"]} of them placed on the board by the window before)')
     if summary['leading_event_windows']:
         print(f'{summary["leading_event_windows"]} windows accepted on their leading events '
               '(burst_retry_gap_s)')

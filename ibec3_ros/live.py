@@ -512,6 +512,7 @@ def _session_values(session: CalibrationSession, cov, ready: bool) -> list[tuple
               ('flicker_events_removed', str(st.flicker_events_removed)),
               ('leading_event_windows', str(st.leading_event_windows)),
               ('partial_windows', str(st.partial_windows)),
+              ('partial_placed', str(st.partial_placed)),
               ('partial_views', str(session.views.partial_views))]
     values += [(f'rejected.{reason}', str(n)) for reason, n in sorted(st.rejections.items())]
     values += [(f'coverage.{name}', f'{v:.2f}') for name, v in cov.as_dict().items()]

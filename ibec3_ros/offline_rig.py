@@ -173,11 +173,11 @@ def _frame_windows(first: RigInput, frames: dict, config: Ibec3Config,
 
 
 def rig_window(result: WindowResult) -> bool:
-    """Whether a window can be a rig's view: accepted, of a moving board, the whole
-    board (a partial view's block has no known place on the board, which the cameras'
-    views of one instant must share)."""
+    """Whether a window can be a rig's view: accepted, of a moving board, its corners
+    placed on the board (a whole board, or a partial view's block placed by the window
+    before it: the cameras' views of one instant must share their corners' IDs)."""
     return (result.accepted and result.target == 'moving' and result.motion is not None
-            and not (result.detection is not None and result.detection.partial))
+            and result.detection is not None and result.detection.placed)
 
 
 def mapper(pool: WorkerPool | None):

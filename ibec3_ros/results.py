@@ -62,6 +62,7 @@ def window_counts(session: CalibrationSession) -> dict:
                         'events_removed': stats.flicker_events_removed},
             'leading_event_windows': stats.leading_event_windows,
             'partial_windows': stats.partial_windows,
+            'partial_placed': stats.partial_placed,
             'partial_views': session.views.partial_views}
 
 

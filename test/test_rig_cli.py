@@ -255,7 +255,7 @@ def test_a_rig_through_the_node(processes, rig_bag, tmp_path):
     assert 'Traceback' not in node.output
 
 
-def test_a_partial_view_is_no_rig_view():
+def test_only_a_placed_partial_view_is_a_rig_view():
     from dataclasses import replace
     from ibec3_ros.core.corners import BoardDetection
     from ibec3_ros.core.motion import MotionFit
@@ -267,6 +267,10 @@ def test_a_partial_view_is_no_rig_view():
     motion = MotionFit(np.array([300.0, 200.0]), 2.0, 1.0, 10, 1000)
     result = WindowResult(index=3, t_ref_ns=0, n_events=1000, detection=whole, motion=motion)
     assert rig_window(result)
-    part = replace(whole, corners=np.where(np.arange(48)[:, None] < 24, corners, np.nan))
+    # A block numbered from the board's first corner: its place unknown, no rig view;
+    # placed on the board (by the track from the window before), one.
+    part = replace(whole, corners=np.where(np.arange(48)[:, None] < 24, corners, np.nan),
+                   placed=False)
     assert not rig_window(replace(result, detection=part))
+    assert rig_window(replace(result, detection=replace(part, placed=True)))
     assert not rig_window(replace(result, reason='blurry'))

@@ -47,7 +47,7 @@ from .quality import Verdict
 
 __all__ = [
     'CornerParams', 'BoardDetection', 'DetectionResult', 'detect_board', 'object_points',
-    'outer_corners', 'seen', 'seen_block', 'warn_if_square', 'refine_corners',
+    'outer_corners', 'place_by_track', 'seen', 'seen_block', 'warn_if_square', 'refine_corners',
     'homography_residual', 'order_grid', 'CurvedGrid', 'fit_curved_grid',
     'curved_grid_residual', 'spacing_stats',
 ]
@@ -138,6 +138,10 @@ class BoardDetection:
         Fraction of grid points snapped to a Shi-Tomasi candidate.
     col_direction, row_direction : (2,) ndarray
         Unit image directions of increasing column and increasing row.
+    placed : bool
+        Whether a corner's index is its ID on the board: a whole board's, or a partial
+        view's block placed by :func:`place_by_track`; False for a block numbered from
+        the board's first corner (:func:`_placed`).
     """
 
     corners: np.ndarray
@@ -150,6 +154,7 @@ class BoardDetection:
     snapped_fraction: float
     col_direction: np.ndarray
     row_direction: np.ndarray
+    placed: bool = True
 
     @property
     def grid(self) -> np.ndarray:
@@ -909,7 +914,84 @@ def _placed(block: BoardDetection, cols: int, rows: int) -> BoardDetection:
     col_dir, row_dir = _grid_directions(grid)
     return replace(block, corners=corners.reshape(-1, 2), cols=cols, rows=rows,
                    col_direction=col_dir / np.hypot(*col_dir),
-                   row_direction=row_dir / np.hypot(*row_dir))
+                   row_direction=row_dir / np.hypot(*row_dir), placed=False)
+
+
+# A block is placed by the previous window's view where one place on the board (a
+# quarter turn and a shift of its lattice) puts its corners within TRACK_MAX_ERROR
+# spacings of the corners that view predicts, on average, and every other place is at
+# least TRACK_MIN_OTHER away: a wrong place is a whole lattice step off, and a board
+# turning or approaching moves its corners unequally (up to 0.8 spacings between two
+# windows, simulated), which the mean over the block averages.
+TRACK_MAX_ERROR = 0.35
+TRACK_MIN_OTHER = 0.65
+
+
+def place_by_track(corners: np.ndarray, cols: int, rows: int, previous: np.ndarray,
+                   shift_px: np.ndarray) -> np.ndarray | None:
+    """A partial view's block numbered by its place on the board, from the view of an
+    adjacent window whose corners are placed (a whole board, or a block placed so).
+
+    The previous view's board corners, all of them (the unseen ones by the homography
+    of its seen ones), are moved by ``shift_px`` (the board's image motion between the
+    two windows). Of every place of the block on the board (its lattice turned a
+    quarter at a time, which keeps its handedness, and shifted), the one whose
+    predicted corners are nearest on average places it, if that mean is below
+    :data:`TRACK_MAX_ERROR` spacings and every other place's above
+    :data:`TRACK_MIN_OTHER`.
+
+    Parameters
+    ----------
+    corners : (rows * cols, 2) ndarray
+        The block as :func:`detect_board` gives it (NaN where unseen), pixels.
+    cols, rows : int
+        The board's inner corners per row and per column.
+    previous : (rows * cols, 2) ndarray
+        The adjacent window's placed corners (NaN where unseen), pixels.
+    shift_px : (2,) ndarray
+        Image motion from the previous window's reference time to this one's, pixels.
+
+    Returns
+    -------
+    (rows * cols, 2) float64 ndarray or None
+        The block's corners at their IDs (NaN elsewhere), or None where it cannot be
+        placed so.
+    """
+    previous = np.asarray(previous, np.float64).reshape(-1, 2)
+    known = seen(previous)
+    if known.sum() < 4:
+        return None
+    j, i = np.mgrid[0:rows, 0:cols]
+    board = np.stack([i.ravel(), j.ravel()], axis=1).astype(np.float64)
+    homography, _ = cv2.findHomography(board[known], previous[known], 0)
+    if homography is None:
+        return None
+    predicted = cv2.perspectiveTransform(board[None], homography)[0]
+    predicted[known] = previous[known]
+    predicted = (predicted + np.asarray(shift_px, np.float64)).reshape(rows, cols, 2)
+    block = seen_block(corners, cols, rows)
+    if min(block.shape[:2]) < 2:
+        return None
+    spacing, _, _ = spacing_stats(block)
+    errors = []                 # (mean distance, turned block, row, column)
+    for turns in range(4):
+        turned = np.rot90(block, turns)
+        n_rows, n_cols = turned.shape[:2]
+        for r in range(rows - n_rows + 1):
+            for c in range(cols - n_cols + 1):
+                there = predicted[r:r + n_rows, c:c + n_cols]
+                errors.append((float(np.hypot(*(turned - there).transpose(2, 0, 1)).mean()),
+                               turned, r, c))
+    errors.sort(key=lambda e: e[0])
+    if not errors or not np.isfinite(spacing):
+        return None
+    best, turned, r, c = errors[0]
+    other = errors[1][0] if len(errors) > 1 else np.inf
+    if best > TRACK_MAX_ERROR * spacing or other < TRACK_MIN_OTHER * spacing:
+        return None
+    out = np.full((rows, cols, 2), np.nan)
+    out[r:r + turned.shape[0], c:c + turned.shape[1]] = turned
+    return out.reshape(-1, 2)
 
 
 def detect_board(

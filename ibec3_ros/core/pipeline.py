@@ -25,8 +25,8 @@ from ..config import Ibec3Config
 from ..errors import ArgumentError, CalibrationError
 from .calibration import CalibrationResult, calibrate
 from .camera import Rectifier
-from .corners import (BoardDetection, CornerParams, detect_board, object_points, refine_corners,
-                      seen, warn_if_square)
+from .corners import (BoardDetection, CornerParams, detect_board, object_points,
+                      place_by_track, refine_corners, seen, warn_if_square)
 from .events import EventBatch, EventWindow, find_bursts
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .flicker import FlickerFilter, find_flicker
@@ -497,6 +497,7 @@ class SessionStats:
     flicker_events_removed: int = 0
     leading_event_windows: int = 0
     partial_windows: int = 0
+    partial_placed: int = 0
     # Event counts of the latest windows (for the hint on too few events).
     window_events: deque = field(default_factory=lambda: deque(maxlen=500))
 
@@ -529,6 +530,9 @@ class CalibrationSession:
         self.stats = SessionStats()
         self._previous_velocity: np.ndarray | None = None
         self._previous_sharp: MotionSample | None = None
+        # The latest accepted moving window with its corners placed on the board: window
+        # index, reference time (ns), corners (NaN where unseen), velocity (px/s).
+        self._track: tuple[int, int, np.ndarray, np.ndarray] | None = None
         self.last_result: CalibrationResult | None = None
         self.last_views: list = []
         self.refined_views = 0
@@ -559,17 +563,20 @@ class CalibrationSession:
             generation = self._generation
         result = process_window(window, config, previous_velocity_px_s=previous,
                                 previous_sharp=sharp)
-        self.record(result, generation)
-        return result
+        return self.record(result, generation)
 
-    def record(self, result: WindowResult, generation: int | None = None) -> None:
+    def record(self, result: WindowResult, generation: int | None = None) -> WindowResult:
         """Count a processed window and offer its view (done by :meth:`process`; also for
         windows processed elsewhere, e.g. by :mod:`ibec3_ros.offline`'s worker processes).
+        Returns the result as kept: a partial view's block placed on the board by the
+        window before (:meth:`_placed_by_track`).
 
         ``generation``: the session's generation when the window started (a window from
         before a :meth:`reset` is counted but not kept).
         """
         with self._lock:
+            if generation is None or generation == self._generation:
+                result = self._placed_by_track(result)
             if self._results is not None:
                 self._results.append(_light(result))
             self.stats.windows_processed += 1
@@ -580,7 +587,7 @@ class CalibrationSession:
             if result.reason is not None:
                 self.stats.rejections[result.reason] += 1
             if generation is not None and generation != self._generation:
-                return   # reset meanwhile: this window belongs to the old run
+                return result   # reset meanwhile: this window belongs to the old run
             if result.motion is not None and result.reason not in (Verdict.no_motion_gain,):
                 self._previous_velocity = result.motion.velocity_px_s
             if (result.motion is not None and result.quality is not None
@@ -588,12 +595,13 @@ class CalibrationSession:
                 self._previous_sharp = MotionSample(result.motion.velocity_px_s,
                                                     result.t_ref_ns)
             if result.reason is not None:
-                return
+                return result
             self.stats.windows_accepted += 1
             if result.leading_events:
                 self.stats.leading_event_windows += 1
             if result.detection.partial:
                 self.stats.partial_windows += 1
+                self.stats.partial_placed += result.detection.placed
             if result.target == 'flashing':
                 # A still board: every window of one held pose is one view (averaged).
                 outcome = self.views.offer_held_pose(
@@ -613,6 +621,30 @@ class CalibrationSession:
                 self.stats.views_replaced += 1
             else:
                 self.stats.views_redundant += 1
+            return result
+
+    def _placed_by_track(self, result: WindowResult) -> WindowResult:
+        """(Under the lock.) ``result`` with a partial view's block placed on the board
+        by the window just before it, when that window's corners were placed (a whole
+        board, or a block placed so: a continuous track) and the block fits them moved
+        by the board's motion between the two (:func:`~.corners.place_by_track`); and the
+        track moved on to it. Windows recorded out of order (several worker threads)
+        leave their blocks unplaced."""
+        if not (result.accepted and result.target == 'moving' and result.motion is not None):
+            return result
+        detection = result.detection
+        track, velocity = self._track, result.motion.velocity_px_s
+        if not detection.placed and track is not None and track[0] == result.index - 1:
+            # The mean of the two velocities: exact for a constant acceleration.
+            shift = 0.5 * (track[3] + velocity) * (result.t_ref_ns - track[1]) * 1e-9
+            corners = place_by_track(detection.corners, detection.cols, detection.rows,
+                                     track[2], shift)
+            if corners is not None:
+                detection = replace(detection, corners=corners, placed=True)
+                result = replace(result, detection=detection)
+        if detection.placed:
+            self._track = (result.index, result.t_ref_ns, detection.corners, velocity)
+        return result
 
     def take_results(self) -> list[WindowResult]:
         """The light results kept since the last call (``keep_results``): what another
@@ -635,6 +667,7 @@ class CalibrationSession:
         self._generation += 1
         self._previous_velocity = None
         self._previous_sharp = None
+        self._track = None
         self.last_result = None
         self.last_views = []
 

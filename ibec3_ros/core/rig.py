@@ -37,6 +37,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import ArgumentError, CalibrationError
 from .camera import CameraModel
+from .corners import seen
 
 __all__ = ['RigObservation', 'RigCalibration', 'calibrate_rig', 'stereo_rectification',
            'epipolar_errors', 'rectified_rows', 'camchain_yaml', 'board_numberings', 'angle_deg',
@@ -63,7 +64,8 @@ class RigObservation:
     instant : int
         Key of the instant (the window's grid index): equal keys, one instant.
     corners : (rows * cols, 2) ndarray
-        Row-major corners, pixels (the camera's own numbering of the board).
+        Row-major corners, pixels (the camera's own numbering of the board); NaN where
+        a partial view did not see them.
     velocity_px_s : (2,) or (rows * cols, 2) ndarray, or None
         Image velocity, px/s (for the clock offset): an event window's fitted one, or
         each corner's (a frame camera's, from its neighbouring frames); None: still.
@@ -160,16 +162,20 @@ def board_numberings(cols: int, rows: int) -> list[np.ndarray]:
 
 def _board_pose(camera: CameraModel, corners: np.ndarray, object_points: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """(R, t) of the board in the camera from one view (PnP on undistorted rays)."""
-    xn, yn = camera.undistort_normalized(corners[:, 0], corners[:, 1])
+    """(R, t) of the board in the camera from one view (PnP on undistorted rays of the
+    corners seen)."""
+    mask = seen(corners)
+    if mask.sum() < 4:
+        return None
+    xn, yn = camera.undistort_normalized(corners[mask, 0], corners[mask, 1])
     rays = np.stack([xn, yn], 1).astype(np.float64)
     if not np.all(np.isfinite(rays)):
         return None
-    ok, rvec, tvec = cv2.solvePnP(object_points.astype(np.float64), rays, np.eye(3), None,
-                                  flags=cv2.SOLVEPNP_IPPE)
+    board = object_points[mask].astype(np.float64)
+    ok, rvec, tvec = cv2.solvePnP(board, rays, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
     if not ok:
         return None
-    ok, rvec, tvec = cv2.solvePnP(object_points.astype(np.float64), rays, np.eye(3), None,
+    ok, rvec, tvec = cv2.solvePnP(board, rays, np.eye(3), None,
                                   rvec, tvec, useExtrinsicGuess=True,
                                   flags=cv2.SOLVEPNP_ITERATIVE)
     if not ok or tvec[2, 0] <= 0:
@@ -259,8 +265,11 @@ class _RigProblem:
             speed = np.linalg.norm(velocity, axis=1, keepdims=True)
             direction = np.divide(velocity, speed, out=np.zeros_like(velocity),
                                   where=speed > 0)
+            corners = np.concatenate([o.corners for o in obs])
+            # A partial view's unseen corners: no residual (0, whatever the unknowns).
+            weight = seen(corners).astype(np.float64)[:, None]
             self.groups.append((c, obs, np.array([self.slot[o.instant] for o in obs]),
-                                np.concatenate([o.corners for o in obs]), velocity, direction))
+                                np.nan_to_num(corners), velocity, direction, weight))
 
     def pack(self, rotations, translations, offsets, board_poses) -> np.ndarray:
         x = np.zeros(self.size)
@@ -298,14 +307,14 @@ class _RigProblem:
         boards = x[self.board0:].reshape(-1, 6)
         R_b = Rotation.from_rotvec(boards[:, :3]).as_matrix()
         out = []
-        for c, obs, slots, corners, velocity, direction in self.groups:
+        for c, obs, slots, corners, velocity, direction, weight in self.groups:
             # Board corners in camera 0 for every observation, then in camera c.
             pts = np.einsum('nij,kj->nki', R_b[slots], self.obj) + boards[slots, None, 3:]
             pts = pts.reshape(-1, 3) @ rotations[c].T + translations[c]
             if np.any(pts[:, 2] <= 1e-6):
                 pts[:, 2] = np.maximum(pts[:, 2], 1e-6)
             uv = self.cameras[c].project(pts) - offsets[c] * velocity - lags[c] * direction
-            out.append((uv - corners).ravel())
+            out.append(((uv - corners) * weight).ravel())
         return np.concatenate(out)
 
     def sparsity(self):
@@ -327,13 +336,18 @@ class _RigProblem:
                 r += 2 * K
         return J
 
+    def seen_mask(self) -> np.ndarray:
+        """(observations, K) bool: the corners each observation saw, in residual order."""
+        return np.concatenate([weight[:, 0] > 0 for *_, weight in self.groups]).reshape(
+            -1, len(self.obj))
+
     def instant_rms(self, x: np.ndarray) -> dict[int, float]:
-        """Rms residual (px) of each instant over all its observations."""
+        """Rms residual (px) of each instant over all its observations' corners seen."""
         res = self.residuals(x).reshape(-1, len(self.obj), 2)
         order = [o.instant for _, obs, *_ in self.groups for o in obs]
         sq: dict[int, list] = {}
-        for instant, r in zip(order, res):
-            sq.setdefault(instant, []).append(np.mean(np.sum(r * r, axis=1)))
+        for instant, r, mask in zip(order, res, self.seen_mask()):
+            sq.setdefault(instant, []).extend(np.sum(r[mask] ** 2, axis=1))
         return {k: float(np.sqrt(np.mean(v))) for k, v in sq.items()}
 
 
@@ -459,8 +473,9 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
     residuals = problem.residuals(fit.x).reshape(-1, len(obj), 2)
     cams = np.array([o.camera for _, obs, *_ in problem.groups for o in obs])
     squares = np.sum(residuals ** 2, axis=2)
-    rms_px = np.array([float(np.sqrt(np.mean(squares[cams == c]))) if np.any(cams == c)
-                       else np.nan for c in range(n)])
+    mask = problem.seen_mask()
+    rms_px = np.array([float(np.sqrt(np.mean(squares[cams == c][mask[cams == c]])))
+                       if np.any(cams == c) else np.nan for c in range(n)])
     return RigCalibration(list(cameras), rotations, translations, offsets, std_r, std_t,
                           std_dt, rms_px, problem.instants, dropped, used,
                           None if time_shifts_s is None else np.asarray(time_shifts_s, float),
@@ -473,7 +488,7 @@ def _standard_deviations(problem: _RigProblem, fit):
     J = fit.jac.tocsr() if hasattr(fit.jac, 'tocsr') else np.asarray(fit.jac)
     JtJ = (J.T @ J)
     JtJ = JtJ.toarray() if hasattr(JtJ, 'toarray') else np.asarray(JtJ)
-    dof = max(1, J.shape[0] - J.shape[1])
+    dof = max(1, 2 * int(problem.seen_mask().sum()) - J.shape[1])
     sigma2 = 2.0 * float(fit.cost) / dof
     try:
         cov = np.linalg.inv(JtJ) * sigma2
@@ -544,9 +559,10 @@ def epipolar_errors(rig: RigCalibration, a: int = 0, b: int = 1) -> np.ndarray:
         oa, ob = by.get((a, instant)), by.get((b, instant))
         if oa is None or ob is None:
             continue
+        both = seen(oa.corners) & seen(ob.corners)
         cb = ob.corners if ob.velocity_px_s is None else ob.corners + dt * ob.velocity_px_s
-        out.append(np.abs(rectified_rows(rig.cameras[a], oa.corners, R1, focal)
-                          - rectified_rows(rig.cameras[b], cb, R2, focal)))
+        out.append(np.abs(rectified_rows(rig.cameras[a], oa.corners[both], R1, focal)
+                          - rectified_rows(rig.cameras[b], cb[both], R2, focal)))
     return np.concatenate(out) if out else np.empty(0)
 
 

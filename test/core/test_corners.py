@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings, strategies as st
 
 from ibec3_ros import sim as S
 from ibec3_ros.core.camera import CameraModel
@@ -216,3 +217,62 @@ def test_a_block_that_fits_the_board_only_turned_keeps_its_handedness():
     assert sorted(map(tuple, seen_grid.reshape(-1, 2))) == sorted(map(tuple, grid.reshape(-1, 2)))
     col, row = placed.col_direction, placed.row_direction
     assert col[0] * row[1] - col[1] * row[0] > 0
+
+
+def _block_of(grid, r0, c0, n_rows, n_cols, turns, mirror=False):
+    """A block of a (6, 8, 2) board grid as the detector gives it: turned as
+    ``order_grid`` may number it (``turns`` quarter turns; ``mirror``: transposed, a
+    numbering that no pose explains), then placed in the board's first rows and
+    columns."""
+    from ibec3_ros.core.corners import BoardDetection, _placed
+    block = np.rot90(grid[r0:r0 + n_rows, c0:c0 + n_cols], turns)
+    if mirror:
+        block = block.transpose(1, 0, 2)
+    rows, cols = block.shape[:2]
+    if not ((rows <= 6 and cols <= 8) or (rows <= 8 and cols <= 6)):
+        return None
+    detection = BoardDetection(np.ascontiguousarray(block).reshape(-1, 2), cols, rows, 10.0,
+                               0.0, 0.0, 0.0, 1.0, np.array([1.0, 0.0]), np.array([0.0, 1.0]))
+    return _placed(detection, 8, 6).corners
+
+
+@settings(max_examples=150, deadline=None)
+@given(angle=st.floats(-np.pi, np.pi), spacing=st.floats(8.0, 30.0),
+       shift=st.tuples(st.floats(-60, 60), st.floats(-60, 60)),
+       error=st.tuples(st.floats(-1, 1), st.floats(-1, 1)),
+       r0=st.integers(0, 3), c0=st.integers(0, 5), n_rows=st.integers(3, 6),
+       n_cols=st.integers(3, 8), turns=st.integers(0, 3), seed=st.integers(0, 2 ** 16))
+def test_a_tracked_block_gets_its_ids_on_the_board(angle, spacing, shift, error, r0, c0,
+                                                   n_rows, n_cols, turns, seed):
+    from ibec3_ros.core.corners import place_by_track
+    n_rows, n_cols = min(n_rows, 6 - r0), min(n_cols, 8 - c0)
+    assume(n_rows >= 3 and n_cols >= 3 and n_rows * n_cols < 48)
+    rng = np.random.default_rng(seed)
+    c, s = np.cos(angle), np.sin(angle)
+    j, i = np.mgrid[0:6, 0:8]
+    board = np.stack([i, j], axis=-1) * spacing @ np.array([[c, s], [-s, c]]) + [170, 130]
+    now = board + shift + rng.normal(0, 0.02 * spacing, board.shape)
+    corners = _block_of(now, r0, c0, n_rows, n_cols, turns)
+    assume(corners is not None)
+    # The previous window's view: the whole board, or a block of it already placed.
+    previous = board.reshape(-1, 2).copy()
+    if rng.random() < 0.5:
+        previous.reshape(6, 8, 2)[:, :2] = np.nan
+    ids = np.zeros((6, 8), bool)
+    ids[r0:r0 + n_rows, c0:c0 + n_cols] = True
+    off = np.hypot(*error)
+    placed = place_by_track(corners, 8, 6, previous,
+                            np.array(shift) + np.array(error) * 0.3 * spacing)
+    if off * 0.3 < 0.2:
+        # A prediction good to a fifth of a spacing: every corner at its own ID.
+        assert placed is not None
+        assert np.array_equal(seen(placed), ids.ravel())
+        assert np.allclose(placed[ids.ravel()], now[ids])
+    if placed is not None:
+        # Never misplaced while the prediction is less than 0.7 spacings off (here up
+        # to 0.42): placed means right.
+        assert np.array_equal(seen(placed), ids.ravel())
+    # A mirrored numbering fits no turn of the board: refused.
+    mirrored = _block_of(now, r0, c0, n_rows, n_cols, turns, mirror=True)
+    if mirrored is not None:
+        assert place_by_track(mirrored, 8, 6, previous, np.array(shift)) is None

@@ -26,10 +26,12 @@ R_TRUE = rotation_matrix(*np.radians([0.3, -3.0, 0.4]))
 T_TRUE = np.array([-0.1, 0.001, 0.002])
 
 
-def observations(cameras, *, instants=120, noise_px=0.1, offset_s=0.0, flipped=0.0, seed=0):
+def observations(cameras, *, instants=120, noise_px=0.1, offset_s=0.0, flipped=0.0, seed=0,
+                 partial=False):
     """Views of a board in random poses by two cameras; camera 1's clock ``offset_s`` ahead
     (its corners ``offset_s * v`` behind), a share ``flipped`` of its views numbered
-    from the other end. Only views with the whole board inside an image are kept."""
+    from the other end. Only views with the whole board inside an image are kept, or
+    with ``partial`` those with 12 corners or more inside (NaN outside)."""
     rng = np.random.default_rng(seed)
     out = []
     for k in range(instants):
@@ -41,7 +43,9 @@ def observations(cameras, *, instants=120, noise_px=0.1, offset_s=0.0, flipped=0
             v = rng.normal(0.0, 400.0, 2)
             uv = cam.project(pts) - (offset_s * v if c == 1 else 0.0)
             uv = uv + rng.normal(0.0, noise_px, uv.shape)
-            if np.all((uv > 1) & (uv < [cam.width - 2, cam.height - 2])):
+            inside = np.all((uv > 1) & (uv < [cam.width - 2, cam.height - 2]), axis=1)
+            if inside.all() or (partial and inside.sum() >= 12):
+                uv[~inside] = np.nan
                 if c == 1 and rng.random() < flipped:
                     uv = uv[::-1]
                 out.append(RigObservation(c, k, uv, v))
@@ -67,6 +71,26 @@ def test_extrinsics_and_clock_offset_are_recovered_through_flipped_numberings():
     assert np.allclose(rig.rms_px, 0.1 * np.sqrt(2), rtol=0.25)
     # The flipped views were renumbered (none dropped, and the residual is the noise's).
     assert len({o.instant for o in rig.observations if o.camera == 1}) == len(rig.instants)
+
+
+def test_partial_views_with_their_corner_ids_join_the_rig():
+    # Boards partly out of view (their corners' IDs known: placed by a track) give more
+    # shared instants, and the same extrinsics, offset and residual as whole views.
+    whole = observations([LEFT, RIGHT], offset_s=0.005, flipped=0.3, seed=4)
+    obs = observations([LEFT, RIGHT], offset_s=0.005, flipped=0.3, seed=4, partial=True)
+    assert any(not np.isfinite(o.corners).all() for o in obs)
+    rig = calibrate_rig([LEFT, RIGHT], obs, OBJ, cols=8, rows=6, estimate_time_offsets=True)
+    alone = calibrate_rig([LEFT, RIGHT], whole, OBJ, cols=8, rows=6,
+                          estimate_time_offsets=True)
+    assert len(rig.instants) > len(alone.instants) and not rig.instants_dropped
+    assert rotation_error_deg(rig.rotations[1]) < 0.03
+    assert np.linalg.norm(rig.translations[1] - T_TRUE) < 3e-4
+    assert abs(rig.time_offsets_s[1] - 0.005) < 5e-5
+    assert 0 < rig.std_time_offset_s[1] < 5e-5
+    # The residual is the noise's over the corners seen (unseen ones do not dilute it).
+    assert np.allclose(rig.rms_px, 0.1 * np.sqrt(2), rtol=0.25)
+    errors = epipolar_errors(rig)
+    assert errors.size and np.all(np.isfinite(errors))
 
 
 def test_held_offsets_stay_zero_and_a_wrong_view_is_dropped():

@@ -9,6 +9,7 @@ import numpy as np
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core import CalibrationSession, iter_windows
 from ibec3_ros.core.corners import seen
+from ibec3_ros.core.rig import board_numberings
 from ibec3_ros.sim import preset, simulate
 
 
@@ -48,6 +49,21 @@ def test_a_board_leaving_the_image():
     for view in partial.views.views:
         c = view.corners[seen(view.corners)]
         assert len(c) >= 12 and np.all((c >= 0) & (c < [cam.width, cam.height]))
+    # Blocks placed by the track from the window before carry their corners' true IDs:
+    # each corner is the true corner of its ID, in one of the board's own numberings
+    # (the detector numbers a whole board so too, up to its half turn).
+    numberings = board_numberings(spec.board.cols, spec.board.rows)
+    placed = [r for r in again if r.accepted and r.detection.partial and r.detection.placed]
+    assert partial.stats.partial_placed == len(placed) >= 2
+    for r in placed + [r for r in again if r.accepted and not r.detection.partial]:
+        mask = seen(r.detection.corners)
+        truth = sim.trajectory.project_corners((r.t_ref_ns - spec.t0_ns) * 1e-9)
+        ids = np.flatnonzero(mask)
+        distance = np.hypot(*(r.detection.corners[mask][:, None] - truth[None]).transpose(2, 0, 1))
+        # Near the true corners (here 0.1-0.7 px median; a neighbour is a spacing, 14-22
+        # px, away), each the one of its ID.
+        assert np.median(distance.min(axis=1)) < 0.1 * r.detection.spacing_px
+        assert any(np.array_equal(p[ids], distance.argmin(axis=1)) for p in numberings)
     # A partial view's block is refined as a board of its own (the true lens's rectifier
     # here), and keeps its unseen corners unseen.
     from ibec3_ros.core.camera import Rectifier
