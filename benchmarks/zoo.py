@@ -347,6 +347,36 @@ def bench_scenarios() -> dict:
     return {'rows': len(rows)}
 
 
+def bench_partial_zoo() -> dict:
+    """partial_boards off and on over the lens zoo's lenses (``IBEC3_ZOO_LENSES``, or
+    those of at most ``IBEC3_ZOO_MAX_PIXELS`` pixels), events only: whether the option
+    may become the default."""
+    lenses = zoo_lenses()
+    print('\n== partial boards over the lens zoo: partial_boards off and on, events only ==')
+    if not lenses:
+        print(f'{ZOO} is absent: skipped')
+        return {}
+    only = os.environ.get('IBEC3_ZOO_LENSES')
+    if only:
+        lenses = [lens for lens in lenses if lens.name in only.split(',')]
+    max_pixels = int(os.environ.get('IBEC3_ZOO_MAX_PIXELS', '0'))
+    if max_pixels:
+        lenses = [le for le in lenses if le.camera.width * le.camera.height <= max_pixels]
+    # 'off' first: two workers never simulate one recording at once.
+    tasks = [(f'zoo partial {state}', lens.name, sensor, seed, zoo_spec(lens, sensor, seed),
+              {'partial_boards': state == 'on'}, False)
+             for state in ('off', 'on')
+             for lens in sorted(lenses, key=lambda le: le.camera.width * le.camera.height)
+             for seed in range(1, _seeds() + 1) for sensor in SENSORS]
+    rows = _run(tasks, 'partial_zoo')
+    for row in rows:
+        row['method'] = 'partial' if row['group'].endswith('on') else 'events'
+        row['group'] = 'zoo partial'
+    print_table(rows, {}, 'partial boards over the lens zoo (events: whole boards only; '
+                'partial: partial_boards on)')
+    return {'rows': len(rows)}
+
+
 def bench_partial() -> dict:
     print('\n== partial boards: the four outside-check recordings (the long lens\'s board '
           'leaves the image, the fisheye\'s stays in a corner), partial_boards off and on ==')
