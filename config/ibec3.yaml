@@ -81,5 +81,6 @@
     # A rig live (node only; string arrays, empty by default, which a params file cannot
     # write as []): one entry per camera, e.g.
     # event_topics: [/left/events, /right/events]   # replaces event_topic
+    # image_topics: [/cam/image_raw]                 # frame cameras, after the event ones
     # camera_names: [left, right]                    # default: each topic's namespace
     # set_camera_info_services: ['', /right/set_camera_info]   # '' = not that camera

@@ -163,7 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('inputs', type=Path, nargs='+', metavar='INPUT', help=inputs_help)
     p.add_argument('--topic', action='append',
                    help='event topic of the bag (default: the only one); repeated: several '
-                   'topics together, in the order they were recorded (a rig)')
+                   'topics together, in the order they were recorded (a rig; its '
+                   'sensor_msgs/Image topics too)')
     p.add_argument('--remap', metavar='TOPIC', help='publish on this topic instead')
     p.add_argument('--rate', type=_positive, default=1.0, help='speed factor (default 1.0)')
     p.add_argument('--keep-stamps', action='store_true',

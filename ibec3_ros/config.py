@@ -22,7 +22,7 @@ from .errors import ConfigError
 from .resources import config_path
 
 __all__ = ['Parameter', 'PARAMETERS', 'Ibec3Config', 'load_config', 'load_defaults',
-           'MAX_SENSOR_SIDE', 'check_sensor_size', 'valid_camera_name']
+           'MAX_SENSOR_SIDE', 'camera_names_problem', 'check_sensor_size', 'valid_camera_name']
 
 # The largest sensors made today are 1280 x 960; 4096 leaves room and keeps one IWE of
 # the sensor below 128 MB (a claim of 65535 x 65535 would ask for 32 GiB).
@@ -32,6 +32,17 @@ MAX_SENSOR_SIDE = 4096
 def valid_camera_name(name: str) -> bool:
     """camera_info_manager's rule for camera names: letters, digits and '_' only."""
     return re.fullmatch(r'[A-Za-z0-9_]+', name) is not None
+
+
+def camera_names_problem(names, count: int) -> str | None:
+    """What is wrong with a rig's camera names for ``count`` cameras (none given: each
+    topic's namespace), or None: one per camera, each different, camera_info_manager's
+    characters only."""
+    if names and len(names) != count:
+        return f'one name per camera ({count})'
+    if any(not valid_camera_name(n) for n in names) or len(set(names)) < len(names):
+        return 'each one different, of letters, digits and _ only (camera_info_manager)'
+    return None
 
 
 def check_sensor_size(width: int, height: int) -> None:
@@ -175,7 +186,8 @@ class Ibec3Config:
     buffer_max_s: float = _param(
         'Seconds of events buffered before the oldest are dropped.', 0.2, 60.0)
     max_pending_windows: int = _param(
-        'Windows waiting for the worker before the oldest are dropped.', 1, 1000)
+        'Windows (a rig\'s frame camera: frames) waiting for the worker before the oldest are '
+        'dropped.', 1, 1000)
     worker_threads: int = _param('Threads processing windows in parallel.', 1, 16)
     camera_name: str = _param(
         'Camera name written into the camera_info file (letters, digits, _: as '
@@ -289,12 +301,15 @@ class Ibec3Config:
     event_topics: tuple = _param(
         'Rigs (node): one event topic per camera, the first the reference of the rig; '
         'replaces event_topic. Empty: one camera, on event_topic.')
+    image_topics: tuple = _param(
+        'Rigs (node): frame cameras, a sensor_msgs/msg/Image topic each, after the event '
+        'cameras (event_topics, or event_topic alone). Empty: none.')
     camera_names: tuple = _param(
-        "Rigs (node): a camera name per event_topics entry (default: each topic's namespace, "
-        '/left/events -> left).')
+        "Rigs (node): a camera name per camera, event_topics' then image_topics' (default: "
+        "each topic's namespace, /left/events -> left).")
     set_camera_info_services: tuple = _param(
-        'Rigs (node): a sensor_msgs/srv/SetCameraInfo service per camera to send its result '
-        "to ('' = not that camera). Empty: none.")
+        'Rigs (node): a sensor_msgs/srv/SetCameraInfo service per camera (as camera_names) '
+        "to send its result to ('' = not that camera). Empty: none.")
 
     def __init__(self, **values: Any) -> None:
         unknown = sorted(set(values) - set(PARAMETERS))
@@ -315,23 +330,27 @@ class Ibec3Config:
             raise ConfigError(f'camera_info_url {self.camera_info_url!r}: expected file:// or '
                               'package://')
 
+    @property
+    def rig_event_topics(self) -> tuple:
+        """A rig's event cameras' topics: ``event_topics``, or ``event_topic`` alone
+        beside ``image_topics``; empty without a rig."""
+        return self.event_topics or ((self.event_topic,) if self.image_topics else ())
+
     def _check_rig(self) -> None:
-        topics, names = self.event_topics, self.camera_names
-        if len(topics) == 1:
-            raise ConfigError(f'event_topics {list(topics)}: a rig has two cameras or more '
-                              '(one camera: event_topic)')
+        topics = self.rig_event_topics + self.image_topics
+        if len(self.event_topics) == 1 and not self.image_topics:
+            raise ConfigError(f'event_topics {list(self.event_topics)}: a rig has two cameras '
+                              'or more (one camera: event_topic)')
         if len(set(topics)) < len(topics) or any(not t for t in topics):
-            raise ConfigError(f'event_topics {list(topics)}: each camera a topic of its own')
-        if names and len(names) != len(topics):
-            raise ConfigError(f'camera_names {list(names)}: one name per event_topics entry '
-                              f'({len(topics)})')
-        if any(not valid_camera_name(n) for n in names) or len(set(names)) < len(names):
-            raise ConfigError(f'camera_names {list(names)}: each one different, of letters, '
-                              'digits and _ only (camera_info_manager)')
+            raise ConfigError(f'event_topics and image_topics {list(topics)}: each camera a '
+                              'topic of its own')
+        problem = camera_names_problem(self.camera_names, len(topics))
+        if problem:
+            raise ConfigError(f'camera_names {list(self.camera_names)}: {problem}')
         services = self.set_camera_info_services
         if services and len(services) != len(topics):
-            raise ConfigError(f'set_camera_info_services {list(services)}: one per '
-                              f'event_topics entry ({len(topics)}), \'\' for none')
+            raise ConfigError(f'set_camera_info_services {list(services)}: one per camera '
+                              f'({len(topics)}), \'\' for none')
 
     def for_sensor(self, width: int, height: int) -> 'Ibec3Config':
         """The thresholds for a ``width`` x ``height`` sensor (``scale_to_sensor``): the

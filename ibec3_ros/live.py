@@ -414,20 +414,8 @@ class LiveFeeder:
             if not outcome.success:
                 return outcome
         with self._calibrate_lock:
-            result, views = session.last_result, session.last_views
-            if result is None:
-                return CalibrationOutcome(False, 'the views were reset: calibrate again')
-            info = CameraInfo.from_camera(result.camera, camera_name)
-            summary = calibration_summary(session, result, views, camera_name=camera_name,
-                                          event_type=self.msgtype)
-            try:
-                path = write_calibration_data(output_path.with_name(archive_name), views,
-                                              result, info, summary,
-                                              cols=self.config.board_cols, title=camera_name)
-            except OSError as err:
-                return CalibrationOutcome(False, f'cannot write the archive: {err}')
-        return CalibrationOutcome(True, f'{len(views)} views, their IWEs and corners, ost.yaml, '
-                                  f'report.png and summary.json written to {path}', info, path)
+            return save_session(session, self.config, self.msgtype, output_path, camera_name,
+                                archive_name)
 
     # ------------------------------------------------------------------ status
 
@@ -450,16 +438,8 @@ class LiveFeeder:
         if session is None:
             message = 'waiting for events'
         else:
-            cov = session.coverage()
-            ready = cov.views >= self.config.min_views and (
-                cov.ready or not self.config.require_full_coverage)
-            values += _session_values(session, cov, ready)
-            if ready:
-                message = f'ready to calibrate ({cov.views} views): call ~/calibrate'
-                if not cov.ready:
-                    message += f'; more coverage would help: {cov.missing}'
-            else:
-                message = f'collecting views ({cov.views} kept): {cov.missing}'
+            message, session_values, ready = session_status(session, self.config)
+            values += session_values
         if problems:
             message += ' (dropping: ' + ', '.join(p.replace('_', ' ') for p in problems) + ')'
         return StatusReport(WARN if problems else OK, message, values, ready)
@@ -498,6 +478,43 @@ def result_message(session: CalibrationSession, result) -> str:
                f'{result.model_note()}')
     note = coverage_note(session.coverage(), result)
     return message + (f'; {note}' if note else '')
+
+
+def save_session(session: CalibrationSession, config: Ibec3Config, msgtype: str,
+                 output_path: Path, camera_name: str, archive_name: str = ARCHIVE_NAME
+                 ) -> CalibrationOutcome:
+    """Write a calibrated session's ``archive_name`` beside its YAML (views, their
+    images and corners, ost.yaml, report.png, summary.json), as camera_calibration's
+    SAVE; ``msgtype`` the stream's message type for the summary."""
+    result, views = session.last_result, session.last_views
+    if result is None:
+        return CalibrationOutcome(False, 'the views were reset: calibrate again')
+    info = CameraInfo.from_camera(result.camera, camera_name)
+    summary = calibration_summary(session, result, views, camera_name=camera_name,
+                                  event_type=msgtype)
+    try:
+        path = write_calibration_data(Path(output_path).with_name(archive_name), views,
+                                      result, info, summary, cols=config.board_cols,
+                                      title=camera_name)
+    except OSError as err:
+        return CalibrationOutcome(False, f'cannot write the archive: {err}')
+    return CalibrationOutcome(True, f'{len(views)} views, their images and corners, ost.yaml, '
+                              f'report.png and summary.json written to {path}', info, path)
+
+
+def session_status(session: CalibrationSession, config: Ibec3Config
+                   ) -> tuple[str, list[tuple[str, str]], bool]:
+    """A camera's status from its session: message, values, and whether it is ready to
+    calibrate (``min_views`` views, and full coverage if ``require_full_coverage``)."""
+    cov = session.coverage()
+    ready = cov.views >= config.min_views and (cov.ready or not config.require_full_coverage)
+    if ready:
+        message = f'ready to calibrate ({cov.views} views): call ~/calibrate'
+        if not cov.ready:
+            message += f'; more coverage would help: {cov.missing}'
+    else:
+        message = f'collecting views ({cov.views} kept): {cov.missing}'
+    return message, _session_values(session, cov, ready), ready
 
 
 def _session_values(session: CalibrationSession, cov, ready: bool) -> list[tuple[str, str]]:

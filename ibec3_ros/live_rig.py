@@ -12,11 +12,19 @@ cameras cannot process every window, they process the same ones: every
 dropping windows of its own would leave few instants two cameras saw). ``~/calibrate``
 calibrates every camera from its views, then the rig from the shared instants, as
 ``ibec3 calibrate --rig`` does (:func:`~ibec3_ros.offline_rig.fit_rig`).
+
+Frame cameras (:class:`LiveFrameCamera`, the rig's last cameras) find the board on
+their frames in a worker thread of their own and keep their views and their detected
+frames. A frame's instant pairs it with the first camera's accepted window whose
+reference time is nearest its stamp, within :data:`MAX_FRAME_PAIR_S`: that window's
+corners are moved by its own velocity to the frame's time (the IWE may be referred to
+any time of its window), where offline a window is cut centred on each frame. What is
+left of the clocks' offset is fitted from the frames' corner velocities, as offline.
 """
 
 from __future__ import annotations
 
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass, replace
 import math
 from pathlib import Path
@@ -24,17 +32,23 @@ import threading
 import time
 from typing import Callable
 
+import numpy as np
+
 from .config import Ibec3Config
 from .core.camera_info import CameraInfo, write_camera_info
-from .core.pipeline import WindowResult, _light
+from .core.frames import find_frame_corners, frame_detection, frame_velocities
+from .core.pipeline import CalibrationSession, WindowResult, _light
 from .core.rig import MIN_INSTANTS, RigCalibration
 from .errors import CalibrationError, CameraInfoError
-from .live import OK, WARN, CalibrationOutcome, LiveFeeder, StatusReport, result_message
-from .offline_rig import fit_rig, rig_window
+from .io.bag import IMAGE
+from .live import (OK, WARN, CalibrationOutcome, LiveFeeder, StatusReport, result_message,
+                   save_session, session_status)
+from .offline_rig import FrameInstants, fit_rig, rig_window
 from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, rig_camera_infos, rig_pairs, rig_values,
                       session_hints, write_camchain)
 
-__all__ = ['LiveRig', 'RigOutcome', 'GRID_LEAD_S', 'MAX_SHARED_INSTANTS']
+__all__ = ['LiveRig', 'LiveFrameCamera', 'RigOutcome', 'GRID_LEAD_S', 'MAX_SHARED_INSTANTS',
+           'MAX_FRAME_PAIR_S']
 
 # The grid starts this long before the first event any camera sent: a camera whose
 # driver started up to this much earlier is still on it.
@@ -54,6 +68,138 @@ RIG_INSTANTS = 60
 # fit in the time it has for one.
 DECIMATION_MARGIN = 1.3
 MAX_DECIMATION = 50
+# Detected frames kept (stamp and corners: their corners' velocities and instants).
+MAX_FRAMES = 20000
+# A frame pairs with the first camera's window whose reference time is at most this
+# far from its stamp: the window's corners moved there by its velocity are off by the
+# board's acceleration, a dt^2 / 2 (0.2 px at 4000 px/s^2, a brisk wave, over 10 ms).
+MAX_FRAME_PAIR_S = 0.010
+
+
+class LiveFrameCamera:
+    """A frame camera of a live rig: frames pushed as they arrive (grey, (H, W) uint8),
+    the board found on each by :meth:`step` (its worker's loop, :meth:`work`), a view
+    offered per frame it was found on, and the detected frames (stamp, corners) kept
+    for the rig. ``on_detected(stamp_ns, corners)`` is called for each."""
+
+    def __init__(self, config: Ibec3Config,
+                 on_detected: Callable[[int, np.ndarray], None] | None = None) -> None:
+        self.config = config
+        self.on_detected = on_detected
+        self.session: CalibrationSession | None = None
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._pending: deque = deque()
+        self.detected: deque = deque(maxlen=MAX_FRAMES)
+        self.frames_received = self.frames_dropped = self.frames_refused = 0
+        self._index = 0
+        self._process_ms: deque = deque(maxlen=100)
+
+    def push(self, stamp_ns: int, image: np.ndarray | None) -> None:
+        """A frame as it arrives (None: of an encoding that cannot be read, counted); the
+        oldest waiting frame is dropped beyond ``max_pending_windows`` (finding the board
+        takes tens of milliseconds a frame, and the person waving it wants current
+        feedback)."""
+        with self._lock:
+            self.frames_received += 1
+            if image is None:
+                self.frames_refused += 1
+                return
+            self._pending.append((int(stamp_ns), image))
+            while len(self._pending) > self.config.max_pending_windows:
+                self._pending.popleft()
+                self.frames_dropped += 1
+        self._wake.set()
+
+    def step(self) -> list[tuple[int, np.ndarray, np.ndarray | None]]:
+        """Find the board on every frame waiting: (stamp, frame, corners or None) each."""
+        out = []
+        while True:
+            with self._lock:
+                if not self._pending:
+                    return out
+                stamp, image = self._pending.popleft()
+                if self.session is None:
+                    self.session = CalibrationSession(self.config, image.shape[1],
+                                                      image.shape[0])
+                session, index = self.session, self._index
+                self._index += 1
+            if image.shape != (session.height, session.width):
+                with self._lock:
+                    self.frames_refused += 1
+                continue
+            start = time.perf_counter()
+            cols, rows = self.config.board_cols, self.config.board_rows
+            corners = find_frame_corners(image, cols, rows)
+            session.record_frame(None if corners is None else
+                                 frame_detection(corners, cols, rows), stamp, index, image)
+            self._process_ms.append(1e3 * (time.perf_counter() - start))
+            if corners is not None:
+                with self._lock:
+                    self.detected.append((stamp, corners))
+                if self.on_detected is not None:
+                    self.on_detected(stamp, corners)
+            out.append((stamp, image, corners))
+
+    def work(self, stop: threading.Event,
+             on_frame: Callable[[int, np.ndarray, np.ndarray | None], None] | None = None,
+             on_error: Callable[[Exception], None] | None = None) -> None:
+        """Worker loop until ``stop`` is set: frames found as they come, each handed to
+        ``on_frame``; an error is handed to ``on_error`` and the loop goes on."""
+        while not stop.is_set():
+            self._wake.wait(0.1)
+            self._wake.clear()
+            try:
+                for item in self.step():
+                    if on_frame is not None:
+                        on_frame(*item)
+            except Exception as err:  # noqa: BLE001 - counted by the caller, never fatal
+                if on_error is not None:
+                    on_error(err)
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    def instants(self, pairs: dict[int, WindowResult]) -> FrameInstants:
+        """The detected frames (stamp order), their corners' velocities, and the first
+        camera's windows paired with them by stamp (``pairs``), moved to their times."""
+        with self._lock:
+            frames = sorted(self.detected, key=lambda item: item[0])
+        stamps = [s for s, _ in frames]
+        corners = [c for _, c in frames]
+        by_stamp = {s: k for k, s in enumerate(stamps)}
+        views = {by_stamp[s]: w for s, w in pairs.items() if s in by_stamp}
+        return FrameInstants(None, stamps, corners,
+                             frame_velocities(np.array(stamps, dtype=np.int64), corners),
+                             views, 0.0, {k: (stamps[k] - w.t_ref_ns) * 1e-9
+                                          for k, w in views.items()})
+
+    def status(self) -> StatusReport:
+        with self._lock:
+            received, dropped, refused = (self.frames_received, self.frames_dropped,
+                                          self.frames_refused)
+            pending = len(self._pending)
+        values = [('image_type', IMAGE), ('frames_received', str(received)),
+                  ('frames_pending', str(pending)), ('frames_dropped', str(dropped)),
+                  ('frames_refused', str(refused)), ('frames_detected', str(len(self.detected)))]
+        if self._process_ms:
+            values.append(('process_ms_median', f'{np.median(self._process_ms):.1f}'))
+        if self.session is None:
+            return StatusReport(OK, 'waiting for frames', values)
+        message, more, ready = session_status(self.session, self.config)
+        return StatusReport(OK, message, values + more, ready)
+
+    def reconfigure(self, config: Ibec3Config) -> None:
+        self.config = config
+        if self.session is not None:
+            self.session.reconfigure(config)
+
+    def reset(self) -> None:
+        """Forget the views and the detected frames (counters are kept)."""
+        if self.session is not None:
+            self.session.reset()
+        with self._lock:
+            self.detected.clear()
 
 
 @dataclass(frozen=True)
@@ -78,31 +224,43 @@ class LiveRig:
     names : list of str
         Camera names (camera_info_manager's), the first the rig's reference.
     topics : list of str
-        Each camera's event topic (for camchain.yaml's ``rostopic``).
+        Each camera's event or image topic (for camchain.yaml's ``rostopic``).
+    frame_cameras : int
+        How many of the cameras, the last ones, are frame cameras (``frames[j]`` is
+        camera ``len(feeders) + j``); the first camera is an event camera.
     clock, ros_clock : callable
         As :class:`~ibec3_ros.live.LiveFeeder`'s.
 
-    The feeders are made by :meth:`start` as each camera's message type becomes known
-    (``feeders[k]`` is None before).
+    The feeders are made by :meth:`start` as each event camera's message type becomes
+    known (``feeders[k]`` is None before).
     """
 
     def __init__(self, config: Ibec3Config, names: list[str], topics: list[str], *,
-                 clock: Callable[[], float] = time.monotonic,
+                 frame_cameras: int = 0, clock: Callable[[], float] = time.monotonic,
                  ros_clock: Callable[[], int] = time.time_ns) -> None:
-        if len(names) < 2 or len(names) != len(topics):
-            raise ValueError('a rig needs two cameras or more, one name and topic each')
+        if len(names) < 2 or len(names) != len(topics) or not 0 <= frame_cameras < len(names):
+            raise ValueError('a rig needs two cameras or more, one name and topic each, the '
+                             'first an event camera')
         self.config = config
         self.names = list(names)
         self.topics = list(topics)
         self.clock = clock
         self.ros_clock = ros_clock
-        self.feeders: list[LiveFeeder | None] = [None] * len(names)
+        n_events = len(names) - frame_cameras
+        self.feeders: list[LiveFeeder | None] = [None] * n_events
+        self.frames = [LiveFrameCamera(config, on_detected=lambda s, c, j=j: self.on_frame(j, s))
+                       for j in range(frame_cameras)]
+        # The first camera's accepted windows by reference time, and frame cameras'
+        # detected stamps, each waiting for the other; then each frame camera's pairs.
+        self._first_recent: OrderedDict[int, WindowResult] = OrderedDict()
+        self._frames_waiting: list[OrderedDict] = [OrderedDict() for _ in self.frames]
+        self._frame_pairs: list[OrderedDict] = [OrderedDict() for _ in self.frames]
         self._lock = threading.Lock()
         self._calibrate_lock = threading.Lock()
         self._origin_ns: int | None = None
         # Per camera: accepted windows by index, waiting for another camera; and the
         # instants two cameras accepted, with every camera's window of it.
-        self._waiting: list[OrderedDict[int, WindowResult]] = [OrderedDict() for _ in names]
+        self._waiting: list[OrderedDict] = [OrderedDict() for _ in self.feeders]
         self._shared: OrderedDict[int, dict[int, WindowResult]] = OrderedDict()
         self.instants_forgotten = 0
         self.decimation = 1
@@ -153,6 +311,8 @@ class LiveRig:
         kept = replace(_light(result), iwe=None)
         step_s = self.config.window_s * (1.0 - self.config.window_overlap)
         horizon = int(SHARE_HORIZON_S / step_s) + 1
+        if k == 0 and self.frames:
+            self._offer_first(kept)
         with self._lock:
             index = result.index
             if index in self._shared:
@@ -173,10 +333,56 @@ class LiveRig:
                 while waiting and next(iter(waiting)) < index - horizon:
                     waiting.popitem(last=False)
 
-    def shared_instants(self) -> int:
-        """Instants accepted by the first camera and another one so far."""
+    def on_frame(self, j: int, stamp_ns: int) -> None:
+        """Frame camera ``j`` found the board on its frame of ``stamp_ns``: pair it with
+        the first camera's window nearest in time, or let it wait for one."""
         with self._lock:
-            return sum(1 for seen in self._shared.values() if 0 in seen and len(seen) > 1)
+            window = self._nearest_first(stamp_ns)
+            if window is not None:
+                self._pair(j, stamp_ns, window)
+            else:
+                waiting = self._frames_waiting[j]
+                waiting[stamp_ns] = None
+                while waiting and next(iter(waiting)) < stamp_ns - SHARE_HORIZON_S * 1e9:
+                    waiting.popitem(last=False)
+
+    def _offer_first(self, kept: WindowResult) -> None:
+        """The first camera's accepted window: paired with the frames waiting near it,
+        and kept a while for frames to come."""
+        with self._lock:
+            recent = self._first_recent
+            recent[kept.t_ref_ns] = kept
+            while recent and next(iter(recent)) < kept.t_ref_ns - SHARE_HORIZON_S * 1e9:
+                recent.popitem(last=False)
+            for j, waiting in enumerate(self._frames_waiting):
+                for stamp in [s for s in waiting
+                              if abs(s - kept.t_ref_ns) <= MAX_FRAME_PAIR_S * 1e9]:
+                    if self._nearest_first(stamp) is kept:
+                        del waiting[stamp]
+                        self._pair(j, stamp, kept)
+
+    def _nearest_first(self, stamp_ns: int) -> WindowResult | None:
+        """(Under the lock.) The first camera's kept window nearest ``stamp_ns`` within
+        :data:`MAX_FRAME_PAIR_S`, or None."""
+        best = min(self._first_recent.values(), key=lambda w: abs(w.t_ref_ns - stamp_ns),
+                   default=None)
+        if best is None or abs(best.t_ref_ns - stamp_ns) > MAX_FRAME_PAIR_S * 1e9:
+            return None
+        return best
+
+    def _pair(self, j: int, stamp_ns: int, window: WindowResult) -> None:
+        pairs = self._frame_pairs[j]
+        pairs[stamp_ns] = window
+        while len(pairs) > MAX_SHARED_INSTANTS:
+            pairs.popitem(last=False)
+            self.instants_forgotten += 1
+
+    def shared_instants(self) -> int:
+        """Instants accepted by the first camera and another one so far (a frame
+        camera's: its frames paired with a window of the first camera)."""
+        with self._lock:
+            return (sum(1 for seen in self._shared.values() if 0 in seen and len(seen) > 1)
+                    + sum(len(pairs) for pairs in self._frame_pairs))
 
     # ------------------------------------------------------------------ control
 
@@ -185,14 +391,19 @@ class LiveRig:
         for feeder in self.feeders:
             if feeder is not None:
                 feeder.reconfigure(config)
+        for frames in self.frames:
+            frames.reconfigure(config)
 
     def reset(self) -> None:
         """Forget every camera's views and the shared instants."""
         for feeder in self.feeders:
             if feeder is not None:
                 feeder.reset()
+        for frames in self.frames:
+            frames.reset()
         with self._lock:
-            for waiting in self._waiting:
+            for waiting in [*self._waiting, *self._frames_waiting, *self._frame_pairs,
+                            self._first_recent]:
                 waiting.clear()
             self._shared.clear()
 
@@ -210,13 +421,18 @@ class LiveRig:
         finally:
             self._calibrate_lock.release()
 
+    def sessions(self) -> list[CalibrationSession | None]:
+        """Every camera's session (None before its first events or frame)."""
+        return ([None if f is None else f.session for f in self.feeders]
+                + [frames.session for frames in self.frames])
+
     def _calibrate(self, output_paths: list[Path]) -> RigOutcome:
-        waiting = [n for n, f in zip(self.names, self.feeders) if f is None or f.session is None]
+        sessions = self.sessions()
+        waiting = [n for n, s in zip(self.names, sessions) if s is None]
         if waiting:
-            return RigOutcome(False, 'no events received yet from ' + ', '.join(waiting))
+            return RigOutcome(False, 'nothing received yet from ' + ', '.join(waiting))
         results = []
-        for name, feeder in zip(self.names, self.feeders):
-            session = feeder.session
+        for name, session in zip(self.names, sessions):
             try:
                 results.append(session.calibrate(
                     require_ready=self.config.require_full_coverage))
@@ -230,8 +446,18 @@ class LiveRig:
         for seen in (instants[int(i * step)] for i in range(min(len(instants), RIG_INSTANTS))):
             for k, kept in seen.items():
                 accepted[k].append(kept)
+        n_events = len(self.feeders)
+        with self._lock:
+            pairs = [dict(p) for p in self._frame_pairs]
+        frames = {}
+        for j, (camera_frames, paired) in enumerate(zip(self.frames, pairs)):
+            # Spread over the session, as the event cameras' instants are.
+            stamps = sorted(paired)
+            step = max(1.0, len(stamps) / RIG_INSTANTS)
+            picked = {stamps[int(i * step)] for i in range(min(len(stamps), RIG_INSTANTS))}
+            frames[n_events + j] = camera_frames.instants({s: paired[s] for s in picked})
         try:
-            fit = fit_rig([r.camera for r in results], accepted, self.config)
+            fit = fit_rig([r.camera for r in results], accepted, self.config, frames=frames)
         except CalibrationError as err:
             return RigOutcome(False, f'the rig: {err} (each camera alone: '
                               + '; '.join(f'{n} RMS {r.rms_px:.3f} px' for n, r in
@@ -244,8 +470,8 @@ class LiveRig:
             return RigOutcome(False, str(err))
         camchain, note = write_camchain(Path(output_paths[0]).with_name(CAMCHAIN_NAME), rig,
                                         self.topics)
-        lines = [f'{name}: ' + result_message(feeder.session, result)
-                 for name, feeder, result in zip(self.names, self.feeders, results)]
+        lines = [f'{name}: ' + result_message(session, result)
+                 for name, session, result in zip(self.names, sessions, results)]
         pairs = rig_pairs(rig, self.names)
         for k in range(1, len(self.names)):
             v = rig_values(rig, k)
@@ -266,19 +492,22 @@ class LiveRig:
     def save(self, output_paths: list[Path]) -> CalibrationOutcome:
         """Every camera's ``calibrationdata_<name>.tar.gz`` beside its YAML (as
         camera_calibration's SAVE; calibrating the cameras first if needed)."""
-        if any(f is None or f.session is None or f.session.last_result is None
-               for f in self.feeders):
+        if any(s is None or s.last_result is None for s in self.sessions()):
             outcome = self.calibrate(output_paths)
             if not outcome.success:
                 return CalibrationOutcome(False, outcome.message)
         written = []
-        for name, feeder, path in zip(self.names, self.feeders, output_paths):
+        for k, (name, path) in enumerate(zip(self.names, output_paths)):
             archive = ARCHIVE_NAME.replace('.tar.gz', f'_{name}.tar.gz')
-            outcome = feeder.save(Path(path), name, archive)
+            if k < len(self.feeders):
+                outcome = self.feeders[k].save(Path(path), name, archive)
+            else:
+                outcome = save_session(self.frames[k - len(self.feeders)].session, self.config,
+                                       IMAGE, Path(path), name, archive)
             if not outcome.success:
                 return CalibrationOutcome(False, f'{name}: {outcome.message}')
             written.append(str(outcome.path))
-        return CalibrationOutcome(True, 'every camera\'s views, their IWEs and corners, '
+        return CalibrationOutcome(True, 'every camera\'s views, their images and corners, '
                                   'ost.yaml, report.png and summary.json written to '
                                   + ', '.join(written))
 
@@ -286,7 +515,8 @@ class LiveRig:
 
     def status(self) -> list[StatusReport]:
         """One diagnostic status per camera (None: no publisher yet), then the rig's."""
-        reports = [None if f is None else f.status() for f in self.feeders]
+        reports = ([None if f is None else f.status() for f in self.feeders]
+                   + [frames.status() for frames in self.frames])
         shared = self.shared_instants()
         ready = all(r is not None and r.ready for r in reports) and shared >= MIN_INSTANTS
         if ready:

@@ -12,6 +12,9 @@ on one window grid (:class:`~ibec3_ros.live_rig.LiveRig`), each camera's images 
 one ``/diagnostics`` status per camera and one for the rig; ``~/calibrate`` writes every
 camera's YAML (the first pair's with its rectification, as camera_calibration's stereo
 mode) and camchain.yaml, and sends each camera's result to its SetCameraInfo service.
+With ``image_topics``, frame cameras (sensor_msgs/Image) join the rig after the event
+cameras: each finds the board on its frames in a worker thread of its own
+(:class:`~ibec3_ros.live_rig.LiveFrameCamera`) and shows them on ``~/<name>/detections``.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import threading
 import time
 
 import cv2
+import numpy as np
 import rclpy
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -46,6 +50,7 @@ from .core.camera_info import resolve_url
 from .draw import draw_window
 from .core.iwe import normalize_to_uint8
 from .errors import CameraInfoError, ConfigError
+from .io.bag import grey_image
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 from .live import LiveFeeder
 from .live_rig import LiveRig
@@ -58,12 +63,15 @@ __all__ = ['Ibec3Node', 'main']
 _EVENT_QOS_DEPTH = 1000
 # How long ~/calibrate waits for the driver's SetCameraInfo answer.
 _SET_CAMERA_INFO_TIMEOUT_S = 2.0
+# Frame cameras: sensor data (best effort matches every publisher), a few frames deep.
+_IMAGE_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        history=HistoryPolicy.KEEP_LAST)
 
 
 @dataclass(eq=False)
 class _Camera:
-    """One event stream of the node: where it comes from, where its results go, and
-    its feeder once a publisher's type is known."""
+    """One camera of the node (an event stream, or a rig's frame camera): where it comes
+    from, where its results go, and its feeder once a publisher's type is known."""
 
     index: int
     topic: str
@@ -72,6 +80,7 @@ class _Camera:
     frame_id: str
     prefix: str                      # of its topics: '~/' alone, '~/<name>/' in a rig
     set_info_service: str
+    images: bool = False             # a frame camera (sensor_msgs/Image)
     feeder: LiveFeeder | None = None
     subscription: object = None
     resolve_timer: object = None
@@ -123,19 +132,21 @@ class Ibec3Node(Node):
         self._workers: list[threading.Thread] = []
         self._last_warning: dict[str, float] = {}
         cfg = self.config
-        if cfg.event_topics:
-            names = camera_names(list(cfg.event_topics), list(cfg.camera_names) or None)
+        if cfg.rig_event_topics:
+            n_events = len(cfg.rig_event_topics)
+            topics = list(cfg.rig_event_topics) + list(cfg.image_topics)
+            names = camera_names(topics, list(cfg.camera_names) or None)
             services = cfg.set_camera_info_services or ('',) * len(names)
             self.cameras = [_Camera(k, topic, name, resolve_url(cfg.camera_info_url, name),
-                                    name, f'~/{name}/', service)
+                                    name, f'~/{name}/', service, images=k >= n_events)
                             for k, (topic, name, service) in
-                            enumerate(zip(cfg.event_topics, names, services))]
+                            enumerate(zip(topics, names, services))]
             if len({c.output for c in self.cameras}) < len(self.cameras):
                 raise ConfigError(f'camera_info_url {cfg.camera_info_url!r} is one file for '
                                   'every camera of the rig: put ${NAME} in it')
             self.rig: LiveRig | None = LiveRig(
-                cfg, names, [self.resolve_topic_name(t) for t in cfg.event_topics],
-                ros_clock=self._ros_time_ns)
+                cfg, names, [self.resolve_topic_name(t) for t in topics],
+                frame_cameras=len(cfg.image_topics), ros_clock=self._ros_time_ns)
         else:
             self.cameras = [_Camera(0, cfg.event_topic, cfg.camera_name,
                                     resolve_url(cfg.camera_info_url, cfg.camera_name),
@@ -148,7 +159,8 @@ class Ibec3Node(Node):
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         for camera in self.cameras:
-            camera.pub_iwe = self.create_publisher(Image, camera.prefix + 'iwe', qos_img)
+            if not camera.images:
+                camera.pub_iwe = self.create_publisher(Image, camera.prefix + 'iwe', qos_img)
             camera.pub_det = self.create_publisher(Image, camera.prefix + 'detections', qos_img)
             camera.pub_info = self.create_publisher(CameraInfoMsg, camera.prefix + 'camera_info',
                                                     latched)
@@ -175,11 +187,17 @@ class Ibec3Node(Node):
                     callback_group=ReentrantCallbackGroup())
         self.create_timer(cfg.status_period_s, self._publish_status)
         for camera in self.cameras:
-            self._setup_subscription(camera)
+            if camera.images:
+                self._subscribe_images(camera)
+            else:
+                self._setup_subscription(camera)
         topics = ', '.join(f'{self.resolve_topic_name(c.topic)}' + (
-            f' ({c.name})' if self.rig else '') for c in self.cameras)
+            f' ({c.name})' if self.rig else '') for c in self.cameras if not c.images)
+        frames = ', '.join(f'{self.resolve_topic_name(c.topic)} ({c.name})'
+                           for c in self.cameras if c.images)
         self.get_logger().info(
-            f'waiting for events on {topics} ({cfg.event_type}); board {cfg.board_cols}x'
+            f'waiting for events on {topics} ({cfg.event_type})'
+            + (f' and frames on {frames}' if frames else '') + f'; board {cfg.board_cols}x'
             f'{cfg.board_rows} inner corners, {cfg.square_size_m} m squares')
 
     def _start_value(self, name: str):
@@ -267,7 +285,46 @@ class Ibec3Node(Node):
                                f'({"reliable" if reliable else "best effort"})')
         return True
 
+    def _subscribe_images(self, camera: _Camera) -> None:
+        """A frame camera's subscription (frames pushed to its LiveFrameCamera at once)
+        and its worker thread (the board found on each, shown on ``detections``)."""
+        frames = self.rig.frames[camera.index - len(self.rig.feeders)]
+
+        def on_image(msg: Image) -> None:
+            stamp_ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            grey = grey_image(msg.encoding, msg.height, msg.width, msg.step,
+                              bool(msg.is_bigendian), np.asarray(msg.data, dtype=np.uint8))
+            if grey is None:
+                self._warn(f'image{camera.index}', f'{camera.subscription.topic_name}: frames '
+                           f'of encoding {msg.encoding!r} cannot be read (mono8/16, rgb8, '
+                           'bgr8 and their alpha kinds can); counted as refused')
+            frames.push(stamp_ns, grey)
+
+        def on_frame(stamp_ns, image, corners):
+            self._publish_frame(camera, stamp_ns, image, corners)
+        worker = threading.Thread(target=frames.work, name=f'ibec3_frames{camera.index}',
+                                  args=(self._stop, on_frame, self._on_worker_error),
+                                  daemon=True)
+        worker.start()
+        self._workers.append(worker)
+        camera.subscription = self.create_subscription(Image, camera.topic, on_image, _IMAGE_QOS)
+        self.get_logger().info(f'subscribed to {camera.subscription.topic_name} as '
+                               'sensor_msgs/msg/Image (a frame camera)')
+
     # ------------------------------------------------------------------ outputs
+
+    def _publish_frame(self, camera: _Camera, stamp_ns: int, image: np.ndarray,
+                       corners: np.ndarray | None) -> None:
+        """A frame camera's frame on ``detections``, its board's corners drawn as
+        camera_calibration draws them."""
+        if not (self.config.publish_detections and camera.pub_det.get_subscription_count()):
+            return
+        shown = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+        if corners is not None:
+            cv2.drawChessboardCorners(shown, (self.config.board_cols, self.config.board_rows),
+                                      corners.astype(np.float32).reshape(-1, 1, 2), True)
+        stamp = rclpy.time.Time(nanoseconds=int(stamp_ns)).to_msg()
+        camera.pub_det.publish(image_message(shown, 'bgr8', stamp, camera.frame_id))
 
     def _publish_result(self, camera: _Camera, result, window) -> None:
         if self.rig is not None:
@@ -465,6 +522,8 @@ class Ibec3Node(Node):
         for camera in self.cameras:
             if camera.feeder is not None:
                 camera.feeder.wake()
+        for frames in self.rig.frames if self.rig is not None else ():
+            frames.wake()
         deadline = time.monotonic() + timeout_s
         for worker in self._workers:
             worker.join(max(0.0, deadline - time.monotonic()))

@@ -26,11 +26,11 @@ import time
 
 import numpy as np
 
-from .config import Ibec3Config, valid_camera_name
+from .config import Ibec3Config, camera_names_problem
 from .core.camera import Rectifier
-from .core.corners import BoardDetection, object_points
+from .core.corners import object_points
 from .core.events import EventWindow, concatenate
-from .core.frames import find_frame_corners, frame_velocities
+from .core.frames import find_frame_corners, frame_detection, frame_velocities
 from .core.pipeline import CalibrationSession, WindowResult, _light, _refine_one, \
     process_window
 from .core.rig import RigCalibration, RigObservation, calibrate_rig
@@ -41,8 +41,8 @@ from .io.bag import IMAGE, find_event_topic, iter_event_batches, iter_images, op
 from .io.recordings import iter_recording, recording_kind
 from .offline import OfflineRun, WorkerPool, calibrate_run, first_event_ns, process_inputs
 
-__all__ = ['RigInput', 'RigRun', 'RigFit', 'process_rig', 'calibrate_rig_run', 'fit_rig',
-           'camera_names', 'rig_window']
+__all__ = ['RigInput', 'RigRun', 'RigFit', 'FrameInstants', 'process_rig', 'calibrate_rig_run',
+           'fit_rig', 'camera_names', 'rig_window']
 
 
 # Windows at frame times processed at once (memory: one window's events each).
@@ -78,7 +78,7 @@ class RigRun:
     accepted: list[list[WindowResult]]
     origin_ns: int
     seconds: float
-    frames: dict[int, '_Frames'] = field(default_factory=dict)
+    frames: dict[int, 'FrameInstants'] = field(default_factory=dict)
     rig: RigCalibration | None = None
     shared_instants: list[int] = field(default_factory=list)
     unrefined: int = 0
@@ -91,12 +91,9 @@ def camera_names(topics: list[str | None], names: list[str] | None) -> list[str]
     given ones, else each topic's namespace (``/left/events`` -> ``left``), else cam0,
     cam1, ... (camera_info_manager's characters only)."""
     if names:
-        if len(names) != len(topics):
-            raise ArgumentError(f'{len(names)} camera names for {len(topics)} cameras')
-        bad = [n for n in names if not valid_camera_name(n)]
-        if bad or len(set(names)) < len(names):
-            raise ArgumentError(f'camera names {names}: each one different, of letters, '
-                                'digits and _ only (camera_info_manager)')
+        problem = camera_names_problem(names, len(topics))
+        if problem:
+            raise ArgumentError(f'camera names {list(names)}: {problem}')
         return list(names)
     out = []
     for k, topic in enumerate(topics):
@@ -177,7 +174,7 @@ def rig_window(result: WindowResult) -> bool:
     placed on the board (a whole board, or a partial view's block placed by the window
     before it: the cameras' views of one instant must share their corners' IDs)."""
     return (result.accepted and result.target == 'moving' and result.motion is not None
-            and result.detection is not None and result.detection.placed)
+            and getattr(result.detection, 'placed', True))
 
 
 def mapper(pool: WorkerPool | None):
@@ -186,17 +183,21 @@ def mapper(pool: WorkerPool | None):
 
 
 @dataclass
-class _Frames:
+class FrameInstants:
     """A frame camera's detected frames: stamps (ns, its clock), corners, each corner's
-    velocity (px/s, None without a neighbouring frame), its run (views, calibration),
-    and camera 0's accepted windows centred on its stamps less ``shift_s`` (by frame)."""
+    velocity (px/s, None without a neighbouring frame), its run (views, calibration;
+    None live), and camera 0's accepted windows at its stamps less ``shift_s`` (by
+    frame): centred on them offline; live, the grid's window nearest, its corners moved
+    by its velocity over ``event_dt_s[frame]`` (the stamp less the window's reference
+    time, s)."""
 
-    run: OfflineRun
+    run: OfflineRun | None
     stamps_ns: list[int]
     corners: list[np.ndarray]
     velocities: list[np.ndarray | None]
     event_views: dict[int, WindowResult] = field(default_factory=dict)
     shift_s: float = 0.0
+    event_dt_s: dict[int, float] = field(default_factory=dict)
 
 
 def _corners_of(task) -> np.ndarray | None:
@@ -204,7 +205,7 @@ def _corners_of(task) -> np.ndarray | None:
     return find_frame_corners(image, cols, rows)
 
 
-def _frame_camera(item: RigInput, config: Ibec3Config, pool: WorkerPool | None) -> _Frames:
+def _frame_camera(item: RigInput, config: Ibec3Config, pool: WorkerPool | None) -> FrameInstants:
     """Read a frame camera's frames, find the board on each, keep its views."""
     start = time.perf_counter()
     reader = open_bag(item.path)
@@ -222,20 +223,17 @@ def _frame_camera(item: RigInput, config: Ibec3Config, pool: WorkerPool | None) 
                                        for _, image in frames])
     detected = [(stamp, c) for (stamp, _), c in zip(frames, found) if c is not None]
     session = CalibrationSession(config, width, height)
-    session.stats.windows_processed = len(frames)
-    session.stats.windows_accepted = len(detected)
-    detected_frames = [image for (_, image), c in zip(frames, found) if c is not None]
-    for k, ((stamp, corners), image) in enumerate(zip(detected, detected_frames)):
-        detection = BoardDetection(corners, config.board_cols, config.board_rows, 0.0, 0.0,
-                                   0.0, 0.0, 1.0, np.zeros(2), np.zeros(2))
-        session.views.offer(detection, sharpness_px=1.0, t_ref_ns=stamp, window_index=k,
-                            image=image)
+    for k, ((stamp, image), corners) in enumerate(zip(frames, found)):
+        session.record_frame(None if corners is None else
+                             frame_detection(corners, config.board_cols, config.board_rows),
+                             stamp, k, image)
     stamps = [s for s, _ in detected]
     run = OfflineRun(session, None, item.topic, IMAGE, time.perf_counter() - start,
                      inputs=[{'path': str(item.path), 'kind': 'rosbag2',
                               'frames': len(frames), 'detected': len(detected)}])
-    return _Frames(run, stamps, [c for _, c in detected],
-                   frame_velocities(np.array(stamps, dtype=np.int64), [c for _, c in detected]))
+    corners = [c for _, c in detected]
+    return FrameInstants(run, stamps, corners,
+                         frame_velocities(np.array(stamps, dtype=np.int64), corners))
 
 
 def _event_batches(item: RigInput, config: Ibec3Config):
@@ -371,6 +369,7 @@ def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Conf
     frames = frames or {}
     refined = {} if refined is None else refined
     unrefined = 0
+    moved_s: dict[int, float] = {}      # camera 0's corners moved to a frame's time
     seen_by_first = {r.index for r in accepted[0]}
     shared = set()
     for results in accepted[1:]:
@@ -388,6 +387,7 @@ def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Conf
             if camera_frames.velocities[f] is None:
                 continue
             windows[0].append((instant, window))
+            moved_s[instant] = camera_frames.event_dt_s.get(f, 0.0)
             observations.append(RigObservation(k, instant, camera_frames.corners[f],
                                                camera_frames.velocities[f]))
             shared_instants.append(instant)
@@ -403,6 +403,9 @@ def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Conf
             if corners is None:
                 unrefined += 1
                 continue
+            if k == 0 and moved_s.get(instant):
+                # The IWE's corners at another time of its window, by its own motion.
+                corners = corners + moved_s[instant] * r.motion.velocity_px_s
             observations.append(RigObservation(k, instant, corners, r.motion.velocity_px_s))
     obj = object_points(config.board_cols, config.board_rows, config.square_size_m)
     shifts = np.zeros(len(cameras))

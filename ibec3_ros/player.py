@@ -2,7 +2,9 @@
 
 Where ``ros2 bag play`` is not available. Messages are sent as serialized bytes; by
 default every time in them (header stamps, event times of dvs_msgs, ``time_base`` of
-time-based EventPacket encodings) is shifted so that the recording looks live.
+time-based EventPacket encodings) is shifted so that the recording looks live. A bag's
+sensor_msgs/Image topics (a rig's frame cameras) play beside its event topics, their
+header stamps shifted alike.
 Recordings that are not bags (:mod:`ibec3_ros.io.recordings`) are sent as
 dvs_msgs/EventArray messages of 1 / ``message_rate_hz`` seconds each. Several inputs play
 one after the other, ``gap_s`` apart (as a person moving the camera between held poses).
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 import signal
+import struct
 import sys
 import threading
 import time
@@ -21,7 +24,7 @@ from typing import Iterator
 import numpy as np
 
 from .errors import ConfigError
-from .io.bag import find_event_topic, iter_topics_messages, open_bag
+from .io.bag import IMAGE, bag_topics, find_event_topic, iter_topics_messages, open_bag
 from .io.cdr import (DVS_EVENT_ARRAY, parse_dvs_event_array, parse_event_packet,
                      serialize_dvs_event_array, serialize_event_packet)
 from .io.recordings import iter_recording, recording_kind
@@ -33,9 +36,12 @@ _TIME_BASED = ('libcaer_cmp', 'libcaer', 'mono')
 
 
 def restamp(msgtype: str, raw: bytes, offset_ns: int) -> bytes:
-    """Shift every time in one serialized event message by ``offset_ns``."""
+    """Shift every time in one serialized event message (or sensor_msgs/Image: its header
+    stamp) by ``offset_ns``."""
     if offset_ns == 0:
         return raw
+    if msgtype == IMAGE:
+        return _restamp_header(raw, offset_ns)
     if msgtype == DVS_EVENT_ARRAY:
         m = parse_dvs_event_array(raw)
         return serialize_dvs_event_array(m.header.stamp_ns + offset_ns, m.header.frame_id,
@@ -46,6 +52,18 @@ def restamp(msgtype: str, raw: bytes, offset_ns: int) -> bytes:
     return serialize_event_packet(p.header.stamp_ns + offset_ns, p.header.frame_id, p.width,
                                   p.height, p.seq, time_base, p.encoding, p.events,
                                   p.is_bigendian)
+
+
+def _restamp_header(raw: bytes, offset_ns: int) -> bytes:
+    """A CDR message that starts with a std_msgs/Header, its stamp shifted by
+    ``offset_ns`` (the stamp is the first field after the 4-byte encapsulation: int32
+    sec, uint32 nanosec, in the byte order the encapsulation names)."""
+    fmt = '<iI' if raw[1] == 1 else '>iI'
+    sec, nanosec = struct.unpack_from(fmt, raw, 4)
+    stamp = sec * 10**9 + nanosec + offset_ns
+    out = bytearray(raw)
+    struct.pack_into(fmt, out, 4, stamp // 10**9, stamp % 10**9)
+    return bytes(out)
 
 
 def recording_messages(path: str | Path, *, rate_hz: float = 30.0, frame_id: str = 'camera'
@@ -87,7 +105,9 @@ def play_inputs(paths: list[str | Path], *, topics: list[str] | None, remap: str
     for path in paths:   # every input opened (and checked) before anything is sent
         if recording_kind(path) == 'rosbag2':
             reader = open_bag(path)
-            infos = [find_event_topic(reader, t) for t in (topics or [None])]
+            images = {t.name: t for t in bag_topics(reader) if t.msgtype == IMAGE}
+            infos = [images[t] if t in images else find_event_topic(reader, t)
+                     for t in (topics or [None])]
             types = {i.name: i.msgtype for i in infos}
             sources.append((types, sum(i.count for i in infos), reader))
         else:

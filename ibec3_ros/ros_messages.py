@@ -8,13 +8,15 @@ from sensor_msgs.msg import Image
 
 from .core.camera_info import CameraInfo
 from .errors import ArgumentError
+from .io.bag import IMAGE
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 
 __all__ = ['message_class', 'image_message', 'camera_info_message']
 
 
 def message_class(type_name: str):
-    """The rclpy class of a supported event message type.
+    """The rclpy class of a supported event message type (or sensor_msgs/Image, a frame
+    camera's).
 
     Raises
     ------
@@ -29,6 +31,8 @@ def message_class(type_name: str):
     if type_name == EVENT_PACKET:
         from event_camera_msgs.msg import EventPacket
         return EventPacket
+    if type_name == IMAGE:
+        return Image
     raise ArgumentError(f'unsupported event type {type_name}')
 
 

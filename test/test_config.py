@@ -14,7 +14,7 @@ def test_every_parameter_has_a_default_and_a_description():
     params = doc['/**/ibec3']['ros__parameters']
     # Empty string arrays are left out (ROS's YAML parser cannot type []): the rig's.
     arrays = {name for name, spec in PARAMETERS.items() if spec.kind is tuple}
-    assert arrays == {'event_topics', 'camera_names', 'set_camera_info_services'}
+    assert arrays == {'event_topics', 'image_topics', 'camera_names', 'set_camera_info_services'}
     assert set(params) == set(PARAMETERS) - arrays
     assert all(load_defaults()[name] == () for name in arrays)
     assert all(p.description for p in PARAMETERS.values())
@@ -41,9 +41,16 @@ def test_rig_parameters_are_lists_of_one_entry_per_camera():
     rig = Ibec3Config(event_topics=['/left/events', '/right/events'],
                       set_camera_info_services=['', '/right/set_camera_info'])
     assert rig.event_topics == ('/left/events', '/right/events') and rig.camera_names == ()
+    # A frame camera beside event_topic alone is a rig of two.
+    pair = Ibec3Config(event_topic='/dvs/events', image_topics=['/cam/image_raw'],
+                       camera_names=['dvs', 'cam'])
+    assert pair.rig_event_topics == ('/dvs/events',) and pair.image_topics == ('/cam/image_raw',)
+    assert Ibec3Config().rig_event_topics == ()
     for change, match in [(dict(event_topics=['/left/events']), 'two cameras'),
                           (dict(event_topics=['/a', '/a']), 'of its own'),
                           (dict(event_topics=['/a', '/b'], camera_names=['a']), 'one name per'),
+                          (dict(image_topics=['/f'], camera_names=['a']), 'one name per'),
+                          (dict(image_topics=['/a'], event_topic='/a'), 'of its own'),
                           (dict(event_topics=['/a', '/b'], camera_names=['a', 'a']), 'different'),
                           (dict(event_topics=['/a', '/b'], set_camera_info_services=['/s']),
                            'one per'),

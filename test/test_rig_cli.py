@@ -200,6 +200,70 @@ def test_a_rig_calibrated_live_from_its_messages(rig_bag, tmp_path):
     assert rig.shared_instants() == 0
 
 
+def test_an_event_and_a_frame_camera_calibrated_live_from_their_messages(rig_bag, tmp_path):
+    """The rig's first event camera and its frame camera (4 ms ahead) handed to a LiveRig
+    message by message in recorded order, as an event and an image subscription would:
+    the frames' boards found in their own step, each frame paired with the event
+    camera's nearest window, the extrinsics and the clock offset fitted."""
+    from ibec3_ros.config import Ibec3Config
+    from ibec3_ros.io.bag import IMAGE, grey_image, iter_topics_messages, typestore
+    from ibec3_ros.live_rig import MAX_FRAME_PAIR_S, LiveRig
+    topics = [EVENT_TOPICS[0], '/frame0/image_raw']
+    rig = LiveRig(Ibec3Config(), ['cam0', 'frame0'], topics, frame_cameras=1)
+    store = typestore()
+    reader = open_bag(rig_bag)
+    try:
+        feeder = rig.start(0, find_event_topic(reader, topics[0]).msgtype)
+        for topic, _, raw in iter_topics_messages(reader, topics):
+            if topic == topics[0]:
+                feeder.push(bytes(raw))
+                for result, _ in feeder.step():
+                    rig.on_result(0, result)
+            else:
+                msg = store.deserialize_cdr(raw, IMAGE)
+                rig.frames[0].push(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                                   grey_image(msg.encoding, msg.height, msg.width, msg.step,
+                                              bool(msg.is_bigendian),
+                                              np.asarray(msg.data, np.uint8)))
+                rig.frames[0].step()
+    finally:
+        reader.close()
+    frames = rig.frames[0]
+    assert frames.frames_received > 40 and frames.frames_refused == 0
+    assert len(frames.detected) >= 10 and frames.session.stats.windows_accepted == len(
+        frames.detected)
+    reports = rig.status()
+    assert len(reports) == 3 and reports[1].ready, reports[1]
+    assert dict(reports[1].values)['frames_detected'] == str(len(frames.detected))
+    shared = rig.shared_instants()
+    assert shared >= 5 and reports[2].ready
+    # Every pair: a frame and the event camera's window nearest it, within the bound.
+    for stamp, window in rig._frame_pairs[0].items():
+        assert abs(stamp - window.t_ref_ns) <= MAX_FRAME_PAIR_S * 1e9
+    paths = [tmp_path / 'camera_info' / f'{name}.yaml' for name in ('cam0', 'frame0')]
+    outcome = rig.calibrate(paths)
+    assert outcome.success, outcome.message
+    assert 'frame0 from cam0: baseline' in outcome.message
+    chain = yaml.safe_load((paths[0].parent / 'camchain.yaml').read_text())
+    assert [chain[f'cam{k}']['rostopic'] for k in range(2)] == topics
+    T = np.array(chain['cam1']['T_cn_cnm1'])
+    expected = truth(rig_bag, 'frame0')
+    R_true = np.array(expected['R_cn_c0']).reshape(3, 3)
+    # Loose bounds, as offline (3 s, small sensors); the offset is the frame clock's
+    # 4 ms, fitted from the frames' corner velocities.
+    assert np.degrees(Rotation.from_matrix(T[:3, :3] @ R_true.T).magnitude()) < 0.5
+    assert np.linalg.norm(T[:3, 3] - expected['t_cn_c0_m']) < 0.01
+    offset_ms = float(outcome.message.split('clock offset ')[1].split(' ms')[0])
+    assert abs(offset_ms - 4.0) < 1.0
+    size = (frames.session.width, frames.session.height)
+    assert read_camera_info(paths[1]).camera.size == size == (320, 240)
+    saved = rig.save(paths)
+    assert saved.success, saved.message
+    check_calibration_archive(tmp_path / 'camera_info' / 'calibrationdata_frame0.tar.gz')
+    rig.reset()
+    assert rig.shared_instants() == 0 and not frames.detected
+
+
 def wait_until_processed(diagnostics, names, timeout_s=300.0):
     """Wait until every camera's status says no window waits and no new one came."""
     deadline = time.monotonic() + timeout_s
@@ -252,6 +316,53 @@ def test_a_rig_through_the_node(processes, rig_bag, tmp_path):
                 if line.startswith('STATUS ')}
     assert {f'rig/ibec3: event camera calibration ({name})'
             for name in ('cam0', 'cam1', 'rig')} <= statuses
+    assert 'Traceback' not in node.output
+
+
+def test_an_event_and_a_frame_camera_through_the_node(processes, rig_bag, tmp_path):
+    """``-p event_topic:=/cam0/events -p image_topics:=[/frame0/image_raw]``: the bag's
+    event topic and its frames played together (``ibec3 play``, the frames' stamps
+    shifted with the events'), ~/calibrate: both YAMLs and camchain.yaml, the frame
+    camera's own /diagnostics status, its frames on ~/frame0/detections."""
+    ros_home = tmp_path / 'ros_home'
+    node = processes([executable('ibec3_node'), '--ros-args', '-r', '__ns:=/rig',
+                      '-p', f'event_topic:={EVENT_TOPICS[0]}',
+                      '-p', 'image_topics:=[/frame0/image_raw]',
+                      '-p', 'min_views:=6', '-p', 'ready_views:=6',
+                      '-p', 'max_pending_windows:=1000'],
+                     env={'ROS_HOME': str(ros_home)})
+    node.wait_for('and frames on /frame0/image_raw', 30)
+    diagnostics = processes(helper('echo_status.py', '/diagnostics'))
+    shown = processes(helper('echo_images.py', 3 / PLAY_RATE + 20,
+                             '/rig/ibec3/frame0/detections'))
+    shown.wait_for('^ready', 30)
+    player = processes(play(rig_bag, '--topic', EVENT_TOPICS[0], '--topic',
+                            '/frame0/image_raw'))
+    player.wait_for('^done', 3 / PLAY_RATE + 60)
+    wait_until_processed(diagnostics, ['cam0'])
+    deadline = time.monotonic() + 120      # and every frame (none dropped: see above)
+    while time.monotonic() < deadline:
+        frame_status = [json.loads(line[len('STATUS '):]) for line in diagnostics.lines
+                        if line.startswith('STATUS ') and '(frame0)' in line]
+        if frame_status and frame_status[-1]['values'].get('frames_pending') == '0':
+            break
+        time.sleep(0.5)
+    assert frame_status[-1]['values']['frames_dropped'] == '0'
+    calibrate = processes(helper('call_trigger.py', '/rig/ibec3/calibrate', 240))
+    answer = json.loads(calibrate.wait_for('^RESULT ', 270).string[len('RESULT '):])
+    assert answer['success'], answer['message'] + node.output[-3000:]
+    assert 'frame0 from cam0: baseline' in answer['message']
+    folder = ros_home / 'camera_info'
+    assert read_camera_info(folder / 'frame0.yaml').camera.size == (320, 240)
+    assert read_camera_info(folder / 'cam0.yaml').camera.size == (240, 180)
+    chain = yaml.safe_load((folder / 'camchain.yaml').read_text())
+    assert chain['cam1']['rostopic'] == '/frame0/image_raw'
+    frame_status = [json.loads(line[len('STATUS '):]) for line in diagnostics.lines
+                    if line.startswith('STATUS ') and '(frame0)' in line]
+    assert frame_status and int(frame_status[-1]['values']['frames_detected']) >= 10
+    images = json.loads(shown.wait_for('^IMAGES ', 60).string[len('IMAGES '):])
+    assert images['/rig/ibec3/frame0/detections']['count'] > 0
+    assert images['/rig/ibec3/frame0/detections']['size'][:2] == [320, 240]
     assert 'Traceback' not in node.output
 
 

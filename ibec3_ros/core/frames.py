@@ -6,9 +6,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .corners import order_grid
+from .corners import BoardDetection, order_grid
 
-__all__ = ['find_frame_corners', 'frame_velocities']
+__all__ = ['find_frame_corners', 'frame_detection', 'frame_velocities']
 
 _FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
 
@@ -26,6 +26,13 @@ def find_frame_corners(image: np.ndarray, cols: int, rows: int) -> np.ndarray | 
         return None
     grid = order_grid(corners.reshape(rows, cols, 2).astype(np.float64))
     return grid.reshape(-1, 2)
+
+
+def frame_detection(corners: np.ndarray, cols: int, rows: int) -> BoardDetection:
+    """A frame's corners (:func:`find_frame_corners`) as a view's detection (the sector
+    detector checks its own grid: no spacing or sharpness figures of an IWE's)."""
+    return BoardDetection(corners, cols, rows, 0.0, 0.0, 0.0, 0.0, 1.0, np.zeros(2),
+                          np.zeros(2))
 
 
 def frame_velocities(stamps_ns: np.ndarray, corners: list[np.ndarray], *,

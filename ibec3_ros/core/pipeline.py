@@ -613,15 +613,32 @@ class CalibrationSession:
                     t_ref_ns=result.t_ref_ns, window_index=result.index,
                     image=normalize_to_uint8(result.iwe), events=result.corner_events,
                     velocity_px_s=result.motion.velocity_px_s, t_ref=result.t_ref)
-            if outcome == ViewOutcome.added:
-                self.stats.views_added += 1
-            elif outcome == ViewOutcome.merged:
-                self.stats.views_merged += 1
-            elif outcome == ViewOutcome.replaced:
-                self.stats.views_replaced += 1
-            else:
-                self.stats.views_redundant += 1
+            self._count(outcome)
             return result
+
+    def record_frame(self, detection: BoardDetection | None, stamp_ns: int, index: int,
+                     image: np.ndarray) -> None:
+        """Count a frame camera's frame and offer its view: ``detection`` the board found
+        on it (:func:`~.frames.frame_detection`; None: not found), ``image`` the frame
+        (H, W) uint8, kept with the view."""
+        with self._lock:
+            self.stats.windows_processed += 1
+            if detection is None:
+                self.stats.rejections[Verdict.board_not_found] += 1
+                return
+            self.stats.windows_accepted += 1
+            self._count(self.views.offer(detection, sharpness_px=1.0, t_ref_ns=stamp_ns,
+                                         window_index=index, image=image))
+
+    def _count(self, outcome: ViewOutcome) -> None:
+        if outcome == ViewOutcome.added:
+            self.stats.views_added += 1
+        elif outcome == ViewOutcome.merged:
+            self.stats.views_merged += 1
+        elif outcome == ViewOutcome.replaced:
+            self.stats.views_replaced += 1
+        else:
+            self.stats.views_redundant += 1
 
     def _placed_by_track(self, result: WindowResult) -> WindowResult:
         """(Under the lock.) ``result`` with a partial view's block placed on the board
