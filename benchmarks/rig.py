@@ -31,6 +31,7 @@ import json
 import multiprocessing
 import os
 from pathlib import Path
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -106,8 +107,10 @@ def _simulate(task):
 
 def _ibec3(*args) -> dict:
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', OPENBLAS_NUM_THREADS='1')
+    # IBEC3_BENCH_CLI_OPTIONS: more options for every run (e.g. --partial-boards).
+    extra = shlex.split(os.environ.get('IBEC3_BENCH_CLI_OPTIONS', ''))
     out = subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', *map(str, args), '--json',
-                          '--no-progress', '--board', '8x6', '--square', '0.03'],
+                          '--no-progress', '--board', '8x6', '--square', '0.03', *extra],
                          capture_output=True, text=True, env=env)
     try:
         return json.loads(out.stdout)
