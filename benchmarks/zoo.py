@@ -312,19 +312,28 @@ def _seeds() -> int:
     return int(os.environ.get('IBEC3_BENCH_SEEDS', '3'))
 
 
-def bench_zoo() -> dict:
+def _selected_lenses() -> list:
+    """The zoo's lenses a bench runs, smallest sensor first: ``IBEC3_ZOO_LENSES`` (names,
+    comma-separated) and ``IBEC3_ZOO_MAX_PIXELS`` (a sensor's pixels) select some."""
     lenses = zoo_lenses()
-    print(f'\n== lens zoo: {len(lenses)} real event-camera lenses, simulated at their own '
-          f'resolutions, {ZOO_SECONDS:g} s each ==')
-    if not lenses:
-        print(f'{ZOO} is absent: skipped')
-        return {}
     only = os.environ.get('IBEC3_ZOO_LENSES')
     if only:
         lenses = [lens for lens in lenses if lens.name in only.split(',')]
+    max_pixels = int(os.environ.get('IBEC3_ZOO_MAX_PIXELS', '0'))
+    if max_pixels:
+        lenses = [le for le in lenses if le.camera.width * le.camera.height <= max_pixels]
+    return sorted(lenses, key=lambda le: le.camera.width * le.camera.height)
+
+
+def bench_zoo() -> dict:
+    lenses = _selected_lenses()
+    print(f'\n== lens zoo: {len(lenses)} real event-camera lenses, simulated at their own '
+          f'resolutions, {ZOO_SECONDS:g} s each ==')
+    if not lenses:
+        print(f'{ZOO} is absent (or no lens selected): skipped')
+        return {}
     tasks = [('zoo', lens.name, sensor, seed, zoo_spec(lens, sensor, seed))
-             for lens in sorted(lenses, key=lambda le: le.camera.width * le.camera.height)
-             for seed in range(1, _seeds() + 1) for sensor in SENSORS]
+             for lens in lenses for seed in range(1, _seeds() + 1) for sensor in SENSORS]
     rows = _run(tasks, 'zoo')
     print_table(rows, _baseline('zoo'), 'lens zoo')
     print('targets (indoor): median ray error <= 0.1 px and worst seed <= 0.3 px for every '
@@ -348,25 +357,17 @@ def bench_scenarios() -> dict:
 
 
 def bench_partial_zoo() -> dict:
-    """partial_boards off and on over the lens zoo's lenses (``IBEC3_ZOO_LENSES``, or
-    those of at most ``IBEC3_ZOO_MAX_PIXELS`` pixels), events only: whether the option
-    may become the default."""
-    lenses = zoo_lenses()
+    """partial_boards off and on over the lens zoo's lenses (:func:`_selected_lenses`),
+    events only: whether the option may become the default."""
+    lenses = _selected_lenses()
     print('\n== partial boards over the lens zoo: partial_boards off and on, events only ==')
     if not lenses:
-        print(f'{ZOO} is absent: skipped')
+        print(f'{ZOO} is absent (or no lens selected): skipped')
         return {}
-    only = os.environ.get('IBEC3_ZOO_LENSES')
-    if only:
-        lenses = [lens for lens in lenses if lens.name in only.split(',')]
-    max_pixels = int(os.environ.get('IBEC3_ZOO_MAX_PIXELS', '0'))
-    if max_pixels:
-        lenses = [le for le in lenses if le.camera.width * le.camera.height <= max_pixels]
     # 'off' first: two workers never simulate one recording at once.
     tasks = [(f'zoo partial {state}', lens.name, sensor, seed, zoo_spec(lens, sensor, seed),
               {'partial_boards': state == 'on'}, False)
-             for state in ('off', 'on')
-             for lens in sorted(lenses, key=lambda le: le.camera.width * le.camera.height)
+             for state in ('off', 'on') for lens in lenses
              for seed in range(1, _seeds() + 1) for sensor in SENSORS]
     rows = _run(tasks, 'partial_zoo')
     for row in rows:

@@ -283,6 +283,15 @@ def wait_until_processed(diagnostics, names, timeout_s=300.0):
     raise AssertionError(f'windows still waiting after {timeout_s} s: {last}')
 
 
+def rig_node(processes, ros_home, *params):
+    """``ibec3_node`` in /rig with a rig's parameters, camera_info under ``ros_home``. 3 s
+    of waving: fewer views than a person would wait for; every window processed, however
+    late (what is checked is the rig, not how fast this machine is: the benchmarks are)."""
+    return processes([executable('ibec3_node'), '--ros-args', '-r', '__ns:=/rig', *params,
+                      '-p', 'min_views:=6', '-p', 'ready_views:=6',
+                      '-p', 'max_pending_windows:=1000'], env={'ROS_HOME': str(ros_home)})
+
+
 def test_a_rig_through_the_node(processes, rig_bag, tmp_path):
     """``ros2 run ibec3_ros ibec3_node --ros-args -p event_topics:=[...]``, the bag's two
     event topics played together, ~/calibrate: both YAMLs where camera_info_manager
@@ -290,15 +299,8 @@ def test_a_rig_through_the_node(processes, rig_bag, tmp_path):
     ros_home = tmp_path / 'ros_home'
     driver = processes(helper('set_camera_info_server.py', '/cam1/set_camera_info'))
     driver.wait_for('^ready', 30)
-    node = processes([executable('ibec3_node'), '--ros-args', '-r', '__ns:=/rig',
-                      '-p', f'event_topics:=[{", ".join(EVENT_TOPICS)}]',
-                      '-p', "set_camera_info_services:=['', /cam1/set_camera_info]",
-                      # 3 s of waving: fewer views than a person would wait for;
-                      # every window processed, however late (what is checked here is
-                      # the rig, not how fast this machine is: the benchmarks are).
-                      '-p', 'min_views:=6', '-p', 'ready_views:=6',
-                      '-p', 'max_pending_windows:=1000'],
-                     env={'ROS_HOME': str(ros_home)})
+    node = rig_node(processes, ros_home, '-p', f'event_topics:=[{", ".join(EVENT_TOPICS)}]',
+                    '-p', "set_camera_info_services:=['', /cam1/set_camera_info]")
     node.wait_for('waiting for events', 30)
     diagnostics = processes(helper('echo_status.py', '/diagnostics'))
     player = processes(play(rig_bag, '--topic', EVENT_TOPICS[0], '--topic', EVENT_TOPICS[1]))
@@ -325,12 +327,8 @@ def test_an_event_and_a_frame_camera_through_the_node(processes, rig_bag, tmp_pa
     shifted with the events'), ~/calibrate: both YAMLs and camchain.yaml, the frame
     camera's own /diagnostics status, its frames on ~/frame0/detections."""
     ros_home = tmp_path / 'ros_home'
-    node = processes([executable('ibec3_node'), '--ros-args', '-r', '__ns:=/rig',
-                      '-p', f'event_topic:={EVENT_TOPICS[0]}',
-                      '-p', 'image_topics:=[/frame0/image_raw]',
-                      '-p', 'min_views:=6', '-p', 'ready_views:=6',
-                      '-p', 'max_pending_windows:=1000'],
-                     env={'ROS_HOME': str(ros_home)})
+    node = rig_node(processes, ros_home, '-p', f'event_topic:={EVENT_TOPICS[0]}',
+                    '-p', 'image_topics:=[/frame0/image_raw]')
     node.wait_for('and frames on /frame0/image_raw', 30)
     diagnostics = processes(helper('echo_status.py', '/diagnostics'))
     shown = processes(helper('echo_images.py', 3 / PLAY_RATE + 20,
