@@ -389,3 +389,101 @@ def bench_rig_live() -> dict:
             print(f'| {sensor} | {rate:g}x | {events:.2f} | {mode}'
                   f'{f" ({failed} failed)" if failed else ""} | {cells}{extra}')
     return {'rows': rows}
+
+
+def evaluate_frames_live(task) -> dict:
+    """The event + frame rig (``hkust_davis346+vga``, the frame clock ``OFFSET_S``
+    ahead): ``ibec3 calibrate --rig --image-topic`` on its bag, and the bag's messages
+    handed to a :class:`~ibec3_ros.live_rig.LiveRig` in recorded order (every window
+    and frame processed: the pairing, not this machine's speed). Pose and offset errors,
+    instants."""
+    from ibec3_ros.config import Ibec3Config
+    from ibec3_ros.io.bag import (IMAGE, find_event_topic, grey_image, iter_topics_messages,
+                                  open_bag, write_event_bag)
+    from ibec3_ros.io.cdr import EVENT_PACKET
+    from ibec3_ros.io.msgdefs import typestore
+    from ibec3_ros.live_rig import LiveRig
+    from ibec3_ros.sim.rig import rig_frames
+    sensor, seed = task
+    rig = rig_specs(sensor, seed)['hkust_davis346+vga']
+    sims = cached_rig(rig)
+    frame_rig = replace(rig, frames=tuple(replace(f, clock_offset_s=OFFSET_S)
+                                          for f in rig.frames))
+    topics = ['/left/events', '/frame0/image_raw']
+    frame_truth = replace(rig, others=rig.frames)      # _pose_errors reads others[0]
+    row = dict(rig='hkust_davis346+vga', sensor=sensor, seed=seed, offset_ms=1e3 * OFFSET_S)
+
+    def errors(R, t, offset_s, instants):
+        return dict(_pose_errors(frame_truth, np.asarray(R), np.asarray(t)),
+                    offset_err_ms=1e3 * (offset_s - OFFSET_S), instants=instants)
+    with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
+        bag = write_event_bag(Path(tmp) / 'rig', {topics[0]: sims[0].events},
+                              msgtype=EVENT_PACKET, storage='mcap',
+                              images={topics[1]: rig_frames(frame_rig, sims[0].trajectory, 0)})
+        summary = _ibec3('calibrate', bag, '--rig', '--image-topic', topics[1], '--model',
+                         rig.first.camera.model, '-o', Path(tmp) / 'out')
+        if 'error' in summary:
+            row['offline'] = {'error': summary['error']}
+        else:
+            cam = summary['cameras'][1]['rig']
+            row['offline'] = errors(cam['R_cn_c0'], cam['t_cn_c0_m'], cam['time_offset_s'],
+                                    summary['instants'])
+        cfg = Ibec3Config(distortion_model=rig.first.camera.model, board_cols=8, board_rows=6,
+                          square_size_m=0.03)
+        live = LiveRig(cfg, ['left', 'frame0'], topics, frame_cameras=1)
+        store = typestore()
+        reader = open_bag(bag)
+        try:
+            feeder = live.start(0, find_event_topic(reader, topics[0]).msgtype)
+            for topic, _, raw in iter_topics_messages(reader, topics):
+                if topic == topics[0]:
+                    feeder.push(bytes(raw))
+                    for result, _ in feeder.step():
+                        live.on_result(0, result)
+                    continue
+                msg = store.deserialize_cdr(raw, IMAGE)
+                live.frames[0].push(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                                    grey_image(msg.encoding, msg.height, msg.width, msg.step,
+                                               bool(msg.is_bigendian),
+                                               np.asarray(msg.data, np.uint8)))
+                live.frames[0].step()
+        finally:
+            reader.close()
+        outcome = live.calibrate([Path(tmp) / 'live' / 'left.yaml',
+                                  Path(tmp) / 'live' / 'frame0.yaml'])
+    if outcome.success:
+        fit = outcome.rig
+        row['live'] = errors(fit.rotations[1], fit.translations[1],
+                             float(fit.time_offsets_s[1]), len(fit.instants))
+    else:
+        row['live'] = {'error': outcome.message}
+    return row
+
+
+def bench_rig_frames_live() -> dict:
+    """``make bench rig_frames_live``: a frame camera live (``image_topics``' pairing)
+    against offline, ``indoor``, ``IBEC3_BENCH_SEEDS`` seeds."""
+    seeds = _seeds()
+    print(f'\n== rig with a frame camera, live (LiveRig, every message) against offline: '
+          f'hkust_davis346+vga, frame clock {1e3 * OFFSET_S:g} ms ahead, {seeds} seeds ==',
+          flush=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    rows = []
+    with (RESULTS / f'rig-frames-live-{_label()}.jsonl').open('a') as out:
+        for seed in range(1, seeds + 1):
+            row = evaluate_frames_live(('indoor', seed))
+            out.write(json.dumps(row) + '\n')
+            out.flush()
+            print('  ' + json.dumps(row), flush=True)
+            rows.append(row)
+    print('\nmedian / worst seed; targets (#23): offset within 0.2 ms, rotation <= 0.1 deg, '
+          'translation <= 1 %')
+    print('| mode | rotation deg | translation % | offset error ms | instants |')
+    print('|---|---|---|---|---|')
+    for mode in ('offline', 'live'):
+        done = [r[mode] for r in rows if 'error' not in r[mode]]
+        failed = f' ({len(rows) - len(done)} failed)' if len(done) < len(rows) else ''
+        print(f'| {mode}{failed} | {_cell(done, "rotation_err_deg")} | '
+              f'{_cell(done, "translation_err_pct", ".2f")} | {_cell(done, "offset_err_ms")} | '
+              f'{_cell(done, "instants", ".0f")} |')
+    return {'rows': len(rows)}

@@ -48,7 +48,7 @@ import time
 import cv2
 import numpy as np
 
-from benchmarks.rig import bench_rig, bench_rig_live
+from benchmarks.rig import bench_rig, bench_rig_frames_live, bench_rig_live
 from benchmarks.zoo import bench_partial, bench_partial_zoo, bench_scenarios, bench_zoo
 from ibec3_ros.resources import executable
 
@@ -883,7 +883,8 @@ SECTIONS = {'accuracy': bench_accuracy, 'zoo': bench_zoo, 'scenarios': bench_sce
             'speed': bench_speed, 'decoders': bench_decoders,
             'offline': bench_offline, 'node': bench_node, 'live': bench_live,
             'overload': bench_overload, 'flashing': bench_flashing, 'rig': bench_rig,
-            'rig_live': bench_rig_live, 'partial': bench_partial,
+            'rig_live': bench_rig_live, 'rig_frames_live': bench_rig_frames_live,
+            'partial': bench_partial,
             'partial_zoo': bench_partial_zoo}
 
 
