@@ -219,6 +219,21 @@ def _per_camera(rows, key) -> str:
     return ', '.join(f'{np.median(v):.3f}' if v else '-' for v in values)
 
 
+def _evaluated(name: str, evaluate_one, tasks: list, show=json.dumps) -> list[dict]:
+    """``evaluate_one`` of every task, each row appended to
+    ``.cache/bench/zoo/<name>-<label>.jsonl`` and printed (``show``) as it comes."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    rows = []
+    with (RESULTS / f'{name}-{_label()}.jsonl').open('a') as out:
+        for task in tasks:
+            row = evaluate_one(task)
+            out.write(json.dumps(row) + '\n')
+            out.flush()
+            print('  ' + show(row), flush=True)
+            rows.append(row)
+    return rows
+
+
 def bench_rig() -> dict:
     seeds = _seeds()
     names = list(rig_specs('ideal', 1))
@@ -232,17 +247,10 @@ def bench_rig() -> dict:
     with multiprocessing.get_context('spawn').Pool(jobs, maxtasksperchild=1) as pool:
         for done in pool.imap_unordered(_simulate, sims):
             print(f'  simulated {done}', flush=True)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    path = RESULTS / f'rig-{_label()}.jsonl'
-    rows = []
-    with path.open('a') as out:
-        for name, sensor, offset in runs:
-            for seed in range(1, seeds + 1):
-                row = evaluate((name, sensor, seed, offset))
-                out.write(json.dumps(row) + '\n')
-                out.flush()
-                print('  ' + ' '.join(f'{k}={v}' for k, v in row.items()), flush=True)
-                rows.append(row)
+    rows = _evaluated('rig', evaluate, [(name, sensor, seed, offset)
+                                        for name, sensor, offset in runs
+                                        for seed in range(1, seeds + 1)],
+                      show=lambda row: ' '.join(f'{k}={v}' for k, v in row.items()))
     print('\nmedian / worst seed; targets: rotation <= 0.05 deg, translation <= 0.5 % of the '
           'baseline, epipolar <= 0.2 px, offset within 0.2 ms')
     print('| rig | sensor | clock offset | rotation deg | translation % | offset error ms '
@@ -350,17 +358,10 @@ def bench_rig_live() -> dict:
     name = next(iter(rig_specs('ideal', 1)))
     print(f'\n== rig live: {name}, {seeds} seeds of {SECONDS:g} s played into one ibec3_node '
           '(event_topics) against ibec3 calibrate --rig ==', flush=True)
-    RESULTS.mkdir(parents=True, exist_ok=True)
     runs = [('ideal', 1.0), ('indoor', 1.0), ('ideal', 0.5)]
-    rows = []
-    with (RESULTS / f'rig-live-{_label()}.jsonl').open('a') as out:
-        for sensor, rate in runs:
-            for seed in range(1, seeds + 1):
-                row = evaluate_live((name, sensor, seed, rate))
-                out.write(json.dumps(row) + '\n')
-                out.flush()
-                print('  ' + json.dumps(row), flush=True)
-                rows.append(row)
+    rows = _evaluated('rig-live', evaluate_live, [(name, sensor, seed, rate)
+                                                  for sensor, rate in runs
+                                                  for seed in range(1, seeds + 1)])
     print('\nmedian / worst seed; targets: no window dropped, ~/calibrate within 30 s, the '
           'live rig as the offline one')
     print('| sensor | played at | M events/s per camera | mode | rotation deg | translation % '
@@ -398,11 +399,9 @@ def evaluate_frames_live(task) -> dict:
     and frame processed: the pairing, not this machine's speed). Pose and offset errors,
     instants."""
     from ibec3_ros.config import Ibec3Config
-    from ibec3_ros.io.bag import (IMAGE, find_event_topic, grey_image, iter_topics_messages,
-                                  open_bag, write_event_bag)
+    from ibec3_ros.io.bag import write_event_bag
     from ibec3_ros.io.cdr import EVENT_PACKET
-    from ibec3_ros.io.msgdefs import typestore
-    from ibec3_ros.live_rig import LiveRig
+    from ibec3_ros.live_rig import LiveRig, replay_bag
     from ibec3_ros.sim.rig import rig_frames
     sensor, seed = task
     rig = rig_specs(sensor, seed)['hkust_davis346+vga']
@@ -431,24 +430,7 @@ def evaluate_frames_live(task) -> dict:
         cfg = Ibec3Config(distortion_model=rig.first.camera.model, board_cols=8, board_rows=6,
                           square_size_m=0.03)
         live = LiveRig(cfg, ['left', 'frame0'], topics, frame_cameras=1)
-        store = typestore()
-        reader = open_bag(bag)
-        try:
-            feeder = live.start(0, find_event_topic(reader, topics[0]).msgtype)
-            for topic, _, raw in iter_topics_messages(reader, topics):
-                if topic == topics[0]:
-                    feeder.push(bytes(raw))
-                    for result, _ in feeder.step():
-                        live.on_result(0, result)
-                    continue
-                msg = store.deserialize_cdr(raw, IMAGE)
-                live.frames[0].push(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
-                                    grey_image(msg.encoding, msg.height, msg.width, msg.step,
-                                               bool(msg.is_bigendian),
-                                               np.asarray(msg.data, np.uint8)))
-                live.frames[0].step()
-        finally:
-            reader.close()
+        replay_bag(live, bag, topics)
         outcome = live.calibrate([Path(tmp) / 'live' / 'left.yaml',
                                   Path(tmp) / 'live' / 'frame0.yaml'])
     if outcome.success:
@@ -467,15 +449,8 @@ def bench_rig_frames_live() -> dict:
     print(f'\n== rig with a frame camera, live (LiveRig, every message) against offline: '
           f'hkust_davis346+vga, frame clock {1e3 * OFFSET_S:g} ms ahead, {seeds} seeds ==',
           flush=True)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    rows = []
-    with (RESULTS / f'rig-frames-live-{_label()}.jsonl').open('a') as out:
-        for seed in range(1, seeds + 1):
-            row = evaluate_frames_live(('indoor', seed))
-            out.write(json.dumps(row) + '\n')
-            out.flush()
-            print('  ' + json.dumps(row), flush=True)
-            rows.append(row)
+    rows = _evaluated('rig-frames-live', evaluate_frames_live,
+                      [('indoor', seed) for seed in range(1, seeds + 1)])
     print('\nmedian / worst seed; targets (#23): offset within 0.2 ms, rotation <= 0.1 deg, '
           'translation <= 1 %')
     print('| mode | rotation deg | translation % | offset error ms | instants |')

@@ -40,15 +40,16 @@ from .core.frames import find_frame_corners, frame_detection, frame_velocities
 from .core.pipeline import CalibrationSession, WindowResult, _light
 from .core.rig import MIN_INSTANTS, RigCalibration
 from .errors import CalibrationError, CameraInfoError
-from .io.bag import IMAGE
+from .io.bag import IMAGE, find_event_topic, image_frame, iter_topics_messages, open_bag
+from .io.msgdefs import typestore
 from .live import (OK, WARN, CalibrationOutcome, LiveFeeder, StatusReport, result_message,
                    save_session, session_status)
 from .offline_rig import FrameInstants, fit_rig, rig_window
 from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, rig_camera_infos, rig_pairs, rig_values,
                       session_hints, write_camchain)
 
-__all__ = ['LiveRig', 'LiveFrameCamera', 'RigOutcome', 'GRID_LEAD_S', 'MAX_SHARED_INSTANTS',
-           'MAX_FRAME_PAIR_S']
+__all__ = ['LiveRig', 'LiveFrameCamera', 'RigOutcome', 'replay_bag', 'GRID_LEAD_S',
+           'MAX_SHARED_INSTANTS', 'MAX_FRAME_PAIR_S']
 
 # The grid starts this long before the first event any camera sent: a camera whose
 # driver started up to this much earlier is still on it.
@@ -531,3 +532,27 @@ class LiveRig:
                   ('calibration_ready', str(ready).lower())]
         level = WARN if any(r is not None and r.level != OK for r in reports) else OK
         return reports + [StatusReport(level, message, values, ready)]
+
+
+def replay_bag(rig: LiveRig, path, topics: list[str]) -> None:
+    """Hand a bag's messages of ``topics`` (the rig's, in its order: event topics, then
+    image topics) to ``rig`` in recorded order, as its subscriptions would, each
+    processed at once (what it pairs and fits, not how fast this machine is)."""
+    store = typestore()
+    n_events = len(rig.feeders)
+    reader = open_bag(path)
+    try:
+        feeders = [rig.start(k, find_event_topic(reader, t).msgtype)
+                   for k, t in enumerate(topics[:n_events])]
+        for topic, _, raw in iter_topics_messages(reader, topics):
+            k = topics.index(topic)
+            if k < n_events:
+                feeders[k].push(bytes(raw))
+                for result, _ in feeders[k].step():
+                    rig.on_result(k, result)
+            else:
+                frames = rig.frames[k - n_events]
+                frames.push(*image_frame(store.deserialize_cdr(raw, IMAGE)))
+                frames.step()
+    finally:
+        reader.close()

@@ -50,7 +50,7 @@ from .core.camera_info import resolve_url
 from .draw import draw_window
 from .core.iwe import normalize_to_uint8
 from .errors import CameraInfoError, ConfigError
-from .io.bag import grey_image
+from .io.bag import image_frame
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 from .live import LiveFeeder
 from .live_rig import LiveRig
@@ -291,9 +291,7 @@ class Ibec3Node(Node):
         frames = self.rig.frames[camera.index - len(self.rig.feeders)]
 
         def on_image(msg: Image) -> None:
-            stamp_ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-            grey = grey_image(msg.encoding, msg.height, msg.width, msg.step,
-                              bool(msg.is_bigendian), np.asarray(msg.data, dtype=np.uint8))
+            stamp_ns, grey = image_frame(msg)
             if grey is None:
                 self._warn(f'image{camera.index}', f'{camera.subscription.topic_name}: frames '
                            f'of encoding {msg.encoding!r} cannot be read (mono8/16, rgb8, '

@@ -166,20 +166,10 @@ def test_a_rig_calibrated_live_from_its_messages(rig_bag, tmp_path):
     """Both event streams handed to a LiveRig message by message in the order they were
     recorded, as two subscriptions would: the same windows, one grid, the rig."""
     from ibec3_ros.config import Ibec3Config
-    from ibec3_ros.io.bag import iter_topics_messages
-    from ibec3_ros.live_rig import LiveRig
+    from ibec3_ros.live_rig import LiveRig, replay_bag
     rig = LiveRig(Ibec3Config(), ['cam0', 'cam1'], EVENT_TOPICS)
-    reader = open_bag(rig_bag)
-    try:
-        feeders = [rig.start(k, find_event_topic(reader, t).msgtype)
-                   for k, t in enumerate(EVENT_TOPICS)]
-        for topic, _, raw in iter_topics_messages(reader, EVENT_TOPICS):
-            k = EVENT_TOPICS.index(topic)
-            feeders[k].push(bytes(raw))
-            for result, _ in feeders[k].step():
-                rig.on_result(k, result)
-    finally:
-        reader.close()
+    replay_bag(rig, rig_bag, EVENT_TOPICS)
+    feeders = rig.feeders
     assert all(f.counters().windows_dropped == 0 for f in feeders)
     # One grid: the windows of both cameras start at the same times.
     cut = [f.driver.cutter for f in feeders]
@@ -206,28 +196,10 @@ def test_an_event_and_a_frame_camera_calibrated_live_from_their_messages(rig_bag
     the frames' boards found in their own step, each frame paired with the event
     camera's nearest window, the extrinsics and the clock offset fitted."""
     from ibec3_ros.config import Ibec3Config
-    from ibec3_ros.io.bag import IMAGE, grey_image, iter_topics_messages, typestore
-    from ibec3_ros.live_rig import MAX_FRAME_PAIR_S, LiveRig
+    from ibec3_ros.live_rig import MAX_FRAME_PAIR_S, LiveRig, replay_bag
     topics = [EVENT_TOPICS[0], '/frame0/image_raw']
     rig = LiveRig(Ibec3Config(), ['cam0', 'frame0'], topics, frame_cameras=1)
-    store = typestore()
-    reader = open_bag(rig_bag)
-    try:
-        feeder = rig.start(0, find_event_topic(reader, topics[0]).msgtype)
-        for topic, _, raw in iter_topics_messages(reader, topics):
-            if topic == topics[0]:
-                feeder.push(bytes(raw))
-                for result, _ in feeder.step():
-                    rig.on_result(0, result)
-            else:
-                msg = store.deserialize_cdr(raw, IMAGE)
-                rig.frames[0].push(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
-                                   grey_image(msg.encoding, msg.height, msg.width, msg.step,
-                                              bool(msg.is_bigendian),
-                                              np.asarray(msg.data, np.uint8)))
-                rig.frames[0].step()
-    finally:
-        reader.close()
+    replay_bag(rig, rig_bag, topics)
     frames = rig.frames[0]
     assert frames.frames_received > 40 and frames.frames_refused == 0
     assert len(frames.detected) >= 10 and frames.session.stats.windows_accepted == len(

@@ -368,19 +368,25 @@ def iter_images(reader: Reader, topic: str) -> Iterator[tuple[int, np.ndarray]]:
     store = typestore()
     skipped = 0
     for _, raw in iter_raw_messages(reader, topic, expected=info.count):
-        msg = store.deserialize_cdr(raw, IMAGE)
-        grey = grey_image(msg.encoding, msg.height, msg.width, msg.step,
-                          bool(msg.is_bigendian), np.asarray(msg.data, dtype=np.uint8))
+        stamp_ns, grey = image_frame(store.deserialize_cdr(raw, IMAGE))
         if grey is None:
             skipped += 1
             continue
-        yield msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, grey
+        yield stamp_ns, grey
     if skipped:
         log.warning('%s: %d frames of an unsupported encoding skipped', topic, skipped)
 
 
 _CHANNELS = {'mono8': 1, '8UC1': 1, 'mono16': 1, '16UC1': 1, 'rgb8': 3, 'bgr8': 3,
              'rgba8': 4, 'bgra8': 4, '8UC3': 3}
+
+
+def image_frame(msg) -> tuple[int, np.ndarray | None]:
+    """(header stamp ns, (H, W) uint8 grey frame or None) of a sensor_msgs/Image, as
+    rosbags or rclpy gives it (the same fields; :func:`grey_image`)."""
+    grey = grey_image(msg.encoding, msg.height, msg.width, msg.step, bool(msg.is_bigendian),
+                      np.asarray(msg.data, dtype=np.uint8))
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, grey
 
 
 def grey_image(encoding: str, height: int, width: int, step: int, bigendian: bool,
