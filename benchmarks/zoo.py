@@ -170,9 +170,12 @@ def evaluate(task: tuple) -> list[dict]:
                 width=spec.camera.width, height=spec.camera.height,
                 reached_pct=100 * float(reached.mean()), events=len(sim.events))
     rows = []
-    cfg = Ibec3Config(distortion_model=model, board_cols=spec.board.cols,
-                      board_rows=spec.board.rows, square_size_m=spec.board.square_size_m,
-                      **options)
+    board = spec.board
+    if board.charuco is not None:
+        options = dict(board_type='charuco', marker_size_m=board.marker_size_m,
+                       aruco_dictionary=board.aruco_dictionary, **options)
+    cfg = Ibec3Config(distortion_model=model, board_cols=board.cols, board_rows=board.rows,
+                      square_size_m=board.square_size_m, **options)
     t0 = time.perf_counter()
     session = CalibrationSession(cfg, spec.camera.width, spec.camera.height)
     for window in iter_windows(sim.events, window_s=cfg.window_s, overlap=cfg.window_overlap):
@@ -401,4 +404,47 @@ def bench_partial() -> dict:
                 print(f'  {name}, {sensor}: partial views used {int(np.median(used))} '
                       f'(median of {len(used)} seeds, {min(used)}-{max(used)})')
     print('targets (#22): long lens at least 3x the views with ray error no worse')
+    return {'rows': len(rows)}
+
+
+def charuco_board(board):
+    """``board`` as a ChArUco board of the same squares, markers three quarters of a
+    square (calib.io's boards: 0.7-0.75) from OpenCV's 4x4_50."""
+    return replace(board, marker_size_m=0.75 * board.square_size_m, aruco_dictionary='4x4_50')
+
+
+def bench_charuco() -> dict:
+    """The four outside-check recordings with a ChArUco board in place of the
+    checkerboard (same squares and motion), events and frames, beside the checkerboard."""
+    print('\n== ChArUco boards (#22): the four outside-check recordings with the '
+          'checkerboard and with a ChArUco board of the same squares (markers 0.75 of a '
+          'square, 4x4_50), events and frames (OpenCV\'s ChArUco detector) ==')
+    tasks = []
+    for seed in range(1, _seeds() + 1):
+        for sensor in SENSORS:
+            for name, spec in scenario_specs(seed, sensor).items():
+                tasks.append(('charuco off', name, sensor, seed, spec))
+                tasks.append(('charuco on', name, sensor, seed,
+                              replace(spec, board=charuco_board(spec.board),
+                                      name=spec.name + '_charuco')))
+    rows = _run(tasks, 'charuco')
+    for row in rows:
+        if row['group'] == 'charuco on':
+            row['method'] = 'charuco ' + row['method']
+        row['group'] = 'charuco'
+    print_table(rows, {}, 'ChArUco (events, frames: checkerboard; charuco events, charuco '
+                'frames: the ChArUco board)')
+    for name in scenario_specs(1, SENSORS[0]):
+        for sensor in SENSORS:
+            for method in ('events', 'charuco events'):
+                sel = [r for r in rows if r['lens'] == name and r['sensor'] == sensor
+                       and r['method'] == method and r.get('support')]
+                if sel:
+                    covered = [r['support']['covered_pct'] for r in sel]
+                    partial = [r.get('partial_views', 0) for r in sel]
+                    print(f'  {name}, {sensor}, {method}: image covered by views '
+                          f'{np.median(covered):.0f} %, partial views {int(np.median(partial))}'
+                          f' (median of {len(sel)} seeds)')
+    print('targets (#22): long lens at least 3x the views, ray error no worse; fisheye: '
+          'covered share up by half, whole-image ray error <= 0.5 px on every seed')
     return {'rows': len(rows)}

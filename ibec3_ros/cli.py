@@ -16,6 +16,7 @@ An INPUT is a ROS 2 bag (folder, .db3, .mcap) or a recording of another supporte
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import json
 import logging
 import math
@@ -55,6 +56,20 @@ def _flash_rate(text: str) -> float:
     if value > 60:
         raise argparse.ArgumentTypeError(f'a screen flashes at most at 60 Hz here, got {text}')
     return value
+
+
+def _board_type_options(p: argparse.ArgumentParser) -> None:
+    """--board-type, --marker and --aruco-dict (board_type, marker_size_m,
+    aruco_dictionary; camera_calibration's --charuco_marker_size and --aruco_dict)."""
+    p.add_argument('--board-type', choices=('checkerboard', 'charuco'),
+                   help='checkerboard, or a ChArUco board of (COLS+1)x(ROWS+1) squares '
+                   '(camera_calibration\'s --size for ChArUco; default: the configuration\'s)')
+    p.add_argument('--marker', type=float, metavar='METRES',
+                   help='ChArUco marker size in metres (camera_calibration\'s '
+                   '--charuco_marker_size)')
+    p.add_argument('--aruco-dict', metavar='NAME',
+                   help='ChArUco markers\' dictionary, e.g. 4x4_50 or 5x5_100 '
+                   '(camera_calibration\'s --aruco_dict)')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--partial-boards', action='store_true', default=None,
                    help='keep views of part of the board where the whole is not in view '
                    '(partial_boards)')
+    _board_type_options(p)
     p.add_argument('-o', '--output', type=Path, default=None,
                    help='camera_info YAML to write (default: camera.yaml); with a rig, the '
                    'folder for every camera\'s YAML and camchain.yaml (default: rig)')
@@ -143,6 +159,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--clock-offset', type=float, metavar='S',
                    help='with --rig: the other cameras\' clocks this many seconds ahead of '
                    "the first's (default: the rig's own, 0)")
+    p.add_argument('--board', type=_board, help="the board's inner corners, COLSxROWS "
+                   "(default: the preset's)")
+    p.add_argument('--square', type=float, metavar='METRES', help='square size in metres')
+    p.add_argument('--marker', type=float, metavar='METRES',
+                   help='a ChArUco board with markers this large, metres (default: a '
+                   'checkerboard)')
+    p.add_argument('--aruco-dict', metavar='NAME', help='the ChArUco markers\' dictionary '
+                   '(default 4x4_50)')
     p.add_argument('--seconds', type=float, default=12.0)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--type', choices=('dvs', 'packet'), default='dvs',
@@ -176,17 +200,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--message-rate', type=_positive, default=30.0, metavar='HZ',
                    help='messages per second made from recordings that are not bags')
 
-    p = sub.add_parser('pattern', help='write a page that flashes a checkerboard',
+    p = sub.add_parser('pattern', help='write a page that flashes a checkerboard, or a '
+                       'ChArUco board to print',
                        description='Write a self-contained HTML page that shows a full-screen '
                        'checkerboard flashing at a chosen rate, for calibrating with '
-                       '--target-motion flashing (or target_motion: flashing in the node).')
+                       '--target-motion flashing (or target_motion: flashing in the node); '
+                       'with --board-type charuco, an SVG of the ChArUco board at true size '
+                       '(print it at 100 %%).')
     p.add_argument('--board', type=_board, default=(9, 6),
                    help='inner corners as COLSxROWS (default 9x6)')
+    _board_type_options(p)
+    p.add_argument('--square', type=float, default=0.03, metavar='METRES',
+                   help='ChArUco: square size in metres (default 0.03)')
     p.add_argument('--rate', type=_flash_rate, default=30.0, metavar='HZ',
                    help='full on/off cycles per second (default 30: one frame on, one off '
                    'at 60 Hz); a window (window_s) must hold two cycles')
-    p.add_argument('-o', '--output', type=Path, default=Path('board.html'),
-                   help='page to write (default: board.html)')
+    p.add_argument('-o', '--output', type=Path, default=None,
+                   help='file to write (default: board.html, or board.svg for ChArUco)')
     return parser
 
 
@@ -226,6 +256,10 @@ def _calibration_config(args):
         overrides['target_motion'] = args.target_motion
     if args.partial_boards:
         overrides['partial_boards'] = True
+    for option, name in (('board_type', 'board_type'), ('marker', 'marker_size_m'),
+                         ('aruco_dict', 'aruco_dictionary')):
+        if getattr(args, option) is not None:
+            overrides[name] = getattr(args, option)
     config = load_config(args.config, **overrides)
     if not args.board or not args.square:
         log.warning('using the board from the configuration: %dx%d inner corners, %.4f m '
@@ -643,7 +677,31 @@ def _print_info(report: dict) -> None:
 # ----------------------------------------------------------------------------- simulate
 
 
+def _simulated_board(args) -> dict:
+    """The board fields ``ibec3 simulate``'s options change (checked as a ChArUco board
+    would be)."""
+    board = {}
+    if args.board:
+        board['cols'], board['rows'] = args.board
+    if args.square:
+        board['square_size_m'] = args.square
+    if args.marker:
+        board['marker_size_m'] = args.marker
+    if args.aruco_dict:
+        board['aruco_dictionary'] = args.aruco_dict
+    if args.rig and board:
+        raise ArgumentError('--board, --square, --marker and --aruco-dict are for one camera '
+                            '(a rig preset has its own board)')
+    from .sim import BoardSpec
+    try:
+        replace(BoardSpec(), **board).charuco
+    except ValueError as err:
+        raise ArgumentError(str(err)) from None
+    return board
+
+
 def _simulate(args) -> int:
+    board = _simulated_board(args)
     from tqdm import tqdm
     bar = tqdm(total=100, unit='%', file=sys.stderr, desc='simulating', dynamic_ncols=True)
 
@@ -667,7 +725,7 @@ def _simulate(args) -> int:
                                       encoding=args.encoding,
                                       topic=args.topic, storage=args.storage,
                                       rate_hz=args.rate, overwrite=args.force,
-                                      progress=progress)
+                                      progress=progress, board=board)
     finally:
         bar.close()
     ev = result.events
@@ -691,9 +749,26 @@ def _play(args) -> int:
 
 
 def _pattern(args) -> int:
-    from .pattern import write_pattern
+    from .pattern import write_charuco_svg, write_pattern
     cols, rows = args.board
-    path = write_pattern(args.output, cols=cols, rows=rows, rate_hz=args.rate)
+    if args.board_type == 'charuco':
+        from .core.markers import CharucoSpec
+        try:
+            spec = CharucoSpec(cols, rows, args.square, args.marker or 0.75 * args.square,
+                               args.aruco_dict or '4x4_50')
+        except ValueError as err:
+            raise ArgumentError(str(err)) from None
+        path = write_charuco_svg(args.output or Path('board.svg'), spec)
+        print(f'wrote {path}: a ChArUco board of {cols + 1}x{rows + 1} squares of '
+              f'{spec.square_size_m * 1e3:g} mm, markers {spec.marker_size_m * 1e3:g} mm '
+              f'({spec.dictionary}); print it at 100 %, measure a square, and calibrate with '
+              f'--board {cols}x{rows} --square {spec.square_size_m:g} --board-type charuco '
+              f'--marker {spec.marker_size_m:g} --aruco-dict {spec.dictionary}')
+        return 0
+    if args.marker or args.aruco_dict:
+        raise ArgumentError('--marker and --aruco-dict are for --board-type charuco')
+    path = write_pattern(args.output or Path('board.html'), cols=cols, rows=rows,
+                         rate_hz=args.rate)
     print(f'wrote {path}: {cols}x{rows} inner corners ({cols + 1}x{rows + 1} squares) '
           f'flashing at {args.rate:g} Hz; open it full screen, measure one square and give '
           'that size as --square (metres)')

@@ -14,11 +14,14 @@ from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from pathlib import Path
 import re
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from .errors import ConfigError
+
+if TYPE_CHECKING:
+    from .core.markers import CharucoSpec
 from .resources import config_path
 
 __all__ = ['Parameter', 'PARAMETERS', 'Ibec3Config', 'load_config', 'load_defaults',
@@ -204,6 +207,14 @@ class Ibec3Config:
     board_cols: int = _param('Inner corners per board row.', 3, 100)
     board_rows: int = _param('Inner corners per board column.', 3, 100)
     square_size_m: float = _param('Side of one board square, metres.', 0.0001, 10.0)
+    board_type: str = _param(
+        'checkerboard, or charuco (OpenCV\'s ChArUco layout: (board_cols + 1) x '
+        '(board_rows + 1) squares, camera_calibration\'s --size; markers read from the '
+        'events, partial views placed by them).', choices=('checkerboard', 'charuco'))
+    marker_size_m: float = _param('ChArUco: side of one marker, metres.', 0.0001, 10.0)
+    aruco_dictionary: str = _param(
+        "ChArUco: the markers' ArUco dictionary, as camera_calibration's --aruco_dict "
+        "(4x4_50, 5x5_100, ...; OpenCV's DICT_ names too).")
     target_motion: str = _param(
         'How the board shows itself: moving (waved), flashing (a still board flashing on a '
         'screen), or auto (decided per window: a window with a periodic event rate that the '
@@ -325,10 +336,24 @@ class Ibec3Config:
             raise ConfigError(f'camera_name {self.camera_name!r}: camera_info_manager accepts '
                               'letters, digits and _ only')
         self._check_rig()
+        if self.board_type == 'charuco':
+            try:
+                self.charuco
+            except ValueError as err:
+                raise ConfigError(f'board_type charuco: {err}') from None
         if self.camera_info_url and not self.camera_info_url.startswith(('file://',
                                                                          'package://')):
             raise ConfigError(f'camera_info_url {self.camera_info_url!r}: expected file:// or '
                               'package://')
+
+    @property
+    def charuco(self) -> 'CharucoSpec | None':
+        """The ChArUco board (``board_type: charuco``), or None for a checkerboard."""
+        if self.board_type != 'charuco':
+            return None
+        from .core.markers import CharucoSpec   # the core imports this module
+        return CharucoSpec(self.board_cols, self.board_rows, self.square_size_m,
+                           self.marker_size_m, self.aruco_dictionary)
 
     @property
     def rig_event_topics(self) -> tuple:

@@ -1,4 +1,5 @@
-"""``ibec3 pattern``: a self-contained page that flashes a checkerboard full screen.
+"""``ibec3 pattern``: a self-contained page that flashes a checkerboard full screen, or
+a ChArUco board to print (:func:`charuco_svg`).
 
 For calibrating with a still camera in front of a screen (``target_motion: flashing``).
 The page draws ``(cols + 1) x (rows + 1)`` squares as large as the window allows, with a
@@ -20,10 +21,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from .core.camera_info import atomic_write_bytes
+from .core.markers import CharucoSpec, marker_cells
 from .errors import ArgumentError
 
-__all__ = ['pattern_html', 'write_pattern']
+__all__ = ['pattern_html', 'write_pattern', 'charuco_svg', 'write_charuco_svg']
 
 _PAGE = r"""<!DOCTYPE html>
 <html lang="en">
@@ -156,3 +160,43 @@ def write_pattern(path: str | Path, *, cols: int, rows: int, rate_hz: float) -> 
     return atomic_write_bytes(Path(path), pattern_html(cols=cols, rows=rows,
                                                        rate_hz=rate_hz).encode('utf-8'),
                               keep_backup=False)
+
+
+def charuco_svg(spec: CharucoSpec, *, margin_m: float | None = None) -> str:
+    """An SVG of a ChArUco board at true size (millimetres): its squares, markers (each
+    cell a rectangle) and a white margin (default: one square), in OpenCV's layout."""
+    s = spec.square_size_m
+    margin = s if margin_m is None else margin_m
+    cells = marker_cells(spec)
+    n = cells.shape[2]
+    cell = spec.marker_size_m / n
+    offset = 0.5 * (s - spec.marker_size_m)
+    squares_x, squares_y = spec.cols + 1, spec.rows + 1
+    width, height = squares_x * s + 2 * margin, squares_y * s + 2 * margin
+
+    def mm(v: float) -> str:
+        return f'{1e3 * v:.4f}'.rstrip('0').rstrip('.')
+    rects = []
+    for row in range(squares_y):
+        for col in range(squares_x):
+            x, y = margin + col * s, margin + row * s
+            if (row + col) % 2 == 0:          # OpenCV's new layout: black at the top left
+                rects.append((x, y, s, s))
+                continue
+            for j, i in zip(*np.nonzero(cells[row, col])):
+                rects.append((x + offset + i * cell, y + offset + j * cell, cell, cell))
+    body = '\n'.join(f'<rect x="{mm(x)}" y="{mm(y)}" width="{mm(w)}" height="{mm(h)}"/>'
+                     for x, y, w, h in rects)
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
+            f'<svg xmlns="http://www.w3.org/2000/svg" width="{mm(width)}mm" '
+            f'height="{mm(height)}mm" viewBox="0 0 {mm(width)} {mm(height)}" '
+            f'shape-rendering="crispEdges">\n'
+            f'<title>ChArUco {squares_x}x{squares_y} squares of {mm(s)} mm, markers '
+            f'{mm(spec.marker_size_m)} mm, {spec.dictionary}</title>\n'
+            f'<rect width="100%" height="100%" fill="#fff"/>\n<g fill="#000">\n{body}\n</g>\n'
+            f'</svg>\n')
+
+
+def write_charuco_svg(path: str | Path, spec: CharucoSpec) -> Path:
+    """Write :func:`charuco_svg` (atomically); return its path."""
+    return atomic_write_bytes(Path(path), charuco_svg(spec).encode('utf-8'), keep_backup=False)

@@ -1,5 +1,6 @@
-"""Checkerboard corners on intensity frames (a frame camera of a rig, a DAVIS's APS):
-OpenCV's sector-based detector, numbered as the IWE's corners are."""
+"""Board corners on intensity frames (a frame camera of a rig, a DAVIS's APS): OpenCV's
+sector-based checkerboard detector, numbered as the IWE's corners are, or its ChArUco
+detector."""
 
 from __future__ import annotations
 
@@ -7,20 +8,29 @@ import cv2
 import numpy as np
 
 from .corners import BoardDetection, order_grid
+from .markers import CharucoSpec, block_corners, read_charuco
 
 __all__ = ['find_frame_corners', 'frame_detection', 'frame_velocities']
 
 _FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
 
 
-def find_frame_corners(image: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
-    """Inner corners of a whole board on an 8-bit grey frame, or None.
+def find_frame_corners(image: np.ndarray, cols: int, rows: int,
+                       charuco: CharucoSpec | None = None) -> np.ndarray | None:
+    """Inner corners of a board on an 8-bit grey frame, or None.
+
+    A checkerboard must be whole; a ChArUco board (``charuco``) gives its largest
+    complete block of corners read (:func:`~ibec3_ros.core.markers.block_corners`).
 
     Returns
     -------
     (rows * cols, 2) float64 ndarray or None
-        Row-major corners, pixels, numbered by :func:`~ibec3_ros.core.corners.order_grid`.
+        Row-major corners, pixels: a checkerboard's numbered by
+        :func:`~ibec3_ros.core.corners.order_grid`, a ChArUco board's at their IDs (NaN
+        outside the block).
     """
+    if charuco is not None:
+        return block_corners(read_charuco(image, charuco).corners, cols, rows)
     found, corners = cv2.findChessboardCornersSB(image, (cols, rows), flags=_FLAGS)
     if not found:
         return None

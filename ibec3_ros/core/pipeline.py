@@ -31,6 +31,7 @@ from .events import EventBatch, EventWindow, find_bursts
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .flicker import FlickerFilter, find_flicker
 from .iwe import balanced_polarity, compute_iwe, normalize_to_uint8
+from .markers import charuco_radius_fraction, detect_charuco
 from .motion import (MotionFit, MotionParams, acceleration_shift_px, fit_acceleration,
                      fit_velocity)
 from .quality import Verdict, WindowQuality, measure_quality, motion_axis_angle_deg
@@ -117,13 +118,18 @@ class WindowResult:
 
 
 def corner_params(config: Ibec3Config) -> CornerParams:
-    """Corner detector options from the configuration."""
-    return CornerParams(quality_level=config.corner_quality_level,
-                        max_snap_fraction=config.max_snap_fraction,
-                        tau_spacing=config.tau_spacing,
-                        tau_orthogonality=config.tau_orthogonality,
-                        max_homography_residual=config.max_homography_residual,
-                        partial=config.partial_boards)
+    """Corner detector options from the configuration (on a ChArUco board, the
+    refinement's disk kept off the markers, :func:`charuco_radius_fraction`)."""
+    params = CornerParams(quality_level=config.corner_quality_level,
+                          max_snap_fraction=config.max_snap_fraction,
+                          tau_spacing=config.tau_spacing,
+                          tau_orthogonality=config.tau_orthogonality,
+                          max_homography_residual=config.max_homography_residual,
+                          partial=config.partial_boards)
+    if config.charuco is None:
+        return params
+    return replace(params, symmetry_radius_fraction=charuco_radius_fraction(
+        config.charuco, params.symmetry_radius_fraction))
 
 
 def motion_params(config: Ibec3Config) -> MotionParams:
@@ -375,8 +381,12 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
     timings['quality'] = 1e3 * (t3 - t2)
     if quality.edge_width_px > config.max_edge_width_px:
         return done(Verdict.blurry, motion, quality, iwe=iwe)
-    result = detect_board(iwe, cols=config.board_cols, rows=config.board_rows,
-                          params=corner_params(config))
+    if config.charuco is not None:
+        result = detect_charuco(iwe, motion.velocity_px_s, config.charuco,
+                                corner_params(config))
+    else:
+        result = detect_board(iwe, cols=config.board_cols, rows=config.board_rows,
+                              params=corner_params(config))
     t4 = time.perf_counter()
     timings['corners'] = 1e3 * (t4 - t3)
     if not result.ok:

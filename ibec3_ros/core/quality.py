@@ -39,6 +39,7 @@ class Verdict(StrEnum):
     slow_motion = 'slow_motion'
     no_motion_gain = 'no_motion_gain'
     blurry = 'blurry'
+    markers_not_found = 'markers_not_found'
     too_few_candidates = 'too_few_candidates'
     no_lattice = 'no_lattice'
     board_not_found = 'board_not_found'
@@ -47,6 +48,7 @@ class Verdict(StrEnum):
     spacing_irregular = 'spacing_irregular'
     not_orthogonal = 'not_orthogonal'
     homography_inconsistent = 'homography_inconsistent'
+    marker_ids_inconsistent = 'marker_ids_inconsistent'
     accelerating = 'accelerating'
     motion_along_board_axis = 'motion_along_board_axis'
     not_flashing = 'not_flashing'
@@ -60,6 +62,8 @@ REJECTION_REASONS: dict[Verdict, str] = {
     V.slow_motion: 'fitted speed below min_speed_px_s (paper: 50 px/s)',
     V.no_motion_gain: 'the fitted motion is no sharper than zero motion',
     V.blurry: 'IWE lines wider than max_edge_width_px (motion not one velocity)',
+    V.markers_not_found: 'ChArUco: no marker of the board read on the image integrated from '
+                         'the IWE, or too few corners between the markers read',
     V.too_few_candidates: 'too few Shi-Tomasi corner candidates',
     V.no_lattice: 'candidates do not form a lattice',
     V.board_not_found: 'no cols x rows block of X-junctions in the lattice',
@@ -68,6 +72,9 @@ REJECTION_REASONS: dict[Verdict, str] = {
     V.spacing_irregular: 'corner spacing irregular (paper: std/mean > 0.1)',
     V.not_orthogonal: 'rows and columns not orthogonal enough (paper: mean |cos| > 0.2)',
     V.homography_inconsistent: 'corners are not one projective view of a plane',
+    V.marker_ids_inconsistent: 'ChArUco: a marker read over the view is not where its '
+                               'corners put its square (a misread marker, or corners a '
+                               'step off)',
     V.accelerating: 'the motion changes so fast within the window that the corners are lost '
                     'on a corner span short enough for max_acceleration_shift_px',
     V.motion_along_board_axis: 'motion within max_axis_angle_deg of a board axis: one set of '

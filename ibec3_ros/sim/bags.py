@@ -19,15 +19,20 @@ __all__ = ['simulate_to_bag', 'simulate_rig_to_bag', 'rig_camera_names']
 
 def simulate_to_bag(output: str | Path, *, preset: str, seconds: float, seed: int, sensor: str,
                     msgtype: str, encoding: str, topic: str, storage: str, rate_hz: float,
-                    overwrite: bool = False, progress=None) -> tuple[Path, object]:
+                    overwrite: bool = False, progress=None, board: dict | None = None
+                    ) -> tuple[Path, object]:
     """Simulate a recording into a bag with ``ground_truth.yaml``; return (bag, result).
 
     Every choice is the caller's (``ibec3 simulate``'s options hold the defaults): the
     preset and sensor (:data:`~ibec3_ros.sim.PRESETS`, :data:`~ibec3_ros.sim.SENSOR_PRESETS`),
     seconds and seed, the message type ('dvs' or 'packet') and payload encoding, topic,
-    storage ('sqlite3' or 'mcap') and messages per second.
+    storage ('sqlite3' or 'mcap') and messages per second; ``board``: fields of the
+    preset's :class:`~ibec3_ros.sim.BoardSpec` to change (e.g. a ChArUco board's
+    ``marker_size_m``).
     """
     spec = make_preset(preset, duration_s=seconds, seed=seed, sensor=sensor)
+    if board:
+        spec = replace(spec, board=replace(spec.board, **board))
     result = simulate(spec, progress=progress)
     out = write_event_bag(output, result.events, topic=topic,
                           msgtype=DVS_EVENT_ARRAY if msgtype == 'dvs' else EVENT_PACKET,
@@ -46,7 +51,9 @@ def _truth(spec, name: str, preset: str, sensor: str, events: int, rig: str = ''
         f'# simulation\nsimulation:\n  preset: {preset}\n  sensor: {sensor}\n'
         f'  seconds: {spec.duration_s}\n  seed: {spec.seed}\n'
         f'  board_cols: {b.cols}\n  board_rows: {b.rows}\n  square_size_m: {b.square_size_m}\n'
-        f'  events: {events}\n{rig}')
+        + (f'  board_type: charuco\n  marker_size_m: {b.marker_size_m}\n'
+           f'  aruco_dictionary: {b.aruco_dictionary}\n' if b.charuco is not None else '')
+        + f'  events: {events}\n{rig}')
 
 
 def rig_camera_names(events: int, frames: int = 0) -> list[str]:

@@ -4,11 +4,13 @@ sub-pixel steps), the people passing behind it."""
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core.camera import CameraModel
+from ..core.markers import marker_cells
 from .scene import _SKIN, BoardSpec, _hand_boxes
 
 if TYPE_CHECKING:
@@ -91,6 +93,8 @@ def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndar
     amp = 0.5 * (board.white - board.black)
     # The (0, 0) corner has a black square at its top left: sign flips with the wave.
     paper = inside_pattern * (mid - amp * checker) + (1 - inside_pattern) * board.white
+    if board.charuco is not None:
+        paper = paper - (board.white - board.black) * _marker_darkness(u, v, wu, wv, board)
     scene = inside_card * paper + (1 - inside_card) * background
     if board.hand:
         hand = np.zeros_like(scene)
@@ -99,6 +103,53 @@ def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndar
                               * _box_filtered_interval(v, wv, c, d))
         scene = hand * _SKIN + (1 - hand) * scene
     return scene
+
+
+@functools.lru_cache(maxsize=8)
+def _marker_table(board: BoardSpec) -> np.ndarray:
+    """:func:`~ibec3_ros.core.markers.marker_cells` of the board, as float32."""
+    return marker_cells(board.charuco).astype(np.float32)
+
+
+def _marker_darkness(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndarray,
+                     board: BoardSpec) -> np.ndarray:
+    """Box-filtered share of black marker cells in each footprint, in [0, 1].
+
+    A footprint (pixel) is taken to overlap at most two cells along each axis of the
+    square it is centred in: exact while a pixel is smaller than a cell, and a blur
+    already beyond what any detector reads where it is larger. Markers never reach
+    their square's edge, so the neighbouring square's marker is never needed.
+    """
+    s = board.square_size_m
+    cells = _marker_table(board)
+    n_rows, n_cols, n = cells.shape[:3]
+    cell = board.marker_size_m / n
+    offset = 0.5 * (s - board.marker_size_m)
+    # Squares are numbered from the outer top-left one, at (-s, -s) in board coordinates.
+    su = np.floor((u + s) / s)
+    sv = np.floor((v + s) / s)
+    col = np.clip(su, 0, n_cols - 1).astype(np.intp)
+    row = np.clip(sv, 0, n_rows - 1).astype(np.intp)
+    on_board = (su >= 0) & (su < n_cols) & (sv >= 0) & (sv < n_rows)
+
+    def axis(local, width):
+        """First cell index and the footprint's share in it and in the next, (3,)."""
+        half = np.minimum(np.float32(0.5) * width / np.float32(cell), np.float32(0.5))
+        a = (local - np.float32(offset)) / np.float32(cell)
+        first = np.floor(a - half)
+        share0 = np.clip(first + 1 - (a - half), 0, 2 * half) / (2 * half)
+        return first.astype(np.intp), share0, 1 - share0
+
+    i0, fu0, fu1 = axis(u + s - col * np.float32(s), wu)
+    j0, fv0, fv1 = axis(v + s - row * np.float32(s), wv)
+    darkness = np.zeros(u.shape, np.float32)
+    for di, fu in ((0, fu0), (1, fu1)):
+        for dj, fv in ((0, fv0), (1, fv1)):
+            i, j = i0 + di, j0 + dj
+            inside = on_board & (i >= 0) & (i < n) & (j >= 0) & (j < n)
+            black = cells[row, col, np.clip(j, 0, n - 1), np.clip(i, 0, n - 1)]
+            darkness += np.where(inside, black, np.float32(0)) * fu * fv
+    return darkness
 
 
 def render_intensity(spec: SimulationSpec, R: np.ndarray, T: np.ndarray,

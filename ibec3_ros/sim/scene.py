@@ -3,16 +3,17 @@ holds it, and people walking past far behind it."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from ..core.camera import CameraModel
+from ..core.markers import CharucoSpec
 
 __all__ = ['BoardSpec', 'PasserBy', 'passers_by', 'board_object_points']
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class BoardSpec:
     """A printed checkerboard.
 
@@ -30,6 +31,11 @@ class BoardSpec:
         A hand holds the card by its left edge: the thumb lies over the margin and part
         of the outer column of squares, palm and arm reach out of the card (skin
         reflectance 0.45; they move with the board).
+    marker_size_m : float
+        Side of the ArUco markers in the white squares, metres: a ChArUco board
+        (OpenCV's layout, :mod:`ibec3_ros.core.markers`); 0 for a plain checkerboard.
+    aruco_dictionary : str
+        The markers' dictionary (:func:`ibec3_ros.core.markers.aruco_dictionary`).
     """
 
     cols: int = 8
@@ -39,6 +45,23 @@ class BoardSpec:
     black: float = 0.12
     white: float = 0.80
     hand: bool = False
+    marker_size_m: float = 0.0
+    aruco_dictionary: str = '4x4_50'
+
+    def __repr__(self) -> str:
+        # A checkerboard reads as before ChArUco boards existed: simulations cached by
+        # their spec's repr (the benches') stay valid.
+        skip = () if self.charuco is not None else ('marker_size_m', 'aruco_dictionary')
+        return 'BoardSpec(' + ', '.join(f'{f.name}={getattr(self, f.name)!r}' for f in fields(self)
+                                        if f.name not in skip) + ')'
+
+    @property
+    def charuco(self) -> CharucoSpec | None:
+        """The board as a ChArUco board, or None for a plain checkerboard."""
+        if self.marker_size_m <= 0:
+            return None
+        return CharucoSpec(self.cols, self.rows, self.square_size_m, self.marker_size_m,
+                           self.aruco_dictionary)
 
 
 _SKIN = 0.45

@@ -1,0 +1,457 @@
+"""ChArUco boards from events: the markers read on an intensity image integrated from
+the IWE, the corners refined on the IWE itself (issue #22).
+
+At the true motion, the signed IWE of a window is the board's log-intensity gradient
+along the motion, ``iwe(x) ~ -(T / C) grad L(x) . v`` (T the window's span, C the
+contrast threshold). Integrating it along the motion direction gives the board's
+intensity image up to a constant per line; a small coupling across lines and a weak
+pull to zero (one least-squares problem, solved by FFT) remove those constants and the
+drift of noise. OpenCV's ChArUco detector reads the markers on that image; its corners
+are then refined on the smoothed IWE by the checkerboard detector's own point-symmetry
+refinement, and the view keeps the largest complete block of corners whose IDs the
+markers give (so partial views place themselves on the board).
+
+The board follows OpenCV's ChArUco layout (``cv2.aruco.CharucoBoard`` since OpenCV
+4.6: a black square at the top left, markers in the white squares numbered row by
+row). Its inner corners (cols x rows) are this package's board corners, numbered the
+same way: ChArUco corner ``id`` is corner ``(id % cols, id // cols)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import functools
+
+import cv2
+import numpy as np
+
+from .corners import (BoardDetection, CornerParams, DetectionResult,
+                      _grid_directions, _largest_block, curved_grid_residual,
+                      refine_corners, seen, spacing_stats)
+from .quality import Verdict
+
+__all__ = ['CharucoSpec', 'aruco_dictionary', 'charuco_board', 'marker_cells',
+           'intensity_from_iwe', 'read_charuco', 'MarkerReading', 'detect_charuco',
+           'charuco_radius_fraction', 'read_block', 'block_corners']
+
+
+def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
+    """An OpenCV predefined ArUco dictionary by name: camera_calibration's form
+    (``4x4_50``, ``5x5_100``, ``apriltag_36h11``) or OpenCV's (``DICT_4X4_50``)."""
+    key = name.strip().upper()
+    if not key.startswith('DICT_'):
+        key = 'DICT_' + key
+    value = getattr(cv2.aruco, key, None)
+    if not isinstance(value, int):
+        known = sorted({k[5:].lower() for k in dir(cv2.aruco) if k.startswith('DICT_')})
+        raise ValueError(f'unknown ArUco dictionary {name!r}; choose one of {known}')
+    return cv2.aruco.getPredefinedDictionary(value)
+
+
+@dataclass(frozen=True)
+class CharucoSpec:
+    """A ChArUco board in this package's terms.
+
+    Attributes
+    ----------
+    cols, rows : int
+        Inner (chessboard) corners per row and per column: the board has
+        (cols + 1) x (rows + 1) squares (camera_calibration's ``--size`` for ChArUco).
+    square_size_m, marker_size_m : float
+        Side of a square and of a marker, metres.
+    dictionary : str
+        ArUco dictionary name (:func:`aruco_dictionary`).
+    """
+
+    cols: int
+    rows: int
+    square_size_m: float
+    marker_size_m: float
+    dictionary: str = '4x4_50'
+
+    def __post_init__(self):
+        if not 0 < self.marker_size_m < self.square_size_m:
+            raise ValueError(f'a ChArUco marker ({self.marker_size_m} m) must be smaller '
+                             f'than its square ({self.square_size_m} m)')
+        n_markers = ((self.cols + 1) * (self.rows + 1)) // 2
+        size = aruco_dictionary(self.dictionary).bytesList.shape[0]
+        if n_markers > size:
+            raise ValueError(f'a {self.cols + 1}x{self.rows + 1}-square ChArUco board needs '
+                             f'{n_markers} markers; dictionary {self.dictionary} has {size}')
+
+
+@functools.lru_cache(maxsize=8)
+def charuco_board(spec: CharucoSpec) -> cv2.aruco.CharucoBoard:
+    """OpenCV's board for ``spec`` (its objects in metres, origin at the outer top-left
+    corner of the squares)."""
+    board = cv2.aruco.CharucoBoard((spec.cols + 1, spec.rows + 1), spec.square_size_m,
+                                   spec.marker_size_m, aruco_dictionary(spec.dictionary))
+    board.setLegacyPattern(False)
+    return board
+
+
+def marker_cells(spec: CharucoSpec) -> np.ndarray:
+    """Which cells of each square's marker are black, for rendering the board.
+
+    Returns
+    -------
+    (rows + 1, cols + 1, n, n) bool ndarray
+        Per square (row, column), the n x n cells (the marker's bits and its one-cell
+        black border) of its marker, top row first; all False in squares without one.
+    """
+    board = charuco_board(spec)
+    dictionary = board.getDictionary()
+    n = dictionary.markerSize + 2
+    cells = np.zeros((spec.rows + 1, spec.cols + 1, n, n), bool)
+    s = spec.square_size_m
+    for marker_id, corners in zip(board.getIds().ravel(), board.getObjPoints()):
+        col, row = (int(c) for c in np.floor(np.asarray(corners)[0, :2] / s))
+        image = cv2.aruco.generateImageMarker(dictionary, int(marker_id), n)
+        cells[row, col] = image < 128
+    return cells
+
+
+def intensity_from_iwe(iwe: np.ndarray, velocity_px_s: np.ndarray, *,
+                       cross_weight: float = 0.01, decay_px: float = 10.0) -> np.ndarray:
+    """The intensity image whose gradient along the motion a signed IWE is.
+
+    Minimises ``|d_v L + iwe|^2 + cross_weight |d_perp L|^2 + |L / decay_px|^2`` over the
+    image (d_v, d_perp: derivatives along and across the unit motion direction), in
+    closed form by FFT. The minus sign makes a brightness increase (positive events)
+    ahead of the motion a bright region behind its edge.
+
+    Parameters
+    ----------
+    iwe : (H, W) ndarray
+        Signed IWE at the window's velocity.
+    velocity_px_s : (2,) ndarray
+        The window's image velocity (only its direction is used).
+    cross_weight : float
+        Smoothness across the motion, relative: removes each line's own constant.
+    decay_px : float
+        Scale beyond which the integral is pulled to zero (drift of noise), pixels.
+
+    Returns
+    -------
+    (H, W) float32 ndarray
+        The intensity up to scale and offset (bright where the board is white).
+    """
+    h, w = iwe.shape
+    speed = float(np.hypot(*velocity_px_s))
+    if speed <= 0:
+        raise ValueError('the motion direction of a zero velocity is undefined')
+    ux, uy = float(velocity_px_s[0]) / speed, float(velocity_px_s[1]) / speed
+    # Padded so the FFT's wrap-around does not join opposite edges: beyond a few
+    # decay lengths the integral has forgotten them.
+    pad = int(np.ceil(4 * decay_px))
+    ph, pw = cv2.getOptimalDFTSize(h + pad), cv2.getOptimalDFTSize(w + pad)
+    padded = np.zeros((ph, pw), np.float64)
+    padded[:h, :w] = iwe
+    ky = 2 * np.pi * np.fft.fftfreq(ph)[:, None]
+    kx = 2 * np.pi * np.fft.rfftfreq(pw)[None, :]
+    along = kx * ux + ky * uy
+    across = -kx * uy + ky * ux
+    spectrum = np.fft.rfft2(padded)
+    denominator = along ** 2 + cross_weight * across ** 2 + decay_px ** -2
+    # d_v has the symbol i * along: the normal equations give L = conj(i along) (-g) / den.
+    image = np.fft.irfft2(1j * along * spectrum / denominator, s=(ph, pw))
+    return image[:h, :w].astype(np.float32)
+
+
+@dataclass(frozen=True)
+class MarkerReading:
+    """What the ChArUco detector read on one image.
+
+    Attributes
+    ----------
+    corners : (rows * cols, 2) float64 ndarray
+        Corner positions at their IDs, pixels (NaN where not found).
+    marker_ids : (M,) int ndarray
+        IDs of the markers read.
+    marker_corners : (M, 4, 2) float64 ndarray
+        Their four corners, pixels.
+    """
+
+    corners: np.ndarray
+    marker_ids: np.ndarray
+    marker_corners: np.ndarray
+
+
+def _detector_parameters() -> cv2.aruco.DetectorParameters:
+    """OpenCV's marker detector set for small markers on an image integrated from
+    events (a DAVIS346 sees a 3 cm marker 10-25 pixels wide, read at twice that,
+    :data:`_READ_SCALE`): the smallest adaptive threshold windows, markers from 2 % of
+    the image's larger side, 8 samples a cell."""
+    params = cv2.aruco.DetectorParameters()
+    params.adaptiveThreshWinSizeMin = 3
+    params.adaptiveThreshWinSizeStep = 4
+    params.minMarkerPerimeterRate = 0.02
+    params.perspectiveRemovePixelPerCell = 8
+    return params
+
+
+# Markers are read on the image enlarged this much (cubic): a cell of 2-4 pixels is
+# then thresholded and sampled reliably (simulated DAVIS346 windows with markers read:
+# ideal sensor 36 -> 43 of 49, indoor 17 -> 32 of 53; x3 adds no more).
+_READ_SCALE = 2
+
+
+def _as_image8(intensity: np.ndarray) -> np.ndarray:
+    """An 8-bit image of ``intensity``, robustly stretched (1st to 99th percentile)."""
+    lo, hi = np.percentile(intensity, [1.0, 99.0])
+    if hi <= lo:
+        return np.zeros(intensity.shape, np.uint8)
+    return np.clip((intensity - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
+
+
+def read_charuco(image: np.ndarray, spec: CharucoSpec, *,
+                 board: cv2.aruco.CharucoBoard | None = None,
+                 scale: int = _READ_SCALE) -> MarkerReading:
+    """The markers and the ChArUco corners OpenCV finds on an intensity image.
+
+    Parameters
+    ----------
+    image : (H, W) ndarray
+        Intensity (any scale: stretched to 8 bits here).
+    spec : CharucoSpec
+    board : cv2.aruco.CharucoBoard, optional
+        ``charuco_board(spec)``, if already built.
+    scale : int
+        Read on the image enlarged this much (positions are given in ``image``'s
+        pixels whatever it is).
+
+    Returns
+    -------
+    MarkerReading
+    """
+    board = board or charuco_board(spec)
+    gray = image if image.dtype == np.uint8 else _as_image8(image)
+    if scale != 1:
+        gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+    detector = cv2.aruco.CharucoDetector(board, cv2.aruco.CharucoParameters(),
+                                         _detector_parameters())
+    corners, ids, marker_corners, marker_ids = detector.detectBoard(gray)
+
+    def unscaled(points):   # pixel centres: (x + 0.5) / scale - 0.5
+        return (np.asarray(points, np.float64) + 0.5) / scale - 0.5
+    out = np.full((spec.rows * spec.cols, 2), np.nan)
+    if ids is not None and len(ids):
+        out[ids.ravel()] = unscaled(corners.reshape(-1, 2))
+    if marker_ids is None or not len(marker_ids):
+        return MarkerReading(out, np.empty(0, int), np.empty((0, 4, 2)))
+    return MarkerReading(out, marker_ids.ravel().astype(int),
+                         unscaled(np.asarray(marker_corners).reshape(-1, 4, 2)))
+
+
+def read_block(corners: np.ndarray, cols: int, rows: int
+               ) -> tuple[int, int, int, int] | None:
+    """The largest complete block of the corners read (at their IDs, NaN where not),
+    as (first column, first row, columns, rows), or None when there is none of
+    :data:`~ibec3_ros.core.corners.PARTIAL_MIN_SIDE` corners a side and a quarter of
+    the board (:func:`~ibec3_ros.core.corners._largest_block`'s rule)."""
+    found = seen(corners)
+    if not found.any():
+        return None
+    j, i = np.divmod(np.flatnonzero(found), cols)
+    return _largest_block({(int(a), int(b)): 1.0 for a, b in zip(i, j)}, cols, rows)
+
+
+def block_corners(corners: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
+    """The corners read with only their :func:`read_block` kept (NaN elsewhere),
+    (rows * cols, 2), or None without a block."""
+    block = read_block(corners, cols, rows)
+    if block is None:
+        return None
+    i0, j0, n_cols, n_rows = block
+    out = np.full((rows, cols, 2), np.nan)
+    out[j0:j0 + n_rows, i0:i0 + n_cols] = np.asarray(corners).reshape(rows, cols, 2)[
+        j0:j0 + n_rows, i0:i0 + n_cols]
+    return out.reshape(-1, 2)
+
+
+def _grid_spacing(grid: np.ndarray) -> float:
+    """Median distance between neighbouring corners of a (rows, cols, 2) grid with NaN
+    where unseen, pixels (NaN without two neighbours seen)."""
+    steps = np.concatenate([np.hypot(*(grid[:, 1:] - grid[:, :-1]).reshape(-1, 2).T),
+                            np.hypot(*(grid[1:] - grid[:-1]).reshape(-1, 2).T)])
+    steps = steps[np.isfinite(steps)]
+    return float(np.median(steps)) if steps.size else float('nan')
+
+
+# A corner grown from its neighbours must be an X-junction within this many spacings
+# of where their local homography puts it (one lattice step of a real lens's
+# distortion moves a corner far less; a wrong junction is a marker's, half a margin on).
+_MAX_GROWTH_MOVE = 0.25
+
+
+def _grown_corners(smooth: np.ndarray, read: np.ndarray, cols: int, rows: int,
+                   spacing: float, params: CornerParams) -> np.ndarray:
+    """The corners read, refined on the IWE, and grown to their neighbours.
+
+    OpenCV interpolates a ChArUco corner only between markers it read; on an image
+    integrated from events many are missed. Every corner next to the ones kept is
+    predicted by the homography of the kept corners within two lattice steps, refined,
+    and kept if it is an X-junction (``params.min_symmetry``) near its prediction,
+    until none is added.
+
+    Returns
+    -------
+    (rows * cols, 2) float64 ndarray
+        Refined corners at their IDs, NaN where none was kept.
+    """
+    height, width = smooth.shape
+    radius = params.symmetry_radius_fraction * spacing
+    margin = np.array([1 + radius, 1 + radius])
+    limit = np.array([width, height]) - 1 - radius
+
+    def accepted(points, symmetry):
+        return ((symmetry >= params.min_symmetry)
+                & (points >= margin).all(axis=1) & (points < limit).all(axis=1))
+
+    grid = np.full((rows, cols, 2), np.nan)
+    start = seen(read)
+    refined, symmetry = refine_corners(smooth, read[start], radius)
+    grid.reshape(-1, 2)[np.flatnonzero(start)[accepted(refined, symmetry)]] = \
+        refined[accepted(refined, symmetry)]
+    jj, ii = np.mgrid[0:rows, 0:cols]
+    for _ in range(cols + rows):
+        known = np.isfinite(grid).all(axis=-1)
+        near = np.zeros_like(known)
+        near[1:] |= known[:-1]
+        near[:-1] |= known[1:]
+        near[:, 1:] |= known[:, :-1]
+        near[:, :-1] |= known[:, 1:]
+        targets, predictions = [], []
+        for j, i in zip(*np.nonzero(near & ~known)):
+            local = known & (np.abs(jj - j) <= 2) & (np.abs(ii - i) <= 2)
+            if local.sum() < 4 or len(set(ii[local])) < 2 or len(set(jj[local])) < 2:
+                continue
+            board = np.stack([ii[local], jj[local]], 1).astype(np.float64)
+            homography, _ = cv2.findHomography(board, grid[local], 0)
+            if homography is None:
+                continue
+            targets.append((j, i))
+            predictions.append(cv2.perspectiveTransform(
+                np.array([[[i, j]]], np.float64), homography)[0, 0])
+        if not targets:
+            break
+        predictions = np.array(predictions)
+        refined, symmetry = refine_corners(smooth, predictions, radius)
+        keep = accepted(refined, symmetry) & (
+            np.hypot(*(refined - predictions).T) < _MAX_GROWTH_MOVE * spacing)
+        if not keep.any():
+            break
+        for (j, i), point in zip(np.array(targets)[keep], refined[keep]):
+            grid[j, i] = point
+    return grid.reshape(-1, 2)
+
+
+def _markers_agree(reading: MarkerReading, block: np.ndarray, i0: int, j0: int,
+                   spec: CharucoSpec, spacing: float) -> bool:
+    """Whether every marker read over the block lies where the block's corners put its
+    square: the check that the corners' IDs are right (a marker read with a wrong ID, or
+    corners one lattice step off, puts some marker a whole spacing away).
+
+    ``block``: (n_rows, n_cols, 2) corners whose first is corner (i0, j0).
+    """
+    n_rows, n_cols = block.shape[:2]
+    jj, ii = np.mgrid[0:n_rows, 0:n_cols]
+    board_points = np.stack([ii.ravel() + i0, jj.ravel() + j0], 1).astype(np.float64)
+    homography, _ = cv2.findHomography(board_points, block.reshape(-1, 2), 0)
+    if homography is None:
+        return False
+    ids = charuco_board(spec).getIds().ravel()
+    squares = np.floor(np.asarray(charuco_board(spec).getObjPoints())[:, 0, :2]
+                       / spec.square_size_m).astype(int)
+    square_of = dict(zip(ids.tolist(), squares.tolist()))
+    for marker_id, corners in zip(reading.marker_ids, reading.marker_corners):
+        col, row = square_of.get(int(marker_id), (-10, -10))
+        # Square (col, row) is centred half a step before inner corner (col, row).
+        centre = np.array([col - 0.5, row - 0.5])
+        if not (i0 - 1 <= centre[0] <= i0 + n_cols and j0 - 1 <= centre[1] <= j0 + n_rows):
+            continue       # not over the block: predicted too far out to judge
+        predicted = cv2.perspectiveTransform(centre[None, None], homography)[0, 0]
+        if np.hypot(*(corners.mean(axis=0) - predicted)) > 0.3 * spacing:
+            return False
+    return True
+
+
+def charuco_radius_fraction(spec: CharucoSpec, fraction: float) -> float:
+    """The corner refinement's disk radius (a fraction of the spacing) on a ChArUco
+    board: ``fraction``, or less where the disk would reach a marker (whose corner
+    nearest a board corner lies the white margin away along both axes)."""
+    margin = 0.5 * (spec.square_size_m - spec.marker_size_m) / spec.square_size_m
+    return min(fraction, 0.9 * np.sqrt(2.0) * margin)
+
+
+def detect_charuco(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: CharucoSpec,
+                   params: CornerParams, *, board: cv2.aruco.CharucoBoard | None = None
+                   ) -> DetectionResult:
+    """A view of a ChArUco board on a signed IWE: markers read on the integrated image
+    (:func:`intensity_from_iwe`, :func:`read_charuco`), corners refined on the IWE.
+
+    The view is the largest complete block of corners (:func:`read_block`) that the
+    markers read give, each at its ID: a whole board, or a partial
+    view placed on the board by its markers. Every corner must still be an X-junction
+    of the IWE after the refinement (whose disk stays inside the white margin around the
+    markers), and the block one projective view of a plane (:func:`curved_grid_residual`).
+
+    Parameters
+    ----------
+    iwe : (H, W) ndarray
+        Signed IWE at ``velocity_px_s``.
+    velocity_px_s : (2,) ndarray
+        The window's image velocity, pixels per second.
+    spec : CharucoSpec
+    params : CornerParams
+        The checkerboard detector's options (smoothing, symmetry, spacing and residual
+        limits; the disk radius as :func:`charuco_radius_fraction` gives it).
+    board : cv2.aruco.CharucoBoard, optional
+        ``charuco_board(spec)``, if already built.
+
+    Returns
+    -------
+    DetectionResult
+        ``markers_not_found`` where no block of corners is read; otherwise the checks'
+        verdicts as for a checkerboard.
+    """
+    cols, rows = spec.cols, spec.rows
+    height, width = iwe.shape
+    reading = read_charuco(intensity_from_iwe(iwe, velocity_px_s), spec, board=board)
+    found = seen(reading.corners)
+
+    def fail(reason: str) -> DetectionResult:
+        return DetectionResult(None, reason, reading.corners[found])
+
+    spacing = _grid_spacing(reading.corners.reshape(rows, cols, 2))
+    if found.sum() < 4 or not np.isfinite(spacing):
+        return fail(Verdict.markers_not_found)
+    if spacing < params.min_spacing_px:
+        return fail(Verdict.board_too_small)
+    smooth = cv2.GaussianBlur(np.ascontiguousarray(iwe, np.float32), (0, 0),
+                              params.smoothing_px)
+    grown = _grown_corners(smooth, reading.corners, cols, rows, spacing, params)
+    block = read_block(grown, cols, rows)
+    if block is None:
+        return fail(Verdict.markers_not_found)
+    i0, j0, n_cols, n_rows = block
+    refined = grown.reshape(rows, cols, 2)[j0:j0 + n_rows, i0:i0 + n_cols]
+    spacing, spacing_cv, mean_cos = spacing_stats(refined, params.detrend_spacing)
+    if spacing_cv > params.tau_spacing:
+        return fail(Verdict.spacing_irregular)
+    if mean_cos > params.tau_orthogonality:
+        return fail(Verdict.not_orthogonal)
+    residual = curved_grid_residual(refined, (width, height))
+    if residual > params.max_homography_residual * spacing:
+        return fail(Verdict.homography_inconsistent)
+    if not _markers_agree(reading, refined, i0, j0, spec, spacing):
+        return fail(Verdict.marker_ids_inconsistent)
+    corners = np.full((rows, cols, 2), np.nan)
+    corners[j0:j0 + n_rows, i0:i0 + n_cols] = refined
+    col_dir, row_dir = _grid_directions(refined)
+    detection = BoardDetection(
+        corners=corners.reshape(-1, 2), cols=cols, rows=rows, spacing_px=spacing,
+        spacing_cv=spacing_cv, mean_abs_cos=mean_cos, homography_residual_px=residual,
+        snapped_fraction=1.0, col_direction=col_dir / np.hypot(*col_dir),
+        row_direction=row_dir / np.hypot(*row_dir))
+    return DetectionResult(detection, None, reading.corners[found])
