@@ -125,6 +125,9 @@ def _marker_darkness(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndarra
     n_rows, n_cols, n = cells.shape[:3]
     cell = board.marker_size_m / n
     offset = 0.5 * (s - board.marker_size_m)
+    # Pixels without a ray (beyond a lens model's fold) see no marker.
+    u = np.where(np.isfinite(u), u, np.float32(-10 * s))
+    v = np.where(np.isfinite(v), v, np.float32(-10 * s))
     # Squares are numbered from the outer top-left one, at (-s, -s) in board coordinates.
     su = np.floor((u + s) / s)
     sv = np.floor((v + s) / s)

@@ -20,7 +20,7 @@ from ibec3_ros.pattern import charuco_svg
 from ibec3_ros.sim import BoardSpec, board_object_points, preset, simulate
 from ibec3_ros.sim.motion import rotation_matrix
 from ibec3_ros.sim.presets import camera_scene
-from ibec3_ros.sim.render import render_intensity
+from ibec3_ros.sim.render import _marker_darkness, render_intensity
 
 SPEC = CharucoSpec(6, 4, 0.04, 0.03, '4x4_50')
 BOARD = BoardSpec(cols=6, rows=4, square_size_m=0.04, marker_size_m=0.03)
@@ -56,6 +56,15 @@ def test_the_simulated_board_is_opencvs():
     assert seen(reading.corners).all()
     # 0.03-0.04 px mean here; a corner one ID off would be a spacing (about 25 px) away.
     assert np.hypot(*(reading.corners - truth).T).max() < 0.3
+
+
+def test_pixels_without_a_ray_see_no_marker():
+    """Beyond a lens model's fold a pixel has no ray (NaN board coordinates): no marker
+    there, and no failure."""
+    u = np.array([[np.nan, 0.015, 0.06]], np.float32)
+    v = np.array([[0.01, np.nan, -0.02]], np.float32)
+    darkness = _marker_darkness(u, v, np.float32(1e-3), np.float32(1e-3), BOARD)
+    assert np.isfinite(darkness).all() and darkness[0, 0] == darkness[0, 1] == 0
 
 
 def _paint_svg(svg: str, px_per_mm: float) -> np.ndarray:
