@@ -131,7 +131,7 @@ class LiveFrameCamera:
                 continue
             start = time.perf_counter()
             cols, rows = self.config.board_cols, self.config.board_rows
-            corners = find_frame_corners(image, cols, rows)
+            corners = find_frame_corners(image, cols, rows, self.config.charuco)
             session.record_frame(None if corners is None else
                                  frame_detection(corners, cols, rows), stamp, index, image)
             self._process_ms.append(1e3 * (time.perf_counter() - start))

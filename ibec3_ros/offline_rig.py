@@ -201,8 +201,8 @@ class FrameInstants:
 
 
 def _corners_of(task) -> np.ndarray | None:
-    image, cols, rows = task
-    return find_frame_corners(image, cols, rows)
+    image, cols, rows, charuco = task
+    return find_frame_corners(image, cols, rows, charuco)
 
 
 def _frame_camera(item: RigInput, config: Ibec3Config, pool: WorkerPool | None) -> FrameInstants:
@@ -219,8 +219,8 @@ def _frame_camera(item: RigInput, config: Ibec3Config, pool: WorkerPool | None) 
     if len(sizes) > 1:
         raise RecordingError(f'the frames of {item.topic} change size: {sorted(sizes)}')
     height, width = sizes.pop()
-    found = mapper(pool)(_corners_of, [(image, config.board_cols, config.board_rows)
-                                       for _, image in frames])
+    found = mapper(pool)(_corners_of, [(image, config.board_cols, config.board_rows,
+                                        config.charuco) for _, image in frames])
     detected = [(stamp, c) for (stamp, _), c in zip(frames, found) if c is not None]
     session = CalibrationSession(config, width, height)
     for k, ((stamp, image), corners) in enumerate(zip(frames, found)):

@@ -251,3 +251,30 @@ def test_partial_boards_from_the_command_line():
     parse = build_parser().parse_args
     assert _calibration_config(parse(['calibrate', 'a.bag', '--partial-boards'])).partial_boards
     assert not _calibration_config(parse(['calibrate', 'a.bag'])).partial_boards
+
+
+def test_a_charuco_board_end_to_end(tmp_path):
+    """ibec3 simulate a ChArUco board, ibec3 calibrate it with camera_calibration's terms,
+    and ibec3 pattern prints one."""
+    bag = tmp_path / 'charuco'
+    out = run('simulate', '-o', bag, '--seconds', '6', '--seed', '2', '--board', '6x4',
+              '--square', '0.04', '--marker', '0.03', '--aruco-dict', '4x4_50')
+    assert out.returncode == 0, out.stderr
+    assert 'board_type: charuco' in (bag / 'ground_truth.yaml').read_text()
+    result = run('calibrate', bag, '--board', '6x4', '--square', '0.04', '--board-type',
+                 'charuco', '--marker', '0.03', '--aruco-dict', '4x4_50', '-o',
+                 tmp_path / 'c.yaml', '--json', '--no-progress', '-j', '1')
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary['views'] >= 10 and summary['rejections'].get('markers_not_found', 0) > 0
+    truth = read_camera_info(bag / 'ground_truth.yaml').camera
+    estimate = read_camera_info(tmp_path / 'c.yaml').camera
+    # 6 s, one seed: about 0.2 px here; a lattice numbered wrongly gives pixels.
+    assert ray_error(truth, estimate).mean_px < 1.0
+    wrong = run('calibrate', bag, '--board', '6x4', '--square', '0.04', '--board-type',
+                'charuco', '--marker', '0.05')
+    assert wrong.returncode == 2 and 'smaller than its square' in wrong.stderr
+    svg = run('pattern', '--board-type', 'charuco', '--board', '6x4', '--square', '0.04',
+              '-o', tmp_path / 'b.svg')
+    assert svg.returncode == 0 and '--board-type charuco' in svg.stdout
+    assert (tmp_path / 'b.svg').read_text().startswith('<?xml')

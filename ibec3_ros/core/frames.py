@@ -62,8 +62,12 @@ def frame_velocities(stamps_ns: np.ndarray, corners: list[np.ndarray], *,
     t = np.asarray(stamps_ns, dtype=np.int64)
 
     def aligned(ref, other):
-        return other if (np.linalg.norm(other - ref, axis=1).mean()
-                         <= np.linalg.norm(other[::-1] - ref, axis=1).mean()) else other[::-1]
+        # Over the corners both frames saw (a ChArUco view's others are NaN).
+        same = np.linalg.norm(other - ref, axis=1)
+        turned = np.linalg.norm(other[::-1] - ref, axis=1)
+        same, turned = same[np.isfinite(same)], turned[np.isfinite(turned)]
+        return other[::-1] if turned.size and (not same.size
+                                               or turned.mean() < same.mean()) else other
     for k, here in enumerate(corners):
         a = k - 1 if k > 0 and (t[k] - t[k - 1]) * 1e-9 <= max_gap_s else k
         b = k + 1 if k + 1 < len(corners) and (t[k + 1] - t[k]) * 1e-9 <= max_gap_s else k

@@ -98,6 +98,9 @@ REJECTION_HINTS: dict[Verdict, str] = {
                       'shaking it',
     V.blurry: 'blurred: move in one direction without turning the board, or a shorter '
               'window_s',
+    V.markers_not_found: 'without the ChArUco markers read: bring the board closer, move it '
+                         'steadily; check marker_size_m and aruco_dictionary (--marker, '
+                         '--aruco-dict)',
     V.too_few_candidates: 'without a board in view: bring it into view, closer',
     V.no_lattice: f'without a board found: bring it closer; {_BOARD_SIZE}',
     V.board_not_found: f'without a board found: keep all of it in view; {_BOARD_SIZE}',
@@ -108,6 +111,8 @@ REJECTION_HINTS: dict[Verdict, str] = {
     V.not_orthogonal: 'seen too obliquely: tilt the board less',
     V.homography_inconsistent: 'with corners not of one flat board: keep it flat and its '
                                'motion steady',
+    V.marker_ids_inconsistent: 'with markers not where the corners put them: check the '
+                               'board\'s size and dictionary (a board of another layout?)',
     V.accelerating: 'with the board speeding up or slowing down sharply: wave it in smoother, '
                     'wider sweeps',
     V.motion_along_board_axis: 'moving along a board edge: move diagonally to its squares',
