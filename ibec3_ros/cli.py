@@ -240,26 +240,24 @@ def main(argv: list[str] | None = None) -> int:
 # ----------------------------------------------------------------------------- calibrate
 
 
+def _given(args, fields: dict[str, str]) -> dict:
+    """{field: value} of the options given on the command line (``fields``: option ->
+    field)."""
+    return {name: getattr(args, option) for option, name in fields.items()
+            if getattr(args, option, None)}
+
+
 def _calibration_config(args):
     """The configuration file, with the command line's board, model and targets."""
     from .config import load_config
-    overrides = {}
+    overrides = _given(args, {'square': 'square_size_m', 'model': 'distortion_model',
+                              'target_motion': 'target_motion', 'board_type': 'board_type',
+                              'marker': 'marker_size_m', 'aruco_dict': 'aruco_dictionary',
+                              'partial_boards': 'partial_boards'})
     if args.board:
         overrides['board_cols'], overrides['board_rows'] = args.board
-    if args.square:
-        overrides['square_size_m'] = args.square
-    if args.model:
-        overrides['distortion_model'] = args.model
     if args.camera_name and len(args.camera_name) == 1:
         overrides['camera_name'] = args.camera_name[0]
-    if args.target_motion:
-        overrides['target_motion'] = args.target_motion
-    if args.partial_boards:
-        overrides['partial_boards'] = True
-    for option, name in (('board_type', 'board_type'), ('marker', 'marker_size_m'),
-                         ('aruco_dict', 'aruco_dictionary')):
-        if getattr(args, option) is not None:
-            overrides[name] = getattr(args, option)
     config = load_config(args.config, **overrides)
     if not args.board or not args.square:
         log.warning('using the board from the configuration: %dx%d inner corners, %.4f m '
@@ -680,15 +678,10 @@ def _print_info(report: dict) -> None:
 def _simulated_board(args) -> dict:
     """The board fields ``ibec3 simulate``'s options change (checked as a ChArUco board
     would be)."""
-    board = {}
+    board = _given(args, {'square': 'square_size_m', 'marker': 'marker_size_m',
+                          'aruco_dict': 'aruco_dictionary'})
     if args.board:
         board['cols'], board['rows'] = args.board
-    if args.square:
-        board['square_size_m'] = args.square
-    if args.marker:
-        board['marker_size_m'] = args.marker
-    if args.aruco_dict:
-        board['aruco_dictionary'] = args.aruco_dict
     if args.rig and board:
         raise ArgumentError('--board, --square, --marker and --aruco-dict are for one camera '
                             '(a rig preset has its own board)')
