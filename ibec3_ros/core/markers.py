@@ -8,8 +8,9 @@ intensity image up to a constant per line; a small coupling across lines and a w
 pull to zero (one least-squares problem, solved by FFT) remove those constants and the
 drift of noise. OpenCV's ChArUco detector reads the markers on that image; its corners
 are then refined on the smoothed IWE by the checkerboard detector's own point-symmetry
-refinement, and the view keeps the largest complete block of corners whose IDs the
-markers give (so partial views place themselves on the board).
+refinement and grown to the neighbours OpenCV did not interpolate, and the view keeps
+the largest complete block of corners at the IDs the markers give (so partial views
+place themselves on the board), checked against the markers read.
 
 The board follows OpenCV's ChArUco layout (``cv2.aruco.CharucoBoard`` since OpenCV
 4.6: a black square at the top left, markers in the white squares numbered row by
