@@ -19,10 +19,10 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from .errors import ConfigError
+from .resources import config_path
 
 if TYPE_CHECKING:
     from .core.markers import CharucoSpec
-from .resources import config_path
 
 __all__ = ['Parameter', 'PARAMETERS', 'Ibec3Config', 'load_config', 'load_defaults',
            'MAX_SENSOR_SIDE', 'camera_names_problem', 'check_sensor_size', 'valid_camera_name']
