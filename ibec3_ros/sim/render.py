@@ -107,8 +107,11 @@ def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndar
 
 @functools.lru_cache(maxsize=8)
 def _marker_table(board: BoardSpec) -> np.ndarray:
-    """:func:`~ibec3_ros.core.markers.marker_cells` of the board, as float32."""
-    return marker_cells(board.charuco).astype(np.float32)
+    """:func:`~ibec3_ros.core.markers.marker_cells` of the board as float32, each
+    marker's cells with a border of white cells around them: (rows + 1, cols + 1, n + 2,
+    n + 2), so that an index clipped to it reads white beyond the marker."""
+    cells = marker_cells(board.charuco).astype(np.float32)
+    return np.pad(cells, ((0, 0), (0, 0), (1, 1), (1, 1)))
 
 
 def _marker_darkness(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndarray,
@@ -120,38 +123,45 @@ def _marker_darkness(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndarra
     already beyond what any detector reads where it is larger. Markers never reach
     their square's edge, so the neighbouring square's marker is never needed.
     """
-    s = board.square_size_m
-    cells = _marker_table(board)
-    n_rows, n_cols, n = cells.shape[:3]
-    cell = board.marker_size_m / n
-    offset = 0.5 * (s - board.marker_size_m)
-    # Pixels without a ray (beyond a lens model's fold) see no marker.
-    u = np.where(np.isfinite(u), u, np.float32(-10 * s))
-    v = np.where(np.isfinite(v), v, np.float32(-10 * s))
-    # Squares are numbered from the outer top-left one, at (-s, -s) in board coordinates.
+    s = np.float32(board.square_size_m)
+    table = _marker_table(board)
+    n_rows, n_cols, padded = table.shape[:3]
+    flat = table.ravel()
+    cell = np.float32(board.marker_size_m / (padded - 2))
+    offset = np.float32(0.5 * (board.square_size_m - board.marker_size_m))
+    darkness = np.zeros(np.shape(u), np.float32)
+    # Squares are numbered from the outer top-left one, at (-s, -s) in board coordinates;
+    # only pixels whose footprint can reach a marker are worked on (about a third of the
+    # board's). NaN (no ray, beyond a lens model's fold) compares False: no marker.
     su = np.floor((u + s) / s)
     sv = np.floor((v + s) / s)
-    col = np.clip(su, 0, n_cols - 1).astype(np.intp)
-    row = np.clip(sv, 0, n_rows - 1).astype(np.intp)
-    on_board = (su >= 0) & (su < n_cols) & (sv >= 0) & (sv < n_rows)
+    lu = u + s - su * s
+    lv = v + s - sv * s
+    reach = offset - 0.5 * max(float(wu), float(wv)) - cell
+    near = ((su >= 0) & (su < n_cols) & (sv >= 0) & (sv < n_rows)
+            & (lu > reach) & (lu < s - reach) & (lv > reach) & (lv < s - reach))
+    if not near.any():
+        return darkness
+    su, sv, lu, lv = su[near], sv[near], lu[near], lv[near]
+    base = ((sv * n_cols + su) * (padded * padded)).astype(np.intp)
 
     def axis(local, width):
-        """First cell index and the footprint's share in it and in the next, (3,)."""
-        half = np.minimum(np.float32(0.5) * width / np.float32(cell), np.float32(0.5))
-        a = (local - np.float32(offset)) / np.float32(cell)
+        """Padded indices of the first cell the footprint overlaps and of the next,
+        and the footprint's shares in them."""
+        half = np.minimum(np.float32(0.5) * width / cell, np.float32(0.5))
+        a = (local - offset) / cell
         first = np.floor(a - half)
         share0 = np.clip(first + 1 - (a - half), 0, 2 * half) / (2 * half)
-        return first.astype(np.intp), share0, 1 - share0
+        first = first.astype(np.intp) + 1
+        return (np.clip(first, 0, padded - 1), np.clip(first + 1, 0, padded - 1),
+                share0, 1 - share0)
 
-    i0, fu0, fu1 = axis(u + s - col * np.float32(s), wu)
-    j0, fv0, fv1 = axis(v + s - row * np.float32(s), wv)
-    darkness = np.zeros(u.shape, np.float32)
-    for di, fu in ((0, fu0), (1, fu1)):
-        for dj, fv in ((0, fv0), (1, fv1)):
-            i, j = i0 + di, j0 + dj
-            inside = on_board & (i >= 0) & (i < n) & (j >= 0) & (j < n)
-            black = cells[row, col, np.clip(j, 0, n - 1), np.clip(i, 0, n - 1)]
-            darkness += np.where(inside, black, np.float32(0)) * fu * fv
+    i0, i1, fu0, fu1 = axis(lu, wu)
+    j0, j1, fv0, fv1 = axis(lv, wv)
+    j0 = base + j0 * padded
+    j1 = base + j1 * padded
+    darkness[near] = ((flat[j0 + i0] * fu0 + flat[j0 + i1] * fu1) * fv0
+                      + (flat[j1 + i0] * fu0 + flat[j1 + i1] * fu1) * fv1)
     return darkness
 
 
