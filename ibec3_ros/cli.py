@@ -206,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
                        'checkerboard flashing at a chosen rate, for calibrating with '
                        '--target-motion flashing (or target_motion: flashing in the node); '
                        'with --board-type charuco, an SVG of the ChArUco board at true size '
-                       '(print it at 100 %%).')
+                       '(print it at 100 %).')
     p.add_argument('--board', type=_board, default=(9, 6),
                    help='inner corners as COLSxROWS (default 9x6)')
     _board_type_options(p)
