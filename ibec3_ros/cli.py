@@ -527,7 +527,10 @@ def _print_calibration(summary: dict, run, coverage) -> None:
     if summary['flicker']['windows']:
         print(f'lamp flicker in {summary["flicker"]["windows"]} windows: '
               f'{summary["flicker"]["events_removed"]} events removed')
-    if summary['partial_views']:
+    if summary['partial_views'] and run.session.config.charuco is not None:
+        print(f'{summary["partial_views"]} views of part of the board, placed on it by their '
+              f'markers ({summary["partial_windows"]} windows accepted so)')
+    elif summary['partial_views']:
         print(f'{summary["partial_views"]} views of part of the board (partial_boards; '
               f'{summary["partial_windows"]} windows accepted so, '
               f'{summary["partial_placed"]} of them placed on the board by the window before)')
