@@ -31,7 +31,7 @@ from .corners import (BoardDetection, CornerParams, DetectionResult,
                       refine_corners, seen, spacing_stats)
 from .quality import Verdict
 
-__all__ = ['CharucoSpec', 'aruco_dictionary', 'charuco_board', 'marker_cells',
+__all__ = ['CharucoSpec', 'aruco_dictionary', 'charuco_board', 'marker_cells', 'marker_squares',
            'intensity_from_iwe', 'read_charuco', 'MarkerReading', 'detect_charuco',
            'charuco_radius_fraction', 'read_block', 'block_corners']
 
@@ -100,16 +100,21 @@ def marker_cells(spec: CharucoSpec) -> np.ndarray:
         Per square (row, column), the n x n cells (the marker's bits and its one-cell
         black border) of its marker, top row first; all False in squares without one.
     """
-    board = charuco_board(spec)
-    dictionary = board.getDictionary()
+    dictionary = charuco_board(spec).getDictionary()
     n = dictionary.markerSize + 2
     cells = np.zeros((spec.rows + 1, spec.cols + 1, n, n), bool)
-    s = spec.square_size_m
-    for marker_id, corners in zip(board.getIds().ravel(), board.getObjPoints()):
-        col, row = (int(c) for c in np.floor(np.asarray(corners)[0, :2] / s))
-        image = cv2.aruco.generateImageMarker(dictionary, int(marker_id), n)
+    for marker_id, (col, row) in marker_squares(spec).items():
+        image = cv2.aruco.generateImageMarker(dictionary, marker_id, n)
         cells[row, col] = image < 128
     return cells
+
+
+@functools.lru_cache(maxsize=8)
+def marker_squares(spec: CharucoSpec) -> dict[int, tuple[int, int]]:
+    """The square (column, row, from the outer top-left one) of every marker, by ID."""
+    board = charuco_board(spec)
+    squares = np.floor(np.asarray(board.getObjPoints())[:, 0, :2] / spec.square_size_m)
+    return {int(i): (int(c), int(r)) for i, (c, r) in zip(board.getIds().ravel(), squares)}
 
 
 def intensity_from_iwe(iwe: np.ndarray, velocity_px_s: np.ndarray, *,
@@ -206,7 +211,6 @@ def _as_image8(intensity: np.ndarray) -> np.ndarray:
 
 
 def read_charuco(image: np.ndarray, spec: CharucoSpec, *,
-                 board: cv2.aruco.CharucoBoard | None = None,
                  scale: int = _READ_SCALE) -> MarkerReading:
     """The markers and the ChArUco corners OpenCV finds on an intensity image.
 
@@ -215,8 +219,6 @@ def read_charuco(image: np.ndarray, spec: CharucoSpec, *,
     image : (H, W) ndarray
         Intensity (any scale: stretched to 8 bits here).
     spec : CharucoSpec
-    board : cv2.aruco.CharucoBoard, optional
-        ``charuco_board(spec)``, if already built.
     scale : int
         Read on the image enlarged this much (positions are given in ``image``'s
         pixels whatever it is).
@@ -225,11 +227,10 @@ def read_charuco(image: np.ndarray, spec: CharucoSpec, *,
     -------
     MarkerReading
     """
-    board = board or charuco_board(spec)
     gray = image if image.dtype == np.uint8 else _as_image8(image)
     if scale != 1:
         gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
-    detector = cv2.aruco.CharucoDetector(board, cv2.aruco.CharucoParameters(),
+    detector = cv2.aruco.CharucoDetector(charuco_board(spec), cv2.aruco.CharucoParameters(),
                                          _detector_parameters())
     corners, ids, marker_corners, marker_ids = detector.detectBoard(gray)
 
@@ -361,10 +362,7 @@ def _markers_agree(reading: MarkerReading, block: np.ndarray, i0: int, j0: int,
     homography, _ = cv2.findHomography(board_points, block.reshape(-1, 2), 0)
     if homography is None:
         return False
-    ids = charuco_board(spec).getIds().ravel()
-    squares = np.floor(np.asarray(charuco_board(spec).getObjPoints())[:, 0, :2]
-                       / spec.square_size_m).astype(int)
-    square_of = dict(zip(ids.tolist(), squares.tolist()))
+    square_of = marker_squares(spec)
     for marker_id, corners in zip(reading.marker_ids, reading.marker_corners):
         col, row = square_of.get(int(marker_id), (-10, -10))
         # Square (col, row) is centred half a step before inner corner (col, row).
@@ -386,8 +384,7 @@ def charuco_radius_fraction(spec: CharucoSpec, fraction: float) -> float:
 
 
 def detect_charuco(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: CharucoSpec,
-                   params: CornerParams, *, board: cv2.aruco.CharucoBoard | None = None
-                   ) -> DetectionResult:
+                   params: CornerParams) -> DetectionResult:
     """A view of a ChArUco board on a signed IWE: markers read on the integrated image
     (:func:`intensity_from_iwe`, :func:`read_charuco`), corners refined on the IWE.
 
@@ -407,8 +404,6 @@ def detect_charuco(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: CharucoSpec
     params : CornerParams
         The checkerboard detector's options (smoothing, symmetry, spacing and residual
         limits; the disk radius as :func:`charuco_radius_fraction` gives it).
-    board : cv2.aruco.CharucoBoard, optional
-        ``charuco_board(spec)``, if already built.
 
     Returns
     -------
@@ -418,7 +413,7 @@ def detect_charuco(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: CharucoSpec
     """
     cols, rows = spec.cols, spec.rows
     height, width = iwe.shape
-    reading = read_charuco(intensity_from_iwe(iwe, velocity_px_s), spec, board=board)
+    reading = read_charuco(intensity_from_iwe(iwe, velocity_px_s), spec)
     found = seen(reading.corners)
 
     def fail(reason: str) -> DetectionResult:
