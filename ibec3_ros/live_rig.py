@@ -442,21 +442,15 @@ class LiveRig:
                                                                   *session_hints(session)]))
         with self._lock:
             instants = [seen for seen in self._shared.values() if 0 in seen]
-        step = max(1.0, len(instants) / RIG_INSTANTS)
+            pairs = [dict(p) for p in self._frame_pairs]
         accepted = [[] for _ in self.names]
-        for seen in (instants[int(i * step)] for i in range(min(len(instants), RIG_INSTANTS))):
+        for seen in _spread(instants):
             for k, kept in seen.items():
                 accepted[k].append(kept)
         n_events = len(self.feeders)
-        with self._lock:
-            pairs = [dict(p) for p in self._frame_pairs]
-        frames = {}
-        for j, (camera_frames, paired) in enumerate(zip(self.frames, pairs)):
-            # Spread over the session, as the event cameras' instants are.
-            stamps = sorted(paired)
-            step = max(1.0, len(stamps) / RIG_INSTANTS)
-            picked = {stamps[int(i * step)] for i in range(min(len(stamps), RIG_INSTANTS))}
-            frames[n_events + j] = camera_frames.instants({s: paired[s] for s in picked})
+        frames = {n_events + j: camera_frames.instants({s: paired[s]
+                                                        for s in _spread(sorted(paired))})
+                  for j, (camera_frames, paired) in enumerate(zip(self.frames, pairs))}
         try:
             fit = fit_rig([r.camera for r in results], accepted, self.config, frames=frames)
         except CalibrationError as err:
@@ -532,6 +526,13 @@ class LiveRig:
                   ('calibration_ready', str(ready).lower())]
         level = WARN if any(r is not None and r.level != OK for r in reports) else OK
         return reports + [StatusReport(level, message, values, ready)]
+
+
+def _spread(items: list) -> list:
+    """At most :data:`RIG_INSTANTS` of ``items`` (in time order), evenly spread over
+    them."""
+    step = max(1.0, len(items) / RIG_INSTANTS)
+    return [items[int(i * step)] for i in range(min(len(items), RIG_INSTANTS))]
 
 
 def replay_bag(rig: LiveRig, path, topics: list[str]) -> None:
