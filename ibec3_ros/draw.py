@@ -9,7 +9,7 @@ from .core.corners import seen_block
 from .core.iwe import normalize_to_uint8
 from .core.views import Coverage
 
-__all__ = ['draw_window', 'draw_coverage', 'display_scale']
+__all__ = ['draw_window', 'draw_corners', 'draw_coverage', 'display_scale']
 
 _GREEN = (60, 200, 60)
 _RED = (60, 60, 230)
@@ -66,15 +66,11 @@ def draw_window(iwe: np.ndarray | None, *, shape: tuple[int, int],
                      cv2.INTER_AREA)
     accepted = reason is None
     if corners is not None:
-        # A partial view's block as a board of its own.
-        block = seen_block(corners, cols, rows)
-        pts = block.reshape(-1, 2) * scale + (scale - 1) / 2.0
-        colour = _GREEN if accepted else _YELLOW
-        cv2.drawChessboardCorners(img, (block.shape[1], block.shape[0]),
-                                  pts.reshape(-1, 1, 2).astype(np.float32), accepted)
+        pts = draw_corners(img, corners, cols, rows, scale=scale, found=accepted)
         if not accepted:
             for p in pts:
-                cv2.circle(img, (int(round(p[0])), int(round(p[1]))), 3, colour, 1, cv2.LINE_AA)
+                cv2.circle(img, (int(round(p[0])), int(round(p[1]))), 3, _YELLOW, 1,
+                           cv2.LINE_AA)
     if velocity_px_s is not None:
         h, w = img.shape[:2]
         centre = np.array([w / 2, h / 2])
@@ -89,3 +85,16 @@ def draw_window(iwe: np.ndarray | None, *, shape: tuple[int, int],
         cv2.putText(img, f'views {coverage.views}' + ('  READY' if coverage.ready else ''),
                     (150, img.shape[0] - 10), cv2.FONT_HERSHEY_PLAIN, 1.0, _WHITE, 1, cv2.LINE_AA)
     return img
+
+
+def draw_corners(img: np.ndarray, corners: np.ndarray, cols: int, rows: int, *,
+                 scale: float = 1.0, found: bool = True) -> np.ndarray:
+    """Draw a view's corners on a BGR image as camera_calibration does
+    (``cv2.drawChessboardCorners``), a partial view's block (:func:`seen_block`) as a
+    board of its own; the image is ``scale`` times the corners' pixels. Returns the
+    points drawn, (K, 2) in the image's pixels."""
+    block = seen_block(corners, cols, rows)
+    pts = block.reshape(-1, 2) * scale + (scale - 1) / 2.0
+    cv2.drawChessboardCorners(img, (block.shape[1], block.shape[0]),
+                              pts.reshape(-1, 1, 2).astype(np.float32), found)
+    return pts

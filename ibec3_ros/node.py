@@ -47,7 +47,7 @@ from std_srvs.srv import Trigger
 from .config import PARAMETERS, Ibec3Config, load_defaults
 from .runtime import keep_freed_memory
 from .core.camera_info import resolve_url
-from .draw import draw_window
+from .draw import draw_corners, draw_window
 from .core.iwe import normalize_to_uint8
 from .errors import CameraInfoError, ConfigError
 from .io.bag import image_frame
@@ -319,8 +319,7 @@ class Ibec3Node(Node):
             return
         shown = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
         if corners is not None:
-            cv2.drawChessboardCorners(shown, (self.config.board_cols, self.config.board_rows),
-                                      corners.astype(np.float32).reshape(-1, 1, 2), True)
+            draw_corners(shown, corners, self.config.board_cols, self.config.board_rows)
         stamp = rclpy.time.Time(nanoseconds=int(stamp_ns)).to_msg()
         camera.pub_det.publish(image_message(shown, 'bgr8', stamp, camera.frame_id))
 
