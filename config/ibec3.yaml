@@ -24,12 +24,13 @@
     publish_detections: true          # ~/detections (bgr8) for every processed window
 
     # --- board ---
-    board_cols: 8                     # inner corners per row
-    board_rows: 6                     # inner corners per column
-    square_size_m: 0.03               # side of one square, metres
-    board_type: checkerboard          # checkerboard | charuco ((cols+1) x (rows+1) squares)
+    board_cols: 8                     # inner corners per row (aprilgrid: tags, tagCols)
+    board_rows: 6                     # inner corners per column (aprilgrid: tags, tagRows)
+    square_size_m: 0.03               # side of one square, metres (aprilgrid: tagSize)
+    board_type: checkerboard          # checkerboard | charuco ((cols+1) x (rows+1) squares) | aprilgrid
     marker_size_m: 0.022              # charuco: side of one marker, metres
     aruco_dictionary: 4x4_50          # charuco: camera_calibration's --aruco_dict (4x4_50, 5x5_100, ...)
+    tag_spacing: 0.3                  # aprilgrid: gap between tags in tag sizes (Kalibr's tagSpacing)
 
     # --- target ---
     target_motion: auto               # auto | moving (a waved board) | flashing (a screen)

@@ -59,11 +59,16 @@ def _flash_rate(text: str) -> float:
 
 
 def _board_type_options(p: argparse.ArgumentParser) -> None:
-    """--board-type, --marker and --aruco-dict (board_type, marker_size_m,
-    aruco_dictionary; camera_calibration's --charuco_marker_size and --aruco_dict)."""
-    p.add_argument('--board-type', choices=('checkerboard', 'charuco'),
-                   help='checkerboard, or a ChArUco board of (COLS+1)x(ROWS+1) squares '
-                   '(camera_calibration\'s --size for ChArUco; default: the configuration\'s)')
+    """--board-type, --marker, --aruco-dict and --tag-spacing (board_type, marker_size_m,
+    aruco_dictionary, tag_spacing; camera_calibration's --charuco_marker_size and
+    --aruco_dict, Kalibr's tagSpacing)."""
+    p.add_argument('--board-type', choices=('checkerboard', 'charuco', 'aprilgrid'),
+                   help='checkerboard, a ChArUco board of (COLS+1)x(ROWS+1) squares '
+                   '(camera_calibration\'s --size for ChArUco), or an AprilGrid of COLSxROWS '
+                   'tags of side --square (Kalibr\'s; default: the configuration\'s)')
+    p.add_argument('--tag-spacing', type=float, metavar='RATIO',
+                   help='AprilGrid: gap between tags in tag sizes (Kalibr\'s tagSpacing, '
+                   'default 0.3)')
     p.add_argument('--marker', type=float, metavar='METRES',
                    help='ChArUco marker size in metres (camera_calibration\'s '
                    '--charuco_marker_size)')
@@ -92,8 +97,12 @@ def build_parser() -> argparse.ArgumentParser:
                        '(R and P of the stereo rectification for a pair) and a Kalibr '
                        'camchain.yaml.')
     p.add_argument('inputs', type=Path, nargs='+', metavar='INPUT', help=inputs_help)
-    p.add_argument('--board', type=_board, help='inner corners as COLSxROWS (e.g. 8x6)')
+    p.add_argument('--board', type=_board, help='inner corners as COLSxROWS (e.g. 8x6; an '
+                   'AprilGrid: its tags)')
     p.add_argument('--square', type=float, metavar='METRES', help='square size in metres')
+    p.add_argument('--target', type=Path, metavar='YAML',
+                   help='the board from a Kalibr target YAML (aprilgrid or checkerboard; '
+                   '--board, --square and --tag-spacing override it)')
     p.add_argument('--topic', action='append', metavar='TOPIC',
                    help='event topic (default: the only event topic); repeated: the cameras '
                    'of a rig, in order (the first is the reference)')
@@ -167,6 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
                    'checkerboard)')
     p.add_argument('--aruco-dict', metavar='NAME', help='the ChArUco markers\' dictionary '
                    '(default 4x4_50)')
+    p.add_argument('--tag-spacing', type=float, metavar='RATIO',
+                   help='an AprilGrid (Kalibr\'s) of --board COLSxROWS tags of side --square, '
+                   'this share of a tag apart (whole bits of a tag: 0.3, 0.2, ...)')
     p.add_argument('--seconds', type=float, default=12.0)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--type', choices=('dvs', 'packet'), default='dvs',
@@ -201,22 +213,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help='messages per second made from recordings that are not bags')
 
     p = sub.add_parser('pattern', help='write a page that flashes a checkerboard, or a '
-                       'ChArUco board to print',
+                       'ChArUco board or an AprilGrid to print',
                        description='Write a self-contained HTML page that shows a full-screen '
                        'checkerboard flashing at a chosen rate, for calibrating with '
                        '--target-motion flashing (or target_motion: flashing in the node); '
-                       'with --board-type charuco, an SVG of the ChArUco board at true size '
-                       '(print it at 100 %).')
+                       'with --board-type charuco or aprilgrid, an SVG of the board at true '
+                       'size (print it at 100 %).')
     p.add_argument('--board', type=_board, default=(9, 6),
                    help='inner corners as COLSxROWS (default 9x6)')
     _board_type_options(p)
     p.add_argument('--square', type=float, default=0.03, metavar='METRES',
-                   help='ChArUco: square size in metres (default 0.03)')
+                   help='ChArUco: square size, AprilGrid: tag size, in metres (default 0.03)')
     p.add_argument('--rate', type=_flash_rate, default=30.0, metavar='HZ',
                    help='full on/off cycles per second (default 30: one frame on, one off '
                    'at 60 Hz); a window (window_s) must hold two cycles')
     p.add_argument('-o', '--output', type=Path, default=None,
-                   help='file to write (default: board.html, or board.svg for ChArUco)')
+                   help='file to write (default: board.html, board.svg for ChArUco, '
+                   'aprilgrid.svg)')
     return parser
 
 
@@ -253,16 +266,18 @@ def _calibration_config(args):
     overrides = _given(args, {'square': 'square_size_m', 'model': 'distortion_model',
                               'target_motion': 'target_motion', 'board_type': 'board_type',
                               'marker': 'marker_size_m', 'aruco_dict': 'aruco_dictionary',
-                              'partial_boards': 'partial_boards'})
+                              'tag_spacing': 'tag_spacing', 'partial_boards': 'partial_boards'})
     if args.board:
         overrides['board_cols'], overrides['board_rows'] = args.board
+    if args.target:
+        from .config import kalibr_target
+        overrides = {**kalibr_target(args.target), **overrides}
     if args.camera_name and len(args.camera_name) == 1:
         overrides['camera_name'] = args.camera_name[0]
     config = load_config(args.config, **overrides)
-    if not args.board or not args.square:
-        log.warning('using the board from the configuration: %dx%d inner corners, %.4f m '
-                    'squares (set --board and --square)', config.board_cols, config.board_rows,
-                    config.square_size_m)
+    if not args.target and (not args.board or not args.square):
+        log.warning('using the board from the configuration: %s (set --board and --square)',
+                    config.board_description)
     return config
 
 
@@ -336,14 +351,14 @@ def _calibrate(args) -> int:
     if args.report:
         from .report import write_report
         report_path = write_report(args.report, session.last_views, result,
-                                   cols=config.board_cols, title=title)
+                                   cols=config.corner_grid[0], title=title)
     summary = calibration_summary(session, result, session.last_views,
                                   inputs=run.inputs, topic=run.topic, type=run.msgtype)
     summary.update(output=str(path), report=str(report_path) if report_path else None,
                    seconds=run.seconds)
     if args.save:
         archive = write_calibration_data(args.save / ARCHIVE_NAME, session.last_views, result,
-                                         info, summary, cols=config.board_cols, title=title)
+                                         info, summary, cols=config.corner_grid[0], title=title)
         summary['archive'] = str(archive)
     if verdicts is not None and args.json:
         summary['verdicts'] = verdicts
@@ -441,12 +456,12 @@ def _calibrate_rig(args) -> int:
             report = args.report.with_name(f'{args.report.stem}_{info.camera_name}'
                                            f'{args.report.suffix or ".png"}')
             summary['report'] = str(write_report(report, cam_run.session.last_views,
-                                                 cam_run.result, cols=config.board_cols,
+                                                 cam_run.result, cols=config.corner_grid[0],
                                                  title=title))
         if args.save:
             summary['archive'] = str(write_calibration_data(
                 args.save / info.camera_name / ARCHIVE_NAME, cam_run.session.last_views,
-                cam_run.result, info, summary, cols=config.board_cols, title=title))
+                cam_run.result, info, summary, cols=config.corner_grid[0], title=title))
         cameras.append(summary)
     camchain, camchain_note = write_camchain(out_dir / CAMCHAIN_NAME, rig,
                                              [item.topic or str(item.path) for item in inputs])
@@ -680,14 +695,16 @@ def _print_info(report: dict) -> None:
 
 def _simulated_board(args) -> dict:
     """The board fields ``ibec3 simulate``'s options change (checked as a ChArUco board
-    would be)."""
+    or an AprilGrid would be)."""
     board = _given(args, {'square': 'square_size_m', 'marker': 'marker_size_m',
-                          'aruco_dict': 'aruco_dictionary'})
+                          'aruco_dict': 'aruco_dictionary', 'tag_spacing': 'tag_spacing'})
     if args.board:
         board['cols'], board['rows'] = args.board
     if args.rig and board:
-        raise ArgumentError('--board, --square, --marker and --aruco-dict are for one camera '
-                            '(a rig preset has its own board)')
+        raise ArgumentError('--board, --square, --marker, --aruco-dict and --tag-spacing are '
+                            'for one camera (a rig preset has its own board)')
+    if args.marker and args.tag_spacing:
+        raise ArgumentError('--marker (ChArUco) or --tag-spacing (AprilGrid), not both')
     from .sim import BoardSpec
     try:
         replace(BoardSpec(), **board).charuco
@@ -745,8 +762,21 @@ def _play(args) -> int:
 
 
 def _pattern(args) -> int:
-    from .pattern import write_charuco_svg, write_pattern
+    from .pattern import write_aprilgrid_svg, write_charuco_svg, write_pattern
     cols, rows = args.board
+    if args.board_type == 'aprilgrid':
+        from .core.markers import AprilGridSpec
+        try:
+            spec = AprilGridSpec(cols, rows, args.square, args.tag_spacing or 0.3)
+        except ValueError as err:
+            raise ArgumentError(str(err)) from None
+        path = write_aprilgrid_svg(args.output or Path('aprilgrid.svg'), spec)
+        print(f'wrote {path}: an AprilGrid of {cols}x{rows} tags (36h11) of '
+              f'{spec.tag_size_m * 1e3:g} mm, spacing {spec.tag_spacing:g}; print it at 100 %, '
+              f'measure a tag, and calibrate with --board {cols}x{rows} --square '
+              f'{spec.tag_size_m:g} --board-type aprilgrid --tag-spacing {spec.tag_spacing:g} '
+              '(Kalibr: tagCols, tagRows, tagSize, tagSpacing)')
+        return 0
     if args.board_type == 'charuco':
         from .core.markers import CharucoSpec
         try:
@@ -761,8 +791,9 @@ def _pattern(args) -> int:
               f'--board {cols}x{rows} --square {spec.square_size_m:g} --board-type charuco '
               f'--marker {spec.marker_size_m:g} --aruco-dict {spec.dictionary}')
         return 0
-    if args.marker or args.aruco_dict:
-        raise ArgumentError('--marker and --aruco-dict are for --board-type charuco')
+    if args.marker or args.aruco_dict or args.tag_spacing:
+        raise ArgumentError('--marker and --aruco-dict are for --board-type charuco, '
+                            '--tag-spacing for aprilgrid')
     path = write_pattern(args.output or Path('board.html'), cols=cols, rows=rows,
                          rate_hz=args.rate)
     print(f'wrote {path}: {cols}x{rows} inner corners ({cols + 1}x{rows + 1} squares) '

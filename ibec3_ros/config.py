@@ -22,10 +22,13 @@ from .errors import ConfigError
 from .resources import config_path
 
 if TYPE_CHECKING:
-    from .core.markers import CharucoSpec
+    import numpy as np
+
+    from .core.markers import AprilGridSpec, CharucoSpec
 
 __all__ = ['Parameter', 'PARAMETERS', 'Ibec3Config', 'load_config', 'load_defaults',
-           'MAX_SENSOR_SIDE', 'camera_names_problem', 'check_sensor_size', 'valid_camera_name']
+           'MAX_SENSOR_SIDE', 'camera_names_problem', 'check_sensor_size', 'valid_camera_name',
+           'kalibr_target']
 
 # The largest sensors made today are 1280 x 960; 4096 leaves room and keeps one IWE of
 # the sensor below 128 MB (a claim of 65535 x 65535 would ask for 32 GiB).
@@ -204,13 +207,20 @@ class Ibec3Config:
     status_period_s: float = _param('Period of ~/status, seconds.', 0.05, 60.0)
     publish_detections: bool = _param(
         'Publish ~/detections for every processed window.', runtime=True)
-    board_cols: int = _param('Inner corners per board row.', 3, 100)
-    board_rows: int = _param('Inner corners per board column.', 3, 100)
-    square_size_m: float = _param('Side of one board square, metres.', 0.0001, 10.0)
+    board_cols: int = _param('Inner corners per board row (an AprilGrid: tags per row, '
+                             "Kalibr's tagCols).", 2, 100)
+    board_rows: int = _param('Inner corners per board column (an AprilGrid: tags per '
+                             "column, Kalibr's tagRows).", 2, 100)
+    square_size_m: float = _param("Side of one board square (an AprilGrid: of one tag, "
+                                  "Kalibr's tagSize), metres.", 0.0001, 10.0)
     board_type: str = _param(
-        'checkerboard, or charuco (OpenCV\'s ChArUco layout: (board_cols + 1) x '
+        'checkerboard, charuco (OpenCV\'s ChArUco layout: (board_cols + 1) x '
         '(board_rows + 1) squares, camera_calibration\'s --size; markers read from the '
-        'events, partial views placed by them).', choices=('checkerboard', 'charuco'))
+        'events, partial views placed by them) or aprilgrid (Kalibr\'s: board_cols x '
+        'board_rows tags of the 36h11 family, their corners the board\'s).',
+        choices=('checkerboard', 'charuco', 'aprilgrid'))
+    tag_spacing: float = _param(
+        "AprilGrid: gap between tags in tag sizes (Kalibr's tagSpacing).", 0.01, 1.0)
     marker_size_m: float = _param('ChArUco: side of one marker, metres.', 0.0001, 10.0)
     aruco_dictionary: str = _param(
         "ChArUco: the markers' ArUco dictionary, as camera_calibration's --aruco_dict "
@@ -336,11 +346,14 @@ class Ibec3Config:
             raise ConfigError(f'camera_name {self.camera_name!r}: camera_info_manager accepts '
                               'letters, digits and _ only')
         self._check_rig()
-        if self.board_type == 'charuco':
+        if self.board_type in ('charuco', 'aprilgrid'):
             try:
-                self.charuco
+                self.charuco, self.aprilgrid
             except ValueError as err:
-                raise ConfigError(f'board_type charuco: {err}') from None
+                raise ConfigError(f'board_type {self.board_type}: {err}') from None
+        elif min(self.board_cols, self.board_rows) < 3:
+            raise ConfigError(f'a {self.board_cols}x{self.board_rows} board: at least 3 '
+                              'inner corners a side')
         if self.camera_info_url and not self.camera_info_url.startswith(('file://',
                                                                          'package://')):
             raise ConfigError(f'camera_info_url {self.camera_info_url!r}: expected file:// or '
@@ -354,6 +367,60 @@ class Ibec3Config:
         from .core.markers import CharucoSpec   # the core imports this module
         return CharucoSpec(self.board_cols, self.board_rows, self.square_size_m,
                            self.marker_size_m, self.aruco_dictionary)
+
+    @property
+    def aprilgrid(self) -> 'AprilGridSpec | None':
+        """The AprilGrid (``board_type: aprilgrid``), or None."""
+        if self.board_type != 'aprilgrid':
+            return None
+        from .core.markers import AprilGridSpec
+        return AprilGridSpec(self.board_cols, self.board_rows, self.square_size_m,
+                             self.tag_spacing)
+
+    @property
+    def board_description(self) -> str:
+        """The board in words, for logs."""
+        s = f'{self.square_size_m:g} m'
+        if self.aprilgrid is not None:
+            return (f'AprilGrid of {self.board_cols}x{self.board_rows} tags of {s}, '
+                    f'spacing {self.tag_spacing:g}')
+        corners = f'{self.board_cols}x{self.board_rows} inner corners, {s} squares'
+        if self.charuco is not None:
+            return (f'{corners} of a ChArUco board, {self.marker_size_m:g} m markers '
+                    f'({self.aruco_dictionary})')
+        return corners
+
+    @property
+    def marker_board(self) -> 'CharucoSpec | AprilGridSpec | None':
+        """The board's markers' description (a ChArUco board or an AprilGrid), or None
+        for a checkerboard."""
+        return self.charuco or self.aprilgrid
+
+    @property
+    def corner_grid(self) -> tuple[int, int]:
+        """(cols, rows) of the board's corners as its views hold them: the inner corners
+        of squares, or an AprilGrid's tags' corners (twice its tags a side)."""
+        grid = self.aprilgrid
+        return (self.board_cols, self.board_rows) if grid is None else (
+            grid.corner_cols, grid.corner_rows)
+
+    @property
+    def board_points(self) -> 'np.ndarray':
+        """The board's corners in its own frame by ID, (K, 3) float32, metres."""
+        from .core.corners import object_points
+        from .core.markers import aprilgrid_points
+        grid = self.aprilgrid
+        if grid is not None:
+            return aprilgrid_points(grid)
+        return object_points(self.board_cols, self.board_rows, self.square_size_m)
+
+    @property
+    def board_lattice(self) -> 'np.ndarray | None':
+        """Board coordinates of the corners, (rows, cols, 2), where they are not a regular
+        grid (an AprilGrid's); None otherwise."""
+        from .core.markers import aprilgrid_lattice
+        grid = self.aprilgrid
+        return None if grid is None else aprilgrid_lattice(grid)
 
     @property
     def rig_event_topics(self) -> tuple:
@@ -430,3 +497,33 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> Ibec3Config
             raise ConfigError(f'{path}: unknown parameters {unknown}')
     values.update({k: v for k, v in overrides.items() if v is not None})
     return Ibec3Config(**values)
+
+
+# Kalibr's target YAML keys (its wiki's "Calibration targets") to this package's board.
+_KALIBR_TARGETS = {
+    'aprilgrid': ({'tagCols': 'board_cols', 'tagRows': 'board_rows', 'tagSize': 'square_size_m',
+                   'tagSpacing': 'tag_spacing'}, 'aprilgrid'),
+    'checkerboard': ({'targetCols': 'board_cols', 'targetRows': 'board_rows',
+                      'rowSpacingMeters': 'square_size_m'}, 'checkerboard'),
+}
+
+
+def kalibr_target(path: str | Path) -> dict[str, Any]:
+    """The board parameters of a Kalibr target YAML (``target_type`` aprilgrid or
+    checkerboard), as overrides for :func:`load_config`."""
+    try:
+        target = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise ConfigError(f'{path}: cannot read a Kalibr target: {err}') from None
+    kind = str(target.get('target_type', '')).strip() if isinstance(target, dict) else ''
+    if kind not in _KALIBR_TARGETS:
+        raise ConfigError(f'{path}: target_type {kind or None!r}; this package reads Kalibr\'s '
+                          f'{sorted(_KALIBR_TARGETS)} targets')
+    keys, board_type = _KALIBR_TARGETS[kind]
+    missing = sorted(set(keys) - set(target))
+    if missing:
+        raise ConfigError(f'{path}: a Kalibr {kind} target needs {missing}')
+    if kind == 'checkerboard' and target['rowSpacingMeters'] != target['colSpacingMeters']:
+        raise ConfigError(f'{path}: squares of {target["rowSpacingMeters"]} x '
+                          f'{target["colSpacingMeters"]} m; this package takes square ones')
+    return {'board_type': board_type, **{name: target[key] for key, name in keys.items()}}

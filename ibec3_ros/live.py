@@ -494,7 +494,7 @@ def save_session(session: CalibrationSession, config: Ibec3Config, msgtype: str,
                                   event_type=msgtype)
     try:
         path = write_calibration_data(Path(output_path).with_name(archive_name), views,
-                                      result, info, summary, cols=config.board_cols,
+                                      result, info, summary, cols=config.corner_grid[0],
                                       title=camera_name)
     except OSError as err:
         return CalibrationOutcome(False, f'cannot write the archive: {err}')

@@ -130,8 +130,8 @@ class LiveFrameCamera:
                     self.frames_refused += 1
                 continue
             start = time.perf_counter()
-            cols, rows = self.config.board_cols, self.config.board_rows
-            corners = find_frame_corners(image, cols, rows, self.config.charuco)
+            cols, rows = self.config.corner_grid
+            corners = find_frame_corners(image, cols, rows, self.config.marker_board)
             session.record_frame(None if corners is None else
                                  frame_detection(corners, cols, rows), stamp, index, image)
             self._process_ms.append(1e3 * (time.perf_counter() - start))

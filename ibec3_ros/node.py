@@ -197,8 +197,7 @@ class Ibec3Node(Node):
                            for c in self.cameras if c.images)
         self.get_logger().info(
             f'waiting for events on {topics} ({cfg.event_type})'
-            + (f' and frames on {frames}' if frames else '') + f'; board {cfg.board_cols}x'
-            f'{cfg.board_rows} inner corners, {cfg.square_size_m} m squares')
+            + (f' and frames on {frames}' if frames else '') + f'; {cfg.board_description}')
 
     def _start_value(self, name: str):
         try:
@@ -319,7 +318,7 @@ class Ibec3Node(Node):
             return
         shown = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
         if corners is not None:
-            draw_corners(shown, corners, self.config.board_cols, self.config.board_rows)
+            draw_corners(shown, corners, *self.config.corner_grid)
         stamp = rclpy.time.Time(nanoseconds=int(stamp_ns)).to_msg()
         camera.pub_det.publish(image_message(shown, 'bgr8', stamp, camera.frame_id))
 
@@ -338,7 +337,7 @@ class Ibec3Node(Node):
             events = window.events
             image = draw_window(result.iwe, shape=(events.height, events.width),
                                 corners=None if det is None else det.corners,
-                                cols=self.config.board_cols, rows=self.config.board_rows,
+                                cols=self.config.corner_grid[0], rows=self.config.corner_grid[1],
                                 velocity_px_s=None if result.motion is None else
                                 result.motion.velocity_px_s, window_s=self.config.window_s,
                                 reason=result.reason,

@@ -28,7 +28,6 @@ import numpy as np
 
 from .config import Ibec3Config, camera_names_problem
 from .core.camera import Rectifier
-from .core.corners import object_points
 from .core.events import EventWindow, concatenate
 from .core.frames import find_frame_corners, frame_detection, frame_velocities
 from .core.pipeline import CalibrationSession, WindowResult, _light, _refine_one, \
@@ -201,8 +200,8 @@ class FrameInstants:
 
 
 def _corners_of(task) -> np.ndarray | None:
-    image, cols, rows, charuco = task
-    return find_frame_corners(image, cols, rows, charuco)
+    image, cols, rows, markers = task
+    return find_frame_corners(image, cols, rows, markers)
 
 
 def _frame_camera(item: RigInput, config: Ibec3Config, pool: WorkerPool | None) -> FrameInstants:
@@ -219,13 +218,14 @@ def _frame_camera(item: RigInput, config: Ibec3Config, pool: WorkerPool | None) 
     if len(sizes) > 1:
         raise RecordingError(f'the frames of {item.topic} change size: {sorted(sizes)}')
     height, width = sizes.pop()
-    found = mapper(pool)(_corners_of, [(image, config.board_cols, config.board_rows,
-                                        config.charuco) for _, image in frames])
+    cols, rows = config.corner_grid
+    found = mapper(pool)(_corners_of, [(image, cols, rows, config.marker_board)
+                                       for _, image in frames])
     detected = [(stamp, c) for (stamp, _), c in zip(frames, found) if c is not None]
     session = CalibrationSession(config, width, height)
     for k, ((stamp, image), corners) in enumerate(zip(frames, found)):
         session.record_frame(None if corners is None else
-                             frame_detection(corners, config.board_cols, config.board_rows),
+                             frame_detection(corners, cols, rows),
                              stamp, k, image)
     stamps = [s for s, _ in detected]
     run = OfflineRun(session, None, item.topic, IMAGE, time.perf_counter() - start,
@@ -407,7 +407,7 @@ def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Conf
                 # The IWE's corners at another time of its window, by its own motion.
                 corners = corners + moved_s[instant] * r.motion.velocity_px_s
             observations.append(RigObservation(k, instant, corners, r.motion.velocity_px_s))
-    obj = object_points(config.board_cols, config.board_rows, config.square_size_m)
+    obj = config.board_points
     shifts = np.zeros(len(cameras))
     for k, camera_frames in frames.items():
         shifts[k] = camera_frames.shift_s
@@ -415,7 +415,8 @@ def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Conf
     # theirs: what they see of it is the difference, about nothing).
     lags = [bool(frames) and config.estimate_time_offset and k not in frames
             for k in range(len(cameras))]
-    rig = calibrate_rig(list(cameras), observations, obj, cols=config.board_cols,
-                        rows=config.board_rows, estimate_time_offsets=config.estimate_time_offset,
+    cols, rows = config.corner_grid
+    rig = calibrate_rig(list(cameras), observations, obj, cols=cols, rows=rows,
+                        estimate_time_offsets=config.estimate_time_offset,
                         time_shifts_s=shifts, estimate_event_lags=lags)
     return RigFit(rig, shared_instants, unrefined)

@@ -1,5 +1,5 @@
 """``ibec3 pattern``: a self-contained page that flashes a checkerboard full screen, or
-a ChArUco board to print (:func:`charuco_svg`).
+a ChArUco board or an AprilGrid to print (:func:`charuco_svg`, :func:`aprilgrid_svg`).
 
 For calibrating with a still camera in front of a screen (``target_motion: flashing``).
 The page draws ``(cols + 1) x (rows + 1)`` squares as large as the window allows, with a
@@ -24,10 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from .core.camera_info import atomic_write_bytes
-from .core.markers import CharucoSpec, marker_cells
+from .core.markers import AprilGridSpec, CharucoSpec, marker_cells, tag_images
 from .errors import ArgumentError
 
-__all__ = ['pattern_html', 'write_pattern', 'charuco_svg', 'write_charuco_svg']
+__all__ = ['pattern_html', 'write_pattern', 'charuco_svg', 'write_charuco_svg', 'aprilgrid_svg',
+           'write_aprilgrid_svg']
 
 _PAGE = r"""<!DOCTYPE html>
 <html lang="en">
@@ -173,9 +174,6 @@ def charuco_svg(spec: CharucoSpec, *, margin_m: float | None = None) -> str:
     offset = 0.5 * (s - spec.marker_size_m)
     squares_x, squares_y = spec.cols + 1, spec.rows + 1
     width, height = squares_x * s + 2 * margin, squares_y * s + 2 * margin
-
-    def mm(v: float) -> str:
-        return f'{1e3 * v:.4f}'.rstrip('0').rstrip('.')
     rects = []
     for row in range(squares_y):
         for col in range(squares_x):
@@ -185,16 +183,61 @@ def charuco_svg(spec: CharucoSpec, *, margin_m: float | None = None) -> str:
                 continue
             for j, i in zip(*np.nonzero(cells[row, col])):
                 rects.append((x + offset + i * cell, y + offset + j * cell, cell, cell))
-    body = '\n'.join(f'<rect x="{mm(x)}" y="{mm(y)}" width="{mm(w)}" height="{mm(h)}"/>'
+    return _svg(width, height, f'ChArUco {squares_x}x{squares_y} squares of {_mm(s)} mm, '
+                f'markers {_mm(spec.marker_size_m)} mm, {spec.dictionary}', rects)
+
+
+def _mm(v: float) -> str:
+    """Metres as millimetres, to 0.1 um, without trailing zeros."""
+    return f'{1e3 * v:.4f}'.rstrip('0').rstrip('.')
+
+
+def _svg(width_m: float, height_m: float, title: str,
+         rects: list[tuple[float, float, float, float]]) -> str:
+    """A page of black rectangles (x, y, width, height, metres, y down) on white, at true
+    size."""
+    body = '\n'.join(f'<rect x="{_mm(x)}" y="{_mm(y)}" width="{_mm(w)}" height="{_mm(h)}"/>'
                      for x, y, w, h in rects)
     return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
-            f'<svg xmlns="http://www.w3.org/2000/svg" width="{mm(width)}mm" '
-            f'height="{mm(height)}mm" viewBox="0 0 {mm(width)} {mm(height)}" '
-            f'shape-rendering="crispEdges">\n'
-            f'<title>ChArUco {squares_x}x{squares_y} squares of {mm(s)} mm, markers '
-            f'{mm(spec.marker_size_m)} mm, {spec.dictionary}</title>\n'
+            f'<svg xmlns="http://www.w3.org/2000/svg" width="{_mm(width_m)}mm" '
+            f'height="{_mm(height_m)}mm" viewBox="0 0 {_mm(width_m)} {_mm(height_m)}" '
+            f'shape-rendering="crispEdges">\n<title>{title}</title>\n'
             f'<rect width="100%" height="100%" fill="#fff"/>\n<g fill="#000">\n{body}\n</g>\n'
             f'</svg>\n')
+
+
+def aprilgrid_svg(spec: AprilGridSpec, *, margin_m: float | None = None) -> str:
+    """An SVG of an AprilGrid at true size (millimetres) as Kalibr prints it: tag 0 at
+    the bottom left, each tag's bits and the corner squares as rectangles, and a white
+    margin (default: one tag spacing beyond the corner squares)."""
+    s = spec.tag_size_m
+    gap = s * spec.tag_spacing
+    margin = gap if margin_m is None else margin_m
+    tags = tag_images(spec)
+    bit = s / spec.bits
+    pitch = s + gap
+    width = spec.cols * pitch + gap + 2 * margin
+    height = spec.rows * pitch + gap + 2 * margin
+    rects = []
+    for row in range(spec.rows):
+        # The page's y runs down; tag row 0 is the bottom one.
+        y = margin + gap + (spec.rows - 1 - row) * pitch
+        for col in range(spec.cols):
+            x = margin + gap + col * pitch
+            rects.extend((x + i * bit, y + j * bit, bit, bit)
+                         for j, i in zip(*np.nonzero(tags[row, col])))
+            rects.extend((cx, cy, gap, gap) for cx in (x - gap, x + s) for cy in (y - gap, y + s))
+    # Corner squares are shared by neighbouring tags: each drawn once.
+    rects = list(dict.fromkeys(rects))
+    return _svg(width, height, f'AprilGrid {spec.cols}x{spec.rows} tags of {_mm(s)} mm, spacing '
+                f'{spec.tag_spacing:g} (Kalibr: tagSize {s:g}, tagSpacing {spec.tag_spacing:g}), '
+                't36h11', rects)
+
+
+def write_aprilgrid_svg(path: str | Path, spec: AprilGridSpec) -> Path:
+    """Write :func:`aprilgrid_svg` (atomically); return its path."""
+    return atomic_write_bytes(Path(path), aprilgrid_svg(spec).encode('utf-8'),
+                              keep_backup=False)
 
 
 def write_charuco_svg(path: str | Path, spec: CharucoSpec) -> Path:

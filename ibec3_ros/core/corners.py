@@ -47,9 +47,10 @@ from .quality import Verdict
 
 __all__ = [
     'CornerParams', 'BoardDetection', 'DetectionResult', 'detect_board', 'object_points',
-    'outer_corners', 'place_by_track', 'seen', 'seen_block', 'warn_if_square', 'refine_corners',
+    'outer_corners', 'place_by_track', 'seen', 'seen_block', 'seen_slices', 'warn_if_square',
+    'refine_corners',
     'homography_residual', 'order_grid', 'CurvedGrid', 'fit_curved_grid',
-    'curved_grid_residual', 'spacing_stats',
+    'curved_grid_residual', 'grid_lattice', 'spacing_stats',
 ]
 
 
@@ -205,18 +206,22 @@ def seen(corners: np.ndarray) -> np.ndarray:
     return np.isfinite(np.asarray(corners, np.float64).reshape(-1, 2)).all(axis=1)
 
 
+def seen_slices(corners: np.ndarray, cols: int, rows: int) -> tuple[slice, slice]:
+    """(row slice, column slice) of the block of a view's corners that was seen
+    (:func:`seen_block`)."""
+    mask = seen(corners).reshape(rows, cols)
+    r, c = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not r.size:
+        return slice(0, 0), slice(0, 0)
+    return slice(r[0], r[-1] + 1), slice(c[0], c[-1] + 1)
+
+
 def seen_block(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
     """The block of a view's corners that was seen, (r, c, 2): the whole (rows, cols, 2)
     grid, or a partial view's rectangle of corners (NaN elsewhere: a corner's index in
     the board is its ID, as in :func:`object_points`)."""
     g = np.asarray(corners, np.float64).reshape(rows, cols, 2)
-    mask = np.isfinite(g).all(axis=-1)
-    if mask.all():
-        return g
-    r, c = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    if not r.size:
-        return g[:0, :0]
-    return g[r[0]:r[-1] + 1, c[0]:c[-1] + 1]
+    return g[seen_slices(corners, cols, rows)]
 
 
 def outer_corners(corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
@@ -743,24 +748,33 @@ def fit_curved_grid(lattice: np.ndarray, points: np.ndarray, image_size: tuple[i
     return model(float(best.x)) if np.isfinite(best.fun) and best.fun < plain_cost else plain
 
 
-def curved_grid_residual(grid: np.ndarray, image_size: tuple[int, int]) -> float:
-    """Largest distance of a corner from the grid's best :class:`CurvedGrid`, pixels."""
-    rows, cols = grid.shape[:2]
+def grid_lattice(rows: int, cols: int) -> np.ndarray:
+    """Board coordinates of a regular (rows, cols) grid of corners, (rows, cols, 2): (i, j)
+    of corner (column i, row j), in squares."""
     j, i = np.mgrid[0:rows, 0:cols]
-    src = np.stack([i.ravel(), j.ravel()], 1).astype(np.float64)
+    return np.stack([i, j], -1).astype(np.float64)
+
+
+def curved_grid_residual(grid: np.ndarray, image_size: tuple[int, int],
+                         lattice: np.ndarray | None = None) -> float:
+    """Largest distance of a corner from the grid's best :class:`CurvedGrid`, pixels.
+    ``lattice``: the corners' board coordinates, (rows, cols, 2) (a regular grid's,
+    :func:`grid_lattice`, if not given)."""
+    rows, cols = grid.shape[:2]
+    src = (grid_lattice(rows, cols) if lattice is None else lattice).reshape(-1, 2)
     fitted = fit_curved_grid(src, grid.reshape(-1, 2), image_size)
     if fitted is None:
         return float('inf')
     return float(np.max(np.hypot(*(fitted.predict(src) - grid.reshape(-1, 2)).T)))
 
 
-def homography_residual(grid: np.ndarray) -> float:
+def homography_residual(grid: np.ndarray, lattice: np.ndarray | None = None) -> float:
     """Largest distance of a corner of a (rows, cols, 2) grid from the grid's
-    least-squares homography, pixels."""
+    least-squares homography, pixels (``lattice`` as in :func:`curved_grid_residual`)."""
     rows, cols = grid.shape[:2]
     pts = grid.reshape(-1, 2)
-    j, i = np.mgrid[0:rows, 0:cols]
-    src = np.stack([i.ravel(), j.ravel()], 1).astype(np.float64)
+    src = np.ascontiguousarray(
+        (grid_lattice(rows, cols) if lattice is None else lattice).reshape(-1, 2), np.float64)
     H, _ = cv2.findHomography(src, pts, 0)
     if H is None:
         return float('inf')

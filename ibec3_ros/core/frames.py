@@ -1,6 +1,6 @@
 """Board corners on intensity frames (a frame camera of a rig, a DAVIS's APS): OpenCV's
-sector-based checkerboard detector, numbered as the IWE's corners are, or its ChArUco
-detector."""
+sector-based checkerboard detector, numbered as the IWE's corners are, or its marker
+detectors (ChArUco, AprilGrid)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from .corners import BoardDetection, order_grid
-from .markers import CharucoSpec, block_corners, read_charuco
+from .markers import AprilGridSpec, CharucoSpec, block_corners, read_aprilgrid, read_charuco
 
 __all__ = ['find_frame_corners', 'frame_detection', 'frame_velocities']
 
@@ -16,21 +16,24 @@ _FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
 
 
 def find_frame_corners(image: np.ndarray, cols: int, rows: int,
-                       charuco: CharucoSpec | None = None) -> np.ndarray | None:
-    """Inner corners of a board on an 8-bit grey frame, or None.
+                       markers: CharucoSpec | AprilGridSpec | None = None
+                       ) -> np.ndarray | None:
+    """Corners of a board on an 8-bit grey frame, or None.
 
-    A checkerboard must be whole; a ChArUco board (``charuco``) gives its largest
-    complete block of corners read (:func:`~ibec3_ros.core.markers.block_corners`).
+    A checkerboard must be whole; a board with markers (ChArUco, AprilGrid) gives its
+    largest complete block of corners read (:func:`~ibec3_ros.core.markers.block_corners`).
 
     Returns
     -------
     (rows * cols, 2) float64 ndarray or None
         Row-major corners, pixels: a checkerboard's numbered by
-        :func:`~ibec3_ros.core.corners.order_grid`, a ChArUco board's at their IDs (NaN
+        :func:`~ibec3_ros.core.corners.order_grid`, a marker board's at their IDs (NaN
         outside the block).
     """
-    if charuco is not None:
-        return block_corners(read_charuco(image, charuco).corners, cols, rows)
+    if isinstance(markers, CharucoSpec):
+        return block_corners(read_charuco(image, markers).corners, cols, rows)
+    if isinstance(markers, AprilGridSpec):
+        return block_corners(read_aprilgrid(image, markers).corners, cols, rows)
     found, corners = cv2.findChessboardCornersSB(image, (cols, rows), flags=_FLAGS)
     if not found:
         return None

@@ -1,5 +1,6 @@
-"""ChArUco boards from events: the markers read on an intensity image integrated from
-the IWE, the corners refined on the IWE itself (issue #22).
+"""Boards with markers from events, ChArUco boards and AprilGrids: the markers read on
+an intensity image integrated from the IWE, the corners refined on the IWE itself
+(issue #22).
 
 At the true motion, the signed IWE of a window is the board's log-intensity gradient
 along the motion, ``iwe(x) ~ -(T / C) grad L(x) . v`` (T the window's span, C the
@@ -16,6 +17,13 @@ The board follows OpenCV's ChArUco layout (``cv2.aruco.CharucoBoard`` since Open
 4.6: a black square at the top left, markers in the white squares numbered row by
 row). Its inner corners (cols x rows) are this package's board corners, numbered the
 same way: ChArUco corner ``id`` is corner ``(id % cols, id // cols)``.
+
+An AprilGrid follows Kalibr's target (:class:`AprilGridSpec`): 36h11 tags with a black
+border two bits wide, a black square at every tag corner; its corners are the tags'
+corners, numbered and placed as Kalibr's (so its target YAML describes it). They are
+X-junctions too, refined like a ChArUco board's (a disk inside the tag's border and the
+corner square), grown to the tags not read, and checked at their board coordinates (an
+irregular lattice: gaps between tags are narrower than tags).
 """
 
 from __future__ import annotations
@@ -26,14 +34,16 @@ import functools
 import cv2
 import numpy as np
 
-from .corners import (BoardDetection, CornerParams, DetectionResult,
-                      _grid_directions, _largest_block, curved_grid_residual,
-                      refine_corners, seen, spacing_stats)
+from .corners import (BoardDetection, CornerParams, DetectionResult, _grid_directions,
+                      _largest_block, curved_grid_residual, grid_lattice, refine_corners,
+                      seen, spacing_stats)
 from .quality import Verdict
 
 __all__ = ['CharucoSpec', 'aruco_dictionary', 'charuco_board', 'marker_cells', 'marker_squares',
            'intensity_from_iwe', 'read_charuco', 'MarkerReading', 'detect_charuco',
-           'charuco_radius_fraction', 'read_block', 'block_corners']
+           'charuco_radius_fraction', 'read_block', 'block_corners', 'AprilGridSpec',
+           'aprilgrid_lattice', 'aprilgrid_points', 'aprilgrid_radius_fraction', 'tag_images',
+           'read_tags', 'place_tags', 'read_aprilgrid', 'detect_aprilgrid']
 
 
 def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
@@ -286,15 +296,16 @@ def _grid_spacing(grid: np.ndarray) -> float:
 _MAX_GROWTH_MOVE = 0.25
 
 
-def _grown_corners(smooth: np.ndarray, read: np.ndarray, cols: int, rows: int,
+def _grown_corners(smooth: np.ndarray, read: np.ndarray, lattice: np.ndarray,
                    spacing: float, params: CornerParams) -> np.ndarray:
     """The corners read, refined on the IWE, and grown to their neighbours.
 
-    OpenCV interpolates a ChArUco corner only between markers it read; on an image
-    integrated from events many are missed. Every corner next to the ones kept is
-    predicted by the homography of the kept corners within two lattice steps, refined,
-    and kept if it is an X-junction (``params.min_symmetry``) near its prediction,
-    until none is added.
+    OpenCV interpolates a ChArUco corner only between markers it read, and an AprilGrid's
+    corners are those of the tags it read; on an image integrated from events many are
+    missed. Every corner next to the ones kept is predicted by the homography of the kept
+    corners within two lattice steps (from their board coordinates ``lattice``,
+    (rows, cols, 2)), refined, and kept if it is an X-junction (``params.min_symmetry``)
+    near its prediction, until none is added.
 
     Returns
     -------
@@ -310,6 +321,7 @@ def _grown_corners(smooth: np.ndarray, read: np.ndarray, cols: int, rows: int,
         return ((symmetry >= params.min_symmetry)
                 & (points >= margin).all(axis=1) & (points < limit).all(axis=1))
 
+    rows, cols = lattice.shape[:2]
     grid = np.full((rows, cols, 2), np.nan)
     start = seen(read)
     refined, symmetry = refine_corners(smooth, read[start], radius)
@@ -328,13 +340,12 @@ def _grown_corners(smooth: np.ndarray, read: np.ndarray, cols: int, rows: int,
             local = known & (np.abs(jj - j) <= 2) & (np.abs(ii - i) <= 2)
             if local.sum() < 4 or len(set(ii[local])) < 2 or len(set(jj[local])) < 2:
                 continue
-            board = np.stack([ii[local], jj[local]], 1).astype(np.float64)
-            homography, _ = cv2.findHomography(board, grid[local], 0)
+            homography, _ = cv2.findHomography(lattice[local], grid[local], 0)
             if homography is None:
                 continue
             targets.append((j, i))
             predictions.append(cv2.perspectiveTransform(
-                np.array([[[i, j]]], np.float64), homography)[0, 0])
+                lattice[j, i].reshape(1, 1, 2), homography)[0, 0])
         if not targets:
             break
         predictions = np.array(predictions)
@@ -426,7 +437,7 @@ def detect_charuco(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: CharucoSpec
         return fail(Verdict.board_too_small)
     smooth = cv2.GaussianBlur(np.ascontiguousarray(iwe, np.float32), (0, 0),
                               params.smoothing_px)
-    grown = _grown_corners(smooth, reading.corners, cols, rows, spacing, params)
+    grown = _grown_corners(smooth, reading.corners, grid_lattice(rows, cols), spacing, params)
     block = read_block(grown, cols, rows)
     if block is None:
         return fail(Verdict.markers_not_found)
@@ -451,3 +462,291 @@ def detect_charuco(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: CharucoSpec
         snapped_fraction=1.0, col_direction=col_dir / np.hypot(*col_dir),
         row_direction=row_dir / np.hypot(*row_dir))
     return DetectionResult(detection, None, reading.corners[found])
+
+
+# --- AprilGrid (Kalibr's target) -------------------------------------------------------
+
+# Kalibr's AprilGrid: tags of the 36h11 family whose black border is two bits wide (the
+# border its detector expects), so a tag is 10 bits a side, ``tag_size_m`` from edge to
+# edge; a black square of the spacing's side at each of a tag's corners makes every
+# corner an X-junction.
+APRILGRID_DICTIONARY = 'apriltag_36h11'
+APRILGRID_BORDER_BITS = 2
+
+
+@dataclass(frozen=True)
+class AprilGridSpec:
+    """An AprilGrid in Kalibr's terms (its target YAML's ``tagCols``, ``tagRows``,
+    ``tagSize``, ``tagSpacing``).
+
+    Its corners are the tags' corners, (2 cols) x (2 rows) of them, numbered as Kalibr
+    does: corner (c, r) (column c, row r, from the bottom-left corner of tag 0, the
+    board's y axis up its rows of tags) has ID ``r * 2 cols + c`` and board coordinates
+    ``((c // 2) (1 + spacing) + c % 2, (r // 2) (1 + spacing) + r % 2) * tag_size_m``.
+
+    Attributes
+    ----------
+    cols, rows : int
+        Tags per row and per column; tag ``row * cols + col``.
+    tag_size_m : float
+        Side of a tag's black square, metres.
+    tag_spacing : float
+        Gap between neighbouring tags (and side of the corner squares), in tag sizes.
+    """
+
+    cols: int
+    rows: int
+    tag_size_m: float
+    tag_spacing: float = 0.3
+
+    def __post_init__(self):
+        if not 0 < self.tag_spacing <= 1:
+            raise ValueError(f'tag_spacing {self.tag_spacing}: a share of the tag size '
+                             'in (0, 1] (Kalibr\'s tagSpacing)')
+        size = aruco_dictionary(APRILGRID_DICTIONARY).bytesList.shape[0]
+        if self.cols * self.rows > size:
+            raise ValueError(f'a {self.cols}x{self.rows} AprilGrid needs '
+                             f'{self.cols * self.rows} tags; the 36h11 family has {size}')
+
+    @property
+    def corner_cols(self) -> int:
+        return 2 * self.cols
+
+    @property
+    def corner_rows(self) -> int:
+        return 2 * self.rows
+
+    @property
+    def bits(self) -> int:
+        """Bits across a tag, its border's included."""
+        return aruco_dictionary(APRILGRID_DICTIONARY).markerSize + 2 * APRILGRID_BORDER_BITS
+
+
+def aprilgrid_lattice(spec: AprilGridSpec) -> np.ndarray:
+    """Board coordinates of the grid's corners in tag sizes, (2 rows, 2 cols, 2)."""
+    def along(n):
+        k = np.arange(2 * n)
+        return (k // 2) * (1.0 + spec.tag_spacing) + k % 2
+    x, y = np.meshgrid(along(spec.cols), along(spec.rows))
+    return np.stack([x, y], -1)
+
+
+def aprilgrid_points(spec: AprilGridSpec) -> np.ndarray:
+    """The grid's corners in its own frame (Kalibr's), row-major by ID, metres.
+
+    Returns
+    -------
+    (4 rows cols, 3) float32 ndarray
+    """
+    lattice = aprilgrid_lattice(spec).reshape(-1, 2) * spec.tag_size_m
+    return np.column_stack([lattice, np.zeros(len(lattice))]).astype(np.float32)
+
+
+def aprilgrid_radius_fraction(spec: AprilGridSpec, fraction: float) -> float:
+    """The corner refinement's disk radius on an AprilGrid, as a fraction of the mean
+    distance between neighbouring corners: ``fraction``, or less where the disk would
+    leave the tag's black border or the corner square (an X-junction only within the
+    narrower of the two)."""
+    lattice = aprilgrid_lattice(spec)
+    mean_step = 0.5 * (np.mean(np.diff(lattice[..., 0], axis=1))
+                       + np.mean(np.diff(lattice[..., 1], axis=0)))
+    narrowest = min(APRILGRID_BORDER_BITS / spec.bits, spec.tag_spacing)
+    return min(fraction, 0.9 * narrowest / mean_step)
+
+
+def tag_images(spec: AprilGridSpec) -> np.ndarray:
+    """Every tag's bits as printed, for rendering the grid.
+
+    Returns
+    -------
+    (rows, cols, n, n) bool ndarray
+        Per tag (row, column as numbered), its n x n bits (border included), black True,
+        top row first as the tag is seen upright on the board (y up): OpenCV's marker
+        image turned half a turn, as Kalibr prints it.
+    """
+    dictionary = aruco_dictionary(APRILGRID_DICTIONARY)
+    n = spec.bits
+    out = np.zeros((spec.rows, spec.cols, n, n), bool)
+    for tag in range(spec.rows * spec.cols):
+        image = cv2.aruco.generateImageMarker(dictionary, tag, n,
+                                              borderBits=APRILGRID_BORDER_BITS)
+        out[tag // spec.cols, tag % spec.cols] = image[::-1, ::-1] < 128
+    return out
+
+
+def read_tags(image: np.ndarray, spec: AprilGridSpec, *, scale: int = _READ_SCALE
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The grid's tags OpenCV reads on an intensity image.
+
+    Returns
+    -------
+    ids : (M,) int ndarray
+        IDs read once each and on the grid (a repeated ID is dropped: a second copy
+        of the board, or a misread).
+    corners : (M, 4, 2) float64 ndarray
+        Their corners in OpenCV's order (clockwise on the image from the marker's own
+        top-left), pixels of ``image``.
+    """
+    gray = image if image.dtype == np.uint8 else _as_image8(image)
+    if scale != 1:
+        gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+    params = _detector_parameters()
+    params.markerBorderBits = APRILGRID_BORDER_BITS
+    # A tag's outline touches its corner squares, so OpenCV often takes the inside of its
+    # thick border for it, a bit inside (2-3 px at 20 px tags). Its corners are
+    # X-junctions within the narrower of border and corner square: a sub-pixel search
+    # over 3/4 of that finds them (corners 0.02-0.16 px off on renders, up to 3 px
+    # before).
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    params.relativeCornerRefinmentWinSize = 0.75 * min(APRILGRID_BORDER_BITS,
+                                                       spec.tag_spacing * spec.bits)
+    params.cornerRefinementWinSize = 1000      # the relative size decides
+    detector = cv2.aruco.ArucoDetector(aruco_dictionary(APRILGRID_DICTIONARY), params)
+    corners, ids, _ = detector.detectMarkers(gray)
+    if ids is None or not len(ids):
+        return np.empty(0, int), np.empty((0, 4, 2))
+    ids = ids.ravel().astype(int)
+    points = (np.asarray(corners, np.float64).reshape(-1, 4, 2) + 0.5) / scale - 0.5
+    unique, counts = np.unique(ids, return_counts=True)
+    keep = np.isin(ids, unique[counts == 1]) & (ids < spec.cols * spec.rows)
+    return ids[keep], points[keep]
+
+
+def _tag_corner_ids(spec: AprilGridSpec, tag: np.ndarray) -> np.ndarray:
+    """Corner IDs of tags, (M, 4), in Kalibr's order (bottom-left, bottom-right,
+    top-right, top-left on the board)."""
+    row, col = np.divmod(np.asarray(tag), spec.cols)
+    base = 2 * row * spec.corner_cols + 2 * col
+    return base[:, None] + np.array([0, 1, spec.corner_cols + 1, spec.corner_cols])
+
+
+def place_tags(ids: np.ndarray, tag_corners: np.ndarray, spec: AprilGridSpec
+               ) -> tuple[np.ndarray, float]:
+    """The tags' corners at their IDs, and how far the worst of them lies from the
+    homography of them all, pixels.
+
+    OpenCV gives a tag's corners clockwise on the image; a board seen from its printed
+    side has Kalibr's order counter-clockwise, so the order is reversed, and the corner
+    OpenCV starts from (which depends on how the tags were printed: Kalibr prints them
+    turned half a turn from OpenCV's images) is the one of the four that fits all tags
+    best.
+
+    Returns
+    -------
+    corners : (4 rows cols, 2) float64 ndarray
+        NaN where no tag was read.
+    residual_px : float
+        inf with fewer than two tags.
+    """
+    n_corners = spec.corner_cols * spec.corner_rows
+    out = np.full((n_corners, 2), np.nan)
+    if len(ids) < 2:
+        return out, float('inf')
+    corner_ids = _tag_corner_ids(spec, ids).ravel()
+    board = aprilgrid_lattice(spec).reshape(-1, 2)[corner_ids]
+    best = (float('inf'), None)
+    for start in range(4):
+        order = [(start - k) % 4 for k in range(4)]
+        pixels = tag_corners[:, order].reshape(-1, 2)
+        homography, _ = cv2.findHomography(board, pixels, 0)
+        if homography is None:
+            continue
+        predicted = cv2.perspectiveTransform(board.reshape(-1, 1, 2), homography)
+        residual = float(np.max(np.hypot(*(predicted.reshape(-1, 2) - pixels).T)))
+        if residual < best[0]:
+            best = (residual, pixels)
+    if best[1] is not None:
+        out[corner_ids] = best[1]
+    return out, best[0]
+
+
+def read_aprilgrid(image: np.ndarray, spec: AprilGridSpec, *,
+                   scale: int = _READ_SCALE) -> MarkerReading:
+    """The tags and their corners OpenCV reads on an intensity image, placed on the
+    grid (:func:`place_tags`; none if they do not fit one view of it within a third of
+    a tag's size)."""
+    ids, tag_corners = read_tags(image, spec, scale=scale)
+    corners, residual = place_tags(ids, tag_corners, spec)
+    side = np.median(np.hypot(*np.diff(tag_corners, axis=1).reshape(-1, 2).T)) if len(ids) \
+        else 0.0
+    if not residual <= _TAG_FIT * side:
+        corners[:] = np.nan
+    return MarkerReading(corners, ids, tag_corners)
+
+
+# Tags read must fit one homography of the board within this share of a tag's side: a
+# tag read with a wrong ID lands at least a tag and a gap away, a lens bends a few
+# tags' corners far less.
+_TAG_FIT = 1.0 / 3.0
+
+
+def detect_aprilgrid(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: AprilGridSpec,
+                     params: CornerParams) -> DetectionResult:
+    """A view of an AprilGrid on a signed IWE: tags read on the integrated image
+    (:func:`intensity_from_iwe`, :func:`read_aprilgrid`), their corners refined on the
+    IWE and grown to the tags not read, the largest complete block kept (as
+    :func:`detect_charuco`).
+
+    The spacing and orthogonality checks are made on every other corner (the tags'
+    bottom-left corners: a regular lattice), the curved-homography check on all of them
+    at their board coordinates.
+
+    Returns
+    -------
+    DetectionResult
+        ``markers_not_found`` with fewer than two tags read or no block,
+        ``marker_ids_inconsistent`` where the tags read do not fit one view of the grid;
+        otherwise the checks' verdicts as for a checkerboard.
+    """
+    cols, rows = spec.corner_cols, spec.corner_rows
+    height, width = iwe.shape
+    reading = read_aprilgrid(intensity_from_iwe(iwe, velocity_px_s), spec)
+    found = seen(reading.corners)
+
+    def fail(reason: str) -> DetectionResult:
+        return DetectionResult(None, reason, reading.marker_corners.reshape(-1, 2))
+
+    if len(reading.marker_ids) < 2:
+        return fail(Verdict.markers_not_found)
+    if not found.any():
+        return fail(Verdict.marker_ids_inconsistent)
+    lattice = aprilgrid_lattice(spec)
+    spacing = _mean_spacing(reading.corners.reshape(rows, cols, 2))
+    if spacing < params.min_spacing_px:
+        return fail(Verdict.board_too_small)
+    smooth = cv2.GaussianBlur(np.ascontiguousarray(iwe, np.float32), (0, 0),
+                              params.smoothing_px)
+    grown = _grown_corners(smooth, reading.corners, lattice, spacing, params)
+    block = read_block(grown, cols, rows)
+    if block is None:
+        return fail(Verdict.markers_not_found)
+    i0, j0, n_cols, n_rows = block
+    refined = grown.reshape(rows, cols, 2)[j0:j0 + n_rows, i0:i0 + n_cols]
+    lattice = lattice[j0:j0 + n_rows, i0:i0 + n_cols]
+    _, spacing_cv, mean_cos = spacing_stats(refined[::2, ::2], params.detrend_spacing)
+    if spacing_cv > params.tau_spacing:
+        return fail(Verdict.spacing_irregular)
+    if mean_cos > params.tau_orthogonality:
+        return fail(Verdict.not_orthogonal)
+    spacing = _mean_spacing(refined)
+    residual = curved_grid_residual(refined, (width, height), lattice)
+    if residual > params.max_homography_residual * spacing:
+        return fail(Verdict.homography_inconsistent)
+    corners = np.full((rows, cols, 2), np.nan)
+    corners[j0:j0 + n_rows, i0:i0 + n_cols] = refined
+    col_dir, row_dir = _grid_directions(refined)
+    detection = BoardDetection(
+        corners=corners.reshape(-1, 2), cols=cols, rows=rows, spacing_px=spacing,
+        spacing_cv=spacing_cv, mean_abs_cos=mean_cos, homography_residual_px=residual,
+        snapped_fraction=1.0, col_direction=col_dir / np.hypot(*col_dir),
+        row_direction=row_dir / np.hypot(*row_dir))
+    return DetectionResult(detection, None, reading.marker_corners.reshape(-1, 2))
+
+
+def _mean_spacing(grid: np.ndarray) -> float:
+    """Mean distance between neighbouring corners of a (rows, cols, 2) grid with NaN
+    where unseen, along rows and along columns averaged (the refinement's scale,
+    :func:`~ibec3_ros.core.refine.refine_view`), pixels."""
+    along = [np.nanmean(np.hypot(*np.moveaxis(np.diff(grid, axis=a), -1, 0)))
+             if np.isfinite(np.diff(grid, axis=a)).any() else np.nan for a in (1, 0)]
+    return float(np.nanmean(along)) if np.isfinite(along).any() else float('nan')

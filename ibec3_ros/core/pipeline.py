@@ -25,13 +25,14 @@ from ..config import Ibec3Config
 from ..errors import ArgumentError, CalibrationError
 from .calibration import CalibrationResult, calibrate
 from .camera import Rectifier
-from .corners import (BoardDetection, CornerParams, detect_board, object_points,
+from .corners import (BoardDetection, CornerParams, detect_board,
                       place_by_track, refine_corners, seen, warn_if_square)
 from .events import EventBatch, EventWindow, find_bursts
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .flicker import FlickerFilter, find_flicker
 from .iwe import balanced_polarity, compute_iwe, normalize_to_uint8
-from .markers import charuco_radius_fraction, detect_charuco
+from .markers import (aprilgrid_radius_fraction, charuco_radius_fraction, detect_aprilgrid,
+                      detect_charuco)
 from .motion import (MotionFit, MotionParams, acceleration_shift_px, fit_acceleration,
                      fit_velocity)
 from .quality import Verdict, WindowQuality, measure_quality, motion_axis_angle_deg
@@ -118,18 +119,22 @@ class WindowResult:
 
 
 def corner_params(config: Ibec3Config) -> CornerParams:
-    """Corner detector options from the configuration (on a ChArUco board, the
-    refinement's disk kept off the markers, :func:`charuco_radius_fraction`)."""
+    """Corner detector options from the configuration (on a ChArUco board or an
+    AprilGrid, the refinement's disk kept off the markers, :func:`charuco_radius_fraction`,
+    :func:`aprilgrid_radius_fraction`)."""
     params = CornerParams(quality_level=config.corner_quality_level,
                           max_snap_fraction=config.max_snap_fraction,
                           tau_spacing=config.tau_spacing,
                           tau_orthogonality=config.tau_orthogonality,
                           max_homography_residual=config.max_homography_residual,
                           partial=config.partial_boards)
-    if config.charuco is None:
-        return params
-    return replace(params, symmetry_radius_fraction=charuco_radius_fraction(
-        config.charuco, params.symmetry_radius_fraction))
+    if config.charuco is not None:
+        return replace(params, symmetry_radius_fraction=charuco_radius_fraction(
+            config.charuco, params.symmetry_radius_fraction))
+    if config.aprilgrid is not None:
+        return replace(params, symmetry_radius_fraction=aprilgrid_radius_fraction(
+            config.aprilgrid, params.symmetry_radius_fraction))
+    return params
 
 
 def motion_params(config: Ibec3Config) -> MotionParams:
@@ -153,7 +158,7 @@ def calibration_options(config: Ibec3Config) -> dict:
 
 def view_database(config: Ibec3Config, width: int, height: int) -> ViewDatabase:
     """An empty view database with the configuration's coverage rules."""
-    return ViewDatabase(config.board_cols, config.board_rows, width, height,
+    return ViewDatabase(*config.corner_grid, width, height,
                         **coverage_rules(config))
 
 
@@ -384,6 +389,9 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
     if config.charuco is not None:
         result = detect_charuco(iwe, motion.velocity_px_s, config.charuco,
                                 corner_params(config))
+    elif config.aprilgrid is not None:
+        result = detect_aprilgrid(iwe, motion.velocity_px_s, config.aprilgrid,
+                                  corner_params(config))
     else:
         result = detect_board(iwe, cols=config.board_cols, rows=config.board_rows,
                               params=corner_params(config))
@@ -482,9 +490,9 @@ def _refine_one(task) -> np.ndarray | None:
     if view.events is None or view.velocity_px_s is None:
         return None
     try:
-        r = refine_view(view.events, view.t_ref, view.corners, cfg.board_cols, cfg.board_rows,
+        r = refine_view(view.events, view.t_ref, view.corners, *cfg.corner_grid,
                         view.velocity_px_s, rectifier, motion=motion_params(cfg),
-                        corner=corner_params(cfg))
+                        corner=corner_params(cfg), lattice=cfg.board_lattice)
     except (ValueError, cv2.error, np.linalg.LinAlgError) as err:
         # A view refinement cannot handle keeps its first corners.
         log.warning('refinement of view %d failed: %s', view.window_index, err)
@@ -535,7 +543,8 @@ class CalibrationSession:
         self.config = config
         self.width = int(width)
         self.height = int(height)
-        warn_if_square(config.board_cols, config.board_rows)
+        if config.marker_board is None:     # markers' IDs fix a board's orientation
+            warn_if_square(config.board_cols, config.board_rows)
         self.views = view_database(config, self.width, self.height)
         self.stats = SessionStats()
         self._previous_velocity: np.ndarray | None = None
@@ -552,8 +561,8 @@ class CalibrationSession:
     def reconfigure(self, config: Ibec3Config) -> None:
         """Apply changed thresholds; a different board or sensor starts the views over."""
         with self._lock:
-            board_changed = (config.board_cols, config.board_rows) != (
-                self.config.board_cols, self.config.board_rows)
+            board_changed = (config.board_type, config.corner_grid) != (
+                self.config.board_type, self.config.corner_grid)
             self.config = config
             for name, value in coverage_rules(config).items():
                 setattr(self.views, name, value)
@@ -702,7 +711,7 @@ class CalibrationSession:
                    selection: str = 'held_out') -> CalibrationResult:
         """Calibrate ``corners``; ``selection`` 'valid' skips the held-out comparison of
         models (the start of refinement)."""
-        obj = object_points(cfg.board_cols, cfg.board_rows, cfg.square_size_m)
+        obj = cfg.board_points
         return calibrate(corners, obj, (self.width, self.height), **calibration_options(cfg),
                          min_views=min(cfg.min_views, len(corners)) or 1, selection=selection)
 

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from .camera import Rectifier
-from .corners import CornerParams, homography_residual, refine_corners, seen, seen_block
+from .corners import CornerParams, homography_residual, refine_corners, seen, seen_slices
 from .events import EventBatch
 from .iwe import accumulate, balanced_polarity
 from .motion import MotionParams, refine_planar_flow
@@ -57,8 +57,8 @@ def _jacobian(rectifier: Rectifier, point: np.ndarray) -> np.ndarray:
 def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int, rows: int,
                 velocity_px_s: np.ndarray, rectifier: Rectifier, *, motion: MotionParams,
                 corner: CornerParams, max_events: int = REFINE_MAX_EVENTS,
-                max_homography_residual_px: float = 0.5, max_move_fraction: float = 0.25
-                ) -> RefinedView:
+                max_homography_residual_px: float = 0.5, max_move_fraction: float = 0.25,
+                lattice: np.ndarray | None = None) -> RefinedView:
     """Re-locate a view's corners on an IWE compensated by planar flow in undistorted space.
 
     Parameters
@@ -81,12 +81,16 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
         Smoothing and X-junction test of the corners (as for detection).
     max_events : int
         Events the flow fit uses (evenly subsampled above it).
+    lattice : (rows, cols, 2) ndarray, optional
+        The corners' board coordinates, for the homography check (a regular grid's if not
+        given; an AprilGrid's are not).
 
     Returns
     -------
     RefinedView
     """
-    block = seen_block(corners, cols, rows)
+    rows_seen, cols_seen = seen_slices(corners, cols, rows)
+    block = np.asarray(corners, np.float64).reshape(rows, cols, 2)[rows_seen, cols_seen]
     if block.shape[:2] != (rows, cols):
         if not np.all(np.isfinite(block)):
             return RefinedView(None, 'grid_incomplete')
@@ -94,7 +98,8 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
                            velocity_px_s, rectifier, motion=motion, corner=corner,
                            max_events=max_events,
                            max_homography_residual_px=max_homography_residual_px,
-                           max_move_fraction=max_move_fraction)
+                           max_move_fraction=max_move_fraction,
+                           lattice=None if lattice is None else lattice[rows_seen, cols_seen])
         if part.corners is None:
             return part
         out = np.full((rows * cols, 2), np.nan)
@@ -141,7 +146,7 @@ def refine_view(events: EventBatch, t_ref: float, corners: np.ndarray, cols: int
         return RefinedView(None, 'grid_incomplete', moved_px=moved)
     if moved > max_move_fraction * spacing:
         return RefinedView(None, 'corners_moved', moved_px=moved)
-    residual = homography_residual(refined.reshape(rows, cols, 2))
+    residual = homography_residual(refined.reshape(rows, cols, 2), lattice)
     if residual > max_homography_residual_px:
         return RefinedView(None, 'homography_inconsistent', residual, moved)
     return RefinedView(rectifier.to_sensor(refined + offset), None, residual, moved)

@@ -53,6 +53,8 @@ def _truth(spec, name: str, preset: str, sensor: str, events: int, rig: str = ''
         f'  board_cols: {b.cols}\n  board_rows: {b.rows}\n  square_size_m: {b.square_size_m}\n'
         + (f'  board_type: charuco\n  marker_size_m: {b.marker_size_m}\n'
            f'  aruco_dictionary: {b.aruco_dictionary}\n' if b.charuco is not None else '')
+        + (f'  board_type: aprilgrid\n  tag_spacing: {b.tag_spacing}\n'
+           if b.aprilgrid is not None else '')
         + f'  events: {events}\n{rig}')
 
 

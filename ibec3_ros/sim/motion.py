@@ -81,9 +81,9 @@ class _TrajectoryBase:
     def outline_points(self, t: float) -> np.ndarray:
         """Image points along the outline of the whole card (for render bounds), (M, 2)."""
         b = self.spec.board
-        s = b.square_size_m
-        u0, u1 = -s - b.margin_m - (_ARM_M if b.hand else 0.0), b.cols * s + b.margin_m
-        v0, v1 = -s - b.margin_m, b.rows * s + b.margin_m
+        u0, u1, v0, v1 = b.pattern_box_m
+        u0, u1 = u0 - b.margin_m - (_ARM_M if b.hand else 0.0), u1 + b.margin_m
+        v0, v1 = v0 - b.margin_m, v1 + b.margin_m
         k = np.linspace(0, 1, 9)
         border = np.concatenate([
             np.stack([u0 + (u1 - u0) * k, np.full_like(k, v0)], 1),
@@ -134,8 +134,8 @@ class Trajectory(_TrajectoryBase):
         m = spec.motion
         cam = spec.camera
         b = spec.board
-        self.center_board = np.array([(b.cols - 1) * b.square_size_m / 2,
-                                      (b.rows - 1) * b.square_size_m / 2, 0.0])
+        corners = board_object_points(b)
+        self.center_board = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
         # Half field of view in normalized coordinates along x and y (through the edges).
         xs, _ = cam.undistort_normalized(np.array([0.0, cam.width - 1.0]),
                                          np.array([cam.cy, cam.cy]))

@@ -115,7 +115,8 @@ def camera_scene(camera: CameraModel, *, name: str = 'custom', sensor: str | Non
     """
     board = board or BoardSpec()
     motion = motion or MotionSpec()
-    width_m = (board.cols + 1) * board.square_size_m
+    u0, u1, _, _ = board.pattern_box_m
+    width_m = (board.cols + 1) * board.square_size_m if board.aprilgrid is None else u1 - u0
     focal = 0.5 * (camera.fx + camera.fy)
     far, near = (focal * width_m / (share * camera.width) for share in fill)
     spec = SimulationSpec(camera=camera, board=board,

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core.camera import CameraModel
-from ..core.markers import marker_cells
+from ..core.markers import marker_cells, tag_images
 from .scene import _SKIN, BoardSpec, _hand_boxes
 
 if TYPE_CHECKING:
@@ -82,17 +82,22 @@ def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndar
     """Box-filtered reflectance at board coordinates (u, v) with footprint (wu, wv), metres;
     ``background`` (a float or an array shaped like u) where the card is not."""
     s = board.square_size_m
-    # Squares span [-s, cols*s] x [-s, rows*s]; corner (0, 0) is the first inner corner.
-    checker = _box_filtered_square_wave(u, wu, 2 * s) * _box_filtered_square_wave(v, wv, 2 * s)
-    inside_pattern = (_box_filtered_interval(u, wu, -s, board.cols * s)
-                      * _box_filtered_interval(v, wv, -s, board.rows * s))
     m = board.margin_m
-    inside_card = (_box_filtered_interval(u, wu, -s - m, board.cols * s + m)
-                   * _box_filtered_interval(v, wv, -s - m, board.rows * s + m))
-    mid = 0.5 * (board.white + board.black)
-    amp = 0.5 * (board.white - board.black)
-    # The (0, 0) corner has a black square at its top left: sign flips with the wave.
-    paper = inside_pattern * (mid - amp * checker) + (1 - inside_pattern) * board.white
+    u0, u1, v0, v1 = board.pattern_box_m
+    inside_card = (_box_filtered_interval(u, wu, u0 - m, u1 + m)
+                   * _box_filtered_interval(v, wv, v0 - m, v1 + m))
+    if board.aprilgrid is not None:
+        paper = board.white - (board.white - board.black) * _tag_darkness(u, v, wu, wv, board)
+    else:
+        # Squares span [-s, cols*s] x [-s, rows*s]; corner (0, 0) is the first inner corner.
+        checker = (_box_filtered_square_wave(u, wu, 2 * s)
+                   * _box_filtered_square_wave(v, wv, 2 * s))
+        inside_pattern = (_box_filtered_interval(u, wu, u0, u1)
+                          * _box_filtered_interval(v, wv, v0, v1))
+        mid = 0.5 * (board.white + board.black)
+        amp = 0.5 * (board.white - board.black)
+        # The (0, 0) corner has a black square at its top left: sign flips with the wave.
+        paper = inside_pattern * (mid - amp * checker) + (1 - inside_pattern) * board.white
     if board.charuco is not None:
         paper = paper - (board.white - board.black) * _marker_darkness(u, v, wu, wv, board)
     scene = inside_card * paper + (1 - inside_card) * background
@@ -103,6 +108,18 @@ def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndar
                               * _box_filtered_interval(v, wv, c, d))
         scene = hand * _SKIN + (1 - hand) * scene
     return scene
+
+
+def _cell_shares(a: np.ndarray, width: np.float32, cell: np.float32, size: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Along one axis of a table of cells padded by one white cell: for footprints of
+    ``width`` centred ``a`` cells from the first (unpadded) cell, the padded indices of
+    the first cell each overlaps and of the next, and its shares in them."""
+    half = np.minimum(np.float32(0.5) * width / cell, np.float32(0.5))
+    first = np.floor(a - half)
+    share0 = np.clip(first + 1 - (a - half), 0, 2 * half) / (2 * half)
+    first = first.astype(np.intp) + 1
+    return (np.clip(first, 0, size - 1), np.clip(first + 1, 0, size - 1), share0, 1 - share0)
 
 
 @functools.lru_cache(maxsize=8)
@@ -145,21 +162,60 @@ def _marker_darkness(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndarra
     su, sv, lu, lv = su[near], sv[near], lu[near], lv[near]
     base = ((sv * n_cols + su) * (padded * padded)).astype(np.intp)
 
-    def axis(local, width):
-        """Padded indices of the first cell the footprint overlaps and of the next,
-        and the footprint's shares in them."""
-        half = np.minimum(np.float32(0.5) * width / cell, np.float32(0.5))
-        a = (local - offset) / cell
-        first = np.floor(a - half)
-        share0 = np.clip(first + 1 - (a - half), 0, 2 * half) / (2 * half)
-        first = first.astype(np.intp) + 1
-        return (np.clip(first, 0, padded - 1), np.clip(first + 1, 0, padded - 1),
-                share0, 1 - share0)
-
-    i0, i1, fu0, fu1 = axis(lu, wu)
-    j0, j1, fv0, fv1 = axis(lv, wv)
+    i0, i1, fu0, fu1 = _cell_shares((lu - offset) / cell, wu, cell, padded)
+    j0, j1, fv0, fv1 = _cell_shares((lv - offset) / cell, wv, cell, padded)
     j0 = base + j0 * padded
     j1 = base + j1 * padded
+    darkness[near] = ((flat[j0 + i0] * fu0 + flat[j0 + i1] * fu1) * fv0
+                      + (flat[j1 + i0] * fu0 + flat[j1 + i1] * fu1) * fv1)
+    return darkness
+
+
+@functools.lru_cache(maxsize=8)
+def _tag_table(board: BoardSpec) -> np.ndarray:
+    """An AprilGrid's bits over its whole pattern box (:attr:`BoardSpec.pattern_box_m`,
+    top row at its smallest v), black 1, as float32, with one white cell around it.
+
+    Returns
+    -------
+    (n_v + 2, n_u + 2) float32 ndarray
+    """
+    grid = board.aprilgrid
+    bits, gap = grid.bits, int(round(grid.tag_spacing * grid.bits))
+    pitch = bits + gap
+    table = np.zeros((grid.rows * pitch + gap, grid.cols * pitch + gap), np.float32)
+    for row, line in enumerate(tag_images(grid)):
+        # Tag row 0 is the bottom one (y up); the table's rows run down (v).
+        top = gap + (grid.rows - 1 - row) * pitch
+        for col, tag in enumerate(line):
+            left = gap + col * pitch
+            table[top:top + bits, left:left + bits] = tag
+            for a in (top - gap, top + bits):          # the four corner squares
+                for b in (left - gap, left + bits):
+                    table[a:a + gap, b:b + gap] = 1.0
+    return np.pad(table, 1)
+
+
+def _tag_darkness(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndarray,
+                  board: BoardSpec) -> np.ndarray:
+    """Box-filtered share of an AprilGrid's black bits in each footprint, in [0, 1]
+    (a footprint overlapping at most two bits along each axis, as in
+    :func:`_marker_darkness`)."""
+    table = _tag_table(board)
+    n_v, n_u = table.shape
+    flat = table.ravel()
+    cell = np.float32(board.square_size_m / board.aprilgrid.bits)
+    u0, _, v0, _ = board.pattern_box_m
+    darkness = np.zeros(np.shape(u), np.float32)
+    a_u = (u - np.float32(u0)) / cell
+    a_v = (v - np.float32(v0)) / cell
+    near = (a_u > -1) & (a_u < n_u - 1) & (a_v > -1) & (a_v < n_v - 1)   # NaN: False
+    if not near.any():
+        return darkness
+    i0, i1, fu0, fu1 = _cell_shares(a_u[near], wu, cell, n_u)
+    j0, j1, fv0, fv1 = _cell_shares(a_v[near], wv, cell, n_v)
+    j0 = j0 * n_u
+    j1 = j1 * n_u
     darkness[near] = ((flat[j0 + i0] * fu0 + flat[j0 + i1] * fu1) * fv0
                       + (flat[j1 + i0] * fu0 + flat[j1 + i1] * fu1) * fv1)
     return darkness

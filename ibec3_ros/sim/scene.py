@@ -8,7 +8,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..core.camera import CameraModel
-from ..core.markers import CharucoSpec
+from ..core.markers import AprilGridSpec, CharucoSpec, aprilgrid_lattice, aprilgrid_points
 
 __all__ = ['BoardSpec', 'PasserBy', 'passers_by', 'board_object_points']
 
@@ -36,6 +36,12 @@ class BoardSpec:
         (OpenCV's layout, :mod:`ibec3_ros.core.markers`); 0 for a plain checkerboard.
     aruco_dictionary : str
         The markers' dictionary (:func:`ibec3_ros.core.markers.aruco_dictionary`).
+    tag_spacing : float
+        An AprilGrid (Kalibr's, :class:`~ibec3_ros.core.markers.AprilGridSpec`) of cols x
+        rows tags of side ``square_size_m``, this share of it apart; 0 for a board of
+        squares. Rendered on a grid of the tags' bits, so the spacing must be a whole
+        number of bits (0.3, 0.2, ...). Seen upright (y up) from the camera at the
+        identity pose, as Kalibr prints it.
     """
 
     cols: int = 8
@@ -47,13 +53,50 @@ class BoardSpec:
     hand: bool = False
     marker_size_m: float = 0.0
     aruco_dictionary: str = '4x4_50'
+    tag_spacing: float = 0.0
+
+    def __post_init__(self):
+        grid = self.aprilgrid
+        if grid is not None and abs(self.tag_spacing * grid.bits
+                                    - round(self.tag_spacing * grid.bits)) > 1e-9:
+            raise ValueError(f'tag_spacing {self.tag_spacing}: the simulator renders '
+                             f'spacings of whole bits (1/{grid.bits} of a tag)')
 
     def __repr__(self) -> str:
-        # A checkerboard reads as before ChArUco boards existed: simulations cached by
+        # A checkerboard reads as before marker boards existed: simulations cached by
         # their spec's repr (the benches') stay valid.
-        skip = () if self.charuco is not None else ('marker_size_m', 'aruco_dictionary')
+        skip = {'tag_spacing'} if self.aprilgrid is None else set()
+        if self.charuco is None:
+            skip |= {'marker_size_m', 'aruco_dictionary'}
         return 'BoardSpec(' + ', '.join(f'{f.name}={getattr(self, f.name)!r}' for f in fields(self)
                                         if f.name not in skip) + ')'
+
+    @property
+    def aprilgrid(self) -> AprilGridSpec | None:
+        """The board as an AprilGrid, or None."""
+        if self.tag_spacing <= 0:
+            return None
+        return AprilGridSpec(self.cols, self.rows, self.square_size_m, self.tag_spacing)
+
+    @property
+    def corner_grid(self) -> tuple[int, int]:
+        """(cols, rows) of the board's corners: inner corners of squares, or an
+        AprilGrid's tags' corners."""
+        grid = self.aprilgrid
+        return (self.cols, self.rows) if grid is None else (grid.corner_cols, grid.corner_rows)
+
+    @property
+    def pattern_box_m(self) -> tuple[float, float, float, float]:
+        """(u0, u1, v0, v1) of the printed pattern in board coordinates, metres (the
+        card adds ``margin_m`` around it)."""
+        s = self.square_size_m
+        grid = self.aprilgrid
+        if grid is None:
+            return -s, self.cols * s, -s, self.rows * s
+        gap = s * self.tag_spacing
+        lattice = aprilgrid_lattice(grid) * s
+        return (-gap, float(lattice[..., 0].max()) + gap, -gap,
+                float(lattice[..., 1].max()) + gap)
 
     @property
     def charuco(self) -> CharucoSpec | None:
@@ -71,8 +114,9 @@ _ARM_M = 0.15          # how far palm and arm reach out of the card, metres
 def _hand_boxes(board: BoardSpec) -> list[tuple[float, float, float, float]]:
     """(u0, u1, v0, v1) boxes of the thumb and of palm and arm, board coordinates."""
     s, m = board.square_size_m, board.margin_m
-    edge = -s - m
-    middle = 0.5 * (board.rows - 1) * s
+    u0, _, v0, v1 = board.pattern_box_m
+    edge = u0 - m
+    middle = 0.5 * (v0 + v1)
     return [(edge - 0.005, edge + m + 0.6 * s, middle - 0.011, middle + 0.011),
             (edge - _ARM_M, edge, middle - 0.045, middle + 0.045)]
 
@@ -132,13 +176,19 @@ def passers_by(camera: CameraModel, duration_s: float, seed: int, *,
 
 
 def board_object_points(board: BoardSpec) -> np.ndarray:
-    """Inner corners of the board in its own frame, row-major, metres.
+    """Corners of the board in the simulator's board frame, by ID, metres.
 
     Returns
     -------
-    (rows * cols, 3) float64 ndarray
-        (i * square, j * square, 0) for row j, column i.
+    (K, 3) float64 ndarray
+        (i * square, j * square, 0) for row j, column i of a board of squares; an
+        AprilGrid's corners in Kalibr's order, its y axis (up the print) along -v.
     """
+    grid = board.aprilgrid
+    if grid is not None:
+        pts = aprilgrid_points(grid).astype(np.float64)
+        pts[:, 1] = pts[:, 1].max() - pts[:, 1]
+        return pts
     j, i = np.mgrid[0:board.rows, 0:board.cols]
     pts = np.zeros((board.rows * board.cols, 3))
     pts[:, 0] = i.ravel() * board.square_size_m
