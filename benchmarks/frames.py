@@ -12,8 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ibec3_ros.core.calibration import CalibrationResult, calibrate
-from ibec3_ros.core.corners import BoardDetection, object_points
-from ibec3_ros.core.frames import find_frame_corners
+from ibec3_ros.core.frames import find_frame_corners, frame_detection
 from ibec3_ros.sim import SimulationResult
 from ibec3_ros.sim.frames import render_frame
 from ibec3_ros.config import Ibec3Config
@@ -31,23 +30,22 @@ def frame_calibration(sim: SimulationResult, *, rate_hz: float = 25.0, exposure_
     board = spec.board
     rng = np.random.default_rng(seed)
     rays = cam.pixel_rays()
-    db = view_database(Ibec3Config(board_cols=board.cols, board_rows=board.rows), cam.width,
-                       cam.height)
+    cfg = Ibec3Config(**board.config_params)
+    cols, rows = cfg.corner_grid
+    db = view_database(cfg, cam.width, cam.height)
     detected = 0
     for k, t in enumerate(np.arange(exposure_s + 1e-3, spec.duration_s, 1.0 / rate_hz)):
         # Exposed from t - exposure to t.
         frame = render_frame(spec, sim.trajectory, float(t) - exposure_s / 2,
                              exposure_s=exposure_s, noise=noise, rng=rng, rays=rays)
-        corners = find_frame_corners(frame, board.cols, board.rows, board.charuco)
+        corners = find_frame_corners(frame, cols, rows, cfg.marker_board)
         if corners is None:
             continue
         detected += 1
-        det = BoardDetection(corners, board.cols, board.rows, 0.0, 0.0, 0.0, 0.0,
-                             1.0, np.zeros(2), np.zeros(2))
+        det = frame_detection(corners, cols, rows)
         # Time of the view: the middle of the exposure (only for reporting).
         db.offer(det, sharpness_px=1.0, t_ref_ns=int((t - exposure_s / 2) * 1e9),
                  window_index=k)
-    obj = object_points(board.cols, board.rows, board.square_size_m)
-    result = calibrate([v.corners for v in db.views], obj, (cam.width, cam.height),
+    result = calibrate([v.corners for v in db.views], cfg.board_points, (cam.width, cam.height),
                        **calibration_options(Ibec3Config(distortion_model=model)))
     return result, detected, len(db.views)

@@ -49,8 +49,8 @@ import cv2
 import numpy as np
 
 from benchmarks.rig import bench_rig, bench_rig_frames_live, bench_rig_live
-from benchmarks.zoo import (bench_charuco, bench_partial, bench_partial_zoo, bench_scenarios,
-                            bench_zoo)
+from benchmarks.zoo import (bench_aprilgrid, bench_charuco, bench_partial, bench_partial_zoo,
+                            bench_scenarios, bench_zoo)
 from ibec3_ros.resources import executable
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -886,7 +886,8 @@ SECTIONS = {'accuracy': bench_accuracy, 'zoo': bench_zoo, 'scenarios': bench_sce
             'overload': bench_overload, 'flashing': bench_flashing, 'rig': bench_rig,
             'rig_live': bench_rig_live, 'rig_frames_live': bench_rig_frames_live,
             'partial': bench_partial,
-            'partial_zoo': bench_partial_zoo, 'charuco': bench_charuco}
+            'partial_zoo': bench_partial_zoo, 'charuco': bench_charuco,
+            'aprilgrid': bench_aprilgrid}
 
 
 def main(argv: list[str] | None = None) -> int:

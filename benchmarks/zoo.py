@@ -170,12 +170,7 @@ def evaluate(task: tuple) -> list[dict]:
                 width=spec.camera.width, height=spec.camera.height,
                 reached_pct=100 * float(reached.mean()), events=len(sim.events))
     rows = []
-    board = spec.board
-    if board.charuco is not None:
-        options = dict(board_type='charuco', marker_size_m=board.marker_size_m,
-                       aruco_dictionary=board.aruco_dictionary, **options)
-    cfg = Ibec3Config(distortion_model=model, board_cols=board.cols, board_rows=board.rows,
-                      square_size_m=board.square_size_m, **options)
+    cfg = Ibec3Config(distortion_model=model, **spec.board.config_params, **options)
     t0 = time.perf_counter()
     session = CalibrationSession(cfg, spec.camera.width, spec.camera.height)
     for window in iter_windows(sim.events, window_s=cfg.window_s, overlap=cfg.window_overlap):
@@ -413,30 +408,37 @@ def charuco_board(board):
     return replace(board, marker_size_m=0.75 * board.square_size_m, aruco_dictionary='4x4_50')
 
 
-def bench_charuco() -> dict:
-    """The four outside-check recordings with a ChArUco board in place of the
-    checkerboard (same squares and motion), events and frames, beside the checkerboard."""
-    print('\n== ChArUco boards (#22): the four outside-check recordings with the '
-          'checkerboard and with a ChArUco board of the same squares (markers 0.75 of a '
-          'square, 4x4_50), events and frames (OpenCV\'s ChArUco detector) ==')
+def aprilgrid_board(board):
+    """An AprilGrid (Kalibr's, spacing 0.3) over about the area of ``board``'s squares:
+    half as many tags a side as squares, so twice the corners a side."""
+    cols, rows = (board.cols + 2) // 2, (board.rows + 2) // 2
+    tag = (board.cols + 1) * board.square_size_m / (cols + 0.3 * (cols - 1))
+    return replace(board, cols=cols, rows=rows, square_size_m=round(tag, 4), tag_spacing=0.3)
+
+
+def _bench_marker_board(kind: str, board_of, about: str) -> dict:
+    """The four outside-check recordings with the board ``board_of`` makes of the
+    checkerboard (same motion), events and frames, beside the checkerboard."""
+    print(f'\n== {about} (#22): the four outside-check recordings with the checkerboard '
+          'and with it, events and frames (OpenCV\'s marker detector on the frames) ==')
     tasks = []
     for seed in range(1, _seeds() + 1):
         for sensor in SENSORS:
             for name, spec in scenario_specs(seed, sensor).items():
-                tasks.append(('charuco off', name, sensor, seed, spec))
-                tasks.append(('charuco on', name, sensor, seed,
-                              replace(spec, board=charuco_board(spec.board),
-                                      name=spec.name + '_charuco')))
-    rows = _run(tasks, 'charuco')
+                tasks.append((f'{kind} off', name, sensor, seed, spec))
+                tasks.append((f'{kind} on', name, sensor, seed,
+                              replace(spec, board=board_of(spec.board),
+                                      name=f'{spec.name}_{kind}')))
+    rows = _run(tasks, kind)
     for row in rows:
-        if row['group'] == 'charuco on':
-            row['method'] = 'charuco ' + row['method']
-        row['group'] = 'charuco'
-    print_table(rows, {}, 'ChArUco (events, frames: checkerboard; charuco events, charuco '
-                'frames: the ChArUco board)')
+        if row['group'] == f'{kind} on':
+            row['method'] = f'{kind} ' + row['method']
+        row['group'] = kind
+    print_table(rows, {}, f'{kind} (events, frames: checkerboard; {kind} events, {kind} '
+                'frames: the other board)')
     for name in scenario_specs(1, SENSORS[0]):
         for sensor in SENSORS:
-            for method in ('events', 'charuco events'):
+            for method in ('events', f'{kind} events'):
                 sel = [r for r in rows if r['lens'] == name and r['sensor'] == sensor
                        and r['method'] == method and r.get('support')]
                 if sel:
@@ -448,3 +450,15 @@ def bench_charuco() -> dict:
     print('targets (#22): long lens at least 3x the views, ray error no worse; fisheye: '
           'covered share up by half, whole-image ray error <= 0.5 px on every seed')
     return {'rows': len(rows)}
+
+
+def bench_charuco() -> dict:
+    """ChArUco boards of the checkerboard's squares (markers 0.75 of a square, 4x4_50)."""
+    return _bench_marker_board('charuco', charuco_board, 'ChArUco boards of the same squares '
+                               '(markers 0.75 of a square, 4x4_50)')
+
+
+def bench_aprilgrid() -> dict:
+    """AprilGrids over the checkerboard's area (:func:`aprilgrid_board`)."""
+    return _bench_marker_board('aprilgrid', aprilgrid_board, 'AprilGrids over the same area '
+                               '(half the squares a side as 36h11 tags, spacing 0.3)')

@@ -50,11 +50,7 @@ def _truth(spec, name: str, preset: str, sensor: str, events: int, rig: str = ''
     return to_yaml(CameraInfo.from_camera(spec.camera, name)) + (
         f'# simulation\nsimulation:\n  preset: {preset}\n  sensor: {sensor}\n'
         f'  seconds: {spec.duration_s}\n  seed: {spec.seed}\n'
-        f'  board_cols: {b.cols}\n  board_rows: {b.rows}\n  square_size_m: {b.square_size_m}\n'
-        + (f'  board_type: charuco\n  marker_size_m: {b.marker_size_m}\n'
-           f'  aruco_dictionary: {b.aruco_dictionary}\n' if b.charuco is not None else '')
-        + (f'  board_type: aprilgrid\n  tag_spacing: {b.tag_spacing}\n'
-           if b.aprilgrid is not None else '')
+        + ''.join(f'  {key}: {value}\n' for key, value in b.config_params.items())
         + f'  events: {events}\n{rig}')
 
 

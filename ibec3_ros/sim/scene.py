@@ -79,6 +79,19 @@ class BoardSpec:
         return AprilGridSpec(self.cols, self.rows, self.square_size_m, self.tag_spacing)
 
     @property
+    def config_params(self) -> dict:
+        """The board as :class:`~ibec3_ros.config.Ibec3Config` parameters (the ones that
+        differ from a checkerboard's left out for one)."""
+        params = dict(board_cols=self.cols, board_rows=self.rows,
+                      square_size_m=self.square_size_m)
+        if self.charuco is not None:
+            params.update(board_type='charuco', marker_size_m=self.marker_size_m,
+                          aruco_dictionary=self.aruco_dictionary)
+        if self.aprilgrid is not None:
+            params.update(board_type='aprilgrid', tag_spacing=self.tag_spacing)
+        return params
+
+    @property
     def corner_grid(self) -> tuple[int, int]:
         """(cols, rows) of the board's corners: inner corners of squares, or an
         AprilGrid's tags' corners."""
