@@ -133,7 +133,7 @@ def board_reached(sim, step_s: float = 0.01) -> np.ndarray:
         pts = board_object_points(spec.board) @ R.T + T
         if np.all(pts[:, 2] > 1e-3):
             corners.append(spec.camera.project(pts))
-    return covered_region(corners, spec.board.cols, spec.board.rows, spec.camera.size,
+    return covered_region(corners, *spec.board.corner_grid, spec.camera.size,
                           squares=1)
 
 

@@ -35,15 +35,16 @@ import cv2
 import numpy as np
 
 from .corners import (BoardDetection, CornerParams, DetectionResult, _grid_directions,
-                      _largest_block, curved_grid_residual, grid_lattice, refine_corners,
-                      seen, spacing_stats)
+                      _largest_block, curved_grid_residual, fit_curved_grid, grid_lattice,
+                      refine_corners, seen, spacing_stats)
 from .quality import Verdict
 
 __all__ = ['CharucoSpec', 'aruco_dictionary', 'charuco_board', 'marker_cells', 'marker_squares',
            'intensity_from_iwe', 'read_charuco', 'MarkerReading', 'detect_charuco',
            'charuco_radius_fraction', 'read_block', 'block_corners', 'AprilGridSpec',
            'aprilgrid_lattice', 'aprilgrid_points', 'aprilgrid_radius_fraction', 'tag_images',
-           'read_tags', 'place_tags', 'read_aprilgrid', 'detect_aprilgrid']
+           'read_tags', 'place_tags', 'read_aprilgrid', 'detect_aprilgrid',
+           'detect_marker_board']
 
 
 def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
@@ -297,7 +298,7 @@ _MAX_GROWTH_MOVE = 0.25
 
 
 def _grown_corners(smooth: np.ndarray, read: np.ndarray, lattice: np.ndarray,
-                   spacing: float, params: CornerParams) -> np.ndarray:
+                   spacing: float, params: CornerParams, symmetric: bool = False) -> np.ndarray:
     """The corners read, refined on the IWE, and grown to their neighbours.
 
     OpenCV interpolates a ChArUco corner only between markers it read, and an AprilGrid's
@@ -305,7 +306,9 @@ def _grown_corners(smooth: np.ndarray, read: np.ndarray, lattice: np.ndarray,
     missed. Every corner next to the ones kept is predicted by the homography of the kept
     corners within two lattice steps (from their board coordinates ``lattice``,
     (rows, cols, 2)), refined, and kept if it is an X-junction (``params.min_symmetry``)
-    near its prediction, until none is added.
+    near its prediction, until none is added. ``symmetric``: ``smooth`` is an intensity
+    image (a flashing board's counts), not a signed IWE
+    (:func:`~ibec3_ros.core.corners.refine_corners`).
 
     Returns
     -------
@@ -324,9 +327,20 @@ def _grown_corners(smooth: np.ndarray, read: np.ndarray, lattice: np.ndarray,
     rows, cols = lattice.shape[:2]
     grid = np.full((rows, cols, 2), np.nan)
     start = seen(read)
-    refined, symmetry = refine_corners(smooth, read[start], radius)
+    refined, symmetry = refine_corners(smooth, read[start], radius, symmetric=symmetric)
     grid.reshape(-1, 2)[np.flatnonzero(start)[accepted(refined, symmetry)]] = \
         refined[accepted(refined, symmetry)]
+    # A blank disk (no events there, the screen's still surround) is as symmetric as an
+    # X-junction: a grown corner must show a quarter of the read corners' contrast.
+    size = 2 * int(np.ceil(radius)) + 1
+    kernel = np.ones((size, size), np.uint8)
+    contrast = cv2.dilate(smooth, kernel) - cv2.erode(smooth, kernel)
+    kept = np.isfinite(grid).all(axis=-1)
+    if kept.any():
+        xy = np.rint(grid[kept]).astype(int)
+        min_contrast = 0.25 * float(np.median(contrast[xy[:, 1], xy[:, 0]]))
+    else:
+        min_contrast = np.inf
     jj, ii = np.mgrid[0:rows, 0:cols]
     for _ in range(cols + rows):
         known = np.isfinite(grid).all(axis=-1)
@@ -349,13 +363,26 @@ def _grown_corners(smooth: np.ndarray, read: np.ndarray, lattice: np.ndarray,
         if not targets:
             break
         predictions = np.array(predictions)
-        refined, symmetry = refine_corners(smooth, predictions, radius)
+        refined, symmetry = refine_corners(smooth, predictions, radius, symmetric=symmetric)
         keep = accepted(refined, symmetry) & (
             np.hypot(*(refined - predictions).T) < _MAX_GROWTH_MOVE * spacing)
+        xy = np.rint(np.where(keep[:, None], refined, 0)).astype(int)
+        keep &= contrast[xy[:, 1], xy[:, 0]] >= min_contrast
         if not keep.any():
             break
         for (j, i), point in zip(np.array(targets)[keep], refined[keep]):
             grid[j, i] = point
+    # Each step of the growth extrapolates; the corners grown must also lie where the
+    # corners read put them all (one curved homography): a junction of the board's cut
+    # edge, or of the image border, is not one.
+    grown = np.isfinite(grid).all(axis=-1) & ~kept
+    if grown.any() and kept.sum() >= 8:
+        fit = fit_curved_grid(lattice[kept], grid[kept], (width, height))
+        if fit is not None:
+            far = np.zeros_like(grown)
+            far[grown] = np.hypot(*(fit.predict(lattice[grown]) - grid[grown]).T) \
+                > _MAX_GROWTH_MOVE * spacing
+            grid[far] = np.nan
     return grid.reshape(-1, 2)
 
 
@@ -422,9 +449,16 @@ def detect_charuco(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: CharucoSpec
         ``markers_not_found`` where no block of corners is read; otherwise the checks'
         verdicts as for a checkerboard.
     """
+    return _detect_charuco(intensity_from_iwe(iwe, velocity_px_s), iwe, spec, params, False)
+
+
+def _detect_charuco(intensity: np.ndarray, refine_on: np.ndarray, spec: CharucoSpec,
+                    params: CornerParams, symmetric: bool) -> DetectionResult:
+    """:func:`detect_charuco`'s stages: markers read on ``intensity``, corners refined on
+    ``refine_on`` (a signed IWE, or with ``symmetric`` an intensity image)."""
     cols, rows = spec.cols, spec.rows
-    height, width = iwe.shape
-    reading = read_charuco(intensity_from_iwe(iwe, velocity_px_s), spec)
+    height, width = refine_on.shape
+    reading = read_charuco(intensity, spec)
     found = seen(reading.corners)
 
     def fail(reason: str) -> DetectionResult:
@@ -435,9 +469,10 @@ def detect_charuco(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: CharucoSpec
         return fail(Verdict.markers_not_found)
     if spacing < params.min_spacing_px:
         return fail(Verdict.board_too_small)
-    smooth = cv2.GaussianBlur(np.ascontiguousarray(iwe, np.float32), (0, 0),
+    smooth = cv2.GaussianBlur(np.ascontiguousarray(refine_on, np.float32), (0, 0),
                               params.smoothing_px)
-    grown = _grown_corners(smooth, reading.corners, grid_lattice(rows, cols), spacing, params)
+    grown = _grown_corners(smooth, reading.corners, grid_lattice(rows, cols), spacing, params,
+                           symmetric)
     block = read_block(grown, cols, rows)
     if block is None:
         return fail(Verdict.markers_not_found)
@@ -698,9 +733,16 @@ def detect_aprilgrid(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: AprilGrid
         ``marker_ids_inconsistent`` where the tags read do not fit one view of the grid;
         otherwise the checks' verdicts as for a checkerboard.
     """
+    return _detect_aprilgrid(intensity_from_iwe(iwe, velocity_px_s), iwe, spec, params, False)
+
+
+def _detect_aprilgrid(intensity: np.ndarray, refine_on: np.ndarray, spec: AprilGridSpec,
+                      params: CornerParams, symmetric: bool) -> DetectionResult:
+    """:func:`detect_aprilgrid`'s stages (``intensity``, ``refine_on`` and
+    ``symmetric`` as for :func:`_detect_charuco`)."""
     cols, rows = spec.corner_cols, spec.corner_rows
-    height, width = iwe.shape
-    reading = read_aprilgrid(intensity_from_iwe(iwe, velocity_px_s), spec)
+    height, width = refine_on.shape
+    reading = read_aprilgrid(intensity, spec)
     found = seen(reading.corners)
 
     def fail(reason: str) -> DetectionResult:
@@ -714,9 +756,9 @@ def detect_aprilgrid(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: AprilGrid
     spacing = _mean_spacing(reading.corners.reshape(rows, cols, 2))
     if spacing < params.min_spacing_px:
         return fail(Verdict.board_too_small)
-    smooth = cv2.GaussianBlur(np.ascontiguousarray(iwe, np.float32), (0, 0),
+    smooth = cv2.GaussianBlur(np.ascontiguousarray(refine_on, np.float32), (0, 0),
                               params.smoothing_px)
-    grown = _grown_corners(smooth, reading.corners, lattice, spacing, params)
+    grown = _grown_corners(smooth, reading.corners, lattice, spacing, params, symmetric)
     block = read_block(grown, cols, rows)
     if block is None:
         return fail(Verdict.markers_not_found)
@@ -750,3 +792,13 @@ def _mean_spacing(grid: np.ndarray) -> float:
     along = [np.nanmean(np.hypot(*np.moveaxis(np.diff(grid, axis=a), -1, 0)))
              if np.isfinite(np.diff(grid, axis=a)).any() else np.nan for a in (1, 0)]
     return float(np.nanmean(along)) if np.isfinite(along).any() else float('nan')
+
+
+def detect_marker_board(image: np.ndarray, spec: CharucoSpec | AprilGridSpec,
+                        params: CornerParams) -> DetectionResult:
+    """A view of a ChArUco board or an AprilGrid on an intensity image (a flashing
+    board's event counts): markers read on it, corners refined on it by point symmetry
+    and grown, checked, as :func:`detect_charuco` and :func:`detect_aprilgrid` do on an
+    IWE."""
+    detect = _detect_aprilgrid if isinstance(spec, AprilGridSpec) else _detect_charuco
+    return detect(image, image, spec, params, True)

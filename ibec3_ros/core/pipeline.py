@@ -31,8 +31,8 @@ from .events import EventBatch, EventWindow, find_bursts
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .flicker import FlickerFilter, find_flicker
 from .iwe import balanced_polarity, compute_iwe, normalize_to_uint8
-from .markers import (aprilgrid_radius_fraction, charuco_radius_fraction, detect_aprilgrid,
-                      detect_charuco)
+from .markers import (aprilgrid_radius_fraction, charuco_radius_fraction,
+                      detect_aprilgrid, detect_charuco, detect_marker_board)
 from .motion import (MotionFit, MotionParams, acceleration_shift_px, fit_acceleration,
                      fit_velocity)
 from .quality import Verdict, WindowQuality, measure_quality, motion_axis_angle_deg
@@ -333,6 +333,11 @@ def _process_flashing(window: EventWindow, config: Ibec3Config) -> WindowResult:
     n_periods = int(span / period.period_s + 0.02)
     counts = flash_image(ev.x, ev.y, ev.t, window.t_start, period.period_s, n_periods,
                          (ev.height, ev.width))
+    if config.marker_board is not None:
+        # The screen toggles the board's white: the counts are its image, its markers
+        # read on it (they place it: no filled-board stage).
+        found = detect_marker_board(counts, config.marker_board, corner_params(config))
+        return done(found.reason, period, counts, found.detection)
     found = detect_flashing_board(counts, config.board_cols, config.board_rows,
                                   min_contrast=config.flash_min_contrast,
                                   refine=config.flash_refine_corners)

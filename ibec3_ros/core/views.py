@@ -210,21 +210,35 @@ class ViewDatabase:
         'added' or 'redundant'.
 
         Still windows of one pose are one view: a detection whose corners lie within
-        :data:`HELD_POSE_TOLERANCE_PX` (mean) of a kept view's is averaged into it, which
-        lowers the corners' noise. Any other pose is a view of its own, whatever its
+        :data:`HELD_POSE_TOLERANCE_PX` (mean, over the corners both saw) of a kept view's
+        is averaged into it, which lowers the corners' noise (or, where it saw other
+        corners, the one with more is kept). Any other pose is a view of its own, whatever its
         coverage distance: the person chose to hold it (only ``max_views`` limits).
         """
         corners = np.asarray(detection.corners, np.float64)
+        found = seen(corners)
         for k, view in enumerate(self.views):
             if view.corners.shape != corners.shape:
                 continue
-            if float(np.mean(np.hypot(*(view.corners - corners).T))) < HELD_POSE_TOLERANCE_PX:
-                n = view.windows
-                merged = (view.corners * n + corners) / (n + 1)
-                params = coverage_params(merged, self.cols, self.rows, self.width, self.height)
-                self.views[k] = View(merged, params, view.sharpness_px, view.t_ref_ns,
-                                     view.window_index, view.image, windows=n + 1)
+            both = found & seen(view.corners)
+            if not both.any() or float(np.mean(np.hypot(*(view.corners[both] - corners[both]).T))
+                                       ) >= HELD_POSE_TOLERANCE_PX:
+                continue
+            n = view.windows
+            if not np.array_equal(found, seen(view.corners)):
+                # Another part of the board read at this pose (a marker board's): the view
+                # is the one with more corners.
+                if found.sum() > seen(view.corners).sum():
+                    params = coverage_params(corners, self.cols, self.rows, self.width,
+                                             self.height)
+                    self.views[k] = View(corners.copy(), params, view.sharpness_px,
+                                         view.t_ref_ns, view.window_index, image)
                 return ViewOutcome.merged
+            merged = (view.corners * n + corners) / (n + 1)
+            params = coverage_params(merged, self.cols, self.rows, self.width, self.height)
+            self.views[k] = View(merged, params, view.sharpness_px, view.t_ref_ns,
+                                 view.window_index, view.image, windows=n + 1)
+            return ViewOutcome.merged
         if len(self.views) >= self.max_views:
             return ViewOutcome.redundant
         params = coverage_params(corners, self.cols, self.rows, self.width, self.height)

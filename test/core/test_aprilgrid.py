@@ -3,6 +3,7 @@ simulator's and the printed grid are read by OpenCV at their true IDs, tags are 
 whatever the print's rotation and refused when one is misread, and views from events
 calibrate."""
 
+from dataclasses import replace
 import re
 
 import cv2
@@ -14,6 +15,7 @@ from ibec3_ros.cli import main
 from ibec3_ros.config import Ibec3Config, kalibr_target
 from ibec3_ros.core import CalibrationSession, iter_windows
 from ibec3_ros.core.corners import seen
+from ibec3_ros.core.events import EventWindow
 from ibec3_ros.core.markers import (APRILGRID_BORDER_BITS, AprilGridSpec, aprilgrid_points,
                                     aprilgrid_radius_fraction, place_tags, read_aprilgrid,
                                     tag_images)
@@ -24,6 +26,7 @@ from ibec3_ros.sim import BoardSpec, board_object_points, preset, simulate
 from ibec3_ros.sim.motion import rotation_matrix
 from ibec3_ros.sim.presets import camera_scene
 from ibec3_ros.sim.render import render_intensity
+from test_flashing import flashing_events
 
 SPEC = AprilGridSpec(5, 4, 0.04, 0.3)
 BOARD = BoardSpec(cols=5, rows=4, square_size_m=0.04, tag_spacing=0.3)
@@ -214,3 +217,34 @@ def test_views_from_events_carry_their_true_ids_and_calibrate(aprilgrid_session)
     # 0.01 % and 0.6 px here (8 views): a view with a corner a bit off costs percents.
     assert abs(result.camera.fx / truth.fx - 1) < 0.01
     assert abs(result.camera.cx - truth.cx) < 3.0
+
+
+@pytest.mark.parametrize('board', [BOARD, BoardSpec(cols=6, rows=4, square_size_m=0.04,
+                                                    marker_size_m=0.03)],
+                         ids=['aprilgrid', 'charuco'])
+def test_a_flashing_marker_board_is_read_on_the_counts(board):
+    """A screen toggling a marker board's white (the board held at an angle, partly out
+    of the image): the flashing stages read its markers on the counts and give the
+    corners they read at their true IDs, one view for the held pose (not a checkerboard
+    found among its squares)."""
+    spec = preset('davis346_paper', board=board)
+    spec = replace(spec, sensor=replace(spec.sensor, background=board.black))
+    R = rotation_matrix(0.3, -0.2, 0.1)
+    T = np.array([-0.25, -0.12, 0.32])
+    lit = (render_intensity(spec, R, T) - board.black) / (board.white - board.black)
+    truth = spec.camera.project(board_object_points(board) @ R.T + T)
+    cfg = Ibec3Config(target_motion='flashing', min_events=2000, **board.config_params)
+    session = CalibrationSession(cfg, spec.camera.width, spec.camera.height)
+    shape = (spec.camera.height, spec.camera.width)
+    for k in range(3):
+        events = flashing_events(None, lit=np.clip(lit, 0, 1), shape=shape, duration_s=0.1,
+                                 rng=np.random.default_rng(k), t0_ns=10**12 + k * 10**8)
+        result = session.process(EventWindow(k, 0.0, float(events.t[-1]) + 1e-6, events))
+        assert result.accepted, result.reason
+        mask = seen(result.detection.corners)
+        inside = ((truth > 3) & (truth < [spec.camera.width - 3, spec.camera.height - 3])).all(1)
+        assert 0 < mask.sum() < mask.size and not (mask & ~inside).any()
+        # At most 0.2-0.3 px here (64 of the AprilGrid's 72 corners in view, 16 of the
+        # ChArUco board's 20); a corner one ID off would be a spacing (9-30 px) away.
+        assert np.hypot(*(result.detection.corners[mask] - truth[mask]).T).max() < 0.6
+    assert len(session.views) == 1

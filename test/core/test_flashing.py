@@ -49,12 +49,14 @@ def toggling_fraction(H, shape=SHAPE, sub=6):
 
 
 def flashing_events(H, *, period_s=1 / 30, duration_s=0.2, events_per_toggle=3.0,
-                    noise_hz_px=0.5, rng=None, shape=SHAPE, t0_ns=10**12):
+                    noise_hz_px=0.5, rng=None, shape=SHAPE, t0_ns=10**12, lit=None):
     """Events of a screen that toggles its white squares (ON when lit, OFF when dark);
-    the refresh sweeps down the image (0.3 ms per 10 rows), times jitter by 0.2 ms."""
+    the refresh sweeps down the image (0.3 ms per 10 rows), times jitter by 0.2 ms.
+    ``lit``: each pixel's share of the toggling area, (H, W) (default: the board's
+    white squares seen through ``H``)."""
     rng = np.random.default_rng(0) if rng is None else rng
     h, w = shape
-    frac = toggling_fraction(H, shape)
+    frac = toggling_fraction(H, shape) if lit is None else lit
     xs, ys, ts, ps = [], [], [], []
     for k in range(int(duration_s / (period_s / 2))):
         n = rng.poisson(events_per_toggle * frac)
