@@ -227,8 +227,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--rate', type=_flash_rate, default=30.0, metavar='HZ',
                    help='full on/off cycles per second (default 30: one frame on, one off '
                    'at 60 Hz); a window (window_s) must hold two cycles')
+    p.add_argument('--flashing', action='store_true',
+                   help='with --board-type charuco or aprilgrid: a page that flashes the '
+                   "board's white (as the checkerboard's page), not an SVG to print")
     p.add_argument('-o', '--output', type=Path, default=None,
-                   help='file to write (default: board.html, board.svg for ChArUco, '
+                   help='file to write (default: board.html, or board.svg for ChArUco, '
                    'aprilgrid.svg)')
     return parser
 
@@ -764,41 +767,49 @@ def _play(args) -> int:
 def _pattern(args) -> int:
     from .pattern import write_aprilgrid_svg, write_charuco_svg, write_pattern
     cols, rows = args.board
-    if args.board_type == 'aprilgrid':
-        from .core.markers import AprilGridSpec
-        try:
-            spec = AprilGridSpec(cols, rows, args.square, args.tag_spacing or 0.3)
-        except ValueError as err:
-            raise ArgumentError(str(err)) from None
-        path = write_aprilgrid_svg(args.output or Path('aprilgrid.svg'), spec)
-        print(f'wrote {path}: an AprilGrid of {cols}x{rows} tags (36h11) of '
-              f'{spec.tag_size_m * 1e3:g} mm, spacing {spec.tag_spacing:g}; print it at 100 %, '
-              f'measure a tag, and calibrate with --board {cols}x{rows} --square '
-              f'{spec.tag_size_m:g} --board-type aprilgrid --tag-spacing {spec.tag_spacing:g} '
-              '(Kalibr: tagCols, tagRows, tagSize, tagSpacing)')
+    markers = None
+    try:
+        if args.board_type == 'aprilgrid':
+            from .core.markers import AprilGridSpec
+            markers = AprilGridSpec(cols, rows, args.square, args.tag_spacing or 0.3)
+            about = (f'an AprilGrid of {cols}x{rows} tags (36h11) of {args.square * 1e3:g} mm, '
+                     f'spacing {markers.tag_spacing:g}')
+            unit, flags = 'tag', (f'--board-type aprilgrid --tag-spacing {markers.tag_spacing:g} '
+                                  '(Kalibr: tagCols, tagRows, tagSize, tagSpacing)')
+        elif args.board_type == 'charuco':
+            from .core.markers import CharucoSpec
+            markers = CharucoSpec(cols, rows, args.square, args.marker or 0.75 * args.square,
+                                  args.aruco_dict or '4x4_50')
+            ratio = markers.marker_size_m / args.square
+            about = (f'a ChArUco board of {cols + 1}x{rows + 1} squares of '
+                     f'{args.square * 1e3:g} mm, markers {markers.marker_size_m * 1e3:g} mm '
+                     f'({markers.dictionary})')
+            unit = 'square'
+            flags = (f'--board-type charuco --aruco-dict {markers.dictionary} --marker '
+                     + (f'{markers.marker_size_m:g}' if not args.flashing else
+                        f'{ratio:g} x the square'))
+    except ValueError as err:
+        raise ArgumentError(str(err)) from None
+    if markers is not None and not args.flashing:
+        write = write_aprilgrid_svg if args.board_type == 'aprilgrid' else write_charuco_svg
+        default = 'aprilgrid.svg' if args.board_type == 'aprilgrid' else 'board.svg'
+        path = write(args.output or Path(default), markers)
+        print(f'wrote {path}: {about}; print it at 100 %, measure a {unit}, and calibrate with '
+              f'--board {cols}x{rows} --square {args.square:g} {flags}')
         return 0
-    if args.board_type == 'charuco':
-        from .core.markers import CharucoSpec
-        try:
-            spec = CharucoSpec(cols, rows, args.square, args.marker or 0.75 * args.square,
-                               args.aruco_dict or '4x4_50')
-        except ValueError as err:
-            raise ArgumentError(str(err)) from None
-        path = write_charuco_svg(args.output or Path('board.svg'), spec)
-        print(f'wrote {path}: a ChArUco board of {cols + 1}x{rows + 1} squares of '
-              f'{spec.square_size_m * 1e3:g} mm, markers {spec.marker_size_m * 1e3:g} mm '
-              f'({spec.dictionary}); print it at 100 %, measure a square, and calibrate with '
-              f'--board {cols}x{rows} --square {spec.square_size_m:g} --board-type charuco '
-              f'--marker {spec.marker_size_m:g} --aruco-dict {spec.dictionary}')
-        return 0
-    if args.marker or args.aruco_dict or args.tag_spacing:
+    if markers is None and (args.marker or args.aruco_dict or args.tag_spacing):
         raise ArgumentError('--marker and --aruco-dict are for --board-type charuco, '
                             '--tag-spacing for aprilgrid')
     path = write_pattern(args.output or Path('board.html'), cols=cols, rows=rows,
-                         rate_hz=args.rate)
-    print(f'wrote {path}: {cols}x{rows} inner corners ({cols + 1}x{rows + 1} squares) '
-          f'flashing at {args.rate:g} Hz; open it full screen, measure one square and give '
-          'that size as --square (metres)')
+                         rate_hz=args.rate, markers=markers)
+    if markers is not None:
+        print(f'wrote {path}: {about} as drawn, its white flashing at {args.rate:g} Hz; open '
+              f'it full screen, measure a {unit} on the screen and calibrate with --board '
+              f'{cols}x{rows} --square <that, metres> {flags}')
+    else:
+        print(f'wrote {path}: {cols}x{rows} inner corners ({cols + 1}x{rows + 1} squares) '
+              f'flashing at {args.rate:g} Hz; open it full screen, measure one square and '
+              'give that size as --square (metres)')
     return 0
 
 

@@ -1,5 +1,6 @@
 """``ibec3 pattern``: a self-contained page that flashes a checkerboard full screen, or
-a ChArUco board or an AprilGrid to print (:func:`charuco_svg`, :func:`aprilgrid_svg`).
+a ChArUco board or an AprilGrid to print (:func:`charuco_svg`, :func:`aprilgrid_svg`) or
+to flash.
 
 For calibrating with a still camera in front of a screen (``target_motion: flashing``).
 The page draws ``(cols + 1) x (rows + 1)`` squares as large as the window allows, with a
@@ -7,7 +8,9 @@ black margin. Only the white squares toggle (white, black, white, ...); the blac
 and the margin never change, so the event counts over whole periods show a filled
 board with a still margin around it, as a printed board has. Toggles happen on display
 refreshes (``requestAnimationFrame``), the nearest whole number of frames to the asked
-rate; the rate actually shown is printed on the page.
+rate; the rate actually shown is printed on the page. A marker board's page shows the
+board as printed (its SVG) and toggles all of its white, page margin included, between
+white and black (the still black around it shows where the page ends).
 
 Keys: space holds the board on (to measure a square), f full screen, h hides the text,
 + and - change the rate. URL parameters ``cols``, ``rows``, ``rate`` override the
@@ -19,6 +22,7 @@ tests and for anyone who wants to check it.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +62,13 @@ const info = document.getElementById("info");
 const ctx = canvas.getContext("2d");
 let squareCss = 0, lit = true, toggles = 0, frames = 0, frameMs = 1000 / 60;
 let lastStamp = null, sinceToggle = 0;
+// A marker board: its SVG, drawn whole as large as fits (a twentieth of the window free).
+let boardImage = null, boardDev = [0, 0];
+if (written.board_svg) {
+  boardImage = new Image();
+  boardImage.onload = layout;
+  boardImage.src = "data:image/svg+xml;base64," + btoa(written.board_svg);
+}
 
 function layout() {
   const dpr = window.devicePixelRatio || 1;
@@ -67,8 +78,14 @@ function layout() {
   const squareDev = Math.max(1, Math.floor(Math.min(canvas.width / (cols + 3),
                                                     canvas.height / (rows + 3))));
   squareCss = squareDev / dpr;
+  if (boardImage) {
+    const [wM, hM] = written.board_m;
+    const devPerM = 0.95 * Math.min(canvas.width / wM, canvas.height / hM);
+    boardDev = [Math.round(wM * devPerM), Math.round(hM * devPerM)];
+    squareCss = written.unit_m * devPerM / dpr;
+  }
   document.body.dataset.squareCssPx = squareCss.toFixed(2);
-  document.body.dataset.squareDevicePx = String(squareDev);
+  document.body.dataset.squareDevicePx = (squareCss * dpr).toFixed(1);
   draw(squareDev);
 }
 
@@ -76,6 +93,12 @@ function draw(squareDev) {
   ctx.fillStyle = "#000";
   ctx.fillRect(0, 0, canvas.width, canvas.height);
   if (!lit) return;
+  if (boardImage) {
+    if (boardImage.complete && boardImage.naturalWidth)
+      ctx.drawImage(boardImage, Math.floor((canvas.width - boardDev[0]) / 2),
+                    Math.floor((canvas.height - boardDev[1]) / 2), boardDev[0], boardDev[1]);
+    return;
+  }
   const x0 = Math.floor((canvas.width - (cols + 1) * squareDev) / 2);
   const y0 = Math.floor((canvas.height - (rows + 1) * squareDev) / 2);
   ctx.fillStyle = "#fff";
@@ -94,12 +117,13 @@ function describe() {
   const shownHz = 1000 / (2 * n * frameMs);
   document.body.dataset.toggles = String(toggles);
   document.body.dataset.rateHz = shownHz.toFixed(2);
+  const unit = written.unit || "square";
   info.textContent =
-    `${cols}x${rows} inner corners (${cols + 1}x${rows + 1} squares), ` +
+    (written.title || `${cols}x${rows} inner corners (${cols + 1}x${rows + 1} squares)`) + ", " +
     `${hold ? "held on" : "flashing at " + shownHz.toFixed(1) + " Hz"} ` +
     `(${n} frame${n > 1 ? "s" : ""} on, ${n} off at ${(1000 / frameMs).toFixed(0)} Hz)\n` +
-    `square: ${squareCss.toFixed(1)} CSS px = ${document.body.dataset.squareDevicePx} ` +
-    `screen px. Its size in metres is --square: measure one square with a ruler ` +
+    `${unit}: ${squareCss.toFixed(1)} CSS px = ${document.body.dataset.squareDevicePx} ` +
+    `screen px. Its size in metres is --square: measure one ${unit} with a ruler ` +
     `(space holds the board),\nor take screen width in mm / screen width in px x ` +
     `${document.body.dataset.squareDevicePx} px / 1000.\n` +
     `keys: space hold, f full screen, h hide this text, + / - rate. ` +
@@ -145,21 +169,35 @@ requestAnimationFrame(tick);
 """
 
 
-def pattern_html(*, cols: int, rows: int, rate_hz: float) -> str:
+def pattern_html(*, cols: int, rows: int, rate_hz: float,
+                 markers: CharucoSpec | AprilGridSpec | None = None) -> str:
     """The page's text: a ``cols`` x ``rows`` inner-corner board flashing at ``rate_hz``
-    full on/off cycles per second."""
+    full on/off cycles per second, or the marker board ``markers`` (its SVG, whose white
+    flashes)."""
     if cols < 2 or rows < 2:
         raise ArgumentError(f'a board needs at least 2x2 inner corners, got {cols}x{rows}')
     if not 0 < rate_hz <= 60:
         raise ArgumentError(f'rate must be in (0, 60] Hz, got {rate_hz}')
-    settings = json.dumps({'cols': int(cols), 'rows': int(rows), 'rate_hz': float(rate_hz)})
-    return _PAGE.replace('__SETTINGS__', settings)
+    settings = {'cols': int(cols), 'rows': int(rows), 'rate_hz': float(rate_hz)}
+    if markers is not None:
+        svg = aprilgrid_svg(markers) if isinstance(markers, AprilGridSpec) else charuco_svg(
+            markers)
+        width_mm, height_mm = (float(v) for v in re.search(
+            r'viewBox="0 0 ([\d.]+) ([\d.]+)"', svg).groups())
+        title = re.search('<title>(.*)</title>', svg).group(1)
+        april = isinstance(markers, AprilGridSpec)
+        settings.update(board_svg=svg, board_m=[width_mm * 1e-3, height_mm * 1e-3],
+                        unit='tag' if april else 'square',
+                        unit_m=markers.tag_size_m if april else markers.square_size_m,
+                        title=title)
+    return _PAGE.replace('__SETTINGS__', json.dumps(settings))
 
 
-def write_pattern(path: str | Path, *, cols: int, rows: int, rate_hz: float) -> Path:
+def write_pattern(path: str | Path, *, cols: int, rows: int, rate_hz: float,
+                  markers: CharucoSpec | AprilGridSpec | None = None) -> Path:
     """Write the page (atomically); return its path."""
-    return atomic_write_bytes(Path(path), pattern_html(cols=cols, rows=rows,
-                                                       rate_hz=rate_hz).encode('utf-8'),
+    return atomic_write_bytes(Path(path), pattern_html(cols=cols, rows=rows, rate_hz=rate_hz,
+                                                       markers=markers).encode('utf-8'),
                               keep_backup=False)
 
 

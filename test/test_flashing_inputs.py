@@ -9,6 +9,7 @@ import subprocess
 import tempfile
 
 import cv2
+import numpy as np
 import pytest
 
 from conftest import helper, python
@@ -101,17 +102,9 @@ def test_inputs_of_no_supported_kind_or_two_cameras(flashing_files, sim_bags, tm
     assert mixed.returncode == 2 and 'one camera per calibration' in mixed.stderr
 
 
-def test_pattern_page(tmp_path):
-    out = run('pattern', '--board', '9x6', '--rate', '30', '-o', tmp_path / 'board.html')
-    assert out.returncode == 0, out.stderr
-    page = (tmp_path / 'board.html').read_text()
-    assert '"cols": 9' in page and '"rows": 6' in page and 'requestAnimationFrame' in page
-    assert '<script src' not in page and 'http' not in page.split('<script>')[1]  # self-contained
-    assert run('pattern', '--rate', '0', '-o', tmp_path / 'x.html').returncode == 2
+def _browser():
+    """Headless chromium's command (None without it) and a page screenshot helper."""
     chromium = shutil.which('chromium') or shutil.which('chromium-browser')
-    if chromium is None:
-        pytest.skip("no Debian chromium here (apt-get install chromium): the page's "
-                    'rendering and flashing are not checked')
     flags = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
              '--disable-background-networking', '--disable-component-update',
              '--disable-sync', '--window-size=1280,800']
@@ -120,6 +113,51 @@ def test_pattern_page(tmp_path):
         with tempfile.TemporaryDirectory() as profile:
             return subprocess.run([chromium, *flags, f'--user-data-dir={profile}', *args],
                                   capture_output=True, text=True, timeout=120)
+    return chromium, browse
+
+
+@pytest.mark.parametrize('board_type', ['charuco', 'aprilgrid'])
+def test_marker_board_pages(tmp_path, board_type):
+    """``ibec3 pattern --flashing`` for marker boards: the held page shows the board as
+    printed, every marker read by OpenCV at its ID (an AprilGrid's tag 0 at the bottom
+    left, as Kalibr prints it)."""
+    from ibec3_ros.core.markers import AprilGridSpec, CharucoSpec, read_aprilgrid, read_charuco
+    page = tmp_path / 'page.html'
+    out = run('pattern', '--board-type', board_type, '--board', '6x4', '--square', '0.04',
+              '--flashing', '-o', page)
+    assert out.returncode == 0, out.stderr
+    text = page.read_text()
+    assert '"board_svg"' in text and '<script src' not in text
+    chromium, browse = _browser()
+    if chromium is None:
+        pytest.skip('no Debian chromium here (apt-get install chromium): the page is not '
+                    'rendered')
+    shot = tmp_path / 'shot.png'
+    browse('--virtual-time-budget=2000', f'--screenshot={shot}', page.as_uri() + '?hold=1')
+    image = cv2.imread(str(shot), cv2.IMREAD_GRAYSCALE)
+    if board_type == 'aprilgrid':
+        reading = read_aprilgrid(image, AprilGridSpec(6, 4, 0.04), scale=1)
+        assert sorted(reading.marker_ids) == list(range(24))
+        grid = reading.corners.reshape(8, 12, 2)
+        assert (grid[0, :, 1] > grid[-1, :, 1]).all()       # row 0 at the bottom
+        assert (grid[:, 0, 0] < grid[:, -1, 0]).all()       # column 0 on the left
+    else:
+        reading = read_charuco(image, CharucoSpec(6, 4, 0.04, 0.03), scale=1)
+        assert sorted(reading.marker_ids) == list(range(17))
+        assert np.isfinite(reading.corners).all()
+
+
+def test_pattern_page(tmp_path):
+    out = run('pattern', '--board', '9x6', '--rate', '30', '-o', tmp_path / 'board.html')
+    assert out.returncode == 0, out.stderr
+    page = (tmp_path / 'board.html').read_text()
+    assert '"cols": 9' in page and '"rows": 6' in page and 'requestAnimationFrame' in page
+    assert '<script src' not in page and 'http' not in page.split('<script>')[1]  # self-contained
+    assert run('pattern', '--rate', '0', '-o', tmp_path / 'x.html').returncode == 2
+    chromium, browse = _browser()
+    if chromium is None:
+        pytest.skip("no Debian chromium here (apt-get install chromium): the page's "
+                    'rendering and flashing are not checked')
     url = (tmp_path / 'board.html').as_uri()
     # Flashing: the page counts its toggles as it runs. Headless chromium under load now
     # and then runs no animation frame at all within its virtual time (seen once in a CI
