@@ -248,3 +248,21 @@ def test_a_flashing_marker_board_is_read_on_the_counts(board):
         # ChArUco board's 20); a corner one ID off would be a spacing (9-30 px) away.
         assert np.hypot(*(result.detection.corners[mask] - truth[mask]).T).max() < 0.6
     assert len(session.views) == 1
+
+
+def test_calibrate_takes_a_kalibr_target(tmp_path):
+    """``ibec3 calibrate --target``: the board from Kalibr's YAML, the command line's
+    board options over it."""
+    from ibec3_ros.cli import _calibration_config, build_parser
+    target = tmp_path / 'april_6x6.yaml'
+    target.write_text("target_type: 'aprilgrid'\ntagCols: 6\ntagRows: 6\ntagSize: 0.088\n"
+                      "tagSpacing: 0.3\n")
+    args = build_parser().parse_args(['calibrate', 'x.bag', '--target', str(target)])
+    cfg = _calibration_config(args)
+    assert (cfg.board_type, cfg.board_cols, cfg.board_rows, cfg.square_size_m,
+            cfg.tag_spacing) == ('aprilgrid', 6, 6, 0.088, 0.3)
+    assert cfg.corner_grid == (12, 12)
+    args = build_parser().parse_args(['calibrate', 'x.bag', '--target', str(target),
+                                      '--square', '0.085', '--tag-spacing', '0.25'])
+    cfg = _calibration_config(args)
+    assert (cfg.square_size_m, cfg.tag_spacing) == (0.085, 0.25)
