@@ -264,3 +264,17 @@ def centre_only_views(camera, n=25, noise=0.15, seed=0):
         if pts.min() >= 0 and pts[:, 0].max() < camera.width and pts[:, 1].max() < camera.height:
             views.append(pts + rng.normal(0, noise, pts.shape))
     return views, obj
+
+
+def paint_svg(svg: str, px_per_mm: float):
+    """An SVG page of black rectangles (``ibec3 pattern``'s) painted on white, 8-bit, at
+    ``px_per_mm`` (a rectangle's edges rounded to whole pixels)."""
+    import numpy as np
+    w_mm, h_mm = (float(v) for v in re.search(r'viewBox="0 0 ([\d.]+) ([\d.]+)"', svg).groups())
+    image = np.ones((int(round(h_mm * px_per_mm)), int(round(w_mm * px_per_mm))))
+    for x, y, w, h in re.findall(r'<rect x="([\d.]+)" y="([\d.]+)" width="([\d.]+)" '
+                                 r'height="([\d.]+)"/>', svg):
+        x0, y0 = float(x) * px_per_mm, float(y) * px_per_mm
+        x1, y1 = x0 + float(w) * px_per_mm, y0 + float(h) * px_per_mm
+        image[int(round(y0)):int(round(y1)), int(round(x0)):int(round(x1))] = 0
+    return (image * 255).astype(np.uint8)

@@ -488,15 +488,25 @@ def _detect_charuco(intensity: np.ndarray, refine_on: np.ndarray, spec: CharucoS
         return fail(Verdict.homography_inconsistent)
     if not _markers_agree(reading, refined, i0, j0, spec, spacing):
         return fail(Verdict.marker_ids_inconsistent)
+    detection = _block_detection(refined, i0, j0, cols, rows, spacing, spacing_cv, mean_cos,
+                                 residual)
+    return DetectionResult(detection, None, reading.corners[found])
+
+
+def _block_detection(block: np.ndarray, i0: int, j0: int, cols: int, rows: int,
+                     spacing: float, spacing_cv: float, mean_cos: float, residual: float
+                     ) -> BoardDetection:
+    """A view of the (n_rows, n_cols, 2) ``block`` of corners whose first is corner
+    (i0, j0) of the board's cols x rows, with its checks' figures."""
+    n_rows, n_cols = block.shape[:2]
     corners = np.full((rows, cols, 2), np.nan)
-    corners[j0:j0 + n_rows, i0:i0 + n_cols] = refined
-    col_dir, row_dir = _grid_directions(refined)
-    detection = BoardDetection(
+    corners[j0:j0 + n_rows, i0:i0 + n_cols] = block
+    col_dir, row_dir = _grid_directions(block)
+    return BoardDetection(
         corners=corners.reshape(-1, 2), cols=cols, rows=rows, spacing_px=spacing,
         spacing_cv=spacing_cv, mean_abs_cos=mean_cos, homography_residual_px=residual,
         snapped_fraction=1.0, col_direction=col_dir / np.hypot(*col_dir),
         row_direction=row_dir / np.hypot(*row_dir))
-    return DetectionResult(detection, None, reading.corners[found])
 
 
 # --- AprilGrid (Kalibr's target) -------------------------------------------------------
@@ -774,14 +784,8 @@ def _detect_aprilgrid(intensity: np.ndarray, refine_on: np.ndarray, spec: AprilG
     residual = curved_grid_residual(refined, (width, height), lattice)
     if residual > params.max_homography_residual * spacing:
         return fail(Verdict.homography_inconsistent)
-    corners = np.full((rows, cols, 2), np.nan)
-    corners[j0:j0 + n_rows, i0:i0 + n_cols] = refined
-    col_dir, row_dir = _grid_directions(refined)
-    detection = BoardDetection(
-        corners=corners.reshape(-1, 2), cols=cols, rows=rows, spacing_px=spacing,
-        spacing_cv=spacing_cv, mean_abs_cos=mean_cos, homography_residual_px=residual,
-        snapped_fraction=1.0, col_direction=col_dir / np.hypot(*col_dir),
-        row_direction=row_dir / np.hypot(*row_dir))
+    detection = _block_detection(refined, i0, j0, cols, rows, spacing, spacing_cv, mean_cos,
+                                 residual)
     return DetectionResult(detection, None, reading.marker_corners.reshape(-1, 2))
 
 

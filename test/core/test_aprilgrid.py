@@ -4,7 +4,6 @@ whatever the print's rotation and refused when one is misread, and views from ev
 calibrate."""
 
 from dataclasses import replace
-import re
 
 import cv2
 from hypothesis import given, settings, strategies as st
@@ -26,6 +25,8 @@ from ibec3_ros.sim import BoardSpec, board_object_points, preset, simulate
 from ibec3_ros.sim.motion import rotation_matrix
 from ibec3_ros.sim.presets import camera_scene
 from ibec3_ros.sim.render import render_intensity
+
+from conftest import paint_svg
 from test_flashing import flashing_events
 
 SPEC = AprilGridSpec(5, 4, 0.04, 0.3)
@@ -92,23 +93,12 @@ def test_the_simulated_grid_is_read_at_its_true_ids():
     assert np.hypot(*(reading.corners - truth).T).max() < 0.5
 
 
-def _paint_svg(svg: str, px_per_mm: float) -> np.ndarray:
-    w_mm, h_mm = (float(v) for v in re.search(r'viewBox="0 0 ([\d.]+) ([\d.]+)"', svg).groups())
-    image = np.ones((int(round(h_mm * px_per_mm)), int(round(w_mm * px_per_mm))))
-    for x, y, w, h in re.findall(r'<rect x="([\d.]+)" y="([\d.]+)" width="([\d.]+)" '
-                                 r'height="([\d.]+)"/>', svg):
-        x0, y0 = float(x) * px_per_mm, float(y) * px_per_mm
-        x1, y1 = x0 + float(w) * px_per_mm, y0 + float(h) * px_per_mm
-        image[int(round(y0)):int(round(y1)), int(round(x0)):int(round(x1))] = 0
-    return (image * 255).astype(np.uint8)
-
-
 def test_the_printed_grid_is_kalibrs_layout():
     """The SVG, painted, read by OpenCV: tag 0 at the bottom left, every corner where
     Kalibr's points put it on the page (y up from the bottom row of tags); its tags are
     OpenCV's images turned half a turn, as Kalibr's script prints them."""
     svg = aprilgrid_svg(SPEC)
-    image = _paint_svg(svg, 4.0)
+    image = paint_svg(svg, 4.0)
     reading = read_aprilgrid(image, SPEC, scale=1)
     assert sorted(reading.marker_ids) == list(range(20))
     gap = 0.3 * 40

@@ -2,7 +2,6 @@
 the image integrated from the IWE, the corners carry their true IDs, and a misread ID
 is refused."""
 
-import re
 
 import cv2
 from hypothesis import given, settings, strategies as st
@@ -21,6 +20,8 @@ from ibec3_ros.sim import BoardSpec, board_object_points, preset, simulate
 from ibec3_ros.sim.motion import rotation_matrix
 from ibec3_ros.sim.presets import camera_scene
 from ibec3_ros.sim.render import _marker_darkness, render_intensity
+
+from conftest import paint_svg
 
 SPEC = CharucoSpec(6, 4, 0.04, 0.03, '4x4_50')
 BOARD = BoardSpec(cols=6, rows=4, square_size_m=0.04, marker_size_m=0.03)
@@ -67,22 +68,10 @@ def test_pixels_without_a_ray_see_no_marker():
     assert np.isfinite(darkness).all() and darkness[0, 0] == darkness[0, 1] == 0
 
 
-def _paint_svg(svg: str, px_per_mm: float) -> np.ndarray:
-    """The SVG's black rectangles painted on white, with coverage of partial pixels."""
-    w_mm, h_mm = (float(v) for v in re.search(r'viewBox="0 0 ([\d.]+) ([\d.]+)"', svg).groups())
-    image = np.ones((int(round(h_mm * px_per_mm)), int(round(w_mm * px_per_mm))))
-    for x, y, w, h in re.findall(r'<rect x="([\d.]+)" y="([\d.]+)" width="([\d.]+)" '
-                                 r'height="([\d.]+)"/>', svg):
-        x0, y0 = float(x) * px_per_mm, float(y) * px_per_mm
-        x1, y1 = x0 + float(w) * px_per_mm, y0 + float(h) * px_per_mm
-        image[int(round(y0)):int(round(y1)), int(round(x0)):int(round(x1))] = 0
-    return (image * 255).astype(np.uint8)
-
-
 def test_the_printed_pattern_is_read_as_the_board():
     svg = charuco_svg(SPEC)
     assert 'width="360mm" height="280mm"' in svg     # 7 x 5 squares + a square's margin
-    image = _paint_svg(svg, 2.0)
+    image = paint_svg(svg, 2.0)
     reading = read_charuco(image, SPEC, scale=1)
     assert sorted(reading.marker_ids) == list(range(17))
     # Corner (i, j) at (margin + (i + 1) * square) in millimetres, at 2 px / mm.
