@@ -30,6 +30,7 @@
     board_type: checkerboard          # checkerboard | charuco ((cols+1) x (rows+1) squares) | aprilgrid
     marker_size_m: 0.022              # charuco: side of one marker, metres
     aruco_dictionary: 4x4_50          # charuco: camera_calibration's --aruco_dict (4x4_50, 5x5_100, ...)
+    charuco_legacy: false             # charuco: OpenCV's layout before 4.6 (calib.io's boards)
     tag_spacing: 0.3                  # aprilgrid: gap between tags in tag sizes (Kalibr's tagSpacing)
 
     # --- target ---

@@ -69,6 +69,9 @@ def _board_type_options(p: argparse.ArgumentParser) -> None:
     p.add_argument('--tag-spacing', type=float, metavar='RATIO',
                    help='AprilGrid: gap between tags in tag sizes (Kalibr\'s tagSpacing, '
                    'default 0.3)')
+    p.add_argument('--charuco-legacy', action='store_true', default=None,
+                   help='ChArUco: OpenCV\'s layout before 4.6 (calib.io\'s boards; with an '
+                   'even number of rows of squares a white square at the top left)')
     p.add_argument('--marker', type=float, metavar='METRES',
                    help='ChArUco marker size in metres (camera_calibration\'s '
                    '--charuco_marker_size)')
@@ -179,6 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--tag-spacing', type=float, metavar='RATIO',
                    help='an AprilGrid (Kalibr\'s) of --board COLSxROWS tags of side --square, '
                    'this share of a tag apart (whole bits of a tag: 0.3, 0.2, ...)')
+    p.add_argument('--charuco-legacy', action='store_true', default=None,
+                   help='with --marker: the ChArUco board in OpenCV\'s layout before 4.6')
     p.add_argument('--seconds', type=float, default=12.0)
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--type', choices=('dvs', 'packet'), default='dvs',
@@ -269,7 +274,8 @@ def _calibration_config(args):
     overrides = _given(args, {'square': 'square_size_m', 'model': 'distortion_model',
                               'target_motion': 'target_motion', 'board_type': 'board_type',
                               'marker': 'marker_size_m', 'aruco_dict': 'aruco_dictionary',
-                              'tag_spacing': 'tag_spacing', 'partial_boards': 'partial_boards'})
+                              'tag_spacing': 'tag_spacing', 'partial_boards': 'partial_boards',
+                              'charuco_legacy': 'charuco_legacy'})
     if args.board:
         overrides['board_cols'], overrides['board_rows'] = args.board
     if args.target:
@@ -545,7 +551,7 @@ def _print_calibration(summary: dict, run, coverage) -> None:
     if summary['flicker']['windows']:
         print(f'lamp flicker in {summary["flicker"]["windows"]} windows: '
               f'{summary["flicker"]["events_removed"]} events removed')
-    if summary['partial_views'] and run.session.config.charuco is not None:
+    if summary['partial_views'] and run.session.config.marker_board is not None:
         print(f'{summary["partial_views"]} views of part of the board, placed on it by their '
               f'markers ({summary["partial_windows"]} windows accepted so)')
     elif summary['partial_views']:
@@ -700,7 +706,8 @@ def _simulated_board(args) -> dict:
     """The board fields ``ibec3 simulate``'s options change (checked as a ChArUco board
     or an AprilGrid would be)."""
     board = _given(args, {'square': 'square_size_m', 'marker': 'marker_size_m',
-                          'aruco_dict': 'aruco_dictionary', 'tag_spacing': 'tag_spacing'})
+                          'aruco_dict': 'aruco_dictionary', 'tag_spacing': 'tag_spacing',
+                          'charuco_legacy': 'charuco_legacy'})
     if args.board:
         board['cols'], board['rows'] = args.board
     if args.rig and board:
@@ -779,7 +786,7 @@ def _pattern(args) -> int:
         elif args.board_type == 'charuco':
             from .core.markers import CharucoSpec
             markers = CharucoSpec(cols, rows, args.square, args.marker or 0.75 * args.square,
-                                  args.aruco_dict or '4x4_50')
+                                  args.aruco_dict or '4x4_50', bool(args.charuco_legacy))
             ratio = markers.marker_size_m / args.square
             about = (f'a ChArUco board of {cols + 1}x{rows + 1} squares of '
                      f'{args.square * 1e3:g} mm, markers {markers.marker_size_m * 1e3:g} mm '
@@ -787,7 +794,8 @@ def _pattern(args) -> int:
             unit = 'square'
             flags = (f'--board-type charuco --aruco-dict {markers.dictionary} --marker '
                      + (f'{markers.marker_size_m:g}' if not args.flashing else
-                        f'{ratio:g} x the square'))
+                        f'{ratio:g} x the square')
+                     + (' --charuco-legacy' if markers.legacy else ''))
     except ValueError as err:
         raise ArgumentError(str(err)) from None
     if markers is not None and not args.flashing:
@@ -797,9 +805,10 @@ def _pattern(args) -> int:
         print(f'wrote {path}: {about}; print it at 100 %, measure a {unit}, and calibrate with '
               f'--board {cols}x{rows} --square {args.square:g} {flags}')
         return 0
-    if markers is None and (args.marker or args.aruco_dict or args.tag_spacing):
-        raise ArgumentError('--marker and --aruco-dict are for --board-type charuco, '
-                            '--tag-spacing for aprilgrid')
+    if markers is None and (args.marker or args.aruco_dict or args.tag_spacing
+                            or args.charuco_legacy):
+        raise ArgumentError('--marker, --aruco-dict and --charuco-legacy are for --board-type '
+                            'charuco, --tag-spacing for aprilgrid')
     path = write_pattern(args.output or Path('board.html'), cols=cols, rows=rows,
                          rate_hz=args.rate, markers=markers)
     if markers is not None:

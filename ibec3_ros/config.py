@@ -222,6 +222,9 @@ class Ibec3Config:
     tag_spacing: float = _param(
         "AprilGrid: gap between tags in tag sizes (Kalibr's tagSpacing).", 0.01, 1.0)
     marker_size_m: float = _param('ChArUco: side of one marker, metres.', 0.0001, 10.0)
+    charuco_legacy: bool = _param(
+        "ChArUco: OpenCV's layout before 4.6 (calib.io's boards): with an even number of "
+        'rows of squares, a white square at the top left.')
     aruco_dictionary: str = _param(
         "ChArUco: the markers' ArUco dictionary, as camera_calibration's --aruco_dict "
         "(4x4_50, 5x5_100, ...; OpenCV's DICT_ names too).")
@@ -366,7 +369,7 @@ class Ibec3Config:
             return None
         from .core.markers import CharucoSpec   # the core imports this module
         return CharucoSpec(self.board_cols, self.board_rows, self.square_size_m,
-                           self.marker_size_m, self.aruco_dictionary)
+                           self.marker_size_m, self.aruco_dictionary, self.charuco_legacy)
 
     @property
     def aprilgrid(self) -> 'AprilGridSpec | None':

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .core.camera_info import atomic_write_bytes
-from .core.markers import AprilGridSpec, CharucoSpec, marker_cells, tag_images
+from .core.markers import AprilGridSpec, CharucoSpec, black_squares, marker_cells, tag_images
 from .errors import ArgumentError
 
 __all__ = ['pattern_html', 'write_pattern', 'charuco_svg', 'write_charuco_svg', 'aprilgrid_svg',
@@ -207,6 +207,7 @@ def charuco_svg(spec: CharucoSpec, *, margin_m: float | None = None) -> str:
     s = spec.square_size_m
     margin = s if margin_m is None else margin_m
     cells = marker_cells(spec)
+    black = black_squares(spec)
     n = cells.shape[2]
     cell = spec.marker_size_m / n
     offset = 0.5 * (s - spec.marker_size_m)
@@ -216,13 +217,14 @@ def charuco_svg(spec: CharucoSpec, *, margin_m: float | None = None) -> str:
     for row in range(squares_y):
         for col in range(squares_x):
             x, y = margin + col * s, margin + row * s
-            if (row + col) % 2 == 0:          # OpenCV's new layout: black at the top left
+            if black[row, col]:
                 rects.append((x, y, s, s))
                 continue
             for j, i in zip(*np.nonzero(cells[row, col])):
                 rects.append((x + offset + i * cell, y + offset + j * cell, cell, cell))
     return _svg(width, height, f'ChArUco {squares_x}x{squares_y} squares of {_mm(s)} mm, '
-                f'markers {_mm(spec.marker_size_m)} mm, {spec.dictionary}', rects)
+                f'markers {_mm(spec.marker_size_m)} mm, {spec.dictionary}'
+                + (', legacy layout' if spec.legacy else ''), rects)
 
 
 def _mm(v: float) -> str:

@@ -41,7 +41,8 @@ from .quality import Verdict
 
 __all__ = ['CharucoSpec', 'aruco_dictionary', 'charuco_board', 'marker_cells', 'marker_squares',
            'intensity_from_iwe', 'read_charuco', 'MarkerReading', 'detect_charuco',
-           'charuco_radius_fraction', 'read_block', 'block_corners', 'AprilGridSpec',
+           'charuco_radius_fraction', 'read_block', 'block_corners', 'black_squares',
+           'AprilGridSpec',
            'aprilgrid_lattice', 'aprilgrid_points', 'aprilgrid_radius_fraction', 'tag_images',
            'read_tags', 'place_tags', 'read_aprilgrid', 'detect_aprilgrid',
            'detect_marker_board']
@@ -73,6 +74,9 @@ class CharucoSpec:
         Side of a square and of a marker, metres.
     dictionary : str
         ArUco dictionary name (:func:`aruco_dictionary`).
+    legacy : bool
+        OpenCV's layout before 4.6 (calib.io's boards): with an even number of rows of
+        squares, the top-left square is white (``CharucoBoard.setLegacyPattern``).
     """
 
     cols: int
@@ -80,6 +84,7 @@ class CharucoSpec:
     square_size_m: float
     marker_size_m: float
     dictionary: str = '4x4_50'
+    legacy: bool = False
 
     def __post_init__(self):
         if not 0 < self.marker_size_m < self.square_size_m:
@@ -98,7 +103,7 @@ def charuco_board(spec: CharucoSpec) -> cv2.aruco.CharucoBoard:
     corner of the squares)."""
     board = cv2.aruco.CharucoBoard((spec.cols + 1, spec.rows + 1), spec.square_size_m,
                                    spec.marker_size_m, aruco_dictionary(spec.dictionary))
-    board.setLegacyPattern(False)
+    board.setLegacyPattern(spec.legacy)
     return board
 
 
@@ -118,6 +123,15 @@ def marker_cells(spec: CharucoSpec) -> np.ndarray:
         image = cv2.aruco.generateImageMarker(dictionary, marker_id, n)
         cells[row, col] = image < 128
     return cells
+
+
+def black_squares(spec: CharucoSpec) -> np.ndarray:
+    """Which squares are black (those without a marker), (rows + 1, cols + 1) bool, top
+    row first."""
+    black = np.ones((spec.rows + 1, spec.cols + 1), bool)
+    for col, row in marker_squares(spec).values():
+        black[row, col] = False
+    return black
 
 
 @functools.lru_cache(maxsize=8)

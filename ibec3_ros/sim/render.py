@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core.camera import CameraModel
-from ..core.markers import marker_cells, tag_images
+from ..core.markers import black_squares, marker_cells, tag_images
 from .scene import _SKIN, BoardSpec, _hand_boxes
 
 if TYPE_CHECKING:
@@ -96,7 +96,10 @@ def _board_reflectance(u: np.ndarray, v: np.ndarray, wu: np.ndarray, wv: np.ndar
                           * _box_filtered_interval(v, wv, v0, v1))
         mid = 0.5 * (board.white + board.black)
         amp = 0.5 * (board.white - board.black)
-        # The (0, 0) corner has a black square at its top left: sign flips with the wave.
+        # The (0, 0) corner has a black square at its top left: sign flips with the wave
+        # (a white one on a legacy ChArUco board with an even number of rows).
+        if board.charuco is not None and not black_squares(board.charuco)[0, 0]:
+            amp = -amp
         paper = inside_pattern * (mid - amp * checker) + (1 - inside_pattern) * board.white
     if board.charuco is not None:
         paper = paper - (board.white - board.black) * _marker_darkness(u, v, wu, wv, board)

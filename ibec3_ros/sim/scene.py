@@ -36,6 +36,8 @@ class BoardSpec:
         (OpenCV's layout, :mod:`ibec3_ros.core.markers`); 0 for a plain checkerboard.
     aruco_dictionary : str
         The markers' dictionary (:func:`ibec3_ros.core.markers.aruco_dictionary`).
+    charuco_legacy : bool
+        A ChArUco board in OpenCV's layout before 4.6 (:class:`CharucoSpec`'s ``legacy``).
     tag_spacing : float
         An AprilGrid (Kalibr's, :class:`~ibec3_ros.core.markers.AprilGridSpec`) of cols x
         rows tags of side ``square_size_m``, this share of it apart; 0 for a board of
@@ -53,6 +55,7 @@ class BoardSpec:
     hand: bool = False
     marker_size_m: float = 0.0
     aruco_dictionary: str = '4x4_50'
+    charuco_legacy: bool = False
     tag_spacing: float = 0.0
 
     def __post_init__(self):
@@ -68,6 +71,8 @@ class BoardSpec:
         skip = {'tag_spacing'} if self.aprilgrid is None else set()
         if self.charuco is None:
             skip |= {'marker_size_m', 'aruco_dictionary'}
+        if not self.charuco_legacy:
+            skip.add('charuco_legacy')
         return 'BoardSpec(' + ', '.join(f'{f.name}={getattr(self, f.name)!r}' for f in fields(self)
                                         if f.name not in skip) + ')'
 
@@ -87,6 +92,8 @@ class BoardSpec:
         if self.charuco is not None:
             params.update(board_type='charuco', marker_size_m=self.marker_size_m,
                           aruco_dictionary=self.aruco_dictionary)
+            if self.charuco_legacy:
+                params['charuco_legacy'] = True
         if self.aprilgrid is not None:
             params.update(board_type='aprilgrid', tag_spacing=self.tag_spacing)
         return params
@@ -117,7 +124,7 @@ class BoardSpec:
         if self.marker_size_m <= 0:
             return None
         return CharucoSpec(self.cols, self.rows, self.square_size_m, self.marker_size_m,
-                           self.aruco_dictionary)
+                           self.aruco_dictionary, self.charuco_legacy)
 
 
 _SKIN = 0.45

@@ -2,6 +2,7 @@
 the image integrated from the IWE, the corners carry their true IDs, and a misread ID
 is refused."""
 
+from dataclasses import replace
 
 import cv2
 from hypothesis import given, settings, strategies as st
@@ -12,7 +13,8 @@ from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core import CalibrationSession, iter_windows
 from ibec3_ros.core.corners import seen
 from ibec3_ros.core.markers import (CharucoSpec, MarkerReading, _markers_agree, aruco_dictionary,
-                                    block_corners, intensity_from_iwe, read_charuco)
+                                    black_squares, block_corners, intensity_from_iwe,
+                                    read_charuco)
 from ibec3_ros.core.pipeline import corner_params
 from ibec3_ros.errors import ConfigError
 from ibec3_ros.pattern import charuco_svg
@@ -169,3 +171,28 @@ def test_corner_params_keep_the_disk_off_the_markers():
     assert corner_params(Ibec3Config()).symmetry_radius_fraction == 0.4
     small = cfg.updated(marker_size_m=0.01)      # a wide margin: the checkerboard's disk
     assert corner_params(small).symmetry_radius_fraction == 0.4
+
+
+def test_the_legacy_layout():
+    """OpenCV's layout before 4.6 (calib.io's boards): with an even number of rows of
+    squares the top-left square is white. The simulator's and the printed legacy board
+    are read with charuco_legacy at their true corners, and not at all without it (the
+    two layouts' corners are told apart, not confused)."""
+    legacy = CharucoSpec(6, 5, 0.035, 0.026, legacy=True)
+    board = BoardSpec(cols=6, rows=5, square_size_m=0.035, marker_size_m=0.026,
+                      charuco_legacy=True)
+    assert board.charuco == legacy
+    assert Ibec3Config(board_type='charuco', board_rows=5, charuco_legacy=True).charuco.legacy
+    assert not black_squares(legacy)[0, 0] and black_squares(replace(legacy, legacy=False))[0, 0]
+    spec = preset('davis346_paper', board=board)
+    R = rotation_matrix(0.2, -0.1, 0.15)
+    T = np.array([-0.1, -0.09, 0.4])
+    image = (render_intensity(spec, R, T) * 255).astype(np.uint8)
+    truth = spec.camera.project(board_object_points(board) @ R.T + T)
+    reading = read_charuco(image, legacy)
+    assert seen(reading.corners).all()
+    assert np.hypot(*(reading.corners - truth).T).max() < 0.3
+    assert not seen(read_charuco(image, replace(legacy, legacy=False)).corners).any()
+    printed = paint_svg(charuco_svg(legacy), 2.0)
+    assert printed[2 * 37, 2 * 37] == 255     # the top-left square, beside its marker
+    assert seen(read_charuco(printed, legacy, scale=1).corners).all()
