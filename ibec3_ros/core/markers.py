@@ -493,9 +493,9 @@ def _detect_charuco(intensity: np.ndarray, refine_on: np.ndarray, spec: CharucoS
     i0, j0, n_cols, n_rows = block
     refined = grown.reshape(rows, cols, 2)[j0:j0 + n_rows, i0:i0 + n_cols]
     spacing, spacing_cv, mean_cos = spacing_stats(refined, params.detrend_spacing)
-    if spacing_cv > params.tau_spacing:
+    if not spacing_cv <= params.tau_spacing:      # NaN: coincident corners
         return fail(Verdict.spacing_irregular)
-    if mean_cos > params.tau_orthogonality:
+    if not mean_cos <= params.tau_orthogonality:
         return fail(Verdict.not_orthogonal)
     residual = curved_grid_residual(refined, (width, height))
     if residual > params.max_homography_residual * spacing:
@@ -790,9 +790,9 @@ def _detect_aprilgrid(intensity: np.ndarray, refine_on: np.ndarray, spec: AprilG
     refined = grown.reshape(rows, cols, 2)[j0:j0 + n_rows, i0:i0 + n_cols]
     lattice = lattice[j0:j0 + n_rows, i0:i0 + n_cols]
     _, spacing_cv, mean_cos = spacing_stats(refined[::2, ::2], params.detrend_spacing)
-    if spacing_cv > params.tau_spacing:
+    if not spacing_cv <= params.tau_spacing:      # NaN: coincident corners
         return fail(Verdict.spacing_irregular)
-    if mean_cos > params.tau_orthogonality:
+    if not mean_cos <= params.tau_orthogonality:
         return fail(Verdict.not_orthogonal)
     spacing = _mean_spacing(refined)
     residual = curved_grid_residual(refined, (width, height), lattice)
