@@ -668,15 +668,6 @@ def read_tags(image: np.ndarray, spec: AprilGridSpec, *, scale: int = _READ_SCAL
     points = (np.asarray(corners, np.float64).reshape(-1, 4, 2) + 0.5) / scale - 0.5
     unique, counts = np.unique(ids, return_counts=True)
     keep = np.isin(ids, unique[counts == 1]) & (ids < spec.cols * spec.rows)
-    # A tag cut by the image border is placed by the part in view: its corners must be
-    # a sub-pixel search window inside the image (Kalibr drops tags 4 px from it).
-    side = np.hypot(*(points - np.roll(points, 1, axis=1)).reshape(-1, 2).T).reshape(-1, 4)
-    window = params.relativeCornerRefinmentWinSize * side.mean(axis=1) / spec.bits
-    height, width = image.shape[:2]
-    inside = ((points >= window[:, None, None]).all(axis=(1, 2))
-              & (points[..., 0] <= width - 1 - window[:, None]).all(axis=1)
-              & (points[..., 1] <= height - 1 - window[:, None]).all(axis=1))
-    keep &= inside
     return ids[keep], points[keep]
 
 

@@ -256,22 +256,3 @@ def test_calibrate_takes_a_kalibr_target(tmp_path):
                                       '--square', '0.085', '--tag-spacing', '0.25'])
     cfg = _calibration_config(args)
     assert (cfg.square_size_m, cfg.tag_spacing) == (0.085, 0.25)
-
-
-def test_a_frame_cameras_grid_is_its_largest_block_at_its_ids():
-    """A frame camera (a rig's, the frames bench) reads the grid as the events do: the
-    largest complete block of corners read, at their IDs, here with part of the grid
-    out of the image (60 corners of the 71 in view, within 0.14 px; before tags cut by
-    the border were dropped, 80 were read, two of them outside the image and 0.86 px
-    off)."""
-    from ibec3_ros.core.frames import find_frame_corners
-    spec = preset('davis346_paper', board=BOARD)
-    R = rotation_matrix(0.1, 0.2, 0.05)
-    T = np.array([-0.02, -0.18, 0.33])
-    image = (render_intensity(spec, R, T) * 255).astype(np.uint8)
-    truth = spec.camera.project(board_object_points(BOARD) @ R.T + T)
-    inside = ((truth >= 0) & (truth < [spec.camera.width, spec.camera.height])).all(axis=1)
-    corners = find_frame_corners(image, 10, 8, SPEC)
-    mask = seen(corners)
-    assert 20 <= mask.sum() < inside.sum() and not (mask & ~inside).any()
-    assert np.hypot(*(corners[mask] - truth[mask]).T).max() < 0.4
