@@ -772,7 +772,7 @@ def _play(args) -> int:
 
 
 def _pattern(args) -> int:
-    from .pattern import write_aprilgrid_svg, write_charuco_svg, write_pattern
+    from .pattern import write_board_svg, write_pattern
     cols, rows = args.board
     markers = None
     try:
@@ -799,9 +799,8 @@ def _pattern(args) -> int:
     except ValueError as err:
         raise ArgumentError(str(err)) from None
     if markers is not None and not args.flashing:
-        write = write_aprilgrid_svg if args.board_type == 'aprilgrid' else write_charuco_svg
         default = 'aprilgrid.svg' if args.board_type == 'aprilgrid' else 'board.svg'
-        path = write(args.output or Path(default), markers)
+        path = write_board_svg(args.output or Path(default), markers)
         print(f'wrote {path}: {about}; print it at 100 %, measure a {unit}, and calibrate with '
               f'--board {cols}x{rows} --square {args.square:g} {flags}')
         return 0

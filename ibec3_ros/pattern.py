@@ -31,8 +31,8 @@ from .core.camera_info import atomic_write_bytes
 from .core.markers import AprilGridSpec, CharucoSpec, black_squares, marker_cells, tag_images
 from .errors import ArgumentError
 
-__all__ = ['pattern_html', 'write_pattern', 'charuco_svg', 'write_charuco_svg', 'aprilgrid_svg',
-           'write_aprilgrid_svg']
+__all__ = ['pattern_html', 'write_pattern', 'charuco_svg', 'aprilgrid_svg', 'board_svg',
+           'write_board_svg']
 
 _PAGE = r"""<!DOCTYPE html>
 <html lang="en">
@@ -180,8 +180,7 @@ def pattern_html(*, cols: int, rows: int, rate_hz: float,
         raise ArgumentError(f'rate must be in (0, 60] Hz, got {rate_hz}')
     settings = {'cols': int(cols), 'rows': int(rows), 'rate_hz': float(rate_hz)}
     if markers is not None:
-        svg = aprilgrid_svg(markers) if isinstance(markers, AprilGridSpec) else charuco_svg(
-            markers)
+        svg = board_svg(markers)
         width_mm, height_mm = (float(v) for v in re.search(
             r'viewBox="0 0 ([\d.]+) ([\d.]+)"', svg).groups())
         title = re.search('<title>(.*)</title>', svg).group(1)
@@ -274,12 +273,11 @@ def aprilgrid_svg(spec: AprilGridSpec, *, margin_m: float | None = None) -> str:
                 't36h11', rects)
 
 
-def write_aprilgrid_svg(path: str | Path, spec: AprilGridSpec) -> Path:
-    """Write :func:`aprilgrid_svg` (atomically); return its path."""
-    return atomic_write_bytes(Path(path), aprilgrid_svg(spec).encode('utf-8'),
-                              keep_backup=False)
+def board_svg(spec: CharucoSpec | AprilGridSpec) -> str:
+    """The SVG of a marker board: :func:`charuco_svg` or :func:`aprilgrid_svg`."""
+    return aprilgrid_svg(spec) if isinstance(spec, AprilGridSpec) else charuco_svg(spec)
 
 
-def write_charuco_svg(path: str | Path, spec: CharucoSpec) -> Path:
-    """Write :func:`charuco_svg` (atomically); return its path."""
-    return atomic_write_bytes(Path(path), charuco_svg(spec).encode('utf-8'), keep_backup=False)
+def write_board_svg(path: str | Path, spec: CharucoSpec | AprilGridSpec) -> Path:
+    """Write :func:`board_svg` (atomically); return its path."""
+    return atomic_write_bytes(Path(path), board_svg(spec).encode('utf-8'), keep_backup=False)

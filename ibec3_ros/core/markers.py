@@ -45,7 +45,7 @@ __all__ = ['CharucoSpec', 'aruco_dictionary', 'charuco_board', 'marker_cells', '
            'AprilGridSpec',
            'aprilgrid_lattice', 'aprilgrid_points', 'aprilgrid_radius_fraction', 'tag_images',
            'read_tags', 'place_tags', 'read_aprilgrid', 'detect_aprilgrid',
-           'detect_marker_board']
+           'detect_marker_board', 'marker_radius_fraction']
 
 
 def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
@@ -581,13 +581,17 @@ class AprilGridSpec:
         return aruco_dictionary(APRILGRID_DICTIONARY).markerSize + 2 * APRILGRID_BORDER_BITS
 
 
+@functools.lru_cache(maxsize=8)
 def aprilgrid_lattice(spec: AprilGridSpec) -> np.ndarray:
-    """Board coordinates of the grid's corners in tag sizes, (2 rows, 2 cols, 2)."""
+    """Board coordinates of the grid's corners in tag sizes, (2 rows, 2 cols, 2),
+    read-only (cached: the renderer asks for it every frame, detection every window)."""
     def along(n):
         k = np.arange(2 * n)
         return (k // 2) * (1.0 + spec.tag_spacing) + k % 2
     x, y = np.meshgrid(along(spec.cols), along(spec.rows))
-    return np.stack([x, y], -1)
+    lattice = np.stack([x, y], -1)
+    lattice.flags.writeable = False
+    return lattice
 
 
 def aprilgrid_points(spec: AprilGridSpec) -> np.ndarray:
@@ -813,10 +817,21 @@ def _mean_spacing(grid: np.ndarray) -> float:
 
 
 def detect_marker_board(image: np.ndarray, spec: CharucoSpec | AprilGridSpec,
-                        params: CornerParams) -> DetectionResult:
-    """A view of a ChArUco board or an AprilGrid on an intensity image (a flashing
-    board's event counts): markers read on it, corners refined on it by point symmetry
-    and grown, checked, as :func:`detect_charuco` and :func:`detect_aprilgrid` do on an
-    IWE."""
+                        params: CornerParams, velocity_px_s: np.ndarray | None = None
+                        ) -> DetectionResult:
+    """A view of a ChArUco board or an AprilGrid: on a signed IWE at ``velocity_px_s``
+    (:func:`detect_charuco`, :func:`detect_aprilgrid`), or without a velocity on an
+    intensity image (a flashing board's event counts: markers read on it, corners refined
+    on it by point symmetry and grown, checked alike)."""
     detect = _detect_aprilgrid if isinstance(spec, AprilGridSpec) else _detect_charuco
-    return detect(image, image, spec, params, True)
+    if velocity_px_s is None:
+        return detect(image, image, spec, params, True)
+    return detect(intensity_from_iwe(image, velocity_px_s), image, spec, params, False)
+
+
+def marker_radius_fraction(spec: CharucoSpec | AprilGridSpec, fraction: float) -> float:
+    """The corner refinement's disk on a marker board (:func:`charuco_radius_fraction`,
+    :func:`aprilgrid_radius_fraction`)."""
+    if isinstance(spec, AprilGridSpec):
+        return aprilgrid_radius_fraction(spec, fraction)
+    return charuco_radius_fraction(spec, fraction)

@@ -31,8 +31,7 @@ from .events import EventBatch, EventWindow, find_bursts
 from .flashing import FlashPeriod, detect_flashing_board, flash_image, flash_period
 from .flicker import FlickerFilter, find_flicker
 from .iwe import balanced_polarity, compute_iwe, normalize_to_uint8
-from .markers import (aprilgrid_radius_fraction, charuco_radius_fraction,
-                      detect_aprilgrid, detect_charuco, detect_marker_board)
+from .markers import detect_marker_board, marker_radius_fraction
 from .motion import (MotionFit, MotionParams, acceleration_shift_px, fit_acceleration,
                      fit_velocity)
 from .quality import Verdict, WindowQuality, measure_quality, motion_axis_angle_deg
@@ -120,21 +119,17 @@ class WindowResult:
 
 def corner_params(config: Ibec3Config) -> CornerParams:
     """Corner detector options from the configuration (on a ChArUco board or an
-    AprilGrid, the refinement's disk kept off the markers, :func:`charuco_radius_fraction`,
-    :func:`aprilgrid_radius_fraction`)."""
+    AprilGrid, the refinement's disk kept off the markers, :func:`marker_radius_fraction`)."""
     params = CornerParams(quality_level=config.corner_quality_level,
                           max_snap_fraction=config.max_snap_fraction,
                           tau_spacing=config.tau_spacing,
                           tau_orthogonality=config.tau_orthogonality,
                           max_homography_residual=config.max_homography_residual,
                           partial=config.partial_boards)
-    if config.charuco is not None:
-        return replace(params, symmetry_radius_fraction=charuco_radius_fraction(
-            config.charuco, params.symmetry_radius_fraction))
-    if config.aprilgrid is not None:
-        return replace(params, symmetry_radius_fraction=aprilgrid_radius_fraction(
-            config.aprilgrid, params.symmetry_radius_fraction))
-    return params
+    if config.marker_board is None:
+        return params
+    return replace(params, symmetry_radius_fraction=marker_radius_fraction(
+        config.marker_board, params.symmetry_radius_fraction))
 
 
 def motion_params(config: Ibec3Config) -> MotionParams:
@@ -391,12 +386,9 @@ def _process_moving(window: EventWindow, config: Ibec3Config,
     timings['quality'] = 1e3 * (t3 - t2)
     if quality.edge_width_px > config.max_edge_width_px:
         return done(Verdict.blurry, motion, quality, iwe=iwe)
-    if config.charuco is not None:
-        result = detect_charuco(iwe, motion.velocity_px_s, config.charuco,
-                                corner_params(config))
-    elif config.aprilgrid is not None:
-        result = detect_aprilgrid(iwe, motion.velocity_px_s, config.aprilgrid,
-                                  corner_params(config))
+    if config.marker_board is not None:
+        result = detect_marker_board(iwe, config.marker_board, corner_params(config),
+                                     motion.velocity_px_s)
     else:
         result = detect_board(iwe, cols=config.board_cols, rows=config.board_rows,
                               params=corner_params(config))
