@@ -278,3 +278,24 @@ def paint_svg(svg: str, px_per_mm: float):
         x1, y1 = x0 + float(w) * px_per_mm, y0 + float(h) * px_per_mm
         image[int(round(y0)):int(round(y1)), int(round(x0)):int(round(x1))] = 0
     return (image * 255).astype(np.uint8)
+
+
+def still_board(board, angles_rad, translation_m, *, background=None):
+    """``board`` (a sim BoardSpec) held still before the paper preset's DAVIS346, rotated
+    by ``angles_rad`` (rotation_matrix's) at ``translation_m`` (camera frame, metres).
+
+    Returns (spec, reflectance (H, W) float32, true corners (K, 2) pixels by ID);
+    ``background`` replaces the sensor preset's (a screen's black around the board)."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from ibec3_ros.sim import board_object_points, preset
+    from ibec3_ros.sim.motion import rotation_matrix
+    from ibec3_ros.sim.render import render_intensity
+    spec = preset('davis346_paper', board=board)
+    if background is not None:
+        spec = replace(spec, sensor=replace(spec.sensor, background=background))
+    R, T = rotation_matrix(*angles_rad), np.asarray(translation_m, float)
+    truth = spec.camera.project(board_object_points(board) @ R.T + T)
+    return spec, render_intensity(spec, R, T), truth

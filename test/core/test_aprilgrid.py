@@ -3,8 +3,6 @@ simulator's and the printed grid are read by OpenCV at their true IDs, tags are 
 whatever the print's rotation and refused when one is misread, and views from events
 calibrate."""
 
-from dataclasses import replace
-
 import cv2
 from hypothesis import given, settings, strategies as st
 import numpy as np
@@ -21,12 +19,10 @@ from ibec3_ros.core.markers import (APRILGRID_BORDER_BITS, AprilGridSpec, aprilg
 from ibec3_ros.core.pipeline import corner_params
 from ibec3_ros.errors import ConfigError
 from ibec3_ros.pattern import aprilgrid_svg
-from ibec3_ros.sim import BoardSpec, board_object_points, preset, simulate
-from ibec3_ros.sim.motion import rotation_matrix
+from ibec3_ros.sim import BoardSpec, preset, simulate
 from ibec3_ros.sim.presets import camera_scene
-from ibec3_ros.sim.render import render_intensity
 
-from conftest import paint_svg
+from conftest import paint_svg, still_board
 from test_flashing import flashing_events
 
 SPEC = AprilGridSpec(5, 4, 0.04, 0.3)
@@ -82,12 +78,8 @@ def test_the_simulated_grid_is_read_at_its_true_ids():
     at the true corner of its ID (0.02-0.16 px off here; without the sub-pixel search
     some tags' corners are 3 px inside; a wrong ID would be a gap or a tag away, 5-18
     px)."""
-    spec = preset('davis346_paper', board=BOARD)
-    R = rotation_matrix(0.2, -0.1, 0.15)
-    T = np.array([-0.12, -0.1, 0.35])
-    image = (render_intensity(spec, R, T) * 255).astype(np.uint8)
-    reading = read_aprilgrid(image, SPEC)
-    truth = spec.camera.project(board_object_points(BOARD) @ R.T + T)
+    _, reflectance, truth = still_board(BOARD, (0.2, -0.1, 0.15), (-0.12, -0.1, 0.35))
+    reading = read_aprilgrid((reflectance * 255).astype(np.uint8), SPEC)
     assert sorted(reading.marker_ids) == list(range(20))
     assert seen(reading.corners).all()
     assert np.hypot(*(reading.corners - truth).T).max() < 0.5
@@ -217,12 +209,9 @@ def test_a_flashing_marker_board_is_read_on_the_counts(board):
     of the image): the flashing stages read its markers on the counts and give the
     corners they read at their true IDs, one view for the held pose (not a checkerboard
     found among its squares)."""
-    spec = preset('davis346_paper', board=board)
-    spec = replace(spec, sensor=replace(spec.sensor, background=board.black))
-    R = rotation_matrix(0.3, -0.2, 0.1)
-    T = np.array([-0.25, -0.12, 0.32])
-    lit = (render_intensity(spec, R, T) - board.black) / (board.white - board.black)
-    truth = spec.camera.project(board_object_points(board) @ R.T + T)
+    spec, reflectance, truth = still_board(board, (0.3, -0.2, 0.1), (-0.25, -0.12, 0.32),
+                                           background=board.black)
+    lit = (reflectance - board.black) / (board.white - board.black)
     cfg = Ibec3Config(target_motion='flashing', min_events=2000, **board.config_params)
     session = CalibrationSession(cfg, spec.camera.width, spec.camera.height)
     shape = (spec.camera.height, spec.camera.width)

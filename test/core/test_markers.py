@@ -18,12 +18,11 @@ from ibec3_ros.core.markers import (CharucoSpec, MarkerReading, _markers_agree, 
 from ibec3_ros.core.pipeline import corner_params
 from ibec3_ros.errors import ConfigError
 from ibec3_ros.pattern import charuco_svg
-from ibec3_ros.sim import BoardSpec, board_object_points, preset, simulate
-from ibec3_ros.sim.motion import rotation_matrix
+from ibec3_ros.sim import BoardSpec, preset, simulate
 from ibec3_ros.sim.presets import camera_scene
-from ibec3_ros.sim.render import _marker_darkness, render_intensity
+from ibec3_ros.sim.render import _marker_darkness
 
-from conftest import paint_svg
+from conftest import paint_svg, still_board
 
 SPEC = CharucoSpec(6, 4, 0.04, 0.03, '4x4_50')
 BOARD = BoardSpec(cols=6, rows=4, square_size_m=0.04, marker_size_m=0.03)
@@ -49,12 +48,8 @@ def test_the_simulated_board_is_opencvs():
     """A still render of the simulator's ChArUco board, read by OpenCV: every marker and
     every corner, each at its true position (rendering and IDs agree with OpenCV's
     layout, and corner ID k is this package's corner k)."""
-    spec = preset('davis346_paper', board=BOARD)
-    R = rotation_matrix(0.2, -0.1, 0.15)
-    T = np.array([-0.12, -0.08, 0.4])
-    image = (render_intensity(spec, R, T) * 255).astype(np.uint8)
-    reading = read_charuco(image, SPEC)
-    truth = spec.camera.project(board_object_points(BOARD) @ R.T + T)
+    _, reflectance, truth = still_board(BOARD, (0.2, -0.1, 0.15), (-0.12, -0.08, 0.4))
+    reading = read_charuco((reflectance * 255).astype(np.uint8), SPEC)
     assert sorted(reading.marker_ids) == list(range(17))
     assert seen(reading.corners).all()
     # 0.03-0.04 px mean here; a corner one ID off would be a spacing (about 25 px) away.
@@ -117,11 +112,8 @@ def test_block_corners_keeps_the_largest_complete_block():
 def test_a_view_whose_ids_are_a_step_off_is_refused():
     """The markers read must lie where the view's corners put their squares: the same
     corners given IDs one column off are refused."""
-    spec = preset('davis346_paper', board=BOARD)
-    R = rotation_matrix(0.1, 0.1, 0.05)
-    T = np.array([-0.12, -0.08, 0.45])
-    image = (render_intensity(spec, R, T) * 255).astype(np.uint8)
-    reading = read_charuco(image, SPEC)
+    _, reflectance, _ = still_board(BOARD, (0.1, 0.1, 0.05), (-0.12, -0.08, 0.45))
+    reading = read_charuco((reflectance * 255).astype(np.uint8), SPEC)
     grid = reading.corners.reshape(4, 6, 2)
     spacing = float(np.median(np.hypot(*np.diff(grid, axis=1).reshape(-1, 2).T)))
     assert _markers_agree(reading, grid[:, :5], 0, 0, SPEC, spacing)
@@ -184,11 +176,8 @@ def test_the_legacy_layout():
     assert board.charuco == legacy
     assert Ibec3Config(board_type='charuco', board_rows=5, charuco_legacy=True).charuco.legacy
     assert not black_squares(legacy)[0, 0] and black_squares(replace(legacy, legacy=False))[0, 0]
-    spec = preset('davis346_paper', board=board)
-    R = rotation_matrix(0.2, -0.1, 0.15)
-    T = np.array([-0.1, -0.09, 0.4])
-    image = (render_intensity(spec, R, T) * 255).astype(np.uint8)
-    truth = spec.camera.project(board_object_points(board) @ R.T + T)
+    _, reflectance, truth = still_board(board, (0.2, -0.1, 0.15), (-0.1, -0.09, 0.4))
+    image = (reflectance * 255).astype(np.uint8)
     reading = read_charuco(image, legacy)
     assert seen(reading.corners).all()
     assert np.hypot(*(reading.corners - truth).T).max() < 0.3
