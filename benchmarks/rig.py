@@ -329,11 +329,14 @@ def evaluate_live(task) -> dict:
         for camera in ('left', 'right'):
             values = last.get(camera, {})
             row[camera] = {k: values.get(k) for k in ('windows_received', 'windows_dropped',
-                                                      'latency_ms_median', 'views_kept')}
+                                                      'windows_skipped', 'latency_ms_median',
+                                                      'process_ms_median', 'views_kept')}
         answer = next((json.loads(ln[len('RESULT '):]) for ln in call.stdout.splitlines()
                        if ln.startswith('RESULT ')), None)
         if answer is None or not answer['success']:
             row['live_error'] = answer['message'] if answer else call.stderr[-300:]
+        elif not (home / 'camchain.yaml').exists():
+            row['live_error'] = answer['message'][-300:]     # why camchain.yaml was not written
         else:
             T = np.array(yaml.safe_load((home / 'camchain.yaml').read_text())['cam1'][
                 'T_cn_cnm1'])
@@ -365,7 +368,8 @@ def bench_rig_live() -> dict:
     print('\nmedian / worst seed; targets: no window dropped, ~/calibrate within 30 s, the '
           'live rig as the offline one')
     print('| sensor | played at | M events/s per camera | mode | rotation deg | translation % '
-          '| ray px (left, right) | windows dropped (left, right) | latency ms | ~/calibrate s |')
+          '| ray px (left, right) | windows dropped / skipped (left, right) | latency ms '
+          '| ~/calibrate s |')
     print('|---|---|---|---|---|---|---|---|---|---|')
     for sensor, rate in runs:
         group = [r for r in rows if (r['sensor'], r['play_rate']) == (sensor, rate)]
@@ -380,9 +384,10 @@ def bench_rig_live() -> dict:
                 'failed | | '
             extra = ' | | | |'
             if mode == 'live':
-                dropped = ', '.join(str(int(np.median([int(r[c]['windows_dropped'] or 0)
-                                                       for r in group])))
-                                    for c in ('left', 'right'))
+                dropped = ', '.join(
+                    '/'.join(str(int(np.median([int(r[c].get(k) or 0) for r in group])))
+                             for k in ('windows_dropped', 'windows_skipped'))
+                    for c in ('left', 'right'))
                 latency = np.median([float(r['left']['latency_ms_median'] or 'nan')
                                      for r in group])
                 took = np.median([r['calibrate_s'] for r in group])

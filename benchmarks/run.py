@@ -627,9 +627,13 @@ class _LiveRun:
         self.env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                         ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
                         ROS_HOME=tempfile.mkdtemp(prefix='ibec3-bench-'))
+        # IBEC3_BENCH_NODE_PARAMS: more node parameters (e.g. worker_processes:=0, the
+        # pipeline in the node's own process), space-separated.
+        extra = [a for p in os.environ.get('IBEC3_BENCH_NODE_PARAMS', '').split()
+                 for a in ('-p', p)]
         args = [executable('ibec3_node'), '--ros-args', '-p',
                 'event_topic:=/bench/events', '-p',
-                f'camera_info_url:=file://{self.env["ROS_HOME"]}/c.yaml', *params]
+                f'camera_info_url:=file://{self.env["ROS_HOME"]}/c.yaml', *params, *extra]
         self.node = subprocess.Popen(args, env=self.env, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.DEVNULL)
         self.status_file = Path(self.env['ROS_HOME']) / 'status.jsonl'
@@ -654,10 +658,19 @@ class _LiveRun:
         return rows
 
     def rss_mb(self) -> float:
-        for line in Path(f'/proc/{self.node.pid}/status').read_text().splitlines():
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024
-        return float('nan')
+        """Resident memory of the node and its worker processes, MB."""
+        pids = [self.node.pid]
+        children = Path(f'/proc/{self.node.pid}/task/{self.node.pid}/children')
+        if children.exists():
+            pids += [int(p) for p in children.read_text().split()]
+        total = 0.0
+        for pid in pids:
+            try:
+                lines = Path(f'/proc/{pid}/status').read_text().splitlines()
+            except OSError:
+                continue
+            total += sum(int(ln.split()[1]) / 1024 for ln in lines if ln.startswith('VmRSS:'))
+        return total if total else float('nan')
 
     def close(self) -> float:
         """Stop everything; return the node's exit time after SIGINT, seconds."""

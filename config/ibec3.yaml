@@ -14,6 +14,7 @@
     buffer_max_s: 3.0                 # ... or beyond this much time
     max_pending_windows: 3            # the workers drop the oldest windows beyond this (latency)
     worker_threads: 1                 # threads processing windows (this machine: 1 is fastest)
+    worker_processes: -1              # processes running them: -1 one per camera of a rig, 0 none
 
     # --- output (node only) ---
     camera_name: event_camera         # camera_info_manager name of the camera ([A-Za-z0-9_])

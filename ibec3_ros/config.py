@@ -195,6 +195,11 @@ class Ibec3Config:
         'Windows (a rig\'s frame camera: frames) waiting for the worker before the oldest are '
         'dropped.', 1, 1000)
     worker_threads: int = _param('Threads processing windows in parallel.', 1, 16)
+    worker_processes: int = _param(
+        'Processes running the windows\' pipeline, shared by the event cameras (node only): 0 '
+        'runs it in the node\'s own process; -1 one per event camera of a rig (at most the '
+        'cores), none for one camera alone.',
+        -1, 16)
     camera_name: str = _param(
         'Camera name written into the camera_info file (letters, digits, _: as '
         'camera_info_manager).')

@@ -14,10 +14,11 @@ calibration), naming the sizes (:meth:`SessionDriver.one_camera`).
 from __future__ import annotations
 
 import logging
+from typing import Callable
 
 from .config import Ibec3Config
 from .core.events import EventBatch, EventWindow, WindowCutter
-from .core.pipeline import CalibrationSession, WindowResult
+from .core.pipeline import CalibrationSession, WindowResult, process_window
 from .errors import RecordingError
 
 __all__ = ['SessionDriver']
@@ -67,14 +68,16 @@ class SessionDriver:
     def session_size(self) -> tuple[int, int] | None:
         return None if self.session is None else (self.session.width, self.session.height)
 
-    def process(self, window: EventWindow) -> WindowResult | None:
-        """Process a window in the current session; None for a window of another sensor
-        (cut before the size changed)."""
+    def process(self, window: EventWindow, run: Callable[..., WindowResult] = process_window
+                ) -> WindowResult | None:
+        """Process a window in the current session (``run`` as
+        :meth:`CalibrationSession.process`'s); None for a window of another sensor (cut
+        before the size changed)."""
         session = self.session
         if session is None or (window.events.width, window.events.height) != (
                 session.width, session.height):
             return None
-        return session.process(window)
+        return session.process(window, run)
 
     def feed(self, batch: EventBatch) -> list[WindowResult]:
         """Cut a batch and process the windows it completes, in order."""

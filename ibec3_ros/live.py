@@ -35,13 +35,14 @@ import numpy as np
 from .config import Ibec3Config
 from .core.camera_info import CameraInfo, write_camera_info
 from .core.events import EventWindow
-from .core.pipeline import CalibrationSession, WindowResult
+from .core.pipeline import CalibrationSession, WindowResult, process_window
 from .driver import SessionDriver
 from .errors import CalibrationError, CameraInfoError
 from .io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET
 from .io.decode import EventStreamDecoder
 from .results import (ARCHIVE_NAME, calibration_summary, coverage_note, session_hints,
                       write_calibration_data)
+from .workers import WindowWorkers
 
 __all__ = ['LiveFeeder', 'FeederCounters', 'StatusReport', 'CalibrationOutcome', 'OK', 'WARN',
            'ERROR']
@@ -146,6 +147,9 @@ class LiveFeeder:
         Whether to process the window of an index; the others are counted
         (``windows_skipped``) and let go at once. A rig's cameras skip the same
         instants (:mod:`ibec3_ros.live_rig`) rather than each dropping its own.
+    workers : WindowWorkers, optional
+        Worker processes that run the windows (:mod:`ibec3_ros.workers`); without them
+        the worker threads run them in this process.
 
     Thread safety: :meth:`push` may be called from any thread while workers run;
     one worker at a time decodes (decoder and window cutter are sequential), any number
@@ -156,8 +160,10 @@ class LiveFeeder:
                  clock: Callable[[], float] = time.monotonic,
                  ros_clock: Callable[[], int] = time.time_ns,
                  grid_origin: Callable[[int], int] | None = None,
-                 keep_window: Callable[[int], bool] | None = None) -> None:
+                 keep_window: Callable[[int], bool] | None = None,
+                 workers: WindowWorkers | None = None) -> None:
         self.config = config
+        self.run = process_window if workers is None else workers.process_window
         self.grid_origin = grid_origin
         self.keep_window = keep_window
         self.msgtype = msgtype
@@ -282,7 +288,7 @@ class LiveFeeder:
         if more:
             self._wake.set()   # another worker may take the next one
         start = time.perf_counter()
-        result = self.driver.process(item.window)
+        result = self.driver.process(item.window, self.run)
         if result is None:
             return None
         self._process_ms.append(1e3 * (time.perf_counter() - start))

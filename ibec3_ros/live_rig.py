@@ -47,6 +47,7 @@ from .live import (OK, WARN, CalibrationOutcome, LiveFeeder, StatusReport, resul
 from .offline_rig import FrameInstants, fit_rig, rig_window
 from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, rig_camera_infos, rig_pairs, rig_values,
                       session_hints, write_camchain)
+from .workers import WindowWorkers
 
 __all__ = ['LiveRig', 'LiveFrameCamera', 'RigOutcome', 'replay_bag', 'GRID_LEAD_S',
            'MAX_SHARED_INSTANTS', 'MAX_FRAME_PAIR_S']
@@ -269,10 +270,12 @@ class LiveRig:
 
     # ------------------------------------------------------------------ input
 
-    def start(self, k: int, msgtype: str) -> LiveFeeder:
-        """Camera ``k``'s feeder, for its message type."""
+    def start(self, k: int, msgtype: str, workers: WindowWorkers | None = None) -> LiveFeeder:
+        """Camera ``k``'s feeder, for its message type (``workers`` as
+        :class:`~ibec3_ros.live.LiveFeeder`'s)."""
         feeder = LiveFeeder(self.config, msgtype, clock=self.clock, ros_clock=self.ros_clock,
-                            grid_origin=self._grid_origin, keep_window=self._keep_window)
+                            grid_origin=self._grid_origin, keep_window=self._keep_window,
+                            workers=workers)
         self.feeders[k] = feeder
         return feeder
 

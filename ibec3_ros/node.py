@@ -56,6 +56,7 @@ from .live import LiveFeeder
 from .live_rig import LiveRig
 from .offline_rig import camera_names
 from .ros_messages import camera_info_message, image_message, message_class
+from .workers import WindowWorkers, worker_count
 
 __all__ = ['Ibec3Node', 'main']
 
@@ -152,6 +153,14 @@ class Ibec3Node(Node):
                                     resolve_url(cfg.camera_info_url, cfg.camera_name),
                                     cfg.frame_id, '~/', cfg.set_camera_info_service)]
             self.rig = None
+        # The windows' pipeline in processes of its own (see ibec3_ros.workers).
+        processes = worker_count(cfg.worker_processes,
+                                 sum(not camera.images for camera in self.cameras),
+                                 len(self.cameras))
+        self._window_workers = WindowWorkers(
+            processes, on_ready=lambda pids: self.get_logger().info(
+                f'{len(pids)} window worker process{"es" * (len(pids) > 1)} started '
+                f'(PID {", ".join(map(str, pids))})')) if processes else None
 
         # Reliable, shallow: rqt_image_view (reliable) and best-effort viewers both match.
         qos_img = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE,
@@ -263,9 +272,10 @@ class Ibec3Node(Node):
                          reliability=ReliabilityPolicy.RELIABLE if reliable else
                          ReliabilityPolicy.BEST_EFFORT)
         if self.rig is not None:
-            feeder = self.rig.start(camera.index, type_name)
+            feeder = self.rig.start(camera.index, type_name, self._window_workers)
         else:
-            feeder = LiveFeeder(self.config, type_name, ros_clock=self._ros_time_ns)
+            feeder = LiveFeeder(self.config, type_name, ros_clock=self._ros_time_ns,
+                                workers=self._window_workers)
         camera.feeder = feeder
 
         def on_result(result, window, camera=camera):
@@ -523,6 +533,8 @@ class Ibec3Node(Node):
         deadline = time.monotonic() + timeout_s
         for worker in self._workers:
             worker.join(max(0.0, deadline - time.monotonic()))
+        if self._window_workers is not None:
+            self._window_workers.close()
 
 
 def main(args: list[str] | None = None) -> None:

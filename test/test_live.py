@@ -6,6 +6,9 @@ so the drop rules are tested exactly.
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import signal
 import threading
 import time
 
@@ -16,6 +19,7 @@ from ibec3_ros.config import Ibec3Config
 from ibec3_ros.io.cdr import DVS_EVENT_ARRAY, EVENT_PACKET, serialize_event_packet
 from ibec3_ros.io.codecs import encode_libcaer_cmp
 from ibec3_ros.live import OK, WARN, LiveFeeder
+from ibec3_ros.workers import WindowWorkers, WorkerDied, worker_count
 
 
 class FakeClock:
@@ -150,11 +154,11 @@ def test_a_failing_window_is_counted_and_the_worker_goes_on(stream, monkeypatch)
     calls = {'n': 0}
     real = feeder.session.process
 
-    def flaky(window):
+    def flaky(window, run):
         calls['n'] += 1
         if calls['n'] == 2:
             raise RuntimeError('boom')
-        return real(window)
+        return real(window, run)
     monkeypatch.setattr(feeder.session, 'process', flaky)
     stop = threading.Event()
     errors, results = [], []
@@ -173,22 +177,85 @@ def test_a_failing_window_is_counted_and_the_worker_goes_on(stream, monkeypatch)
     assert len(results) == calls['n'] - 1 >= 10
 
 
+def _fed(feeder, stream):
+    for raw in stream:
+        feeder.push(raw)
+    return feeder.step()
+
+
+def test_worker_processes_give_the_results_of_this_process_bit_for_bit(stream):
+    """A window's events out to a worker process, its result back: the same verdicts,
+    velocities, corners and IWEs as the feeder's own thread gives (the warm start of each
+    window is the window before's, as here)."""
+    part = stream[:120]
+    here = _fed(LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock()), part)
+    with WindowWorkers(1) as workers:
+        there = _fed(LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock(),
+                                workers=workers), part)
+    assert len(here) == len(there) >= 12
+    assert sum(r.accepted for r, _ in here) >= 3
+    for (a, _), (b, _) in zip(here, there):
+        assert (a.index, a.reason, a.n_events) == (b.index, b.reason, b.n_events)
+        if a.motion is not None:
+            assert np.array_equal(a.motion.velocity_px_s, b.motion.velocity_px_s)
+        if a.detection is not None:
+            assert np.array_equal(a.detection.corners, b.detection.corners, equal_nan=True)
+        assert np.array_equal(a.iwe, b.iwe)
+
+
+def test_worker_processes_by_default_for_rigs_only():
+    assert worker_count(-1, 1, 1) == 0                  # one camera alone: the node's process
+    assert worker_count(-1, 1, 2) == 1                  # an event camera beside a frame camera
+    assert 1 <= worker_count(-1, 3, 3) <= min(3, len(os.sched_getaffinity(0)))
+    assert worker_count(0, 2, 2) == 0 and worker_count(3, 1, 1) == 3
+
+
+def test_a_worker_process_that_dies_costs_its_window_only(stream):
+    """The worker process killed: the window handed to it next is a counted worker
+    error, new workers take the ones after, the views gathered stay."""
+    with WindowWorkers(1) as workers:
+        feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock(),
+                            workers=workers)
+        first = _fed(feeder, stream[:60])
+        views = len(feeder.session.views)
+        assert len(first) >= 5
+        for raw in stream[60:120]:
+            feeder.push(raw)
+        feeder.drain()
+        [worker] = multiprocessing.active_children()
+        os.kill(worker.pid, signal.SIGKILL)
+        errors = []
+        stop = threading.Event()
+        thread = threading.Thread(target=feeder.work, args=(stop, None, errors.append))
+        thread.start()
+        feeder.wake()
+        deadline = time.monotonic() + 60
+        while feeder.pending_windows and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        stop.set()
+        thread.join(10)
+        assert feeder.counters().worker_errors == 1
+        assert [type(e) for e in errors] == [WorkerDied] and workers.restarts == 1
+        assert feeder.session.stats.windows_processed >= len(first) + 5
+        assert len(feeder.session.views) >= views
+
+
 def test_reset_wins_over_a_window_started_before_it(stream, monkeypatch):
     """A window whose processing began before ~/reset is counted, but its view is not
     kept and its velocity is not the next window's warm start."""
-    from ibec3_ros.core import pipeline
     feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock())
     for raw in stream:
         feeder.push(raw)
     feeder.drain()
     started, release = threading.Event(), threading.Event()
-    real = pipeline.process_window
+    real = feeder.run
 
     def slow(window, config, **options):
         started.set()
         release.wait(10)
         return real(window, config, **options)
-    monkeypatch.setattr(pipeline, 'process_window', slow)
+    monkeypatch.setattr(feeder, 'run', slow)
     results = []
     worker = threading.Thread(target=lambda: results.append(feeder.process_next()))
     worker.start()
@@ -200,7 +267,7 @@ def test_reset_wins_over_a_window_started_before_it(stream, monkeypatch):
     assert results and results[0] is not None
     assert session.stats.windows_processed == 1
     assert session._previous_velocity is None and len(session.views) == 0
-    monkeypatch.setattr(pipeline, 'process_window', real)
+    monkeypatch.setattr(feeder, 'run', real)
     while feeder.process_next() is not None and not len(session.views):
         pass
     assert len(session.views) == 1     # windows after the reset are kept again

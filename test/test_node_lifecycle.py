@@ -1,6 +1,8 @@
-"""The node starts, reports its status, and exits cleanly on SIGINT and SIGTERM."""
+"""The node starts, reports its status, and exits cleanly on SIGINT and SIGTERM; its
+worker processes go with it, even when it is killed outright."""
 
 import json
+from pathlib import Path
 import signal
 import time
 
@@ -15,8 +17,10 @@ NODE = [executable('ibec3_node')]
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_node_reports_status_and_exits_cleanly(processes, sig):
     node = processes(NODE + ['--ros-args', '-r', '__ns:=/lifecycle', '-p',
-                             'event_topic:=/nothing/here'])
+                             'event_topic:=/nothing/here', '-p', 'worker_processes:=1'])
     node.wait_for('waiting for events on /nothing/here', 30)
+    workers = [int(node.wait_for(r'1 window worker process started \(PID (\d+)\)', 30)[1])]
+    assert set(workers) <= set(_children(node.pid))
     status = processes(helper('echo_status.py', '/lifecycle/ibec3/status', 1))
     line = status.wait_for('^STATUS ', 30)
     record = json.loads(status.lines[-1][len('STATUS '):]) if status.lines[-1].startswith(
@@ -30,6 +34,41 @@ def test_node_reports_status_and_exits_cleanly(processes, sig):
     assert code == 0, node.output[-2000:]
     assert elapsed < 2.0, f'exit took {elapsed:.2f} s'
     assert 'Traceback' not in node.output and 'terminate called' not in node.output
+    assert not _running(workers, 5.0)
+
+
+def _children(pid: int) -> list[int]:
+    """PIDs of a process's children (Linux's /proc)."""
+    return [int(p) for p in Path(f'/proc/{pid}/task/{pid}/children').read_text().split()]
+
+
+def _running(pids: list[int], timeout: float) -> list[int]:
+    """Those of ``pids`` still running (not gone, not zombies) after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        alive = []
+        for pid in pids:
+            try:
+                state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+            except (OSError, IndexError):
+                continue
+            if state != 'Z':
+                alive.append(pid)
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.1)
+
+
+def test_worker_processes_go_with_a_node_killed_outright(processes):
+    node = processes(NODE + ['--ros-args', '-r', '__ns:=/killed', '-p',
+                             'event_topics:=[/left/events, /right/events]', '-p',
+                             'camera_info_url:=file:///tmp/ibec3-killed-${NAME}.yaml'])
+    # Once started: a worker still starting up ends with its parent anyway (its pipe).
+    started = node.wait_for(r'2 window worker processes started \(PID (\d+), (\d+)\)', 30)
+    workers = [int(pid) for pid in started.groups()]
+    assert set(workers) <= set(_children(node.pid))     # a rig of two: one each
+    node.stop(signal.SIGKILL)
+    assert not _running(workers, 5.0)
 
 
 @pytest.mark.parametrize('param, named', [

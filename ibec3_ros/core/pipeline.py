@@ -567,8 +567,13 @@ class CalibrationSession:
                 self.views = view_database(config, self.width, self.height)
                 self._forget_locked()
 
-    def process(self, window: EventWindow) -> WindowResult:
-        """Process one window and update views and counters."""
+    def process(self, window: EventWindow, run: Callable[..., WindowResult] = process_window
+                ) -> WindowResult:
+        """Process one window and update views and counters.
+
+        ``run``: what runs the window through the stages, with :func:`process_window`'s
+        signature (the live node's worker processes: :mod:`ibec3_ros.workers`).
+        """
         if (window.events.width, window.events.height) != (self.width, self.height):
             raise ArgumentError(f'window from a {window.events.width}x{window.events.height} '
                                 f'sensor in a {self.width}x{self.height} session')
@@ -577,8 +582,7 @@ class CalibrationSession:
             previous = self._previous_velocity
             sharp = self._previous_sharp
             generation = self._generation
-        result = process_window(window, config, previous_velocity_px_s=previous,
-                                previous_sharp=sharp)
+        result = run(window, config, previous_velocity_px_s=previous, previous_sharp=sharp)
         return self.record(result, generation)
 
     def record(self, result: WindowResult, generation: int | None = None) -> WindowResult:
