@@ -163,6 +163,7 @@ class LiveFeeder:
                  keep_window: Callable[[int], bool] | None = None,
                  workers: WindowWorkers | None = None) -> None:
         self.config = config
+        self.workers = workers
         self.run = process_window if workers is None else workers.process_window
         self.grid_origin = grid_origin
         self.keep_window = keep_window
@@ -472,6 +473,9 @@ class LiveFeeder:
             values.append(('latency_ms_median', f'{np.median(latencies):.0f}'))
         if process is not None:
             values.append(('process_ms_median', f'{process:.1f}'))
+        if self.workers is not None:
+            values += [('worker_processes', str(self.workers.processes)),
+                       ('worker_restarts', str(self.workers.restarts))]
         return values
 
 

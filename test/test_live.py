@@ -237,6 +237,8 @@ def test_a_worker_process_that_dies_costs_its_window_only(stream):
         thread.join(10)
         assert feeder.counters().worker_errors == 1
         assert [type(e) for e in errors] == [WorkerDied] and workers.restarts == 1
+        values = dict(feeder.status().values)
+        assert (values['worker_processes'], values['worker_restarts']) == ('1', '1')
         assert feeder.session.stats.windows_processed >= len(first) + 5
         assert len(feeder.session.views) >= views
 
