@@ -33,6 +33,7 @@
     aruco_dictionary: 4x4_50          # charuco: camera_calibration's --aruco_dict (4x4_50, 5x5_100, ...)
     charuco_legacy: false             # charuco: OpenCV's layout before 4.6 (calib.io's boards)
     tag_spacing: 0.3                  # aprilgrid: gap between tags in tag sizes (Kalibr's tagSpacing)
+    target_file: ''                   # a Kalibr target YAML: the board's defaults ('' = none)
 
     # --- target ---
     target_motion: auto               # auto | moving (a waved board) | flashing (a screen)

@@ -279,12 +279,11 @@ def _calibration_config(args):
     if args.board:
         overrides['board_cols'], overrides['board_rows'] = args.board
     if args.target:
-        from .config import kalibr_target
-        overrides = {**kalibr_target(args.target), **overrides}
+        overrides['target_file'] = str(args.target)
     if args.camera_name and len(args.camera_name) == 1:
         overrides['camera_name'] = args.camera_name[0]
     config = load_config(args.config, **overrides)
-    if not args.target and (not args.board or not args.square):
+    if not config.target_file and (not args.board or not args.square):
         log.warning('using the board from the configuration: %s (set --board and --square)',
                     config.board_description)
     return config

@@ -226,6 +226,10 @@ class Ibec3Config:
         choices=('checkerboard', 'charuco', 'aprilgrid'))
     tag_spacing: float = _param(
         "AprilGrid: gap between tags in tag sizes (Kalibr's tagSpacing).", 0.01, 1.0)
+    target_file: str = _param(
+        "A Kalibr target YAML (aprilgrid or checkerboard): the board's defaults (board_type, "
+        "board_cols, board_rows, square_size_m, tag_spacing); any of them given as well wins "
+        "('' = none).")
     marker_size_m: float = _param('ChArUco: side of one marker, metres.', 0.0001, 10.0)
     charuco_legacy: bool = _param(
         "ChArUco: OpenCV's layout before 4.6 (calib.io's boards): with an even number of "
@@ -504,7 +508,8 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> Ibec3Config
         if unknown:
             raise ConfigError(f'{path}: unknown parameters {unknown}')
     values.update({k: v for k, v in overrides.items() if v is not None})
-    return Ibec3Config(**values)
+    target = values.get('target_file')
+    return Ibec3Config(**({**kalibr_target(target), **values} if target else values))
 
 
 # Kalibr's target YAML keys (its wiki's "Calibration targets") to this package's board.
@@ -518,7 +523,7 @@ _KALIBR_TARGETS = {
 
 def kalibr_target(path: str | Path) -> dict[str, Any]:
     """The board parameters of a Kalibr target YAML (``target_type`` aprilgrid or
-    checkerboard), as overrides for :func:`load_config`."""
+    checkerboard), as defaults under the ones given (``target_file``)."""
     try:
         target = yaml.safe_load(Path(path).read_text())
     except (OSError, yaml.YAMLError) as err:

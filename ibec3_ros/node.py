@@ -44,7 +44,7 @@ from sensor_msgs.msg import CameraInfo as CameraInfoMsg
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
-from .config import PARAMETERS, Ibec3Config, load_defaults
+from .config import PARAMETERS, Ibec3Config, kalibr_target, load_defaults
 from .runtime import keep_freed_memory
 from .core.camera_info import resolve_url
 from .draw import draw_corners, draw_window
@@ -118,14 +118,14 @@ class Ibec3Node(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('ibec3', **kwargs)
         defaults = load_defaults()
+        # A Kalibr target file gives the board's defaults; board parameters given win.
+        self._declare('target_file', defaults['target_file'])
+        target = self.get_parameter('target_file').value
+        if target:
+            defaults = {**defaults, **kalibr_target(target)}
         for name in PARAMETERS:
-            # An empty string array is declared by its type (rclpy takes [] for bytes).
-            value = defaults[name] if defaults[name] != () else RosParameter.Type.STRING_ARRAY
-            try:
-                self.declare_parameter(name, value, _descriptor(name))
-            except ParameterException as err:   # a wrong type or range given at start-up
-                spec = PARAMETERS[name]
-                raise ConfigError(f'{name} must be {spec.type_name} ({err})') from None
+            if name != 'target_file':
+                self._declare(name, defaults[name])
         values = {name: self._start_value(name) for name in PARAMETERS}
         self.config = Ibec3Config(**values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -207,6 +207,15 @@ class Ibec3Node(Node):
         self.get_logger().info(
             f'waiting for events on {topics} ({cfg.event_type})'
             + (f' and frames on {frames}' if frames else '') + f'; {cfg.board_description}')
+
+    def _declare(self, name: str, default) -> None:
+        # An empty string array is declared by its type (rclpy takes [] for bytes).
+        value = default if default != () else RosParameter.Type.STRING_ARRAY
+        try:
+            self.declare_parameter(name, value, _descriptor(name))
+        except ParameterException as err:   # a wrong type or range given at start-up
+            spec = PARAMETERS[name]
+            raise ConfigError(f'{name} must be {spec.type_name} ({err})') from None
 
     def _start_value(self, name: str):
         try:

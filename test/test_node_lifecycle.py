@@ -59,6 +59,21 @@ def _running(pids: list[int], timeout: float) -> list[int]:
         time.sleep(0.1)
 
 
+def test_a_kalibr_target_file_gives_the_board_and_parameters_given_win(processes, tmp_path):
+    target = tmp_path / 'april_6x6.yaml'
+    target.write_text("target_type: 'aprilgrid'\ntagCols: 6\ntagRows: 6\ntagSize: 0.088\n"
+                      "tagSpacing: 0.3\n")
+    node = processes(NODE + ['--ros-args', '-r', '__ns:=/target', '-p',
+                             'event_topic:=/nothing/here', '-p', f'target_file:={target}',
+                             '-p', 'board_rows:=5'])
+    node.wait_for('waiting for events on .*AprilGrid of 6x5 tags of 0.088 m, spacing 0.3', 30)
+    missing = processes(NODE + ['--ros-args', '-r', '__ns:=/missing', '-p',
+                                f'target_file:={tmp_path / "nothing.yaml"}'])
+    assert missing.wait(30) == 2
+    assert any(line.startswith('ibec3_node: ') and 'nothing.yaml' in line
+               for line in missing.lines)
+
+
 def test_worker_processes_go_with_a_node_killed_outright(processes):
     node = processes(NODE + ['--ros-args', '-r', '__ns:=/killed', '-p',
                              'event_topics:=[/left/events, /right/events]', '-p',

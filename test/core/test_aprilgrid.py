@@ -229,6 +229,22 @@ def test_a_flashing_marker_board_is_read_on_the_counts(board):
     assert len(session.views) == 1
 
 
+def test_a_params_file_names_a_kalibr_target_and_its_board_parameters_win(tmp_path):
+    from ibec3_ros.config import load_config
+    target = tmp_path / 'april_6x6.yaml'
+    target.write_text("target_type: 'aprilgrid'\ntagCols: 6\ntagRows: 6\ntagSize: 0.088\n"
+                      "tagSpacing: 0.3\n")
+    params = tmp_path / 'params.yaml'
+    params.write_text(f"/**/ibec3:\n  ros__parameters:\n    target_file: '{target}'\n"
+                      "    board_rows: 5\n")
+    cfg = load_config(params)
+    assert (cfg.board_type, cfg.board_cols, cfg.board_rows, cfg.square_size_m) == (
+        'aprilgrid', 6, 5, 0.088)
+    assert load_config(params, square_size_m=0.05).square_size_m == 0.05
+    with pytest.raises(ConfigError, match='cannot read a Kalibr target'):
+        load_config(params, target_file=str(tmp_path / 'missing.yaml'))
+
+
 def test_calibrate_takes_a_kalibr_target(tmp_path):
     """``ibec3 calibrate --target``: the board from Kalibr's YAML, the command line's
     board options over it."""
