@@ -403,12 +403,120 @@ static PyObject *burst_leading(PyObject *self, PyObject *args)
   return Py_BuildValue("NN", leading, durations);
 }
 
+/* The paper's grid-model loss and its gradient (ibec3_ros.core.corners._grid_loss, which
+ * states the terms): grid (rows, cols, 2) float64, targets the same, weight (rows, cols)
+ * float64. Sums run in float64 in index order. */
+static int f64(PyObject *o, npy_intp n, const char *what, const double **out)
+{
+  if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_FLOAT64 ||
+      !PyArray_ISCARRAY((PyArrayObject *)o) || PyArray_SIZE((PyArrayObject *)o) != n) {
+    PyErr_Format(PyExc_TypeError, "%s must be a contiguous float64 array of %zd values", what,
+                 (Py_ssize_t)n);
+    return 0;
+  }
+  *out = (const double *)PyArray_DATA((PyArrayObject *)o);
+  return 1;
+}
+
+static PyObject *grid_loss(PyObject *self, PyObject *args)
+{
+  PyObject *go, *to, *wo;
+  Py_ssize_t rows, cols;
+  double spacing, w_spacing, w_ortho;
+  if (!PyArg_ParseTuple(args, "OnnOOddd", &go, &rows, &cols, &to, &wo, &spacing, &w_spacing,
+                        &w_ortho))
+    return NULL;
+  if (rows < 1 || cols < 1) {
+    PyErr_SetString(PyExc_ValueError, "the grid needs a row and a column");
+    return NULL;
+  }
+  const npy_intp n = (npy_intp)rows * cols;
+  const double *g, *t, *w;
+  if (!f64(go, 2 * n, "grid", &g) || !f64(to, 2 * n, "targets", &t) ||
+      !f64(wo, n, "weight", &w))
+    return NULL;
+  npy_intp dims[1] = {2 * n};
+  PyArrayObject *grad_a = (PyArrayObject *)PyArray_ZEROS(1, dims, NPY_FLOAT64, 0);
+  double *length = PyMem_Malloc(sizeof(double) * (size_t)(n > 0 ? n : 1));
+  if (grad_a == NULL || length == NULL) {
+    Py_XDECREF(grad_a);
+    PyMem_Free(length);
+    return PyErr_NoMemory();
+  }
+  double *grad = (double *)PyArray_DATA(grad_a);
+  const double s2 = spacing * spacing;
+  double loss = 0.0;
+#define AT(r, c) (2 * ((npy_intp)(r) * cols + (c)))
+  for (npy_intp k = 0; k < n; k++) {        /* proximity to the targets */
+    const double dx = g[2 * k] - t[2 * k], dy = g[2 * k + 1] - t[2 * k + 1];
+    loss += w[k] * (dx * dx + dy * dy) / s2;
+    grad[2 * k] += 2 * w[k] * dx / s2;
+    grad[2 * k + 1] += 2 * w[k] * dy / s2;
+  }
+  for (int axis = 0; axis < 2; axis++) {    /* equal spacings along columns, then rows */
+    const npy_intp nr = axis == 0 ? rows - 1 : rows, nc = axis == 0 ? cols : cols - 1;
+    const npy_intp dr = axis == 0, dc = axis == 1;
+    if (nr < 1 || nc < 1)
+      continue;
+    for (npy_intp r = 0; r < nr; r++)
+      for (npy_intp c = 0; c < nc; c++) {
+        const double *a = g + AT(r, c), *b = g + AT(r + dr, c + dc);
+        length[r * nc + c] = sqrt((b[0] - a[0]) * (b[0] - a[0]) + (b[1] - a[1]) * (b[1] - a[1]))
+                             + 1e-9;
+      }
+    for (npy_intp r = 0; r + dr < nr; r++)
+      for (npy_intp c = 0; c + dc < nc; c++) {
+        const double l0 = length[r * nc + c], l1 = length[(r + dr) * nc + c + dc];
+        const double dl = l1 - l0;
+        loss += w_spacing * dl * dl / s2;
+        const double gl = 2 * dl * w_spacing / s2;
+        /* d loss / d length, then through each length to its two corners */
+        const npy_intp steps[2][2] = {{r + dr, c + dc}, {r, c}};
+        const double sign[2] = {1.0, -1.0};
+        for (int e = 0; e < 2; e++) {
+          const npy_intp rr = steps[e][0], cc = steps[e][1];
+          const double *a = g + AT(rr, cc), *b = g + AT(rr + dr, cc + dc);
+          const double len = length[rr * nc + cc], f = sign[e] * gl / len;
+          const double ux = (b[0] - a[0]) * f, uy = (b[1] - a[1]) * f;
+          grad[AT(rr + dr, cc + dc)] += ux;
+          grad[AT(rr + dr, cc + dc) + 1] += uy;
+          grad[AT(rr, cc)] -= ux;
+          grad[AT(rr, cc) + 1] -= uy;
+        }
+      }
+  }
+  for (npy_intp r = 0; r + 1 < rows; r++)   /* right angles between rows and columns */
+    for (npy_intp c = 0; c + 1 < cols; c++) {
+      const double *o = g + AT(r, c), *down = g + AT(r + 1, c), *right = g + AT(r, c + 1);
+      const double drx = down[0] - o[0], dry = down[1] - o[1];
+      const double dcx = right[0] - o[0], dcy = right[1] - o[1];
+      const double nr = sqrt(drx * drx + dry * dry) + 1e-9, nc = sqrt(dcx * dcx + dcy * dcy) + 1e-9;
+      const double cs = (drx * dcx + dry * dcy) / (nr * nc);
+      loss += w_ortho * cs * cs;
+      const double gcos = 2 * w_ortho * cs, inv = 1.0 / (nr * nc);
+      const double gdrx = gcos * (dcx * inv - cs * drx / (nr * nr));
+      const double gdry = gcos * (dcy * inv - cs * dry / (nr * nr));
+      const double gdcx = gcos * (drx * inv - cs * dcx / (nc * nc));
+      const double gdcy = gcos * (dry * inv - cs * dcy / (nc * nc));
+      grad[AT(r + 1, c)] += gdrx;
+      grad[AT(r + 1, c) + 1] += gdry;
+      grad[AT(r, c)] -= gdrx + gdcx;
+      grad[AT(r, c) + 1] -= gdry + gdcy;
+      grad[AT(r, c + 1)] += gdcx;
+      grad[AT(r, c + 1) + 1] += gdcy;
+    }
+#undef AT
+  PyMem_Free(length);
+  return Py_BuildValue("dN", loss, grad_a);
+}
+
 static PyMethodDef METHODS[] = {
   {"burst_spacings", burst_spacings, METH_VARARGS,
    "Time since the previous event of each event's pixel and polarity."},
   {"burst_leading", burst_leading, METH_VARARGS,
    "Whether each event opens a burst, and the durations of the bursts."},
   {"grid_scores", grid_scores, METH_VARARGS, "Sharpness of a grid of velocities."},
+  {"grid_loss", grid_loss, METH_VARARGS, "The grid model's loss and gradient."},
   {"votes", votes, METH_VARARGS, "Bilinear votes of warped events into a padded image."},
   {"votes_velocity", votes_velocity, METH_VARARGS, "Votes of events warped by a velocity."},
   {"pullback", pullback, METH_VARARGS, "Image gradient pulled back to every event."},

@@ -43,6 +43,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
+from .kernels import kernels
 from .quality import Verdict
 
 __all__ = [
@@ -464,16 +465,27 @@ def _grid_loss(flat: np.ndarray, shape: tuple[int, int], targets: np.ndarray,
     return loss, grad.ravel()
 
 
+def _compiled_grid_loss(flat: np.ndarray, shape: tuple[int, int], targets: np.ndarray,
+                        target_weight: np.ndarray, spacing: float, w_spacing: float,
+                        w_ortho: float) -> tuple[float, np.ndarray]:
+    """:func:`_grid_loss` by the compiled kernel (the same terms; sums in index order)."""
+    return kernels().grid_loss(np.ascontiguousarray(flat, np.float64), shape[0], shape[1],
+                               targets, target_weight, spacing, w_spacing, w_ortho)
+
+
 def _fit_grid_model(grid: np.ndarray, cands: np.ndarray, tree: cKDTree, spacing: float,
                     max_snap: float, iterations: int = 2) -> np.ndarray:
     """Optimize all grid points (paper): proximity, spacing and orthogonality terms."""
     rows, cols = grid.shape[:2]
     g = grid.copy()
+    # The loss is a few dozen small numpy operations: compiled, a window's corner stage
+    # takes about 4 ms less (docs/benchmarks.md).
+    loss = _grid_loss if kernels() is None else _compiled_grid_loss
     for _ in range(iterations):
         d, k = tree.query(g.reshape(-1, 2), k=1)
-        targets = cands[k].reshape(rows, cols, 2)
+        targets = np.ascontiguousarray(cands[k].reshape(rows, cols, 2), np.float64)
         weight = (d < max_snap).astype(float).reshape(rows, cols)
-        res = minimize(_grid_loss, g.ravel(), jac=True, method='L-BFGS-B',
+        res = minimize(loss, g.ravel(), jac=True, method='L-BFGS-B',
                        args=((rows, cols), targets, weight, spacing, 0.05, 0.02),
                        options={'maxiter': 60})
         g = res.x.reshape(rows, cols, 2)

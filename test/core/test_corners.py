@@ -276,3 +276,27 @@ def test_a_tracked_block_gets_its_ids_on_the_board(angle, spacing, shift, error,
     mirrored = _block_of(now, r0, c0, n_rows, n_cols, turns, mirror=True)
     if mirrored is not None:
         assert place_by_track(mirrored, 8, 6, previous, np.array(shift)) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(rows=st.integers(1, 9), cols=st.integers(1, 9), seed=st.integers(0, 2**32 - 1),
+       spacing=st.floats(2.0, 80.0))
+def test_the_compiled_grid_loss_is_the_numpy_one(rows, cols, seed, spacing):
+    """The grid model's loss and gradient, compiled, against the numpy statement of its
+    terms: any grid shape, perturbed grids, any snap weights (a wrong index or sign in
+    any term shows)."""
+    from ibec3_ros.core.corners import _grid_loss
+    from ibec3_ros.core.kernels import kernels
+    if kernels() is None:
+        pytest.skip('the compiled kernels are not built')
+    rng = np.random.default_rng(seed)
+    j, i = np.mgrid[0:rows, 0:cols]
+    grid = spacing * np.stack([i, j], -1) + rng.normal(0, 0.2 * spacing, (rows, cols, 2))
+    targets = grid + rng.normal(0, 0.1 * spacing, grid.shape)
+    weight = (rng.random((rows, cols)) > 0.3).astype(float)
+    want, want_grad = _grid_loss(grid.ravel(), (rows, cols), targets, weight, spacing, 0.05, 0.02)
+    got, got_grad = kernels().grid_loss(grid.ravel().copy(), rows, cols, targets, weight,
+                                        spacing, 0.05, 0.02)
+    assert got == pytest.approx(want, rel=1e-12, abs=1e-15)
+    scale = max(1e-12, float(np.max(np.abs(want_grad))))
+    assert np.max(np.abs(got_grad - want_grad)) <= 1e-12 * scale
