@@ -146,6 +146,24 @@ def test_a_sensor_change_starts_over_and_is_counted(sim_recording):
 KEEP_ALL = dict(max_pending_windows=1000)
 
 
+def _worked_off(feeder, on_result=None) -> list[Exception]:
+    """A worker thread runs until the feeder's pending windows are done; the errors it
+    reported."""
+    stop = threading.Event()
+    errors = []
+    worker = threading.Thread(target=feeder.work, args=(stop, on_result, errors.append))
+    worker.start()
+    feeder.wake()
+    deadline = time.monotonic() + 60
+    while feeder.pending_windows and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)         # the last window, taken from the queue, is finished
+    stop.set()
+    worker.join(10)
+    assert not worker.is_alive()
+    return errors
+
+
 def test_a_failing_window_is_counted_and_the_worker_goes_on(stream, monkeypatch):
     feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock())
     for raw in stream[:150]:
@@ -160,19 +178,8 @@ def test_a_failing_window_is_counted_and_the_worker_goes_on(stream, monkeypatch)
             raise RuntimeError('boom')
         return real(window, run)
     monkeypatch.setattr(feeder.session, 'process', flaky)
-    stop = threading.Event()
-    errors, results = [], []
-    worker = threading.Thread(target=feeder.work, args=(stop, lambda r, w: results.append(r),
-                                                        errors.append))
-    worker.start()
-    feeder.wake()
-    deadline = time.monotonic() + 60
-    while feeder.pending_windows and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.2)
-    stop.set()
-    worker.join(5)
-    assert not worker.is_alive()
+    results = []
+    errors = _worked_off(feeder, lambda r, w: results.append(r))
     assert feeder.counters().worker_errors == 1 and len(errors) == 1
     assert len(results) == calls['n'] - 1 >= 10
 
@@ -224,17 +231,7 @@ def test_a_worker_process_that_dies_costs_its_window_only(stream):
         feeder.drain()
         [worker] = multiprocessing.active_children()
         os.kill(worker.pid, signal.SIGKILL)
-        errors = []
-        stop = threading.Event()
-        thread = threading.Thread(target=feeder.work, args=(stop, None, errors.append))
-        thread.start()
-        feeder.wake()
-        deadline = time.monotonic() + 60
-        while feeder.pending_windows and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(0.5)
-        stop.set()
-        thread.join(10)
+        errors = _worked_off(feeder)
         assert feeder.counters().worker_errors == 1
         assert [type(e) for e in errors] == [WorkerDied] and workers.restarts == 1
         values = dict(feeder.status().values)
