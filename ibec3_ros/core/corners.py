@@ -323,10 +323,13 @@ def _grow_lattice(cands: np.ndarray, tree: cKDTree, a: np.ndarray, b: np.ndarray
     tol = tol_fraction * spacing
     order = np.argsort(np.hypot(*(cands - centroid).T))
     best: dict[tuple[int, int], int] = {}
+    # Python floats: the walk does a few float additions per node, which cost less so
+    # than as numpy calls on 2-vectors (the same float64 arithmetic, the same walk).
+    points = cands.tolist()
     for seed in order[:3]:
         assigned: dict[tuple[int, int], int] = {(0, 0): int(seed)}
         used = {int(seed)}
-        local = {(0, 0): (a.copy(), b.copy())}
+        local = {(0, 0): ((float(a[0]), float(a[1])), (float(b[0]), float(b[1])))}
         level = [(0, 0)]
         while level:
             # One KD-tree query for the four predicted neighbours of every node at this
@@ -334,23 +337,27 @@ def _grow_lattice(cands: np.ndarray, tree: cKDTree, a: np.ndarray, b: np.ndarray
             # then the nodes take them in breadth-first order, as one at a time would.
             steps = []
             for ij in level:
-                la, lb = local[ij]
-                p = cands[assigned[ij]]
-                steps += [p + la, p - la, p + lb, p - lb]
+                (ax, ay), (bx, by) = local[ij]
+                px, py = points[assigned[ij]]
+                steps += [(px + ax, py + ay), (px - ax, py - ay), (px + bx, py + by),
+                          (px - bx, py - by)]
             dist, nearest = tree.query(np.array(steps), k=1)
+            dist, nearest = dist.tolist(), nearest.tolist()
             following = []
             for n_k, ij in enumerate(level):
-                p = cands[assigned[ij]]
+                px, py = points[assigned[ij]]
                 la, lb = local[ij]
                 for m, (di, dj) in enumerate(((1, 0), (-1, 0), (0, 1), (0, -1))):
                     nb = (ij[0] + di, ij[1] + dj)
-                    k = int(nearest[4 * n_k + m])
+                    k = nearest[4 * n_k + m]
                     if nb in assigned or dist[4 * n_k + m] > tol or k in used:
                         continue
                     assigned[nb] = k
                     used.add(k)
-                    actual = cands[k] - p
-                    local[nb] = (actual * di, lb.copy()) if di else (la.copy(), actual * dj)
+                    qx, qy = points[k]
+                    actual = (qx - px, qy - py)
+                    local[nb] = (((actual[0] * di, actual[1] * di), lb) if di else
+                                 (la, (actual[0] * dj, actual[1] * dj)))
                     following.append(nb)
             level = following
         if len(assigned) > len(best):
