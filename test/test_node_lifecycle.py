@@ -74,10 +74,10 @@ def test_a_kalibr_target_file_gives_the_board_and_parameters_given_win(processes
                for line in missing.lines)
 
 
-def test_worker_processes_go_with_a_node_killed_outright(processes):
+def test_worker_processes_go_with_a_node_killed_outright(processes, tmp_path):
     node = processes(NODE + ['--ros-args', '-r', '__ns:=/killed', '-p',
                              'event_topics:=[/left/events, /right/events]', '-p',
-                             'camera_info_url:=file:///tmp/ibec3-killed-${NAME}.yaml'])
+                             f'camera_info_url:=file://{tmp_path}/${{NAME}}.yaml'])
     # Once started: a worker still starting up ends with its parent anyway (its pipe).
     started = node.wait_for(r'2 window worker processes started \(PID (\d+), (\d+)\)', 30)
     workers = [int(pid) for pid in started.groups()]
