@@ -39,6 +39,7 @@ import json
 import os
 from pathlib import Path
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -395,6 +396,34 @@ def _decode_rate(raws: list[bytes], msgtype: str, native: bool, runs: int,
     return rates, n
 
 
+def _repeated_bag(path: Path, topic, times: int) -> Path:
+    """The bag's event topic written ``times`` times over, one copy after the other (in
+    the bag's own storage; cached)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from ibec3_ros.io.bag import iter_raw_messages, open_bag
+    from ibec3_ros.io.msgdefs import typestore
+    mcap = any(path.glob('*.mcap'))
+    out = CACHE / f'{path.name}_x{times}_{"mcap" if mcap else "db3"}'
+    if out.exists():
+        return out
+    reader = open_bag(path)
+    messages = [(stamp, bytes(raw)) for stamp, raw in iter_raw_messages(reader, topic.name)]
+    reader.close()
+    span = messages[-1][0] - messages[0][0] + 10_000_000
+    tmp = out.with_name(out.name + '.tmp')
+    shutil.rmtree(tmp, ignore_errors=True)
+    writer = Writer(tmp, version=8,
+                    storage_plugin=StoragePlugin.MCAP if mcap else StoragePlugin.SQLITE3)
+    writer.open()
+    conn = writer.add_connection(topic.name, topic.msgtype, typestore=typestore())
+    for k in range(times):
+        for stamp, raw in messages:
+            writer.write(conn, stamp + k * span, raw)
+    writer.close()
+    tmp.rename(out)
+    return out
+
+
 def bench_decoders(runs: int = 5) -> dict:
     """Bytes to EventBatches: real recordings as recorded, and re-encoded at real and large
     packet sizes, numpy beside the compiled kernels."""
@@ -432,16 +461,21 @@ def bench_decoders(runs: int = 5) -> dict:
         real[folder] = concatenate(list(iter_event_batches(reader, topic)))
         reader.close()
         row(label + ' (as recorded)', raws, EVENT_PACKET, len(real[folder]) / len(raws))
-        best = []
-        for _ in range(runs):   # the whole way: open the bag, read it, decode it
-            start = time.perf_counter()
-            reader = open_bag(path)
-            n = sum(len(b) for b in iter_event_batches(reader, find_event_topic(reader)))
-            reader.close()
-            best.append(n / (time.perf_counter() - start) / 1e6)
-        out[f'{label} from the bag file'] = float(np.median(best))
-        print(f'{"  the same from the bag file (rosbags reading)":46s} {"":10s} '
-              f'{_spread(best):>22s}  (default backend)', flush=True)
+        # The whole way: open the bag, read it, decode it; as recorded (a few hundred
+        # thousand events: opening the bag weighs) and repeated 40 times (as issue #21
+        # measured it).
+        for bag, what in ((path, 'from the bag file'),
+                          (_repeated_bag(path, topic, 40), 'repeated 40 times, bag file')):
+            rates = []
+            for _ in range(runs):
+                start = time.perf_counter()
+                reader = open_bag(bag)
+                n = sum(len(b) for b in iter_event_batches(reader, find_event_topic(reader)))
+                reader.close()
+                rates.append(n / (time.perf_counter() - start) / 1e6)
+            out[f'{label} {what}'] = float(np.median(rates))
+            print(f'{"  " + what + " (rosbags reading)":46s} {"":10s} '
+                  f'{_spread(rates):>22s}  (default backend)', flush=True)
     events = real.get('real_davis346_libcaer_cmp')
     if events is None:
         events = simulation('davis346_paper').events.slice(0, 600_000)

@@ -13,8 +13,10 @@ from dataclasses import dataclass, field
 import heapq
 import logging
 from pathlib import Path
+import queue
 import shutil
-from typing import Iterable, Iterator
+import threading
+from typing import Iterable, Iterator, TypeVar
 
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -174,21 +176,74 @@ def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, heig
                        decoder: EventStreamDecoder | None = None, start_ns: int | None = None,
                        stop_ns: int | None = None) -> Iterator[EventBatch]:
     """Decoded event batches of an event topic (bad messages are counted, skipped); with
-    ``start_ns`` and ``stop_ns``, of the messages received in [start_ns, stop_ns)."""
+    ``start_ns`` and ``stop_ns``, of the messages received in [start_ns, stop_ns).
+
+    The bag is read by a thread of its own while the messages already read are decoded
+    (the compiled decoders release the GIL): reading and decoding share the two cores.
+    """
     dec = decoder or EventStreamDecoder(topic.msgtype, width=width, height=height)
-    chunk: list[bytes] = []
     whole = start_ns is None and stop_ns is None
+    messages = iter_raw_messages(reader, topic.name, start_ns=start_ns, stop_ns=stop_ns,
+                                 expected=topic.count if whole else None)
+    # Many at a time: per-call costs are paid once per chunk. What was read before a
+    # damage comes before the BagError, and is decoded.
+    for chunk in read_ahead(messages, chunk=128):
+        yield from dec.decode_many([raw for _, raw in chunk])
+
+
+_T = TypeVar('_T')
+
+
+def read_ahead(items: Iterator[_T], *, chunk: int, depth: int = 4) -> Iterator[list[_T]]:
+    """``items`` in lists of ``chunk`` (the last one shorter), read by a thread of its own
+    at most ``depth`` lists ahead of the consumer.
+
+    An exception of ``items`` is raised here after the items that came before it. When
+    the consumer stops early (``close``), the thread stops after its current item.
+    """
+    lists: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def put(entry) -> bool:
+        while not stop.is_set():
+            try:
+                lists.put(entry, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        part: list[_T] = []
+        try:
+            for item in items:
+                part.append(item)
+                if len(part) == chunk:
+                    if not put((part, None)):
+                        return
+                    part = []
+            put((part, None)) and put((None, None))
+        except BaseException as err:  # noqa: BLE001 - handed to the consumer, raised there
+            put((part, None)) and put((None, err))
+        finally:
+            close = getattr(items, 'close', None)
+            if close is not None:
+                close()
+
+    thread = threading.Thread(target=produce, name='ibec3-bag-reader', daemon=True)
+    thread.start()
     try:
-        for _, raw in iter_raw_messages(reader, topic.name, start_ns=start_ns, stop_ns=stop_ns,
-                                        expected=topic.count if whole else None):
-            chunk.append(raw)
-            if len(chunk) == 128:  # many at a time: per-call costs are paid once per chunk
-                yield from dec.decode_many(chunk)
-                chunk = []
-    except BagError:
-        yield from dec.decode_many(chunk)   # what was read before the damage counts
-        raise
-    yield from dec.decode_many(chunk)
+        while True:
+            part, err = lists.get()
+            if part is None:
+                if err is not None:
+                    raise err
+                return
+            if part:
+                yield part
+    finally:
+        stop.set()
+        thread.join()
 
 
 @dataclass

@@ -360,8 +360,15 @@ static PyObject *parse_dvs(PyObject *self, PyObject *args)
   Out o;
   memset(&o, 0, sizeof(o));
   if (!failed) {
-    failed = !open_out(&o, total, 0, 0, batch) ||
-             dvs_pass(views, starts, PyArray_DATA(ca), n, &o, W, H) != 0;
+    failed = !open_out(&o, total, 0, 0, batch);
+    if (!failed) {
+      int pass_result;
+      /* The pass touches only buffers held above: another thread (a bag reader) runs. */
+      Py_BEGIN_ALLOW_THREADS
+      pass_result = dvs_pass(views, starts, PyArray_DATA(ca), n, &o, W, H);
+      Py_END_ALLOW_THREADS
+      failed = pass_result != 0;
+    }
   }
   for (Py_ssize_t i = 0; i < got; i++) PyBuffer_Release(&views[i]);
   PyMem_Free(views);
@@ -436,6 +443,18 @@ static int open_run(Run *r, PyObject *messages, PyArrayObject *index, PyArrayObj
   return 1;
 }
 
+/* A codec's pass over buffers and arrays already held, without the GIL (no Python API in
+ * a pass), so that a thread reading the next messages runs meanwhile. */
+static int unlocked_pass(const Codec *codec, const Run *run, Out *o, int64_t *st, uint64_t W,
+                         uint64_t H)
+{
+  int result;
+  Py_BEGIN_ALLOW_THREADS
+  result = codec->pass(run, o, st, W, H);
+  Py_END_ALLOW_THREADS
+  return result;
+}
+
 /*
  * decode_<encoding>(messages, index, offset, length, time_base, state, width, height,
  * batch) -> DecodedRun: the payloads of one run (see codecs/ for the meaning of
@@ -471,13 +490,17 @@ static PyObject *decode_run(const Codec *codec, PyObject *args)
   int64_t cap = 0, capt = 0;
   codec->guess(&run, &cap, &capt);
   Out o;
-  int result = open_out(&o, cap, capt, run.n, batch) ? codec->pass(&run, &o, st, W, H) : -1;
+  int result = open_out(&o, cap, capt, run.n, batch) ? unlocked_pass(codec, &run, &o, st, W, H)
+                                                      : -1;
   if (result == 1 && codec->count != NULL) {
     cap = capt = 0;
+    Py_BEGIN_ALLOW_THREADS
     codec->count(&run, &cap, &capt);
+    Py_END_ALLOW_THREADS
     drop_out(&o);
     memcpy(st, saved, sizeof(int64_t) * codec->state_size);
-    result = open_out(&o, cap, capt, run.n, batch) ? codec->pass(&run, &o, st, W, H) : -1;
+    result = open_out(&o, cap, capt, run.n, batch) ? unlocked_pass(codec, &run, &o, st, W, H)
+                                                  : -1;
   }
   release_run(&run, run.n);
   if (result != 0) {
