@@ -186,11 +186,40 @@ def sim_cache(tmp_path_factory) -> Path:
 SIM_SECONDS = 8.0
 
 
+def shared_simulation(tmp_path_factory, spec):
+    """``simulate(spec)``, run once for the whole session: under pytest-xdist the first
+    worker to ask simulates and stores it, the others wait for it and load it (a
+    simulation costs up to a minute; the workers' folders share a parent, pytest's own
+    per-run folder)."""
+    import fcntl
+    import hashlib
+    import pickle
+    from ibec3_ros.sim import simulate
+    if 'PYTEST_XDIST_WORKER' not in os.environ:
+        return simulate(spec)
+    key = hashlib.sha256(repr(spec).encode()).hexdigest()[:16]
+    folder = tmp_path_factory.getbasetemp().parent / 'shared-simulations'
+    folder.mkdir(exist_ok=True)
+    stored = folder / f'{key}.pickle'
+    with open(folder / f'{key}.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if stored.exists():
+            with open(stored, 'rb') as f:
+                return pickle.load(f)
+        result = simulate(spec)
+        partial = stored.with_suffix('.partial')
+        with open(partial, 'wb') as f:
+            pickle.dump(result, f, protocol=pickle.HIGHEST_PROTOCOL)
+        partial.rename(stored)
+        return result
+
+
 @pytest.fixture(scope='session')
-def sim_recording():
+def sim_recording(tmp_path_factory):
     """An 8 s simulated DAVIS346 recording of the paper's lens (one per test session)."""
-    from ibec3_ros.sim import preset, simulate
-    return simulate(preset('davis346_paper', duration_s=SIM_SECONDS, seed=3))
+    from ibec3_ros.sim import preset
+    return shared_simulation(tmp_path_factory,
+                             preset('davis346_paper', duration_s=SIM_SECONDS, seed=3))
 
 
 @pytest.fixture(scope='session')

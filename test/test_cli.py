@@ -257,7 +257,7 @@ def test_a_charuco_board_end_to_end(tmp_path):
     """ibec3 simulate a ChArUco board, ibec3 calibrate it with camera_calibration's terms,
     and ibec3 pattern prints one."""
     bag = tmp_path / 'charuco'
-    out = run('simulate', '-o', bag, '--seconds', '6', '--seed', '2', '--board', '6x4',
+    out = run('simulate', '-o', bag, '--seconds', '3', '--seed', '2', '--board', '6x4',
               '--square', '0.04', '--marker', '0.03', '--aruco-dict', '4x4_50')
     assert out.returncode == 0, out.stderr
     assert 'board_type: charuco' in (bag / 'ground_truth.yaml').read_text()
@@ -269,7 +269,8 @@ def test_a_charuco_board_end_to_end(tmp_path):
     assert summary['views'] >= 10 and summary['rejections'].get('markers_not_found', 0) > 0
     truth = read_camera_info(bag / 'ground_truth.yaml').camera
     estimate = read_camera_info(tmp_path / 'c.yaml').camera
-    # 6 s, one seed: about 0.2 px here; a lattice numbered wrongly gives pixels.
+    # 3 s, one seed: 22 views, 0.35 px here (6 s: 37, 0.31 px); a lattice numbered
+    # wrongly gives pixels.
     assert ray_error(truth, estimate).mean_px < 1.0
     wrong = run('calibrate', bag, '--board', '6x4', '--square', '0.04', '--board-type',
                 'charuco', '--marker', '0.05')

@@ -15,14 +15,15 @@ from conftest import PLAY_RATE, check_calibration_archive, helper, play
 from ibec3_ros.core.camera_info import read_camera_info
 from ibec3_ros.resources import executable
 
-SECONDS = 14.0
+SECONDS = 10.0
 
 
 @pytest.fixture(scope='module')
 def waved_bag(tmp_path_factory):
-    """14 s of hand-waving in front of a DAVIS346, as the libcaer driver records it: a
+    """10 s of hand-waving in front of a DAVIS346, as the libcaer driver records it: a
     person who keeps the board near the middle and tilts it little, so that the bars stay
-    short of full (about 27 views; the default waving fills them within 14 s)."""
+    short of full (26 views offline, bars 0.69-0.91; the default waving fills them within
+    14 s)."""
     from ibec3_ros.sim import MotionSpec, preset, simulate
     from ibec3_ros.io.bag import write_event_bag
     from ibec3_ros.io.cdr import EVENT_PACKET

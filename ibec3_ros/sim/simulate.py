@@ -24,6 +24,9 @@ from .render import _event_roi, _passer_rois, render_intensity, scene_rays
 from .scene import BoardSpec, PasserBy
 from .sensor import SensorSpec, _flicker_events, pixel_thresholds
 
+# ``progress`` is called every this many renders (and at the end).
+PROGRESS_EVERY_RENDERS = 2000
+
 __all__ = ['SimulationSpec', 'SimulationResult', 'simulate']
 
 
@@ -219,7 +222,7 @@ def simulate(spec: SimulationSpec, *, progress: Callable[[float], None] | None =
                 if t_ev.size:
                     last_event[ev_r, ev_c] = t_ev
                 log_ref[rr, cc] = ref + counts * step
-        if progress is not None and k % 2000 == 0:
+        if progress is not None and k % PROGRESS_EVERY_RENDERS == 0:
             progress(k / times.size)
 
     # Background activity and hot pixels.

@@ -55,13 +55,16 @@ def test_simulator_is_deterministic_and_realistic():
     assert len(other) != len(a)
 
 
-def test_progress_rises_to_one():
-    from dataclasses import replace as dc_replace
-    spec = dc_replace(S.preset('davis346_paper', duration_s=0.8, seed=11), max_step_px=0.1)
+def test_progress_rises_to_one(monkeypatch):
+    import importlib
+    simulate_module = importlib.import_module('ibec3_ros.sim.simulate')  # not the function
+    every = 100
+    monkeypatch.setattr(simulate_module, 'PROGRESS_EVERY_RENDERS', every)
     done = []
-    result = S.simulate(spec, progress=done.append)
-    # Every 2000 renders (a step with nothing to render reports none), rising, 1 at the end.
-    assert 3 <= len(done) <= result.renders // 2000 + 1 and done[-1] == 1.0, done
+    result = S.simulate(S.preset('davis346_paper', duration_s=0.4, seed=11),
+                        progress=done.append)
+    # Every 100 renders (a step with nothing to render reports none), rising, 1 at the end.
+    assert 3 <= len(done) <= result.renders // every + 1 and done[-1] == 1.0, done
     assert all(b > a for a, b in zip(done, done[1:])), done
 
 

@@ -87,16 +87,14 @@ def test_the_burst_gap_follows_a_slow_photoreceptor():
 def test_the_second_try_recovers_windows_of_small_lagging_squares():
     """A fisheye lens (squares a few pixels wide) and the indoor sensor (a darkening
     pixel's events spread over milliseconds): the retry on leading events accepts windows
-    the full events lose. Two recordings pooled: in one of them the curved-grid detector
-    keeps all but one or two such windows on the first try already."""
+    the full events lose. One recording (seed 2: 6 of its 53 windows recovered, 14 -> 20
+    accepted, on December 20; on seed 1 the curved-grid detector keeps all but two such
+    windows on the first try already, and its 40 s of simulation would add little)."""
     cfg = Ibec3Config(distortion_model='equidistant')
-    without, with_retry = [], []
-    for seed in (1, 2):
-        sim = simulate(preset('davis346_fisheye', duration_s=4.0, seed=seed, sensor='indoor'))
-        windows = list(iter_windows(sim.events, window_s=cfg.window_s,
-                                    overlap=cfg.window_overlap))
-        without += [process_window(w, cfg.updated(burst_retry_gap_s=0.0)) for w in windows]
-        with_retry += [process_window(w, cfg) for w in windows]
+    sim = simulate(preset('davis346_fisheye', duration_s=4.0, seed=2, sensor='indoor'))
+    windows = list(iter_windows(sim.events, window_s=cfg.window_s, overlap=cfg.window_overlap))
+    without = [process_window(w, cfg.updated(burst_retry_gap_s=0.0)) for w in windows]
+    with_retry = [process_window(w, cfg) for w in windows]
     n_without = sum(r.accepted for r in without)
     n_with = sum(r.accepted for r in with_retry)
     assert sum(r.leading_events for r in with_retry) >= 3
