@@ -16,7 +16,7 @@ from pathlib import Path
 import queue
 import shutil
 import threading
-from typing import Iterable, Iterator, TypeVar
+from typing import Callable, Iterable, Iterator, TypeVar
 
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -172,6 +172,11 @@ def iter_topics_messages(reader: Reader, topics: list[str], *, start_ns: int | N
                        'it declares could be read')
 
 
+# Read ahead at most this many bytes of messages a chunk (and 128 messages): large
+# packets (an HD sensor's) would otherwise hold hundreds of megabytes in the queue.
+_CHUNK_BYTES = 8 << 20
+
+
 def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, height: int = 0,
                        decoder: EventStreamDecoder | None = None, start_ns: int | None = None,
                        stop_ns: int | None = None) -> Iterator[EventBatch]:
@@ -187,16 +192,20 @@ def iter_event_batches(reader: Reader, topic: TopicInfo, *, width: int = 0, heig
                                  expected=topic.count if whole else None)
     # Many at a time: per-call costs are paid once per chunk. What was read before a
     # damage comes before the BagError, and is decoded.
-    for chunk in read_ahead(messages, chunk=128):
+    for chunk in read_ahead(messages, chunk=128, chunk_bytes=_CHUNK_BYTES,
+                            size=lambda message: len(message[1])):
         yield from dec.decode_many([raw for _, raw in chunk])
 
 
 _T = TypeVar('_T')
 
 
-def read_ahead(items: Iterator[_T], *, chunk: int, depth: int = 4) -> Iterator[list[_T]]:
-    """``items`` in lists of ``chunk`` (the last one shorter), read by a thread of its own
-    at most ``depth`` lists ahead of the consumer.
+def read_ahead(items: Iterator[_T], *, chunk: int, depth: int = 4,
+               chunk_bytes: int | None = None, size: Callable[[_T], int] | None = None
+               ) -> Iterator[list[_T]]:
+    """``items`` in lists of ``chunk`` (the last one shorter; with ``chunk_bytes``, a list
+    also ends once ``size`` of its items adds up to that many), read by a thread of its
+    own at most ``depth`` lists ahead of the consumer.
 
     An exception of ``items`` is raised here after the items that came before it. When
     the consumer stops early (``close``), the thread stops after its current item.
@@ -215,13 +224,16 @@ def read_ahead(items: Iterator[_T], *, chunk: int, depth: int = 4) -> Iterator[l
 
     def produce() -> None:
         part: list[_T] = []
+        held = 0
         try:
             for item in items:
                 part.append(item)
-                if len(part) == chunk:
+                if chunk_bytes is not None and size is not None:
+                    held += size(item)
+                if len(part) == chunk or (chunk_bytes is not None and held >= chunk_bytes):
                     if not put((part, None)):
                         return
-                    part = []
+                    part, held = [], 0
             put((part, None)) and put((None, None))
         except BaseException as err:  # noqa: BLE001 - handed to the consumer, raised there
             put((part, None)) and put((None, err))

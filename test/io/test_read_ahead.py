@@ -21,9 +21,11 @@ def flatten(parts):
 
 
 @settings(max_examples=60, deadline=None)
-@given(items=st.lists(st.integers(), max_size=300), chunk=st.integers(1, 40),
-       depth=st.integers(1, 5), fail_at=st.none() | st.integers(0, 300))
-def test_the_items_in_order_and_an_error_after_those_before_it(items, chunk, depth, fail_at):
+@given(items=st.lists(st.integers(0, 1000), max_size=300), chunk=st.integers(1, 40),
+       depth=st.integers(1, 5), fail_at=st.none() | st.integers(0, 300),
+       chunk_bytes=st.none() | st.integers(1, 5000))
+def test_the_items_in_order_and_an_error_after_those_before_it(items, chunk, depth, fail_at,
+                                                               chunk_bytes):
     class Damage(Exception):
         pass
 
@@ -35,16 +37,23 @@ def test_the_items_in_order_and_an_error_after_those_before_it(items, chunk, dep
 
     fails = fail_at is not None and fail_at < len(items)
     got = []
+    options = dict(chunk=chunk, depth=depth, chunk_bytes=chunk_bytes, size=lambda item: item)
     if fails:
         with pytest.raises(Damage):
-            for part in read_ahead(source(), chunk=chunk, depth=depth):
+            for part in read_ahead(source(), **options):
                 got.append(part)
     else:
-        got = list(read_ahead(source(), chunk=chunk, depth=depth))
+        got = list(read_ahead(source(), **options))
     expected = items[:fail_at] if fails else items
     assert flatten(got) == expected
-    assert all(len(part) == chunk for part in got[:-1])
     assert all(0 < len(part) <= chunk for part in got)
+    # Every list but the last is full: ``chunk`` items, or (with a byte cap) items whose
+    # sizes reach the cap, the last of them the one that reached it.
+    for part in got[:-1]:
+        if chunk_bytes is None or sum(part) < chunk_bytes:
+            assert len(part) == chunk
+        else:
+            assert sum(part[:-1]) < chunk_bytes
     assert readers() == 0
 
 
