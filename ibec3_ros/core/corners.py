@@ -742,10 +742,16 @@ def fit_curved_grid(lattice: np.ndarray, points: np.ndarray, image_size: tuple[i
     centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
     scale = 0.5 * float(np.hypot(width, height))
 
+    fitted: dict[float, CurvedGrid | None] = {}
+
     def model(lam: float) -> CurvedGrid | None:
-        grid = CurvedGrid(np.eye(3), lam, centre, scale)
-        H, _ = cv2.findHomography(src, grid.undistort(dst), 0)
-        return None if H is None else CurvedGrid(H, lam, centre, scale)
+        # Each radial term's homography once: the search's answer and lambda = 0 are
+        # asked for again.
+        if lam not in fitted:
+            grid = CurvedGrid(np.eye(3), lam, centre, scale)
+            H, _ = cv2.findHomography(src, grid.undistort(dst), 0)
+            fitted[lam] = None if H is None else CurvedGrid(H, lam, centre, scale)
+        return fitted[lam]
 
     def cost(lam: float) -> float:
         grid = model(lam)
