@@ -12,8 +12,10 @@ from ibec3_ros.errors import BagError
 from ibec3_ros.io.bag import find_event_topic, iter_event_batches, open_bag, read_ahead
 
 
-def readers() -> int:
-    return sum(t.name == 'ibec3-bag-reader' for t in threading.enumerate())
+def readers() -> set[threading.Thread]:
+    """The reading threads alive (another test's may linger until its generator is
+    collected: each test compares against those alive when it started)."""
+    return {t for t in threading.enumerate() if t.name == 'ibec3-bag-reader'}
 
 
 def flatten(parts):
@@ -36,6 +38,7 @@ def test_the_items_in_order_and_an_error_after_those_before_it(items, chunk, dep
             yield item
 
     fails = fail_at is not None and fail_at < len(items)
+    before = readers()
     got = []
     options = dict(chunk=chunk, depth=depth, chunk_bytes=chunk_bytes, size=lambda item: item)
     if fails:
@@ -54,7 +57,7 @@ def test_the_items_in_order_and_an_error_after_those_before_it(items, chunk, dep
             assert len(part) == chunk
         else:
             assert sum(part[:-1]) < chunk_bytes
-    assert readers() == 0
+    assert readers() <= before
 
 
 def test_a_consumer_that_stops_early_stops_the_reader():
@@ -71,10 +74,12 @@ def test_a_consumer_that_stops_early_stops_the_reader():
         finally:
             closed.set()
 
+    before = readers()
     parts = read_ahead(endless(), chunk=10, depth=2)
     assert next(parts) == list(range(10))
+    assert len(readers() - before) == 1
     parts.close()
-    assert closed.wait(5.0) and readers() == 0
+    assert closed.wait(5.0) and readers() <= before
     # At most depth lists ahead, plus the one being filled: the thread did not run away.
     count = len(read)
     time.sleep(0.1)
@@ -99,13 +104,14 @@ def test_the_batches_of_a_bag_are_those_of_reading_it_in_line(recording):
     import numpy as np
     from ibec3_ros.io.bag import iter_raw_messages
     from ibec3_ros.io.decode import EventStreamDecoder
+    before = readers()
     reader = open_bag(recording[1])
     topic = find_event_topic(reader)
     threaded = list(iter_event_batches(reader, topic))
     dec = EventStreamDecoder(topic.msgtype)
     in_line = dec.decode_many([raw for _, raw in iter_raw_messages(reader, topic.name)])
     reader.close()
-    assert readers() == 0
+    assert readers() <= before
     a = np.concatenate([b.t + (b.t0_ns - threaded[0].t0_ns) * 1e-9 for b in threaded])
     b = np.concatenate([b.t + (b.t0_ns - threaded[0].t0_ns) * 1e-9 for b in in_line])
     assert sum(map(len, threaded)) == sum(map(len, in_line)) > 0
@@ -120,6 +126,7 @@ def test_a_corrupt_bag_still_raises_a_bag_error_after_its_good_messages(recordin
     (raised in the consumer's thread, not lost in the reader's)."""
     from ibec3_ros.io.bag import TopicInfo
     events, bag = recording
+    before = readers()
     reader = open_bag(bag)
     topic = find_event_topic(reader)
     lying = TopicInfo(topic.name, topic.msgtype, topic.count + 5)
@@ -129,4 +136,4 @@ def test_a_corrupt_bag_still_raises_a_bag_error_after_its_good_messages(recordin
             got.append(len(batch))
     reader.close()
     assert sum(got) == len(events)
-    assert readers() == 0
+    assert readers() <= before
