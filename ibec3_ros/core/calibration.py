@@ -28,6 +28,7 @@ the image).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -307,41 +308,62 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
 
 
 def _held_out_squares(object_points: np.ndarray, image_points: list[np.ndarray],
-                      image_size: tuple[int, int], model: str, fixed: tuple[str, ...],
-                      folds: int, initial: CameraModel | None = None) -> np.ndarray:
-    """Mean squared residual of each view held out of the calibration (k-fold), px^2,
-    (V,) float64 ndarray; inf for every view when a fold fails.
+                      image_size: tuple[int, int], model: str,
+                      candidates: list[tuple[tuple[str, ...], CameraModel | None]],
+                      folds: int, map_fits: Callable = map) -> list[np.ndarray]:
+    """Mean squared residual of each view held out of the calibration (k-fold), px^2, for
+    each candidate (its fixed terms and starting model): (V,) float64 ndarrays, inf for
+    every view of a candidate one of whose folds fails.
 
     Each fold is calibrated without its views; each held-out view's pose is then found
     from its corners with the fold's model, and its residuals measured. Unlike the RMS
-    of a fit, this grows when more terms only fit the noise of the views.
+    of a fit, this grows when more terms only fit the noise of the views. The folds are
+    independent fits, run through ``map_fits`` (a process pool's ``map``: the same
+    results on more cores).
     """
     n = len(image_points)
     folds = max(2, min(folds, n))
-    out = np.full(n, np.inf)
-    obj = np.asarray(object_points, np.float64).reshape(-1, 3)
-    for k in range(folds):
-        test = list(range(k, n, folds))
-        train = [image_points[j] for j in range(n) if j % folds != k]
-        try:
-            camera = _calibrate_once(object_points, train, image_size, model, fixed,
-                                     initial)[0]
-        except cv2.error:
-            return np.full(n, np.inf)
-        for j in test:
-            pts = np.asarray(image_points[j], np.float64).reshape(-1, 2)
-            mask = seen(pts)
-            pts, view_obj = pts[mask], obj[mask]
-            with np.errstate(all='ignore'):
-                xn, yn = camera.undistort_normalized(pts[:, 0], pts[:, 1])
-            if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(yn))):
-                return np.full(n, np.inf)
-            ok, rvec, tvec = cv2.solvePnP(view_obj, np.stack([xn, yn], 1), np.eye(3), None)
-            if not ok:
-                return np.full(n, np.inf)
-            residual = pts - _project(camera, view_obj, rvec, tvec)[0]
-            out[j] = float(np.mean(np.sum(residual * residual, axis=1)))
+    tasks = [(object_points, image_points, image_size, model, fixed, initial, folds, k)
+             for fixed, initial in candidates for k in range(folds)]
+    parts = list(map_fits(_fold_squares, tasks))
+    out = []
+    for c in range(len(candidates)):
+        squares = np.full(n, np.inf)
+        mine = parts[c * folds:(c + 1) * folds]
+        if all(part is not None for part in mine):
+            for test, values in mine:
+                squares[test] = values
+        out.append(squares)
     return out
+
+
+def _fold_squares(task) -> tuple[list[int], np.ndarray] | None:
+    """One fold of :func:`_held_out_squares`: (indices of the held-out views, their mean
+    squared residuals, px^2), or None when the fold fails."""
+    object_points, image_points, image_size, model, fixed, initial, folds, k = task
+    n = len(image_points)
+    obj = np.asarray(object_points, np.float64).reshape(-1, 3)
+    test = list(range(k, n, folds))
+    train = [image_points[j] for j in range(n) if j % folds != k]
+    try:
+        camera = _calibrate_once(object_points, train, image_size, model, fixed, initial)[0]
+    except cv2.error:
+        return None
+    squares = np.empty(len(test))
+    for m, j in enumerate(test):
+        pts = np.asarray(image_points[j], np.float64).reshape(-1, 2)
+        mask = seen(pts)
+        pts, view_obj = pts[mask], obj[mask]
+        with np.errstate(all='ignore'):
+            xn, yn = camera.undistort_normalized(pts[:, 0], pts[:, 1])
+        if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(yn))):
+            return None
+        ok, rvec, tvec = cv2.solvePnP(view_obj, np.stack([xn, yn], 1), np.eye(3), None)
+        if not ok:
+            return None
+        residual = pts - _project(camera, view_obj, rvec, tvec)[0]
+        squares[m] = float(np.mean(np.sum(residual * residual, axis=1)))
+    return test, squares
 
 
 def held_out_rms(object_points: np.ndarray, image_points: list[np.ndarray],
@@ -349,7 +371,8 @@ def held_out_rms(object_points: np.ndarray, image_points: list[np.ndarray],
                  folds: int = 5) -> float:
     """RMS reprojection error of views held out of the calibration (k-fold), pixels
     (inf when a fold fails)."""
-    squares = _held_out_squares(object_points, image_points, image_size, model, fixed, folds)
+    squares = _held_out_squares(object_points, image_points, image_size, model,
+                                [(fixed, None)], folds)[0]
     return float(np.sqrt(np.mean(squares)))
 
 
@@ -508,6 +531,7 @@ def calibrate(
     max_dropped_fraction: float = 0.25,
     initial: CameraModel | None = None,
     selection: str = 'held_out',
+    map_fits: Callable = map,
 ) -> CalibrationResult:
     """Calibrate intrinsics from views of a planar board.
 
@@ -537,6 +561,9 @@ def calibrate(
         How many distortion terms to keep (:func:`select_model`): by held-out error, or
         (cheaper, for the passes before the last refinement) the most terms that do not
         fold where the views were.
+    map_fits : callable
+        ``map`` of :func:`select_model`'s independent fits (a process pool's, to use
+        more cores; the results are the same).
 
     Returns
     -------
@@ -601,7 +628,7 @@ def calibrate(
     views = [image_points[k] for k in used]
     chosen, candidates = select_model(object_points, views, (width, height), model, fixed,
                                       (camera, rms, per_view, std, rvecs, tvecs, residuals),
-                                      selection=selection)
+                                      selection=selection, map_fits=map_fits)
     fit, fixed = chosen
     camera, rms, per_view, std, rvecs, tvecs, residuals = fit
     return CalibrationResult(camera=camera, rms_px=rms, per_view_rms_px=per_view, std=std,
@@ -626,7 +653,7 @@ def _n_free(model: str, fixed: tuple[str, ...]) -> int:
 
 def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
                  image_size: tuple[int, int], model: str, fixed: tuple[str, ...], fit,
-                 *, selection: str = 'held_out', folds: int = 5):
+                 *, selection: str = 'held_out', folds: int = 5, map_fits: Callable = map):
     """Choose how many distortion terms the views support (see the module's notes).
 
     Parameters
@@ -651,6 +678,9 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
         for the passes before the last refinement).
     folds : int
         Folds of the held-out error.
+    map_fits : callable
+        ``map`` of the independent fits (the reduced models, the held-out folds): a
+        process pool's gives the same results on more cores.
 
     Returns
     -------
@@ -659,16 +689,16 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
     cols, rows = _board_shape(object_points)
     near = _near_corners(image_points, cols, rows, image_size)
     options = [(fit, fixed)]
+    reductions = []
     for extra in _REDUCTIONS[model]:
         terms = tuple(sorted(set(fixed) | set(extra)))
-        if any(terms == o[1] for o in options):
-            continue
-        try:
-            reduced = _calibrate_once(object_points, image_points, image_size, model, terms,
-                                      None)
-        except cv2.error:
-            continue
-        if np.all(np.isfinite(reduced[0].K)) and np.all(np.isfinite(reduced[0].D)):
+        if terms != fixed and terms not in reductions:
+            reductions.append(terms)
+    fits = map_fits(_reduced_fit, [(object_points, image_points, image_size, model, terms)
+                                   for terms in reductions])
+    for terms, reduced in zip(reductions, fits):
+        if (reduced is not None and np.all(np.isfinite(reduced[0].K))
+                and np.all(np.isfinite(reduced[0].D))):
             options.append((reduced, terms))
 
     def folds_on_covered(option) -> float:
@@ -684,9 +714,11 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
     elif selection == 'valid' or len(admissible) == 1:
         best = admissible[0]
     else:
-        for k in admissible:
-            held[k] = _held_out_squares(object_points, image_points, image_size, model,
-                                        options[k][1], folds, options[k][0][0])
+        squares = _held_out_squares(object_points, image_points, image_size, model,
+                                    [(options[k][1], options[k][0][0]) for k in admissible],
+                                    folds, map_fits)
+        for k, values in zip(admissible, squares):
+            held[k] = values
         best = _supported_terms(options, held, admissible, model,
                                 [1.0 - o[0][0].valid_fraction(SUPPORT_STEP_PX)
                                  for o in options])
@@ -695,6 +727,15 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
                        bool(folding[k] > _MAX_FOLD_IN_COVERED), k == best)
         for k, o in enumerate(options))
     return options[best], candidates
+
+
+def _reduced_fit(task):
+    """A reduced model's fit (:func:`_calibrate_once`, no start), or None if OpenCV fails."""
+    object_points, image_points, image_size, model, terms = task
+    try:
+        return _calibrate_once(object_points, image_points, image_size, model, terms, None)
+    except cv2.error:
+        return None
 
 
 def _coefficient(camera: CameraModel, name: str) -> float:

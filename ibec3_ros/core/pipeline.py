@@ -709,12 +709,14 @@ class CalibrationSession:
         self.last_views = []
 
     def _calibrate(self, corners: list[np.ndarray], cfg: Ibec3Config, *,
-                   selection: str = 'held_out') -> CalibrationResult:
+                   selection: str = 'held_out', map_fits: Callable = map
+                   ) -> CalibrationResult:
         """Calibrate ``corners``; ``selection`` 'valid' skips the held-out comparison of
-        models (the start of refinement)."""
+        models (the start of refinement); ``map_fits`` as :func:`calibrate`'s."""
         obj = cfg.board_points
         return calibrate(corners, obj, (self.width, self.height), **calibration_options(cfg),
-                         min_views=min(cfg.min_views, len(corners)) or 1, selection=selection)
+                         min_views=min(cfg.min_views, len(corners)) or 1, selection=selection,
+                         map_fits=map_fits)
 
     def _refine(self, result: CalibrationResult, views: list, cfg: Ibec3Config,
                 map_views: Callable = map) -> tuple[CalibrationResult, int]:
@@ -739,7 +741,8 @@ class CalibrationSession:
                 keep, failed = list(range(len(views))), []
             last = done == cfg.refine_passes
             result = self._calibrate([corners[k] for k in keep], cfg,
-                                     selection='held_out' if last else 'valid')
+                                     selection='held_out' if last else 'valid',
+                                     map_fits=map_views)
             result = replace(result, views_used=[keep[k] for k in result.views_used],
                              views_dropped=[keep[k] for k in result.views_dropped],
                              views_unrefined=failed)
@@ -756,7 +759,8 @@ class CalibrationSession:
         refine_passes : int, optional
             Override the configuration's ``refine_passes`` (0: the paper's corners only).
         map_views : callable
-            ``map`` of the view refinement (a process pool's, to use more cores).
+            ``map`` of the view refinement and of the calibration's independent fits (a
+            process pool's, to use more cores; the results are the same).
 
         Raises
         ------
@@ -776,7 +780,8 @@ class CalibrationSession:
         if refine_passes is not None:
             cfg = cfg.updated(refine_passes=refine_passes)
         result = self._calibrate([v.corners for v in views], cfg,
-                                 selection='valid' if cfg.refine_passes > 0 else 'held_out')
+                                 selection='valid' if cfg.refine_passes > 0 else 'held_out',
+                                 map_fits=map_views)
         refined = 0
         if cfg.refine_passes > 0:
             result, refined = self._refine(result, views, cfg, map_views)

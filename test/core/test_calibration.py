@@ -294,3 +294,32 @@ def test_partial_views_calibrate_wherever_their_block_lies_on_the_board(model):
                         'corners seen')):
         with pytest.raises(CalibrationError, match=match):
             fit([bad] + views[1:], obj, (346, 260), model=model)
+
+
+def test_the_independent_fits_give_the_same_result_through_another_map():
+    """The reduced models and the held-out folds go through ``map_fits`` (the offline
+    tool's process pool): evaluated in another order, in threads, the result is the same
+    to the last bit, and every fold of every admissible candidate went that way."""
+    from concurrent.futures import ThreadPoolExecutor
+    from ibec3_ros.core import calibration
+    cam = CAMERAS['plumb_bob']
+    views, obj = synthetic_views(cam, n=20, seed=3)
+    tasks = []
+
+    def backwards(fn, items):
+        items = list(items)
+        tasks.extend(fn.__name__ for _ in items)
+        return list(reversed([fn(item) for item in reversed(items)]))
+
+    base = fit(views, obj, (346, 260))
+    other = fit(views, obj, (346, 260), map_fits=backwards)
+    with ThreadPoolExecutor(2) as pool:
+        threaded = fit(views, obj, (346, 260), map_fits=pool.map)
+    for res in (other, threaded):
+        assert np.array_equal(res.camera.K, base.camera.K)
+        assert np.array_equal(res.camera.D, base.camera.D)
+        assert res.fixed_terms == base.fixed_terms and res.candidates == base.candidates
+    held_out = [c for c in base.candidates if np.isfinite(c.held_out_px)]
+    assert len(held_out) >= 2      # a real choice between models was made here
+    assert tasks.count('_fold_squares') == 5 * len(held_out)
+    assert tasks.count('_reduced_fit') == len(calibration._REDUCTIONS['plumb_bob'])
