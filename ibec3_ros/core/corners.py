@@ -311,6 +311,18 @@ def _lattice_vectors(cands: np.ndarray, tree: cKDTree) -> tuple[np.ndarray, np.n
     return out[0], out[1]
 
 
+def _junction_candidates(smooth: np.ndarray, cands: np.ndarray, tree: cKDTree,
+                         params: CornerParams) -> np.ndarray:
+    """The candidates (K, 2) that are X-junctions (point-antisymmetric, above
+    ``min_symmetry``) on a disk sized by their median nearest-neighbour distance, px."""
+    if cands.shape[0] < 2:
+        return cands
+    nearest = float(np.median(tree.query(cands, k=2)[0][:, 1]))
+    _, symmetry = refine_corners(smooth, cands, params.symmetry_radius_fraction * nearest,
+                                 iterations=2)
+    return cands[symmetry > params.min_symmetry]
+
+
 def _grow_lattice(cands: np.ndarray, tree: cKDTree, a: np.ndarray, b: np.ndarray,
                   enough: int, tol_fraction: float = 0.3) -> dict[tuple[int, int], int]:
     """Assign integer lattice coordinates to candidates by a breadth-first walk.
@@ -1075,12 +1087,24 @@ def detect_board(
     def fail(reason: str) -> DetectionResult:
         return DetectionResult(None, reason, cands + offset)
     vectors = _lattice_vectors(cands, tree)
-    if vectors is None:
-        return fail(Verdict.no_lattice)
-    a, b = vectors
-    assigned = _grow_lattice(cands, tree, a, b, enough=n_corners)
+    assigned = {} if vectors is None else _grow_lattice(cands, tree, *vectors,
+                                                        enough=n_corners)
     if len(assigned) < 0.7 * least:
-        return fail(Verdict.no_lattice)
+        # Line ends and points along the edges can outnumber the X-junctions (a large
+        # board's squares are long enough to hold several) and then set the neighbour
+        # scale at a fraction of the spacing. Once more on the candidates that are
+        # X-junctions at that scale, which keeps the lattice's own points.
+        junctions = _junction_candidates(smooth, cands, tree, params)
+        if junctions.shape[0] < 0.8 * least:
+            return fail(Verdict.no_lattice)
+        cands, tree = junctions, cKDTree(junctions)
+        vectors = _lattice_vectors(cands, tree)
+        if vectors is None:
+            return fail(Verdict.no_lattice)
+        assigned = _grow_lattice(cands, tree, *vectors, enough=n_corners)
+        if len(assigned) < 0.7 * least:
+            return fail(Verdict.no_lattice)
+    a, b = vectors
     lattice_spacing = float(min(np.hypot(*a), np.hypot(*b)))
     if lattice_spacing < params.min_spacing_px:
         return fail(Verdict.board_too_small)

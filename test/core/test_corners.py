@@ -172,6 +172,45 @@ def test_a_small_board_in_a_fisheye_periphery_is_found():
     assert np.median(errors) < 0.3
 
 
+def test_points_along_a_large_boards_edges_do_not_set_its_lattice():
+    """42 px squares (a VGA sensor's board at 0.4 m) with a weak blob somewhere along
+    every edge between two corners, as a large board's long edges give: the blobs
+    outnumber the corners and halve the neighbour distance, but they are no
+    X-junctions, and the board is found with the corners it has without them."""
+    cam = CameraModel(640, 480, np.array([[560., 0, 320], [0, 560, 240], [0, 0, 1]]),
+                      np.zeros(5))
+    spec = S.SimulationSpec(camera=cam, duration_s=0.15, seed=4)
+    R = S.rotation_matrix(np.radians(10), np.radians(-8), np.radians(25))
+    vel = np.array([0.3, 0.2, 0.0])
+    traj = S.LinearTrajectory(spec, R, np.array([0, 0, 0.4]) - R @ np.array([0.105, 0.075, 0])
+                              - vel * 0.1, vel)
+    ev = S.simulate(spec, trajectory=traj).events
+    lo, hi = np.searchsorted(ev.t, [0.05, 0.15])
+    w = ev.slice(lo, hi)
+    fit = fit_velocity(w.x, w.y, w.t, w.p, t_ref=0.1, shape=(480, 640),
+                       params=motion_params(CONFIG))
+    iwe = compute_iwe(w.x, w.y, w.t, w.p, velocity_px_s=fit.velocity_px_s, t_ref=0.1,
+                      shape=(480, 640)).astype(np.float64)
+    clean = detect_board(iwe, cols=8, rows=6, params=CORNERS)
+    assert clean.ok, clean.reason
+    truth = traj.project_corners(0.1).reshape(6, 8, 2)
+    rng = np.random.default_rng(1)
+    along_rows, along_cols = rng.uniform(0.3, 0.7, (6, 7, 1)), rng.uniform(0.3, 0.7, (5, 8, 1))
+    blobs = np.concatenate([
+        (along_rows * truth[:, 1:] + (1 - along_rows) * truth[:, :-1]).reshape(-1, 2),
+        (along_cols * truth[1:] + (1 - along_cols) * truth[:-1]).reshape(-1, 2)])
+    yy, xx = np.mgrid[:480, :640]
+    for bx, by in blobs:
+        iwe += 0.1 * np.abs(iwe).max() * np.exp(-((xx - bx) ** 2 + (yy - by) ** 2) / 4.5)
+    result = detect_board(iwe, cols=8, rows=6, params=CORNERS)
+    assert result.ok, result.reason
+    # Found on the X-junctions alone: the candidates it reports are the corners.
+    near = np.min(np.hypot(*(result.candidates[:, None] - truth.reshape(1, -1, 2)).T), 0)
+    assert len(result.candidates) >= 48 and np.all(near < 1.5)
+    # The blobs reach into the corners' symmetry disks (0.4 of the spacing): a little.
+    assert np.max(np.hypot(*(result.detection.corners - clean.detection.corners).T)) < 0.1
+
+
 @pytest.mark.parametrize('position, roll', [((0.0, 0.2), -30), ((-0.3, 0.1), 70),
                                             ((0.25, 0.15), 10)])
 def test_a_board_partly_out_of_view_is_a_partial_view(position, roll):
