@@ -16,21 +16,22 @@ CONFIG = Ibec3Config()
 CORNERS = corner_params(CONFIG)
 
 
-def _view(roll_deg, velocity, position=(0.0, 0.0), camera=None, seed=4):
+def _view(roll_deg, velocity, position=(0.0, 0.0), camera=None, seed=4, distance_m=0.6):
     cam = camera or CameraModel(346, 260, np.array([[290., 0, 173], [0, 290, 130], [0, 0, 1]]),
                                 np.zeros(5))
+    shape = (cam.height, cam.width)
     spec = S.SimulationSpec(camera=cam, duration_s=0.2, seed=seed)
     R = S.rotation_matrix(np.radians(10), np.radians(-8), np.radians(roll_deg))
     vel = np.array([*velocity, 0.0])
-    T0 = np.array([*position, 0.6]) - R @ np.array([0.105, 0.075, 0]) - vel * 0.1
+    T0 = np.array([*position, distance_m]) - R @ np.array([0.105, 0.075, 0]) - vel * 0.1
     traj = S.LinearTrajectory(spec, R, T0, vel)
     ev = S.simulate(spec, trajectory=traj).events
     lo, hi = np.searchsorted(ev.t, [0.05, 0.15])
     w = ev.slice(lo, hi)
-    fit = fit_velocity(w.x, w.y, w.t, w.p, t_ref=0.1, shape=(260, 346),
+    fit = fit_velocity(w.x, w.y, w.t, w.p, t_ref=0.1, shape=shape,
                        params=motion_params(CONFIG))
     iwe = compute_iwe(w.x, w.y, w.t, w.p, velocity_px_s=fit.velocity_px_s, t_ref=0.1,
-                      shape=(260, 346))
+                      shape=shape)
     return iwe, traj.project_corners(0.1)
 
 
@@ -179,21 +180,11 @@ def test_points_along_a_large_boards_edges_do_not_set_its_lattice():
     X-junctions, and the board is found with the corners it has without them."""
     cam = CameraModel(640, 480, np.array([[560., 0, 320], [0, 560, 240], [0, 0, 1]]),
                       np.zeros(5))
-    spec = S.SimulationSpec(camera=cam, duration_s=0.15, seed=4)
-    R = S.rotation_matrix(np.radians(10), np.radians(-8), np.radians(25))
-    vel = np.array([0.3, 0.2, 0.0])
-    traj = S.LinearTrajectory(spec, R, np.array([0, 0, 0.4]) - R @ np.array([0.105, 0.075, 0])
-                              - vel * 0.1, vel)
-    ev = S.simulate(spec, trajectory=traj).events
-    lo, hi = np.searchsorted(ev.t, [0.05, 0.15])
-    w = ev.slice(lo, hi)
-    fit = fit_velocity(w.x, w.y, w.t, w.p, t_ref=0.1, shape=(480, 640),
-                       params=motion_params(CONFIG))
-    iwe = compute_iwe(w.x, w.y, w.t, w.p, velocity_px_s=fit.velocity_px_s, t_ref=0.1,
-                      shape=(480, 640)).astype(np.float64)
+    iwe, truth = _view(25, (0.3, 0.2), camera=cam, distance_m=0.4)
+    iwe = iwe.astype(np.float64)
     clean = detect_board(iwe, cols=8, rows=6, params=CORNERS)
     assert clean.ok, clean.reason
-    truth = traj.project_corners(0.1).reshape(6, 8, 2)
+    truth = truth.reshape(6, 8, 2)
     rng = np.random.default_rng(1)
     along_rows, along_cols = rng.uniform(0.3, 0.7, (6, 7, 1)), rng.uniform(0.3, 0.7, (5, 8, 1))
     blobs = np.concatenate([
