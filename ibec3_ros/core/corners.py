@@ -311,6 +311,16 @@ def _lattice_vectors(cands: np.ndarray, tree: cKDTree) -> tuple[np.ndarray, np.n
     return out[0], out[1]
 
 
+def _lattice(cands: np.ndarray, tree: cKDTree, enough: int
+             ) -> tuple[tuple[np.ndarray, np.ndarray] | None, dict[tuple[int, int], int]]:
+    """The lattice vectors of the candidates (None if none) and the lattice grown with
+    them (:func:`_grow_lattice`; empty without vectors)."""
+    vectors = _lattice_vectors(cands, tree)
+    if vectors is None:
+        return None, {}
+    return vectors, _grow_lattice(cands, tree, *vectors, enough=enough)
+
+
 def _junction_candidates(smooth: np.ndarray, cands: np.ndarray, tree: cKDTree,
                          params: CornerParams) -> np.ndarray:
     """The candidates (K, 2) that are X-junctions (point-antisymmetric, above
@@ -1086,24 +1096,18 @@ def detect_board(
 
     def fail(reason: str) -> DetectionResult:
         return DetectionResult(None, reason, cands + offset)
-    vectors = _lattice_vectors(cands, tree)
-    assigned = {} if vectors is None else _grow_lattice(cands, tree, *vectors,
-                                                        enough=n_corners)
+    vectors, assigned = _lattice(cands, tree, n_corners)
     if len(assigned) < 0.7 * least:
         # Line ends and points along the edges can outnumber the X-junctions (a large
         # board's squares are long enough to hold several) and then set the neighbour
         # scale at a fraction of the spacing. Once more on the candidates that are
         # X-junctions at that scale, which keeps the lattice's own points.
         junctions = _junction_candidates(smooth, cands, tree, params)
-        if junctions.shape[0] < 0.8 * least:
-            return fail(Verdict.no_lattice)
-        cands, tree = junctions, cKDTree(junctions)
-        vectors = _lattice_vectors(cands, tree)
-        if vectors is None:
-            return fail(Verdict.no_lattice)
-        assigned = _grow_lattice(cands, tree, *vectors, enough=n_corners)
-        if len(assigned) < 0.7 * least:
-            return fail(Verdict.no_lattice)
+        if junctions.shape[0] >= 0.8 * least:
+            cands, tree = junctions, cKDTree(junctions)
+            vectors, assigned = _lattice(cands, tree, n_corners)
+    if len(assigned) < 0.7 * least:
+        return fail(Verdict.no_lattice)
     a, b = vectors
     lattice_spacing = float(min(np.hypot(*a), np.hypot(*b)))
     if lattice_spacing < params.min_spacing_px:
