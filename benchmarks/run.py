@@ -34,6 +34,7 @@ Every figure printed is measured in this run on this machine.
 from __future__ import annotations
 
 import argparse
+import atexit
 import hashlib
 import json
 import os
@@ -661,6 +662,8 @@ class _LiveRun:
         self.env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                         ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
                         ROS_HOME=tempfile.mkdtemp(prefix='ibec3-bench-'))
+        # Read after close() (the YAML, the status echo): removed when the bench exits.
+        atexit.register(shutil.rmtree, self.env['ROS_HOME'], ignore_errors=True)
         # IBEC3_BENCH_NODE_PARAMS: more node parameters (e.g. worker_processes:=0, the
         # pipeline in the node's own process), space-separated.
         extra = [a for p in os.environ.get('IBEC3_BENCH_NODE_PARAMS', '').split()

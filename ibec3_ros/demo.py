@@ -11,10 +11,12 @@ DDS stays on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) on a random 
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import os
 from pathlib import Path
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -67,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     domain = random.SystemRandom().randint(1, 100)
     ros_home = Path(tempfile.mkdtemp(prefix='ibec3-demo-'))
+    atexit.register(shutil.rmtree, ros_home, ignore_errors=True)
     env = _env(domain, ros_home)
     os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_HOME', 'ROS_LOG_DIR')})
     started = time.monotonic()

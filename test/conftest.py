@@ -9,11 +9,13 @@ SIGKILL) when the test ends, whether it passed or failed.
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 from pathlib import Path
 import random
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -30,6 +32,8 @@ SHARED_DATA = Path(os.environ.get('IBEC3_SHARED_DATA', (
     ROOT.parent.parent if ROOT.name == 'mutants' else ROOT.parent) / 'shared' / 'data'))
 
 _SESSION_HOME = tempfile.mkdtemp(prefix='ibec3-test-ros-home-')
+# Each process (the xdist controller and every worker) removes the home it made.
+atexit.register(shutil.rmtree, _SESSION_HOME, ignore_errors=True)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('IBEC3_TEST_DOMAIN', str(random.SystemRandom().randint(1, 100)))
 # Under pytest-xdist (make test: two workers) each worker gets a domain of its own: two
