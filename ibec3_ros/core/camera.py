@@ -229,7 +229,10 @@ class CameraModel:
             converged = np.hypot(back_u - u, back_v - v) < 0.01
             r = np.hypot(xn, yn)
             finite = np.isfinite(r)
-            r_max = float(r[finite].max()) if finite.any() else 0.0
+            # Over the pixels that invert only: one that does not can come back at a radius
+            # of 1e9, and the fold search's samples up to there would all lie past the fold.
+            inverted = finite & converged
+            r_max = float(r[inverted].max()) if inverted.any() else 0.0
             ok = converged & finite & (r < self._fold_radius(r_max) if r_max > 0 else True)
             h = 1e-6
             ax, ay = self.distort_normalized(xn + h, yn)

@@ -5,7 +5,7 @@ import pytest
 
 from conftest import centre_only_views, fit
 from ibec3_ros.core.calibration import MIN_ORIENTATION_DIVERSITY, orientation_diversity
-from ibec3_ros.core.camera import CameraModel, ray_error
+from ibec3_ros.core.camera import CameraModel, Rectifier, ray_error
 from ibec3_ros.core.camera_info import (CameraInfo, from_yaml, read_camera_info, to_yaml,
                                         write_camera_info)
 from ibec3_ros.core.corners import object_points
@@ -154,6 +154,20 @@ def test_valid_fraction_of_folding_and_sane_models():
         assert camera.valid_fraction() == 1.0
 
 
+def test_pixels_that_do_not_invert_leave_the_rest_of_the_image_valid():
+    """A fisheye fit (usloam's DAVIS240 lens, calibrated from events) whose undistortion
+    does not converge in the outermost pixel row: those pixels are invalid, the others
+    not, on any grid; the events' refinement needs a one-pixel grid."""
+    K = np.array([[198.29, 0, 130.87], [0, 198.26, 111.57], [0, 0, 1]])
+    camera = CameraModel(240, 180, K, np.array([-0.0773, 0.1208, -0.0978, -0.1111]),
+                         'equidistant')
+    fine = camera.valid_mask(step_px=1)
+    assert not fine[0, 0] and fine[90, 120]
+    assert abs(fine.mean() - camera.valid_fraction(step_px=2)) < 0.01
+    assert fine.mean() > 0.99
+    Rectifier.from_camera(camera)       # raised: no pixel maps to a ray
+
+
 def test_a_model_that_folds_is_not_returned():
     """Seed 0: the full plumb_bob fit of these central views has k3 = -4.5, which folds
     the whole periphery; holding k3 at 0 gives a model valid everywhere."""
@@ -194,7 +208,8 @@ def test_projection_matrix_of_a_folding_fisheye_is_finite():
     from ibec3_ros.core.camera_info import projection_matrix
     K = np.array([[150., 0, 173], [0, 150, 130], [0, 0, 1]])
     wild = CameraModel(346, 260, K, np.array([0.072, -1.788, 20.37, -77.7]), 'equidistant')
-    assert wild.valid_fraction() < 0.1
+    # Valid only inside its fold (theta 0.50 rad, 69 px from the centre): 16.7 % of the image.
+    assert 0.16 < wild.valid_fraction() < 0.175
     P = projection_matrix(wild)
     assert np.all(np.isfinite(P)) and np.allclose(P[:, :3], K)
 
