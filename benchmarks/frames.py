@@ -20,6 +20,9 @@ from ibec3_ros.core.pipeline import calibration_options, view_database
 
 __all__ = ['frame_calibration']
 
+# camera_calibration's L1 distance in (X, Y, Size, Skew) a new view needs from the kept ones.
+CAMERA_CALIBRATION_DISTANCE = 0.2
+
 
 def frame_calibration(sim: SimulationResult, *, rate_hz: float = 25.0, exposure_s: float = 0.005,
                       noise: float = 0.01, model: str = 'plumb_bob', seed: int = 0
@@ -30,7 +33,9 @@ def frame_calibration(sim: SimulationResult, *, rate_hz: float = 25.0, exposure_
     board = spec.board
     rng = np.random.default_rng(seed)
     rays = cam.pixel_rays()
-    cfg = Ibec3Config(**board.config_params)
+    # The views a ROS user gets from camera_calibration with these frames: its own
+    # coverage distance, whatever this package's default.
+    cfg = Ibec3Config(**board.config_params, coverage_min_distance=CAMERA_CALIBRATION_DISTANCE)
     cols, rows = cfg.corner_grid
     db = view_database(cfg, cam.width, cam.height)
     detected = 0

@@ -73,10 +73,10 @@
     partial_boards: false             # keep a block of a board partly out of view
 
     # --- views and calibration ---
-    coverage_min_distance: 0.2        # camera_calibration: L1 distance of new views
+    coverage_min_distance: 0.1        # L1 distance of new views (camera_calibration: 0.2)
     min_views: 10                     # fewest views to calibrate from
     require_full_coverage: false      # true: as camera_calibration, full bars (or ready_views)
-    ready_views: 40                   # calibrate whatever the coverage after this many
+    ready_views: 80                   # calibrate whatever the coverage after this many
     max_views: 80                     # views kept at most
     distortion_model: plumb_bob       # plumb_bob | rational_polynomial | equidistant
     fix_k3: false                     # hold k3 at 0 (plumb_bob, rational_polynomial)

@@ -314,7 +314,8 @@ class Ibec3Config:
         'Calibrate only with full coverage bars (or ready_views views), as camera_calibration '
         'does; else from min_views views on.', runtime=True)
     ready_views: int = _param(
-        'Views after which calibration runs whatever the coverage (ROS: 40).',
+        'Views after which calibration runs whatever the coverage (ROS: 40, at its coverage '
+        'distance of 0.2).',
         4, 10000, runtime=True)
     max_views: int = _param('Most views kept.', 4, 10000, runtime=True)
     distortion_model: str = _param(

@@ -12,6 +12,7 @@ import time
 import pytest
 
 from conftest import PLAY_RATE, check_calibration_archive, helper, play
+from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.camera_info import read_camera_info
 from ibec3_ros.resources import executable
 
@@ -22,8 +23,9 @@ SECONDS = 10.0
 def waved_bag(tmp_path_factory):
     """10 s of hand-waving in front of a DAVIS346, as the libcaer driver records it: a
     person who keeps the board near the middle and tilts it little, so that the bars stay
-    short of full (26 views offline, bars 0.69-0.91; the default waving fills them within
-    14 s)."""
+    short of full (66 views offline, bars 0.81-0.91, short of ready_views' 80; at
+    camera_calibration's coverage distance of 0.2, 26 views; the default waving fills the
+    bars within 14 s)."""
     from ibec3_ros.sim import MotionSpec, preset, simulate
     from ibec3_ros.io.bag import write_event_bag
     from ibec3_ros.io.cdr import EVENT_PACKET
@@ -52,8 +54,8 @@ def test_calibrate_when_asked_with_diagnostics_and_saved_data(processes, waved_b
     values = json.loads(status.lines[-1][len('STATUS '):])['values']
     views = int(values['views_kept'])
     bars = [float(values[f'coverage.{name}']) for name in ('x', 'y', 'size', 'skew')]
-    # The situation of the issue: enough views, but neither 40 nor full bars.
-    assert 10 <= views < 40 and min(bars) < 1.0, values
+    # The situation of the issue: enough views, but neither ready_views nor full bars.
+    assert 10 <= views < Ibec3Config().ready_views and min(bars) < 1.0, values
     assert values['calibration_ready'] == 'true'
 
     calibrate = processes(helper('call_trigger.py', '/flow/ibec3/calibrate', 240))

@@ -7,7 +7,9 @@ Each detected view gets four numbers from its outer corners (image W x H):
 - Skew = min(1, 2 |pi/2 - angle(up_left, up_right, down_right)|): how tilted it is.
 
 A view is kept when its (X, Y, Size, Skew) differs from every kept view by more than
-``min_distance`` in L1 (0.2, as in camera_calibration). Unlike camera_calibration, a
+``min_distance`` in L1 (camera_calibration: 0.2; ``coverage_min_distance`` here, 0.1 by
+default: the focal length rests on the tilted views, and with 0.2 a moving board's sharp
+windows left too few of them; docs/benchmarks.md, December 22). Unlike camera_calibration, a
 view that is near a kept one but sharper replaces it, so the database ends up with the
 best view of each region rather than the first. The paper's main failure is views
 clustered in the image centre; these bars show the person what is missing.
@@ -166,7 +168,8 @@ class ViewDatabase:
     ready_views : int
         Views after which calibration is offered whatever the coverage (ROS: 40).
     max_views : int
-        Largest number of views kept.
+        Largest number of views kept; once there are this many, a new pose replaces
+        the kept view that is nearest to another kept one.
     """
 
     cols: int
@@ -196,9 +199,20 @@ class ViewDatabase:
             return ViewOutcome.added
         dist = np.array([np.abs(params - v.params).sum() for v in self.views])
         nearest = int(np.argmin(dist))
-        if dist[nearest] > self.min_distance and len(self.views) < self.max_views:
-            self.views.append(view)
-            return ViewOutcome.added
+        if dist[nearest] > self.min_distance:
+            if len(self.views) < self.max_views:
+                self.views.append(view)
+                return ViewOutcome.added
+            # Full: a pose no kept view has takes the place of the kept view nearest to
+            # another kept one, if that pair is closer than the new view is to all; else
+            # a long session would keep only its first max_views poses.
+            kept = np.array([v.params for v in self.views])
+            pairs = np.abs(kept[:, None, :] - kept[None, :, :]).sum(axis=-1)
+            np.fill_diagonal(pairs, np.inf)
+            crowded = int(np.argmin(pairs.min(axis=1)))
+            if pairs[crowded].min() < dist[nearest]:
+                self.views[crowded] = view
+                return ViewOutcome.replaced
         if view.sharpness_px < 0.9 * self.views[nearest].sharpness_px:
             self.views[nearest] = view
             return ViewOutcome.replaced
@@ -271,7 +285,8 @@ class ViewDatabase:
         progress = np.minimum(1.0, (hi - lo) / ranges)
         n = len(self.views)
         full = bool(np.all(progress >= 1.0))
-        ready = n >= self.min_views and (full or n >= self.ready_views)
+        # A database capped below ready_views is complete when full.
+        ready = n >= self.min_views and (full or n >= min(self.ready_views, self.max_views))
         missing = []
         if n < self.min_views:
             missing.append(f'{self.min_views - n} more views (have {n}, need {self.min_views})')
