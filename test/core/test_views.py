@@ -26,6 +26,14 @@ def offer(db: ViewDatabase, x0: float, sharpness_px: float = 3.0) -> str:
                     window_index=int(x0))
 
 
+def database_coverage_x(*xs: float) -> float:
+    """The X bar of a database of boards at these x0, pixels."""
+    db = database(max_views=len(xs))
+    for x in xs:
+        offer(db, x)
+    return db.coverage().x
+
+
 def test_a_full_database_makes_room_for_a_new_pose():
     """A board 70 px wide moves X by 1 / 287 per pixel: 10 and 80 are a pair 0.24 apart,
     200 is far from both, and 290 (X clipped at 1) is 0.28 from 200, farther than the
@@ -37,13 +45,6 @@ def test_a_full_database_makes_room_for_a_new_pose():
     assert len(kept) == 3 and 290 in kept and 200 in kept
     assert len({10, 80} & set(kept)) == 1      # one of the pair stays: its place is covered
     assert db.coverage().x > database_coverage_x(10, 200)
-
-
-def database_coverage_x(*xs: float) -> float:
-    db = database(max_views=len(xs))
-    for x in xs:
-        offer(db, x)
-    return db.coverage().x
 
 
 def test_a_full_database_keeps_its_poses_against_a_nearer_new_one():
