@@ -228,12 +228,11 @@ class CameraModel:
             back_v = self.K[1, 1] * yd + self.K[1, 2]
             converged = np.hypot(back_u - u, back_v - v) < 0.01
             r = np.hypot(xn, yn)
-            finite = np.isfinite(r)
             # Over the pixels that invert only: one that does not can come back at a radius
             # of 1e9, and the fold search's samples up to there would all lie past the fold.
-            inverted = finite & converged
+            inverted = np.isfinite(r) & converged
             r_max = float(r[inverted].max()) if inverted.any() else 0.0
-            ok = converged & finite & (r < self._fold_radius(r_max) if r_max > 0 else True)
+            ok = inverted & (r < self._fold_radius(r_max) if r_max > 0 else True)
             h = 1e-6
             ax, ay = self.distort_normalized(xn + h, yn)
             bx, by = self.distort_normalized(xn, yn + h)

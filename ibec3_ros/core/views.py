@@ -197,7 +197,8 @@ class ViewDatabase:
         if not self.views:
             self.views.append(view)
             return ViewOutcome.added
-        dist = np.array([np.abs(params - v.params).sum() for v in self.views])
+        kept = np.array([v.params for v in self.views])
+        dist = np.abs(kept - params).sum(axis=1)
         nearest = int(np.argmin(dist))
         if dist[nearest] > self.min_distance:
             if len(self.views) < self.max_views:
@@ -206,7 +207,6 @@ class ViewDatabase:
             # Full: a pose no kept view has takes the place of the kept view nearest to
             # another kept one, if that pair is closer than the new view is to all; else
             # a long session would keep only its first max_views poses.
-            kept = np.array([v.params for v in self.views])
             pairs = np.abs(kept[:, None, :] - kept[None, :, :]).sum(axis=-1)
             np.fill_diagonal(pairs, np.inf)
             crowded = int(np.argmin(pairs.min(axis=1)))
@@ -286,14 +286,15 @@ class ViewDatabase:
         n = len(self.views)
         full = bool(np.all(progress >= 1.0))
         # A database capped below ready_views is complete when full.
-        ready = n >= self.min_views and (full or n >= min(self.ready_views, self.max_views))
+        enough = min(self.ready_views, self.max_views)
+        ready = n >= self.min_views and (full or n >= enough)
         missing = []
         if n < self.min_views:
             missing.append(f'{self.min_views - n} more views (have {n}, need {self.min_views})')
         if not ready and n >= self.min_views:
             names = ('X', 'Y', 'Size', 'Skew')
             short = [f'{names[k]} {progress[k]:.0%}' for k in range(4) if progress[k] < 1.0]
-            missing.append('coverage ' + ', '.join(short) + f' (or {self.ready_views} views)')
+            missing.append('coverage ' + ', '.join(short) + f' (or {enough} views)')
             hint = []
             if progress[0] < 1.0:
                 hint.append('move the board to the left and right edges')
