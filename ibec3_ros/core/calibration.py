@@ -255,7 +255,11 @@ def _fisheye_std(camera: CameraModel, objs: list[np.ndarray], images: list[np.nd
 
 def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
                     image_size: tuple[int, int], model: str, fixed: tuple[str, ...],
-                    initial: CameraModel | None):
+                    initial: CameraModel | None, *, with_std: bool = True):
+    """One OpenCV fit: (camera, RMS, per-view RMS, standard deviations of the
+    intrinsics by name, rvecs, tvecs, residuals). ``with_std`` False leaves the standard
+    deviations out (an empty dict): OpenCV's covariance of every parameter, poses
+    included, costs more than the fit itself, and a held-out fold needs only the model."""
     width, height = image_size
     board = object_points.astype(np.float32).reshape(-1, 3)
     masks = [seen(i) for i in image_points]
@@ -277,7 +281,7 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
         rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
             objs, imgs, (width, height), K0, D0, flags=flags, criteria=criteria)
         camera = CameraModel(width, height, K, D.ravel(), model)
-        std = _fisheye_std(camera, objs, imgs, rvecs, tvecs, rms, fixed)
+        std = _fisheye_std(camera, objs, imgs, rvecs, tvecs, rms, fixed) if with_std else {}
     else:
         flags = 0
         if model == 'rational_polynomial':
@@ -291,15 +295,20 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
             D0[[_PINHOLE_STD_NAMES.index(name) - 4 for name in fixed]] = 0.0
             flags |= cv2.CALIB_USE_INTRINSIC_GUESS
         imgs = [np.asarray(i, np.float32).reshape(-1, 1, 2) for i in image_points]
-        out = cv2.calibrateCameraExtended(obj, imgs, (width, height), K0, D0, flags=flags,
-                                          criteria=criteria)
-        rms, K, D, rvecs, tvecs, std_int = out[:6]
         n_dist = DISTORTION_MODELS[model]
+        std = {}
+        if with_std:
+            out = cv2.calibrateCameraExtended(obj, imgs, (width, height), K0, D0,
+                                              flags=flags, criteria=criteria)
+            rms, K, D, rvecs, tvecs, std_int = out[:6]
+            std_int = np.asarray(std_int).ravel()
+            names = _PINHOLE_STD_NAMES[:4 + n_dist]
+            std = {n: float(std_int[k]) for k, n in enumerate(names)
+                   if k < std_int.size and n not in fixed}
+        else:   # the same optimisation, without the covariance
+            rms, K, D, rvecs, tvecs = cv2.calibrateCamera(obj, imgs, (width, height), K0, D0,
+                                                          flags=flags, criteria=criteria)
         camera = CameraModel(width, height, K, np.asarray(D).ravel()[:n_dist], model)
-        std_int = np.asarray(std_int).ravel()
-        names = _PINHOLE_STD_NAMES[:4 + n_dist]
-        std = {n: float(std_int[k]) for k, n in enumerate(names)
-               if k < std_int.size and n not in fixed}
     residuals = [np.asarray(i, float) - _project(camera, o, r, t)[0]
                  for i, o, r, t in zip(image_points, obj, rvecs, tvecs)]
     per_view = np.array([np.sqrt(np.mean(np.sum(r * r, axis=1))) for r in residuals])
@@ -346,7 +355,8 @@ def _fold_squares(task) -> tuple[list[int], np.ndarray] | None:
     test = list(range(k, n, folds))
     train = [image_points[j] for j in range(n) if j % folds != k]
     try:
-        camera = _calibrate_once(object_points, train, image_size, model, fixed, initial)[0]
+        camera = _calibrate_once(object_points, train, image_size, model, fixed, initial,
+                                 with_std=False)[0]
     except cv2.error:
         return None
     squares = np.empty(len(test))

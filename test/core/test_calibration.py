@@ -338,3 +338,19 @@ def test_the_independent_fits_give_the_same_result_through_another_map():
     assert len(held_out) >= 2      # a real choice between models was made here
     assert tasks.count('_fold_squares') == 5 * len(held_out)
     assert tasks.count('_reduced_fit') == len(calibration._REDUCTIONS['plumb_bob'])
+
+
+@pytest.mark.parametrize('model', sorted(CAMERAS))
+def test_a_fit_without_standard_deviations_is_the_same_fit(model):
+    """The held-out folds skip OpenCV's covariance (it costs more than the fit): the
+    model, poses and residuals are those of the fit that has it, to the last bit."""
+    from ibec3_ros.core.calibration import _calibrate_once
+    cam = CAMERAS[model]
+    views, obj = synthetic_views(cam, n=12, seed=5)
+    fixed = () if model == 'equidistant' else ('k3',)
+    full = _calibrate_once(obj, views, (346, 260), model, fixed, None)
+    bare = _calibrate_once(obj, views, (346, 260), model, fixed, None, with_std=False)
+    assert full[3] and bare[3] == {}
+    assert np.array_equal(full[0].K, bare[0].K) and np.array_equal(full[0].D, bare[0].D)
+    assert full[1] == bare[1] and np.array_equal(full[2], bare[2])
+    assert all(np.array_equal(a, b) for a, b in zip(full[4] + full[5], bare[4] + bare[5]))
