@@ -415,10 +415,10 @@ def test_a_reduced_fit_opencv_cannot_compute_is_skipped(monkeypatch):
     views, obj = centre_only_views(truth)
     real = calibration._calibrate_once
 
-    def failing(object_points, image_points, size, model, fixed, initial):
+    def failing(object_points, image_points, size, model, fixed, initial, **kwargs):
         if fixed:
             raise cv2.error('no convergence')
-        return real(object_points, image_points, size, model, fixed, initial)
+        return real(object_points, image_points, size, model, fixed, initial, **kwargs)
     monkeypatch.setattr(calibration, '_calibrate_once', failing)
     result = fit(views, obj, (346, 260), model='plumb_bob')
     assert result.fixed_terms == () and result.valid_fraction < 0.999   # the best there is
