@@ -67,7 +67,7 @@
     # --- corners ---
     corner_quality_level: 0.01        # Shi-Tomasi threshold, relative (relaxed)
     tau_spacing: 0.1                  # paper: spacing std/mean per row/column
-    tau_orthogonality: 0.2            # paper: mean |cos| between rows and columns
+    tau_orthogonality: 0.25           # mean |cos| between rows and columns (paper: 0.2)
     max_snap_fraction: 0.3            # snap distance, fraction of the corner spacing
     max_homography_residual: 0.12     # fraction of the spacing
     partial_boards: false             # keep a block of a board partly out of view

@@ -70,7 +70,7 @@ REJECTION_REASONS: dict[Verdict, str] = {
     V.board_too_small: 'corner spacing below min_spacing_px',
     V.grid_incomplete: 'grid points without candidates, outside the image, or not X-junctions',
     V.spacing_irregular: 'corner spacing irregular (paper: std/mean > 0.1)',
-    V.not_orthogonal: 'rows and columns not orthogonal enough (paper: mean |cos| > 0.2)',
+    V.not_orthogonal: 'rows and columns not orthogonal enough (mean |cos| > tau_orthogonality)',
     V.homography_inconsistent: 'corners are not one projective view of a plane',
     V.marker_ids_inconsistent: 'ChArUco: a marker read over the view is not where its '
                                'corners put its square (a misread marker, or corners a '

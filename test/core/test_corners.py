@@ -80,20 +80,41 @@ def test_order_handles_any_in_plane_rotation():
                 set(map(tuple, g.reshape(-1, 2).round(6)))
 
 
-def _window(roll_deg, direction_deg, speed_m_s=0.3, seed=4):
-    """A 0.1 s window of a board (tilted 10 and -8 degrees, rolled ``roll_deg``) moving
-    at ``direction_deg`` in the image, as the pipeline gets it."""
+def _window(roll_deg, direction_deg, speed_m_s=0.3, seed=4, tilt_deg=(10, -8), distance_m=0.6,
+            truth=False):
+    """A 0.1 s window of a board (tilted ``tilt_deg`` about x and y, rolled ``roll_deg``)
+    moving at ``direction_deg`` in the image, as the pipeline gets it (and with
+    ``truth`` its corners' true positions at the window's centre)."""
     from ibec3_ros.core.events import EventWindow
     cam = CameraModel(346, 260, np.array([[290., 0, 173], [0, 290, 130], [0, 0, 1]]),
                       np.zeros(5))
     spec = S.SimulationSpec(camera=cam, duration_s=0.2, seed=seed)
-    R = S.rotation_matrix(np.radians(10), np.radians(-8), np.radians(roll_deg))
+    R = S.rotation_matrix(*np.radians([*tilt_deg, roll_deg]))
     a = np.radians(direction_deg)
     vel = speed_m_s * np.array([np.cos(a), np.sin(a), 0.0])
-    T0 = np.array([0.0, 0.0, 0.6]) - R @ np.array([0.105, 0.075, 0]) - vel * 0.1
-    ev = S.simulate(spec, trajectory=S.LinearTrajectory(spec, R, T0, vel)).events
+    T0 = np.array([0.0, 0.0, distance_m]) - R @ np.array([0.105, 0.075, 0]) - vel * 0.1
+    trajectory = S.LinearTrajectory(spec, R, T0, vel)
+    ev = S.simulate(spec, trajectory=trajectory).events
     lo, hi = np.searchsorted(ev.t, [0.05, 0.15])
-    return EventWindow(0, 0.05, 0.15, ev.slice(lo, hi))
+    window = EventWindow(0, 0.05, 0.15, ev.slice(lo, hi))
+    return (window, trajectory.project_corners(0.1)) if truth else window
+
+
+def test_a_board_tilted_beyond_the_papers_orthogonality_is_a_good_view():
+    """Tilted 26 and 30 degrees, the board's rows and columns meet at a mean |cos| of
+    about 0.23 in the image: the paper's 0.2 refuses the window, the default keeps it,
+    and its corners are the true ones but for the events' lag along the motion. Tilted
+    views are what fix the focal length."""
+    from ibec3_ros.core.pipeline import process_window
+    window, truth = _window(0.0, np.degrees(0.6), tilt_deg=(26, 30), distance_m=0.55,
+                            truth=True)
+    assert process_window(window, CONFIG.updated(tau_orthogonality=0.2)).reason == \
+        'not_orthogonal'
+    result = process_window(window, CONFIG)
+    assert result.accepted, result.reason
+    assert 0.2 < result.detection.mean_abs_cos < CONFIG.tau_orthogonality
+    err = _match(result.detection.corners, truth) - truth
+    assert np.sqrt(np.mean(np.sum((err - err.mean(axis=0)) ** 2, axis=1))) < 0.15
 
 
 @pytest.mark.parametrize('offset_deg', [0.0, 4.0, -6.0, 90.0])
