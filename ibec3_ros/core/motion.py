@@ -134,11 +134,18 @@ def _objective(image: np.ndarray, kind: str, epsilon: float, size: int | None = 
         # Eq. 6: sum I^2 + sum eps^I. For a polarity-weighted IWE, I < 0 would make eps^I
         # unbounded, so the exponent is |I|: unchanged for count images, and for signed
         # ones it still rewards empty pixels, the term's purpose (eps^0 = 1 each).
+        # In place: each temporary of a large sensor's IWE costs as much as the
+        # arithmetic (the same operations in the same order, so the same bits).
         log_eps = np.float32(np.log(epsilon))
-        expo = np.exp(np.abs(image) * log_eps)
+        expo = np.abs(image)
+        expo *= log_eps
+        np.exp(expo, out=expo)
         value = float(np.dot(image.ravel(), image.ravel()) + expo.sum(dtype=np.float64)
                       + outside)
-        grad = 2.0 * image + (log_eps * expo) * np.sign(image)
+        expo *= log_eps
+        expo *= np.sign(image)
+        grad = 2.0 * image
+        grad += expo
         return value, grad
     if kind == 'variance':
         n = image.size + outside
@@ -235,7 +242,7 @@ def contrast(
     value, grad_image = _objective(image, objective, epsilon, size)
     if not with_gradient:
         return value
-    grad_image = grad_image.astype(np.float32)
+    grad_image = grad_image.astype(np.float32, copy=False)
     if sigma_px > 0:
         # The Gaussian kernel is symmetric, so blurring is its own adjoint.
         grad_image = cv2.GaussianBlur(grad_image, (0, 0), sigma_px,
@@ -358,14 +365,15 @@ def fit_velocity(
     MotionFit
     """
     n = x.shape[0]
-    dt = (t_ref - t)
-    weights_all = p.astype(np.float32) if signed else None
     kwargs = params.contrast_options
     max_speed_px_s = params.max_speed_px_s
     zero = np.zeros(2)
     if n < 10:
         return MotionFit(zero, 0.0, 0.0, 0, n)
-    half_span = max(float(np.max(np.abs(dt))), 1e-6)
+    # t_ref - t falls as t grows, so its largest magnitude is at t's ends; only the
+    # subsamples' t_ref - t are made (each level and the optimizer use a few thousand).
+    ends = t_ref - t[[int(np.argmin(t)), int(np.argmax(t))]]
+    half_span = max(float(np.max(np.abs(ends))), 1e-6)
     window_s = 2 * half_span
 
     # Coarse grids on downsampled count images. A velocity step of scale/window_s moves
@@ -377,7 +385,7 @@ def fit_velocity(
         sub = _even_subsample(n, max(200, int(grid_events * _PYRAMID_EVENTS[level])))
         return (x[sub].astype(np.float32) + np.float32(_GRID_OFFSET),
                 y[sub].astype(np.float32) + np.float32(_GRID_OFFSET),
-                dt[sub].astype(np.float32))
+                (t_ref - t[sub]).astype(np.float32))
 
     warm = None if initial_velocity_px_s is None else np.asarray(initial_velocity_px_s, float)
     if local_only and warm is not None:
@@ -401,8 +409,8 @@ def fit_velocity(
     # 3: L-BFGS at full resolution on a subsample, velocity scaled to pixels of
     # displacement at the window's ends so that the problem is well conditioned.
     sub, xs, ys = dithered_subsample(x, y, params.max_events)
-    dts = dt[sub].astype(np.float32)
-    ws = None if weights_all is None else weights_all[sub]
+    dts = (t_ref - t[sub]).astype(np.float32)
+    ws = p[sub].astype(np.float32) if signed else None
     # Noise outside the board's box is left out of the objective (0.5 % each side).
     kwargs['bounds'] = event_bounds(xs, ys, dts, outliers=0.005)
     start = best
@@ -622,7 +630,7 @@ def refine_planar_flow(
         if sigma_px > 0:
             image = cv2.GaussianBlur(image, (0, 0), sigma_px, borderType=cv2.BORDER_CONSTANT)
         value, grad_image = _objective(image, params.objective, params.epsilon)
-        grad_image = grad_image.astype(np.float32)
+        grad_image = grad_image.astype(np.float32, copy=False)
         if sigma_px > 0:
             grad_image = cv2.GaussianBlur(grad_image, (0, 0), sigma_px,
                                           borderType=cv2.BORDER_CONSTANT)

@@ -204,3 +204,19 @@ def test_concatenate_rebases():
     b = batch([1_000_000_000, 1_000_000_010])
     joined = concatenate([a, b])
     np.testing.assert_allclose(joined.t, [0, 1e-8, 1.0, 1.0 + 1e-8])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.booleans(), max_size=300), st.integers(0, 2**32 - 1))
+def test_select_keeps_the_masked_events_in_order(keep, seed):
+    rng = np.random.default_rng(seed)
+    n = len(keep)
+    batch = EventBatch(rng.integers(0, 64, n), rng.integers(0, 48, n), np.sort(rng.random(n)),
+                       rng.choice([-1, 1], n), 7, 64, 48)
+    mask = np.array(keep, bool)
+    chosen = batch.select(mask)
+    for column in ('x', 'y', 't', 'p'):
+        assert np.array_equal(getattr(chosen, column), getattr(batch, column)[mask])
+    assert (chosen.t0_ns, chosen.width, chosen.height) == (7, 64, 48)
+    with pytest.raises(IndexError, match='mask'):
+        batch.select(np.ones(n + 1, bool))
