@@ -553,7 +553,8 @@ def bench_baseline_per_window(events) -> float:
 
 
 def _offline_calibration(bag: Path, sim) -> dict:
-    """``ibec3 calibrate`` on a bag: views and errors against the simulator's truth."""
+    """``ibec3 calibrate`` on a bag: views used (as ``~/calibrate`` reports them) and
+    errors against the simulator's truth."""
     with tempfile.TemporaryDirectory() as tmp:
         out = subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'calibrate', str(bag),
                               '-o', f'{tmp}/c.yaml', '--json'], capture_output=True, text=True)
@@ -561,11 +562,11 @@ def _offline_calibration(bag: Path, sim) -> dict:
         return {'error': out.stderr.strip().splitlines()[-1:]}
     summary = json.loads(out.stdout)
     err = errors(sim.camera, _camera_from_summary(summary, sim.camera))
-    return {'views': summary['views'], 'focal_pct': err[0], 'pp_px': err[1], 'ray_px': err[2]}
+    return {'views': summary['views_used'], 'focal_pct': err[0], 'pp_px': err[1], 'ray_px': err[2]}
 
 
 def _live_calibration(bag: Path, sim) -> dict:
-    """The bag played in real time into ``ibec3_node``, then ``~/calibrate``: views,
+    """The bag played in real time into ``ibec3_node``, then ``~/calibrate``: views used,
     errors, dropped windows and latency from the node's last status."""
     from ibec3_ros.core.camera_info import read_camera_info
     run = _LiveRun(['-p', 'event_topic:=/event_camera/events'])
@@ -616,7 +617,7 @@ def bench_node(seeds: int = 3, seconds: float = 12.0) -> dict:
             if 'error' in r:
                 print(f'  {mode:8s} failed: {r["error"]}')
                 continue
-            line = (f'  {mode:8s} {r["views"]:3d} views, focal {r["focal_pct"]:.3f} %, '
+            line = (f'  {mode:8s} {r["views"]:3d} views used, focal {r["focal_pct"]:.3f} %, '
                     f'pp {r["pp_px"]:.2f} px, ray {r["ray_px"]:.3f} px')
             if mode == 'live':
                 line += (f'; windows {r["windows_processed"]}/{r["windows_received"]} '
