@@ -821,4 +821,7 @@ def _pattern(args) -> int:
 
 
 if __name__ == '__main__':
+    # As the console script does (numpy is not imported yet: the heavy imports are lazy).
+    from .runtime import single_threaded_blas
+    single_threaded_blas()
     sys.exit(main())

@@ -5,7 +5,10 @@
   core from DDS and the camera driver (measured: 100 % of a core, and windows dropped in
   the node). ``OPENBLAS_NUM_THREADS`` must be set before numpy is first imported, so
   the console scripts start here (:func:`ibec3`, :func:`ibec3_node`) and import the
-  rest after; the Makefile sets it for the demo, the tests and the benchmarks.
+  rest after, as ``python -m ibec3_ros.cli`` does; the Makefile sets it for the demo,
+  the tests and the benchmarks. Without it the offline bench's ``ibec3 calibrate`` took
+  15-21 s instead of 8 (both cores busy, twice the CPU time: the pool's workers and
+  OpenBLAS's threads spinning against each other).
 - Freed numpy buffers are kept in the process heap (glibc), so hot loops do not
   page-fault (:func:`keep_freed_memory`). The pipeline allocates many temporaries of
   0.1-1 MB per window (vote indices, weights, images). glibc serves blocks above its

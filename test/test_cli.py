@@ -1,7 +1,9 @@
 """The ibec3 command line: info, calibrate, simulate, errors."""
 
 import json
+import os
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -26,6 +28,23 @@ def test_help_lists_every_subcommand():
     for cmd in ('calibrate', 'info', 'simulate', 'play', 'pattern'):
         assert cmd in out.stdout
         assert run(cmd, '--help').returncode == 0
+
+
+def test_python_m_sets_up_the_process_as_the_console_script_does():
+    # OPENBLAS_NUM_THREADS counts only if set before numpy loads: importing the CLI must
+    # not load it, and `python -m ibec3_ros.cli` must set it (the benches and tests run so).
+    env = {k: v for k, v in os.environ.items() if k != 'OPENBLAS_NUM_THREADS'}
+    probe = ('import atexit, os, runpy, sys\n'
+             'import ibec3_ros.cli\n'
+             'print("numpy loaded by the import:", "numpy" in sys.modules)\n'
+             'atexit.register(lambda: print("blas threads:", '
+             'os.environ.get("OPENBLAS_NUM_THREADS")))\n'
+             'sys.argv = ["ibec3", "--version"]\n'
+             'runpy.run_module("ibec3_ros.cli", run_name="__main__")\n')
+    out = subprocess.run([sys.executable, '-c', probe], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert 'numpy loaded by the import: False' in out.stdout, out.stdout + out.stderr
+    assert 'blas threads: 1' in out.stdout, out.stdout + out.stderr
 
 
 def test_info_reproduces_reference_counts(shared_data):
