@@ -570,7 +570,7 @@ def calibrate(
     selection : {'held_out', 'valid'}
         How many distortion terms to keep (:func:`select_model`): by held-out error, or
         (cheaper, for the passes before the last refinement) the most terms that do not
-        fold where the views were.
+        fold where the views were; 'valid' leaves ``std`` empty (nothing chooses by it).
     map_fits : callable
         ``map`` of :func:`select_model`'s independent fits (a process pool's, to use
         more cores; the results are the same).
@@ -619,11 +619,12 @@ def calibrate(
     dropped: list[int] = []
     max_drop = int(max_dropped_fraction * len(image_points))
     fixed: tuple[str, ...] = ('k3',) if fix_k3 and model != 'equidistant' else ()
+    with_std = selection != 'valid'
     while True:
         try:
             camera, rms, per_view, std, rvecs, tvecs, residuals = _calibrate_once(
                 object_points, [image_points[k] for k in used], (width, height), model, fixed,
-                initial)
+                initial, with_std=with_std)
         except cv2.error as err:
             raise CalibrationError(f'OpenCV could not calibrate: {err}') from err
         if not np.all(np.isfinite(camera.K)) or not np.all(np.isfinite(camera.D)):
@@ -684,8 +685,8 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
         'held_out': among the candidates that do not fold on the covered region plus half
         a corner spacing, the one whose terms the data support (:func:`_supported_terms`:
         significant values, or a held-out error that holding them at zero makes worse).
-        'valid': the one with the most terms that does not fold there (no held-out fits:
-        for the passes before the last refinement).
+        'valid': the one with the most terms that does not fold there (no held-out fits
+        and no covariance: for the passes before the last refinement).
     folds : int
         Folds of the held-out error.
     map_fits : callable
@@ -704,8 +705,9 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
         terms = tuple(sorted(set(fixed) | set(extra)))
         if terms != fixed and terms not in reductions:
             reductions.append(terms)
-    fits = map_fits(_reduced_fit, [(object_points, image_points, image_size, model, terms)
-                                   for terms in reductions])
+    # 'valid' chooses without the terms' significance: no covariance for it to read.
+    fits = map_fits(_reduced_fit, [(object_points, image_points, image_size, model, terms,
+                                    selection != 'valid') for terms in reductions])
     for terms, reduced in zip(reductions, fits):
         if (reduced is not None and np.all(np.isfinite(reduced[0].K))
                 and np.all(np.isfinite(reduced[0].D))):
@@ -741,9 +743,10 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
 
 def _reduced_fit(task):
     """A reduced model's fit (:func:`_calibrate_once`, no start), or None if OpenCV fails."""
-    object_points, image_points, image_size, model, terms = task
+    object_points, image_points, image_size, model, terms, with_std = task
     try:
-        return _calibrate_once(object_points, image_points, image_size, model, terms, None)
+        return _calibrate_once(object_points, image_points, image_size, model, terms, None,
+                               with_std=with_std)
     except cv2.error:
         return None
 

@@ -354,3 +354,22 @@ def test_a_fit_without_standard_deviations_is_the_same_fit(model):
     assert np.array_equal(full[0].K, bare[0].K) and np.array_equal(full[0].D, bare[0].D)
     assert full[1] == bare[1] and np.array_equal(full[2], bare[2])
     assert all(np.array_equal(a, b) for a, b in zip(full[4] + full[5], bare[4] + bare[5]))
+
+
+@pytest.mark.parametrize('model', ['plumb_bob', 'equidistant'])
+def test_the_selection_before_refinement_skips_only_the_covariance(model):
+    """'valid' (the passes before the last refinement) chooses without the terms'
+    significance, so it fits without OpenCV's covariance: no standard deviations, and the
+    model it returns is the fit with them, to the last bit."""
+    from ibec3_ros.core.calibration import _calibrate_once
+    cam = CAMERAS[model]
+    views, obj = synthetic_views(cam, n=16, seed=4)
+    views[5] = views[5] + np.random.default_rng(2).normal(0, 2.0, views[5].shape)
+    quick = fit(views, obj, (346, 260), model=model, selection='valid')
+    assert quick.std == {} and 5 in quick.views_dropped
+    full = _calibrate_once(obj, [views[k] for k in quick.views_used], (346, 260), model,
+                           quick.fixed_terms, None)
+    assert full[3]
+    assert np.array_equal(full[0].K, quick.camera.K)
+    assert np.array_equal(full[0].D, quick.camera.D)
+    assert full[1] == quick.rms_px
