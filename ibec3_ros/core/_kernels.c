@@ -16,6 +16,8 @@
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 #include <math.h>
+#include <stdint.h>
+#include <string.h>
 
 static int f32(PyObject *o, PyArrayObject **out, npy_intp n, const char *what)
 {
@@ -267,21 +269,21 @@ static PyObject *grid_scores(PyObject *self, PyObject *args)
   return (PyObject *)out;
 }
 
-/* Bursts of each pixel's events of one polarity (ibec3_ros.core.events.find_bursts): one
- * pass with the time of every (pixel, polarity) key's latest event. Events come in time
- * order. burst_spacings: the time since the key's previous event, for every event that
- * has one (in order). burst_leading: whether each event opens a burst (its key's previous
- * event is more than gap seconds before, or there is none) and the duration (first to last
- * event) of every burst of two or more events. */
+/* Bursts of each pixel's events of one polarity (ibec3_ros.core.events.find_bursts).
+ * Events come in time order. burst_links: for every event, the index of its (pixel,
+ * polarity) key's previous event (-1: none), and the time since it for every event that
+ * has one (in order). burst_leading: from those links, whether each event opens a burst
+ * (no previous event, or one more than gap seconds before) and the duration (first to
+ * last event) of every burst of two or more events.
+ * Only burst_links keeps a state per key, one int32 (a 1280x720 sensor's 1.8 M keys: 7 MB
+ * that events reach at random); burst_leading follows the links back to recent events,
+ * which are still in cache. */
 static int burst_args(PyObject *args, PyArrayObject **x, PyArrayObject **y, PyArrayObject **p,
-                      PyArrayObject **t, Py_ssize_t *width, Py_ssize_t *height, double *gap,
-                      int with_gap)
+                      PyArrayObject **t, Py_ssize_t *width, Py_ssize_t *height)
 {
-  int ok = with_gap ? PyArg_ParseTuple(args, "O!O!O!O!nnd", &PyArray_Type, x, &PyArray_Type, y,
-                                       &PyArray_Type, p, &PyArray_Type, t, width, height, gap)
-                    : PyArg_ParseTuple(args, "O!O!O!O!nn", &PyArray_Type, x, &PyArray_Type, y,
-                                       &PyArray_Type, p, &PyArray_Type, t, width, height);
-  if (!ok) return 0;
+  if (!PyArg_ParseTuple(args, "O!O!O!O!nn", &PyArray_Type, x, &PyArray_Type, y,
+                        &PyArray_Type, p, &PyArray_Type, t, width, height))
+    return 0;
   npy_intp n = PyArray_SIZE(*x);
   if (PyArray_TYPE(*x) != NPY_UINT16 || PyArray_TYPE(*y) != NPY_UINT16 ||
       PyArray_TYPE(*p) != NPY_INT8 || PyArray_TYPE(*t) != NPY_FLOAT64 ||
@@ -290,6 +292,10 @@ static int burst_args(PyObject *args, PyArrayObject **x, PyArrayObject **y, PyAr
       PyArray_SIZE(*t) != n) {
     PyErr_SetString(PyExc_TypeError, "x, y (uint16), p (int8) and t (float64): contiguous "
                                      "arrays of one length");
+    return 0;
+  }
+  if (n >= INT32_MAX) {
+    PyErr_SetString(PyExc_ValueError, "too many events for int32 links");
     return 0;
   }
   if (*width <= 0 || *height <= 0 || *width > 65536 || *height > 65536) {
@@ -306,92 +312,97 @@ static int burst_args(PyObject *args, PyArrayObject **x, PyArrayObject **y, PyAr
   return 1;
 }
 
-static inline npy_intp burst_key(const uint16_t *x, const uint16_t *y, const int8_t *p,
-                                 npy_intp k, npy_intp width)
-{
-  return ((npy_intp)y[k] * width + x[k]) * 2 + (p[k] > 0);
-}
-
-static PyObject *burst_spacings(PyObject *self, PyObject *args)
+static PyObject *burst_links(PyObject *self, PyObject *args)
 {
   PyArrayObject *x, *y, *p, *t;
   Py_ssize_t width, height;
-  double gap;
-  if (!burst_args(args, &x, &y, &p, &t, &width, &height, &gap, 0)) return NULL;
+  if (!burst_args(args, &x, &y, &p, &t, &width, &height)) return NULL;
   npy_intp n = PyArray_SIZE(x), keys = (npy_intp)width * height * 2, m = 0;
-  double *last = PyMem_Malloc((size_t)keys * sizeof(double));
+  int32_t *last = PyMem_Malloc((size_t)keys * sizeof(int32_t));
+  PyArrayObject *prev = (PyArrayObject *)PyArray_EMPTY(1, &n, NPY_INT32, 0);
   PyArrayObject *out = (PyArrayObject *)PyArray_EMPTY(1, &n, NPY_FLOAT64, 0);
-  if (last == NULL || out == NULL) {
+  if (last == NULL || prev == NULL || out == NULL) {
     PyMem_Free(last);
+    Py_XDECREF(prev);
     Py_XDECREF(out);
     return PyErr_NoMemory();
   }
-  for (npy_intp i = 0; i < keys; i++) last[i] = NAN;
+  memset(last, 0xff, (size_t)keys * sizeof(int32_t));   /* -1: no event yet */
   const uint16_t *xd = PyArray_DATA(x), *yd = PyArray_DATA(y);
   const int8_t *pd = PyArray_DATA(p);
   const double *td = PyArray_DATA(t);
+  int32_t *pv = PyArray_DATA(prev);
   double *sd = PyArray_DATA(out);
   for (npy_intp k = 0; k < n; k++) {
-    npy_intp key = burst_key(xd, yd, pd, k, width);
-    if (!isnan(last[key])) sd[m++] = td[k] - last[key];
-    last[key] = td[k];
+    npy_intp key = ((npy_intp)yd[k] * width + xd[k]) * 2 + (pd[k] > 0);
+    int32_t before = last[key];
+    pv[k] = before;
+    if (before >= 0) sd[m++] = td[k] - td[before];
+    last[key] = (int32_t)k;
   }
   PyMem_Free(last);
   PyArray_Dims shape = {&m, 1};
   PyObject *resized = PyArray_Resize(out, &shape, 0, NPY_CORDER);
   if (resized == NULL) {
+    Py_DECREF(prev);
     Py_DECREF(out);
     return NULL;
   }
   Py_DECREF(resized);
-  return (PyObject *)out;
+  return Py_BuildValue("NN", prev, out);
 }
 
 static PyObject *burst_leading(PyObject *self, PyObject *args)
 {
-  PyArrayObject *x, *y, *p, *t;
-  Py_ssize_t width, height;
+  PyArrayObject *prev, *t;
   double gap;
-  if (!burst_args(args, &x, &y, &p, &t, &width, &height, &gap, 1)) return NULL;
-  npy_intp n = PyArray_SIZE(x), keys = (npy_intp)width * height * 2, m = 0;
-  double *first = PyMem_Malloc((size_t)keys * sizeof(double));
-  double *last = PyMem_Malloc((size_t)keys * sizeof(double));
-  int32_t *count = PyMem_Calloc((size_t)keys, sizeof(int32_t));
+  if (!PyArg_ParseTuple(args, "O!O!d", &PyArray_Type, &prev, &PyArray_Type, &t, &gap))
+    return NULL;
+  npy_intp n = PyArray_SIZE(t), m = 0;
+  if (PyArray_TYPE(prev) != NPY_INT32 || PyArray_TYPE(t) != NPY_FLOAT64 ||
+      !PyArray_ISCARRAY(prev) || !PyArray_ISCARRAY(t) || PyArray_SIZE(prev) != n) {
+    PyErr_SetString(PyExc_TypeError, "prev (int32) and t (float64): contiguous arrays of "
+                                     "one length");
+    return NULL;
+  }
+  const int32_t *pv = PyArray_DATA(prev);
+  for (npy_intp k = 0; k < n; k++) {
+    if (pv[k] >= k || pv[k] < -1) {
+      PyErr_SetString(PyExc_ValueError, "a link that does not point to an earlier event");
+      return NULL;
+    }
+  }
+  int32_t *start = PyMem_Malloc((size_t)(n > 0 ? n : 1) * sizeof(int32_t));
+  char *followed = PyMem_Calloc((size_t)(n > 0 ? n : 1), 1);
   PyArrayObject *leading = (PyArrayObject *)PyArray_EMPTY(1, &n, NPY_BOOL, 0);
   PyArrayObject *durations = (PyArrayObject *)PyArray_EMPTY(1, &n, NPY_FLOAT64, 0);
-  if (first == NULL || last == NULL || count == NULL || leading == NULL || durations == NULL) {
-    PyMem_Free(first);
-    PyMem_Free(last);
-    PyMem_Free(count);
+  if (start == NULL || followed == NULL || leading == NULL || durations == NULL) {
+    PyMem_Free(start);
+    PyMem_Free(followed);
     Py_XDECREF(leading);
     Py_XDECREF(durations);
     return PyErr_NoMemory();
   }
-  const uint16_t *xd = PyArray_DATA(x), *yd = PyArray_DATA(y);
-  const int8_t *pd = PyArray_DATA(p);
   const double *td = PyArray_DATA(t);
   npy_bool *ld = PyArray_DATA(leading);
   double *dd = PyArray_DATA(durations);
   for (npy_intp k = 0; k < n; k++) {
-    npy_intp key = burst_key(xd, yd, pd, k, width);
-    int opens = count[key] == 0 || td[k] - last[key] > gap;
+    int32_t before = pv[k];
+    int opens = before < 0 || td[k] - td[before] > gap;
     ld[k] = (npy_bool)opens;
-    if (opens) {
-      if (count[key] >= 2) dd[m++] = last[key] - first[key];
-      first[key] = td[k];
-      count[key] = 1;
-    } else {
-      count[key]++;
+    if (before >= 0) {
+      followed[before] = 1;
+      /* The previous burst ends at `before`: its duration if it had two events or more. */
+      if (opens && start[before] != before) dd[m++] = td[before] - td[start[before]];
     }
-    last[key] = td[k];
+    start[k] = opens ? (int32_t)k : start[before];
   }
-  /* The bursts still open at the end, in key order (their durations' order does not
-   * matter: only their median is used). */
-  for (npy_intp key = 0; key < keys; key++)
-    if (count[key] >= 2) dd[m++] = last[key] - first[key];
-  PyMem_Free(first);
-  PyMem_Free(last);
-  PyMem_Free(count);
+  /* The bursts still open at the end (their durations' order does not matter: only their
+   * median is used). */
+  for (npy_intp k = 0; k < n; k++)
+    if (!followed[k] && start[k] != k) dd[m++] = td[k] - td[start[k]];
+  PyMem_Free(start);
+  PyMem_Free(followed);
   PyArray_Dims shape = {&m, 1};
   PyObject *resized = PyArray_Resize(durations, &shape, 0, NPY_CORDER);
   if (resized == NULL) {
@@ -511,8 +522,8 @@ static PyObject *grid_loss(PyObject *self, PyObject *args)
 }
 
 static PyMethodDef METHODS[] = {
-  {"burst_spacings", burst_spacings, METH_VARARGS,
-   "Time since the previous event of each event's pixel and polarity."},
+  {"burst_links", burst_links, METH_VARARGS,
+   "The previous event of each event's pixel and polarity, and the time since it."},
   {"burst_leading", burst_leading, METH_VARARGS,
    "Whether each event opens a burst, and the durations of the bursts."},
   {"grid_scores", grid_scores, METH_VARARGS, "Sharpness of a grid of velocities."},

@@ -291,6 +291,20 @@ class Bursts:
     duration_s: float
 
 
+def _median_in_place(values: np.ndarray) -> float:
+    """``np.median`` of finite values (N,) float64, N > 0, to the last bit, reordering
+    ``values``. numpy partitions an even count around both middle positions at once,
+    which costs four times a single one (a 1280x720 window's 700 k burst spacings: 6.6
+    against 1.5 ms); the lower middle value is the largest below the upper one."""
+    n = values.size
+    k = n // 2
+    values.partition(k)
+    upper = float(values[k])
+    if n % 2:
+        return upper
+    return (float(values[:k].max()) + upper) / 2.0
+
+
 def find_bursts(batch: EventBatch, gap_s: float) -> Bursts:
     """Group each pixel's events of one polarity into bursts.
 
@@ -319,11 +333,11 @@ def find_bursts(batch: EventBatch, gap_s: float) -> Bursts:
                    np.ascontiguousarray(batch.y, np.uint16),
                    np.ascontiguousarray(batch.p, np.int8),
                    np.ascontiguousarray(batch.t, np.float64), batch.width, batch.height)
-        spacings = compiled.burst_spacings(*columns)
+        previous, spacings = compiled.burst_links(*columns)
         if spacings.size:
-            gap_s = max(gap_s, BURST_SPACING_FACTOR * float(np.median(spacings)))
-        leading, durations = compiled.burst_leading(*columns, float(gap_s))
-        duration = float(np.median(durations)) if durations.size else 0.0
+            gap_s = max(gap_s, BURST_SPACING_FACTOR * _median_in_place(spacings))
+        leading, durations = compiled.burst_leading(previous, columns[3], float(gap_s))
+        duration = _median_in_place(durations) if durations.size else 0.0
         return Bursts(leading, float(gap_s), duration)
     key = (batch.y.astype(np.int64) * batch.width + batch.x) * 2 + (batch.p > 0)
     # Time order within a pixel: events are time-sorted, so their index breaks the ties

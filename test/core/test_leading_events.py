@@ -142,3 +142,15 @@ def test_the_retry_reads_the_bursts_of_every_event_received(monkeypatch):
     result = process_window(retried, thin)
     assert result.burst_spread_px is not None and result.n_events == len(retried.events)
     assert seen == [len(retried.events)]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(st.floats(-1e6, 1e6), st.sampled_from([0.0, 1e-3, 2.5e-3])),
+                min_size=1, max_size=60))
+def test_the_quick_median_is_numpys(values):
+    """find_bursts's median of the spacings and durations (one partition, not numpy's
+    two) is np.median's to the last bit, odd and even counts, ties included."""
+    from ibec3_ros.core.events import _median_in_place
+    array = np.array(values, np.float64)
+    expected = float(np.median(array))
+    assert _median_in_place(array.copy()) == expected
