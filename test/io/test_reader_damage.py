@@ -85,13 +85,16 @@ def test_a_mutated_file_reads_or_is_refused(seeds, tmp_path, kind, cut, flips):
 @settings(max_examples=60, **SETTINGS)
 @given(st.binary(max_size=3000))
 def test_any_bytes_after_a_header_read_or_are_refused(tmp_path, payload):
-    for head in (b'#!AER-DAT2.0\r\n# x\r\n', b'% evt 3.0\n% format EVT3;height=480;width=640\n'
-                 b'% end\n'):
+    # At most one event per 8-byte AER-DAT2.0 record; an EVT 3.0 word is a vector of up to
+    # 12 events (b'\x00\x80\x00\x60\x37\x40': a time, and a VECT_12 of five).
+    for head, most in ((b'#!AER-DAT2.0\r\n# x\r\n', len(payload) // 8),
+                       (b'% evt 3.0\n% format EVT3;height=480;width=640\n% end\n',
+                        12 * (len(payload) // 2))):
         path = tmp_path / 'any.bin'
         path.write_bytes(head + payload)
         events, batches, _ = read(path)
         if not isinstance(events, RecordingError):
-            check_batches(batches, len(payload) // 2 + 1)
+            check_batches(batches, most)
 
 
 def test_lone_damaged_time_stamps_are_left_out_and_counted(tmp_path):
