@@ -5,6 +5,7 @@ import statistics
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
+import pytest
 
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.events import (BURST_SPACING_FACTOR, EventBatch, find_bursts,
@@ -154,3 +155,22 @@ def test_the_quick_median_is_numpys(values):
     array = np.array(values, np.float64)
     expected = float(np.median(array))
     assert _median_in_place(array.copy()) == expected
+
+
+def test_the_burst_kernels_refuse_what_they_cannot_follow():
+    """Links that do not point back to an earlier event, and arrays of the wrong type or
+    length, are errors (never a read outside the arrays)."""
+    from ibec3_ros.core.kernels import kernels
+    compiled = kernels()
+    if compiled is None:
+        pytest.skip('the compiled kernels are not built here')
+    t = np.array([0.0, 0.001, 0.002])
+    for links in ([-1, 1, 0], [-1, 0, 5], [-2, 0, 1]):
+        with pytest.raises(ValueError, match='earlier event'):
+            compiled.burst_leading(np.array(links, np.int32), t, 0.005)
+    with pytest.raises(TypeError):
+        compiled.burst_leading(np.array([-1, 0], np.int64), t[:2], 0.005)
+    with pytest.raises(TypeError):
+        compiled.burst_leading(np.array([-1, 0], np.int32), t, 0.005)
+    leading, durations = compiled.burst_leading(np.array([-1, 0, 1], np.int32), t, 0.005)
+    assert leading.tolist() == [True, False, False] and durations.tolist() == [0.002]
