@@ -347,13 +347,14 @@ def find_bursts(batch: EventBatch, gap_s: float) -> Bursts:
     same_pixel = k[1:] == k[:-1]
     spacing = t[1:] - t[:-1]
     if same_pixel.any():
-        gap_s = max(gap_s, BURST_SPACING_FACTOR * float(np.median(spacing[same_pixel])))
+        gap_s = max(gap_s, BURST_SPACING_FACTOR * _median_in_place(spacing[same_pixel]))
     first = np.ones(k.size, bool)
     first[1:] = ~same_pixel | (spacing > gap_s)
     starts = np.flatnonzero(first)
     ends = np.append(starts[1:], k.size) - 1
     several = ends > starts
-    duration = float(np.median(t[ends[several]] - t[starts[several]])) if several.any() else 0.0
+    duration = (_median_in_place(t[ends[several]] - t[starts[several]]) if several.any()
+                else 0.0)
     leading = np.empty(k.size, bool)
     leading[order] = first
     return Bursts(leading, float(gap_s), duration)
