@@ -144,7 +144,6 @@ def _true_epipolar(trajectories, cameras_true, estimates, R, t) -> float:
 
 def evaluate(task) -> dict:
     """One rig: ``ibec3 calibrate --rig`` and each event camera alone, against the truth."""
-    from scipy.spatial.transform import Rotation
     from ibec3_ros.core.camera import ray_error
     from ibec3_ros.io.bag import write_event_bag
     from ibec3_ros.io.cdr import EVENT_PACKET
@@ -184,18 +183,16 @@ def evaluate(task) -> dict:
     R = np.array(cams[1]['rig']['R_cn_c0'])
     t = np.array(cams[1]['rig']['t_cn_c0_m'])
     pair = next(iter(summary['pairs'].values()))
+    rays = [ray_error(truth_cam, c) for truth_cam, c in zip(cameras_true, estimates)]
     row.update(
-        rotation_err_deg=float(np.degrees(Rotation.from_matrix(R @ truth.rotation.T).magnitude())),
-        translation_err_pct=float(100 * np.linalg.norm(t - truth.translation)
-                                  / np.linalg.norm(truth.translation)),
+        **_pose_errors(truth, R, t, rays),
         offset_err_ms=float(1e3 * (cams[1]['rig']['time_offset_s'] - offset_s)),
         std_rotation_deg=max(cams[1]['rig']['std_rotation_deg']),
         std_offset_ms=1e3 * cams[1]['rig']['std_time_offset_s'],
         epipolar_px=pair['epipolar_median_px'],
         epipolar_true_px=_true_epipolar(trajectories, cameras_true, estimates, R, t),
         instants=summary['instants'], views=[c['views'] for c in cams],
-        ray_rig_px=[ray_error(truth_cam, c).mean_px
-                    for truth_cam, c in zip(cameras_true, estimates)],
+        ray_rig_px=[r.mean_px for r in rays],
         ray_alone_px=[None if 'error' in a else
                       ray_error(s.spec.camera, _camera(a, s.spec.camera)).mean_px
                       for s, a in zip(sims, alone)] + [None] * len(rig.frames),
@@ -253,9 +250,12 @@ def bench_rig() -> dict:
                       show=lambda row: ' '.join(f'{k}={v}' for k, v in row.items()))
     print('\nmedian / worst seed; targets: rotation <= 0.05 deg, translation <= 0.5 % of the '
           'baseline, epipolar <= 0.2 px, offset within 0.2 ms')
-    print('| rig | sensor | clock offset | rotation deg | translation % | offset error ms '
-          '| epipolar px (observed / true corners) | ray px in the rig (cam0, cam1) | alone |')
-    print('|---|---|---|---|---|---|---|---|---|')
+    print('(in the cameras\' frames: against the pose of the frames the estimated intrinsics '
+          'define, each turned by the rotation its ray error leaves out)')
+    print('| rig | sensor | clock offset | rotation deg | translation % | the same in the '
+          'cameras\' frames | offset error ms | epipolar px (observed / true corners) '
+          '| ray px in the rig (cam0, cam1) | alone |')
+    print('|---|---|---|---|---|---|---|---|---|---|')
     out_table = {}
     for name, sensor, offset in runs:
         group = [r for r in rows if (r['rig'], r['sensor'], r['offset_ms']) ==
@@ -263,6 +263,8 @@ def bench_rig() -> dict:
         ray, alone = _per_camera(group, 'ray_rig_px'), _per_camera(group, 'ray_alone_px')
         print(f'| {name} | {sensor} | {1e3 * offset:g} ms | {_cell(group, "rotation_err_deg")} | '
               f'{_cell(group, "translation_err_pct", ".2f")} | '
+              f'{_cell(group, "rotation_err_deg_in_frames")} deg, '
+              f'{_cell(group, "translation_err_pct_in_frames", ".2f")} % | '
               f'{_cell(group, "offset_err_ms") if offset else "(estimated, 0)"} | '
               f'{_cell(group, "epipolar_px")} / {_cell(group, "epipolar_true_px")} | {ray} | '
               f'{alone} |')
@@ -273,14 +275,30 @@ def bench_rig() -> dict:
 # ----------------------------------------------------------------------------- live
 
 
-def _pose_errors(rig, R, t) -> dict:
-    """Rotation (degrees) and translation (% of the baseline) errors of camera 1's pose."""
+def _pose_errors(truth, R, t, frames=None) -> dict:
+    """Rotation (degrees) and translation (% of the baseline) errors of camera 1's pose
+    ``R``, ``t`` (x_c1 = R x_c0 + t) against ``truth`` (a RigCamera).
+
+    ``frames``: the RayError of each camera's intrinsics (cam0, cam1). A camera's
+    estimated frame is its true one turned by the rotation that best aligns its rays
+    (the ray error leaves it out: a principal point a little off turns the frame, which
+    harms no user of the one camera); extrinsics estimated with those intrinsics are
+    those of the turned frames, x_c1' = A1^T R A0 x_c0' + A1^T t. The errors against
+    that pose are also given (``..._in_frames``): the extrinsics' own error, apart from
+    the part each camera's intrinsics already carry.
+    """
     from scipy.spatial.transform import Rotation
-    truth = rig.others[0]
-    return {'rotation_err_deg': float(np.degrees(Rotation.from_matrix(
-                R @ truth.rotation.T).magnitude())),
-            'translation_err_pct': float(100 * np.linalg.norm(t - truth.translation)
-                                         / np.linalg.norm(truth.translation))}
+
+    def errors(R_true, t_true, suffix=''):
+        return {f'rotation_err_deg{suffix}': float(np.degrees(Rotation.from_matrix(
+                    R @ R_true.T).magnitude())),
+                f'translation_err_pct{suffix}': float(100 * np.linalg.norm(t - t_true)
+                                                      / np.linalg.norm(t_true))}
+    out = errors(truth.rotation, truth.translation)
+    if frames is not None:
+        a0, a1 = frames[0].rotation, frames[1].rotation
+        out.update(errors(a1.T @ truth.rotation @ a0, a1.T @ truth.translation, '_in_frames'))
+    return out
 
 
 def evaluate_live(task) -> dict:
@@ -341,16 +359,17 @@ def evaluate_live(task) -> dict:
             T = np.array(yaml.safe_load((home / 'camchain.yaml').read_text())['cam1'][
                 'T_cn_cnm1'])
             cams = [read_camera_info(home / f'{n}.yaml').camera for n in ('left', 'right')]
-            row['live'] = dict(_pose_errors(rig, T[:3, :3], T[:3, 3]),
-                               ray_px=[ray_error(c0, c).mean_px for c0, c in zip(truth, cams)])
+            rays = [ray_error(c0, c) for c0, c in zip(truth, cams)]
+            row['live'] = dict(_pose_errors(rig.others[0], T[:3, :3], T[:3, 3], rays),
+                               ray_px=[r.mean_px for r in rays])
     if 'error' in offline:
         row['offline_error'] = offline['error']
     else:
         cams = offline['cameras']
-        row['offline'] = dict(_pose_errors(rig, np.array(cams[1]['rig']['R_cn_c0']),
-                                           np.array(cams[1]['rig']['t_cn_c0_m'])),
-                              ray_px=[ray_error(c0, _camera(c, c0)).mean_px
-                                      for c0, c in zip(truth, cams)])
+        rays = [ray_error(c0, _camera(c, c0)) for c0, c in zip(truth, cams)]
+        row['offline'] = dict(_pose_errors(rig.others[0], np.array(cams[1]['rig']['R_cn_c0']),
+                                           np.array(cams[1]['rig']['t_cn_c0_m']), rays),
+                              ray_px=[r.mean_px for r in rays])
     return row
 
 
@@ -414,11 +433,10 @@ def evaluate_frames_live(task) -> dict:
     frame_rig = replace(rig, frames=tuple(replace(f, clock_offset_s=OFFSET_S)
                                           for f in rig.frames))
     topics = ['/left/events', '/frame0/image_raw']
-    frame_truth = replace(rig, others=rig.frames)      # _pose_errors reads others[0]
     row = dict(rig='hkust_davis346+vga', sensor=sensor, seed=seed, offset_ms=1e3 * OFFSET_S)
 
     def errors(R, t, offset_s, instants):
-        return dict(_pose_errors(frame_truth, np.asarray(R), np.asarray(t)),
+        return dict(_pose_errors(rig.frames[0], np.asarray(R), np.asarray(t)),
                     offset_err_ms=1e3 * (offset_s - OFFSET_S), instants=instants)
     with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
         bag = write_event_bag(Path(tmp) / 'rig', {topics[0]: sims[0].events},

@@ -285,6 +285,10 @@ class RayError:
         Distance between the principal points, pixels.
     pixels : int
         Pixels compared.
+    rotation : (3, 3) ndarray or None
+        The best rotation itself: a true ray is ``rotation @`` the estimate's ray of the
+        same pixel (how the estimate's camera frame sits in the true one; a rig's
+        extrinsics estimated with these intrinsics are those of the rotated frames).
     """
 
     mean_px: float
@@ -294,6 +298,7 @@ class RayError:
     principal_point_error_px: float
     p95_px: float = 0.0
     pixels: int = 0
+    rotation: np.ndarray | None = None
 
 
 def _best_rotation(source: np.ndarray, target: np.ndarray,
@@ -374,6 +379,7 @@ def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1,
         principal_point_error_px=float(np.hypot(estimate.cx - truth.cx, estimate.cy - truth.cy)),
         p95_px=float(np.percentile(angle, 95) * f_ref),
         pixels=int(angle.size),
+        rotation=rotation,
     )
 
 

@@ -39,6 +39,21 @@ def test_ray_error_is_zero_for_the_truth_and_grows_with_focal_error():
     shifted = ray_error(cam, cam.with_K(cam.K + [[0, 0, 2], [0, 0, 0], [0, 0, 0]]), step_px=4)
     assert shifted.principal_point_error_px == pytest.approx(2.0)
     assert shifted.mean_px < 0.5  # mostly absorbed by a rotation
+    # That rotation turns the estimate's rays onto the true ones: +2 px in cx moves every
+    # ray's x the other way, a turn about the y axis by about 2 / fx rad.
+    R = shifted.rotation
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.degrees(np.arccos((np.trace(R) - 1) / 2)) == pytest.approx(
+        shifted.rotation_deg, abs=1e-9)
+    axis_angle = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2
+    assert axis_angle[1] == pytest.approx(2.0 / cam.fx, rel=0.2)
+    assert abs(axis_angle[0]) < 0.1 * abs(axis_angle[1])
+    uv = np.array([[30.0, 40.0], [300.0, 200.0]])
+    true_rays = cam.pixel_rays(uv[:, 0], uv[:, 1]).reshape(-1, 3)
+    estimated = cam.with_K(cam.K + [[0, 0, 2], [0, 0, 0], [0, 0, 0]])
+    turned = estimated.pixel_rays(uv[:, 0], uv[:, 1]).reshape(-1, 3) @ R.T
+    assert np.max(np.abs(turned - true_rays)) < np.max(np.abs(
+        estimated.pixel_rays(uv[:, 0], uv[:, 1]).reshape(-1, 3) - true_rays))
 
 
 def test_simulator_is_deterministic_and_realistic():
