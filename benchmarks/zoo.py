@@ -137,6 +137,30 @@ def board_reached(sim, step_s: float = 0.01) -> np.ndarray:
                           squares=1)
 
 
+def view_id_errors(sim, views) -> dict:
+    """Each kept view's corners against the board's true corners at its reference time.
+
+    A marker board's IDs fix which corner is which; a corner read with a wrong ID lands
+    at least a square (a ChArUco board) or a tag and its gap (an AprilGrid) from its true
+    place, so a view with any corner farther from it than half the median step between
+    true neighbours (a square; a tag) is counted as wrongly identified. Returns the count
+    and the median over views of their median corner error, px (the events' lag and the
+    refinement's error: well under a step)."""
+    cols, rows = sim.spec.board.corner_grid
+    wrong, medians = 0, []
+    for view in views:
+        truth = sim.trajectory.project_corners((view.t_ref_ns - sim.spec.t0_ns) * 1e-9)
+        grid = truth.reshape(rows, cols, 2)
+        steps = [np.linalg.norm(np.diff(grid, axis=a), axis=2).ravel() for a in (0, 1)]
+        step = float(np.median(np.concatenate(steps)))
+        error = np.linalg.norm(np.asarray(view.corners, float).reshape(-1, 2) - truth, axis=1)
+        error = error[np.isfinite(error)]
+        wrong += int(error.size > 0 and error.max() > 0.5 * step)
+        medians.append(float(np.median(error)) if error.size else np.nan)
+    return {'views_wrong_id': wrong, 'view_corner_error_px': float(np.nanmedian(medians))
+            if medians else None}
+
+
 def _errors(truth, estimate, reached) -> dict:
     from ibec3_ros.core.camera import ray_error
     whole = ray_error(truth, estimate)
@@ -186,6 +210,8 @@ def evaluate(task: tuple) -> list[dict]:
                                      for k in result.views_used),
                    support=result.support.as_dict() if getattr(result, 'support', None)
                    else None)
+        if cfg.marker_board is not None:
+            row.update(view_id_errors(sim, session.views.views))
     except CalibrationError as err:
         row.update(error=str(err), views=len(session.views))
     row['seconds'] = time.perf_counter() - t0
@@ -446,10 +472,29 @@ def _bench_marker_board(kind: str, board_of, about: str) -> dict:
                     partial = [r.get('partial_views', 0) for r in sel]
                     print(f'  {name}, {sensor}, {method}: image covered by views '
                           f'{np.median(covered):.0f} %, partial views {int(np.median(partial))}'
-                          f' (median of {len(sel)} seeds)')
+                          f' (median of {len(sel)} seeds)' + _marker_reading(sel))
     print('targets (#22): long lens at least 3x the views, ray error no worse; fisheye: '
-          'covered share up by half, whole-image ray error <= 0.5 px on every seed')
+          'covered share up by half, whole-image ray error <= 0.5 px on every seed; markers '
+          'read on >= 95 % of sharp windows, no view with a wrong ID')
     return {'rows': len(rows)}
+
+
+# Verdicts given before a window's IWE is found sharp (the marker reading comes after).
+_BEFORE_SHARP = ('too_few_events', 'slow_motion', 'no_motion_gain', 'blurry', 'not_flashing',
+                 'low_flash_contrast')
+
+
+def _marker_reading(rows: list[dict]) -> str:
+    """How a marker board's reading did over ``rows`` (seeds): the share of sharp windows
+    whose markers were read, and views kept with a wrong ID (:func:`view_id_errors`)."""
+    if not any('views_wrong_id' in r for r in rows):
+        return ''
+    sharp = sum(r['windows'] - sum(r['rejections'].get(k, 0) for k in _BEFORE_SHARP)
+                for r in rows)
+    unread = sum(r['rejections'].get('markers_not_found', 0) for r in rows)
+    wrong = sum(r.get('views_wrong_id', 0) for r in rows)
+    return (f'; markers read on {100 * (1 - unread / max(sharp, 1)):.0f} % of {sharp} sharp '
+            f'windows, {wrong} views kept with a wrong ID')
 
 
 def bench_charuco() -> dict:

@@ -1,0 +1,73 @@
+"""The benchmarks' own measures (benchmarks/): what their tables report."""
+
+import numpy as np
+import pytest
+
+from benchmarks.rig import _pose_errors
+from ibec3_ros import sim as S
+from ibec3_ros.core.camera import ray_error
+from ibec3_ros.sim.rig import RigCamera
+
+
+def test_pose_errors_in_the_cameras_frames_leave_out_what_the_intrinsics_turn():
+    """Cameras whose principal points are off turn their frames; extrinsics estimated
+    with those intrinsics are the turned frames' pose: exact there, off against the
+    true frames by about the two turns."""
+    cam = S.PRESETS['davis346_paper'].camera
+    truth = RigCamera(cam, rotation_deg=(0.3, -3.0, 0.4), translation_m=(-0.1, 0.001, 0.002))
+    left = ray_error(cam, cam.with_K(cam.K + [[0, 0, 1.5], [0, 0, 0], [0, 0, 0]]), step_px=4)
+    right = ray_error(cam, cam.with_K(cam.K + [[0, 0, 0], [0, 0, -2], [0, 0, 0]]), step_px=4)
+    a0, a1 = left.rotation, right.rotation
+    R, t = a1.T @ truth.rotation @ a0, a1.T @ np.asarray(truth.translation_m)
+    errors = _pose_errors(truth, R, t, (left, right))
+    assert errors['rotation_err_deg_in_frames'] < 1e-9
+    assert errors['translation_err_pct_in_frames'] < 1e-9
+    # 1.5 px and 2 px of principal point at f = 292 px: turns of 0.29 and 0.39 deg, about
+    # different axes; camera 1's turn is about x, which the baseline (along x) hardly sees.
+    assert 0.3 < errors['rotation_err_deg'] < 0.6
+    assert 0 < errors['translation_err_pct'] < 0.1
+    plain = _pose_errors(truth, truth.rotation, np.asarray(truth.translation_m))
+    assert plain == pytest.approx({'rotation_err_deg': 0.0, 'translation_err_pct': 0.0},
+                                  abs=1e-9)
+
+
+def test_a_view_read_with_wrong_marker_ids_is_caught_against_the_truth():
+    """benchmarks.zoo.view_id_errors: a view whose corners are the true ones counts as
+    right, the same corners numbered one square over (a misread marker) as wrong, and a
+    partial view's unseen corners are left out."""
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from benchmarks.zoo import charuco_board, view_id_errors
+    from ibec3_ros.core.views import View
+    from ibec3_ros.sim import Trajectory
+
+    spec = S.preset('davis346_paper', duration_s=1.0, seed=3)
+    spec = replace(spec, board=charuco_board(spec.board))
+    sim = SimpleNamespace(spec=spec, trajectory=Trajectory(spec, np.random.default_rng(3)))
+    cols, rows = spec.board.corner_grid
+
+    def view(t_s, corners):
+        return View(corners=corners, params=np.zeros(4), sharpness_px=2.0,
+                    t_ref_ns=spec.t0_ns + int(round(t_s * 1e9)), window_index=0)
+    t_s = 0.4
+    truth = sim.trajectory.project_corners(t_s)
+    lagged = truth + [0.3, -0.2]
+    shifted = np.roll(truth.reshape(rows, cols, 2), 1, axis=1).reshape(-1, 2)
+    partial = lagged.copy()
+    partial[:cols] = np.nan
+    result = view_id_errors(sim, [view(t_s, lagged), view(t_s, partial)])
+    assert result['views_wrong_id'] == 0
+    assert result['view_corner_error_px'] == pytest.approx(np.hypot(0.3, 0.2))
+    assert view_id_errors(sim, [view(t_s, lagged), view(t_s, shifted)])['views_wrong_id'] == 1
+
+
+def test_the_marker_reading_share_counts_sharp_windows_only():
+    from benchmarks.zoo import _marker_reading
+    rows = [dict(windows=50, rejections={'blurry': 10, 'slow_motion': 5, 'markers_not_found': 7,
+                                         'spacing_irregular': 3}, views_wrong_id=0),
+            dict(windows=30, rejections={'markers_not_found': 1}, views_wrong_id=2)]
+    # 35 + 30 sharp windows, 8 of them unread
+    assert _marker_reading(rows) == ('; markers read on 88 % of 65 sharp windows, 2 views '
+                                     'kept with a wrong ID')
+    assert _marker_reading([dict(windows=5, rejections={})]) == ''
