@@ -137,28 +137,54 @@ def board_reached(sim, step_s: float = 0.01) -> np.ndarray:
                           squares=1)
 
 
-def view_id_errors(sim, views) -> dict:
-    """Each kept view's corners against the board's true corners at its reference time.
+def view_id_errors(sim, views, search_s: float = 0.1) -> dict:
+    """Each kept view's corners against the board's true corners.
 
     A marker board's IDs fix which corner is which; a corner read with a wrong ID lands
     at least a square (a ChArUco board) or a tag and its gap (an AprilGrid) from its true
-    place, so a view with any corner farther from it than half the median step between
-    true neighbours (a square; a tag) is counted as wrongly identified. Returns the count
-    and the median over views of their median corner error, px (the events' lag and the
-    refinement's error: well under a step)."""
+    place. A view's corners are compared with the truth at the instant within
+    ``search_s`` of its reference time that fits them best (a saturated readout stamps
+    events late: the view then shows the board as it was milliseconds before its stamp,
+    rightly numbered); a view with any corner farther from the truth there than half the
+    median step between true neighbours (a square; a tag) is counted as wrongly
+    identified (certainly: a misread shifting the corners along the motion by what the
+    board moves in up to ``search_s`` would pass), one that far off at its own stamp as
+    off there. Returns both counts, the median over views of their median corner error
+    at the best instant, px, and the median and largest time between it and the
+    reference time, ms (the events' lag)."""
     cols, rows = sim.spec.board.corner_grid
-    wrong, medians = 0, []
+    wrong, off, medians, lags = 0, 0, [], []
+    offsets = np.linspace(-search_s, search_s, 201)
+    fine = np.linspace(-0.001, 0.001, 41)
     for view in views:
-        truth = sim.trajectory.project_corners((view.t_ref_ns - sim.spec.t0_ns) * 1e-9)
+        t_s = (view.t_ref_ns - sim.spec.t0_ns) * 1e-9
+        corners = np.asarray(view.corners, float).reshape(-1, 2)
+        mask = np.isfinite(corners[:, 0])
+        if not mask.any():
+            continue
+
+        def error_at(dt):
+            return np.linalg.norm(corners[mask] - sim.trajectory.project_corners(t_s + dt)[mask],
+                                  axis=1)
+
+        def median_at(dt):
+            return float(np.median(error_at(dt)))
+        best = min(offsets, key=median_at)
+        best = min(best + fine, key=median_at)
+        truth = sim.trajectory.project_corners(t_s + best)
         grid = truth.reshape(rows, cols, 2)
         steps = [np.linalg.norm(np.diff(grid, axis=a), axis=2).ravel() for a in (0, 1)]
         step = float(np.median(np.concatenate(steps)))
-        error = np.linalg.norm(np.asarray(view.corners, float).reshape(-1, 2) - truth, axis=1)
-        error = error[np.isfinite(error)]
-        wrong += int(error.size > 0 and error.max() > 0.5 * step)
-        medians.append(float(np.median(error)) if error.size else np.nan)
-    return {'views_wrong_id': wrong, 'view_corner_error_px': float(np.nanmedian(medians))
-            if medians else None}
+        error = error_at(best)
+        wrong += int(error.max() > 0.5 * step)
+        off += int(error_at(0.0).max() > 0.5 * step)
+        medians.append(float(np.median(error)))
+        lags.append(-1e3 * best)
+    if not medians:
+        return {'views_wrong_id': 0, 'views_off_at_stamp': 0}
+    return {'views_wrong_id': wrong, 'views_off_at_stamp': off,
+            'view_corner_error_px': float(np.median(medians)),
+            'view_lag_ms': float(np.median(lags)), 'view_lag_max_ms': float(np.max(lags))}
 
 
 def _errors(truth, estimate, reached) -> dict:
@@ -493,8 +519,11 @@ def _marker_reading(rows: list[dict]) -> str:
                 for r in rows)
     unread = sum(r['rejections'].get('markers_not_found', 0) for r in rows)
     wrong = sum(r.get('views_wrong_id', 0) for r in rows)
+    off = sum(r.get('views_off_at_stamp', 0) for r in rows)
+    lag = max((r.get('view_lag_max_ms', 0.0) for r in rows), default=0.0)
     return (f'; markers read on {100 * (1 - unread / max(sharp, 1)):.0f} % of {sharp} sharp '
-            f'windows, {wrong} views kept with a wrong ID')
+            f'windows, {wrong} views kept with a wrong ID ({off} off by a step at their '
+            f'stamp: the board as it was up to {lag:.0f} ms before it)')
 
 
 def bench_charuco() -> dict:

@@ -32,9 +32,10 @@ def test_pose_errors_in_the_cameras_frames_leave_out_what_the_intrinsics_turn():
 
 
 def test_a_view_read_with_wrong_marker_ids_is_caught_against_the_truth():
-    """benchmarks.zoo.view_id_errors: a view whose corners are the true ones counts as
-    right, the same corners numbered one square over (a misread marker) as wrong, and a
-    partial view's unseen corners are left out."""
+    """benchmarks.zoo.view_id_errors: a view whose corners are the board's as it was a
+    few milliseconds before its stamp (a late readout) counts as right and its lag is
+    measured; the same corners numbered one square over (a misread marker) as wrong;
+    a partial view's unseen corners are left out."""
     from dataclasses import replace
     from types import SimpleNamespace
 
@@ -51,23 +52,30 @@ def test_a_view_read_with_wrong_marker_ids_is_caught_against_the_truth():
         return View(corners=corners, params=np.zeros(4), sharpness_px=2.0,
                     t_ref_ns=spec.t0_ns + int(round(t_s * 1e9)), window_index=0)
     t_s = 0.4
-    truth = sim.trajectory.project_corners(t_s)
-    lagged = truth + [0.3, -0.2]
-    shifted = np.roll(truth.reshape(rows, cols, 2), 1, axis=1).reshape(-1, 2)
-    partial = lagged.copy()
+    late = sim.trajectory.project_corners(t_s - 0.004)
+    moved = np.linalg.norm(late - sim.trajectory.project_corners(t_s), axis=1)
+    assert np.median(moved) > 0.5          # the board moves: the lag is measurable
+    shifted = np.full((rows, cols, 2), np.nan)
+    shifted[:, 1:] = late.reshape(rows, cols, 2)[:, :-1]
+    partial = late.copy()
     partial[:cols] = np.nan
-    result = view_id_errors(sim, [view(t_s, lagged), view(t_s, partial)])
-    assert result['views_wrong_id'] == 0
-    assert result['view_corner_error_px'] == pytest.approx(np.hypot(0.3, 0.2))
-    assert view_id_errors(sim, [view(t_s, lagged), view(t_s, shifted)])['views_wrong_id'] == 1
+    result = view_id_errors(sim, [view(t_s, late), view(t_s, partial)], search_s=0.01)
+    assert result['views_wrong_id'] == 0 and result['views_off_at_stamp'] == 0
+    assert result['view_corner_error_px'] < 0.05
+    assert result['view_lag_ms'] == pytest.approx(4.0, abs=0.1)
+    result = view_id_errors(sim, [view(t_s, late), view(t_s, shifted.reshape(-1, 2))],
+                            search_s=0.01)
+    assert result['views_wrong_id'] == 1 and result['views_off_at_stamp'] == 1
 
 
 def test_the_marker_reading_share_counts_sharp_windows_only():
     from benchmarks.zoo import _marker_reading
     rows = [dict(windows=50, rejections={'blurry': 10, 'slow_motion': 5, 'markers_not_found': 7,
                                          'spacing_irregular': 3}, views_wrong_id=0),
-            dict(windows=30, rejections={'markers_not_found': 1}, views_wrong_id=2)]
+            dict(windows=30, rejections={'markers_not_found': 1}, views_wrong_id=2,
+                 views_off_at_stamp=3, view_lag_max_ms=41.6)]
     # 35 + 30 sharp windows, 8 of them unread
     assert _marker_reading(rows) == ('; markers read on 88 % of 65 sharp windows, 2 views '
-                                     'kept with a wrong ID')
+                                     'kept with a wrong ID (3 off by a step at their stamp: '
+                                     'the board as it was up to 42 ms before it)')
     assert _marker_reading([dict(windows=5, rejections={})]) == ''
