@@ -7,7 +7,8 @@ along the motion, ``iwe(x) ~ -(T / C) grad L(x) . v`` (T the window's span, C th
 contrast threshold). Integrating it along the motion direction gives the board's
 intensity image up to a constant per line; a small coupling across lines and a weak
 pull to zero (one least-squares problem, solved by FFT) remove those constants and the
-drift of noise. OpenCV's ChArUco detector reads the markers on that image; its corners
+drift of noise. OpenCV's ChArUco detector reads the markers on that image (once more,
+with a shorter reach of the integral, where it reads none: :data:`_DECAYS_PX`); its corners
 are then refined on the smoothed IWE by the checkerboard detector's own point-symmetry
 refinement and grown to the neighbours OpenCV did not interpolate, and the view keeps
 the largest complete block of corners at the IDs the markers give (so partial views
@@ -463,7 +464,31 @@ def detect_charuco(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: CharucoSpec
         ``markers_not_found`` where no block of corners is read; otherwise the checks'
         verdicts as for a checkerboard.
     """
-    return _detect_charuco(intensity_from_iwe(iwe, velocity_px_s), iwe, spec, params, False)
+    return _read_moving(_detect_charuco, iwe, velocity_px_s, spec, params)
+
+
+# How far intensity_from_iwe's integral reaches before it is pulled to zero, pixels, on
+# the first reading of a moving board's markers and on the second, tried when the first
+# reads none. A tag's large cells need the first; the 2-4 pixel cells of a small ChArUco
+# marker read better on the second, which keeps each cell's own contrast. Chosen on two
+# simulated recordings (the 6x4 board's ChArUco `ideal`, AprilGrid `indoor`: sharp windows
+# read 79 -> 91 % and 58 -> 63 %, with 3, 4, 6, 7 px each lower in total); on four others
+# (AprilGrid `ideal`, ChArUco `indoor`, the long lens's ChArUco and AprilGrid `indoor`)
+# 87 -> 87, 53 -> 65, 49 -> 62 and 62 -> 68 %. The corners are refined on the IWE
+# whichever reading placed them.
+_DECAYS_PX = (10.0, 5.0)
+
+
+def _read_moving(detect, iwe: np.ndarray, velocity_px_s: np.ndarray,
+                 spec: CharucoSpec | AprilGridSpec, params: CornerParams) -> DetectionResult:
+    """``detect`` (:func:`_detect_charuco`, :func:`_detect_aprilgrid`) on the intensity
+    integrated from a signed IWE, once per :data:`_DECAYS_PX` until markers are read."""
+    for decay_px in _DECAYS_PX:
+        result = detect(intensity_from_iwe(iwe, velocity_px_s, decay_px=decay_px), iwe, spec,
+                        params, False)
+        if result.reason != Verdict.markers_not_found:
+            break
+    return result
 
 
 def _detect_charuco(intensity: np.ndarray, refine_on: np.ndarray, spec: CharucoSpec,
@@ -761,7 +786,7 @@ def detect_aprilgrid(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: AprilGrid
         ``marker_ids_inconsistent`` where the tags read do not fit one view of the grid;
         otherwise the checks' verdicts as for a checkerboard.
     """
-    return _detect_aprilgrid(intensity_from_iwe(iwe, velocity_px_s), iwe, spec, params, False)
+    return _read_moving(_detect_aprilgrid, iwe, velocity_px_s, spec, params)
 
 
 def _detect_aprilgrid(intensity: np.ndarray, refine_on: np.ndarray, spec: AprilGridSpec,
@@ -826,7 +851,7 @@ def detect_marker_board(image: np.ndarray, spec: CharucoSpec | AprilGridSpec,
     detect = _detect_aprilgrid if isinstance(spec, AprilGridSpec) else _detect_charuco
     if velocity_px_s is None:
         return detect(image, image, spec, params, True)
-    return detect(intensity_from_iwe(image, velocity_px_s), image, spec, params, False)
+    return _read_moving(detect, image, velocity_px_s, spec, params)
 
 
 def marker_radius_fraction(spec: CharucoSpec | AprilGridSpec, fraction: float) -> float:

@@ -185,3 +185,37 @@ def test_the_legacy_layout():
     printed = paint_svg(charuco_svg(legacy), 2.0)
     assert printed[2 * 37, 2 * 37] == 255     # the top-left square, beside its marker
     assert seen(read_charuco(printed, legacy, scale=1).corners).all()
+
+
+def test_markers_are_read_again_with_a_shorter_integral_when_none_are_read():
+    """A moving board's markers are read on the integrated IWE with each reach of
+    :data:`_DECAYS_PX` in turn until one reads markers; the verdict is that reading's."""
+    from ibec3_ros.core import markers
+    from ibec3_ros.core.corners import DetectionResult
+    from ibec3_ros.core.quality import Verdict
+    rng = np.random.default_rng(5)
+    iwe = rng.normal(size=(60, 80)).astype(np.float32)
+    velocity = np.array([300.0, -120.0])
+    seen_images = []
+
+    def detect(reasons):
+        def stand_in(intensity, refine_on, spec, params, symmetric):
+            assert refine_on is iwe and not symmetric
+            seen_images.append(intensity)
+            return DetectionResult(None, reasons[len(seen_images) - 1], np.empty((0, 2)))
+        return stand_in
+    expected = [intensity_from_iwe(iwe, velocity, decay_px=d) for d in markers._DECAYS_PX]
+    assert len(expected) == 2 and not np.allclose(expected[0], expected[1])
+    result = markers._read_moving(detect([Verdict.markers_not_found, Verdict.not_orthogonal]),
+                                  iwe, velocity, SPEC, None)
+    assert result.reason == Verdict.not_orthogonal
+    for got, want in zip(seen_images, expected, strict=True):
+        np.testing.assert_array_equal(got, want)
+    seen_images.clear()
+    result = markers._read_moving(detect([Verdict.spacing_irregular]), iwe, velocity, SPEC,
+                                  None)
+    assert result.reason == Verdict.spacing_irregular and len(seen_images) == 1
+    seen_images.clear()
+    result = markers._read_moving(detect([Verdict.markers_not_found] * 2), iwe, velocity, SPEC,
+                                  None)
+    assert result.reason == Verdict.markers_not_found and len(seen_images) == 2
