@@ -147,9 +147,9 @@ def view_id_errors(sim, views, search_s: float = 0.1) -> dict:
     events late: the view then shows the board as it was milliseconds before its stamp,
     rightly numbered); a view with any corner farther from the truth there than half the
     median step between true neighbours (a square; a tag) is counted as wrongly
-    identified (certainly: a misread shifting the corners along the motion by what the
-    board moves in up to ``search_s`` would pass), one that far off at its own stamp as
-    off there. Returns both counts, the median over views of their median corner error
+    identified, and one that far off at its own stamp as off there. (A misread that
+    shifts every corner along the motion by what the board moves within ``search_s``
+    would pass for a lag.) Returns both counts, the median over views of their median corner error
     at the best instant, px, and the median and largest time between it and the
     reference time, ms (the events' lag)."""
     cols, rows = sim.spec.board.corner_grid
