@@ -3,10 +3,14 @@
 import numpy as np
 import pytest
 
-from benchmarks.rig import _pose_errors
-from ibec3_ros import sim as S
-from ibec3_ros.core.camera import ray_error
-from ibec3_ros.sim.rig import RigCamera
+# The repository's benchmarks/ (run from its root, as make test does); a package
+# installed by colcon has no benchmarks to test.
+pytest.importorskip('benchmarks.rig', reason='the repository\'s benchmarks/ is not on the path')
+
+from benchmarks.rig import _pose_errors  # noqa: E402
+from ibec3_ros import sim as S  # noqa: E402
+from ibec3_ros.core.camera import ray_error  # noqa: E402
+from ibec3_ros.sim.rig import RigCamera  # noqa: E402
 
 
 def test_pose_errors_in_the_cameras_frames_leave_out_what_the_intrinsics_turn():

@@ -44,7 +44,8 @@ def test_package_xml_declares_every_import():
     missing = {ROSDEP_KEYS.get(m, m) for m in run_time - NOT_RELEASED} - declared(
         'depend', 'exec_depend')
     assert not missing, f'package.xml lacks exec_depend on {sorted(missing)}'
-    local = {path.stem for path in ROOT.glob('test/**/*.py')}     # the tests' own modules
+    # The tests' own modules, and the repository's benchmarks (tested where it is there).
+    local = {path.stem for path in ROOT.glob('test/**/*.py')} | {'benchmarks'}
     test_time = imported_modules(ROOT.glob('test/**/*.py')) - local
     missing = {ROSDEP_KEYS.get(m, m) for m in test_time - run_time - NOT_RELEASED} - declared(
         'depend', 'exec_depend', 'test_depend')
