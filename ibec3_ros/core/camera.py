@@ -63,6 +63,12 @@ class CameraModel:
         object.__setattr__(self, 'K', K)
         object.__setattr__(self, 'D', D)
 
+    def __getstate__(self) -> dict:
+        # The cache (every pixel's ray, validity masks) is derived from the model and,
+        # for a DAVIS346, 3x larger than everything else a refinement task sends a
+        # worker process; the receiving side rebuilds what it needs.
+        return {**self.__dict__, '_cache': {}}
+
     @property
     def fx(self) -> float:
         return float(self.K[0, 0])

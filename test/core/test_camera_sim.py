@@ -28,6 +28,22 @@ def test_projection_matches_opencv_and_undistortion_inverts_it(cam):
     np.testing.assert_allclose(np.stack([xn, yn], 1), pts[:, :2], atol=1e-9)
 
 
+def test_a_pickled_camera_leaves_its_cache_behind_and_rebuilds_the_same():
+    import pickle
+    cam = CameraModel(CAMERAS[0].width, CAMERAS[0].height, CAMERAS[0].K, CAMERAS[0].D,
+                      CAMERAS[0].model)
+    rays, mask = cam.pixel_rays(), cam.valid_mask(1)
+    sent = pickle.dumps(cam)
+    assert len(sent) < rays.nbytes / 100       # what a worker process is sent
+    back = pickle.loads(sent)
+    assert back._cache == {} and cam._cache     # the sender keeps its own
+    np.testing.assert_array_equal(back.K, cam.K)
+    np.testing.assert_array_equal(back.D, cam.D)
+    assert back.model == cam.model and back.size == cam.size
+    np.testing.assert_array_equal(back.pixel_rays(), rays)
+    np.testing.assert_array_equal(back.valid_mask(1), mask)
+
+
 def test_ray_error_is_zero_for_the_truth_and_grows_with_focal_error():
     cam = CAMERAS[0]
     # Identical rays: what is left is the rounding of the best rotation (about 1e-16 rad
