@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import csr_matrix, lil_matrix
 from scipy.spatial.transform import Rotation
 
 from ..errors import ArgumentError, CalibrationError
@@ -103,7 +103,9 @@ class RigCalibration:
         cannot stand for.
     std_rotation_deg, std_translation_m : (N, 3) ndarray
         Standard deviations of the rotation vector's and the translation's components,
-        from the fit's Jacobian (views' errors taken as independent: a lower bound).
+        with each camera's intrinsics as given: from the fit's Jacobian and residuals,
+        clustered by instant (a view's corner errors move together); an error all
+        instants share (a bias) is not in them, nor are the intrinsics' own errors.
     std_time_offset_s : (N,) ndarray
         Likewise for the clock offsets (0 where not estimated).
     rms_px : (N,) ndarray
@@ -483,15 +485,32 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
 
 
 def _standard_deviations(problem: _RigProblem, fit):
-    """Standard deviations of the extrinsics and offsets from the Gauss-Newton covariance
-    (the board poses eliminated by inverting the whole normal matrix)."""
-    J = fit.jac.tocsr() if hasattr(fit.jac, 'tocsr') else np.asarray(fit.jac)
+    """Standard deviations of the extrinsics, offsets and lags: the covariance clustered
+    by instant (the sandwich ``B M B``, ``B`` the inverse normal matrix with the board
+    poses in it, ``M`` the sum over instants of each instant's gradient's outer product,
+    times G / (G - 1) for G instants).
+
+    A view's corner errors are not independent: most of them is one shift, scale and
+    shear of the whole view (docs/benchmarks.md, what an `indoor` view gets wrong), which
+    moves the rig's pose as one error per instant does, not as 48 independent ones. The
+    Gauss-Newton covariance, which takes every corner's error as independent, was 3-8x
+    smaller than the errors of the simulated rigs; clustered by instant it is within
+    about their size. What it cannot see is an error every instant shares (a bias).
+    """
+    J = fit.jac.tocsr() if hasattr(fit.jac, 'tocsr') else csr_matrix(np.asarray(fit.jac))
     JtJ = (J.T @ J)
     JtJ = JtJ.toarray() if hasattr(JtJ, 'toarray') else np.asarray(JtJ)
-    dof = max(1, 2 * int(problem.seen_mask().sum()) - J.shape[1])
-    sigma2 = 2.0 * float(fit.cost) / dof
+    residuals = np.asarray(fit.fun, dtype=np.float64)
+    slots = [problem.slot[o.instant] for _, obs, *_ in problem.groups for o in obs]
+    instant_of_row = np.repeat(slots, 2 * len(problem.obj))
+    n_instants = len(problem.instants)
+    # Row g: instant g's share of the cost's gradient, sum of residual x Jacobian row.
+    gradients = (csr_matrix((residuals, (instant_of_row, np.arange(residuals.size))),
+                            shape=(n_instants, residuals.size)) @ J).toarray()
     try:
-        cov = np.linalg.inv(JtJ) * sigma2
+        bread = np.linalg.inv(JtJ)
+        cov = (bread @ (gradients.T @ gradients) @ bread
+               * n_instants / max(n_instants - 1, 1))
     except np.linalg.LinAlgError:
         cov = np.full(JtJ.shape, np.nan)
     var = np.sqrt(np.clip(np.diag(cov), 0.0, None))

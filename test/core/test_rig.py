@@ -27,11 +27,13 @@ T_TRUE = np.array([-0.1, 0.001, 0.002])
 
 
 def observations(cameras, *, instants=120, noise_px=0.1, offset_s=0.0, flipped=0.0, seed=0,
-                 partial=False):
+                 partial=False, view_shift_px=0.0):
     """Views of a board in random poses by two cameras; camera 1's clock ``offset_s`` ahead
     (its corners ``offset_s * v`` behind), a share ``flipped`` of its views numbered
     from the other end. Only views with the whole board inside an image are kept, or
-    with ``partial`` those with 12 corners or more inside (NaN outside)."""
+    with ``partial`` those with 12 corners or more inside (NaN outside). Every corner
+    gets independent noise of ``noise_px``, and every view's corners one shift of
+    ``view_shift_px`` (standard deviation per axis) besides."""
     rng = np.random.default_rng(seed)
     out = []
     for k in range(instants):
@@ -42,7 +44,7 @@ def observations(cameras, *, instants=120, noise_px=0.1, offset_s=0.0, flipped=0
             pts = x0 if c == 0 else x0 @ R_TRUE.T + T_TRUE
             v = rng.normal(0.0, 400.0, 2)
             uv = cam.project(pts) - (offset_s * v if c == 1 else 0.0)
-            uv = uv + rng.normal(0.0, noise_px, uv.shape)
+            uv = uv + rng.normal(0.0, noise_px, uv.shape) + rng.normal(0.0, view_shift_px, 2)
             inside = np.all((uv > 1) & (uv < [cam.width - 2, cam.height - 2]), axis=1)
             if inside.all() or (partial and inside.sum() >= 12):
                 uv[~inside] = np.nan
@@ -105,6 +107,23 @@ def test_held_offsets_stay_zero_and_a_wrong_view_is_dropped():
     assert np.all(rig.time_offsets_s == 0) and np.all(rig.std_time_offset_s == 0)
     assert bad in rig.instants_dropped and bad not in rig.instants
     assert rotation_error_deg(rig.rotations[1]) < 0.03
+
+
+def test_standard_deviations_hold_views_whose_corners_err_together():
+    # Each view off by one shift of its own (an event view's corners err mostly
+    # together): over seeds, the extrinsics' errors are as large as their standard
+    # deviations say (z-scores of rms 1), where taking the corners' errors as independent
+    # makes the deviations about 5x too small.
+    z = []
+    for seed in range(8):
+        obs = observations([LEFT, RIGHT], instants=60, noise_px=0.03, view_shift_px=0.3,
+                           seed=10 + seed)
+        rig = calibrate_rig([LEFT, RIGHT], obs, OBJ, cols=8, rows=6)
+        error_deg = np.degrees(Rotation.from_matrix(rig.rotations[1] @ R_TRUE.T).as_rotvec())
+        z += list(error_deg / rig.std_rotation_deg[1])
+        z += list((rig.translations[1] - T_TRUE) / rig.std_translation_m[1])
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.6 < rms < 1.8, rms
 
 
 def test_too_few_shared_instants_is_a_clear_error():
