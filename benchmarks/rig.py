@@ -252,20 +252,24 @@ def bench_rig() -> dict:
           'baseline, epipolar <= 0.2 px, offset within 0.2 ms')
     print('(in the cameras\' frames: against the pose of the frames the estimated intrinsics '
           'define, each turned by the rotation its ray error leaves out)')
-    print('| rig | sensor | clock offset | rotation deg | translation % | the same in the '
-          'cameras\' frames | offset error ms | epipolar px (observed / true corners) '
-          '| ray px in the rig (cam0, cam1) | alone |')
-    print('|---|---|---|---|---|---|---|---|---|---|')
+    print('(std: the largest component of the rotation\'s standard deviation the rig reports, '
+          'and the offset\'s)')
+    print('| rig | sensor | clock offset | rotation deg | std deg | translation % | the same in '
+          'the cameras\' frames | offset error ms | std ms | epipolar px (observed / true '
+          'corners) | ray px in the rig (cam0, cam1) | alone |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|---|')
     out_table = {}
     for name, sensor, offset in runs:
         group = [r for r in rows if (r['rig'], r['sensor'], r['offset_ms']) ==
                  (name, sensor, 1e3 * offset)]
         ray, alone = _per_camera(group, 'ray_rig_px'), _per_camera(group, 'ray_alone_px')
         print(f'| {name} | {sensor} | {1e3 * offset:g} ms | {_cell(group, "rotation_err_deg")} | '
+              f'{_cell(group, "std_rotation_deg")} | '
               f'{_cell(group, "translation_err_pct", ".2f")} | '
               f'{_cell(group, "rotation_err_deg_in_frames")} deg, '
               f'{_cell(group, "translation_err_pct_in_frames", ".2f")} % | '
               f'{_cell(group, "offset_err_ms") if offset else "(estimated, 0)"} | '
+              f'{_cell(group, "std_offset_ms")} | '
               f'{_cell(group, "epipolar_px")} / {_cell(group, "epipolar_true_px")} | {ray} | '
               f'{alone} |')
         out_table[f'{name}/{sensor}/{1e3 * offset:g}ms'] = group

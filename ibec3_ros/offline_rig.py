@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from .config import Ibec3Config, camera_names_problem
+from .core.calibration import IntrinsicsCovariance
 from .core.camera import Rectifier
 from .core.events import EventWindow, concatenate
 from .core.frames import find_frame_corners, frame_detection, frame_velocities
@@ -336,7 +337,8 @@ def calibrate_rig_run(run: RigRun, config: Ibec3Config, pool: WorkerPool | None 
 def _fit_rig(run: RigRun, config: Ibec3Config, pool: WorkerPool | None) -> RigCalibration:
     """The rig from the windows camera 0 and another camera accepted at one instant."""
     fit = fit_rig([cam_run.result.camera for cam_run in run.runs], run.accepted, config,
-                  frames=run.frames, refined=run.refined, pool=pool)
+                  frames=run.frames, refined=run.refined, pool=pool,
+                  intrinsics=[cam_run.result.covariance for cam_run in run.runs])
     run.shared_instants, run.unrefined = fit.shared_instants, fit.unrefined
     return fit.rig
 
@@ -353,13 +355,15 @@ class RigFit:
 
 def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Config, *,
             frames: dict | None = None, refined: dict | None = None,
-            pool: WorkerPool | None = None) -> RigFit:
+            pool: WorkerPool | None = None,
+            intrinsics: list[IntrinsicsCovariance | None] | None = None) -> RigFit:
     """Fit a rig from each camera's accepted windows (light results, ``index`` the
     instant on the rig's one window grid) and its calibration (``cameras``, each a
     :class:`~ibec3_ros.core.camera.Camera`): the windows camera 0 and another camera
     accepted at one instant have their corners re-located with the cameras'
     calibrations (cached in ``refined``, by camera and window reference time), frame
-    cameras' observations (``frames``) are taken as they are.
+    cameras' observations (``frames``) are taken as they are. ``intrinsics``: each
+    camera's calibration's covariance, carried into the rig's standard deviations.
 
     Raises
     ------
@@ -418,5 +422,6 @@ def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Conf
     cols, rows = config.corner_grid
     rig = calibrate_rig(list(cameras), observations, obj, cols=cols, rows=rows,
                         estimate_time_offsets=config.estimate_time_offset,
-                        time_shifts_s=shifts, estimate_event_lags=lags)
+                        time_shifts_s=shifts, estimate_event_lags=lags,
+                        intrinsics=intrinsics)
     return RigFit(rig, shared_instants, unrefined)

@@ -34,10 +34,11 @@ import cv2
 import numpy as np
 
 from ..errors import CalibrationError
-from .camera import DISTORTION_MODELS, CameraModel
+from .camera import DISTORTION_MODELS, INTRINSIC_NAMES, CameraModel
 from .corners import seen, seen_block
 
-__all__ = ['CalibrationResult', 'ImageSupport', 'ModelCandidate', 'calibrate',
+__all__ = ['CalibrationResult', 'ImageSupport', 'IntrinsicsCovariance', 'ModelCandidate',
+           'calibrate',
            'reprojection_errors', 'orientation_diversity', 'MIN_ORIENTATION_DIVERSITY',
            'held_out_rms', 'covered_region', 'image_support', 'select_model',
            'SUPPORT_STEP_PX']
@@ -60,7 +61,28 @@ _REDUCTIONS = {'plumb_bob': (('k3',), ('k2', 'k3')),
                'rational_polynomial': (('k4', 'k5', 'k6'), ('k3', 'k4', 'k5', 'k6')),
                'equidistant': (('k4',), ('k3', 'k4'), ('k2', 'k3', 'k4'))}
 
-_PINHOLE_STD_NAMES = ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'p1', 'p2', 'k3', 'k4', 'k5', 'k6')
+_PINHOLE_STD_NAMES = INTRINSIC_NAMES['rational_polynomial']
+
+
+@dataclass(frozen=True)
+class IntrinsicsCovariance:
+    """Covariance of a calibration's free intrinsics (the terms held at zero have none).
+
+    Attributes
+    ----------
+    names : tuple of str
+        The intrinsics, in the matrix's order (fx fy cx cy, then distortion terms:
+        :data:`~ibec3_ros.core.camera.INTRINSIC_NAMES`).
+    matrix : (P, P) ndarray
+        Their covariance, pixels^2 (and the coefficients' units).
+    """
+
+    names: tuple[str, ...]
+    matrix: np.ndarray
+
+    def std(self) -> dict[str, float]:
+        """Standard deviation of each intrinsic by name."""
+        return {n: float(np.sqrt(max(self.matrix[k, k], 0.0))) for k, n in enumerate(self.names)}
 
 
 @dataclass(frozen=True)
@@ -99,6 +121,9 @@ class CalibrationResult:
         Where the views covered the image, where the model extrapolates, where it folds.
     candidates : tuple of ModelCandidate
         The models :func:`select_model` compared (empty when it had no choice to make).
+    covariance : IntrinsicsCovariance or None
+        The free intrinsics' covariance (None from the cheaper passes, ``selection``
+        'valid'): what a rig's extrinsics inherit of this camera's uncertainty.
     """
 
     camera: CameraModel
@@ -115,6 +140,7 @@ class CalibrationResult:
     fixed_terms: tuple[str, ...] = ()
     support: ImageSupport | None = None
     candidates: tuple[ModelCandidate, ...] = ()
+    covariance: IntrinsicsCovariance | None = None
 
     def model_note(self) -> str:
         """What model was kept, why, and what share of the image it stands on (one line
@@ -222,6 +248,63 @@ def reprojection_errors(camera: CameraModel, object_points: np.ndarray,
         mask = seen(pts)
         out.append(pts[mask] - _project(camera, obj[mask], r, t)[0])
     return out
+
+
+def intrinsics_covariance(camera: CameraModel, object_points: np.ndarray,
+                          image_points: list[np.ndarray], rvecs, tvecs,
+                          fixed: tuple[str, ...] = ()) -> IntrinsicsCovariance | None:
+    """Gauss-Newton covariance of the free intrinsics of a fit, the board poses
+    eliminated (Schur complement of each view's 6 pose parameters), every corner's error
+    taken as independent with the residuals' variance; None if singular.
+
+    The same as OpenCV's ``calibrateCameraExtended`` standard deviations (to 3e-6), with
+    the correlations. Independent errors are not what event views have (a view's corners
+    err together), but a view's own pose absorbs most of what its corners share: on 50
+    simulated pinhole recordings (December 22; presets and lens zoo, 19-79 views each)
+    the errors of fx, fy, cx, cy had rms 0.96, 0.97, 0.99, 0.91 of these standard
+    deviations (clustered by view, as the rig's are by instant: 1.23, 1.23, 1.15, 1.24,
+    too small). On 12 equidistant ones the focal lengths' errors were 2.7-2.9
+    of them (a bias of the fisheye fits), the principal point's 0.7.
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The fitted model.
+    object_points : (K, 3) ndarray
+        Board corners, metres.
+    image_points : list of (K, 2) ndarray
+        Each view's corners, pixels (NaN: unseen), with its pose in ``rvecs``, ``tvecs``.
+    fixed : tuple of str
+        Terms held at zero.
+    """
+    names = tuple(n for n in INTRINSIC_NAMES[camera.model] if n not in fixed)
+    columns = [INTRINSIC_NAMES[camera.model].index(n) for n in names]
+    # OpenCV's Jacobian columns: fisheye fx fy cx cy k1-k4 rvec tvec alpha; pinhole rvec
+    # tvec fx fy cx cy and the distortion terms.
+    if camera.model == 'equidistant':
+        pose = slice(8, 14)
+    else:
+        columns = [6 + c for c in columns]
+        pose = slice(0, 6)
+    obj = np.asarray(object_points, np.float64).reshape(-1, 3)
+    info = np.zeros((len(names), len(names)))
+    squares, count = 0.0, 0
+    for img, r, t in zip(image_points, rvecs, tvecs):
+        pts = np.asarray(img, np.float64).reshape(-1, 2)
+        mask = seen(pts)
+        projected, jac = _project(camera, obj[mask], np.asarray(r, np.float64),
+                                  np.asarray(t, np.float64))
+        jac = np.asarray(jac)
+        a, b = jac[:, columns], jac[:, pose]
+        info += a.T @ a - a.T @ b @ np.linalg.pinv(b.T @ b) @ b.T @ a
+        squares += float(np.sum((pts[mask] - projected) ** 2))
+        count += 2 * int(mask.sum()) - 6
+    sigma2 = squares / max(count - len(names), 1)
+    try:
+        cov = np.linalg.inv(info) * sigma2
+    except np.linalg.LinAlgError:
+        return None
+    return IntrinsicsCovariance(names, 0.5 * (cov + cov.T))
 
 
 def _fisheye_std(camera: CameraModel, objs: list[np.ndarray], images: list[np.ndarray],
@@ -642,12 +725,14 @@ def calibrate(
                                       selection=selection, map_fits=map_fits)
     fit, fixed = chosen
     camera, rms, per_view, std, rvecs, tvecs, residuals = fit
+    covariance = (intrinsics_covariance(camera, object_points, views, rvecs, tvecs, fixed)
+                  if with_std else None)
     return CalibrationResult(camera=camera, rms_px=rms, per_view_rms_px=per_view, std=std,
                              views_used=used, views_dropped=dropped, rvecs=rvecs, tvecs=tvecs,
                              residuals=residuals, valid_fraction=camera.valid_fraction(),
                              fixed_terms=fixed,
                              support=image_support(camera, views, cols, rows),
-                             candidates=candidates)
+                             candidates=candidates, covariance=covariance)
 
 
 def _board_shape(object_points: np.ndarray) -> tuple[int, int]:
@@ -751,13 +836,6 @@ def _reduced_fit(task):
         return None
 
 
-def _coefficient(camera: CameraModel, name: str) -> float:
-    """A distortion coefficient of ``camera`` by name (k1.., p1, p2)."""
-    if camera.model == 'equidistant':
-        return float(camera.D[int(name[1]) - 1])
-    return float(camera.D[_PINHOLE_STD_NAMES.index(name) - 4])
-
-
 def _paired_excess(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """Mean of a - b (per-view held-out squared errors) and its standard error."""
     diff = a - b
@@ -789,7 +867,7 @@ def _supported_terms(options: list, held: list[np.ndarray], admissible: list[int
         fit, fixed = options[chosen]
         dropped = set(options[simpler][1]) - set(fixed)
         std = fit[3]
-        significant = any(name not in std or abs(_coefficient(fit[0], name)) > 2 * std[name]
+        significant = any(name not in std or abs(fit[0].intrinsic(name)) > 2 * std[name]
                           for name in dropped)
         excess, se = _paired_excess(held[simpler], held[chosen])
         if significant or excess > se:

@@ -21,9 +21,18 @@ import numpy as np
 
 from ..errors import ArgumentError
 
-__all__ = ['CameraModel', 'DISTORTION_MODELS', 'Rectifier', 'ray_error', 'RayError']
+__all__ = ['CameraModel', 'DISTORTION_MODELS', 'INTRINSIC_NAMES', 'Rectifier', 'ray_error',
+           'RayError']
 
 DISTORTION_MODELS: dict[str, int] = {'plumb_bob': 5, 'rational_polynomial': 8, 'equidistant': 4}
+# Each model's intrinsics by name: fx fy cx cy, then its distortion coefficients in
+# OpenCV's order.
+INTRINSIC_NAMES: dict[str, tuple[str, ...]] = {
+    'plumb_bob': ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'p1', 'p2', 'k3'),
+    'rational_polynomial': ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'p1', 'p2', 'k3', 'k4', 'k5',
+                            'k6'),
+    'equidistant': ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'k3', 'k4')}
+_K_ENTRIES = {'fx': (0, 0), 'fy': (1, 1), 'cx': (0, 2), 'cy': (1, 2)}
 
 
 @dataclass(frozen=True)
@@ -62,6 +71,22 @@ class CameraModel:
         D[:given.size] = given
         object.__setattr__(self, 'K', K)
         object.__setattr__(self, 'D', D)
+
+    def intrinsic(self, name: str) -> float:
+        """One intrinsic by name (:data:`INTRINSIC_NAMES`): pixels, or a distortion
+        coefficient."""
+        if name in _K_ENTRIES:
+            return float(self.K[_K_ENTRIES[name]])
+        return float(self.D[INTRINSIC_NAMES[self.model].index(name) - 4])
+
+    def with_intrinsic(self, name: str, value: float) -> 'CameraModel':
+        """The same camera with one intrinsic (by name) set to ``value``."""
+        K, D = self.K.copy(), self.D.copy()
+        if name in _K_ENTRIES:
+            K[_K_ENTRIES[name]] = value
+        else:
+            D[INTRINSIC_NAMES[self.model].index(name) - 4] = value
+        return CameraModel(self.width, self.height, K, D, self.model)
 
     def __getstate__(self) -> dict:
         # The cache (every pixel's ray, validity masks) is derived from the model and,

@@ -36,6 +36,7 @@ from scipy.sparse import csr_matrix, lil_matrix
 from scipy.spatial.transform import Rotation
 
 from ..errors import ArgumentError, CalibrationError
+from .calibration import IntrinsicsCovariance
 from .camera import CameraModel
 from .corners import seen
 
@@ -102,10 +103,11 @@ class RigCalibration:
         pixel whatever the speed, which a clock offset (a shift growing with the speed)
         cannot stand for.
     std_rotation_deg, std_translation_m : (N, 3) ndarray
-        Standard deviations of the rotation vector's and the translation's components,
-        with each camera's intrinsics as given: from the fit's Jacobian and residuals,
-        clustered by instant (a view's corner errors move together); an error all
-        instants share (a bias) is not in them, nor are the intrinsics' own errors.
+        Standard deviations of the rotation vector's and the translation's components:
+        the fit's own (its Jacobian and residuals clustered by instant: a view's corner
+        errors move together) and what the cameras' intrinsics' covariances given to
+        :func:`calibrate_rig` carry into them. An error all instants share (a bias) is
+        not in them.
     std_time_offset_s : (N,) ndarray
         Likewise for the clock offsets (0 where not estimated).
     rms_px : (N,) ndarray
@@ -242,7 +244,7 @@ class _RigProblem:
     """
 
     def __init__(self, cameras, observations, object_points, offset_cameras, lag_cameras=()):
-        self.cameras = cameras
+        self.cameras = list(cameras)
         self.n = len(cameras)
         self.obj = np.asarray(object_points, dtype=np.float64)
         self.observations = observations
@@ -403,7 +405,9 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
                   estimate_time_offsets: bool | list[bool] = False,
                   min_instants: int = MIN_INSTANTS,
                   time_shifts_s: np.ndarray | None = None,
-                  estimate_event_lags: list[bool] | None = None) -> RigCalibration:
+                  estimate_event_lags: list[bool] | None = None,
+                  intrinsics: list[IntrinsicsCovariance | None] | None = None
+                  ) -> RigCalibration:
     """Extrinsics (and clock offsets) of a rig from views of one board at shared instants.
 
     Parameters
@@ -429,6 +433,10 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
         Per camera: fit how far its corners trail the board along their image motion,
         pixels (an event camera's, :class:`RigCalibration`), observable beside a frame
         camera's (whose blur is symmetric); default none.
+    intrinsics : list of IntrinsicsCovariance or None, optional
+        Each camera's intrinsics' covariance (its calibration's): their uncertainty is
+        carried into the standard deviations of the extrinsics and offsets (None: the
+        camera's intrinsics taken as exact).
 
     Raises
     ------
@@ -471,7 +479,7 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
         board_poses = {k: (Rotation.from_rotvec(b[:3]).as_matrix(), b[3:])
                        for k, b in zip(problem.instants, boards) if k not in set(bad)}
     rotations, translations, offsets = problem.unpack(fit.x)
-    std_r, std_t, std_dt, std_lag = _standard_deviations(problem, fit)
+    std_r, std_t, std_dt, std_lag = _standard_deviations(problem, fit, intrinsics or [])
     residuals = problem.residuals(fit.x).reshape(-1, len(obj), 2)
     cams = np.array([o.camera for _, obs, *_ in problem.groups for o in obs])
     squares = np.sum(residuals ** 2, axis=2)
@@ -484,18 +492,26 @@ def calibrate_rig(cameras: list[CameraModel], observations: list[RigObservation]
                           problem.lags(fit.x), std_lag)
 
 
-def _standard_deviations(problem: _RigProblem, fit):
-    """Standard deviations of the extrinsics, offsets and lags: the covariance clustered
-    by instant (the sandwich ``B M B``, ``B`` the inverse normal matrix with the board
-    poses in it, ``M`` the sum over instants of each instant's gradient's outer product,
-    times G / (G - 1) for G instants).
+def _standard_deviations(problem: _RigProblem, fit,
+                         intrinsics: list[IntrinsicsCovariance | None]):
+    """Standard deviations of the extrinsics, offsets and lags.
 
-    A view's corner errors are not independent: most of them is one shift, scale and
-    shear of the whole view (docs/benchmarks.md, what an `indoor` view gets wrong), which
-    moves the rig's pose as one error per instant does, not as 48 independent ones. The
-    Gauss-Newton covariance, which takes every corner's error as independent, was 3-8x
-    smaller than the errors of the simulated rigs; clustered by instant it is within
-    about their size. What it cannot see is an error every instant shares (a bias).
+    The fit's own part is its covariance clustered by instant (the sandwich ``B M B``,
+    ``B`` the inverse normal matrix with the board poses in it, ``M`` the sum over
+    instants of each instant's gradient's outer product, times G / (G - 1) for G
+    instants). A view's corner errors are not independent: most of them is one shift,
+    scale and shear of the whole view (docs/benchmarks.md, what an `indoor` view gets
+    wrong), which moves the rig's pose as one error per instant does, not as 48
+    independent ones. The Gauss-Newton covariance, which takes every corner's error as
+    independent, was 3-8x smaller than the errors of the simulated rigs in the cameras'
+    frames; clustered by instant it is about their size. What it cannot see is an error
+    every instant shares (a bias).
+
+    Each camera's intrinsics (held in the fit) add ``G C G^T``, ``C`` their covariance
+    (``intrinsics``) and ``G = B J^T J_c`` how the fit's unknowns follow them (``J_c``
+    the residuals' derivatives by the intrinsics, central differences): a principal
+    point a pixel off turns that camera's frame, and the extrinsics with it, by about
+    0.2 degrees on a DAVIS346.
     """
     J = fit.jac.tocsr() if hasattr(fit.jac, 'tocsr') else csr_matrix(np.asarray(fit.jac))
     JtJ = (J.T @ J)
@@ -511,6 +527,10 @@ def _standard_deviations(problem: _RigProblem, fit):
         bread = np.linalg.inv(JtJ)
         cov = (bread @ (gradients.T @ gradients) @ bread
                * n_instants / max(n_instants - 1, 1))
+        for c, given in enumerate(intrinsics):
+            if given is not None and c < problem.n:
+                follow = bread @ (J.T @ _intrinsics_jacobian(problem, fit.x, c, given))
+                cov += follow @ given.matrix @ follow.T
     except np.linalg.LinAlgError:
         cov = np.full(JtJ.shape, np.nan)
     var = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -527,6 +547,26 @@ def _standard_deviations(problem: _RigProblem, fit):
     for c, slot in problem.lag_slot.items():
         std_lag[c] = var[slot]
     return std_r, std_t, std_dt, std_lag
+
+
+def _intrinsics_jacobian(problem: _RigProblem, x: np.ndarray, c: int,
+                         given: IntrinsicsCovariance) -> np.ndarray:
+    """(residuals, P) derivatives of the residuals at ``x`` by camera ``c``'s intrinsics
+    ``given.names``: central differences of a hundredth of each one's deviation."""
+    camera = problem.cameras[c]
+    columns = []
+    try:
+        for k, name in enumerate(given.names):
+            step = 1e-2 * float(np.sqrt(max(given.matrix[k, k], 0.0))) or 1e-9
+            value = camera.intrinsic(name)
+            sides = []
+            for sign in (1.0, -1.0):
+                problem.cameras[c] = camera.with_intrinsic(name, value + sign * step)
+                sides.append(problem.residuals(x))
+            columns.append((sides[0] - sides[1]) / (2.0 * step))
+    finally:
+        problem.cameras[c] = camera
+    return np.stack(columns, axis=1)
 
 
 def stereo_rectification(left: CameraModel, right: CameraModel, R: np.ndarray, t: np.ndarray

@@ -373,3 +373,39 @@ def test_the_selection_before_refinement_skips_only_the_covariance(model):
     assert np.array_equal(full[0].K, quick.camera.K)
     assert np.array_equal(full[0].D, quick.camera.D)
     assert full[1] == quick.rms_px
+
+
+@pytest.mark.parametrize('model', sorted(CAMERAS))
+def test_the_intrinsics_covariance_is_opencvs_with_the_correlations(model):
+    cam = CAMERAS[model]
+    views, obj = synthetic_views(cam, n=20)
+    res = fit(views, obj, (346, 260), model=model)
+    cov = res.covariance
+    assert cov.names[:4] == ('fx', 'fy', 'cx', 'cy')
+    assert set(cov.names[4:]) == {n for n in res.std if n not in ('fx', 'fy', 'cx', 'cy')}
+    np.testing.assert_allclose(cov.matrix, cov.matrix.T)
+    assert np.all(np.linalg.eigvalsh(cov.matrix) > 0)
+    # OpenCV's own standard deviations (the rational model's 8 terms from 20 views are
+    # all but degenerate, k2 +-150, and OpenCV's inverse of it is another).
+    if model == 'plumb_bob':
+        for name, value in cov.std().items():
+            assert value == pytest.approx(res.std[name], rel=1e-4)
+
+
+def test_the_intrinsics_covariance_holds_the_errors_of_independent_noise():
+    # Fisheye fits of 8 noise draws: the intrinsics' errors against the truth, in units
+    # of their standard deviations, have rms about 1 (the z-scores of 8 x 4 values; 0.78
+    # here, where the fisheye standard deviations the model choice reads, whose variance
+    # counts each corner twice, give 0.55).
+    from ibec3_ros.core.calibration import _calibrate_once, intrinsics_covariance
+    cam = CAMERAS['equidistant']
+    z = []
+    for seed in range(8):
+        views, obj = synthetic_views(cam, n=20, noise=0.2, seed=40 + seed)
+        fitted, _, _, _, rvecs, tvecs, _ = _calibrate_once(obj, views, (346, 260),
+                                                           'equidistant', (), None,
+                                                           with_std=False)
+        std = intrinsics_covariance(fitted, obj, views, rvecs, tvecs).std()
+        z += [(fitted.intrinsic(n) - cam.intrinsic(n)) / std[n]
+              for n in ('fx', 'fy', 'cx', 'cy')]
+    assert 0.65 < float(np.sqrt(np.mean(np.square(z)))) < 1.5

@@ -6,6 +6,7 @@ import yaml
 from hypothesis import given, settings, strategies as st
 from scipy.spatial.transform import Rotation
 
+from ibec3_ros.core.calibration import IntrinsicsCovariance
 from ibec3_ros.core.camera import CameraModel
 from ibec3_ros.core.corners import object_points
 from ibec3_ros.core.rig import (RigObservation, board_numberings, calibrate_rig, camchain_yaml,
@@ -124,6 +125,33 @@ def test_standard_deviations_hold_views_whose_corners_err_together():
         z += list((rig.translations[1] - T_TRUE) / rig.std_translation_m[1])
     rms = float(np.sqrt(np.mean(np.square(z))))
     assert 0.6 < rms < 1.8, rms
+
+
+def test_standard_deviations_carry_the_intrinsics_uncertainty():
+    # Each camera fitted with intrinsics off by a draw from their covariance (0.5 px on
+    # fx fy cx cy: a principal point that far turns the camera's frame by 0.1 deg): the
+    # rotation's errors against the true one are as large as its standard deviations
+    # say once the covariances are given, several times larger without them.
+    names = ('fx', 'fy', 'cx', 'cy')
+    given = IntrinsicsCovariance(names, np.diag([0.25] * 4))
+    z, z_blind = [], []
+    for seed in range(8):
+        rng = np.random.default_rng(100 + seed)
+        obs = observations([LEFT, RIGHT], instants=60, noise_px=0.05, seed=20 + seed)
+        off = []
+        for cam in (LEFT, RIGHT):
+            for name, delta in zip(names, rng.normal(0.0, 0.5, 4)):
+                cam = cam.with_intrinsic(name, cam.intrinsic(name) + delta)
+            off.append(cam)
+        rig = calibrate_rig(off, obs, OBJ, cols=8, rows=6, intrinsics=[given, given])
+        blind = calibrate_rig(off, obs, OBJ, cols=8, rows=6)
+        np.testing.assert_array_equal(rig.rotations, blind.rotations)   # the same fit
+        error_deg = np.degrees(Rotation.from_matrix(rig.rotations[1] @ R_TRUE.T).as_rotvec())
+        z += list(error_deg / rig.std_rotation_deg[1])
+        z_blind += list(error_deg / blind.std_rotation_deg[1])
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.6 < rms < 1.8, rms
+    assert float(np.sqrt(np.mean(np.square(z_blind)))) > 3 * rms
 
 
 def test_too_few_shared_instants_is_a_clear_error():
