@@ -34,7 +34,7 @@ import numpy as np
 
 from .config import Ibec3Config
 from .core.camera_info import CameraInfo, write_camera_info
-from .core.events import EventWindow
+from .core.events import EventBatch, EventWindow, window_between
 from .core.pipeline import CalibrationSession, WindowResult, process_window
 from .driver import SessionDriver
 from .errors import CalibrationError, CameraInfoError
@@ -58,6 +58,17 @@ _BYTES_PER_EVENT = {DVS_EVENT_ARRAY: 16, EVENT_PACKET: 4}
 # Messages decoded in one go by a worker: small enough that the windows they complete
 # are known to within a few messages' arrival, large enough to amortize per-call costs.
 _DRAIN_CHUNK = 64
+# Decoded events kept for windows asked at given times (a frame camera's frames, once
+# its board is found on them: tens of milliseconds after the frame), seconds.
+WINDOW_AT_HISTORY_S = 0.5
+
+
+def _start_ns(batch: EventBatch) -> int:
+    return batch.t0_ns + int(round(float(batch.t[0]) * 1e9))
+
+
+def _end_ns(batch: EventBatch) -> int:
+    return batch.t0_ns + int(round(float(batch.t[-1]) * 1e9))
 
 
 @dataclass
@@ -72,6 +83,8 @@ class FeederCounters:
     windows_dropped: int = 0
     worker_errors: int = 0
     sensor_changes: int = 0
+    windows_at_asked: int = 0
+    windows_at_missed: int = 0
 
 
 @dataclass(frozen=True)
@@ -150,6 +163,11 @@ class LiveFeeder:
     workers : WindowWorkers, optional
         Worker processes that run the windows (:mod:`ibec3_ros.workers`); without them
         the worker threads run them in this process.
+    on_window_at : callable, optional
+        Receives ``(centre_ns, result)`` for every window asked by :meth:`window_at`
+        (a rig's frame camera asks for one centred on each frame it found the board on);
+        these windows are processed when no window of the grid waits, and do not enter
+        the camera's views.
 
     Thread safety: :meth:`push` may be called from any thread while workers run;
     one worker at a time decodes (decoder and window cutter are sequential), any number
@@ -161,7 +179,8 @@ class LiveFeeder:
                  ros_clock: Callable[[], int] = time.time_ns,
                  grid_origin: Callable[[int], int] | None = None,
                  keep_window: Callable[[int], bool] | None = None,
-                 workers: WindowWorkers | None = None) -> None:
+                 workers: WindowWorkers | None = None,
+                 on_window_at: Callable[[int, WindowResult], None] | None = None) -> None:
         self.config = config
         self.workers = workers
         self.run = process_window if workers is None else workers.process_window
@@ -189,6 +208,14 @@ class LiveFeeder:
         self._process_ms: deque[float] = deque(maxlen=200)
         self._event_rate = _RateCounter(clock=clock)
         self._last_status: dict[str, int] = {}
+        # Windows asked at given times (:meth:`window_at`): the decoded events kept for
+        # them, the centres waiting for their events, the windows waiting for a worker.
+        self.on_window_at = on_window_at
+        self._history: deque[EventBatch] = deque()
+        self._history_events = 0
+        self._history_from_start = True
+        self._asked: list[int] = []
+        self._cut_at: deque[tuple[int, EventWindow]] = deque()
 
     # ------------------------------------------------------------------ input
 
@@ -207,6 +234,71 @@ class LiveFeeder:
                 self._raw_bytes -= len(old)
                 self._counters.messages_dropped += 1
         self._wake.set()
+
+    def window_at(self, centre_ns: int) -> None:
+        """Ask for a window of ``window_s`` centred on ``centre_ns`` (the stream's
+        clock), handed to ``on_window_at`` once processed. It is cut as soon as the
+        stream has passed its end, from the events of the last
+        :data:`WINDOW_AT_HISTORY_S`; older than that, it is counted as missed."""
+        with self._lock:
+            self._counters.windows_at_asked += 1
+            self._asked.append(int(centre_ns))
+        self._wake.set()
+
+    def _keep(self, batch: EventBatch) -> None:
+        """(Drain's thread.) Keep a decoded batch for asked windows, and forget what is
+        older than :data:`WINDOW_AT_HISTORY_S` or beyond ``buffer_max_events``."""
+        history = self._history
+        span_ns = int(WINDOW_AT_HISTORY_S * 1e9)
+        if history and _start_ns(batch) < _end_ns(history[-1]) - span_ns:
+            history.clear()         # the stream's clock went back
+            self._history_events, self._history_from_start = 0, False
+        history.append(batch)
+        self._history_events += len(batch)
+        while history and (_end_ns(history[0]) < _end_ns(batch) - span_ns
+                           or self._history_events > self.config.buffer_max_events):
+            self._history_events -= len(history.popleft())
+            self._history_from_start = False
+
+    def _cut_asked(self) -> None:
+        """(Drain's thread.) Cut the asked windows the kept events hold; count those
+        they no longer reach."""
+        history = self._history
+        newest, oldest = _end_ns(history[-1]), _start_ns(history[0])
+        half = int(round(self.config.window_s * 1e9 / 2))
+        with self._lock:
+            ready = [c for c in self._asked if c + half <= newest]
+            self._asked = [c for c in self._asked if c + half > newest]
+        missed = 0
+        for centre in ready:
+            # Before the kept events: missed, unless they go back to the stream's start
+            # (a window there holds what there is, as offline).
+            reach = centre - half >= oldest or self._history_from_start
+            window = (window_between(list(history), centre - half, centre + half, 0)
+                      if reach else None)
+            if window is None:
+                missed += 1
+                continue
+            with self._lock:
+                self._cut_at.append((centre, window))
+                while len(self._cut_at) > self.config.max_pending_windows:
+                    self._cut_at.popleft()
+                    missed += 1
+        if missed:
+            with self._lock:
+                self._counters.windows_at_missed += missed
+
+    def process_window_at(self) -> bool:
+        """Process the oldest asked window waiting and hand it to ``on_window_at``;
+        False when there is none."""
+        with self._lock:
+            if not self._cut_at:
+                return False
+            centre, window = self._cut_at.popleft()
+        result = self.run(window, self.config)
+        if self.on_window_at is not None:
+            self.on_window_at(centre, result)
+        return True
 
     def drain(self) -> int:
         """Decode the messages buffered now into pending windows; return how many were cut.
@@ -256,12 +348,18 @@ class LiveFeeder:
                     self._pending.clear()
                     self._pending_events = 0
                 windows.clear()
+                self._history.clear()
+                self._history_events, self._history_from_start = 0, True
+            if self.on_window_at is not None and len(batch):
+                self._keep(batch)
             windows += cut
             if driver.cutter.pending_events > cfg.buffer_max_events:
                 last = batch.t0_ns + int(batch.t[-1] * 1e9)
                 dropped = driver.cutter.drop_before(last - int(cfg.buffer_max_s * 1e9))
                 with self._lock:
                     self._counters.events_dropped += dropped
+        if self._history:
+            self._cut_asked()
         received = len(windows)
         if self.keep_window is not None:
             windows = [w for w in windows if self.keep_window(w.index)]
@@ -302,6 +400,8 @@ class LiveFeeder:
         out = []
         while (item := self.process_next()) is not None:
             out.append(item)
+        while self.process_window_at():
+            pass
         return out
 
     def work(self, stop: threading.Event,
@@ -320,6 +420,10 @@ class LiveFeeder:
                     self.drain()
                     item = self.process_next()
                     if item is None:
+                        # Asked windows only when no window of the grid waits: the
+                        # person's feedback comes first.
+                        if self.process_window_at():
+                            continue
                         break
                     if on_result is not None:
                         on_result(*item)
@@ -355,8 +459,11 @@ class LiveFeeder:
         self.driver.reconfigure(config)
 
     def reset(self) -> None:
-        """Forget the views; counters are kept."""
+        """Forget the views and the windows asked; counters are kept."""
         self.driver.reset()
+        with self._lock:
+            self._asked.clear()
+            self._cut_at.clear()
 
     def counters(self) -> FeederCounters:
         """A consistent copy of the counters."""

@@ -15,11 +15,12 @@ calibrates every camera from its views, then the rig from the shared instants, a
 
 Frame cameras (:class:`LiveFrameCamera`, the rig's last cameras) find the board on
 their frames in a worker thread of their own and keep their views and their detected
-frames. A frame's instant pairs it with the first camera's accepted window whose
-reference time is nearest its stamp, within :data:`MAX_FRAME_PAIR_S`: that window's
-corners are moved by its own velocity to the frame's time (the IWE may be referred to
-any time of its window), where offline a window is cut centred on each frame. What is
-left of the clocks' offset is fitted from the frames' corner velocities, as offline.
+frames. For each frame it found the board on, the first camera cuts a window centred on
+the frame's stamp from the events it keeps (:meth:`~ibec3_ros.live.LiveFeeder.window_at`)
+and processes it when no window of its grid waits; accepted, it pairs with the frame,
+as offline a window is cut centred on each frame. The clocks' offset is fitted from the
+frames' corner velocities, as offline's first fit (offline then cuts the windows once
+more where the fitted offset puts the frames: the events of the past are gone live).
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, rig_camera_infos, rig_pairs, 
 from .workers import WindowWorkers
 
 __all__ = ['LiveRig', 'LiveFrameCamera', 'RigOutcome', 'replay_bag', 'GRID_LEAD_S',
-           'MAX_SHARED_INSTANTS', 'MAX_FRAME_PAIR_S']
+           'MAX_SHARED_INSTANTS']
 
 # The grid starts this long before the first event any camera sent: a camera whose
 # driver started up to this much earlier is still on it.
@@ -72,10 +73,6 @@ DECIMATION_MARGIN = 1.3
 MAX_DECIMATION = 50
 # Detected frames kept (stamp and corners: their corners' velocities and instants).
 MAX_FRAMES = 20000
-# A frame pairs with the first camera's window whose reference time is at most this
-# far from its stamp: the window's corners moved there by its velocity are off by the
-# board's acceleration, a dt^2 / 2 (0.2 px at 4000 px/s^2, a brisk wave, over 10 ms).
-MAX_FRAME_PAIR_S = 0.010
 
 
 class LiveFrameCamera:
@@ -252,10 +249,9 @@ class LiveRig:
         self.feeders: list[LiveFeeder | None] = [None] * n_events
         self.frames = [LiveFrameCamera(config, on_detected=lambda s, c, j=j: self.on_frame(j, s))
                        for j in range(frame_cameras)]
-        # The first camera's accepted windows by reference time, and frame cameras'
-        # detected stamps, each waiting for the other; then each frame camera's pairs.
-        self._first_recent: OrderedDict[int, WindowResult] = OrderedDict()
-        self._frames_waiting: list[OrderedDict] = [OrderedDict() for _ in self.frames]
+        # The frames whose window the first camera was asked for (by stamp: the frame
+        # cameras that found the board then), and each frame camera's pairs.
+        self._frames_asked: OrderedDict[int, list[int]] = OrderedDict()
         self._frame_pairs: list[OrderedDict] = [OrderedDict() for _ in self.frames]
         self._lock = threading.Lock()
         self._calibrate_lock = threading.Lock()
@@ -275,7 +271,9 @@ class LiveRig:
         :class:`~ibec3_ros.live.LiveFeeder`'s)."""
         feeder = LiveFeeder(self.config, msgtype, clock=self.clock, ros_clock=self.ros_clock,
                             grid_origin=self._grid_origin, keep_window=self._keep_window,
-                            workers=workers)
+                            workers=workers,
+                            on_window_at=self._on_window_at if k == 0 and self.frames
+                            else None)
         self.feeders[k] = feeder
         return feeder
 
@@ -315,8 +313,6 @@ class LiveRig:
         kept = replace(_light(result), iwe=None)
         step_s = self.config.window_s * (1.0 - self.config.window_overlap)
         horizon = int(SHARE_HORIZON_S / step_s) + 1
-        if k == 0 and self.frames:
-            self._offer_first(kept)
         with self._lock:
             index = result.index
             if index in self._shared:
@@ -338,41 +334,30 @@ class LiveRig:
                     waiting.popitem(last=False)
 
     def on_frame(self, j: int, stamp_ns: int) -> None:
-        """Frame camera ``j`` found the board on its frame of ``stamp_ns``: pair it with
-        the first camera's window nearest in time, or let it wait for one."""
+        """Frame camera ``j`` found the board on its frame of ``stamp_ns``: ask the first
+        camera for the window centred there."""
+        feeder = self.feeders[0]
+        if feeder is None:
+            return
         with self._lock:
-            window = self._nearest_first(stamp_ns)
-            if window is not None:
-                self._pair(j, stamp_ns, window)
-            else:
-                waiting = self._frames_waiting[j]
-                waiting[stamp_ns] = None
-                while waiting and next(iter(waiting)) < stamp_ns - SHARE_HORIZON_S * 1e9:
-                    waiting.popitem(last=False)
+            asked = self._frames_asked
+            first = stamp_ns not in asked
+            asked.setdefault(stamp_ns, []).append(j)
+            # Windows the first camera could not cut (their events gone) never answer.
+            while asked and next(iter(asked)) < stamp_ns - SHARE_HORIZON_S * 1e9:
+                asked.popitem(last=False)
+        if first:
+            feeder.window_at(stamp_ns)
 
-    def _offer_first(self, kept: WindowResult) -> None:
-        """The first camera's accepted window: paired with the frames waiting near it,
-        and kept a while for frames to come."""
+    def _on_window_at(self, centre_ns: int, result: WindowResult) -> None:
+        """The first camera's window centred on a frame: paired with the frame cameras
+        that asked for it, if it can be a rig's view."""
         with self._lock:
-            recent = self._first_recent
-            recent[kept.t_ref_ns] = kept
-            while recent and next(iter(recent)) < kept.t_ref_ns - SHARE_HORIZON_S * 1e9:
-                recent.popitem(last=False)
-            for j, waiting in enumerate(self._frames_waiting):
-                for stamp in [s for s in waiting
-                              if abs(s - kept.t_ref_ns) <= MAX_FRAME_PAIR_S * 1e9]:
-                    if self._nearest_first(stamp) is kept:
-                        del waiting[stamp]
-                        self._pair(j, stamp, kept)
-
-    def _nearest_first(self, stamp_ns: int) -> WindowResult | None:
-        """(Under the lock.) The first camera's kept window nearest ``stamp_ns`` within
-        :data:`MAX_FRAME_PAIR_S`, or None."""
-        best = min(self._first_recent.values(), key=lambda w: abs(w.t_ref_ns - stamp_ns),
-                   default=None)
-        if best is None or abs(best.t_ref_ns - stamp_ns) > MAX_FRAME_PAIR_S * 1e9:
-            return None
-        return best
+            cameras = self._frames_asked.pop(centre_ns, [])
+            if rig_window(result):
+                kept = replace(_light(result), iwe=None)
+                for j in cameras:
+                    self._pair(j, centre_ns, kept)
 
     def _pair(self, j: int, stamp_ns: int, window: WindowResult) -> None:
         pairs = self._frame_pairs[j]
@@ -406,8 +391,7 @@ class LiveRig:
         for frames in self.frames:
             frames.reset()
         with self._lock:
-            for waiting in [*self._waiting, *self._frames_waiting, *self._frame_pairs,
-                            self._first_recent]:
+            for waiting in [*self._waiting, *self._frame_pairs, self._frames_asked]:
                 waiting.clear()
             self._shared.clear()
 

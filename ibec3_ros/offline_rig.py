@@ -29,7 +29,7 @@ import numpy as np
 from .config import Ibec3Config, camera_names_problem
 from .core.calibration import IntrinsicsCovariance
 from .core.camera import Rectifier
-from .core.events import EventWindow, concatenate
+from .core.events import window_between
 from .core.frames import find_frame_corners, frame_detection, frame_velocities
 from .core.pipeline import CalibrationSession, WindowResult, _light, _refine_one, \
     process_window
@@ -269,18 +269,9 @@ def _windows_at(item: RigInput, config: Ibec3Config, stamps_ns: list[int]):
                 pending.append(batch)
                 end_ns = batch.t0_ns + int(round(float(batch.t[-1]) * 1e9))
         pending = [b for b in pending if b.t0_ns + int(round(float(b.t[-1]) * 1e9)) >= lo]
-        if not pending:
-            continue
-        # Each batch's part in the window (a batch may hold seconds of events), joined.
-        parts = []
-        for b in pending:
-            start, stop = np.searchsorted(b.t, [(lo - b.t0_ns) * 1e-9 - 0.5e-9,
-                                                (hi - b.t0_ns) * 1e-9 - 0.5e-9])
-            if stop > start:
-                parts.append(b.slice(int(start), int(stop)).rebased(lo))
-        if parts:
-            # Copies: the window holds its own events, not the stream's batches.
-            yield EventWindow(k, 0.0, 2 * half_ns * 1e-9, concatenate(parts))
+        window = window_between(pending, lo, hi, k)
+        if window is not None:
+            yield window
 
 
 def _window_result(task) -> WindowResult:

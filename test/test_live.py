@@ -142,6 +142,43 @@ def test_a_sensor_change_starts_over_and_is_counted(sim_recording):
     assert int(values['events_dropped.sensor_size_changed']) > 0
 
 
+def test_windows_asked_at_given_times_are_cut_from_the_kept_events(stream, sim_recording):
+    # A rig's frame camera asks the event camera for windows centred on its frames: each
+    # is cut once the stream has passed its end, holds exactly the recording's events of
+    # its span, is processed after the grid's windows and answered by centre; one asked
+    # too late for the kept events is counted as missed, and none enters the views.
+    from ibec3_ros.live import WINDOW_AT_HISTORY_S
+    ev = sim_recording.events
+    answers = []
+    feeder = LiveFeeder(Ibec3Config(**KEEP_ALL), EVENT_PACKET, clock=FakeClock(),
+                        on_window_at=lambda centre, result: answers.append((centre, result)))
+    t0 = ev.t0_ns
+    centres = [t0 + 1_000_000_000, t0 + 1_500_000_000]
+    seen = []
+    for k, raw in enumerate(stream):
+        feeder.push(raw)
+        if k == 100:                    # 1 s into the stream: the first not cut yet
+            for centre in centres:
+                feeder.window_at(centre)
+        if k == 280:                    # 2.8 s: 1.8 s after it, past the kept events
+            feeder.window_at(t0 + 1_000_000_000 + 1)
+        seen += feeder.step()
+    assert WINDOW_AT_HISTORY_S < 1.8
+    c = feeder.counters()
+    assert c.windows_at_asked == 3 and c.windows_at_missed == 1
+    assert [centre for centre, _ in answers] == centres
+    half = int(Ibec3Config().window_s * 1e9 / 2)
+    for centre, result in answers:
+        assert result.t_ref_ns == centre
+        lo, hi = np.searchsorted(ev.t, [(centre - half - t0) * 1e-9 - 0.5e-9,
+                                        (centre + half - t0) * 1e-9 - 0.5e-9])
+        assert result.n_events == hi - lo
+    assert feeder.session.stats.windows_processed == len(seen)   # asked ones not in it
+    feeder.window_at(t0 + 2_900_000_000)
+    feeder.reset()
+    assert feeder.step() == [] and len(answers) == 2
+
+
 # Tests that push a whole stream before processing keep every window waiting.
 KEEP_ALL = dict(max_pending_windows=1000)
 

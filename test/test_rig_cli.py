@@ -194,9 +194,9 @@ def test_an_event_and_a_frame_camera_calibrated_live_from_their_messages(rig_bag
     """The rig's first event camera and its frame camera (4 ms ahead) handed to a LiveRig
     message by message in recorded order, as an event and an image subscription would:
     the frames' boards found in their own step, each frame paired with the event
-    camera's nearest window, the extrinsics and the clock offset fitted."""
+    camera's window cut centred on it, the extrinsics and the clock offset fitted."""
     from ibec3_ros.config import Ibec3Config
-    from ibec3_ros.live_rig import MAX_FRAME_PAIR_S, LiveRig, replay_bag
+    from ibec3_ros.live_rig import LiveRig, replay_bag
     topics = [EVENT_TOPICS[0], '/frame0/image_raw']
     rig = LiveRig(Ibec3Config(), ['cam0', 'frame0'], topics, frame_cameras=1)
     replay_bag(rig, rig_bag, topics)
@@ -209,9 +209,13 @@ def test_an_event_and_a_frame_camera_calibrated_live_from_their_messages(rig_bag
     assert dict(reports[1].values)['frames_detected'] == str(len(frames.detected))
     shared = rig.shared_instants()
     assert shared >= 5 and reports[2].ready
-    # Every pair: a frame and the event camera's window nearest it, within the bound.
+    # Every pair: a frame and the event camera's window centred on its stamp, cut for
+    # it (counted), none of them missed: the events are kept long enough.
     for stamp, window in rig._frame_pairs[0].items():
-        assert abs(stamp - window.t_ref_ns) <= MAX_FRAME_PAIR_S * 1e9
+        assert window.t_ref_ns == stamp
+    counters = rig.feeders[0].counters()
+    assert counters.windows_at_asked == len(frames.detected)
+    assert counters.windows_at_missed == 0
     paths = [tmp_path / 'camera_info' / f'{name}.yaml' for name in ('cam0', 'frame0')]
     outcome = rig.calibrate(paths)
     assert outcome.success, outcome.message

@@ -17,6 +17,7 @@ from ..errors import ArgumentError, EventDataError
 from .kernels import kernels
 
 __all__ = ['EventBatch', 'EventWindow', 'WindowCutter', 'iter_windows', 'concatenate',
+           'window_between',
            'Bursts', 'find_bursts', 'leading_events']
 
 
@@ -380,6 +381,22 @@ def concatenate(batches: list[EventBatch]) -> EventBatch:
         t=np.concatenate([b.t + (b.t0_ns - t0) * 1e-9 for b in batches]),
         p=np.concatenate([b.p for b in batches]),
         t0_ns=t0, width=first.width, height=first.height)
+
+
+def window_between(batches: list[EventBatch], start_ns: int, stop_ns: int, index: int
+                   ) -> EventWindow | None:
+    """The events of time-ordered ``batches`` with ``start_ns <= t < stop_ns`` as a
+    window of their own: times from ``start_ns``, a copy (it keeps none of the batches
+    alive, which may hold seconds of events); None when there are none."""
+    parts = []
+    for b in batches:
+        start, stop = np.searchsorted(b.t, [(start_ns - b.t0_ns) * 1e-9 - 0.5e-9,
+                                            (stop_ns - b.t0_ns) * 1e-9 - 0.5e-9])
+        if stop > start:
+            parts.append(b.slice(int(start), int(stop)).rebased(start_ns))
+    if not parts:
+        return None
+    return EventWindow(index, 0.0, (stop_ns - start_ns) * 1e-9, concatenate(parts))
 
 
 class WindowCutter:

@@ -220,3 +220,32 @@ def test_select_keeps_the_masked_events_in_order(keep, seed):
     assert (chosen.t0_ns, chosen.width, chosen.height) == (7, 64, 48)
     with pytest.raises(IndexError, match='mask'):
         batch.select(np.ones(n + 1, bool))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 2_000_000), min_size=1, max_size=300),
+       st.lists(st.integers(1, 299), max_size=6, unique=True),
+       st.integers(-100_000, 2_100_000), st.integers(0, 1_000_000))
+def test_a_window_between_two_times_holds_those_events_and_only_them(times, cuts, start, span):
+    # Against a plain reference: the events of time-ordered batches (cut anywhere, each
+    # with a base of its own) with start <= t < stop, as one window from start.
+    from ibec3_ros.core.events import window_between
+    t_ns = 1_700_000_000_000_000_000 + np.sort(np.array(times, dtype=np.int64))
+    whole = batch(t_ns)
+    edges = [0] + sorted(c for c in cuts if c < len(t_ns)) + [len(t_ns)]
+    parts = [whole.slice(a, b).rebased(int(t_ns[a])) for a, b in zip(edges[:-1], edges[1:])
+             if b > a]
+    lo = int(t_ns[0]) + start
+    hi = lo + span
+    keep = (t_ns >= lo) & (t_ns < hi)
+    window = window_between(parts, lo, hi, 7)
+    if not keep.any():
+        assert window is None
+        return
+    ev = window.events
+    assert window.index == 7 and ev.t0_ns == lo and abs(window.t_ref_ns - lo - span / 2) <= 1
+    np.testing.assert_array_equal(ev.x, whole.x[keep])
+    np.testing.assert_array_equal(ev.p, whole.p[keep])
+    got_ns = lo + np.round(ev.t * 1e9).astype(np.int64)
+    np.testing.assert_array_equal(got_ns, t_ns[keep])
+    assert window.t_end == pytest.approx(span * 1e-9) and not np.shares_memory(ev.x, whole.x)
