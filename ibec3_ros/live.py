@@ -61,6 +61,8 @@ _DRAIN_CHUNK = 64
 # Decoded events kept for windows asked at given times (a frame camera's frames, once
 # its board is found on them: tens of milliseconds after the frame), seconds.
 WINDOW_AT_HISTORY_S = 0.5
+# Asked windows waiting for the stream to pass their end, at most (the oldest let go).
+_MAX_ASKED = 1000
 
 
 def _start_ns(batch: EventBatch) -> int:
@@ -243,6 +245,9 @@ class LiveFeeder:
         with self._lock:
             self._counters.windows_at_asked += 1
             self._asked.append(int(centre_ns))
+            if len(self._asked) > _MAX_ASKED:       # a stream that stopped: no end comes
+                del self._asked[0]
+                self._counters.windows_at_missed += 1
         self._wake.set()
 
     def _keep(self, batch: EventBatch) -> None:

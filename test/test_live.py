@@ -177,6 +177,11 @@ def test_windows_asked_at_given_times_are_cut_from_the_kept_events(stream, sim_r
     feeder.window_at(t0 + 2_900_000_000)
     feeder.reset()
     assert feeder.step() == [] and len(answers) == 2
+    # Asked beyond a stream that stopped: bounded, the oldest let go and counted.
+    from ibec3_ros.live import _MAX_ASKED
+    for k in range(_MAX_ASKED + 5):
+        feeder.window_at(t0 + 10_000_000_000 + k)
+    assert feeder.counters().windows_at_missed == 1 + 5
 
 
 # Tests that push a whole stream before processing keep every window waiting.
