@@ -65,14 +65,6 @@ WINDOW_AT_HISTORY_S = 0.5
 _MAX_ASKED = 1000
 
 
-def _start_ns(batch: EventBatch) -> int:
-    return batch.t0_ns + int(round(float(batch.t[0]) * 1e9))
-
-
-def _end_ns(batch: EventBatch) -> int:
-    return batch.t0_ns + int(round(float(batch.t[-1]) * 1e9))
-
-
 @dataclass
 class FeederCounters:
     """What the feeder has received, dropped and done (all cumulative)."""
@@ -255,12 +247,12 @@ class LiveFeeder:
         older than :data:`WINDOW_AT_HISTORY_S` or beyond ``buffer_max_events``."""
         history = self._history
         span_ns = int(WINDOW_AT_HISTORY_S * 1e9)
-        if history and _start_ns(batch) < _end_ns(history[-1]) - span_ns:
+        if history and batch.first_ns < history[-1].last_ns - span_ns:
             history.clear()         # the stream's clock went back
             self._history_events, self._history_from_start = 0, False
         history.append(batch)
         self._history_events += len(batch)
-        while history and (_end_ns(history[0]) < _end_ns(batch) - span_ns
+        while history and (history[0].last_ns < batch.last_ns - span_ns
                            or self._history_events > self.config.buffer_max_events):
             self._history_events -= len(history.popleft())
             self._history_from_start = False
@@ -269,7 +261,7 @@ class LiveFeeder:
         """(Drain's thread.) Cut the asked windows the kept events hold; count those
         they no longer reach."""
         history = self._history
-        newest, oldest = _end_ns(history[-1]), _start_ns(history[0])
+        newest, oldest = history[-1].last_ns, history[0].first_ns
         half = int(round(self.config.window_s * 1e9 / 2))
         with self._lock:
             ready = [c for c in self._asked if c + half <= newest]
@@ -341,8 +333,7 @@ class LiveFeeder:
             self._event_rate.add(len(batch))
             self._offsets_ns.append(now_ros - (batch.t0_ns + int(float(batch.t[-1]) * 1e9)))
             if self.grid_origin is not None and driver.cutter.origin_ns is None and len(batch):
-                driver.cutter.origin_ns = self.grid_origin(batch.t0_ns +
-                                                           int(round(float(batch.t[0]) * 1e9)))
+                driver.cutter.origin_ns = self.grid_origin(batch.first_ns)
             changes = driver.size_changes
             cut = driver.push(batch)
             if driver.size_changes != changes:

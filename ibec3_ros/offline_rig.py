@@ -267,8 +267,8 @@ def _windows_at(item: RigInput, config: Ibec3Config, stamps_ns: list[int]):
                 break
             if len(batch):
                 pending.append(batch)
-                end_ns = batch.t0_ns + int(round(float(batch.t[-1]) * 1e9))
-        pending = [b for b in pending if b.t0_ns + int(round(float(b.t[-1]) * 1e9)) >= lo]
+                end_ns = batch.last_ns
+        pending = [b for b in pending if b.last_ns >= lo]
         window = window_between(pending, lo, hi, k)
         if window is not None:
             yield window

@@ -118,6 +118,16 @@ class EventBatch:
         return int(self.t.shape[0])
 
     @property
+    def first_ns(self) -> int:
+        """Time of the first event, integer nanoseconds (the batch must not be empty)."""
+        return self.t0_ns + int(round(float(self.t[0]) * 1e9))
+
+    @property
+    def last_ns(self) -> int:
+        """Time of the last event, integer nanoseconds (the batch must not be empty)."""
+        return self.t0_ns + int(round(float(self.t[-1]) * 1e9))
+
+    @property
     def duration_s(self) -> float:
         """Time from the first to the last event in seconds (0 for fewer than 2 events)."""
         return float(self.t[-1] - self.t[0]) if len(self) > 1 else 0.0
@@ -501,7 +511,7 @@ class WindowCutter:
                 # nanoseconds for 52 days): the same events get the same times wherever
                 # the cutter started and however its buffer grew.
                 self._t0_ns = (self.origin_ns if self.origin_ns is not None else
-                               batch.t0_ns + int(round(float(batch.t[0]) * 1e9)))
+                               batch.first_ns)
             t0 = self._t0_ns
             new = EventBatch(np.empty(capacity, np.uint16), np.empty(capacity, np.uint16),
                              np.empty(capacity, np.float64), np.empty(capacity, np.int8),
@@ -540,8 +550,7 @@ class WindowCutter:
             batch = EventBatch(batch.x[order], batch.y[order], batch.t[order], batch.p[order],
                                batch.t0_ns, batch.width, batch.height)
             self.unsorted_batches += 1
-        first_ns = batch.t0_ns + int(round(float(batch.t[0]) * 1e9))
-        last_ns = batch.t0_ns + int(round(float(batch.t[-1]) * 1e9))
+        first_ns, last_ns = batch.first_ns, batch.last_ns
         if self._last_ns is not None and first_ns < self._last_ns - self.tolerance_ns:
             self.time_resets += 1
             self.reset()
