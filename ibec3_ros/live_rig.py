@@ -439,8 +439,7 @@ class LiveRig:
                                                         for s in _spread(sorted(paired))})
                   for j, (camera_frames, paired) in enumerate(zip(self.frames, pairs))}
         try:
-            fit = fit_rig([r.camera for r in results], accepted, self.config, frames=frames,
-                          intrinsics=[r.covariance for r in results])
+            fit = fit_rig(results, accepted, self.config, frames=frames)
         except CalibrationError as err:
             return RigOutcome(False, f'the rig: {err} (each camera alone: '
                               + '; '.join(f'{n} RMS {r.rms_px:.3f} px' for n, r in

@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from .config import Ibec3Config, camera_names_problem
-from .core.calibration import IntrinsicsCovariance
+from .core.calibration import CalibrationResult
 from .core.camera import Rectifier
 from .core.events import window_between
 from .core.frames import find_frame_corners, frame_detection, frame_velocities
@@ -327,9 +327,8 @@ def calibrate_rig_run(run: RigRun, config: Ibec3Config, pool: WorkerPool | None 
 
 def _fit_rig(run: RigRun, config: Ibec3Config, pool: WorkerPool | None) -> RigCalibration:
     """The rig from the windows camera 0 and another camera accepted at one instant."""
-    fit = fit_rig([cam_run.result.camera for cam_run in run.runs], run.accepted, config,
-                  frames=run.frames, refined=run.refined, pool=pool,
-                  intrinsics=[cam_run.result.covariance for cam_run in run.runs])
+    fit = fit_rig([cam_run.result for cam_run in run.runs], run.accepted, config,
+                  frames=run.frames, refined=run.refined, pool=pool)
     run.shared_instants, run.unrefined = fit.shared_instants, fit.unrefined
     return fit.rig
 
@@ -344,23 +343,23 @@ class RigFit:
     unrefined: int
 
 
-def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Config, *,
-            frames: dict | None = None, refined: dict | None = None,
-            pool: WorkerPool | None = None,
-            intrinsics: list[IntrinsicsCovariance | None] | None = None) -> RigFit:
+def fit_rig(calibrations: list[CalibrationResult], accepted: list[list[WindowResult]],
+            config: Ibec3Config, *, frames: dict | None = None, refined: dict | None = None,
+            pool: WorkerPool | None = None) -> RigFit:
     """Fit a rig from each camera's accepted windows (light results, ``index`` the
-    instant on the rig's one window grid) and its calibration (``cameras``, each a
-    :class:`~ibec3_ros.core.camera.Camera`): the windows camera 0 and another camera
-    accepted at one instant have their corners re-located with the cameras'
-    calibrations (cached in ``refined``, by camera and window reference time), frame
-    cameras' observations (``frames``) are taken as they are. ``intrinsics``: each
-    camera's calibration's covariance, carried into the rig's standard deviations.
+    instant on the rig's one window grid) and its calibration (``calibrations``: the
+    intrinsics, held, and their covariance, carried into the rig's standard
+    deviations): the windows camera 0 and another camera accepted at one instant have
+    their corners re-located with the cameras' calibrations (cached in ``refined``, by
+    camera and window reference time), frame cameras' observations (``frames``) are
+    taken as they are.
 
     Raises
     ------
     CalibrationError
         Too few shared instants (:func:`~ibec3_ros.core.rig.calibrate_rig`).
     """
+    cameras = [c.camera for c in calibrations]
     frames = frames or {}
     refined = {} if refined is None else refined
     unrefined = 0
@@ -411,8 +410,8 @@ def fit_rig(cameras: list, accepted: list[list[WindowResult]], config: Ibec3Conf
     lags = [bool(frames) and config.estimate_time_offset and k not in frames
             for k in range(len(cameras))]
     cols, rows = config.corner_grid
-    rig = calibrate_rig(list(cameras), observations, obj, cols=cols, rows=rows,
+    rig = calibrate_rig(cameras, observations, obj, cols=cols, rows=rows,
                         estimate_time_offsets=config.estimate_time_offset,
                         time_shifts_s=shifts, estimate_event_lags=lags,
-                        intrinsics=intrinsics)
+                        intrinsics=[c.covariance for c in calibrations])
     return RigFit(rig, shared_instants, unrefined)
