@@ -307,33 +307,16 @@ def intrinsics_covariance(camera: CameraModel, object_points: np.ndarray,
     return IntrinsicsCovariance(names, 0.5 * (cov + cov.T))
 
 
-def _fisheye_std(camera: CameraModel, objs: list[np.ndarray], images: list[np.ndarray],
-                 rvecs, tvecs, rms: float, fixed: tuple[str, ...] = ()) -> dict[str, float]:
-    """Standard deviations of fisheye intrinsics: Schur complement over board poses
-    (terms held at zero, ``fixed``, have none); ``objs`` and ``images`` are each view's
-    corners seen."""
-    # fisheye jacobian columns: fx fy cx cy k1..k4 rvec(3) tvec(3) alpha
-    names = ('fx', 'fy', 'cx', 'cy', 'k1', 'k2', 'k3', 'k4')
-    free = [k for k, n in enumerate(names) if n not in fixed]
-    n_int = len(free)
-    info = np.zeros((n_int, n_int))
-    dof = 0
-    for obj, r, t in zip(objs, rvecs, tvecs):
-        _, jac = _project(camera, obj, r, t)
-        j_int = jac[:, free]
-        j_ext = jac[:, 8:14]
-        a = j_int.T @ j_int
-        b = j_int.T @ j_ext
-        c = j_ext.T @ j_ext
-        info += a - b @ np.linalg.pinv(c) @ b.T
-        dof += jac.shape[0] - 6
-    dof -= n_int
-    sigma2 = (rms ** 2) * 2 * sum(len(i) for i in images) / max(dof, 1)
-    try:
-        cov = np.linalg.inv(info) * sigma2
-    except np.linalg.LinAlgError:
-        return {}
-    return {names[k]: float(np.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(free)}
+def _fisheye_std(camera: CameraModel, object_points: np.ndarray, views: list[np.ndarray],
+                 rvecs, tvecs, fixed: tuple[str, ...] = ()) -> dict[str, float]:
+    """Standard deviations of a fisheye fit's free intrinsics as the model choice reads
+    them: :func:`intrinsics_covariance`'s times sqrt(2). The model choice has read them
+    so since it was chosen (their residual variance counted every corner twice); with the
+    correct ones it keeps k3 on 1 of 12 equidistant recordings where it held it (the
+    fisheye preset, `ideal`, seed 3: 0.192 -> 0.247 px), so the zoo's equidistant rows
+    decide before this changes."""
+    cov = intrinsics_covariance(camera, object_points, views, rvecs, tvecs, fixed)
+    return {} if cov is None else {n: float(np.sqrt(2.0) * v) for n, v in cov.std().items()}
 
 
 def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
@@ -344,6 +327,7 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
     deviations out (an empty dict): OpenCV's covariance of every parameter, poses
     included, costs more than the fit itself, and a held-out fold needs only the model."""
     width, height = image_size
+    views = image_points
     board = object_points.astype(np.float32).reshape(-1, 3)
     masks = [seen(i) for i in image_points]
     obj = [board[m] for m in masks]
@@ -364,7 +348,7 @@ def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
         rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
             objs, imgs, (width, height), K0, D0, flags=flags, criteria=criteria)
         camera = CameraModel(width, height, K, D.ravel(), model)
-        std = _fisheye_std(camera, objs, imgs, rvecs, tvecs, rms, fixed) if with_std else {}
+        std = _fisheye_std(camera, object_points, views, rvecs, tvecs, fixed) if with_std else {}
     else:
         flags = 0
         if model == 'rational_polynomial':
