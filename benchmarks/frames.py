@@ -2,9 +2,9 @@
 
 What the paper uses as ground truth (DAVIS346 APS frames through Kalibr or OpenCV):
 frames rendered by the simulator along the same trajectory, with an exposure time
-(motion blur) and 8-bit noise, corners by ``cv2.findChessboardCornersSB`` (a ChArUco
-board's by OpenCV's ChArUco detector), views chosen by the same camera_calibration
-coverage rule, ``cv2.calibrateCameraExtended``.
+(motion blur) and 8-bit noise, corners by ``cv2.findChessboardCornersSB`` with its
+accuracy flag (a ChArUco board's by OpenCV's ChArUco detector), views chosen by the
+same camera_calibration coverage rule, ``cv2.calibrateCameraExtended``.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def frame_calibration(sim: SimulationResult, *, rate_hz: float = 25.0, exposure_
         # Exposed from t - exposure to t.
         frame = render_frame(spec, sim.trajectory, float(t) - exposure_s / 2,
                              exposure_s=exposure_s, noise=noise, rng=rng, rays=rays)
-        corners = find_frame_corners(frame, cols, rows, cfg.marker_board)
+        corners = find_frame_corners(frame, cols, rows, cfg.marker_board, opencv_only=True)
         if corners is None:
             continue
         detected += 1

@@ -1,14 +1,18 @@
 """Frame cameras: corners on rendered frames, corner velocities, windows at frame times."""
 
+from dataclasses import replace
+
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.events import EventBatch
-from ibec3_ros.core.frames import find_frame_corners, frame_velocities
+from ibec3_ros.core.frames import (_symmetric_corners, find_frame_corners,
+                                   frame_velocities)
 from ibec3_ros.offline_rig import RigInput, _windows_at
 from ibec3_ros.sim import Trajectory, preset
 from ibec3_ros.sim.frames import render_frame
+from ibec3_ros.sim.rig import SeenFrom, rig_frames, rig_preset
 
 
 def test_frame_corners_are_where_the_board_is_and_numbered_like_the_iwes():
@@ -29,6 +33,47 @@ def test_frame_corners_are_where_the_board_is_and_numbered_like_the_iwes():
         # under 90 degrees (the simulated hand rolls it by up to 35).
         assert np.median(np.linalg.norm(corners - truth, axis=1)) < 0.1
     assert found >= 6
+
+
+def _vga_frames(seconds: float, seed: int):
+    """(frame, true corners) of the davis346_frame rig's VGA camera: 20 Hz, 5 ms of
+    motion blur."""
+    rig = rig_preset('davis346_frame', duration_s=seconds, seed=seed)
+    traj = Trajectory(rig.first, np.random.default_rng(seed))
+    fc = rig.frames[0]
+    seen = SeenFrom(traj, replace(rig.first, camera=fc.camera), fc.rotation, fc.translation)
+    for stamp, frame in rig_frames(rig, traj, 0):
+        mid_s = (stamp - rig.first.t0_ns) * 1e-9 - fc.clock_offset_s
+        yield frame, seen.project_corners(mid_s)
+
+
+def test_frame_corners_on_blurred_vga_frames_are_refined_to_hundredths_of_a_pixel():
+    cols, rows = 8, 6
+    errors = []
+    for frame, truth in _vga_frames(2.0, seed=3):
+        corners = find_frame_corners(frame, cols, rows)
+        if corners is not None:
+            errors.append(np.linalg.norm(corners - truth, axis=1))
+    assert len(errors) >= 10
+    errors = np.concatenate(errors)
+    # Searched at half size, refined by symmetry at full size: median 0.018 px, largest
+    # 0.09 (OpenCV's own corners, with its accuracy flag: 0.054 and 0.55).
+    assert np.median(errors) < 0.035 and errors.max() < 0.3
+
+
+def test_a_grid_that_took_the_boards_edge_for_a_row_is_refused():
+    cols, rows = 8, 6
+    frame, truth = next((f, t) for f, t in _vga_frames(2.0, seed=3)
+                        if find_frame_corners(f, cols, rows) is not None)
+    grid = truth.reshape(rows, cols, 2)
+    # A rough start refines onto the true corners.
+    start = truth + np.random.default_rng(0).uniform(-0.7, 0.7, truth.shape)
+    refined = _symmetric_corners(frame, start, cols, rows)
+    assert refined is not None and np.linalg.norm(refined - truth, axis=1).max() < 0.1
+    # The grid shifted by a row: its last row lies on the board's outer edge, where a
+    # square ends and no other begins.
+    shifted = np.concatenate([grid[1:], grid[-1:] + (grid[-1:] - grid[-2:-1])])
+    assert _symmetric_corners(frame, shifted.reshape(-1, 2), cols, rows) is None
 
 
 @settings(max_examples=40, deadline=None)
