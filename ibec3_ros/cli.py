@@ -421,9 +421,9 @@ def _calibrate_rig(args) -> int:
     from .offline import WorkerPool, default_jobs
     from .offline_rig import calibrate_rig_run, process_rig
     from .report import write_report
-    from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, calibration_summary, rig_camera_infos,
-                          rig_pairs, rig_values, stereo_pair, write_calibration_data,
-                          write_camchain)
+    from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, RIG_NAME, calibration_summary,
+                          rig_camera_infos, rig_pairs, rig_values, stereo_pair,
+                          write_calibration_data, write_camchain, write_rig_yaml)
 
     if args.verdicts:
         raise ArgumentError("-v prints one camera's windows: calibrate a rig's camera alone "
@@ -471,8 +471,9 @@ def _calibrate_rig(args) -> int:
                 args.save / info.camera_name / ARCHIVE_NAME, cam_run.session.last_views,
                 cam_run.result, info, summary, cols=config.corner_grid[0], title=title))
         cameras.append(summary)
-    camchain, camchain_note = write_camchain(out_dir / CAMCHAIN_NAME, rig,
-                                             [item.topic or str(item.path) for item in inputs])
+    sources = [item.topic or str(item.path) for item in inputs]
+    camchain, camchain_note = write_camchain(out_dir / CAMCHAIN_NAME, rig, sources)
+    rig_path = write_rig_yaml(out_dir / RIG_NAME, rig, run.names, sources)
     pairs = rig_pairs(rig, run.names)
     if args.report and stereo_pair(rig):
         name = f'{run.names[0]}-{run.names[1]}'
@@ -483,7 +484,8 @@ def _calibrate_rig(args) -> int:
                'instants': len(rig.instants), 'instants_shared': len(run.shared_instants),
                'instants_dropped': len(rig.instants_dropped), 'unrefined': run.unrefined,
                'time_offsets_estimated': config.estimate_time_offset,
-               'camchain': camchain, 'camchain_note': camchain_note, 'seconds': run.seconds}
+               'camchain': camchain, 'camchain_note': camchain_note, 'rig_yaml': rig_path,
+               'seconds': run.seconds}
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -535,7 +537,8 @@ def _print_rig(summary: dict) -> None:
     if summary['camchain_note']:
         print(f'warning: {summary["camchain_note"]}')
     written = [c[key] for c in summary['cameras'] for key in ('output', 'report', 'archive')
-               if c.get(key)] + ([summary['camchain']] if summary['camchain'] else [])
+               if c.get(key)] + ([summary['camchain']] if summary['camchain'] else []) \
+        + [summary['rig_yaml']]
     print('wrote ' + ', '.join(written))
 
 

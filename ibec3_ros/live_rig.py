@@ -46,8 +46,8 @@ from .io.msgdefs import typestore
 from .live import (OK, WARN, CalibrationOutcome, LiveFeeder, StatusReport, result_message,
                    save_session, session_status)
 from .offline_rig import FrameInstants, fit_rig, rig_window
-from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, rig_camera_infos, rig_pairs, rig_values,
-                      session_hints, write_camchain)
+from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, RIG_NAME, rig_camera_infos, rig_pairs,
+                      rig_values, session_hints, write_camchain, write_rig_yaml)
 from .workers import WindowWorkers
 
 __all__ = ['LiveRig', 'LiveFrameCamera', 'RigOutcome', 'replay_bag', 'GRID_LEAD_S',
@@ -204,7 +204,8 @@ class LiveFrameCamera:
 @dataclass(frozen=True)
 class RigOutcome:
     """What ``~/calibrate`` of a rig answers: success, a message, and when it succeeded,
-    every camera's camera_info and YAML path, the rig and camchain.yaml's path."""
+    every camera's camera_info and YAML path, the rig, camchain.yaml's path (None where
+    Kalibr has no model for a lens) and rig.yaml's."""
 
     success: bool
     message: str
@@ -212,6 +213,7 @@ class RigOutcome:
     paths: list[Path] | None = None
     rig: RigCalibration | None = None
     camchain: str | None = None
+    rig_yaml: str | None = None
 
 
 class LiveRig:
@@ -399,8 +401,8 @@ class LiveRig:
 
     def calibrate(self, output_paths: list[Path]) -> RigOutcome:
         """Calibrate every camera, then the rig; write each camera's camera_info YAML
-        (the first pair's with its rectification) and camchain.yaml beside the first
-        camera's, atomically. No file is touched on failure; one call at a time."""
+        (the first pair's with its rectification), camchain.yaml and rig.yaml beside the
+        first camera's, atomically. No file is touched on failure; one call at a time."""
         if not self._calibrate_lock.acquire(blocking=False):
             return RigOutcome(False, 'a calibration is already running; try again when it '
                               'has answered')
@@ -452,6 +454,11 @@ class LiveRig:
             return RigOutcome(False, str(err))
         camchain, note = write_camchain(Path(output_paths[0]).with_name(CAMCHAIN_NAME), rig,
                                         self.topics)
+        try:
+            rig_path = write_rig_yaml(Path(output_paths[0]).with_name(RIG_NAME), rig,
+                                      self.names, self.topics)
+        except OSError as err:
+            return RigOutcome(False, str(err))
         lines = [f'{name}: ' + result_message(session, result)
                  for name, session, result in zip(self.names, sessions, results)]
         pairs = rig_pairs(rig, self.names)
@@ -468,8 +475,8 @@ class LiveRig:
         lines.append(f'{len(rig.instants)} shared instants ({len(rig.instants_dropped)} '
                      'dropped as outliers)')
         lines.append('written to ' + ', '.join(str(p) for p in paths)
-                     + (f', {camchain}' if camchain else f' ({note})'))
-        return RigOutcome(True, '; '.join(lines), infos, paths, rig, camchain)
+                     + (f', {camchain}' if camchain else f' ({note})') + f', {rig_path}')
+        return RigOutcome(True, '; '.join(lines), infos, paths, rig, camchain, rig_path)
 
     def save(self, output_paths: list[Path]) -> CalibrationOutcome:
         """Every camera's ``calibrationdata_<name>.tar.gz`` beside its YAML (as

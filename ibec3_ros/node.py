@@ -11,7 +11,8 @@ on one window grid (:class:`~ibec3_ros.live_rig.LiveRig`), each camera's images 
 ``~/<name>/iwe`` and ``~/<name>/detections``, its result on ``~/<name>/camera_info``,
 one ``/diagnostics`` status per camera and one for the rig; ``~/calibrate`` writes every
 camera's YAML (the first pair's with its rectification, as camera_calibration's stereo
-mode) and camchain.yaml, and sends each camera's result to its SetCameraInfo service.
+mode), camchain.yaml and rig.yaml, and sends each camera's result to its SetCameraInfo
+service.
 With ``image_topics``, frame cameras (sensor_msgs/Image) join the rig after the event
 cameras: each finds the board on its frames in a worker thread of its own
 (:class:`~ibec3_ros.live_rig.LiveFrameCamera`) and shows them on ``~/<name>/detections``.

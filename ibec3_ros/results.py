@@ -17,6 +17,7 @@ import time
 
 import cv2
 import numpy as np
+import yaml
 
 from .core.calibration import CalibrationResult
 from dataclasses import replace
@@ -31,10 +32,12 @@ from .errors import ArgumentError
 
 __all__ = ['calibration_summary', 'window_counts', 'window_verdict', 'coverage_note',
            'session_hints', 'stereo_pair', 'rig_camera_infos', 'rig_pairs', 'rig_values',
-           'write_camchain', 'write_calibration_data', 'ARCHIVE_NAME', 'CAMCHAIN_NAME']
+           'rig_yaml', 'write_camchain', 'write_rig_yaml', 'write_calibration_data',
+           'ARCHIVE_NAME', 'CAMCHAIN_NAME', 'RIG_NAME']
 
 ARCHIVE_NAME = 'calibrationdata.tar.gz'
 CAMCHAIN_NAME = 'camchain.yaml'
+RIG_NAME = 'rig.yaml'
 
 
 def coverage_note(coverage: Coverage, result: CalibrationResult) -> str:
@@ -196,6 +199,34 @@ def rig_values(rig: RigCalibration, k: int) -> dict:
             'time_offset_s': float(rig.clock_offsets_s[k]),
             'std_time_offset_s': float(rig.std_time_offset_s[k]),
             'rms_px': float(rig.rms_px[k])}
+
+
+def rig_yaml(rig: RigCalibration, names: list[str], topics: list[str]) -> str:
+    """The rig's poses and clocks, whatever its cameras' lenses (Kalibr's camchain holds
+    radtan and equidistant ones only): per camera, ``cam<n>`` in the rig's order, its
+    ``camera_name``, ``rostopic``, ``resolution``, ``T_cn_c0`` (4x4, camera 0's frame to
+    this one's, metres), ``time_offset_s`` (its clock minus camera 0's), and the
+    standard deviations and RMS of :func:`rig_values`."""
+    doc = {}
+    for k, (name, topic) in enumerate(zip(names, topics)):
+        values = rig_values(rig, k)
+        camera = rig.cameras[k]
+        doc[f'cam{k}'] = {
+            'camera_name': name, 'rostopic': topic, 'resolution': [camera.width, camera.height],
+            'T_cn_c0': rig.transform(k).tolist(),
+            **{key: values[key] for key in ('baseline_m', 'time_offset_s', 'std_rotation_deg',
+                                            'std_translation_m', 'std_time_offset_s',
+                                            'rms_px')}}
+    return ('# ibec3_ros rig calibration: T_cn_c0 maps a point from cam0\'s frame to camera '
+            'n\'s;\n# time_offset_s is camera n\'s clock minus cam0\'s; std_*: standard '
+            'deviations (rotation vector, degrees).\n'
+            + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+
+
+def write_rig_yaml(path: str | Path, rig: RigCalibration, names: list[str],
+                   topics: list[str]) -> str:
+    """Write :func:`rig_yaml` atomically; the path written."""
+    return str(atomic_write_text(path, rig_yaml(rig, names, topics), keep_backup=False))
 
 
 def write_camchain(path: str | Path, rig: RigCalibration, topics: list[str]

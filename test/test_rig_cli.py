@@ -96,6 +96,16 @@ def test_a_simulated_rig_calibrates_with_its_extrinsics_and_clock_offsets(rig_ba
                                   [0, 0, 0, 1]]) for c in summary['cameras'][1:]]
     assert np.allclose(np.array(chain['cam2']['T_cn_cnm1']), T[2] @ np.linalg.inv(T[1]),
                        atol=1e-9)
+    # rig.yaml: every camera's pose from the first and its clock, whatever its lens.
+    poses = yaml.safe_load((tmp_path / 'rig' / 'rig.yaml').read_text())
+    assert summary['rig_yaml'] == str(tmp_path / 'rig' / 'rig.yaml')
+    for k, camera in enumerate(summary['cameras']):
+        entry = poses[f'cam{k}']
+        assert entry['camera_name'] == camera['name'] and entry['rostopic'] == chain[
+            f'cam{k}']['rostopic']
+        assert np.allclose(entry['T_cn_c0'], T[k], atol=1e-12)
+        assert entry['time_offset_s'] == camera['rig']['time_offset_s']
+        assert entry['std_rotation_deg'] == camera['rig']['std_rotation_deg']
 
 
 def test_rig_inputs_are_checked(rig_bag, tmp_path):
@@ -160,6 +170,9 @@ def check_live_rig(paths, truth_of):
     baseline = np.linalg.norm(T[:3, 3])
     assert infos[1].P[0, 3] == pytest.approx(-infos[1].P[0, 0] * baseline, rel=0.01)
     assert infos[0].P[0, 3] == 0
+    poses = yaml.safe_load((paths[0].parent / 'rig.yaml').read_text())
+    assert np.allclose(poses['cam1']['T_cn_c0'], T, atol=1e-12)
+    assert [poses[f'cam{k}']['rostopic'] for k in range(2)] == EVENT_TOPICS
 
 
 def test_a_rig_calibrated_live_from_its_messages(rig_bag, tmp_path):
