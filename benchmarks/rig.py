@@ -305,12 +305,38 @@ def _pose_errors(truth, R, t, frames=None) -> dict:
     return out
 
 
+def _played_into_node(bag: Path, topics: list[str], rate: float, params: list[str]
+                      ) -> tuple[Path, dict, dict, float]:
+    """``bag``'s ``topics`` played at ``rate`` into an ``ibec3_node`` started with
+    ``params`` (each camera's YAML in its ROS_HOME), then ``~/calibrate``: (ROS_HOME,
+    the last diagnostics values by camera name, the answer, seconds it took)."""
+    from benchmarks.run import ROOT, _LiveRun
+    run = _LiveRun(['-p', 'camera_info_url:=file://${ROS_HOME}/${NAME}.yaml', *params])
+    try:
+        subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag),
+                        *[a for t in topics for a in ('--topic', t)], '--rate', str(rate)],
+                       env=run.env, capture_output=True, text=True)
+        time.sleep(2.0)     # the last windows
+        start = time.monotonic()
+        call = subprocess.run([sys.executable, str(ROOT / 'test' / 'helpers' /
+                                                   'call_trigger.py'), '/ibec3/calibrate',
+                               '300'], env=run.env, capture_output=True, text=True)
+        took = time.monotonic() - start
+    finally:
+        statuses = run.statuses()
+        run.close()
+    last = {status['hardware_id']: status['values'] for status in statuses}
+    answer = next((json.loads(ln[len('RESULT '):]) for ln in call.stdout.splitlines()
+                   if ln.startswith('RESULT ')), None)
+    return (Path(run.env['ROS_HOME']), last,
+            answer or {'success': False, 'message': call.stderr[-300:]}, took)
+
+
 def evaluate_live(task) -> dict:
     """One rig's bag (both event topics) played in real time into ``ibec3_node`` with
     ``event_topics``, ``~/calibrate`` called once it is played; beside it the same bag
     through ``ibec3 calibrate --rig``. Pose and ray errors, windows dropped, latency,
     how long ``~/calibrate`` took to answer."""
-    from benchmarks.run import ROOT, _LiveRun
     from ibec3_ros.core.camera import ray_error
     from ibec3_ros.core.camera_info import read_camera_info
     from ibec3_ros.io.bag import write_event_bag
@@ -328,35 +354,16 @@ def evaluate_live(task) -> dict:
         bag = write_event_bag(Path(tmp) / 'rig', {t: s.events for t, s in zip(topics, sims)},
                               msgtype=EVENT_PACKET, storage='mcap')
         offline = _ibec3('calibrate', bag, '--rig', '--model', model, '-o', Path(tmp) / 'out')
-        run = _LiveRun(['-p', f'event_topics:=[{", ".join(topics)}]',
-                        '-p', 'camera_info_url:=file://${ROS_HOME}/${NAME}.yaml',
-                        '-p', f'distortion_model:={model}'])
-        home = Path(run.env['ROS_HOME'])
-        try:
-            subprocess.run([sys.executable, '-m', 'ibec3_ros.cli', 'play', str(bag),
-                            '--topic', topics[0], '--topic', topics[1], '--rate', str(rate)],
-                           env=run.env, capture_output=True, text=True)
-            time.sleep(2.0)     # the last windows
-            start = time.monotonic()
-            call = subprocess.run([sys.executable, str(ROOT / 'test' / 'helpers' /
-                                                       'call_trigger.py'), '/ibec3/calibrate',
-                                   '300'], env=run.env, capture_output=True, text=True)
-            row['calibrate_s'] = time.monotonic() - start
-        finally:
-            statuses = run.statuses()
-            run.close()
-        last = {}
-        for status in statuses:
-            last[status['hardware_id']] = status['values']
+        home, last, answer, row['calibrate_s'] = _played_into_node(
+            bag, topics, rate, ['-p', f'event_topics:=[{", ".join(topics)}]',
+                                '-p', f'distortion_model:={model}'])
         for camera in ('left', 'right'):
             values = last.get(camera, {})
             row[camera] = {k: values.get(k) for k in ('windows_received', 'windows_dropped',
                                                       'windows_skipped', 'latency_ms_median',
                                                       'process_ms_median', 'views_kept')}
-        answer = next((json.loads(ln[len('RESULT '):]) for ln in call.stdout.splitlines()
-                       if ln.startswith('RESULT ')), None)
-        if answer is None or not answer['success']:
-            row['live_error'] = answer['message'] if answer else call.stderr[-300:]
+        if not answer.get('success'):
+            row['live_error'] = answer['message']
         elif not (home / 'camchain.yaml').exists():
             row['live_error'] = answer['message'][-300:]     # why camchain.yaml was not written
         else:
@@ -489,3 +496,80 @@ def bench_rig_frames_live() -> dict:
               f'{_cell(done, "translation_err_pct", ".2f")} | {_cell(done, "offset_err_ms")} | '
               f'{_cell(done, "instants", ".0f")} |')
     return {'rows': len(rows)}
+
+
+def evaluate_frames_realtime(task) -> dict:
+    """The event + frame rig's bag played in real time into ``ibec3_node``
+    (``event_topic`` and ``image_topics``), ``~/calibrate`` once played: pose and
+    offset errors, instants, and what the frame camera kept up with (frames received,
+    dropped, with the board found; its median ms a frame) and the event camera's
+    windows dropped and latency."""
+    import re
+    import yaml
+    from ibec3_ros.io.bag import write_event_bag
+    from ibec3_ros.io.cdr import EVENT_PACKET
+    from ibec3_ros.sim.rig import rig_frames
+    sensor, seed = task
+    rig = rig_specs(sensor, seed)['hkust_davis346+vga']
+    sims = cached_rig(rig)
+    frame_rig = replace(rig, frames=tuple(replace(f, clock_offset_s=OFFSET_S)
+                                          for f in rig.frames))
+    topics = ['/left/events', '/frame0/image_raw']
+    row = dict(rig='hkust_davis346+vga', sensor=sensor, seed=seed, offset_ms=1e3 * OFFSET_S)
+    with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
+        bag = write_event_bag(Path(tmp) / 'rig', {topics[0]: sims[0].events},
+                              msgtype=EVENT_PACKET, storage='mcap',
+                              images={topics[1]: rig_frames(frame_rig, sims[0].trajectory, 0)})
+        home, last, answer, row['calibrate_s'] = _played_into_node(
+            bag, topics, 1.0, ['-p', f'event_topic:={topics[0]}',
+                               '-p', f'image_topics:=[{topics[1]}]',
+                               '-p', f'distortion_model:={rig.first.camera.model}'])
+        events, frames = last.get('left', {}), last.get('frame0', {})
+        row['left'] = {k: events.get(k) for k in ('windows_received', 'windows_dropped',
+                                                  'latency_ms_median', 'process_ms_median')}
+        row['frame0'] = {k: frames.get(k) for k in ('frames_received', 'frames_dropped',
+                                                    'frames_detected', 'process_ms_median')}
+        offset = re.search(r'clock offset (-?[0-9.]+) ms', answer['message'])
+        instants = re.search(r'([0-9]+) shared instants', answer['message'])
+        # rig.yaml holds the pose whatever the lenses; camchain.yaml (T_cn_cnm1, the
+        # same for camera 1) only where Kalibr has a model for them.
+        files = (('rig.yaml', 'T_cn_c0'), ('camchain.yaml', 'T_cn_cnm1'))
+        pose = next(((home / name, key) for name, key in files if (home / name).exists()),
+                    None)
+        if not answer['success'] or offset is None or pose is None:
+            row['live'] = {'error': answer['message'][-300:]}
+        else:
+            T = np.array(yaml.safe_load(pose[0].read_text())['cam1'][pose[1]])
+            row['live'] = dict(_pose_errors(rig.frames[0], T[:3, :3], T[:3, 3]),
+                               offset_err_ms=float(offset.group(1)) - 1e3 * OFFSET_S,
+                               instants=int(instants.group(1)))
+    return row
+
+
+def bench_rig_frames_realtime() -> dict:
+    """``make bench rig_frames_realtime``: the event + frame rig played in real time
+    into the node, ``indoor``, ``IBEC3_BENCH_SEEDS`` seeds (this machine's speed decides
+    how many frames and windows are processed)."""
+    seeds = _seeds()
+    print(f'\n== rig with a frame camera in real time: hkust_davis346+vga played at 1x into '
+          f'ibec3_node (event_topic, image_topics), {seeds} seeds ==', flush=True)
+    rows = _evaluated('rig-frames-realtime', evaluate_frames_realtime,
+                      [('indoor', seed) for seed in range(1, seeds + 1)])
+    done = [r['live'] for r in rows if 'error' not in r['live']]
+    print('\nmedian / worst seed; targets (#23): offset within 0.2 ms, rotation <= 0.1 deg, '
+          'translation <= 1 %')
+    print('| rotation deg | translation % | offset error ms | instants | frames found / '
+          'dropped / received | ms a frame | windows dropped | latency ms |')
+    print('|---|---|---|---|---|---|---|---|')
+
+    def median(camera, key):
+        values = [float(r[camera][key]) for r in rows if r[camera].get(key) is not None]
+        return f'{np.median(values):.0f}' if values else '-'
+    failed = f' ({len(rows) - len(done)} failed)' if len(done) < len(rows) else ''
+    print(f'| {_cell(done, "rotation_err_deg")}{failed} | '
+          f'{_cell(done, "translation_err_pct", ".2f")} | {_cell(done, "offset_err_ms")} | '
+          f'{_cell(done, "instants", ".0f")} | {median("frame0", "frames_detected")} / '
+          f'{median("frame0", "frames_dropped")} / {median("frame0", "frames_received")} | '
+          f'{median("frame0", "process_ms_median")} | {median("left", "windows_dropped")} | '
+          f'{median("left", "latency_ms_median")} |')
+    return {'rows': rows}

@@ -50,7 +50,8 @@ import time
 import cv2
 import numpy as np
 
-from benchmarks.rig import bench_rig, bench_rig_frames_live, bench_rig_live
+from benchmarks.rig import (bench_rig, bench_rig_frames_live, bench_rig_frames_realtime,
+                            bench_rig_live)
 from benchmarks.zoo import (bench_aprilgrid, bench_charuco, bench_partial, bench_partial_zoo,
                             bench_scenarios, bench_zoo)
 from ibec3_ros.resources import executable
@@ -936,6 +937,7 @@ SECTIONS = {'accuracy': bench_accuracy, 'zoo': bench_zoo, 'scenarios': bench_sce
             'offline': bench_offline, 'node': bench_node, 'live': bench_live,
             'overload': bench_overload, 'flashing': bench_flashing, 'rig': bench_rig,
             'rig_live': bench_rig_live, 'rig_frames_live': bench_rig_frames_live,
+            'rig_frames_realtime': bench_rig_frames_realtime,
             'partial': bench_partial,
             'partial_zoo': bench_partial_zoo, 'charuco': bench_charuco,
             'aprilgrid': bench_aprilgrid}
