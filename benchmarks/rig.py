@@ -526,6 +526,7 @@ def evaluate_frames_realtime(task) -> dict:
                                '-p', f'distortion_model:={rig.first.camera.model}'])
         events, frames = last.get('left', {}), last.get('frame0', {})
         row['left'] = {k: events.get(k) for k in ('windows_received', 'windows_dropped',
+                                                  'windows_at_asked', 'windows_at_missed',
                                                   'latency_ms_median', 'process_ms_median')}
         row['frame0'] = {k: frames.get(k) for k in ('frames_received', 'frames_dropped',
                                                     'frames_detected', 'process_ms_median')}

@@ -236,5 +236,5 @@ def write_camchain(path: str | Path, rig: RigCalibration, topics: list[str]
     try:
         text = camchain_yaml(rig, topics)
     except ArgumentError as err:
-        return None, f'{Path(path).name} not written: {err}'
+        return None, f'{Path(path).name} not written: {err}; {RIG_NAME} holds the poses'
     return str(atomic_write_text(path, text, keep_backup=False)), None
