@@ -18,11 +18,12 @@ _OPENCV_FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
 # Frames whose shorter side has at least this many pixels are searched at half size:
 # the search only has to find the board; the corners are refined at full size.
 HALF_SIZE_SEARCH_MIN_PX = 480
-# Radius of the symmetry disk, in corner spacings; and the least point symmetry every
-# corner of a kept board must show (a grid that took the board's outer edge for a row
-# of corners shows none there). Chosen on the bench rig's VGA frames, seed 1.
+# Radius of the symmetry disk, in corner spacings (chosen on the bench rig's VGA frames,
+# seed 1); and the least point symmetry every corner of a kept board must show: a grid
+# that took the board's outer edge for a row of corners shows none there (below 0),
+# good corners 0.97 and more on those frames, 0.73 and more at 15 % of noise.
 SYMMETRY_RADIUS = 0.3
-MIN_FRAME_SYMMETRY = 0.8
+MIN_FRAME_SYMMETRY = 0.5
 
 
 def find_frame_corners(image: np.ndarray, cols: int, rows: int,

@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 
 from ibec3_ros.config import Ibec3Config
 from ibec3_ros.core.events import EventBatch
-from ibec3_ros.core.frames import (_symmetric_corners, find_frame_corners,
+from ibec3_ros.core.frames import (_board_search, _symmetric_corners, find_frame_corners,
                                    frame_velocities)
 from ibec3_ros.offline_rig import RigInput, _windows_at
 from ibec3_ros.sim import Trajectory, preset
@@ -35,10 +35,11 @@ def test_frame_corners_are_where_the_board_is_and_numbered_like_the_iwes():
     assert found >= 6
 
 
-def _vga_frames(seconds: float, seed: int):
+def _vga_frames(seconds: float, seed: int, noise: float = 0.01):
     """(frame, true corners) of the davis346_frame rig's VGA camera: 20 Hz, 5 ms of
-    motion blur."""
+    motion blur, ``noise`` (std, share of full scale)."""
     rig = rig_preset('davis346_frame', duration_s=seconds, seed=seed)
+    rig = replace(rig, frames=(replace(rig.frames[0], noise=noise),))
     traj = Trajectory(rig.first, np.random.default_rng(seed))
     fc = rig.frames[0]
     seen = SeenFrom(traj, replace(rig.first, camera=fc.camera), fc.rotation, fc.translation)
@@ -59,6 +60,20 @@ def test_frame_corners_on_blurred_vga_frames_are_refined_to_hundredths_of_a_pixe
     # Searched at half size, refined by symmetry at full size: median 0.018 px, largest
     # 0.09 (OpenCV's own corners, with its accuracy flag: 0.054 and 0.55).
     assert np.median(errors) < 0.035 and errors.max() < 0.3
+
+
+def test_noisy_frames_keep_their_boards():
+    # 15 % of noise: the symmetry check must not refuse the boards the search finds
+    # (their corners' least symmetry 0.73-0.9 here; a grid a row off shows none).
+    cols, rows = 8, 6
+    searched = kept = 0
+    for frame, truth in _vga_frames(2.0, seed=3, noise=0.15):
+        searched += _board_search(frame, cols, rows) is not None
+        corners = find_frame_corners(frame, cols, rows)
+        if corners is not None:
+            kept += 1
+            assert np.median(np.linalg.norm(corners - truth, axis=1)) < 0.3
+    assert searched >= 10 and kept == searched
 
 
 def test_a_grid_that_took_the_boards_edge_for_a_row_is_refused():
