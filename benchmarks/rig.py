@@ -427,6 +427,26 @@ def bench_rig_live() -> dict:
     return {'rows': rows}
 
 
+FRAME_RIG_TOPICS = ['/left/events', '/frame0/image_raw']
+
+
+def _frame_rig_bag(sensor: str, seed: int, folder: Path):
+    """The event + frame rig (``hkust_davis346+vga``, the frame clock ``OFFSET_S``
+    ahead) and its bag in ``folder`` (:data:`FRAME_RIG_TOPICS`)."""
+    from ibec3_ros.io.bag import write_event_bag
+    from ibec3_ros.io.cdr import EVENT_PACKET
+    from ibec3_ros.sim.rig import rig_frames
+    rig = rig_specs(sensor, seed)['hkust_davis346+vga']
+    sims = cached_rig(rig)
+    frame_rig = replace(rig, frames=tuple(replace(f, clock_offset_s=OFFSET_S)
+                                          for f in rig.frames))
+    events, frames = FRAME_RIG_TOPICS
+    bag = write_event_bag(folder / 'rig', {events: sims[0].events}, msgtype=EVENT_PACKET,
+                          storage='mcap',
+                          images={frames: rig_frames(frame_rig, sims[0].trajectory, 0)})
+    return rig, bag
+
+
 def evaluate_frames_live(task) -> dict:
     """The event + frame rig (``hkust_davis346+vga``, the frame clock ``OFFSET_S``
     ahead): ``ibec3 calibrate --rig --image-topic`` on its bag, and the bag's messages
@@ -434,25 +454,16 @@ def evaluate_frames_live(task) -> dict:
     and frame processed: the pairing, not this machine's speed). Pose and offset errors,
     instants."""
     from ibec3_ros.config import Ibec3Config
-    from ibec3_ros.io.bag import write_event_bag
-    from ibec3_ros.io.cdr import EVENT_PACKET
     from ibec3_ros.live_rig import LiveRig, replay_bag
-    from ibec3_ros.sim.rig import rig_frames
     sensor, seed = task
-    rig = rig_specs(sensor, seed)['hkust_davis346+vga']
-    sims = cached_rig(rig)
-    frame_rig = replace(rig, frames=tuple(replace(f, clock_offset_s=OFFSET_S)
-                                          for f in rig.frames))
-    topics = ['/left/events', '/frame0/image_raw']
+    topics = FRAME_RIG_TOPICS
     row = dict(rig='hkust_davis346+vga', sensor=sensor, seed=seed, offset_ms=1e3 * OFFSET_S)
-
-    def errors(R, t, offset_s, instants):
-        return dict(_pose_errors(rig.frames[0], np.asarray(R), np.asarray(t)),
-                    offset_err_ms=1e3 * (offset_s - OFFSET_S), instants=instants)
     with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
-        bag = write_event_bag(Path(tmp) / 'rig', {topics[0]: sims[0].events},
-                              msgtype=EVENT_PACKET, storage='mcap',
-                              images={topics[1]: rig_frames(frame_rig, sims[0].trajectory, 0)})
+        rig, bag = _frame_rig_bag(sensor, seed, Path(tmp))
+
+        def errors(R, t, offset_s, instants):
+            return dict(_pose_errors(rig.frames[0], np.asarray(R), np.asarray(t)),
+                        offset_err_ms=1e3 * (offset_s - OFFSET_S), instants=instants)
         summary = _ibec3('calibrate', bag, '--rig', '--image-topic', topics[1], '--model',
                          rig.first.camera.model, '-o', Path(tmp) / 'out')
         if 'error' in summary:
@@ -506,20 +517,11 @@ def evaluate_frames_realtime(task) -> dict:
     windows dropped and latency."""
     import re
     import yaml
-    from ibec3_ros.io.bag import write_event_bag
-    from ibec3_ros.io.cdr import EVENT_PACKET
-    from ibec3_ros.sim.rig import rig_frames
     sensor, seed = task
-    rig = rig_specs(sensor, seed)['hkust_davis346+vga']
-    sims = cached_rig(rig)
-    frame_rig = replace(rig, frames=tuple(replace(f, clock_offset_s=OFFSET_S)
-                                          for f in rig.frames))
-    topics = ['/left/events', '/frame0/image_raw']
+    topics = FRAME_RIG_TOPICS
     row = dict(rig='hkust_davis346+vga', sensor=sensor, seed=seed, offset_ms=1e3 * OFFSET_S)
     with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
-        bag = write_event_bag(Path(tmp) / 'rig', {topics[0]: sims[0].events},
-                              msgtype=EVENT_PACKET, storage='mcap',
-                              images={topics[1]: rig_frames(frame_rig, sims[0].trajectory, 0)})
+        rig, bag = _frame_rig_bag(sensor, seed, Path(tmp))
         home, last, answer, row['calibrate_s'] = _played_into_node(
             bag, topics, 1.0, ['-p', f'event_topic:={topics[0]}',
                                '-p', f'image_topics:=[{topics[1]}]',
