@@ -13,7 +13,9 @@ every drop is counted:
 - windows waiting for a worker beyond ``max_pending_windows``, or holding more than
   ``buffer_max_events`` events together, are dropped oldest first (``windows_dropped``):
   whole windows, so what is processed stays current and the feeder never falls behind
-  without bound.
+  without bound; windows asked at given times (:meth:`~LiveFeeder.window_at`) wait
+  behind them, at most ``buffer_max_s`` of the stream and ``buffer_max_events`` events
+  (``windows_at_missed``).
 
 :meth:`~LiveFeeder.status` reports all of it; :meth:`~LiveFeeder.calibrate` is what the
 node's ``~/calibrate`` does. The node (:mod:`ibec3_ros.node`) is glue around this class,
@@ -210,6 +212,7 @@ class LiveFeeder:
         self._history_from_start = True
         self._asked: list[int] = []
         self._cut_at: deque[tuple[int, EventWindow]] = deque()
+        self._cut_at_events = 0
 
     # ------------------------------------------------------------------ input
 
@@ -278,9 +281,16 @@ class LiveFeeder:
                 continue
             with self._lock:
                 self._cut_at.append((centre, window))
-                while len(self._cut_at) > self.config.max_pending_windows:
-                    self._cut_at.popleft()
-                    missed += 1
+                self._cut_at_events += len(window.events)
+        # They wait behind the grid's windows (only a rig's calibration needs them, not the
+        # person's feedback): as long as the stream's buffer would keep their events.
+        oldest_ns = newest - int(round(self.config.buffer_max_s * 1e9))
+        with self._lock:
+            cut = self._cut_at
+            while cut and (cut[0][0] < oldest_ns or (
+                    self._cut_at_events > self.config.buffer_max_events and len(cut) > 1)):
+                self._cut_at_events -= len(cut.popleft()[1].events)
+                missed += 1
         if missed:
             with self._lock:
                 self._counters.windows_at_missed += missed
@@ -292,6 +302,7 @@ class LiveFeeder:
             if not self._cut_at:
                 return False
             centre, window = self._cut_at.popleft()
+            self._cut_at_events -= len(window.events)
         result = self.run(window, self.config)
         if self.on_window_at is not None:
             self.on_window_at(centre, result)
@@ -460,6 +471,7 @@ class LiveFeeder:
         with self._lock:
             self._asked.clear()
             self._cut_at.clear()
+            self._cut_at_events = 0
 
     def counters(self) -> FeederCounters:
         """A consistent copy of the counters."""

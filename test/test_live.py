@@ -188,6 +188,32 @@ def test_windows_asked_at_given_times_are_cut_from_the_kept_events(stream, sim_r
 KEEP_ALL = dict(max_pending_windows=1000)
 
 
+def test_asked_windows_wait_behind_the_grid_as_long_as_the_buffer_keeps_events(
+        stream, sim_recording):
+    # A worker that only drains (busy with the grid's windows): asked windows wait, not
+    # max_pending_windows of them but those within buffer_max_s of the newest events;
+    # older ones are let go and counted, the rest answered in order once there is time.
+    answers = []
+    feeder = LiveFeeder(Ibec3Config(**KEEP_ALL, buffer_max_s=1.0), EVENT_PACKET,
+                        clock=FakeClock(), on_window_at=lambda c, r: answers.append(c))
+    first_ns = sim_recording.events.t0_ns
+    centres = [first_ns + int(k * 0.1e9) + 30_000_000 for k in range(2, 28)]
+    for centre in centres:
+        feeder.window_at(centre)
+    for raw in stream:
+        feeder.push(raw)
+        feeder.drain()
+    newest_ns = feeder._history[-1].last_ns
+    kept = [c for c in centres if c >= newest_ns - 1_000_000_000
+            and c + 50_000_000 <= newest_ns]
+    assert len(kept) > Ibec3Config().max_pending_windows
+    feeder.step()
+    c = feeder.counters()
+    assert answers == kept
+    assert c.windows_at_missed == len([x for x in centres if x + 50_000_000 <= newest_ns]) \
+        - len(kept)
+
+
 def _worked_off(feeder, on_result=None) -> list[Exception]:
     """A worker thread runs until the feeder's pending windows are done; the errors it
     reported."""
