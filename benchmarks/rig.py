@@ -332,6 +332,16 @@ def _played_into_node(bag: Path, topics: list[str], rate: float, params: list[st
             answer or {'success': False, 'message': call.stderr[-300:]}, took)
 
 
+def _second_camera(home: Path, answer: dict) -> dict | None:
+    """Camera 1's entry of the rig.yaml ``~/calibrate`` wrote in ``home`` (T_cn_c0,
+    time_offset_s, ...), or None where the calibration failed."""
+    import yaml
+    path = home / 'rig.yaml'
+    if not answer.get('success') or not path.exists():
+        return None
+    return yaml.safe_load(path.read_text())['cam1']
+
+
 def evaluate_live(task) -> dict:
     """One rig's bag (both event topics) played in real time into ``ibec3_node`` with
     ``event_topics``, ``~/calibrate`` called once it is played; beside it the same bag
@@ -341,7 +351,6 @@ def evaluate_live(task) -> dict:
     from ibec3_ros.core.camera_info import read_camera_info
     from ibec3_ros.io.bag import write_event_bag
     from ibec3_ros.io.cdr import EVENT_PACKET
-    import yaml
     name, sensor, seed, rate = task
     rig = rig_specs(sensor, seed)[name]
     sims = cached_rig(rig)
@@ -362,13 +371,11 @@ def evaluate_live(task) -> dict:
             row[camera] = {k: values.get(k) for k in ('windows_received', 'windows_dropped',
                                                       'windows_skipped', 'latency_ms_median',
                                                       'process_ms_median', 'views_kept')}
-        if not answer.get('success'):
-            row['live_error'] = answer['message']
-        elif not (home / 'camchain.yaml').exists():
-            row['live_error'] = answer['message'][-300:]     # why camchain.yaml was not written
+        second = _second_camera(home, answer)
+        if second is None:
+            row['live_error'] = answer['message'][-300:]
         else:
-            T = np.array(yaml.safe_load((home / 'camchain.yaml').read_text())['cam1'][
-                'T_cn_cnm1'])
+            T = np.array(second['T_cn_c0'])
             cams = [read_camera_info(home / f'{n}.yaml').camera for n in ('left', 'right')]
             rays = [ray_error(c0, c) for c0, c in zip(truth, cams)]
             row['live'] = dict(_pose_errors(rig.others[0], T[:3, :3], T[:3, 3], rays),
@@ -516,7 +523,6 @@ def evaluate_frames_realtime(task) -> dict:
     dropped, with the board found; its median ms a frame) and the event camera's
     windows dropped and latency."""
     import re
-    import yaml
     sensor, seed = task
     topics = FRAME_RIG_TOPICS
     row = dict(rig='hkust_davis346+vga', sensor=sensor, seed=seed, offset_ms=1e3 * OFFSET_S)
@@ -532,19 +538,14 @@ def evaluate_frames_realtime(task) -> dict:
                                                   'latency_ms_median', 'process_ms_median')}
         row['frame0'] = {k: frames.get(k) for k in ('frames_received', 'frames_dropped',
                                                     'frames_detected', 'process_ms_median')}
-        offset = re.search(r'clock offset (-?[0-9.]+) ms', answer['message'])
+        second = _second_camera(home, answer)
         instants = re.search(r'([0-9]+) shared instants', answer['message'])
-        # rig.yaml holds the pose whatever the lenses; camchain.yaml (T_cn_cnm1, the
-        # same for camera 1) only where Kalibr has a model for them.
-        files = (('rig.yaml', 'T_cn_c0'), ('camchain.yaml', 'T_cn_cnm1'))
-        pose = next(((home / name, key) for name, key in files if (home / name).exists()),
-                    None)
-        if not answer['success'] or offset is None or pose is None:
+        if second is None or instants is None:
             row['live'] = {'error': answer['message'][-300:]}
         else:
-            T = np.array(yaml.safe_load(pose[0].read_text())['cam1'][pose[1]])
+            T = np.array(second['T_cn_c0'])
             row['live'] = dict(_pose_errors(rig.frames[0], T[:3, :3], T[:3, 3]),
-                               offset_err_ms=float(offset.group(1)) - 1e3 * OFFSET_S,
+                               offset_err_ms=1e3 * (second['time_offset_s'] - OFFSET_S),
                                instants=int(instants.group(1)))
     return row
 
