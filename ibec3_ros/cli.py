@@ -254,6 +254,11 @@ def main(argv: list[str] | None = None) -> int:
     except Ibec3Error as err:
         print(f'ibec3 {args.command}: error: {err}', file=sys.stderr)
         return 2
+    except OSError as err:   # an output that cannot be written (inputs raise Ibec3Error)
+        if args.debug:
+            raise
+        print(f'ibec3 {args.command}: error: {err}', file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 
@@ -416,14 +421,12 @@ def _rig_inputs(args) -> list:
 
 def _calibrate_rig(args) -> int:
     """``ibec3 calibrate --rig``: every camera's YAML, camchain.yaml and a summary."""
-    from .core.camera_info import write_camera_info
     from .errors import CalibrationError
     from .offline import WorkerPool, default_jobs
     from .offline_rig import calibrate_rig_run, process_rig
     from .report import write_report
-    from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, RIG_NAME, calibration_summary,
-                          rig_camera_infos, rig_pairs, rig_values, stereo_pair,
-                          write_calibration_data, write_camchain, write_rig_yaml)
+    from .results import (ARCHIVE_NAME, calibration_summary, rig_camera_infos, rig_pairs,
+                          rig_values, stereo_pair, write_calibration_data, write_rig_files)
 
     if args.verdicts:
         raise ArgumentError("-v prints one camera's windows: calibrate a rig's camera alone "
@@ -450,11 +453,12 @@ def _calibrate_rig(args) -> int:
         except CalibrationError as err:
             return _calibration_failed(args, err, None)
     rig = run.rig
-    out_dir.mkdir(parents=True, exist_ok=True)
     infos = rig_camera_infos(rig, run.names)
+    sources = [item.topic or str(item.path) for item in inputs]
+    files = write_rig_files([out_dir / f'{info.camera_name}.yaml' for info in infos], infos,
+                            rig, run.names, sources)
     cameras = []
-    for k, (cam_run, info, item) in enumerate(zip(run.runs, infos, inputs)):
-        path = write_camera_info(out_dir / f'{info.camera_name}.yaml', info)
+    for k, (cam_run, info, path) in enumerate(zip(run.runs, infos, files.paths)):
         summary = calibration_summary(cam_run.session, cam_run.result, cam_run.session.last_views,
                                       inputs=cam_run.inputs, topic=cam_run.topic,
                                       type=cam_run.msgtype)
@@ -471,9 +475,6 @@ def _calibrate_rig(args) -> int:
                 args.save / info.camera_name / ARCHIVE_NAME, cam_run.session.last_views,
                 cam_run.result, info, summary, cols=config.corner_grid[0], title=title))
         cameras.append(summary)
-    sources = [item.topic or str(item.path) for item in inputs]
-    camchain, camchain_note = write_camchain(out_dir / CAMCHAIN_NAME, rig, sources)
-    rig_path = write_rig_yaml(out_dir / RIG_NAME, rig, run.names, sources)
     pairs = rig_pairs(rig, run.names)
     if args.report and stereo_pair(rig):
         name = f'{run.names[0]}-{run.names[1]}'
@@ -484,7 +485,8 @@ def _calibrate_rig(args) -> int:
                'instants': len(rig.instants), 'instants_shared': len(run.shared_instants),
                'instants_dropped': len(rig.instants_dropped), 'unrefined': run.unrefined,
                'time_offsets_estimated': config.estimate_time_offset,
-               'camchain': camchain, 'camchain_note': camchain_note, 'rig_yaml': rig_path,
+               'camchain': files.camchain, 'camchain_note': files.camchain_note,
+               'rig_yaml': files.rig_yaml,
                'seconds': run.seconds}
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -36,7 +36,7 @@ from typing import Callable
 import numpy as np
 
 from .config import Ibec3Config
-from .core.camera_info import CameraInfo, write_camera_info
+from .core.camera_info import CameraInfo
 from .core.frames import find_frame_corners, frame_detection, frame_velocities
 from .core.pipeline import CalibrationSession, WindowResult, _light
 from .core.rig import MIN_INSTANTS, RigCalibration
@@ -46,8 +46,8 @@ from .io.msgdefs import typestore
 from .live import (OK, WARN, CalibrationOutcome, LiveFeeder, StatusReport, result_message,
                    save_session, session_status)
 from .offline_rig import FrameInstants, fit_rig, rig_window
-from .results import (ARCHIVE_NAME, CAMCHAIN_NAME, RIG_NAME, rig_camera_infos, rig_pairs,
-                      rig_values, session_hints, write_camchain, write_rig_yaml)
+from .results import (ARCHIVE_NAME, rig_camera_infos, rig_pairs, rig_values, session_hints,
+                      write_rig_files)
 from .workers import WindowWorkers
 
 __all__ = ['LiveRig', 'LiveFrameCamera', 'RigOutcome', 'replay_bag', 'GRID_LEAD_S',
@@ -449,16 +449,9 @@ class LiveRig:
         rig = fit.rig
         infos = rig_camera_infos(rig, self.names)
         try:
-            paths = [write_camera_info(path, info) for path, info in zip(output_paths, infos)]
+            files = write_rig_files(output_paths, infos, rig, self.names, self.topics)
         except (CameraInfoError, OSError) as err:
-            return RigOutcome(False, str(err))
-        camchain, note = write_camchain(Path(output_paths[0]).with_name(CAMCHAIN_NAME), rig,
-                                        self.topics)
-        try:
-            rig_path = write_rig_yaml(Path(output_paths[0]).with_name(RIG_NAME), rig,
-                                      self.names, self.topics)
-        except OSError as err:
-            return RigOutcome(False, str(err))
+            return RigOutcome(False, f'nothing written: {err}')
         lines = [f'{name}: ' + result_message(session, result)
                  for name, session, result in zip(self.names, sessions, results)]
         pairs = rig_pairs(rig, self.names)
@@ -474,9 +467,11 @@ class LiveRig:
             lines.append(line)
         lines.append(f'{len(rig.instants)} shared instants ({len(rig.instants_dropped)} '
                      'dropped as outliers)')
-        lines.append('written to ' + ', '.join(str(p) for p in paths)
-                     + (f', {camchain}' if camchain else f' ({note})') + f', {rig_path}')
-        return RigOutcome(True, '; '.join(lines), infos, paths, rig, camchain, rig_path)
+        lines.append('written to ' + ', '.join(str(p) for p in files.paths)
+                     + (f', {files.camchain}' if files.camchain else f' ({files.camchain_note})')
+                     + f', {files.rig_yaml}')
+        return RigOutcome(True, '; '.join(lines), infos, files.paths, rig, files.camchain,
+                          files.rig_yaml)
 
     def save(self, output_paths: list[Path]) -> CalibrationOutcome:
         """Every camera's ``calibrationdata_<name>.tar.gz`` beside its YAML (as

@@ -9,6 +9,7 @@ summary as JSON.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
 import io
 import json
 from pathlib import Path
@@ -20,9 +21,7 @@ import numpy as np
 import yaml
 
 from .core.calibration import CalibrationResult
-from dataclasses import replace
-
-from .core.camera_info import CameraInfo, atomic_write_bytes, atomic_write_text, to_yaml
+from .core.camera_info import CameraInfo, atomic_write_bytes, atomic_write_files, to_yaml
 from .core.pipeline import CalibrationSession, WindowResult
 from .core.quality import rejection_hints
 from .core.rig import (RigCalibration, angle_deg, camchain_yaml, epipolar_errors,
@@ -32,7 +31,7 @@ from .errors import ArgumentError
 
 __all__ = ['calibration_summary', 'window_counts', 'window_verdict', 'coverage_note',
            'session_hints', 'stereo_pair', 'rig_camera_infos', 'rig_pairs', 'rig_values',
-           'rig_yaml', 'write_camchain', 'write_rig_yaml', 'write_calibration_data',
+           'rig_yaml', 'RigFiles', 'write_rig_files', 'write_calibration_data',
            'ARCHIVE_NAME', 'CAMCHAIN_NAME', 'RIG_NAME']
 
 ARCHIVE_NAME = 'calibrationdata.tar.gz'
@@ -223,18 +222,31 @@ def rig_yaml(rig: RigCalibration, names: list[str], topics: list[str]) -> str:
             + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
 
 
-def write_rig_yaml(path: str | Path, rig: RigCalibration, names: list[str],
-                   topics: list[str]) -> str:
-    """Write :func:`rig_yaml` atomically; the path written."""
-    return str(atomic_write_text(path, rig_yaml(rig, names, topics), keep_backup=False))
+@dataclass(frozen=True)
+class RigFiles:
+    """What :func:`write_rig_files` wrote: every camera's camera_info YAML, camchain.yaml
+    (None where Kalibr has no model for a lens; ``camchain_note`` says why) and rig.yaml."""
+
+    paths: list[Path]
+    camchain: str | None
+    camchain_note: str | None
+    rig_yaml: str
 
 
-def write_camchain(path: str | Path, rig: RigCalibration, topics: list[str]
-                   ) -> tuple[str | None, str | None]:
-    """Write Kalibr's camchain YAML atomically: (the path written, None), or (None, why
-    not: a lens Kalibr has no model for)."""
+def write_rig_files(paths: list[str | Path], infos: list[CameraInfo], rig: RigCalibration,
+                    names: list[str], topics: list[str]) -> RigFiles:
+    """Write a rig's results, all or none (:func:`~.core.camera_info.atomic_write_files`):
+    each camera's camera_info YAML at ``paths`` (the previous ones kept as ``.bak``), and
+    :data:`CAMCHAIN_NAME` and :data:`RIG_NAME` beside the first. Raises OSError (then
+    nothing was written) or CameraInfoError."""
+    folder = Path(paths[0]).expanduser().parent
+    files = [(path, to_yaml(info).encode('utf-8'), True) for path, info in zip(paths, infos)]
+    note = None
     try:
-        text = camchain_yaml(rig, topics)
+        files.append((folder / CAMCHAIN_NAME, camchain_yaml(rig, topics).encode('utf-8'), False))
     except ArgumentError as err:
-        return None, f'{Path(path).name} not written: {err}; {RIG_NAME} holds the poses'
-    return str(atomic_write_text(path, text, keep_backup=False)), None
+        note = f'{CAMCHAIN_NAME} not written: {err}; {RIG_NAME} holds the poses'
+    files.append((folder / RIG_NAME, rig_yaml(rig, names, topics).encode('utf-8'), False))
+    written = atomic_write_files(files)
+    return RigFiles(written[:len(infos)], None if note else str(written[len(infos)]), note,
+                    str(written[-1]))

@@ -138,6 +138,41 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
     assert [p.name for p in folder.iterdir()] == ['cam.yaml']
 
 
+@pytest.mark.parametrize('failing', range(3))
+def test_files_written_together_are_all_written_or_none(tmp_path, failing):
+    """A rig's YAMLs: one that cannot be written (a folder in its place) leaves the others
+    as they were, no backup made and no temporary file; then all are replaced at once."""
+    from ibec3_ros.core.camera_info import atomic_write_files
+    paths = [tmp_path / f'{name}.yaml' for name in ('cam0', 'cam1', 'rig')]
+    for path in paths:
+        path.write_text('old ' + path.name)
+    paths[failing].unlink()
+    paths[failing].mkdir()
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(IsADirectoryError):
+        atomic_write_files([(path, b'new', True) for path in paths])
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    for k, path in enumerate(paths):
+        if k != failing:
+            assert path.read_text() == 'old ' + path.name
+    paths[failing].rmdir()
+    written = atomic_write_files([(path, f'new {k}'.encode(), k < 2)
+                                  for k, path in enumerate(paths)])
+    assert written == paths
+    assert [p.read_text() for p in paths] == ['new 0', 'new 1', 'new 2']
+    backups = sorted(p.name for p in tmp_path.glob('*.bak'))
+    assert backups == sorted(f'{paths[k].name}.bak' for k in range(2) if k != failing)
+
+
+def test_an_output_that_cannot_be_written_is_a_clear_error(tmp_path, capsys):
+    """An output ``ibec3`` cannot write: one line and exit status 2, not a traceback."""
+    from ibec3_ros.cli import main
+    (tmp_path / 'board.html').mkdir()
+    assert main(['pattern', '-o', str(tmp_path / 'board.html')]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('ibec3 pattern: error:') and 'board.html' in err, err
+
+
 # ----------------------------------------------------------------------------- compiled parts
 
 @pytest.mark.parametrize('module, extension', [('ibec3_ros.core.kernels', '_kernels'),

@@ -191,6 +191,12 @@ def test_a_rig_calibrated_live_from_its_messages(rig_bag, tmp_path):
     assert len(reports) == 3 and reports[2].ready, reports[2]
     assert int(dict(reports[2].values)['instants_shared']) == rig.shared_instants() >= 5
     paths = [tmp_path / 'camera_info' / f'cam{k}.yaml' for k in range(2)]
+    # A folder where rig.yaml goes: the calibration fails, and no file is touched.
+    (tmp_path / 'camera_info' / 'rig.yaml').mkdir(parents=True)
+    failed = rig.calibrate(paths)
+    assert not failed.success and 'nothing written' in failed.message, failed.message
+    assert [p.name for p in (tmp_path / 'camera_info').iterdir()] == ['rig.yaml']
+    (tmp_path / 'camera_info' / 'rig.yaml').rmdir()
     outcome = rig.calibrate(paths)
     assert outcome.success, outcome.message
     assert 'cam1 from cam0: baseline' in outcome.message and 'camchain.yaml' in outcome.message

@@ -17,6 +17,7 @@ then renamed over the target; the file it replaces is kept as ``<name>.bak``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import os
 from pathlib import Path
@@ -32,8 +33,8 @@ from ..errors import CameraInfoError
 from .camera import DISTORTION_MODELS, CameraModel
 
 __all__ = ['CameraInfo', 'projection_matrix', 'to_yaml', 'from_yaml', 'write_camera_info',
-           'read_camera_info', 'atomic_write_text', 'atomic_write_bytes', 'resolve_url',
-           'DEFAULT_CAMERA_INFO_URL']
+           'read_camera_info', 'atomic_write_text', 'atomic_write_bytes', 'atomic_write_files',
+           'resolve_url', 'DEFAULT_CAMERA_INFO_URL']
 
 # camera_info_manager's default: where a driver looks when it is given no URL.
 DEFAULT_CAMERA_INFO_URL = 'file://${ROS_HOME}/camera_info/${NAME}.yaml'
@@ -229,33 +230,54 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, keep_backup: boo
     must be able to read it; a temporary file would be 0600), and the folder is synced
     after the rename, so that the rename itself survives a crash.
     """
-    target = Path(path).expanduser()
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{target.name}.', suffix='.tmp', dir=target.parent)
+    return atomic_write_files([(path, data, keep_backup)])[0]
+
+
+def atomic_write_files(files: Sequence[tuple[str | os.PathLike, bytes, bool]]) -> list[Path]:
+    """Write several files (path, content, keep a ``.bak``) as :func:`atomic_write_bytes`
+    does, all or none: every content goes to a temporary file beside its target first,
+    and only once all of them are on disk are they renamed over their targets. A failure
+    before that (a full disk, a folder where a file should go, no permission) leaves
+    every target as it was and no temporary file behind.
+    """
+    staged: list[tuple[Path, str, bool]] = []
+    mode = 0o666 & ~_umask()
     try:
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, 'wb') as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        if keep_backup and target.exists():
-            backup = target.with_name(target.name + '.bak')
-            fd_b, tmp_b = tempfile.mkstemp(prefix=f'.{backup.name}.', suffix='.tmp',
-                                           dir=target.parent)
-            os.close(fd_b)
-            shutil.copy2(target, tmp_b)
-            os.replace(tmp_b, backup)
-        os.replace(tmp, target)
+        for path, data, keep_backup in files:
+            target = Path(path).expanduser()
+            if target.is_dir():
+                raise IsADirectoryError(f'{target} is a folder, not a file')
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f'.{target.name}.', suffix='.tmp',
+                                       dir=target.parent)
+            staged.append((target, tmp, keep_backup))
+            os.fchmod(fd, mode)
+            with os.fdopen(fd, 'wb') as handle:
+                handle.write(data)
+                handle.flush()
+                os.fsync(handle.fileno())
+        for target, tmp, keep_backup in staged:
+            if keep_backup and target.exists():
+                backup = target.with_name(target.name + '.bak')
+                fd_b, tmp_b = tempfile.mkstemp(prefix=f'.{backup.name}.', suffix='.tmp',
+                                               dir=target.parent)
+                os.close(fd_b)
+                shutil.copy2(target, tmp_b)
+                os.replace(tmp_b, backup)
+        for target, tmp, _ in staged:
+            os.replace(tmp, target)
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        for _, tmp, _ in staged:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
         raise
-    folder = os.open(target.parent, os.O_RDONLY)
-    try:
-        os.fsync(folder)
-    finally:
-        os.close(folder)
-    return target
+    for folder_path in dict.fromkeys(target.parent for target, _, _ in staged):
+        folder = os.open(folder_path, os.O_RDONLY)
+        try:
+            os.fsync(folder)
+        finally:
+            os.close(folder)
+    return [target for target, _, _ in staged]
 
 
 def write_camera_info(path: str | os.PathLike, info: CameraInfo) -> Path:
