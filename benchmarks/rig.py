@@ -6,7 +6,10 @@ and the MVSEC DAVIS346 pair (equidistant), 10 cm apart, the right camera turned 
 degrees, one board waved 12 s in front of both (``IBEC3_BENCH_SEEDS`` seeds, 3). The
 HKUST pair is run again with the right camera's clock 5 ms ahead (its events' stamps
 shifted; the same events otherwise), the offset fitted. And the HKUST left camera with
-a VGA frame camera 8 cm beside it (20 Hz, 5 ms exposure, its clock 5 ms ahead).
+a VGA frame camera 8 cm beside it (20 Hz, 5 ms exposure, its clock 5 ms ahead), with the
+``ideal`` and ``indoor`` sensors and ``indoor`` without its photoreceptor's low-pass
+(:data:`NO_LOWPASS`): the latency of a lagging pixel is, to a frame camera, the same as
+a later clock, and a fitted offset takes it in.
 
 Each rig goes through ``ibec3 calibrate --rig --json`` on a bag with both event topics,
 as a user runs it, and each camera through ``ibec3 calibrate --topic`` alone beside it.
@@ -46,20 +49,31 @@ OFFSET_S = 0.005
 RIG_POSE = dict(rotation_deg=(0.3, -3.0, 0.4), translation_m=(-0.1, 0.001, 0.002))
 
 
+# A sensor preset's name with this after it: the preset without its photoreceptor's
+# low-pass (an instantaneous pixel, the rest of its behaviour kept), to tell the latency
+# the low-pass gives the events from an estimator's own error.
+NO_LOWPASS = '-no-lowpass'
+
+
 def rig_specs(sensor: str, seed: int) -> dict:
-    """name -> RigSpec of the benchmark's rigs."""
+    """name -> RigSpec of the benchmark's rigs (``sensor``: a preset's name, or one with
+    :data:`NO_LOWPASS` after it)."""
     from ibec3_ros.sim import camera_scene, load_lenses
     from ibec3_ros.sim.rig import RigCamera, RigSpec, rig_preset
     if not ZOO.exists():
         return {'davis346_stereo': rig_preset('davis346_stereo', sensor=sensor, seed=seed,
                                               duration_s=SECONDS)}
     lenses = {lens.name: lens.camera for lens in load_lenses(ZOO)}
+    preset = sensor.removesuffix(NO_LOWPASS)
     out = {}
     for name, (left, right) in {'hkust_davis346': ('hkust_davis346_left', 'hkust_davis346_right'),
                                 'mvsec_davis346': ('mvsec_indoor_flying_davis346_left',
                                                    'mvsec_indoor_flying_davis346_right')}.items():
-        first = camera_scene(lenses[left], name=f'rig_{name}_{sensor}', sensor=sensor,
+        first = camera_scene(lenses[left], name=f'rig_{name}_{preset}', sensor=preset,
                              seed=seed, duration_s=SECONDS)
+        if preset != sensor:
+            first = replace(first, sensor=replace(first.sensor, photoreceptor_hz=0.0),
+                            name=f'{first.name}_no_lowpass')
         out[name] = RigSpec(first, (RigCamera(lenses[right], **RIG_POSE),))
     # The HKUST left camera with the davis346_frame preset's VGA frame camera (20 Hz,
     # 5 ms exposure) 8 cm beside it.
@@ -236,7 +250,10 @@ def bench_rig() -> dict:
     names = list(rig_specs('ideal', 1))
     runs = [(names[0], 'ideal', 0.0), (names[0], 'indoor', 0.0), (names[0], 'indoor', OFFSET_S)]
     runs += [(n, 'indoor', 0.0) for n in names[1:] if '+' not in n]
-    runs += [(n, 'indoor', OFFSET_S) for n in names if '+' in n]
+    # The event + frame rig also without the sensor's latency: what a fitted clock offset
+    # takes in from it, against the estimator's own error.
+    runs += [(n, sensor, OFFSET_S) for n in names if '+' in n
+             for sensor in ('ideal', 'indoor', 'indoor' + NO_LOWPASS)]
     print(f'\n== rig: {", ".join(names)}; {seeds} seeds of {SECONDS:g} s ==', flush=True)
     sims = sorted({(n.split('+')[0], s, seed) for n, s, _ in runs
                    for seed in range(1, seeds + 1)})
