@@ -309,12 +309,18 @@ def intrinsics_covariance(camera: CameraModel, object_points: np.ndarray,
 
 def _fisheye_std(camera: CameraModel, object_points: np.ndarray, views: list[np.ndarray],
                  rvecs, tvecs, fixed: tuple[str, ...] = ()) -> dict[str, float]:
-    """Standard deviations of a fisheye fit's free intrinsics as the model choice reads
-    them: :func:`intrinsics_covariance`'s times sqrt(2). The model choice has read them
-    so since it was chosen (their residual variance counted every corner twice); with the
-    correct ones it keeps k3 on 1 of 12 equidistant recordings where it held it (the
-    fisheye preset, `ideal`, seed 3: 0.192 -> 0.247 px), so the zoo's equidistant rows
-    decide before this changes."""
+    """Standard deviations of a fisheye fit's free intrinsics: :func:`intrinsics_covariance`'s
+    times sqrt(2) (OpenCV's fisheye calibration gives none).
+
+    The factor is kept on the evidence, not on principle. It came from a residual variance
+    that counted every corner twice; with the correct deviations (December 25) the model
+    choice was the same on 29 of 30 equidistant recordings (the zoo's three equidistant
+    lenses, the fisheye preset, the fisheye in a quarter of the image; `ideal` and
+    `indoor`, 3 seeds) and worse on the other (the preset, `ideal`, seed 3: k3 kept, 0.192
+    -> 0.246 px over the image); frames of the same motions chose otherwise on 6 of 30, 2
+    better, 3 worse. The fisheye fits' focal lengths also err by 2.7-2.9 of the correct
+    deviations (a bias), so the larger ones are nearer what a user should read.
+    """
     cov = intrinsics_covariance(camera, object_points, views, rvecs, tvecs, fixed)
     return {} if cov is None else {n: float(np.sqrt(2.0) * v) for n, v in cov.std().items()}
 
