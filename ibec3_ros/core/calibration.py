@@ -837,12 +837,17 @@ def _supported_terms(options: list, held: list[np.ndarray], admissible: list[int
                      model: str, folding: list[float]) -> int:
     """Index of the candidate to keep among ``admissible`` ones.
 
-    From the most terms down, a candidate's highest terms are dropped (the next
-    candidate, which holds them at zero, is taken) only while the data do not support
-    them: their fitted values are within two standard deviations of zero, and the
-    simpler model's error on held-out views is not worse by more than one standard
-    error of the per-view differences (the views are the same for every candidate, so
-    the comparison is paired). A term can matter for the intrinsics while it hardly
+    From the most terms down, the candidate kept so far gives way to a simpler one (which
+    holds more terms at zero) only where the data do not support the terms it drops:
+    their fitted values are within two standard deviations of zero, and the simpler
+    model's error on held-out views is not worse by more than one standard error of the
+    per-view differences (the views are the same for every candidate, so the comparison
+    is paired). Every simpler candidate is compared, not only until the first that does
+    not pass: the held-out error need not grow as terms are held (k3 and k4 of a fisheye
+    trade against each other on few views), and stopping at the first let a fisheye in a
+    quarter of the image (13 views) keep all four terms, 0.235 px where the board went
+    and 1.13 px over the image, against 0.174 and 0.38 px with k3 and k4 held, which
+    predicts the views held out better. A term can matter for the intrinsics while it hardly
     changes the held-out error (a k3 of -0.04 costs 0.00006 px there and 0.2 % of focal
     length when it is held at zero), so both must agree. Then a model that folds on over
     1 % more of the image than a less folding candidate as good on held-out views is
@@ -860,9 +865,8 @@ def _supported_terms(options: list, held: list[np.ndarray], admissible: list[int
         significant = any(name not in std or abs(fit[0].intrinsic(name)) > 2 * std[name]
                           for name in dropped)
         excess, se = _paired_excess(held[simpler], held[chosen])
-        if significant or excess > se:
-            break
-        chosen = simpler
+        if not (significant or excess > se):
+            chosen = simpler
     least = min(folding[k] for k in finite)
     if folding[chosen] > least + _FOLD_TOLERANCE:
         as_good = [k for k in finite if folding[k] <= least + _FOLD_TOLERANCE and

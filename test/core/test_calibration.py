@@ -257,6 +257,45 @@ def test_terms_the_views_do_not_support_are_held_at_zero():
     assert ray_error(lens, res.camera).mean_px < 0.15
 
 
+def _candidates(fixed_terms, value, std):
+    """Fake fits of an equidistant lens, one per set of held terms: every free term
+    fitted to ``value`` with standard deviation ``std``."""
+    options = []
+    for fixed in fixed_terms:
+        D = np.array([0.0 if f'k{i}' in fixed else value for i in range(1, 5)])
+        camera = CameraModel(346, 260, np.array([[200., 0, 173], [0, 200, 130], [0, 0, 1]]),
+                             D, 'equidistant')
+        std_by_name = {f'k{i}': std for i in range(1, 5) if f'k{i}' not in fixed}
+        options.append(((camera, 0.1, None, std_by_name), fixed))
+    return options
+
+
+@pytest.mark.parametrize('held_means, chosen', [
+    # Not monotone: holding k4 alone predicts the views held out worse, holding k3 and
+    # k4 better than the full model: they are not supported.
+    ((1.00, 1.10, 0.95), 2),
+    # Not monotone, and holding k3 and k4 worse too: the full model is.
+    ((1.00, 1.10, 1.05), 0),
+    # Held-out errors alike: the simplest.
+    ((1.00, 1.00, 1.00), 2),
+])
+def test_every_simpler_candidate_is_compared(held_means, chosen):
+    from ibec3_ros.core.calibration import _supported_terms
+    options = _candidates([(), ('k4',), ('k3', 'k4')], value=0.01, std=1.0)
+    noise = np.random.default_rng(3).normal(0.0, 0.01, 40)
+    held = [mean + noise for mean in held_means]   # paired: the same views in each
+    assert _supported_terms(options, held, [0, 1, 2], 'equidistant', [0.0] * 3) == chosen
+
+
+def test_a_significant_term_is_kept_even_where_holding_it_predicts_a_hair_better():
+    """Both must agree to drop a term: a k4 fitted at 50 standard deviations stays."""
+    from ibec3_ros.core.calibration import _supported_terms
+    options = _candidates([(), ('k4',), ('k3', 'k4')], value=0.5, std=0.01)
+    noise = np.random.default_rng(4).normal(0.0, 0.01, 40)
+    held = [1.00 + noise, 0.99 + noise, 0.98 + noise]
+    assert _supported_terms(options, held, [0, 1, 2], 'equidistant', [0.0] * 3) == 0
+
+
 def test_covered_region_is_the_union_of_the_boards():
     from ibec3_ros.core.calibration import covered_region
     j, i = np.mgrid[0:6, 0:8]
