@@ -45,7 +45,7 @@ __all__ = ['CharucoSpec', 'aruco_dictionary', 'charuco_board', 'marker_cells', '
            'charuco_radius_fraction', 'read_block', 'block_corners', 'black_squares',
            'AprilGridSpec',
            'aprilgrid_lattice', 'aprilgrid_points', 'aprilgrid_radius_fraction', 'tag_images',
-           'read_tags', 'place_tags', 'read_aprilgrid', 'detect_aprilgrid',
+           'read_tags', 'place_tags', 'tag_fit_px', 'read_aprilgrid', 'detect_aprilgrid',
            'detect_marker_board', 'marker_radius_fraction']
 
 
@@ -710,21 +710,26 @@ def _tag_corner_ids(spec: AprilGridSpec, tag: np.ndarray) -> np.ndarray:
 
 def place_tags(ids: np.ndarray, tag_corners: np.ndarray, spec: AprilGridSpec
                ) -> tuple[np.ndarray, float]:
-    """The tags' corners at their IDs, and how far the worst of them lies from the
-    homography of them all, pixels.
+    """The tags' corners at their IDs, and how far the worst tag lies from where the
+    other tags put it, pixels.
 
     OpenCV gives a tag's corners clockwise on the image; a board seen from its printed
     side has Kalibr's order counter-clockwise, so the order is reversed, and the corner
     OpenCV starts from (which depends on how the tags were printed: Kalibr prints them
     turned half a turn from OpenCV's images) is the one of the four that fits all tags
-    best.
+    best. Each tag is then predicted by the homography of the others alone: one fitted to
+    every tag, a misread one included, can absorb the misread as a shear of the grid
+    (a row of four tags and one three rows up read as its neighbour fit within a
+    quarter of a tag's side), while the others put a misread tag where its wrong ID is, a tag and a
+    gap from where it was seen.
 
     Returns
     -------
     corners : (4 rows cols, 2) float64 ndarray
         NaN where no tag was read.
     residual_px : float
-        inf with fewer than two tags.
+        The largest distance of a tag's corner from the homography of the other tags
+        (with two tags, of both); inf with fewer than two tags.
     """
     n_corners = spec.corner_cols * spec.corner_rows
     out = np.full((n_corners, 2), np.nan)
@@ -736,36 +741,51 @@ def place_tags(ids: np.ndarray, tag_corners: np.ndarray, spec: AprilGridSpec
     for start in range(4):
         order = [(start - k) % 4 for k in range(4)]
         pixels = tag_corners[:, order].reshape(-1, 2)
-        homography, _ = cv2.findHomography(board, pixels, 0)
-        if homography is None:
-            continue
-        predicted = cv2.perspectiveTransform(board.reshape(-1, 1, 2), homography)
-        residual = float(np.max(np.hypot(*(predicted.reshape(-1, 2) - pixels).T)))
+        residual = _largest_miss(board, pixels, board, pixels)
         if residual < best[0]:
             best = (residual, pixels)
-    if best[1] is not None:
-        out[corner_ids] = best[1]
-    return out, best[0]
+    residual, pixels = best
+    if pixels is None:
+        return out, residual
+    out[corner_ids] = pixels
+    if len(ids) > 2:
+        tag = np.repeat(np.arange(len(ids)), 4)
+        residual = max(_largest_miss(board[tag != k], pixels[tag != k], board[tag == k],
+                                     pixels[tag == k]) for k in range(len(ids)))
+    return out, residual
+
+
+def _largest_miss(board_from: np.ndarray, pixels_from: np.ndarray, board_to: np.ndarray,
+                  pixels_to: np.ndarray) -> float:
+    """The largest distance, pixels, of ``pixels_to`` (N, 2) from where the homography
+    fitted to ``board_from`` -> ``pixels_from`` puts ``board_to``; inf if none fits."""
+    homography, _ = cv2.findHomography(board_from, pixels_from, 0)
+    if homography is None:
+        return float('inf')
+    predicted = cv2.perspectiveTransform(board_to.reshape(-1, 1, 2), homography)
+    return float(np.max(np.hypot(*(predicted.reshape(-1, 2) - pixels_to).T)))
 
 
 def read_aprilgrid(image: np.ndarray, spec: AprilGridSpec, *,
                    scale: int = _READ_SCALE) -> MarkerReading:
     """The tags and their corners OpenCV reads on an intensity image, placed on the
-    grid (:func:`place_tags`; none if they do not fit one view of it within a third of
-    a tag's size)."""
+    grid (:func:`place_tags`; none if a tag lies farther from where the others put it
+    than half the way to its nearest neighbour's place, :func:`tag_fit_px`)."""
     ids, tag_corners = read_tags(image, spec, scale=scale)
     corners, residual = place_tags(ids, tag_corners, spec)
     side = np.median(np.hypot(*np.diff(tag_corners, axis=1).reshape(-1, 2).T)) if len(ids) \
         else 0.0
-    if not residual <= _TAG_FIT * side:
+    if not residual <= tag_fit_px(spec, side):
         corners[:] = np.nan
     return MarkerReading(corners, ids, tag_corners)
 
 
-# Tags read must fit one homography of the board within this share of a tag's side: a
-# tag read with a wrong ID lands at least a tag and a gap away, a lens bends a few
-# tags' corners far less.
-_TAG_FIT = 1.0 / 3.0
+def tag_fit_px(spec: AprilGridSpec, side_px: float) -> float:
+    """How far, pixels, a tag of ``side_px`` may lie from where the other tags put it:
+    half a tag and its gap, the least a tag read with a wrong ID is displaced by (the
+    nearest other tag's place); a lens bends a tag's corners from the others' homography
+    far less."""
+    return 0.5 * (1.0 + spec.tag_spacing) * side_px
 
 
 def detect_aprilgrid(iwe: np.ndarray, velocity_px_s: np.ndarray, spec: AprilGridSpec,

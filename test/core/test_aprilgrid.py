@@ -4,7 +4,7 @@ whatever the print's rotation and refused when one is misread, and views from ev
 calibrate."""
 
 import cv2
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 import numpy as np
 import pytest
 
@@ -15,7 +15,7 @@ from ibec3_ros.core.corners import seen
 from ibec3_ros.core.events import EventWindow
 from ibec3_ros.core.markers import (APRILGRID_BORDER_BITS, AprilGridSpec, aprilgrid_points,
                                     aprilgrid_radius_fraction, place_tags, read_aprilgrid,
-                                    tag_images)
+                                    tag_fit_px, tag_images)
 from ibec3_ros.core.pipeline import corner_params
 from ibec3_ros.errors import ConfigError
 from ibec3_ros.pattern import aprilgrid_svg
@@ -109,12 +109,15 @@ def test_the_printed_grid_is_kalibrs_layout():
 @given(tags=st.lists(st.integers(0, 19), min_size=2, max_size=20, unique=True),
        start=st.integers(0, 3), angle=st.floats(-np.pi, np.pi),
        tilt=st.floats(-0.5, 0.5), swap=st.booleans())
+@example(tags=[15, 0, 1, 2, 3], start=3, angle=0.0, tilt=0.0, swap=True)
 def test_tags_are_placed_whatever_the_print_and_a_misread_is_refused(tags, start, angle,
                                                                      tilt, swap):
     """Tags seen through any homography with OpenCV's corner order starting at any
     corner land at their Kalibr IDs; of three or more, one read with the ID of a tag
-    not seen does not fit one view of the grid (two are always placed somewhere:
-    a mirror of the grid maps any two tags onto any two)."""
+    not seen lies farther from where the others put it than a correct read may (two
+    are always placed somewhere: a mirror of the grid maps any two tags onto any two).
+    Four tags along the bottom row and one three rows up read as its neighbour (15 as
+    16) once fitted one homography of them all within a quarter of a tag's side."""
     c, s = np.cos(angle), np.sin(angle)
     H = np.array([[300 * c, -300 * s, 100], [300 * s, 300 * c, 80], [tilt * 0.05, 0.02, 1.0]])
     lattice = aprilgrid_points(SPEC)[:, :2] / SPEC.tag_size_m
@@ -126,7 +129,9 @@ def test_tags_are_placed_whatever_the_print_and_a_misread_is_refused(tags, start
     # OpenCV's order is the reverse of Kalibr's, from whichever corner the print puts first.
     opencv = kalibr[:, [(start - k) % 4 for k in range(4)]]
     corners, residual = place_tags(ids, truth[opencv], SPEC)
-    assert residual < 1e-3            # an exact view: findHomography's rounding only
+    # An exact view: findHomography's rounding only (single precision in places, and
+    # magnified where two tags predict a third far from them).
+    assert residual < 1e-5 * np.abs(truth).max()
     assert np.allclose(corners[kalibr.ravel()], truth[kalibr.ravel()])
     assert not seen(np.delete(corners, kalibr.ravel(), axis=0)).any()
     unseen = sorted(set(range(20)) - set(tags))
@@ -135,7 +140,7 @@ def test_tags_are_placed_whatever_the_print_and_a_misread_is_refused(tags, start
         wrong[0] = unseen[(start * 7 + len(tags)) % len(unseen)]
         _, residual = place_tags(wrong, truth[opencv], SPEC)
         side = np.median(np.hypot(*np.diff(truth[opencv], axis=1).reshape(-1, 2).T))
-        assert residual > side / 3
+        assert residual > tag_fit_px(SPEC, side)
 
 
 def test_kalibr_target_files(tmp_path):
