@@ -662,9 +662,12 @@ def tag_images(spec: AprilGridSpec) -> np.ndarray:
     return out
 
 
-def read_tags(image: np.ndarray, spec: AprilGridSpec, *, scale: int = _READ_SCALE
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """The grid's tags OpenCV reads on an intensity image.
+def read_tags(image: np.ndarray, spec: AprilGridSpec, *, scale: int = _READ_SCALE,
+              error_correction: float = 0.6) -> tuple[np.ndarray, np.ndarray]:
+    """The grid's tags OpenCV reads on an intensity image; ``error_correction`` is
+    OpenCV's ``errorCorrectionRate`` (its default 0.6 corrects 3 wrong bits of a 36h11
+    code, 1.0 corrects 5: the codes differ in at least 11, so that still maps a code to
+    one tag only).
 
     Returns
     -------
@@ -689,6 +692,7 @@ def read_tags(image: np.ndarray, spec: AprilGridSpec, *, scale: int = _READ_SCAL
     params.relativeCornerRefinmentWinSize = 0.75 * min(APRILGRID_BORDER_BITS,
                                                        spec.tag_spacing * spec.bits)
     params.cornerRefinementWinSize = 1000      # the relative size decides
+    params.errorCorrectionRate = error_correction
     detector = cv2.aruco.ArucoDetector(aruco_dictionary(APRILGRID_DICTIONARY), params)
     corners, ids, _ = detector.detectMarkers(gray)
     if ids is None or not len(ids):
@@ -770,14 +774,27 @@ def read_aprilgrid(image: np.ndarray, spec: AprilGridSpec, *,
                    scale: int = _READ_SCALE) -> MarkerReading:
     """The tags and their corners OpenCV reads on an intensity image, placed on the
     grid (:func:`place_tags`; none if a tag lies farther from where the others put it
-    than half the way to its nearest neighbour's place, :func:`tag_fit_px`)."""
-    ids, tag_corners = read_tags(image, spec, scale=scale)
-    corners, residual = place_tags(ids, tag_corners, spec)
-    side = np.median(np.hypot(*np.diff(tag_corners, axis=1).reshape(-1, 2).T)) if len(ids) \
-        else 0.0
-    if not residual <= tag_fit_px(spec, side):
+    than half the way to its nearest neighbour's place, :func:`tag_fit_px`). Read with
+    each of :data:`_TAG_CORRECTIONS` in turn until the tags are placed."""
+    for error_correction in _TAG_CORRECTIONS:
+        ids, tag_corners = read_tags(image, spec, scale=scale,
+                                     error_correction=error_correction)
+        corners, residual = place_tags(ids, tag_corners, spec)
+        side = np.median(np.hypot(*np.diff(tag_corners, axis=1).reshape(-1, 2).T)) \
+            if len(ids) else 0.0
+        if residual <= tag_fit_px(spec, side):
+            break
+    else:
         corners[:] = np.nan
     return MarkerReading(corners, ids, tag_corners)
+
+
+# OpenCV's errorCorrectionRate for the tags, tried in turn. Correcting 5 bits reads the
+# tags of windows the default's 3 leave unread (integrated from `indoor` events: 62 ->
+# 77 % and 68 -> 82 % of windows reaching the markers), but where the default reads
+# enough, the tags it adds are the degraded ones (cut, blurred), whose corners are the
+# least sure: a flashing grid cut by the image border lost its view to one of them.
+_TAG_CORRECTIONS = (0.6, 1.0)
 
 
 def tag_fit_px(spec: AprilGridSpec, side_px: float) -> float:

@@ -15,7 +15,7 @@ from ibec3_ros.core.corners import seen
 from ibec3_ros.core.events import EventWindow
 from ibec3_ros.core.markers import (APRILGRID_BORDER_BITS, AprilGridSpec, aprilgrid_points,
                                     aprilgrid_radius_fraction, place_tags, read_aprilgrid,
-                                    tag_fit_px, tag_images)
+                                    read_tags, tag_fit_px, tag_images)
 from ibec3_ros.core.pipeline import corner_params
 from ibec3_ros.errors import ConfigError
 from ibec3_ros.pattern import aprilgrid_svg
@@ -83,6 +83,33 @@ def test_the_simulated_grid_is_read_at_its_true_ids():
     assert sorted(reading.marker_ids) == list(range(20))
     assert seen(reading.corners).all()
     assert np.hypot(*(reading.corners - truth).T).max() < 0.5
+
+
+@settings(max_examples=60, deadline=None)
+@given(tag=st.integers(0, 19), flips=st.lists(st.integers(0, 35), max_size=5, unique=True),
+       turn=st.integers(0, 3))
+def test_a_tag_with_up_to_five_bits_wrong_is_read_at_its_id(tag, flips, turn):
+    """36h11's codes differ in at least 11 bits, so a tag read with five or fewer wrong
+    (noise, blur of an image integrated from events) is still nearer its own code than any
+    other's: the reader's second try corrects that many, its first (OpenCV's default)
+    three."""
+    bits = 6 + 2 * APRILGRID_BORDER_BITS
+    image = cv2.aruco.generateImageMarker(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), tag, bits * 12,
+        borderBits=APRILGRID_BORDER_BITS)
+    for bit in flips:
+        r, c = divmod(bit, 6)
+        cell = image[(r + APRILGRID_BORDER_BITS) * 12:(r + APRILGRID_BORDER_BITS + 1) * 12,
+                     (c + APRILGRID_BORDER_BITS) * 12:(c + APRILGRID_BORDER_BITS + 1) * 12]
+        cell[:] = 255 - cell
+    page = np.full((bits * 20, bits * 20), 255, np.uint8)     # on the board's white
+    page[bits * 4:bits * 16, bits * 4:bits * 16] = np.rot90(image, turn)
+    if len(flips) <= 3:
+        assert list(read_tags(page, SPEC, scale=1)[0]) == [tag]
+    ids, corners = read_tags(page, SPEC, scale=1, error_correction=1.0)
+    assert list(ids) == [tag]
+    assert np.abs(np.sort(corners[0].ravel()) - np.sort(
+        np.repeat([bits * 4 - 0.5, bits * 16 - 0.5], 4))).max() < 1.5
 
 
 def test_the_printed_grid_is_kalibrs_layout():
