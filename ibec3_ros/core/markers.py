@@ -724,8 +724,8 @@ def place_tags(ids: np.ndarray, tag_corners: np.ndarray, spec: AprilGridSpec
     best. Each tag is then predicted by the homography of the others alone: one fitted to
     every tag, a misread one included, can absorb the misread as a shear of the grid
     (a row of four tags and one three rows up read as its neighbour fit within a
-    quarter of a tag's side), while the others put a misread tag where its wrong ID is, a tag and a
-    gap from where it was seen.
+    quarter of a tag's side), while the others put a misread tag where its wrong ID
+    is, a tag and a gap from where it was seen.
 
     Returns
     -------
