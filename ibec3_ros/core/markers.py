@@ -776,6 +776,8 @@ def read_aprilgrid(image: np.ndarray, spec: AprilGridSpec, *,
     grid (:func:`place_tags`; none if a tag lies farther from where the others put it
     than half the way to its nearest neighbour's place, :func:`tag_fit_px`). Read with
     each of :data:`_TAG_CORRECTIONS` in turn until the tags are placed."""
+    if image.dtype != np.uint8:     # stretched once for both readings
+        image = _as_image8(image)
     for error_correction in _TAG_CORRECTIONS:
         ids, tag_corners = read_tags(image, spec, scale=scale,
                                      error_correction=error_correction)
