@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import atexit
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -67,24 +66,11 @@ PAPER_ERRORS = {'IBEC3 automatic': (-7.4, 19.0, 11.0), 'E-Calib': (-2.7, 3.6, 2.
 
 
 def simulation(name: str, seconds: float = SECONDS, seed: int = 1, sensor: str | None = None):
-    """A simulated recording (cached): SimulationResult with its trajectory."""
-    from ibec3_ros.core.events import EventBatch
-    from ibec3_ros.sim import SimulationResult, Trajectory, preset, simulate
-    spec = preset(name, duration_s=seconds, seed=seed, sensor=sensor)
-    key = hashlib.sha1(repr(spec).encode()).hexdigest()[:10]
-    path = CACHE / f'{spec.name}_{seed}_{seconds:g}s_{key}.npz'
-    if path.exists():
-        d = np.load(path)
-        ev = EventBatch(d['x'], d['y'], d['t'], d['p'], spec.t0_ns, spec.camera.width,
-                        spec.camera.height)
-        return SimulationResult(ev, spec, Trajectory(spec, np.random.default_rng(seed)),
-                                int(d['renders']))
-    print(f'  simulating {name} ({seconds:g} s, cached in {CACHE}) ...', flush=True)
-    res = simulate(spec)
-    CACHE.mkdir(parents=True, exist_ok=True)
-    ev = res.events
-    np.savez(path, x=ev.x, y=ev.y, t=ev.t, p=ev.p, renders=res.renders)
-    return res
+    """A simulated recording (cached, :func:`benchmarks.zoo.cached_simulation`):
+    SimulationResult with its trajectory."""
+    from ibec3_ros.sim import preset
+    from benchmarks.zoo import cached_simulation
+    return cached_simulation(preset(name, duration_s=seconds, seed=seed, sensor=sensor))
 
 
 def thin_to_rate(events, rate_hz: float, seed: int = 0):

@@ -18,6 +18,8 @@ board reached (``covered``) and over every pixel where the true model has a ray
 (``whole``), focal length and principal point. Each run is written to
 ``.cache/bench/zoo/<label>.jsonl`` (label: ``IBEC3_BENCH_LABEL``, default the git
 commit); ``IBEC3_BENCH_BASELINE=<label>`` prints a baseline run's figures beside.
+Simulations are cached in ``.cache/bench`` unless ``IBEC3_BENCH_CACHE=0`` (for a short
+disk: a VGA recording takes 0.5-1.3 GB there).
 """
 
 from __future__ import annotations
@@ -49,7 +51,8 @@ _DAVIS346_PIXELS = 346 * 260
 
 def cached_simulation(spec):
     """Simulate ``spec`` once: SimulationResult, cached in ``.cache/bench`` by the spec's
-    repr."""
+    repr (written atomically). ``IBEC3_BENCH_CACHE=0`` reads the cache but adds nothing to
+    it: a VGA recording takes 0.5-1.3 GB there, an HD one more."""
     from ibec3_ros.core.events import EventBatch
     from ibec3_ros.sim import SimulationResult, Trajectory, simulate
     key = hashlib.sha1(repr(spec).encode()).hexdigest()[:10]
@@ -60,7 +63,10 @@ def cached_simulation(spec):
                         spec.camera.height)
         return SimulationResult(ev, spec, Trajectory(spec, np.random.default_rng(spec.seed)),
                                 int(d['renders']))
+    print(f'  simulating {spec.name} seed {spec.seed} ({spec.duration_s:g} s) ...', flush=True)
     res = simulate(spec)
+    if os.environ.get('IBEC3_BENCH_CACHE', '1') == '0':
+        return res
     CACHE.mkdir(parents=True, exist_ok=True)
     ev = res.events
     tmp = path.with_name(path.name + f'.{os.getpid()}.tmp.npz')
