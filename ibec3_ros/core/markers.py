@@ -678,9 +678,20 @@ def read_tags(image: np.ndarray, spec: AprilGridSpec, *, scale: int = _READ_SCAL
         Their corners in OpenCV's order (clockwise on the image from the marker's own
         top-left), pixels of ``image``.
     """
+    return _read_scaled_tags(_scaled_image8(image, scale), spec, scale, error_correction)
+
+
+def _scaled_image8(image: np.ndarray, scale: int) -> np.ndarray:
+    """``image`` as 8 bits, enlarged ``scale`` times (cubic) for OpenCV's tag reading."""
     gray = image if image.dtype == np.uint8 else _as_image8(image)
     if scale != 1:
         gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+    return gray
+
+
+def _read_scaled_tags(gray: np.ndarray, spec: AprilGridSpec, scale: int,
+                      error_correction: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`read_tags` on an image :func:`_scaled_image8` prepared."""
     params = _detector_parameters()
     params.markerBorderBits = APRILGRID_BORDER_BITS
     # A tag's outline touches its corner squares, so OpenCV often takes the inside of its
@@ -776,11 +787,9 @@ def read_aprilgrid(image: np.ndarray, spec: AprilGridSpec, *,
     grid (:func:`place_tags`; none if a tag lies farther from where the others put it
     than half the way to its nearest neighbour's place, :func:`tag_fit_px`). Read with
     each of :data:`_TAG_CORRECTIONS` in turn until the tags are placed."""
-    if image.dtype != np.uint8:     # stretched once for both readings
-        image = _as_image8(image)
+    gray = _scaled_image8(image, scale)     # once for every reading
     for error_correction in _TAG_CORRECTIONS:
-        ids, tag_corners = read_tags(image, spec, scale=scale,
-                                     error_correction=error_correction)
+        ids, tag_corners = _read_scaled_tags(gray, spec, scale, error_correction)
         corners, residual = place_tags(ids, tag_corners, spec)
         side = np.median(np.hypot(*np.diff(tag_corners, axis=1).reshape(-1, 2).T)) \
             if len(ids) else 0.0
