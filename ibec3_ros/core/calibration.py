@@ -761,7 +761,8 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
         a corner spacing, the one whose terms the data support (:func:`_supported_terms`:
         significant values, or a held-out error that holding them at zero makes worse).
         'valid': the one with the most terms that does not fold there (no held-out fits
-        and no covariance: for the passes before the last refinement).
+        and no covariance: for the passes before the last refinement); the simpler ones
+        are fitted only when the full model folds there.
     folds : int
         Folds of the held-out error.
     map_fits : callable
@@ -775,6 +776,14 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
     cols, rows = _board_shape(object_points)
     near = _near_corners(image_points, cols, rows, image_size)
     options = [(fit, fixed)]
+
+    def folds_on_covered(option) -> float:
+        invalid = ~option[0][0].valid_mask(SUPPORT_STEP_PX)
+        return float(np.count_nonzero(invalid & near)) / max(np.count_nonzero(near), 1)
+
+    if selection == 'valid' and folds_on_covered(options[0]) <= _MAX_FOLD_IN_COVERED:
+        # Nothing to compare: 'valid' keeps the most terms that do not fold there.
+        return options[0], (ModelCandidate(fixed, float(fit[1]), float('inf'), False, True),)
     reductions = []
     for extra in _REDUCTIONS[model]:
         terms = tuple(sorted(set(fixed) | set(extra)))
@@ -787,10 +796,6 @@ def select_model(object_points: np.ndarray, image_points: list[np.ndarray],
         if (reduced is not None and np.all(np.isfinite(reduced[0].K))
                 and np.all(np.isfinite(reduced[0].D))):
             options.append((reduced, terms))
-
-    def folds_on_covered(option) -> float:
-        invalid = ~option[0][0].valid_mask(SUPPORT_STEP_PX)
-        return float(np.count_nonzero(invalid & near)) / max(np.count_nonzero(near), 1)
 
     folding = [folds_on_covered(o) for o in options]
     admissible = [k for k, f in enumerate(folding) if f <= _MAX_FOLD_IN_COVERED]

@@ -414,6 +414,29 @@ def test_the_selection_before_refinement_skips_only_the_covariance(model):
     assert full[1] == quick.rms_px
 
 
+def test_the_selection_before_refinement_fits_simpler_models_only_where_needed(monkeypatch):
+    """'valid' keeps the most terms that do not fold where the views were: when the full
+    fit does not, the simpler ones are not fitted at all (they cost as much as it); where
+    it does, they are."""
+    from ibec3_ros.core import calibration
+    fitted = []
+    reduced_fit = calibration._reduced_fit
+    monkeypatch.setattr(calibration, '_reduced_fit',
+                        lambda task: fitted.append(task[4]) or reduced_fit(task))
+    views, obj = synthetic_views(CAMERAS['plumb_bob'], n=16, seed=4)
+    quick = fit(views, obj, (346, 260), model='plumb_bob', selection='valid')
+    assert fitted == [] and quick.fixed_terms == ()
+    assert [c.chosen for c in quick.candidates] == [True]
+    full = fit(views, obj, (346, 260), model='plumb_bob')
+    assert fitted == [('k3',), ('k2', 'k3')] and len(full.candidates) == 3
+    assert np.array_equal(full.camera.K, quick.camera.K) == (full.fixed_terms == ())
+    fitted.clear()
+    # Every model taken to fold where the views were: the simpler ones are needed.
+    monkeypatch.setattr(calibration, '_MAX_FOLD_IN_COVERED', -1.0)
+    folding = fit(views, obj, (346, 260), model='plumb_bob', selection='valid')
+    assert fitted == [('k3',), ('k2', 'k3')] and len(folding.candidates) == 3
+
+
 @pytest.mark.parametrize('model', sorted(CAMERAS))
 def test_the_intrinsics_covariance_is_opencvs_with_the_correlations(model):
     cam = CAMERAS[model]
