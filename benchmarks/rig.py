@@ -42,7 +42,7 @@ import time
 
 import numpy as np
 
-from benchmarks.zoo import CACHE, RESULTS, ZOO, _label, _seeds
+from benchmarks.zoo import CACHE, RESULTS, ZOO, _label, bench_seeds
 
 SECONDS = 12.0
 OFFSET_S = 0.005
@@ -246,7 +246,7 @@ def _evaluated(name: str, evaluate_one, tasks: list, show=json.dumps) -> list[di
 
 
 def bench_rig() -> dict:
-    seeds = _seeds()
+    seeds = bench_seeds()
     names = list(rig_specs('ideal', 1))
     runs = [(names[0], 'ideal', 0.0), (names[0], 'indoor', 0.0), (names[0], 'indoor', OFFSET_S)]
     runs += [(n, 'indoor', 0.0) for n in names[1:] if '+' not in n]
@@ -254,16 +254,16 @@ def bench_rig() -> dict:
     # takes in from it, against the estimator's own error.
     runs += [(n, sensor, OFFSET_S) for n in names if '+' in n
              for sensor in ('ideal', 'indoor', 'indoor' + NO_LOWPASS)]
-    print(f'\n== rig: {", ".join(names)}; {seeds} seeds of {SECONDS:g} s ==', flush=True)
+    print(f'\n== rig: {", ".join(names)}; {len(seeds)} seeds of {SECONDS:g} s ==', flush=True)
     sims = sorted({(n.split('+')[0], s, seed) for n, s, _ in runs
-                   for seed in range(1, seeds + 1)})
+                   for seed in seeds})
     jobs = int(os.environ.get('IBEC3_BENCH_JOBS', '2'))
     with multiprocessing.get_context('spawn').Pool(jobs, maxtasksperchild=1) as pool:
         for done in pool.imap_unordered(_simulate, sims):
             print(f'  simulated {done}', flush=True)
     rows = _evaluated('rig', evaluate, [(name, sensor, seed, offset)
                                         for name, sensor, offset in runs
-                                        for seed in range(1, seeds + 1)],
+                                        for seed in seeds],
                       show=lambda row: ' '.join(f'{k}={v}' for k, v in row.items()))
     print('\nmedian / worst seed; targets: rotation <= 0.05 deg, translation <= 0.5 % of the '
           'baseline, epipolar <= 0.2 px, offset within 0.2 ms')
@@ -411,14 +411,14 @@ def evaluate_live(task) -> dict:
 def bench_rig_live() -> dict:
     """``make bench rig_live``: the HKUST pair live against offline (module doc); also
     played at half speed (half the event rate: where this machine's ceiling is)."""
-    seeds = _seeds()
+    seeds = bench_seeds()
     name = next(iter(rig_specs('ideal', 1)))
-    print(f'\n== rig live: {name}, {seeds} seeds of {SECONDS:g} s played into one ibec3_node '
+    print(f'\n== rig live: {name}, {len(seeds)} seeds of {SECONDS:g} s played into one ibec3_node '
           '(event_topics) against ibec3 calibrate --rig ==', flush=True)
     runs = [('ideal', 1.0), ('indoor', 1.0), ('ideal', 0.5)]
     rows = _evaluated('rig-live', evaluate_live, [(name, sensor, seed, rate)
                                                   for sensor, rate in runs
-                                                  for seed in range(1, seeds + 1)])
+                                                  for seed in seeds])
     print('\nmedian / worst seed; targets: no window dropped, ~/calibrate within 30 s, the '
           'live rig as the offline one')
     print('| sensor | played at | M events/s per camera | mode | rotation deg | translation % '
@@ -514,12 +514,12 @@ def evaluate_frames_live(task) -> dict:
 def bench_rig_frames_live() -> dict:
     """``make bench rig_frames_live``: a frame camera live (``image_topics``' pairing)
     against offline, ``indoor``, ``IBEC3_BENCH_SEEDS`` seeds."""
-    seeds = _seeds()
+    seeds = bench_seeds()
     print(f'\n== rig with a frame camera, live (LiveRig, every message) against offline: '
-          f'hkust_davis346+vga, frame clock {1e3 * OFFSET_S:g} ms ahead, {seeds} seeds ==',
+          f'hkust_davis346+vga, frame clock {1e3 * OFFSET_S:g} ms ahead, {len(seeds)} seeds ==',
           flush=True)
     rows = _evaluated('rig-frames-live', evaluate_frames_live,
-                      [('indoor', seed) for seed in range(1, seeds + 1)])
+                      [('indoor', seed) for seed in seeds])
     print('\nmedian / worst seed; targets (#23): offset within 0.2 ms, rotation <= 0.1 deg, '
           'translation <= 1 %')
     print('| mode | rotation deg | translation % | offset error ms | instants |')
@@ -571,11 +571,11 @@ def bench_rig_frames_realtime() -> dict:
     """``make bench rig_frames_realtime``: the event + frame rig played in real time
     into the node, ``indoor``, ``IBEC3_BENCH_SEEDS`` seeds (this machine's speed decides
     how many frames and windows are processed)."""
-    seeds = _seeds()
+    seeds = bench_seeds()
     print(f'\n== rig with a frame camera in real time: hkust_davis346+vga played at 1x into '
-          f'ibec3_node (event_topic, image_topics), {seeds} seeds ==', flush=True)
+          f'ibec3_node (event_topic, image_topics), {len(seeds)} seeds ==', flush=True)
     rows = _evaluated('rig-frames-realtime', evaluate_frames_realtime,
-                      [('indoor', seed) for seed in range(1, seeds + 1)])
+                      [('indoor', seed) for seed in seeds])
     done = [r['live'] for r in rows if 'error' not in r['live']]
     print('\nmedian / worst seed; targets (#23): offset within 0.2 ms, rotation <= 0.1 deg, '
           'translation <= 1 %')

@@ -95,11 +95,12 @@ def bench_accuracy() -> dict:
     from benchmarks.frames import frame_calibration
     from ibec3_ros.config import Ibec3Config
     from ibec3_ros.core import CalibrationSession, iter_windows
+    from benchmarks.zoo import bench_options
     print('\n== accuracy: fully automatic, event-only, against the simulator\'s truth ==')
     rows = []
     for name, model in PRESETS:
         sim = simulation(name)
-        cfg = Ibec3Config(distortion_model=model)
+        cfg = Ibec3Config(distortion_model=model, **bench_options())
         start = time.perf_counter()
         session = CalibrationSession(cfg, sim.camera.width, sim.camera.height)
         for window in iter_windows(sim.events, window_s=cfg.window_s,
@@ -174,8 +175,9 @@ def bench_sensors(seeds: int | None = None, seconds: float = 16.0) -> dict:
     from ibec3_ros.config import Ibec3Config
     from ibec3_ros.core import CalibrationSession, iter_windows
     from ibec3_ros.errors import CalibrationError
-    seeds = seeds or int(os.environ.get('IBEC3_BENCH_SEEDS', '3'))
-    print(f'\n== accuracy by sensor: {seconds:g} s of waving, {seeds} seeds, simulated ==')
+    from benchmarks.zoo import bench_options, bench_seeds
+    seed_list = list(range(1, seeds + 1)) if seeds else bench_seeds()
+    print(f'\n== accuracy by sensor: {seconds:g} s of waving, seeds {seed_list}, simulated ==')
     print('(the sensor presets of ibec3_ros.sim.SENSOR_PRESETS: ideal DVS; indoor '
           'and dim with v2e-like thresholds, photoreceptor lag, leak, shot noise, jitter, '
           'readout limit, a matte print held by hand; flicker: indoor under a 100 Hz lamp; '
@@ -187,9 +189,9 @@ def bench_sensors(seeds: int | None = None, seconds: float = 16.0) -> dict:
     table = {}
     for name, model, sensor in SENSOR_ROWS:
         per = {'events': [], 'frames': []}
-        for seed in range(1, seeds + 1):
+        for seed in seed_list:
             sim = simulation(name, seconds, seed, sensor)
-            cfg = Ibec3Config(distortion_model=model)
+            cfg = Ibec3Config(distortion_model=model, **bench_options())
             session = CalibrationSession(cfg, sim.camera.width, sim.camera.height)
             for window in iter_windows(sim.events, window_s=cfg.window_s,
                                        overlap=cfg.window_overlap):

@@ -215,8 +215,8 @@ def evaluate(task: tuple) -> list[dict]:
     from ibec3_ros.errors import CalibrationError
     cv2.setNumThreads(1)
     group, label, sensor, seed, spec, *more = task
-    options = more[0] if more else {}
-    with_frames = more[1] if len(more) > 1 else True
+    options = {**(more[0] if more else {}), **bench_options()}
+    with_frames = (more[1] if len(more) > 1 else True) and bench_frames()
     start = time.perf_counter()
     sim = cached_simulation(spec)
     simulated = time.perf_counter() - start
@@ -269,6 +269,14 @@ def _label() -> str:
     label = os.environ.get('IBEC3_BENCH_LABEL')
     if label:
         return label
+    options = bench_options()
+    if options:     # never resumed into, or read as, the defaults' run
+        return _commit_label() + '-' + hashlib.sha1(
+            json.dumps(options, sort_keys=True).encode()).hexdigest()[:8]
+    return _commit_label()
+
+
+def _commit_label() -> str:
     try:
         out = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, check=True,
                              capture_output=True, text=True).stdout.strip()
@@ -364,8 +372,46 @@ def _table_line(lens: str, sensor: str, method: str, rows: list[dict]) -> str:
             f'{_cell(rows, "ray_whole_px", "{:.3f}"):>15s}')
 
 
-def _seeds() -> int:
-    return int(os.environ.get('IBEC3_BENCH_SEEDS', '3'))
+def bench_seeds(default: int = 3) -> list[int]:
+    """The seeds a bench runs: ``IBEC3_BENCH_SEEDS`` as a count (``3``: seeds 1-3), a range
+    (``4-6``) or a list (``4,7``). Seeds 1-3 are the ones choices were made on; a change is
+    judged on seeds it was not tuned on as well."""
+    text = os.environ.get('IBEC3_BENCH_SEEDS', '').strip() or str(default)
+    try:
+        if ',' in text:
+            seeds = [int(s) for s in text.split(',')]
+        elif '-' in text:
+            first, last = (int(s) for s in text.split('-'))
+            seeds = list(range(first, last + 1))
+        else:
+            seeds = list(range(1, int(text) + 1))
+    except ValueError:
+        seeds = []
+    if not seeds or min(seeds) < 1:
+        raise SystemExit(f'IBEC3_BENCH_SEEDS={text!r}: a count, a range (4-6) or a list '
+                         '(4,7) of seeds >= 1')
+    return seeds
+
+
+def bench_frames() -> bool:
+    """Whether the zoo benches calibrate from frames beside the events
+    (``IBEC3_BENCH_FRAMES=0``: events only, for a before/after of the events' side)."""
+    return os.environ.get('IBEC3_BENCH_FRAMES', '1') != '0'
+
+
+def bench_options() -> dict:
+    """Configuration parameters every zoo recording is calibrated with on top of its
+    own: ``IBEC3_BENCH_OPTIONS``, a JSON object (e.g. ``{"window_overlap": 0.5}``)."""
+    text = os.environ.get('IBEC3_BENCH_OPTIONS', '').strip()
+    if not text:
+        return {}
+    try:
+        options = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise SystemExit(f'IBEC3_BENCH_OPTIONS is not JSON: {err}') from err
+    if not isinstance(options, dict):
+        raise SystemExit('IBEC3_BENCH_OPTIONS must be a JSON object of parameters')
+    return options
 
 
 def _selected_lenses() -> list:
@@ -389,7 +435,7 @@ def bench_zoo() -> dict:
         print(f'{ZOO} is absent (or no lens selected): skipped')
         return {}
     tasks = [('zoo', lens.name, sensor, seed, zoo_spec(lens, sensor, seed))
-             for lens in lenses for seed in range(1, _seeds() + 1) for sensor in SENSORS]
+             for lens in lenses for seed in bench_seeds() for sensor in SENSORS]
     rows = _run(tasks, 'zoo')
     print_table(rows, _baseline('zoo'), 'lens zoo')
     print('targets (indoor): median ray error <= 0.1 px and worst seed <= 0.3 px for every '
@@ -403,7 +449,7 @@ def bench_scenarios() -> dict:
           'with a 6x4 board, 2.5x faster waving, a long lens cut by the border, a fisheye '
           'in a quarter of the image ==')
     tasks = [('scenario', name, sensor, seed, spec)
-             for seed in range(1, _seeds() + 1) for sensor in SENSORS
+             for seed in bench_seeds() for sensor in SENSORS
              for name, spec in scenario_specs(seed, sensor).items()]
     rows = _run(tasks, 'scenarios')
     print_table(rows, _baseline('scenarios'), 'outside-check recordings')
@@ -424,7 +470,7 @@ def bench_partial_zoo() -> dict:
     tasks = [(f'zoo partial {state}', lens.name, sensor, seed, zoo_spec(lens, sensor, seed),
               {'partial_boards': state == 'on'}, False)
              for state in ('off', 'on') for lens in lenses
-             for seed in range(1, _seeds() + 1) for sensor in SENSORS]
+             for seed in bench_seeds() for sensor in SENSORS]
     rows = _run(tasks, 'partial_zoo')
     for row in rows:
         row['method'] = 'partial' if row['group'].endswith('on') else 'events'
@@ -441,7 +487,7 @@ def bench_partial() -> dict:
     # cached).
     tasks = [(f'partial {state}', name, sensor, seed, spec, {'partial_boards': state == 'on'},
               state == 'off')
-             for state in ('off', 'on') for seed in range(1, _seeds() + 1) for sensor in SENSORS
+             for state in ('off', 'on') for seed in bench_seeds() for sensor in SENSORS
              for name, spec in scenario_specs(seed, sensor).items()]
     rows = _run(tasks, 'partial')
     for row in rows:
@@ -480,7 +526,7 @@ def _bench_marker_board(kind: str, board_of, about: str) -> dict:
     print(f'\n== {about} (#22): the four outside-check recordings with the checkerboard '
           'and with it, events and frames (OpenCV\'s marker detector on the frames) ==')
     tasks = []
-    for seed in range(1, _seeds() + 1):
+    for seed in bench_seeds():
         for sensor in SENSORS:
             for name, spec in scenario_specs(seed, sensor).items():
                 tasks.append((f'{kind} off', name, sensor, seed, spec))

@@ -83,3 +83,32 @@ def test_the_marker_reading_share_counts_sharp_windows_only():
                                      'kept with a wrong ID (3 off by a step at their stamp: '
                                      'the board as it was up to 42 ms before it)')
     assert _marker_reading([dict(windows=5, rejections={})]) == ''
+
+
+def test_bench_seeds_take_a_count_a_range_or_a_list_and_refuse_anything_else(monkeypatch):
+    from benchmarks.zoo import bench_seeds
+    monkeypatch.delenv('IBEC3_BENCH_SEEDS', raising=False)
+    assert bench_seeds() == [1, 2, 3]
+    for text, seeds in (('2', [1, 2]), ('4-6', [4, 5, 6]), ('4,7', [4, 7]),
+                        (' 5 ', [1, 2, 3, 4, 5])):
+        monkeypatch.setenv('IBEC3_BENCH_SEEDS', text)
+        assert bench_seeds() == seeds
+    for bad in ('0', 'four', '6-4', '0,1'):
+        monkeypatch.setenv('IBEC3_BENCH_SEEDS', bad)
+        with pytest.raises(SystemExit, match='IBEC3_BENCH_SEEDS'):
+            bench_seeds()
+
+
+def test_bench_options_are_a_json_object_and_give_a_run_its_own_label(monkeypatch):
+    from benchmarks import zoo
+    monkeypatch.delenv('IBEC3_BENCH_LABEL', raising=False)
+    monkeypatch.delenv('IBEC3_BENCH_OPTIONS', raising=False)
+    assert zoo.bench_options() == {}
+    plain = zoo._label()
+    monkeypatch.setenv('IBEC3_BENCH_OPTIONS', '{"window_overlap": 0.5}')
+    assert zoo.bench_options() == {'window_overlap': 0.5}
+    assert zoo._label().startswith(plain) and zoo._label() != plain
+    for bad in ('[1]', '{window_overlap: 0.5}'):
+        monkeypatch.setenv('IBEC3_BENCH_OPTIONS', bad)
+        with pytest.raises(SystemExit, match='IBEC3_BENCH_OPTIONS'):
+            zoo.bench_options()
