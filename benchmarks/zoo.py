@@ -242,6 +242,9 @@ def evaluate(task: tuple) -> list[dict]:
                                      for k in result.views_used),
                    support=result.support.as_dict() if getattr(result, 'support', None)
                    else None)
+        if getattr(result, 'expected_error', None) is not None:
+            row.update(expected_covered_px=result.expected_error.covered_px,
+                       expected_valid_px=result.expected_error.valid_px)
         if cfg.marker_board is not None:
             row.update(view_id_errors(sim, session.views.views))
     except CalibrationError as err:
@@ -345,11 +348,12 @@ def _cell(rows: list[dict], key: str, fmt: str) -> str:
 
 def print_table(rows: list[dict], baseline: dict, title: str) -> None:
     """Per lens, sensor and method: views, focal %, principal point, ray error over the
-    reached pixels and the whole image; median / worst seed."""
+    reached pixels and the whole image, and (events) the ray error the calibration
+    expects of itself where its views were; median / worst seed."""
     print(f'\n{title}: median / worst seed of {max(r["seed"] for r in rows)} '
           '(ray error in px at the true focal length)')
     head = (f'{"lens":40s} {"sensor":7s} {"method":9s} {"views":>9s} {"focal %":>13s} '
-            f'{"pp px":>13s} {"ray covered":>15s} {"ray whole":>15s}')
+            f'{"pp px":>13s} {"ray covered":>15s} {"ray whole":>15s} {"expected":>15s}')
     print(head)
     groups: dict = {}
     for r in rows:
@@ -369,7 +373,9 @@ def _table_line(lens: str, sensor: str, method: str, rows: list[dict]) -> str:
             f'({min(views):2d}) {_cell(rows, "focal_pct", "{:.2f}"):>13s} '
             f'{_cell(rows, "pp_px", "{:.2f}"):>13s} '
             f'{_cell(rows, "ray_covered_px", "{:.3f}"):>15s} '
-            f'{_cell(rows, "ray_whole_px", "{:.3f}"):>15s}')
+            f'{_cell(rows, "ray_whole_px", "{:.3f}"):>15s}'
+            + (f' {_cell(rows, "expected_covered_px", "{:.3f}"):>15s}'
+               if any('expected_covered_px' in r for r in rows) else ''))
 
 
 def bench_seeds(default: int = 3) -> list[int]:

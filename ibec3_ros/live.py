@@ -665,6 +665,9 @@ def _session_values(session: CalibrationSession, cov, ready: bool) -> list[tuple
                    ('model_valid_fraction', f'{last.valid_fraction:.3f}')]
         if last.support is not None:
             values += [(f'image_{name}', f'{v:.1f}') for name, v in last.support.as_dict().items()]
+        if last.expected_error is not None:
+            values += [(f'expected_ray_error_{name}', f'{v:.3f}')
+                       for name, v in last.expected_error.as_dict().items()]
     if cov.missing:
         values.append(('missing', cov.missing))
     return values

@@ -107,6 +107,8 @@ def calibration_summary(session: CalibrationSession, result: CalibrationResult,
         'distortion': [float(v) for v in cam.D], 'std': result.std,
         'valid_fraction': result.valid_fraction, 'fixed_terms': list(result.fixed_terms),
         'image_support': result.support.as_dict() if result.support is not None else None,
+        'expected_ray_error_px': (result.expected_error.as_dict()
+                                  if result.expected_error is not None else None),
         'model_candidates': [c.as_dict() for c in result.candidates],
         'per_view_rms_px': [float(v) for v in result.per_view_rms_px],
     }

@@ -75,6 +75,11 @@ def test_calibrate_a_simulated_bag(sim_bags, sim_recording, tmp_path, kind):
     err = ray_error(sim_recording.camera, read_camera_info(yaml_path).camera, step_px=4)
     assert np.all(np.abs(err.focal_error_pct) < 2.0), err
     assert err.principal_point_error_px < 5.0, err
+    # What the calibration expects of its own error, against the truth (loosely: one
+    # recording is one draw of what the expectation averages).
+    expected = summary['expected_ray_error_px']
+    assert 0 < expected['covered_px'] <= expected['valid_px'] * 1.5 < 1.0
+    assert err.mean_px < 5 * expected['valid_px'] + 0.05, (err, expected)
     assert report.stat().st_size > 20000 and report.read_bytes()[:4] == b'\x89PNG'
 
 

@@ -34,11 +34,11 @@ import cv2
 import numpy as np
 
 from ..errors import CalibrationError
-from .camera import DISTORTION_MODELS, INTRINSIC_NAMES, CameraModel
+from .camera import DISTORTION_MODELS, INTRINSIC_NAMES, CameraModel, aligned_ray_angles
 from .corners import seen, seen_block
 
-__all__ = ['CalibrationResult', 'ImageSupport', 'IntrinsicsCovariance', 'ModelCandidate',
-           'calibrate',
+__all__ = ['CalibrationResult', 'ExpectedRayError', 'ImageSupport', 'IntrinsicsCovariance',
+           'ModelCandidate', 'calibrate', 'expected_ray_error',
            'reprojection_errors', 'orientation_diversity', 'MIN_ORIENTATION_DIVERSITY',
            'held_out_rms', 'covered_region', 'image_support', 'select_model',
            'SUPPORT_STEP_PX']
@@ -124,6 +124,8 @@ class CalibrationResult:
     covariance : IntrinsicsCovariance or None
         The free intrinsics' covariance (None from the cheaper passes, ``selection``
         'valid'): what a rig's extrinsics inherit of this camera's uncertainty.
+    expected_error : ExpectedRayError or None
+        The ray error that covariance implies (:func:`expected_ray_error`; None with it).
     """
 
     camera: CameraModel
@@ -141,6 +143,7 @@ class CalibrationResult:
     support: ImageSupport | None = None
     candidates: tuple[ModelCandidate, ...] = ()
     covariance: IntrinsicsCovariance | None = None
+    expected_error: ExpectedRayError | None = None
 
     def model_note(self) -> str:
         """What model was kept, why, and what share of the image it stands on (one line
@@ -152,6 +155,8 @@ class CalibrationResult:
         text = f'{self.camera.model} with {held}{why}'
         if self.support is not None:
             text += '; ' + self.support.describe()
+        if self.expected_error is not None:
+            text += '; ' + self.expected_error.describe()
         return text
 
 
@@ -307,10 +312,96 @@ def intrinsics_covariance(camera: CameraModel, object_points: np.ndarray,
     return IntrinsicsCovariance(names, 0.5 * (cov + cov.T))
 
 
+# Draws of the intrinsics behind expected_ray_error (its Monte-Carlo spread is about a
+# tenth of its value at 32), and its grid of pixels (every 12th: 2100 at 640x480).
+EXPECTED_ERROR_DRAWS = 32
+EXPECTED_ERROR_STEP_PX = 12.0
+# A fisheye fit's variances are taken twice OpenCV's-like Gauss-Newton ones
+# (:func:`_fisheye_std`).
+_FISHEYE_VARIANCE_FACTOR = 2.0
+
+
+@dataclass(frozen=True)
+class ExpectedRayError:
+    """The ray error a calibration's own uncertainty implies (:func:`expected_ray_error`).
+
+    Attributes
+    ----------
+    covered_px : float
+        Mean ray error where the views covered the image, pixels at the focal length.
+    valid_px : float
+        The same over every pixel where the model is valid (covered and extrapolated).
+    """
+
+    covered_px: float
+    valid_px: float
+
+    def describe(self) -> str:
+        return (f'expected ray error {self.covered_px:.3f} px where the views were, '
+                f'{self.valid_px:.3f} px over the valid image (from the intrinsics\' '
+                'uncertainty)')
+
+    def as_dict(self) -> dict[str, float]:
+        return {'covered_px': round(self.covered_px, 4), 'valid_px': round(self.valid_px, 4)}
+
+
+def expected_ray_error(camera: CameraModel, covariance: IntrinsicsCovariance | None,
+                       support: ImageSupport, *, draws: int = EXPECTED_ERROR_DRAWS,
+                       seed: int = 0) -> ExpectedRayError | None:
+    """How far the true camera's rays may be from ``camera``'s, by its own covariance.
+
+    The mean, over ``draws`` draws of the free intrinsics from ``covariance`` (a normal
+    distribution; a fisheye's variances doubled as its standard deviations are), of the
+    draw's mean ray error against ``camera`` (:func:`~.camera.ray_error`'s measure,
+    without its reweighting: :func:`~.camera.aligned_ray_angles`), on a
+    grid of pixels every ``EXPECTED_ERROR_STEP_PX`` where ``support`` says the views
+    covered the image, and where the model is valid. Reproducible (``seed``).
+
+    It is what the views' scatter says of the intrinsics' accuracy, in the unit of a
+    ray error against the truth; a bias every view's corners share is not in it. None
+    without a covariance.
+    """
+    if covariance is None or not covariance.names:
+        return None
+    matrix = covariance.matrix * (_FISHEYE_VARIANCE_FACTOR if camera.model == 'equidistant'
+                                  else 1.0)
+    # A factor of the covariance that tolerates a (numerically) singular one.
+    eigenvalues, vectors = np.linalg.eigh(0.5 * (matrix + matrix.T))
+    factor = vectors * np.sqrt(np.clip(eigenvalues, 0.0, None))
+    sub = max(1, int(round(EXPECTED_ERROR_STEP_PX / support.step_px)))
+    grid = support.map[::sub, ::sub]
+    rows, cols = np.nonzero(grid != ImageSupport.FOLDING)
+    u, v = cols * sub * support.step_px, rows * sub * support.step_px
+    covered = grid[rows, cols] == ImageSupport.COVERED
+    if not covered.any():
+        return None
+    with np.errstate(all='ignore'):
+        reference = camera.pixel_rays(u, v).reshape(-1, 3)
+    values = np.array([camera.intrinsic(n) for n in covariance.names])
+    rng = np.random.default_rng(seed)
+    errors = []
+    for z in rng.standard_normal((draws, len(values))):
+        draw = camera
+        for name, value in zip(covariance.names, values + factor @ z):
+            draw = draw.with_intrinsic(name, value)
+        with np.errstate(all='ignore'):
+            rays = draw.pixel_rays(u, v).reshape(-1, 3)
+        finite = np.all(np.isfinite(rays), axis=1) & np.all(np.isfinite(reference), axis=1)
+        if np.count_nonzero(finite & covered) < 3:
+            continue
+        f_px = 0.5 * (draw.fx + draw.fy)
+        errors.append([f_px * aligned_ray_angles(rays[m], reference[m]).mean()
+                       for m in (finite & covered, finite)])
+    if not errors:
+        return None
+    covered_px, valid_px = np.mean(errors, axis=0)
+    return ExpectedRayError(float(covered_px), float(valid_px))
+
+
 def _fisheye_std(camera: CameraModel, object_points: np.ndarray, views: list[np.ndarray],
                  rvecs, tvecs, fixed: tuple[str, ...] = ()) -> dict[str, float]:
     """Standard deviations of a fisheye fit's free intrinsics: :func:`intrinsics_covariance`'s
-    times sqrt(2) (OpenCV's fisheye calibration gives none).
+    times sqrt(2) (``_FISHEYE_VARIANCE_FACTOR``; OpenCV's fisheye calibration gives none).
 
     The factor is kept on the evidence, not on principle. It came from a residual variance
     that counted every corner twice; with the correct deviations (December 25) the model
@@ -322,7 +413,8 @@ def _fisheye_std(camera: CameraModel, object_points: np.ndarray, views: list[np.
     deviations (a bias), so the larger ones are nearer what a user should read.
     """
     cov = intrinsics_covariance(camera, object_points, views, rvecs, tvecs, fixed)
-    return {} if cov is None else {n: float(np.sqrt(2.0) * v) for n, v in cov.std().items()}
+    scale = np.sqrt(_FISHEYE_VARIANCE_FACTOR)
+    return {} if cov is None else {n: float(scale * v) for n, v in cov.std().items()}
 
 
 def _calibrate_once(object_points: np.ndarray, image_points: list[np.ndarray],
@@ -717,12 +809,13 @@ def calibrate(
     camera, rms, per_view, std, rvecs, tvecs, residuals = fit
     covariance = (intrinsics_covariance(camera, object_points, views, rvecs, tvecs, fixed)
                   if with_std else None)
+    support = image_support(camera, views, cols, rows)
     return CalibrationResult(camera=camera, rms_px=rms, per_view_rms_px=per_view, std=std,
                              views_used=used, views_dropped=dropped, rvecs=rvecs, tvecs=tvecs,
                              residuals=residuals, valid_fraction=camera.valid_fraction(),
-                             fixed_terms=fixed,
-                             support=image_support(camera, views, cols, rows),
-                             candidates=candidates, covariance=covariance)
+                             fixed_terms=fixed, support=support, candidates=candidates,
+                             covariance=covariance,
+                             expected_error=expected_ray_error(camera, covariance, support))
 
 
 def _board_shape(object_points: np.ndarray) -> tuple[int, int]:

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import ArgumentError
 
 __all__ = ['CameraModel', 'DISTORTION_MODELS', 'INTRINSIC_NAMES', 'Rectifier', 'ray_error',
-           'RayError']
+           'aligned_ray_angles', 'RayError']
 
 DISTORTION_MODELS: dict[str, int] = {'plumb_bob': 5, 'rational_polynomial': 8, 'equidistant': 4}
 # Each model's intrinsics by name: fx fy cx cy, then its distortion coefficients in
@@ -392,7 +392,7 @@ def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1,
     if rt.shape[0] < 3:
         raise ArgumentError('fewer than three pixels to compare')
     rotation = _best_rotation(re, rt)
-    angle = _angles(re @ rotation.T, rt)
+    angle = aligned_ray_angles(re, rt)
     # Kabsch minimizes squared chord length; two Weiszfeld-like reweighting passes move it
     # towards the minimum of the mean angle, which is what is reported.
     for _ in range(2):
@@ -412,6 +412,13 @@ def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1,
         pixels=int(angle.size),
         rotation=rotation,
     )
+
+
+def aligned_ray_angles(rays: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Angles between (N, 3) unit rays and their ``reference`` after the rotation of
+    ``rays`` that best aligns the two sets (Kabsch): :func:`ray_error`'s first step,
+    radians, (N,)."""
+    return _angles(rays @ _best_rotation(rays, reference).T, reference)
 
 
 @dataclass(frozen=True)

@@ -471,3 +471,47 @@ def test_the_intrinsics_covariance_holds_the_errors_of_independent_noise():
         z += [(fitted.intrinsic(n) - cam.intrinsic(n)) / std[n]
               for n in ('fx', 'fy', 'cx', 'cy')]
     assert 0.65 < float(np.sqrt(np.mean(np.square(z)))) < 1.5
+
+
+def test_the_expected_ray_error_holds_the_errors_of_independent_noise():
+    # Pinhole fits of 8 noise draws: their ray errors against the truth, where the views
+    # were, against what each fit's own covariance expects. The expectation is a mean
+    # over the covariance's spread, so single draws fall either side of it; their mean
+    # ratio is about 1 (1.17 here) if the propagation is right, and a propagation off by
+    # a factor 2 (a variance taken for a standard deviation, a missing focal scale)
+    # leaves the bounds.
+    cam = CAMERAS['plumb_bob']
+    ratios = []
+    for seed in range(8):
+        views, obj = synthetic_views(cam, n=20, noise=0.3, seed=60 + seed)
+        res = fit(views, obj, (346, 260), model='plumb_bob', fix_k3=True)
+        expected = res.expected_error
+        assert expected is not None and 0 < expected.covered_px <= expected.valid_px * 1.5
+        covered = np.kron(res.support.map == res.support.COVERED,
+                          np.ones((2, 2), bool))[:260, :346]
+        ratios.append(ray_error(cam, res.camera, region=covered).mean_px / expected.covered_px)
+    assert 0.6 < float(np.mean(ratios)) < 1.6
+    assert 'expected ray error' in res.model_note()
+
+
+def test_the_expected_ray_error_follows_the_covariance():
+    from dataclasses import replace
+    from ibec3_ros.core.calibration import expected_ray_error
+    cam = CAMERAS['plumb_bob']
+    views, obj = synthetic_views(cam, n=20, noise=0.1)
+    res = fit(views, obj, (346, 260), model='plumb_bob', fix_k3=True)
+    once = expected_ray_error(res.camera, res.covariance, res.support)
+    assert once == expected_ray_error(res.camera, res.covariance, res.support)   # seeded
+    # Same draws, four times the covariance: twice the error (the model is all but linear
+    # over so small a spread; with k3 free, its extrapolation is not: 2.18 times over the
+    # whole image).
+    wider = expected_ray_error(res.camera, replace(res.covariance,
+                                                   matrix=4 * res.covariance.matrix),
+                               res.support)
+    assert wider.covered_px == pytest.approx(2 * once.covered_px, rel=0.02)
+    assert wider.valid_px == pytest.approx(2 * once.valid_px, rel=0.02)
+    still = expected_ray_error(res.camera, replace(res.covariance,
+                                                   matrix=0 * res.covariance.matrix),
+                               res.support)
+    assert still.covered_px == pytest.approx(0, abs=1e-9)
+    assert expected_ray_error(res.camera, None, res.support) is None
