@@ -894,7 +894,8 @@ def bench_flashing() -> dict:
         'held-out half (' + ' '.join(str(_recording_number(f)) for f in files[half:]) + ')':
         files[half:]}
     print(f'{"recordings":30s} {"corners":34s} {"views":>5s} {"RMS px":>7s} {"fx %":>7s} '
-          f'{"fy %":>7s} {"pp px":>6s} {"s":>5s} {"x real time":>11s}')
+          f'{"fy %":>7s} {"pp px":>6s} {"s":>5s} {"x real time":>11s} {"std fx, cx, cy":>17s} '
+          f'{"expected px":>11s}')
     out = {}
     for set_name, chosen in sets.items():
         duration = sum(summarize_recording(f).duration_s for f in chosen)
@@ -909,14 +910,19 @@ def bench_flashing() -> dict:
             cam, res = run.result.camera, run.result
             fx, fy = 100 * (cam.fx / ref['fx'] - 1), 100 * (cam.fy / ref['fy'] - 1)
             pp = float(np.hypot(cam.cx - ref['cx'], cam.cy - ref['cy']))
+            std = ', '.join(f'{res.std.get(k, float("nan")):.2f}' for k in ('fx', 'cx', 'cy'))
+            expected = res.expected_error.covered_px if res.expected_error else float('nan')
             print(f'{set_name:30s} {name:34s} {len(run.session.views):5d} {res.rms_px:7.3f} '
-                  f'{fx:+7.2f} {fy:+7.2f} {pp:6.2f} {wall:5.1f} {duration / wall:11.1f}')
+                  f'{fx:+7.2f} {fy:+7.2f} {pp:6.2f} {wall:5.1f} {duration / wall:11.1f} '
+                  f'{std:>17s} {expected:11.3f}')
             out[f'{set_name}/{name}'] = {'views': len(run.session.views), 'rms_px': res.rms_px,
                                          'fx_pct': fx, 'fy_pct': fy, 'pp_px': pp,
                                          'wall_s': wall}
     print('targets: >= 10 views (one per recording: 6 of 6 for a half), fx and fy within '
           '1.5 %, principal point within 1.5 px (a half has six views: its figures are '
-          'looser)')
+          'looser); std: the calibration\'s own standard deviations, px (the reference\'s '
+          'are 0.6 in f, 0.3-0.4 in the principal point); expected: the ray error it '
+          'expects of itself where its views were')
     return out
 
 
