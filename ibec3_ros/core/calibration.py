@@ -316,8 +316,7 @@ def intrinsics_covariance(camera: CameraModel, object_points: np.ndarray,
 # tenth of its value at 32), and its grid of pixels (every 12th: 2100 at 640x480).
 EXPECTED_ERROR_DRAWS = 32
 EXPECTED_ERROR_STEP_PX = 12.0
-# A fisheye fit's variances are taken twice OpenCV's-like Gauss-Newton ones
-# (:func:`_fisheye_std`).
+# A fisheye fit's variances are taken as twice the Gauss-Newton ones (see _fisheye_std).
 _FISHEYE_VARIANCE_FACTOR = 2.0
 
 

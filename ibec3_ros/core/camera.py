@@ -392,7 +392,7 @@ def ray_error(truth: CameraModel, estimate: CameraModel, *, step_px: int = 1,
     if rt.shape[0] < 3:
         raise ArgumentError('fewer than three pixels to compare')
     rotation = _best_rotation(re, rt)
-    angle = aligned_ray_angles(re, rt)
+    angle = _angles(re @ rotation.T, rt)
     # Kabsch minimizes squared chord length; two Weiszfeld-like reweighting passes move it
     # towards the minimum of the mean angle, which is what is reported.
     for _ in range(2):
