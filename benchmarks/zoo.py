@@ -350,7 +350,8 @@ def print_table(rows: list[dict], baseline: dict, title: str) -> None:
     """Per lens, sensor and method: views, focal %, principal point, ray error over the
     reached pixels and the whole image, and (events) the ray error the calibration
     expects of itself where its views were; median / worst seed."""
-    print(f'\n{title}: median / worst seed of {max(r["seed"] for r in rows)} '
+    seeds = sorted({r['seed'] for r in rows})
+    print(f'\n{title}: median / worst of seeds {", ".join(map(str, seeds))} '
           '(ray error in px at the true focal length)')
     head = (f'{"lens":40s} {"sensor":7s} {"method":9s} {"views":>9s} {"focal %":>13s} '
             f'{"pp px":>13s} {"ray covered":>15s} {"ray whole":>15s} {"expected":>15s}')
@@ -365,6 +366,15 @@ def print_table(rows: list[dict], baseline: dict, title: str) -> None:
         print(_table_line(key[1], key[2], key[3], sel))
         if key in baseline:
             print(_table_line('', '', 'before', baseline[key]))
+    ratios = {}
+    for r in rows:
+        if r.get('expected_covered_px') and 'ray_covered_px' in r:
+            ratios.setdefault(r['sensor'], []).append(r['ray_covered_px']
+                                                      / r['expected_covered_px'])
+    for sensor, values in sorted(ratios.items()):
+        print(f'{sensor}: true ray error / expected over {len(values)} recordings: median '
+              f'{np.median(values):.2f}, {min(values):.2f}-{max(values):.2f}, above 2: '
+              f'{sum(v > 2 for v in values)}')
 
 
 def _table_line(lens: str, sensor: str, method: str, rows: list[dict]) -> str:
