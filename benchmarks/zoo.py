@@ -32,6 +32,7 @@ import os
 from pathlib import Path
 import subprocess
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -305,9 +306,8 @@ def _run(tasks: list[tuple], name: str) -> list[dict]:
     print(f'  {len(tasks)} recordings, {len(tasks) - len(todo)} already in {path}', flush=True)
     rows = [r for rows in done.values() for r in rows]
     jobs = int(os.environ.get('IBEC3_BENCH_JOBS', '2'))
-    ctx = multiprocessing.get_context('spawn')
-    with ctx.Pool(jobs, maxtasksperchild=1) as pool, path.open('a') as out:
-        for result in pool.imap_unordered(evaluate, todo):
+    with path.open('a') as out:
+        def keep(result: list[dict]) -> None:
             for row in result:
                 out.write(json.dumps(row) + '\n')
             out.flush()
@@ -318,7 +318,52 @@ def _run(tasks: list[tuple], name: str) -> list[dict]:
                   + f' ({ev.get("simulated_s", 0):.0f} s simulating, {ev["seconds"]:.0f} s '
                   'calibrating)', flush=True)
             rows.extend(result)
+
+        # A worker that dies (an HD `indoor` simulation outgrows 23 GB) breaks the pool
+        # and fails every task in it. Those that had not started go on in a new pool;
+        # those that had are run again one at a time, and one that dies alone gets a row
+        # saying so (kept, so that a resumed run does not try it again).
+        pending, suspects = list(todo), []
+        while pending:
+            pending, started = _evaluated(pending, jobs, keep)
+            if pending and not started:
+                raise RuntimeError('the benchmark\'s worker processes die before a task starts')
+            suspects += started
+        for task in suspects:
+            if _evaluated([task], 1, keep)[1]:
+                keep([dict(group=task[0], lens=task[1], sensor=task[2], seed=task[3],
+                           method='events', width=task[4].camera.width,
+                           height=task[4].camera.height, views=0, seconds=0.0,
+                           error='the worker process died (out of memory?)')])
     return rows
+
+
+def _started(marks: str, index: int, task: tuple) -> list[dict]:
+    Path(marks, str(index)).touch()
+    return evaluate(task)
+
+
+def _evaluated(tasks: list[tuple], jobs: int, keep: Callable[[list[dict]], None]
+               ) -> tuple[list[tuple], list[tuple]]:
+    """:func:`evaluate` each task in ``jobs`` worker processes (one task each), passing
+    the results to ``keep`` as they come. Returns the tasks a worker's death lost: those
+    not started, and those started (one of them killed it)."""
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+    lost = []
+    with tempfile.TemporaryDirectory() as marks, ProcessPoolExecutor(
+            jobs, mp_context=multiprocessing.get_context('spawn'),
+            max_tasks_per_child=1) as pool:
+        futures = {pool.submit(_started, marks, k, task): k for k, task in enumerate(tasks)}
+        for future in as_completed(futures):
+            try:
+                keep(future.result())
+            except BrokenProcessPool:
+                lost.append(futures[future])
+        started = {int(name) for name in os.listdir(marks)}
+    return ([tasks[k] for k in lost if k not in started],
+            [tasks[k] for k in lost if k in started])
 
 
 def _baseline(name: str) -> dict:

@@ -112,3 +112,30 @@ def test_bench_options_are_a_json_object_and_give_a_run_its_own_label(monkeypatc
         monkeypatch.setenv('IBEC3_BENCH_OPTIONS', bad)
         with pytest.raises(SystemExit, match='IBEC3_BENCH_OPTIONS'):
             zoo.bench_options()
+
+
+class _DiesWhenSimulated:
+    """A recording whose simulation ends the worker process (as the kernel's OOM killer
+    does): its repr is the simulation cache's key."""
+
+    name = 'dies'
+    camera = type('Camera', (), {'width': 8, 'height': 6})
+
+    def __repr__(self):
+        import os
+        os._exit(9)
+
+
+def test_a_zoo_run_outlives_a_worker_that_dies(monkeypatch, tmp_path):
+    from benchmarks import zoo
+    monkeypatch.setattr(zoo, 'RESULTS', tmp_path)
+    monkeypatch.setenv('IBEC3_BENCH_LABEL', 'dies')
+    monkeypatch.setenv('IBEC3_BENCH_JOBS', '2')
+    tasks = [('zoo', f'lens{k}', 'ideal', 1, _DiesWhenSimulated()) for k in range(3)]
+    rows = zoo._run(tasks, 'zoo')
+    assert sorted(r['lens'] for r in rows) == ['lens0', 'lens1', 'lens2']
+    assert all('worker process died' in r['error'] for r in rows)
+    # Kept: a resumed run does not try them again.
+    kept = (tmp_path / 'zoo-dies.jsonl').read_text().splitlines()
+    assert len(kept) == 3
+    assert len(zoo._run(tasks, 'zoo')) == 3
