@@ -432,6 +432,11 @@ def test_calibrates_from_min_views_whatever_the_coverage_unless_strict(stream, t
     done = feeders[False].calibrate(out, 'cam')
     assert done.success and out.exists()
     assert 'coverage incomplete' in done.message and '+-' in done.message
+    # The answer and the status say what the calibration expects of its own error.
+    assert 'expected ray error' in done.message
+    values = dict(feeders[False].status().values)
+    assert 0 < float(values['expected_ray_error_covered_px']) < 1.0
+    assert float(values['expected_ray_error_valid_px']) > 0
     saved = feeders[False].save(out, 'cam')
     assert saved.success, saved.message
     summary = check_calibration_archive(out.with_name('calibrationdata.tar.gz'), out)
