@@ -399,7 +399,8 @@ def print_table(rows: list[dict], baseline: dict, title: str) -> None:
     print(f'\n{title}: median / worst of seeds {", ".join(map(str, seeds))} '
           '(ray error in px at the true focal length)')
     head = (f'{"lens":40s} {"sensor":7s} {"method":9s} {"views":>9s} {"focal %":>13s} '
-            f'{"pp px":>13s} {"ray covered":>15s} {"ray whole":>15s} {"expected":>15s}')
+            f'{"pp px":>13s} {"ray covered":>15s} {"ray whole":>15s}'
+            + (f' {"expected":>15s}' if any('expected_covered_px' in r for r in rows) else ''))
     print(head)
     groups: dict = {}
     for r in rows:
